@@ -1,0 +1,88 @@
+"""Arbitration: how much of the robot's prediction P to blend into the user's input U.
+
+    a = (1 - alpha) U + alpha P,    alpha = ramp(confidence)
+
+The principle (Dragan & Srinivasa): alpha is moderated by how good the prediction is. The
+family here is a linear ramp from 0 at confidence `low` to `alpha_max` at `high`; timid and
+aggressive are two points of it, and a user may have any other. Confidence is the top
+posterior probability, or the margin between the top two.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+CONFIDENCE_MEASURES = ("top", "margin")
+
+
+@dataclass(frozen=True)
+class Arbitration:
+    name: str
+    low: float
+    high: float
+    alpha_max: float
+    confidence: str = "top"
+
+    def __post_init__(self) -> None:
+        if not (0.0 <= self.alpha_max <= 1.0):
+            raise ValueError(f"alpha_max must be in [0, 1], got {self.alpha_max}")
+        if not (0.0 <= self.low < self.high <= 1.0):
+            raise ValueError(f"need 0 <= low < high <= 1, got {self.low}, {self.high}")
+        if self.confidence not in CONFIDENCE_MEASURES:
+            raise ValueError(
+                f"confidence must be one of {CONFIDENCE_MEASURES}, got {self.confidence!r}"
+            )
+
+    def confidence_of(self, posterior: np.ndarray) -> float:
+        if self.confidence == "top" or len(posterior) == 1:
+            return float(posterior.max())
+        second, first = np.partition(posterior, -2)[-2:]
+        return float(first - second)
+
+    def alpha(self, confidence: float) -> float:
+        """Blend weight for a confidence in [0, 1]; non-decreasing in confidence."""
+        if not math.isfinite(confidence):
+            raise ValueError(f"confidence must be finite, got {confidence}")
+        ramp = (confidence - self.low) / (self.high - self.low)
+        return self.alpha_max * min(1.0, max(0.0, ramp))
+
+
+ARBITRATION_MODES: dict[str, Arbitration] = {
+    "none": Arbitration("none", 0.0, 1.0, 0.0),
+    "timid": Arbitration("timid", 0.6, 1.0, 0.4),
+    "aggressive": Arbitration("aggressive", 0.3, 0.7, 0.9),
+}
+
+
+def arbitration_from_spec(spec: str) -> Arbitration:
+    """A named mode, or `ramp:LOW:HIGH:ALPHA_MAX[:top|margin]` for any other member."""
+    if spec in ARBITRATION_MODES:
+        return ARBITRATION_MODES[spec]
+    parts = spec.split(":")
+    if parts[0] != "ramp" or len(parts) not in (4, 5):
+        raise ValueError(
+            f"unknown arbitration {spec!r}: use one of {sorted(ARBITRATION_MODES)} "
+            "or ramp:LOW:HIGH:ALPHA_MAX[:top|margin]"
+        )
+    try:
+        low, high, alpha_max = (float(p) for p in parts[1:4])
+    except ValueError as exc:
+        raise ValueError(f"ramp numbers must be floats in {spec!r}") from exc
+    measure = parts[4] if len(parts) == 5 else "top"
+    return Arbitration(spec, low, high, alpha_max, measure)
+
+
+def blend(user: np.ndarray, prediction: np.ndarray, alpha: float) -> np.ndarray:
+    """(1 - alpha) U + alpha P, for twists (or any vectors) of the same shape."""
+    if not (0.0 <= alpha <= 1.0):
+        raise ValueError(f"alpha must be in [0, 1], got {alpha}")
+    user = np.asarray(user, dtype=float)
+    prediction = np.asarray(prediction, dtype=float)
+    if user.shape != prediction.shape:
+        raise ValueError(f"shapes differ: user {user.shape}, prediction {prediction.shape}")
+    if not (np.all(np.isfinite(user)) and np.all(np.isfinite(prediction))):
+        raise ValueError("user input and prediction must be finite")
+    return (1.0 - alpha) * user + alpha * prediction

@@ -1,0 +1,117 @@
+"""Small rotation helpers on unit quaternions in PyBullet's (x, y, z, w) order.
+
+Written with plain floats and numpy on purpose: the per-tick loop calls them on single
+quaternions, where scipy's Rotation costs more in overhead than the arithmetic itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a * b (apply b first, then a)."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    return np.array(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    return np.array([-q[0], -q[1], -q[2], q[3]])
+
+
+def quat_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
+    """Quaternion of a rotation by |rotvec| radians about rotvec's direction."""
+    angle = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2)
+    if angle < 1e-12:
+        return np.array([0.5 * rotvec[0], 0.5 * rotvec[1], 0.5 * rotvec[2], 1.0]) / math.sqrt(
+            1.0 + 0.25 * angle * angle
+        )
+    s = math.sin(0.5 * angle) / angle
+    return np.array([rotvec[0] * s, rotvec[1] * s, rotvec[2] * s, math.cos(0.5 * angle)])
+
+
+def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
+    """Rotation vector of q, taking the short way round (angle in [0, pi])."""
+    if q[3] < 0:
+        q = -q
+    sin_half = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2)
+    if sin_half < 1e-12:
+        return 2.0 * np.array(q[:3])
+    angle = 2.0 * math.atan2(sin_half, q[3])
+    return np.array(q[:3]) * (angle / sin_half)
+
+
+def integrate_angular_velocity(q: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:
+    """Orientation after turning at world-frame angular velocity omega for dt seconds."""
+    out = quat_multiply(quat_from_rotvec(np.asarray(omega) * dt), q)
+    return out / np.linalg.norm(out)
+
+
+def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """World-frame rotation vector that turns `current` into `target`."""
+    return quat_to_rotvec(quat_multiply(target, quat_conjugate(current)))
+
+
+def quat_angle(a: np.ndarray, b: np.ndarray) -> float:
+    """Geodesic angle between two orientations, in [0, pi]."""
+    dot = abs(float(np.dot(a, b)))
+    return 2.0 * math.acos(min(1.0, dot))
+
+
+def quat_angles(q: np.ndarray, many: np.ndarray) -> np.ndarray:
+    """Geodesic angles between q and each row of `many` (n, 4)."""
+    return 2.0 * np.arccos(np.minimum(1.0, np.abs(many @ q)))
+
+
+def quat_from_matrix(m: np.ndarray) -> np.ndarray:
+    """Quaternion (x, y, z, w) of a proper rotation matrix."""
+    trace = m[0, 0] + m[1, 1] + m[2, 2]
+    if trace > 0:
+        s = 2.0 * math.sqrt(trace + 1.0)
+        q = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
+    else:
+        s = 2.0 * math.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
+    out = np.array(q)
+    return out / np.linalg.norm(out)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def hand_orientation(approach: np.ndarray, closing: np.ndarray) -> np.ndarray:
+    """Gripper orientation whose z axis is `approach` and whose fingers close along `closing`.
+
+    The Panda hand's z axis points from the palm through the fingertips and its fingers open
+    along its y axis; `closing` is projected to be orthogonal to `approach`.
+    """
+    z = np.asarray(approach, dtype=float)
+    z = z / np.linalg.norm(z)
+    y = np.asarray(closing, dtype=float) - np.dot(closing, z) * z
+    y = y / np.linalg.norm(y)
+    x = np.cross(y, z)
+    return quat_from_matrix(np.column_stack([x, y, z]))

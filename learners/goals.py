@@ -1,0 +1,65 @@
+"""Goals found at run time: each object offers a set of grasp poses.
+
+A goal's cost-to-go is the minimum over its grasps, so the arrays here are laid out grasp by
+grasp with the index of the first grasp of each goal, ready for `np.minimum.reduceat`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+PREGRASP_DISTANCE = 0.10
+
+
+@dataclass(frozen=True)
+class Grasp:
+    """A grasp-point pose: where the point between the fingertips must be, the hand's
+    orientation there, and the direction the hand moves in for the last stretch."""
+
+    position: np.ndarray
+    orientation: np.ndarray
+    approach: np.ndarray
+
+    @property
+    def pregrasp(self) -> np.ndarray:
+        """Standoff pose back along the approach, from which the hand moves straight in."""
+        return self.position - PREGRASP_DISTANCE * self.approach
+
+
+@dataclass(frozen=True)
+class Goal:
+    name: str
+    grasps: tuple[Grasp, ...]
+
+
+class GoalSet:
+    """The goals of one scene as flat grasp arrays."""
+
+    def __init__(self, goals: list[Goal] | tuple[Goal, ...]):
+        goals = tuple(goals)
+        if not goals:
+            raise ValueError("a goal set needs at least one goal")
+        for goal in goals:
+            if not goal.grasps:
+                raise ValueError(f"goal {goal.name!r} has no grasps")
+        self.goals = goals
+        self.names = tuple(g.name for g in goals)
+        self.positions = np.array([gr.position for g in goals for gr in g.grasps], dtype=float)
+        self.quats = np.array([gr.orientation for g in goals for gr in g.grasps], dtype=float)
+        if not (np.all(np.isfinite(self.positions)) and np.all(np.isfinite(self.quats))):
+            raise ValueError("grasp poses must be finite")
+        counts = [len(g.grasps) for g in goals]
+        self.starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
+        self.owner = np.repeat(np.arange(len(goals)), counts)
+
+    def __len__(self) -> int:
+        return len(self.goals)
+
+    def per_goal_min(self, grasp_costs: np.ndarray) -> np.ndarray:
+        """Minimum over each goal's grasps of costs laid out (..., n_grasps)."""
+        return np.minimum.reduceat(grasp_costs, self.starts, axis=-1)
+
+    def grasp(self, goal: int, index_in_goal: int) -> Grasp:
+        return self.goals[goal].grasps[index_in_goal]

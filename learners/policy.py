@@ -1,0 +1,75 @@
+"""The robot's next action P toward a predicted goal: a Cartesian twist to its nearest grasp.
+
+The hand goes first to the grasp's standoff (pregrasp) and only moves in along the approach
+once it is inside the approach cone, so it does not sweep the fingers into the object. This is
+the straight-line P that a trajectory optimiser replaces later.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from learners.geometry import quat_angle, rotation_error
+from learners.goals import PREGRASP_DISTANCE, Grasp
+
+TURN_COST = 0.05
+
+
+@dataclass(frozen=True)
+class TwistLimits:
+    linear_speed: float = 0.20
+    linear_gain: float = 2.5
+    angular_speed: float = 1.2
+    angular_gain: float = 3.0
+
+
+def closest_grasp(grasps: tuple[Grasp, ...], position: np.ndarray, orientation: np.ndarray) -> Grasp:
+    """The grasp nearest the hand, counting TURN_COST metres per radian the hand must turn:
+    grasps of one object often share a position and differ only in orientation."""
+    return min(
+        grasps,
+        key=lambda g: float(np.linalg.norm(g.position - position))
+        + TURN_COST * quat_angle(orientation, g.orientation),
+    )
+
+
+def approach_target(position: np.ndarray, grasp: Grasp) -> np.ndarray:
+    """Where to head now: the grasp itself inside its approach cone, else its pregrasp."""
+    back = position - grasp.position
+    along = -float(back @ grasp.approach)
+    lateral = math.sqrt(max(0.0, float(back @ back) - along * along))
+    inside = 0.0 <= along <= PREGRASP_DISTANCE * 1.5 and lateral <= 0.25 * along + 0.01
+    return grasp.position if inside else grasp.pregrasp
+
+
+def twist_toward(
+    position: np.ndarray,
+    orientation: np.ndarray,
+    target_position: np.ndarray,
+    target_orientation: np.ndarray,
+    limits: TwistLimits,
+) -> np.ndarray:
+    """Proportional twist (vx, vy, vz, wx, wy, wz) toward a pose, saturated at the limits."""
+    linear = limits.linear_gain * (target_position - position)
+    speed = float(np.linalg.norm(linear))
+    if speed > limits.linear_speed:
+        linear *= limits.linear_speed / speed
+    angular = limits.angular_gain * rotation_error(orientation, target_orientation)
+    turn = float(np.linalg.norm(angular))
+    if turn > limits.angular_speed:
+        angular *= limits.angular_speed / turn
+    return np.concatenate([linear, angular])
+
+
+def straight_line_prediction(
+    position: np.ndarray,
+    orientation: np.ndarray,
+    grasp: Grasp,
+    limits: TwistLimits = TwistLimits(),
+) -> np.ndarray:
+    """P: the twist toward `grasp` by way of its pregrasp."""
+    target = approach_target(position, grasp)
+    return twist_toward(position, orientation, target, grasp.orientation, limits)

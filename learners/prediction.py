@@ -1,0 +1,162 @@
+"""Goal prediction from the user's input so far (the abstract's eq. 2), updated per tick.
+
+    P(G | xi_{S->U}) ∝ P(G) exp(-beta [C(xi_{S->U}) + C*(U->G) - C*(S->G)])
+
+C(xi_{S->U}) is the same for every goal and cancels when normalising; what is left per goal
+telescopes over ticks into the change of its cost-to-go. So each tick adds, for every goal,
+
+    -beta [C*(x + u dt -> G) - C*(x -> G)]
+
+where x is the hand pose now and u the *user's* input: the robot's own share of the motion
+adds no evidence, or assistance would become evidence for its own guess (lock-in). A tick
+costs O(grasps), whatever the length of the trajectory. On top of the evidence, the belief
+forgets slowly toward the prior (faster while the user gives no input), and no goal may hold
+more than `cap` of the probability, so a wrong belief can always be argued out of.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from learners.features import DEFAULT_WEIGHTS, StraightLineCost, trajectory_features
+from learners.geometry import integrate_angular_velocity
+from learners.goals import GoalSet
+
+DEFAULT_BETA = 40.0
+
+
+def log_normalize(log_weights: np.ndarray) -> np.ndarray:
+    """log_weights minus their log-sum-exp: a stable log of a normalised distribution."""
+    top = log_weights.max()
+    return log_weights - (top + math.log(float(np.exp(log_weights - top).sum())))
+
+
+def require_finite_vector(name: str, value: np.ndarray, size: int) -> np.ndarray:
+    arr = np.asarray(value, dtype=float)
+    if arr.shape != (size,):
+        raise ValueError(f"{name} must have {size} entries, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+class GoalPredictor:
+    """Incremental posterior over a scene's goals from the user's twists."""
+
+    def __init__(
+        self,
+        goals: GoalSet,
+        weights: np.ndarray = DEFAULT_WEIGHTS,
+        beta: float = DEFAULT_BETA,
+        prior: np.ndarray | None = None,
+        cap: float = 0.99,
+        forget_rate: float = 0.05,
+        idle_rate: float = 0.5,
+        idle_speed: float = 0.005,
+    ):
+        if not isinstance(goals, GoalSet):
+            goals = GoalSet(goals)
+        if not (math.isfinite(beta) and beta > 0):
+            raise ValueError(f"beta must be finite and > 0, got {beta}")
+        if not (1.0 / len(goals) <= cap <= 1.0):
+            raise ValueError(f"cap must be in [1/n_goals, 1], got {cap}")
+        if min(forget_rate, idle_rate) < 0:
+            raise ValueError("forget_rate and idle_rate must be >= 0")
+        n = len(goals)
+        if prior is None:
+            prior = np.full(n, 1.0 / n)
+        prior = np.asarray(prior, dtype=float)
+        if prior.shape != (n,) or not np.all(np.isfinite(prior)) or np.any(prior <= 0):
+            raise ValueError(f"prior must be {n} positive finite numbers")
+        self.goals = goals
+        self.cost = StraightLineCost(weights, goals.positions, goals.quats)
+        self.beta = float(beta)
+        self.log_prior = np.log(prior / prior.sum())
+        self.log_cap = math.log(cap)
+        self.log_rest = math.log1p(-cap) if cap < 1.0 else -math.inf
+        self.forget_rate = forget_rate
+        self.idle_rate = idle_rate
+        self.idle_speed = idle_speed
+        self._uses_rotation = self.cost.weights[5] > 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.log_posterior = self.log_prior.copy()
+
+    @property
+    def posterior(self) -> np.ndarray:
+        return np.exp(self.log_posterior)
+
+    def cost_to_go(self, position: np.ndarray, orientation: np.ndarray) -> np.ndarray:
+        """C*(x -> G) for every goal: the cheapest of its grasps."""
+        grasp_costs = self.cost.costs(position[None, :], orientation[None, :])
+        return self.goals.per_goal_min(grasp_costs)[0]
+
+    def update(
+        self,
+        position: np.ndarray,
+        orientation: np.ndarray,
+        user_linear: np.ndarray,
+        user_angular: np.ndarray,
+        dt: float,
+    ) -> np.ndarray:
+        """Fold one tick of user input into the belief; returns the posterior."""
+        position = require_finite_vector("position", position, 3)
+        orientation = require_finite_vector("orientation", orientation, 4)
+        user_linear = require_finite_vector("user linear velocity", user_linear, 3)
+        user_angular = require_finite_vector("user angular velocity", user_angular, 3)
+        if not (math.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be finite and > 0, got {dt}")
+
+        moved = user_linear * dt
+        turned_to = (
+            integrate_angular_velocity(orientation, user_angular, dt)
+            if self._uses_rotation
+            else orientation
+        )
+        poses = np.stack([position, position + moved])
+        quats = np.stack([orientation, turned_to])
+        to_go = self.goals.per_goal_min(self.cost.costs(poses, quats))
+        log_post = self.log_posterior - self.beta * (to_go[1] - to_go[0])
+
+        speed = math.sqrt(float(moved @ moved)) / dt
+        angular_speed = math.sqrt(float(user_angular @ user_angular))
+        rate = self.forget_rate
+        if speed < self.idle_speed and angular_speed < 10 * self.idle_speed:
+            rate += self.idle_rate
+        keep = math.exp(-rate * dt)
+        log_post = log_normalize(keep * log_post + (1.0 - keep) * self.log_prior)
+        self.log_posterior = self._capped(log_post)
+        return self.posterior
+
+    def _capped(self, log_post: np.ndarray) -> np.ndarray:
+        top = int(np.argmax(log_post))
+        if log_post[top] <= self.log_cap or len(log_post) == 1:
+            return log_post
+        others = np.delete(log_post, top)
+        log_others_mass = others.max() + math.log(float(np.exp(others - others.max()).sum()))
+        capped = log_post + (self.log_rest - log_others_mass)
+        capped[top] = self.log_cap
+        return capped
+
+
+def batch_log_posterior(
+    goals: GoalSet,
+    positions: np.ndarray,
+    orientations: np.ndarray,
+    weights: np.ndarray = DEFAULT_WEIGHTS,
+    beta: float = DEFAULT_BETA,
+    prior: np.ndarray | None = None,
+) -> np.ndarray:
+    """Eq. 2 computed from scratch on a whole trajectory: the reference the incremental
+    predictor must agree with (and the O(T) baseline it is benchmarked against)."""
+    cost = StraightLineCost(weights, goals.positions, goals.quats)
+    n = len(goals)
+    log_prior = np.log(np.full(n, 1.0 / n) if prior is None else np.asarray(prior, float))
+    so_far = cost.weights @ trajectory_features(positions, orientations)
+    ends = np.stack([positions[0], positions[-1]])
+    end_quats = np.stack([orientations[0], orientations[-1]])
+    to_go = goals.per_goal_min(cost.costs(ends, end_quats))
+    return log_normalize(log_prior - beta * (so_far + to_go[1] - to_go[0]))

@@ -1,0 +1,114 @@
+"""One assisted episode: a simulated user steers, the robot predicts, arbitrates and blends.
+
+Every tick (100 Hz): the user looks at the hand and gives a twist; the predictor folds that
+*input* into its belief; arbitration turns the belief's confidence into alpha; the robot
+executes (1 - alpha) U + alpha P, with P the straight-line twist toward the predicted goal's
+nearest grasp. The episode ends when the user closes the gripper, or at the time limit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from learners.arbitration import Arbitration, blend
+from learners.policy import closest_grasp, straight_line_prediction
+from learners.prediction import GoalPredictor
+from sim.users import SimulatedUser, UserParams
+from sim.world import World
+
+
+@dataclass
+class Trace:
+    """What happened at each tick, kept for plots."""
+
+    time: np.ndarray
+    position: np.ndarray
+    p_true: np.ndarray
+    correct: np.ndarray
+    alpha: np.ndarray
+
+
+@dataclass
+class EpisodeResult:
+    success: bool
+    time_s: float
+    frac_correct: float
+    settled_at: float
+    ticks: int
+    trace: Trace | None = None
+
+
+def settled_fraction(correct: np.ndarray) -> float:
+    """Fraction of the motion after which the prediction is right and stays right
+    (0 if it was never wrong, 1 if it is wrong at the end)."""
+    if len(correct) == 0:
+        return 1.0
+    wrong = np.flatnonzero(~correct)
+    if len(wrong) == 0:
+        return 0.0
+    return float(wrong[-1] + 1) / len(correct)
+
+
+def run_episode(
+    world: World,
+    predictor: GoalPredictor,
+    params: UserParams,
+    goal: int,
+    arbitration: Arbitration,
+    seed: int,
+    decoy: int | None = None,
+    max_time: float = 40.0,
+    keep_trace: bool = False,
+) -> EpisodeResult:
+    world.reset()
+    predictor.reset()
+    rng = np.random.default_rng(seed)
+    user = SimulatedUser(params, world.scene, goal, rng, world.control_dt, decoy=decoy)
+    dt = world.control_dt
+    max_ticks = int(round(max_time / dt))
+    correct = np.zeros(max_ticks, dtype=bool)
+    times, positions, p_true, alphas = [], [], [], []
+    closed = False
+    ticks = 0
+    for ticks in range(max_ticks):
+        hand = world.hand()
+        command = user.act(world.time, hand.position, hand.orientation, hand.linear_velocity)
+        if command.close:
+            closed = True
+            break
+        posterior = predictor.update(
+            hand.position, hand.orientation, command.linear, command.angular, dt
+        )
+        predicted = int(np.argmax(posterior))
+        alpha = arbitration.alpha(arbitration.confidence_of(posterior))
+        twist = command.twist
+        if alpha > 0.0:
+            grasps = world.scene.objects[predicted].grasps
+            grasp = closest_grasp(grasps, hand.position, hand.orientation)
+            prediction = straight_line_prediction(hand.position, hand.orientation, grasp)
+            twist = blend(twist, prediction, alpha)
+        world.apply(twist, close_gripper=False)
+        correct[ticks] = predicted == goal
+        if keep_trace:
+            times.append(world.time)
+            positions.append(hand.position)
+            p_true.append(posterior[goal])
+            alphas.append(alpha)
+    else:
+        ticks = max_ticks
+    correct = correct[:ticks]
+    trace = None
+    if keep_trace:
+        trace = Trace(
+            np.array(times), np.array(positions), np.array(p_true), correct.copy(), np.array(alphas)
+        )
+    return EpisodeResult(
+        success=closed and world.at_grasp(goal),
+        time_s=ticks * dt,
+        frac_correct=float(correct.mean()) if ticks else 0.0,
+        settled_at=settled_fraction(correct),
+        ticks=ticks,
+        trace=trace,
+    )

@@ -1,0 +1,184 @@
+"""Tabletop scenes drawn from a seed: objects, their grasp sets, obstacles and the start pose.
+
+Pure geometry (no PyBullet), so scenes can be made, checked and compared anywhere. The world
+(`sim.world`) then builds a scene in PyBullet and drops grasps the arm cannot reach without
+collision. Coordinates: the table top is z = 0, the Panda's base is at the origin, objects
+lie in front of it (+x).
+
+Two difficulties:
+    easy  3-6 objects far apart (>= 18 cm), top grasps, no obstacle.
+    hard  4-7 tall, elongated objects close together (>= 13 cm), side grasps and top grasps
+          across the narrow side only (either way the hand must be turned to fit), and a
+          wall between the start and the objects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from learners.geometry import hand_orientation
+from learners.goals import Goal, GoalSet, Grasp
+
+DIFFICULTIES = ("easy", "hard")
+MAX_GRIPPER_SPAN = 0.065
+TOP_GRASP_DEPTH = 0.025
+MIN_GRASP_HEIGHT = 0.045
+SIDE_GRASP_BELOW_TOP = 0.035
+SIDE_GRASP_INSET = 0.02
+START_ORIENTATION = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
+
+
+@dataclass(frozen=True)
+class Box:
+    """An oriented box resting on the table (yaw only)."""
+
+    name: str
+    center: np.ndarray
+    half_extents: np.ndarray
+    yaw: float = 0.0
+    color: tuple[float, float, float, float] = (0.6, 0.6, 0.6, 1.0)
+
+    def axes(self) -> tuple[np.ndarray, np.ndarray]:
+        c, s = np.cos(self.yaw), np.sin(self.yaw)
+        return np.array([c, s, 0.0]), np.array([-s, c, 0.0])
+
+
+@dataclass(frozen=True)
+class SceneObject:
+    box: Box
+    grasps: tuple[Grasp, ...]
+
+    @property
+    def name(self) -> str:
+        return self.box.name
+
+
+@dataclass(frozen=True)
+class Scene:
+    seed: int
+    difficulty: str
+    objects: tuple[SceneObject, ...]
+    obstacles: tuple[Box, ...]
+    start_position: np.ndarray
+    start_orientation: np.ndarray = field(default_factory=lambda: START_ORIENTATION.copy())
+
+    def goal_set(self) -> GoalSet:
+        return GoalSet([Goal(o.name, o.grasps) for o in self.objects])
+
+    def with_objects(self, objects: tuple[SceneObject, ...]) -> Scene:
+        return Scene(
+            self.seed,
+            self.difficulty,
+            objects,
+            self.obstacles,
+            self.start_position,
+            self.start_orientation,
+        )
+
+
+PALETTE = (
+    (0.85, 0.33, 0.10, 1.0),
+    (0.00, 0.45, 0.74, 1.0),
+    (0.47, 0.67, 0.19, 1.0),
+    (0.93, 0.69, 0.13, 1.0),
+    (0.49, 0.18, 0.56, 1.0),
+    (0.30, 0.75, 0.93, 1.0),
+    (0.64, 0.08, 0.18, 1.0),
+    (0.20, 0.20, 0.20, 1.0),
+)
+
+
+def top_grasps(box: Box) -> tuple[Grasp, ...]:
+    """Grasps from above, fingers closing across each side narrow enough to fit."""
+    u, v = box.axes()
+    down = np.array([0.0, 0.0, -1.0])
+    depth = min(TOP_GRASP_DEPTH, box.half_extents[2])
+    position = box.center + np.array([0.0, 0.0, box.half_extents[2] - depth])
+    grasps = []
+    for closing, span in ((u, 2 * box.half_extents[0]), (v, 2 * box.half_extents[1])):
+        if span <= MAX_GRIPPER_SPAN:
+            for sign in (1.0, -1.0):
+                grasps.append(Grasp(position.copy(), hand_orientation(down, sign * closing), down))
+    return tuple(grasps)
+
+
+def side_grasps(box: Box) -> tuple[Grasp, ...]:
+    """Horizontal grasps near the top, approaching each face the robot can come at."""
+    u, v = box.axes()
+    radial = box.center.copy()
+    radial[2] = 0.0
+    radial /= np.linalg.norm(radial)
+    height = max(MIN_GRASP_HEIGHT, 2 * box.half_extents[2] - SIDE_GRASP_BELOW_TOP)
+    hx, hy = box.half_extents[:2]
+    grasps = []
+    for approach, closing, span, depth in (
+        (u, v, 2 * hy, hx),
+        (-u, v, 2 * hy, hx),
+        (v, u, 2 * hx, hy),
+        (-v, u, 2 * hx, hy),
+    ):
+        if span > MAX_GRIPPER_SPAN or float(approach @ radial) < -0.2:
+            continue
+        # The fingertips reach SIDE_GRASP_INSET past the near face, so the palm stays clear.
+        near = box.center[:2] - approach[:2] * max(0.0, depth - SIDE_GRASP_INSET)
+        position = np.array([near[0], near[1], height])
+        for sign in (1.0, -1.0):
+            grasps.append(
+                Grasp(position.copy(), hand_orientation(approach, sign * closing), approach)
+            )
+    return tuple(grasps)
+
+
+def _place(rng: np.random.Generator, n: int, x_range, y_range, separation: float) -> np.ndarray:
+    points: list[np.ndarray] = []
+    for _ in range(10_000):
+        candidate = np.array([rng.uniform(*x_range), rng.uniform(*y_range)])
+        if all(np.linalg.norm(candidate - p) >= separation for p in points):
+            points.append(candidate)
+            if len(points) == n:
+                return np.array(points)
+    raise RuntimeError(f"could not place {n} objects {separation} m apart")
+
+
+def make_scene(seed: int, difficulty: str, n_objects: int | None = None) -> Scene:
+    """A new tabletop for a session; the same seed and difficulty give the same scene."""
+    if difficulty not in DIFFICULTIES:
+        raise ValueError(f"unknown difficulty {difficulty!r}; choose one of {DIFFICULTIES}")
+    rng = np.random.default_rng([seed, DIFFICULTIES.index(difficulty)])
+    easy = difficulty == "easy"
+    low, high = (3, 6) if easy else (4, 7)
+    n = int(rng.integers(low, high + 1)) if n_objects is None else n_objects
+    if not 3 <= n <= 8:
+        raise ValueError(f"a scene has 3-8 objects, asked for {n}")
+    if easy:
+        xy = _place(rng, n, (0.40, 0.70), (-0.32, 0.32), 0.18)
+    else:
+        xy = _place(rng, n, (0.48, 0.70), (-0.30, 0.30), 0.13)
+    objects = []
+    for i, (x, y) in enumerate(xy):
+        if easy:
+            half = np.array([rng.uniform(0.015, 0.03), rng.uniform(0.015, 0.03), 0.0])
+            half[2] = rng.uniform(0.04, 0.08)
+        else:
+            half = np.array([rng.uniform(0.045, 0.07), rng.uniform(0.015, 0.03), 0.0])
+            half[2] = rng.uniform(0.09, 0.12)
+        box = Box(
+            f"object{i}",
+            np.array([x, y, half[2]]),
+            half,
+            float(rng.uniform(0.0, np.pi / 2))
+            if easy
+            else float(np.arctan2(y, x) + rng.uniform(-0.4, 0.4)),
+            PALETTE[i % len(PALETTE)],
+        )
+        grasps = top_grasps(box) if easy else side_grasps(box) + top_grasps(box)
+        objects.append(SceneObject(box, grasps))
+    obstacles: tuple[Box, ...] = ()
+    if not easy:
+        half = np.array([0.02, rng.uniform(0.08, 0.12), rng.uniform(0.05, 0.07)])
+        center = np.array([rng.uniform(0.36, 0.39), rng.uniform(-0.05, 0.05), half[2]])
+        obstacles = (Box("wall", center, half, 0.0, (0.5, 0.5, 0.55, 1.0)),)
+    start = np.array([0.30, 0.0, 0.42]) if easy else np.array([0.28, 0.0, 0.22])
+    return Scene(seed, difficulty, tuple(objects), obstacles, start)

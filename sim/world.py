@@ -1,0 +1,293 @@
+"""The PyBullet world: a table, a Panda and a scene, driven by end-effector twists.
+
+One physics client per World (DIRECT unless `gui=True`). A twist is turned into joint
+velocities by damped least squares on the grasp point's Jacobian, with a null-space pull
+toward a comfortable posture; our code then enforces the joint velocity and position limits,
+which PyBullet itself does not. Physics runs at 240 Hz under a 100 Hz control tick.
+Objects are static: a bump does not move a goal.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from learners.geometry import quat_angle, rotation_error
+from learners.goals import Grasp
+from sim.quiet import quiet_c_output
+from sim.scenes import Box, Scene, SceneObject
+
+with quiet_c_output():
+    import pybullet
+    import pybullet_data
+    from pybullet_utils.bullet_client import BulletClient
+
+ARM_JOINTS = tuple(range(7))
+FINGER_JOINTS = (9, 10)
+GRASP_LINK = 11
+REST_POSTURE = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+FINGER_OPEN = 0.04
+SUCCESS_DISTANCE = 0.02
+SUCCESS_ANGLE = math.radians(15.0)
+DAMPING = 0.05
+POSTURE_GAIN = 0.5
+LIMIT_MARGIN = 0.02
+LEASH = 0.05
+COLLISION_MARGIN = 0.003
+
+
+@dataclass(frozen=True)
+class HandState:
+    position: np.ndarray
+    orientation: np.ndarray
+    linear_velocity: np.ndarray
+    aperture: float
+
+
+class World:
+    """A Panda at a table with a scene's objects, stepped by twist commands."""
+
+    def __init__(
+        self,
+        scene: Scene,
+        gui: bool = False,
+        physics_hz: float = 240.0,
+        control_hz: float = 100.0,
+    ):
+        self.physics_dt = 1.0 / physics_hz
+        self.control_dt = 1.0 / control_hz
+        with quiet_c_output():
+            self.bullet = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+            self.bullet.setAdditionalSearchPath(pybullet_data.getDataPath())
+            self.robot = self.bullet.loadURDF(
+                "franka_panda/panda.urdf", useFixedBase=True, flags=pybullet.URDF_USE_SELF_COLLISION
+            )
+        self.bullet.setGravity(0, 0, -9.81)
+        self.bullet.setTimeStep(self.physics_dt)
+        self.table = self._add_box(
+            Box("table", np.array([0.45, 0.0, -0.02]), np.array([0.65, 0.8, 0.02])),
+            (0.8, 0.7, 0.55, 1.0),
+        )
+        infos = [self.bullet.getJointInfo(self.robot, j) for j in ARM_JOINTS]
+        self.lower = np.array([i[8] for i in infos])
+        self.upper = np.array([i[9] for i in infos])
+        self.max_velocity = np.array([i[11] for i in infos])
+        self.finger_speed = self.bullet.getJointInfo(self.robot, FINGER_JOINTS[0])[11]
+        self.obstacle_ids = [self._add_box(b, b.color) for b in scene.obstacles]
+        self.object_ids = [self._add_box(o.box, o.box.color) for o in scene.objects]
+        self.finger_target = FINGER_OPEN
+        self.start_joints: np.ndarray | None = None
+        self.start_joints = self._solve_ik(scene.start_position, scene.start_orientation)
+        self.scene = scene.with_objects(self._reachable_objects(scene))
+        self.reset()
+
+    def _add_box(self, box: Box, color) -> int:
+        b = self.bullet
+        quat = b.getQuaternionFromEuler([0.0, 0.0, box.yaw])
+        shape = b.createCollisionShape(pybullet.GEOM_BOX, halfExtents=box.half_extents.tolist())
+        visual = b.createVisualShape(
+            pybullet.GEOM_BOX, halfExtents=box.half_extents.tolist(), rgbaColor=color
+        )
+        return b.createMultiBody(0.0, shape, visual, box.center.tolist(), quat)
+
+    # --- kinematics -------------------------------------------------------------------------
+
+    def _set_joints(self, joints: np.ndarray, fingers: float = FINGER_OPEN) -> None:
+        for j, q in zip(ARM_JOINTS, joints, strict=True):
+            self.bullet.resetJointState(self.robot, j, float(q))
+        for j in FINGER_JOINTS:
+            self.bullet.resetJointState(self.robot, j, fingers)
+
+    def _solve_ik(self, position: np.ndarray, orientation: np.ndarray) -> np.ndarray | None:
+        """Joint angles within limits putting the grasp point at a pose, or None.
+
+        Damped least squares with the limits clamped at every iteration, from a few seeds
+        (the start posture; the rest posture turned toward the target with the wrist at three
+        angles; PyBullet's unconstrained answer clipped to the limits):
+        PyBullet's own IK often answers outside the Panda's limits for sideways hands.
+        """
+        toward = math.atan2(position[1], position[0])
+        seeds = [] if self.start_joints is None else [self.start_joints]
+        for wrist in (0.0, math.pi / 2, -math.pi / 2):
+            joints = REST_POSTURE.copy()
+            joints[0] = toward
+            joints[6] = np.clip(joints[6] + wrist, self.lower[6], self.upper[6])
+            seeds.append(joints)
+        self._set_joints(seeds[-1])
+        free = self.bullet.calculateInverseKinematics(
+            self.robot, GRASP_LINK, position.tolist(), orientation.tolist(), maxNumIterations=200
+        )
+        seeds.append(np.clip(np.array(free[:7]), self.lower, self.upper))
+        for joints in seeds:
+            for _ in range(100):
+                self._set_joints(joints)
+                pos, quat = self._link_pose()
+                error = np.concatenate([position - pos, rotation_error(quat, orientation)])
+                if np.linalg.norm(error[:3]) < 1e-3 and np.linalg.norm(error[3:]) < 1e-2:
+                    return joints
+                step = self.joint_velocities_for(error, joints, posture_gain=0.0)
+                joints = np.clip(joints + step, self.lower, self.upper)
+        return None
+
+    def _link_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        state = self.bullet.getLinkState(self.robot, GRASP_LINK, computeForwardKinematics=True)
+        return np.array(state[4]), np.array(state[5])
+
+    def _in_collision(self) -> bool:
+        """Whether the arm (its base excepted, which stands on the table) or its own links
+        come within the margin of anything."""
+        for body in [self.table, *self.obstacle_ids, *self.object_ids]:
+            for contact in self.bullet.getClosestPoints(self.robot, body, COLLISION_MARGIN):
+                if contact[3] > 0:
+                    return True
+        for contact in self.bullet.getContactPoints(self.robot, self.robot):
+            if abs(contact[3] - contact[4]) > 1:
+                return True
+        return False
+
+    def _grasp_feasible(self, grasp: Grasp) -> bool:
+        joints = self._solve_ik(grasp.position, grasp.orientation)
+        if joints is None or np.any(joints < self.lower + LIMIT_MARGIN):
+            return False
+        if np.any(joints > self.upper - LIMIT_MARGIN):
+            return False
+        if self._in_collision():
+            return False
+        pre = self._solve_ik(grasp.pregrasp, grasp.orientation)
+        return pre is not None and not self._in_collision()
+
+    def _reachable_objects(self, scene: Scene) -> tuple[SceneObject, ...]:
+        """The scene's objects with only the grasps the arm can take without collision;
+        objects left with no grasp are not goals (they stay in the world as clutter)."""
+        kept = []
+        for obj in scene.objects:
+            grasps = tuple(g for g in obj.grasps if self._grasp_feasible(g))
+            if grasps:
+                kept.append(SceneObject(obj.box, grasps))
+        if self.start_joints is None:
+            raise RuntimeError(f"scene {scene.seed}: start pose unreachable")
+        if not kept:
+            raise RuntimeError(f"scene {scene.seed}/{scene.difficulty}: no reachable grasp")
+        return tuple(kept)
+
+    # --- episode control -------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Arm at the start pose, gripper open, at rest."""
+        self._set_joints(self.start_joints)
+        self.commanded = self.start_joints.copy()
+        self.finger_target = FINGER_OPEN
+        self.time = 0.0
+        self._physics_time = 0.0
+        self.bullet.setJointMotorControlArray(
+            self.robot,
+            list(ARM_JOINTS),
+            pybullet.POSITION_CONTROL,
+            targetPositions=self.commanded.tolist(),
+        )
+
+    def hand(self) -> HandState:
+        state = self.bullet.getLinkState(
+            self.robot, GRASP_LINK, computeLinkVelocity=1, computeForwardKinematics=True
+        )
+        fingers = self.bullet.getJointStates(self.robot, list(FINGER_JOINTS))
+        return HandState(
+            np.array(state[4]),
+            np.array(state[5]),
+            np.array(state[6]),
+            fingers[0][0] + fingers[1][0],
+        )
+
+    def joint_positions(self) -> np.ndarray:
+        states = self.bullet.getJointStates(self.robot, list(ARM_JOINTS))
+        return np.array([s[0] for s in states])
+
+    def joint_velocities_for(
+        self, twist: np.ndarray, joints: np.ndarray, posture_gain: float = POSTURE_GAIN
+    ) -> np.ndarray:
+        """Damped least-squares joint rates for a grasp-point twist, posture in the null space."""
+        positions = [*joints.tolist(), self.finger_target, self.finger_target]
+        zeros = [0.0] * 9
+        linear, angular = self.bullet.calculateJacobian(
+            self.robot, GRASP_LINK, [0.0, 0.0, 0.0], positions, zeros, zeros
+        )
+        jac = np.vstack([np.array(linear)[:, :7], np.array(angular)[:, :7]])
+        damped = jac.T @ np.linalg.inv(jac @ jac.T + DAMPING**2 * np.eye(6))
+        rates = damped @ twist
+        if posture_gain > 0:
+            # The exact projector, so the posture pull cannot leak into the hand's motion.
+            null = np.eye(7) - np.linalg.pinv(jac) @ jac
+            rates += null @ (posture_gain * (REST_POSTURE - joints))
+        return rates
+
+    def apply(self, twist: np.ndarray, close_gripper: bool) -> np.ndarray:
+        """Run one control tick; returns the joint rates actually applied after limits."""
+        twist = np.asarray(twist, dtype=float)
+        if twist.shape != (6,) or not np.all(np.isfinite(twist)):
+            raise ValueError(f"twist must be 6 finite numbers, got {twist.tolist()}")
+        measured = self.joint_positions()
+        drift = self.commanded - measured
+        if np.max(np.abs(drift)) > LEASH:
+            self.commanded = measured + np.clip(drift, -LEASH, LEASH)
+        rates = self.joint_velocities_for(twist, self.commanded)
+        over = np.max(np.abs(rates) / self.max_velocity)
+        if over > 1.0:
+            rates = rates / over
+        target = np.clip(
+            self.commanded + rates * self.control_dt,
+            self.lower + LIMIT_MARGIN,
+            self.upper - LIMIT_MARGIN,
+        )
+        rates = (target - self.commanded) / self.control_dt
+        self.commanded = target
+        goal = 0.0 if close_gripper else FINGER_OPEN
+        step = self.finger_speed * self.control_dt
+        self.finger_target += float(np.clip(goal - self.finger_target, -step, step))
+        b = self.bullet
+        b.setJointMotorControlArray(
+            self.robot,
+            list(ARM_JOINTS),
+            pybullet.POSITION_CONTROL,
+            targetPositions=target.tolist(),
+            targetVelocities=rates.tolist(),
+        )
+        b.setJointMotorControlArray(
+            self.robot,
+            list(FINGER_JOINTS),
+            pybullet.POSITION_CONTROL,
+            targetPositions=[self.finger_target] * 2,
+        )
+        self.time += self.control_dt
+        while self._physics_time + 1e-9 < self.time:
+            b.stepSimulation()
+            self._physics_time += self.physics_dt
+        return rates
+
+    def grasp_error(self, goal: int) -> tuple[float, float]:
+        """(distance, angle) from the hand to the nearest grasp of a goal."""
+        hand = self.hand()
+        best = (math.inf, math.inf)
+        for grasp in self.scene.objects[goal].grasps:
+            distance = float(np.linalg.norm(hand.position - grasp.position))
+            angle = quat_angle(hand.orientation, grasp.orientation)
+            if distance / SUCCESS_DISTANCE + angle / SUCCESS_ANGLE < (
+                best[0] / SUCCESS_DISTANCE + best[1] / SUCCESS_ANGLE
+            ):
+                best = (distance, angle)
+        return best
+
+    def at_grasp(self, goal: int) -> bool:
+        """Within 2 cm and 15 degrees of one of the goal's grasps."""
+        hand = self.hand()
+        for grasp in self.scene.objects[goal].grasps:
+            if (
+                np.linalg.norm(hand.position - grasp.position) <= SUCCESS_DISTANCE
+                and quat_angle(hand.orientation, grasp.orientation) <= SUCCESS_ANGLE
+            ):
+                return True
+        return False
+
+    def close(self) -> None:
+        self.bullet.disconnect()
