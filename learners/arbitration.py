@@ -83,6 +83,6 @@ def blend(user: np.ndarray, prediction: np.ndarray, alpha: float) -> np.ndarray:
     prediction = np.asarray(prediction, dtype=float)
     if user.shape != prediction.shape:
         raise ValueError(f"shapes differ: user {user.shape}, prediction {prediction.shape}")
-    if not (np.all(np.isfinite(user)) and np.all(np.isfinite(prediction))):
+    if not math.isfinite(float(user.sum()) + float(prediction.sum())):
         raise ValueError("user input and prediction must be finite")
     return (1.0 - alpha) * user + alpha * prediction

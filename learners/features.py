@@ -61,9 +61,7 @@ def trajectory_features(positions: np.ndarray, orientations: np.ndarray) -> np.n
     low = lengths * _mean_lowness(positions[:-1, 2], positions[1:, 2])
     dots = np.abs(np.sum(orientations[:-1] * orientations[1:], axis=1))
     rotation = 2.0 * np.arccos(np.minimum(1.0, dots))
-    return np.concatenate(
-        [[lengths.sum()], np.abs(d).sum(axis=0), [low.sum(), rotation.sum()]]
-    )
+    return np.concatenate([[lengths.sum()], np.abs(d).sum(axis=0), [low.sum(), rotation.sum()]])
 
 
 def straight_line_features(
@@ -99,15 +97,15 @@ class StraightLineCost:
         """Costs (m, n) from each of m poses to each of the n grasps."""
         w = self.weights
         d = self.grasp_positions[None, :, :] - positions[:, None, :]
-        cost = np.zeros(d.shape[:2])
         if w[0] > 0 or w[4] > 0:
             lengths = np.sqrt(np.einsum("mnk,mnk->mn", d, d))
-            if w[0] > 0:
-                cost += w[0] * lengths
-            if w[4] > 0:
-                z0 = np.broadcast_to(positions[:, 2:3], cost.shape)
-                z1 = np.broadcast_to(self.grasp_positions[None, :, 2], cost.shape)
-                cost += w[4] * lengths * _mean_lowness(z0, z1)
+            cost = w[0] * lengths
+        else:
+            cost = np.zeros(d.shape[:2])
+        if w[4] > 0:
+            z0 = np.broadcast_to(positions[:, 2:3], cost.shape)
+            z1 = np.broadcast_to(self.grasp_positions[None, :, 2], cost.shape)
+            cost += w[4] * lengths * _mean_lowness(z0, z1)
         if self._use_axes:
             cost += np.abs(d) @ self._axis_weights
         if w[5] > 0:

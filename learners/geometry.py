@@ -58,8 +58,23 @@ def integrate_angular_velocity(q: np.ndarray, omega: np.ndarray, dt: float) -> n
 
 
 def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
-    """World-frame rotation vector that turns `current` into `target`."""
-    return quat_to_rotvec(quat_multiply(target, quat_conjugate(current)))
+    """World-frame rotation vector that turns `current` into `target`.
+
+    Plain float arithmetic: this runs every tick, where numpy's per-call cost dominates.
+    """
+    ax, ay, az, aw = (float(v) for v in target)
+    bx, by, bz, bw = -float(current[0]), -float(current[1]), -float(current[2]), float(current[3])
+    x = aw * bx + ax * bw + ay * bz - az * by
+    y = aw * by - ax * bz + ay * bw + az * bx
+    z = aw * bz + ax * by - ay * bx + az * bw
+    w = aw * bw - ax * bx - ay * by - az * bz
+    if w < 0:
+        x, y, z, w = -x, -y, -z, -w
+    sin_half = math.sqrt(x * x + y * y + z * z)
+    if sin_half < 1e-12:
+        return np.array([2.0 * x, 2.0 * y, 2.0 * z])
+    scale = 2.0 * math.atan2(sin_half, w) / sin_half
+    return np.array([x * scale, y * scale, z * scale])
 
 
 def quat_angle(a: np.ndarray, b: np.ndarray) -> float:

@@ -12,8 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learners.geometry import quat_angle, rotation_error
-from learners.goals import PREGRASP_DISTANCE, Grasp
+from learners.geometry import quat_angles, rotation_error
+from learners.goals import PREGRASP_DISTANCE, GoalSet, Grasp
 
 TURN_COST = 0.05
 
@@ -26,14 +26,18 @@ class TwistLimits:
     angular_gain: float = 3.0
 
 
-def closest_grasp(grasps: tuple[Grasp, ...], position: np.ndarray, orientation: np.ndarray) -> Grasp:
-    """The grasp nearest the hand, counting TURN_COST metres per radian the hand must turn:
-    grasps of one object often share a position and differ only in orientation."""
-    return min(
-        grasps,
-        key=lambda g: float(np.linalg.norm(g.position - position))
-        + TURN_COST * quat_angle(orientation, g.orientation),
+def closest_grasp(
+    goals: GoalSet, goal: int, position: np.ndarray, orientation: np.ndarray
+) -> Grasp:
+    """The goal's grasp nearest the hand, counting TURN_COST metres per radian the hand must
+    turn: grasps of one object often share a position and differ only in orientation."""
+    first = goals.starts[goal]
+    stop = first + len(goals.goals[goal].grasps)
+    offsets = goals.positions[first:stop] - position
+    score = np.sqrt(np.einsum("ij,ij->i", offsets, offsets)) + TURN_COST * quat_angles(
+        orientation, goals.quats[first:stop]
     )
+    return goals.grasp(goal, int(np.argmin(score)))
 
 
 def approach_target(position: np.ndarray, grasp: Grasp) -> np.ndarray:
@@ -53,15 +57,17 @@ def twist_toward(
     limits: TwistLimits,
 ) -> np.ndarray:
     """Proportional twist (vx, vy, vz, wx, wy, wz) toward a pose, saturated at the limits."""
-    linear = limits.linear_gain * (target_position - position)
-    speed = float(np.linalg.norm(linear))
+    twist = np.empty(6)
+    linear, angular = twist[:3], twist[3:]
+    np.multiply(limits.linear_gain, target_position - position, out=linear)
+    speed = math.sqrt(float(linear @ linear))
     if speed > limits.linear_speed:
         linear *= limits.linear_speed / speed
-    angular = limits.angular_gain * rotation_error(orientation, target_orientation)
-    turn = float(np.linalg.norm(angular))
+    np.multiply(limits.angular_gain, rotation_error(orientation, target_orientation), out=angular)
+    turn = math.sqrt(float(angular @ angular))
     if turn > limits.angular_speed:
         angular *= limits.angular_speed / turn
-    return np.concatenate([linear, angular])
+    return twist
 
 
 def straight_line_prediction(

@@ -33,15 +33,6 @@ def log_normalize(log_weights: np.ndarray) -> np.ndarray:
     return log_weights - (top + math.log(float(np.exp(log_weights - top).sum())))
 
 
-def require_finite_vector(name: str, value: np.ndarray, size: int) -> np.ndarray:
-    arr = np.asarray(value, dtype=float)
-    if arr.shape != (size,):
-        raise ValueError(f"{name} must have {size} entries, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite, got {arr.tolist()}")
-    return arr
-
-
 class GoalPredictor:
     """Incremental posterior over a scene's goals from the user's twists."""
 
@@ -84,10 +75,15 @@ class GoalPredictor:
 
     def reset(self) -> None:
         self.log_posterior = self.log_prior.copy()
+        self._posterior = np.exp(self.log_posterior)
+        self._prior_shares: dict[float, np.ndarray] = {}
+        self._poses = np.empty((2, 3))
+        self._quats = np.empty((2, 4))
 
     @property
     def posterior(self) -> np.ndarray:
-        return np.exp(self.log_posterior)
+        """The current belief (a view: copy it to keep it past the next update)."""
+        return self._posterior
 
     def cost_to_go(self, position: np.ndarray, orientation: np.ndarray) -> np.ndarray:
         """C*(x -> G) for every goal: the cheapest of its grasps."""
@@ -103,40 +99,54 @@ class GoalPredictor:
         dt: float,
     ) -> np.ndarray:
         """Fold one tick of user input into the belief; returns the posterior."""
-        position = require_finite_vector("position", position, 3)
-        orientation = require_finite_vector("orientation", orientation, 4)
-        user_linear = require_finite_vector("user linear velocity", user_linear, 3)
-        user_angular = require_finite_vector("user angular velocity", user_angular, 3)
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be finite and > 0, got {dt}")
-
-        moved = user_linear * dt
-        turned_to = (
-            integrate_angular_velocity(orientation, user_angular, dt)
-            if self._uses_rotation
-            else orientation
+        poses, quats = self._poses, self._quats
+        try:
+            poses[0] = position
+            np.multiply(user_linear, dt, out=poses[1])
+            quats[0] = orientation
+            angular = np.asarray(user_angular, dtype=float).reshape(3)
+        except ValueError as exc:
+            raise ValueError(
+                "position, user linear and angular velocity need 3 numbers, orientation 4"
+            ) from exc
+        moved_sq = float(poses[1] @ poses[1])
+        poses[1] += poses[0]
+        angular_sq = float(angular @ angular)
+        if not math.isfinite(float(poses.sum()) + float(quats[0].sum()) + angular_sq):
+            raise ValueError(
+                "position, orientation and user input must be finite, got "
+                f"position={np.asarray(position).tolist()}, orientation="
+                f"{np.asarray(orientation).tolist()}, linear={np.asarray(user_linear).tolist()}, "
+                f"angular={angular.tolist()}"
+            )
+        quats[1] = (
+            integrate_angular_velocity(quats[0], angular, dt) if self._uses_rotation else quats[0]
         )
-        poses = np.stack([position, position + moved])
-        quats = np.stack([orientation, turned_to])
         to_go = self.goals.per_goal_min(self.cost.costs(poses, quats))
-        log_post = self.log_posterior - self.beta * (to_go[1] - to_go[0])
 
-        speed = math.sqrt(float(moved @ moved)) / dt
-        angular_speed = math.sqrt(float(user_angular @ user_angular))
         rate = self.forget_rate
-        if speed < self.idle_speed and angular_speed < 10 * self.idle_speed:
+        idle = self.idle_speed * dt
+        if moved_sq < idle * idle and angular_sq < (10 * self.idle_speed) ** 2:
             rate += self.idle_rate
         keep = math.exp(-rate * dt)
-        log_post = log_normalize(keep * log_post + (1.0 - keep) * self.log_prior)
-        self.log_posterior = self._capped(log_post)
-        return self.posterior
+        prior_share = self._prior_shares.get(keep)
+        if prior_share is None:
+            prior_share = self._prior_shares[keep] = (1.0 - keep) * self.log_prior
+        log_post = self.log_posterior - self.beta * (to_go[1] - to_go[0])
+        log_post *= keep
+        log_post += prior_share
+        self.log_posterior = self._capped(log_normalize(log_post))
+        self._posterior = np.exp(self.log_posterior)
+        return self._posterior
 
     def _capped(self, log_post: np.ndarray) -> np.ndarray:
+        """Scale a normalised log posterior so the top goal holds at most `cap`."""
         top = int(np.argmax(log_post))
         if log_post[top] <= self.log_cap or len(log_post) == 1:
             return log_post
-        others = np.delete(log_post, top)
-        log_others_mass = others.max() + math.log(float(np.exp(others - others.max()).sum()))
+        log_others_mass = math.log1p(-math.exp(float(log_post[top])))
         capped = log_post + (self.log_rest - log_others_mass)
         capped[top] = self.log_cap
         return capped

@@ -85,8 +85,7 @@ def run_episode(
         alpha = arbitration.alpha(arbitration.confidence_of(posterior))
         twist = command.twist
         if alpha > 0.0:
-            grasps = world.scene.objects[predicted].grasps
-            grasp = closest_grasp(grasps, hand.position, hand.orientation)
+            grasp = closest_grasp(predictor.goals, predicted, hand.position, hand.orientation)
             prediction = straight_line_prediction(hand.position, hand.orientation, grasp)
             twist = blend(twist, prediction, alpha)
         world.apply(twist, close_gripper=False)

@@ -34,6 +34,7 @@ WAYPOINT_RADIUS = 0.03
 HAND_CLEARANCE = 0.07
 MIN_SPEED = 0.015
 TURN_OVERSHOOT = 0.5
+OVER_MAX_HEIGHT = 0.48  # people going over stay where the arm still reaches
 
 
 @dataclass(frozen=True)
@@ -147,7 +148,7 @@ def plan_route(
                 route.append(here)
         return route or [pregrasp]
     if strategy == "over":
-        height = max(start[2], pregrasp[2], safe_height) + params.detour
+        height = min(OVER_MAX_HEIGHT, max(start[2], pregrasp[2], safe_height) + params.detour)
         return [
             np.array([start[0], start[1], height]),
             np.array([pregrasp[0], pregrasp[1], height]),
@@ -195,6 +196,7 @@ class SimulatedUser:
             raise ValueError(f"decoy {decoy} must be another object of the scene")
         self.params = params
         self.scene = scene
+        self.goals = scene.goal_set()
         self.goal = goal
         self.decoy = decoy
         self.switch_fraction = switch_fraction
@@ -211,7 +213,7 @@ class SimulatedUser:
 
     def _choose_grasp(self, goal: int, position: np.ndarray, orientation: np.ndarray) -> Grasp:
         """People pick the grasp that is near and needs little turning of the hand."""
-        return closest_grasp(self.scene.objects[goal].grasps, position, orientation)
+        return closest_grasp(self.goals, goal, position, orientation)
 
     def _head_for(self, goal: int, position: np.ndarray, orientation: np.ndarray) -> None:
         self.heading_for = goal

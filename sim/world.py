@@ -17,7 +17,7 @@ import numpy as np
 from learners.geometry import quat_angle, rotation_error
 from learners.goals import Grasp
 from sim.quiet import quiet_c_output
-from sim.scenes import Box, Scene, SceneObject
+from sim.scenes import Box, Scene, SceneObject, make_scene
 
 with quiet_c_output():
     import pybullet
@@ -81,6 +81,9 @@ class World:
         self.start_joints: np.ndarray | None = None
         self.start_joints = self._solve_ik(scene.start_position, scene.start_orientation)
         self.scene = scene.with_objects(self._reachable_objects(scene))
+        if not self.scene.objects:
+            self.close()
+            raise RuntimeError(f"scene {scene.seed}/{scene.difficulty}: no reachable grasp")
         self.reset()
 
     def _add_box(self, box: Box, color) -> int:
@@ -168,8 +171,6 @@ class World:
                 kept.append(SceneObject(obj.box, grasps))
         if self.start_joints is None:
             raise RuntimeError(f"scene {scene.seed}: start pose unreachable")
-        if not kept:
-            raise RuntimeError(f"scene {scene.seed}/{scene.difficulty}: no reachable grasp")
         return tuple(kept)
 
     # --- episode control -------------------------------------------------------------------
@@ -291,3 +292,17 @@ class World:
 
     def close(self) -> None:
         self.bullet.disconnect()
+
+
+def open_world(seed: int, difficulty: str, min_goals: int = 3, gui: bool = False) -> World:
+    """A world for a session's scene with at least `min_goals` reachable goals: a scene whose
+    grasps the arm cannot take is redrawn from a derived seed, deterministically."""
+    for attempt in range(20):
+        try:
+            world = World(make_scene(seed + 1_000_003 * attempt, difficulty), gui=gui)
+        except RuntimeError:
+            continue
+        if len(world.scene.objects) >= min_goals:
+            return world
+        world.close()
+    raise RuntimeError(f"no scene with {min_goals} reachable goals near seed {seed}")

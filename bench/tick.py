@@ -1,0 +1,97 @@
+"""Benchmark one assistance tick: predict (eq. 2, incremental) + arbitrate + blend.
+
+10 objects x 4 grasps, a hand sweeping over them with noisy input. Reports the tick's p50
+and p99 over 10,000 ticks, and `length_ratio`: the median tick time of a predictor with
+10,000 ticks behind it over that of one with at most 10, run alternately on the same inputs;
+it stays near 1 when a tick is O(goals), not O(trajectory length). As a side-by-side
+baseline it also times the brute-force batch posterior over the same 10,000-tick trajectory.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from learners.arbitration import ARBITRATION_MODES, blend
+from learners.geometry import hand_orientation
+from learners.goals import Goal, GoalSet, Grasp
+from learners.policy import closest_grasp, straight_line_prediction
+from learners.prediction import GoalPredictor, batch_log_posterior
+
+PERIOD_S = 4.0
+CENTER = np.array([0.55, 0.0, 0.2])
+
+
+def synthetic_goals(rng: np.random.Generator, objects: int = 10, grasps: int = 4) -> GoalSet:
+    goals = []
+    for i in range(objects):
+        center = np.array([rng.uniform(0.4, 0.7), rng.uniform(-0.3, 0.3), 0.05])
+        options = []
+        for k in range(grasps):
+            yaw = k * np.pi / grasps
+            down = np.array([0.0, 0.0, -1.0])
+            closing = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+            options.append(Grasp(center.copy(), hand_orientation(down, closing), down))
+        goals.append(Goal(f"object{i}", tuple(options)))
+    return GoalSet(goals)
+
+
+def _sweep(k: int, dt: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """A hand sweeping over the goals on a 4 s loop, with noisy user input."""
+    phase = 2 * np.pi * k * dt / PERIOD_S
+    position = CENTER + np.array([0.15 * np.sin(phase), 0.25 * np.sin(2 * phase), 0.0])
+    velocity = np.array([0.15 * np.cos(phase), 0.5 * np.cos(2 * phase), 0.0])
+    user = np.zeros(6)
+    user[:3] = velocity * (2 * np.pi / PERIOD_S) + 0.02 * rng.standard_normal(3)
+    return position, user
+
+
+def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
+    rng = np.random.default_rng(seed)
+    goals = synthetic_goals(rng)
+    arbitration = ARBITRATION_MODES["aggressive"]
+    orientation = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
+    dt = 0.01
+
+    def tick(predictor: GoalPredictor, position: np.ndarray, user: np.ndarray) -> int:
+        start = time.perf_counter_ns()
+        posterior = predictor.update(position, orientation, user[:3], user[3:], dt)
+        predicted = int(np.argmax(posterior))
+        alpha = arbitration.alpha(arbitration.confidence_of(posterior))
+        grasp = closest_grasp(goals, predicted, position, orientation)
+        blend(user, straight_line_prediction(position, orientation, grasp), alpha)
+        return time.perf_counter_ns() - start
+
+    long_run = GoalPredictor(goals)
+    durations = np.empty(ticks)
+    positions = np.empty((ticks + 1, 3))
+    for k in range(ticks):
+        positions[k], user = _sweep(k, dt, rng)
+        durations[k] = tick(long_run, positions[k], user)
+    positions[ticks] = positions[ticks - 1]
+    # Side by side on the same inputs, alternating so machine noise hits both alike: the
+    # predictor with 10,000 ticks behind it, and one restarted every 10 ticks.
+    short_run = GoalPredictor(goals)
+    late, early = np.empty(side_by_side), np.empty(side_by_side)
+    for k in range(side_by_side):
+        position, user = _sweep(ticks + k, dt, rng)
+        if k % 10 == 0:
+            short_run.reset()
+        late[k] = tick(long_run, position, user)
+        early[k] = tick(short_run, position, user)
+    quats = np.repeat(orientation[None, :], ticks + 1, axis=0)
+    batch_start = time.perf_counter_ns()
+    batch_log_posterior(goals, positions, quats)
+    batch_ns = time.perf_counter_ns() - batch_start
+    timed = durations[10:]
+    return {
+        "ticks": ticks,
+        "objects": len(goals),
+        "grasps": len(goals.positions),
+        "p50_us": float(np.percentile(timed, 50) / 1e3),
+        "p99_us": float(np.percentile(timed, 99) / 1e3),
+        "length_ratio": float(np.median(late) / np.median(early)),
+        "batch_us_at_10000": float(batch_ns / 1e3),
+        "batch_over_tick_p50": float(batch_ns / np.percentile(timed, 50)),
+    }

@@ -1,0 +1,254 @@
+"""A simulated user study of assistance: every strategy, difficulty, arbitration mode, and a
+right- and a wrong-prediction condition, on scenes drawn anew from the seed.
+
+Design: for each difficulty and scene, one new user of every strategy (their own speed,
+noise and habits), one goal drawn at random. Each user does the task under every mode in
+both conditions with the same noise seed, so modes are compared on paired episodes. In the
+*wrong* condition the user first heads for another object (the decoy) and changes their mind
+after 45% of the way there, so the robot's early belief points at the wrong goal.
+
+The jobs (one per scene) run in worker processes, each with its own physics client.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from learners.arbitration import ARBITRATION_MODES
+from learners.prediction import GoalPredictor
+from sim.episode import Trace, run_episode
+from sim.scenes import DIFFICULTIES
+from sim.users import STRATEGIES, sample_user
+from sim.world import open_world
+
+CONDITIONS = ("right", "wrong")
+TRACE_CELL = ("easy", "direct", "right", "none")
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    seed: int = 0
+    scenes: int = 6
+    modes: tuple[str, ...] = ("none", "timid", "aggressive")
+    strategies: tuple[str, ...] = STRATEGIES
+    difficulties: tuple[str, ...] = DIFFICULTIES
+    max_time: float = 40.0
+    workers: int = 2
+
+    def __post_init__(self) -> None:
+        for mode in self.modes:
+            if mode not in ARBITRATION_MODES:
+                raise ValueError(f"unknown mode {mode!r}; choose from {sorted(ARBITRATION_MODES)}")
+        for strategy in self.strategies:
+            if strategy not in STRATEGIES:
+                raise ValueError(f"unknown strategy {strategy!r}; choose from {STRATEGIES}")
+        if self.scenes < 1 or self.workers < 1 or self.max_time <= 0:
+            raise ValueError("scenes and workers must be >= 1 and max_time > 0")
+
+    @property
+    def episodes(self) -> int:
+        per_scene = len(self.strategies) * len(CONDITIONS) * len(self.modes)
+        return len(self.difficulties) * self.scenes * per_scene
+
+
+@dataclass
+class EpisodeRecord:
+    difficulty: str
+    scene: int
+    strategy: str
+    condition: str
+    mode: str
+    goals: int
+    success: bool
+    time_s: float
+    frac_correct: float
+    settled_at: float
+
+
+@dataclass
+class StudyResult:
+    config: StudyConfig
+    records: list[EpisodeRecord] = field(default_factory=list)
+    trace: Trace | None = None
+
+
+def _scene_seed(config: StudyConfig, difficulty: str, scene: int) -> int:
+    return config.seed * 10_000 + scene * 10 + config.difficulties.index(difficulty)
+
+
+def run_scene(config: StudyConfig, difficulty: str, scene: int):
+    """Every episode of one scene; returns (records, trace or None)."""
+    world = open_world(_scene_seed(config, difficulty, scene), difficulty)
+    predictor = GoalPredictor(world.scene.goal_set())
+    n_goals = len(world.scene.objects)
+    records, trace = [], None
+    try:
+        for s, strategy in enumerate(config.strategies):
+            rng = np.random.default_rng(
+                [config.seed, scene, s, config.difficulties.index(difficulty)]
+            )
+            params = sample_user(strategy, rng)
+            goal = int(rng.integers(n_goals))
+            decoy = int((goal + 1 + rng.integers(n_goals - 1)) % n_goals)
+            noise_seed = int(rng.integers(2**31))
+            for condition in CONDITIONS:
+                for mode in config.modes:
+                    keep = scene == 0 and (difficulty, strategy, condition, mode) == TRACE_CELL
+                    result = run_episode(
+                        world,
+                        predictor,
+                        params,
+                        goal,
+                        ARBITRATION_MODES[mode],
+                        noise_seed,
+                        decoy=decoy if condition == "wrong" else None,
+                        max_time=config.max_time,
+                        keep_trace=keep,
+                    )
+                    if keep:
+                        trace = result.trace
+                    records.append(
+                        EpisodeRecord(
+                            difficulty,
+                            scene,
+                            strategy,
+                            condition,
+                            mode,
+                            n_goals,
+                            result.success,
+                            result.time_s,
+                            result.frac_correct,
+                            result.settled_at,
+                        )
+                    )
+    finally:
+        world.close()
+    return records, trace
+
+
+def _run_job(job):
+    return run_scene(*job)
+
+
+def run_study(config: StudyConfig, on_progress: Callable[[int], None] | None = None) -> StudyResult:
+    """Run every scene job (in `config.workers` processes) and collect the records."""
+    jobs = [(config, d, s) for d in config.difficulties for s in range(config.scenes)]
+    result = StudyResult(config)
+    for records, trace in _results(jobs, config.workers):
+        result.records.extend(records)
+        if trace is not None:
+            result.trace = trace
+        if on_progress is not None:
+            on_progress(len(records))
+    result.records.sort(key=lambda r: (r.difficulty, r.scene, r.strategy, r.condition, r.mode))
+    return result
+
+
+def _results(jobs, workers: int) -> Iterator:
+    if workers == 1:
+        yield from map(_run_job, jobs)
+        return
+    context = multiprocessing.get_context("spawn")
+    with context.Pool(workers) as pool:
+        yield from pool.imap_unordered(_run_job, jobs)
+
+
+def _mean(records: list[EpisodeRecord], name: str) -> float:
+    return float(np.mean([getattr(r, name) for r in records])) if records else float("nan")
+
+
+def summarize(result: StudyResult) -> dict:
+    """The study's figures as one JSON-ready dict (see docs/demo.md for each key)."""
+    config = result.config
+    recs = result.records
+
+    def select(**where) -> list[EpisodeRecord]:
+        return [r for r in recs if all(getattr(r, k) == v for k, v in where.items())]
+
+    prediction = {
+        d: {
+            s: {
+                "frac_correct": _mean(cell, "frac_correct"),
+                "settled_at": _mean(cell, "settled_at"),
+                "n": len(cell),
+            }
+            for s in config.strategies
+            if (cell := select(difficulty=d, strategy=s, condition="right", mode="none"))
+        }
+        for d in config.difficulties
+    }
+    arbitration = {
+        d: {
+            c: {
+                m: {
+                    "time_s": _mean(cell, "time_s"),
+                    "success_rate": _mean(cell, "success"),
+                    "frac_correct": _mean(cell, "frac_correct"),
+                    "n": len(cell),
+                }
+                for m in config.modes
+                if (cell := select(difficulty=d, condition=c, mode=m))
+            }
+            for c in CONDITIONS
+        }
+        for d in config.difficulties
+    }
+    cells = []
+    for d in config.difficulties:
+        for s in config.strategies:
+            for c in CONDITIONS:
+                for m in config.modes:
+                    cell = select(difficulty=d, strategy=s, condition=c, mode=m)
+                    cells.append(
+                        {
+                            "difficulty": d,
+                            "strategy": s,
+                            "condition": c,
+                            "mode": m,
+                            "n": len(cell),
+                            "success_rate": _mean(cell, "success"),
+                            "time_s": _mean(cell, "time_s"),
+                            "frac_correct": _mean(cell, "frac_correct"),
+                            "settled_at": _mean(cell, "settled_at"),
+                        }
+                    )
+    summary = {
+        "config": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()},
+        "episodes": len(recs),
+        "prediction": prediction,
+        "arbitration": arbitration,
+        "cells": cells,
+    }
+    summary["targets"] = targets(summary)
+    return summary
+
+
+def targets(summary: dict) -> dict:
+    """The issue's figures, each with its value and whether it is met (None when the run
+    lacks the cells it needs)."""
+    out = {}
+    direct = summary["prediction"].get("easy", {}).get("direct")
+    if direct:
+        out["easy_direct_frac_correct>=0.8"] = _target(
+            direct["frac_correct"], direct["frac_correct"] >= 0.8
+        )
+        out["easy_direct_settled_at<0.4"] = _target(
+            direct["settled_at"], direct["settled_at"] < 0.4
+        )
+    hard = summary["arbitration"].get("hard", {})
+    right, wrong = hard.get("right", {}), hard.get("wrong", {})
+    if "aggressive" in right and "none" in right:
+        ratio = right["aggressive"]["time_s"] / right["none"]["time_s"]
+        out["hard_right_aggressive/none<=0.7"] = _target(ratio, ratio <= 0.7)
+    if "timid" in wrong and "aggressive" in wrong:
+        ratio = wrong["timid"]["time_s"] / wrong["aggressive"]["time_s"]
+        out["hard_wrong_timid/aggressive<=1"] = _target(ratio, ratio <= 1.0)
+    return out
+
+
+def _target(value: float, met: bool) -> dict:
+    return {"value": float(value), "met": bool(met)}
