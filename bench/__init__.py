@@ -1,0 +1,1 @@
+"""Benchmarks behind `assist bench NAME --json`."""

@@ -51,8 +51,8 @@ class GoalPredictor:
             goals = GoalSet(goals)
         if not (math.isfinite(beta) and beta > 0):
             raise ValueError(f"beta must be finite and > 0, got {beta}")
-        if not (1.0 / len(goals) <= cap <= 1.0):
-            raise ValueError(f"cap must be in [1/n_goals, 1], got {cap}")
+        if not (0.0 < cap <= 1.0):
+            raise ValueError(f"cap must be in (0, 1], got {cap}")
         if min(forget_rate, idle_rate) < 0:
             raise ValueError("forget_rate and idle_rate must be >= 0")
         n = len(goals)
@@ -65,6 +65,7 @@ class GoalPredictor:
         self.cost = StraightLineCost(weights, goals.positions, goals.quats)
         self.beta = float(beta)
         self.log_prior = np.log(prior / prior.sum())
+        cap = max(cap, 1.0 / n)  # a lone goal holds everything
         self.log_cap = math.log(cap)
         self.log_rest = math.log1p(-cap) if cap < 1.0 else -math.inf
         self.forget_rate = forget_rate

@@ -1,0 +1,1 @@
+"""Services and the `assist` command line."""

@@ -67,7 +67,7 @@ def run_episode(
     rng = np.random.default_rng(seed)
     user = SimulatedUser(params, world.scene, goal, rng, world.control_dt, decoy=decoy)
     dt = world.control_dt
-    max_ticks = int(round(max_time / dt))
+    max_ticks = round(max_time / dt)
     correct = np.zeros(max_ticks, dtype=bool)
     times, positions, p_true, alphas = [], [], [], []
     closed = False

@@ -275,7 +275,7 @@ class SimulatedUser:
                 error = rotation_error(orientation, grasp.orientation)
                 rate = p.angular_speed * min(1.0, angle / 0.2)
                 angular = error / (np.linalg.norm(error) + 1e-12) * rate
-                lin, ang = self._noisy(zero, angular)
+                _, ang = self._noisy(zero, angular)
                 return self._remember(velocity, zero, UserInput(zero, ang))
         # approach: move in along the grasp's approach; close once there and aligned
         target = approach_target(position, grasp)
@@ -326,9 +326,9 @@ class SimulatedUser:
             return
         if self.going_along_since is None:
             self.going_along_since = now
-        if now - self.going_along_since >= self.params.reaction_s:
-            if _blocked(position, pre, self.scene.obstacles) is None:
-                self.route = [pre]
+        waited = now - self.going_along_since >= self.params.reaction_s
+        if waited and _blocked(position, pre, self.scene.obstacles) is None:
+            self.route = [pre]
 
     def _remember(self, velocity: np.ndarray, intended: np.ndarray, out: UserInput) -> UserInput:
         self.memory.actual.append(np.asarray(velocity, dtype=float))

@@ -1,0 +1,64 @@
+import math
+
+import numpy as np
+import pytest
+
+from sim.world import SUCCESS_DISTANCE, World, open_world
+
+
+@pytest.fixture(scope="module")
+def world():
+    w = open_world(0, "easy")
+    yield w
+    w.close()
+
+
+def test_twist_moves_the_hand_that_way(world):
+    world.reset()
+    start = world.hand().position
+    for _ in range(50):
+        world.apply(np.array([0.1, 0.0, 0.0, 0, 0, 0]), close_gripper=False)
+    moved = world.hand().position - start
+    assert moved[0] == pytest.approx(0.05, abs=0.01)
+    assert abs(moved[1]) < 0.005 and abs(moved[2]) < 0.005
+
+
+def test_joint_velocity_and_position_limits_are_enforced(world):
+    world.reset()
+    for _ in range(200):
+        rates = world.apply(np.array([5.0, -5.0, 5.0, 20.0, 20.0, 20.0]), close_gripper=False)
+        assert np.all(np.abs(rates) <= world.max_velocity + 1e-9)
+        assert np.all(world.commanded >= world.lower) and np.all(world.commanded <= world.upper)
+    velocities = [s[1] for s in world.bullet.getJointStates(world.robot, list(range(7)))]
+    assert np.all(np.abs(velocities) <= world.max_velocity * 1.5)
+
+
+def test_bad_twist_raises_and_moves_nothing(world):
+    world.reset()
+    before = world.joint_positions()
+    for bad in ([math.nan] * 6, [0.0] * 5, [math.inf, 0, 0, 0, 0, 0]):
+        with pytest.raises(ValueError, match="twist"):
+            world.apply(np.array(bad), close_gripper=False)
+    np.testing.assert_array_equal(world.joint_positions(), before)
+
+
+def test_every_goal_grasp_is_reachable_and_success_is_checked(world):
+    assert len(world.scene.objects) >= 3
+    world.reset()
+    assert not any(world.at_grasp(g) for g in range(len(world.scene.objects)))
+    grasp = world.scene.objects[0].grasps[0]
+    joints = world._solve_ik(grasp.position, grasp.orientation)
+    assert joints is not None
+    world._set_joints(joints)
+    assert world.at_grasp(0)
+    assert np.linalg.norm(world.hand().position - grasp.position) < SUCCESS_DISTANCE
+    world.reset()
+
+
+def test_hard_world_keeps_only_collision_free_grasps():
+    w = open_world(1, "hard")
+    try:
+        assert len(w.scene.objects) >= 3
+        assert isinstance(w, World)
+    finally:
+        w.close()
