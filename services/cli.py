@@ -20,7 +20,7 @@ log = logging.getLogger("assist")
 def _demo(args: argparse.Namespace) -> int:
     from sim.study import StudyConfig, run_study, summarize
 
-    scenes = args.scenes if args.scenes is not None else (1 if args.quick else 6)
+    scenes = args.scenes if args.scenes is not None else (1 if args.quick else 12)
     modes = tuple(args.modes.split(",")) if args.modes else ("none", "timid", "aggressive")
     try:
         config = StudyConfig(seed=args.seed, scenes=scenes, modes=modes, workers=args.workers)
@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     demo.add_argument("--quick", action="store_true", help="one scene per difficulty (~20 s)")
     demo.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
-    demo.add_argument("--scenes", type=int, help="scenes per difficulty (default 6)")
+    demo.add_argument("--scenes", type=int, help="scenes per difficulty (default 12)")
     demo.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
     demo.add_argument(
         "--modes", help="comma-separated arbitration modes (default none,timid,aggressive)"

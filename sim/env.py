@@ -13,6 +13,8 @@ episode: reward +10 on a successful grasp, -1 otherwise, and -0.01 per step befo
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
@@ -26,7 +28,7 @@ ANGULAR_SCALE = 1.0
 
 
 class AssistiveReachEnv(gym.Env):
-    metadata = {"render_modes": []}
+    metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(self, difficulty: str = "easy", max_steps: int = 3000):
         if difficulty not in DIFFICULTIES:

@@ -32,7 +32,7 @@ TRACE_CELL = ("easy", "direct", "right", "none")
 @dataclass(frozen=True)
 class StudyConfig:
     seed: int = 0
-    scenes: int = 6
+    scenes: int = 12
     modes: tuple[str, ...] = ("none", "timid", "aggressive")
     strategies: tuple[str, ...] = STRATEGIES
     difficulties: tuple[str, ...] = DIFFICULTIES

@@ -34,6 +34,7 @@ WAYPOINT_RADIUS = 0.03
 HAND_CLEARANCE = 0.07
 MIN_SPEED = 0.015
 TURN_OVERSHOOT = 0.5
+DRIFT_LIMIT = 0.03
 OVER_MAX_HEIGHT = 0.48  # people going over stay where the arm still reaches
 
 
@@ -267,6 +268,11 @@ class SimulatedUser:
             if self.stage == "route":
                 return self._move(now, position, velocity, target, stop=last)
         if self.stage == "turn":
+            inside = approach_target(position, grasp) is grasp.position
+            if not inside and np.linalg.norm(position - grasp.pregrasp) > DRIFT_LIMIT:
+                # Pulled away while turning: stop turning and steer back first.
+                self.stage, self.route = "route", [grasp.pregrasp]
+                return self._remember(velocity, zero, UserInput(zero, zero))
             if angle <= TURN_OVERSHOOT * p.angle_tolerance:
                 self.stage = "approach"
             else:

@@ -1,3 +1,4 @@
+import itertools
 import math
 
 import numpy as np
@@ -11,7 +12,7 @@ def test_alpha_is_monotone_in_confidence_and_bounded(name):
     mode = ARBITRATION_MODES[name]
     alphas = [mode.alpha(c) for c in np.linspace(0, 1, 201)]
     assert all(0.0 <= a <= 1.0 for a in alphas)
-    assert all(b >= a for a, b in zip(alphas, alphas[1:], strict=False))
+    assert all(b >= a for a, b in itertools.pairwise(alphas))
 
 
 def test_timid_never_exceeds_aggressive_and_none_is_zero():

@@ -16,7 +16,7 @@ DOWN = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
 
 
 def test_features_add_up_over_segments(rng):
-    positions = np.cumsum(rng.normal(0, 0.02, (60, 3)), axis=0) + [0.4, 0, 0.2]
+    positions = np.cumsum(rng.normal(0, 0.02, (60, 3)), axis=0) + np.array([0.4, 0, 0.2])
     quats = [DOWN]
     for _ in range(59):
         quats.append(integrate_angular_velocity(quats[-1], rng.normal(0, 1, 3), 0.01))

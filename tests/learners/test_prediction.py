@@ -144,7 +144,7 @@ def test_bad_input_raises_clear_error_and_keeps_belief(rng, bad):
         dt=0.01,
     )
     args.update(bad)
-    with pytest.raises(ValueError, match="finite|need|dt"):
+    with pytest.raises(ValueError, match=r"finite|need|dt"):
         predictor.update(**args)
     np.testing.assert_array_equal(predictor.log_posterior, before)
 

@@ -48,7 +48,8 @@ def test_demo_quick_end_to_end(tmp_path):
                 assert cell["time_s"] > 0 and 0.0 <= cell["success_rate"] <= 1.0
     assert summary["episodes"] == 2 * 4 * 2 * 3
     for path in summary["plots"].values():
-        assert open(path, "rb").read(8) == b"\x89PNG\r\n\x1a\n"
+        with open(path, "rb") as png:
+            assert png.read(8) == b"\x89PNG\r\n\x1a\n"
     assert (tmp_path / "demo.json").exists()
 
 
