@@ -26,7 +26,7 @@ from sim.users import STRATEGIES, sample_user
 from sim.world import open_world
 
 CONDITIONS = ("right", "wrong")
-TRACE_CELL = ("easy", "direct", "right", "none")
+TRACE_CELL = ("easy", "axis", "right", "none")
 
 
 @dataclass(frozen=True)
