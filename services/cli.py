@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import sys
 import time
 from pathlib import Path
@@ -22,8 +23,17 @@ def _demo(args: argparse.Namespace) -> int:
 
     scenes = args.scenes if args.scenes is not None else (1 if args.quick else 12)
     modes = tuple(args.modes.split(",")) if args.modes else ("none", "timid", "aggressive")
+    if args.gui and not os.environ.get("DISPLAY"):
+        print("assist demo: --gui needs a display (DISPLAY is not set)", file=sys.stderr)
+        return 2
     try:
-        config = StudyConfig(seed=args.seed, scenes=scenes, modes=modes, workers=args.workers)
+        config = StudyConfig(
+            seed=args.seed,
+            scenes=1 if args.gui else scenes,
+            modes=modes,
+            workers=1 if args.gui else args.workers,
+            gui=args.gui,
+        )
     except ValueError as exc:
         print(f"assist demo: {exc}", file=sys.stderr)
         return 2
@@ -117,6 +127,11 @@ def build_parser() -> argparse.ArgumentParser:
         "--modes", help="comma-separated arbitration modes (default none,timid,aggressive)"
     )
     demo.add_argument("--out", default="out/demo", help="folder for plots (default out/demo)")
+    demo.add_argument(
+        "--gui",
+        action="store_true",
+        help="watch one scene per difficulty in a PyBullet window, in real time (needs a display)",
+    )
     demo.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
     demo.set_defaults(run=_demo)

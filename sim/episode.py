@@ -8,6 +8,7 @@ nearest grasp. The episode ends when the user closes the gripper, or at the time
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,6 +62,7 @@ def run_episode(
     decoy: int | None = None,
     max_time: float = 40.0,
     keep_trace: bool = False,
+    realtime: bool = False,
 ) -> EpisodeResult:
     world.reset()
     predictor.reset()
@@ -72,7 +74,10 @@ def run_episode(
     times, positions, p_true, alphas = [], [], [], []
     closed = False
     ticks = 0
+    started = time.perf_counter()
     for ticks in range(max_ticks):
+        if realtime:  # so a person watching the GUI sees the motion at its real speed
+            time.sleep(max(0.0, world.time - (time.perf_counter() - started)))
         hand = world.hand()
         command = user.act(world.time, hand.position, hand.orientation, hand.linear_velocity)
         if command.close:

@@ -38,6 +38,7 @@ class StudyConfig:
     difficulties: tuple[str, ...] = DIFFICULTIES
     max_time: float = 40.0
     workers: int = 2
+    gui: bool = False
 
     def __post_init__(self) -> None:
         for mode in self.modes:
@@ -82,7 +83,7 @@ def _scene_seed(config: StudyConfig, difficulty: str, scene: int) -> int:
 
 def run_scene(config: StudyConfig, difficulty: str, scene: int):
     """Every episode of one scene; returns (records, trace or None)."""
-    world = open_world(_scene_seed(config, difficulty, scene), difficulty)
+    world = open_world(_scene_seed(config, difficulty, scene), difficulty, gui=config.gui)
     predictor = GoalPredictor(world.scene.goal_set())
     n_goals = len(world.scene.objects)
     records, trace = [], None
@@ -108,6 +109,7 @@ def run_scene(config: StudyConfig, difficulty: str, scene: int):
                         decoy=decoy if condition == "wrong" else None,
                         max_time=config.max_time,
                         keep_trace=keep,
+                        realtime=config.gui,
                     )
                     if keep:
                         trace = result.trace

@@ -33,6 +33,12 @@ def test_bad_arguments_give_clear_errors(tmp_path):
     assert run("bench", "nope").returncode == 2
 
 
+def test_gui_without_a_display_is_a_clear_error(tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    result = run("demo", "--gui", "--out", str(tmp_path))
+    assert result.returncode == 2 and "needs a display" in result.stderr
+
+
 @pytest.mark.slow
 def test_demo_quick_end_to_end(tmp_path):
     result = run("demo", "--quick", "--json", "--no-progress", "--out", str(tmp_path))
