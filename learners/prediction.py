@@ -86,11 +86,6 @@ class GoalPredictor:
         """The current belief (a view: copy it to keep it past the next update)."""
         return self._posterior
 
-    def cost_to_go(self, position: np.ndarray, orientation: np.ndarray) -> np.ndarray:
-        """C*(x -> G) for every goal: the cheapest of its grasps."""
-        grasp_costs = self.cost.costs(position[None, :], orientation[None, :])
-        return self.goals.per_goal_min(grasp_costs)[0]
-
     def update(
         self,
         position: np.ndarray,

@@ -266,19 +266,6 @@ class World:
             self._physics_time += self.physics_dt
         return rates
 
-    def grasp_error(self, goal: int) -> tuple[float, float]:
-        """(distance, angle) from the hand to the nearest grasp of a goal."""
-        hand = self.hand()
-        best = (math.inf, math.inf)
-        for grasp in self.scene.objects[goal].grasps:
-            distance = float(np.linalg.norm(hand.position - grasp.position))
-            angle = quat_angle(hand.orientation, grasp.orientation)
-            if distance / SUCCESS_DISTANCE + angle / SUCCESS_ANGLE < (
-                best[0] / SUCCESS_DISTANCE + best[1] / SUCCESS_ANGLE
-            ):
-                best = (distance, angle)
-        return best
-
     def at_grasp(self, goal: int) -> bool:
         """Within 2 cm and 15 degrees of one of the goal's grasps."""
         hand = self.hand()
