@@ -28,7 +28,6 @@ class Trace:
     position: np.ndarray
     p_true: np.ndarray
     correct: np.ndarray
-    alpha: np.ndarray
 
 
 @dataclass
@@ -71,7 +70,7 @@ def run_episode(
     dt = world.control_dt
     max_ticks = round(max_time / dt)
     correct = np.zeros(max_ticks, dtype=bool)
-    times, positions, p_true, alphas = [], [], [], []
+    times, positions, p_true = [], [], []
     closed = False
     ticks = 0
     started = time.perf_counter()
@@ -99,15 +98,12 @@ def run_episode(
             times.append(world.time)
             positions.append(hand.position)
             p_true.append(posterior[goal])
-            alphas.append(alpha)
     else:
         ticks = max_ticks
     correct = correct[:ticks]
     trace = None
     if keep_trace:
-        trace = Trace(
-            np.array(times), np.array(positions), np.array(p_true), correct.copy(), np.array(alphas)
-        )
+        trace = Trace(np.array(times), np.array(positions), np.array(p_true), correct.copy())
     return EpisodeResult(
         success=closed and world.at_grasp(goal),
         time_s=ticks * dt,
