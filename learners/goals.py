@@ -6,11 +6,16 @@ grasp with the index of the first grasp of each goal, ready for `np.minimum.redu
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from learners.geometry import quat_angle
+
 PREGRASP_DISTANCE = 0.10
+SUCCESS_DISTANCE = 0.02
+SUCCESS_ANGLE = math.radians(15.0)
 
 
 @dataclass(frozen=True)
@@ -63,3 +68,16 @@ class GoalSet:
 
     def grasp(self, goal: int, index_in_goal: int) -> Grasp:
         return self.goals[goal].grasps[index_in_goal]
+
+
+def grasped_goal(goals: GoalSet, position: np.ndarray, orientation: np.ndarray) -> int | None:
+    """The goal with a grasp within 2 cm and 15 degrees of the hand's pose, if any: closing
+    the gripper there takes that object."""
+    for index, goal in enumerate(goals.goals):
+        for grasp in goal.grasps:
+            if (
+                np.linalg.norm(position - grasp.position) <= SUCCESS_DISTANCE
+                and quat_angle(orientation, grasp.orientation) <= SUCCESS_ANGLE
+            ):
+                return index
+    return None

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learners.geometry import quat_angle, rotation_error
-from learners.goals import Grasp
+from learners.geometry import rotation_error
+from learners.goals import Grasp, grasped_goal
 from sim.quiet import quiet_c_output
 from sim.scenes import Box, Scene, SceneObject, make_scene
 
@@ -29,8 +29,6 @@ FINGER_JOINTS = (9, 10)
 GRASP_LINK = 11
 REST_POSTURE = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
 FINGER_OPEN = 0.04
-SUCCESS_DISTANCE = 0.02
-SUCCESS_ANGLE = math.radians(15.0)
 DAMPING = 0.05
 POSTURE_GAIN = 0.5
 LIMIT_MARGIN = 0.02
@@ -55,7 +53,10 @@ class World:
         gui: bool = False,
         physics_hz: float = 240.0,
         control_hz: float = 100.0,
+        filtered: bool = False,
     ):
+        """`filtered`: the scene's grasps are already known to be feasible (a scene this
+        class filtered before), so the costly check is skipped."""
         self.physics_dt = 1.0 / physics_hz
         self.control_dt = 1.0 / control_hz
         with quiet_c_output():
@@ -80,10 +81,11 @@ class World:
         self.finger_target = FINGER_OPEN
         self.start_joints: np.ndarray | None = None
         self.start_joints = self._solve_ik(scene.start_position, scene.start_orientation)
-        self.scene = scene.with_objects(self._reachable_objects(scene))
+        self.scene = scene if filtered else scene.with_objects(self._reachable_objects(scene))
         if not self.scene.objects:
             self.close()
             raise RuntimeError(f"scene {scene.seed}/{scene.difficulty}: no reachable grasp")
+        self.goal_set = self.scene.goal_set()
         self.reset()
 
     def _add_box(self, box: Box, color) -> int:
@@ -225,14 +227,68 @@ class World:
 
     def apply(self, twist: np.ndarray, close_gripper: bool) -> np.ndarray:
         """Run one control tick; returns the joint rates actually applied after limits."""
+        rates = self.control(twist, close_gripper)
+        self.time += self.control_dt
+        while self._physics_time + 1e-9 < self.time:
+            self.step_physics()
+        return rates
+
+    def control(self, twist: np.ndarray, close_gripper: bool) -> np.ndarray:
+        """Set the motor targets for the next control period from a grasp-point twist, within
+        the joint velocity and position limits; returns the joint rates that will be applied."""
         twist = np.asarray(twist, dtype=float)
         if twist.shape != (6,) or not np.all(np.isfinite(twist)):
             raise ValueError(f"twist must be 6 finite numbers, got {twist.tolist()}")
+        self._release_leash()
+        rates = self.joint_velocities_for(twist, self.commanded)
+        return self._drive(self.commanded + rates * self.control_dt, close_gripper)
+
+    def control_joints(self, target: np.ndarray, close_gripper: bool) -> np.ndarray:
+        """Move toward joint positions (which must lie within the limits) at no more than the
+        joints' maximum velocities; returns the joint rates that will be applied."""
+        target = np.asarray(target, dtype=float)
+        if target.shape != (7,) or not np.all(np.isfinite(target)):
+            raise ValueError(f"joint target must be 7 finite numbers, got {target.tolist()}")
+        if np.any(target < self.lower) or np.any(target > self.upper):
+            raise ValueError(f"joint target outside the limits {self.lower} .. {self.upper}")
+        self._release_leash()
+        return self._drive(target, close_gripper)
+
+    def hold(self) -> None:
+        """Stop where the arm is (the deadman): targets at the measured joints, at rest."""
+        self.commanded = self.joint_positions()
+        self.bullet.setJointMotorControlArray(
+            self.robot,
+            list(ARM_JOINTS),
+            pybullet.POSITION_CONTROL,
+            targetPositions=self.commanded.tolist(),
+            targetVelocities=[0.0] * len(ARM_JOINTS),
+        )
+
+    def step_physics(self) -> None:
+        self.bullet.stepSimulation()
+        self._physics_time += self.physics_dt
+
+    @property
+    def physics_time(self) -> float:
+        return self._physics_time
+
+    def restore(self, joints: np.ndarray, time: float) -> None:
+        """Put the arm at joint positions, at rest (to resume a session on a new process)."""
+        joints = np.clip(np.asarray(joints, dtype=float), self.lower, self.upper)
+        self._set_joints(joints)
+        self.commanded = joints.copy()
+        self.time = self._physics_time = float(time)
+        self.hold()
+
+    def _release_leash(self) -> None:
         measured = self.joint_positions()
         drift = self.commanded - measured
         if np.max(np.abs(drift)) > LEASH:
             self.commanded = measured + np.clip(drift, -LEASH, LEASH)
-        rates = self.joint_velocities_for(twist, self.commanded)
+
+    def _drive(self, target: np.ndarray, close_gripper: bool) -> np.ndarray:
+        rates = (target - self.commanded) / self.control_dt
         over = np.max(np.abs(rates) / self.max_velocity)
         if over > 1.0:
             rates = rates / over
@@ -260,36 +316,41 @@ class World:
             pybullet.POSITION_CONTROL,
             targetPositions=[self.finger_target] * 2,
         )
-        self.time += self.control_dt
-        while self._physics_time + 1e-9 < self.time:
-            b.stepSimulation()
-            self._physics_time += self.physics_dt
         return rates
 
     def at_grasp(self, goal: int) -> bool:
         """Within 2 cm and 15 degrees of one of the goal's grasps."""
         hand = self.hand()
-        for grasp in self.scene.objects[goal].grasps:
-            if (
-                np.linalg.norm(hand.position - grasp.position) <= SUCCESS_DISTANCE
-                and quat_angle(hand.orientation, grasp.orientation) <= SUCCESS_ANGLE
-            ):
-                return True
-        return False
+        return grasped_goal(self.goal_set, hand.position, hand.orientation) == goal
 
     def close(self) -> None:
         self.bullet.disconnect()
 
 
-def open_world(seed: int, difficulty: str, min_goals: int = 3, gui: bool = False) -> World:
+def open_world(
+    seed: int,
+    difficulty: str,
+    min_goals: int = 3,
+    gui: bool = False,
+    cache: dict[tuple[int, str, int], Scene] | None = None,
+) -> World:
     """A world for a session's scene with at least `min_goals` reachable goals: a scene whose
-    grasps the arm cannot take is redrawn from a derived seed, deterministically."""
+    grasps the arm cannot take is redrawn from a derived seed, deterministically.
+
+    `cache` keeps filtered scenes, so a service opening the same scene again (another user,
+    another session) skips the grasp checks.
+    """
+    key = (seed, difficulty, min_goals)
+    if cache is not None and key in cache:
+        return World(cache[key], gui=gui, filtered=True)
     for attempt in range(20):
         try:
             world = World(make_scene(seed + 1_000_003 * attempt, difficulty), gui=gui)
         except RuntimeError:
             continue
         if len(world.scene.objects) >= min_goals:
+            if cache is not None:
+                cache[key] = world.scene
             return world
         world.close()
     raise RuntimeError(f"no scene with {min_goals} reachable goals near seed {seed}")

@@ -3,7 +3,8 @@ import math
 import numpy as np
 import pytest
 
-from sim.world import SUCCESS_DISTANCE, World, open_world
+from learners.goals import SUCCESS_DISTANCE
+from sim.world import World, open_world
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,228 @@
+"""Every v1 message: its schema id, fields, units and ranges (docs/protocol.md has the prose).
+
+Units: metres, seconds, radians; quaternions are x, y, z, w; twists are
+[vx, vy, vz, wx, wy, wz] of the grasp point, in the robot's base frame.
+"""
+
+from __future__ import annotations
+
+from protocols.schema import Field, Schema
+
+MAX_LINEAR = 1.0  # m/s per component: beyond this a twist is refused, not clamped
+MAX_ANGULAR = 3.0  # rad/s per component
+CLOCKS = ("real", "sim")
+DIFFICULTIES = ("easy", "hard")
+OUTCOMES = ("closed", "restarted", "ended", "timeout")
+STATUSES = ("assisting", "holding", "over")
+
+_linear = Field("vector", length=3, low=-MAX_LINEAR, high=MAX_LINEAR)
+_angular = Field("vector", length=3, low=-MAX_ANGULAR, high=MAX_ANGULAR)
+_tick = Field("int", low=0)
+_stamp = Field("int", required=False, low=0)
+
+INPUT = Schema(
+    "assist.input",
+    1,
+    {
+        "linear": _linear,
+        "angular": Field(
+            "vector",
+            length=3,
+            low=-MAX_ANGULAR,
+            high=MAX_ANGULAR,
+            required=False,
+            default=[0.0, 0.0, 0.0],
+        ),
+        "close": Field("bool", required=False, default=False),
+        "tick": Field("int", required=False, low=0),
+        "sent_ns": _stamp,
+    },
+)
+
+COMMAND = Schema(
+    "assist.command",
+    1,
+    {
+        "episode": Field("int", low=0),
+        "tick": _tick,
+        "twist": Field(
+            "vector", length=6, low=-MAX_ANGULAR, high=MAX_ANGULAR, required=False, nullable=True
+        ),
+        "joints": Field("vector", length=7, required=False, nullable=True),
+        "close": Field("bool", required=False, default=False),
+        "sent_ns": _stamp,
+    },
+)
+
+STATE = Schema(
+    "assist.state",
+    1,
+    {
+        "episode": Field("int", low=0),
+        "tick": _tick,
+        "time": Field("number", low=0.0),
+        "joints": Field("vector", length=7),
+        "position": Field("vector", length=3),
+        "orientation": Field("vector", length=4),
+        "linear_velocity": Field("vector", length=3),
+        "aperture": Field("number", low=0.0),
+        "holding": Field("bool"),
+        "clock": Field("str", choices=CLOCKS),
+    },
+)
+
+BELIEF = Schema(
+    "assist.belief",
+    1,
+    {
+        "episode": Field("int", low=0),
+        "tick": _tick,
+        "posterior": Field("vector", low=0.0, high=1.0),
+        "predicted": Field("int", low=0),
+        "confidence": Field("number", low=0.0, high=1.0),
+        "alpha": Field("number", low=0.0, high=1.0),
+        "status": Field("str", choices=STATUSES),
+    },
+)
+
+ERROR = Schema(
+    "assist.error",
+    1,
+    {
+        "service": Field("str"),
+        "code": Field("str"),
+        "message": Field("str"),
+        "key": Field("str"),
+        "count": Field("int", low=1),
+    },
+)
+
+GRASP = Schema(
+    "grasp",
+    0,
+    {
+        "position": Field("vector", length=3),
+        "orientation": Field("vector", length=4),
+        "approach": Field("vector", length=3),
+    },
+)
+BOX = Schema(
+    "box",
+    0,
+    {
+        "name": Field("str"),
+        "center": Field("vector", length=3),
+        "half_extents": Field("vector", length=3, low=0.0),
+        "yaw": Field("number"),
+        "color": Field("vector", length=4, low=0.0, high=1.0),
+    },
+)
+OBJECT = Schema(
+    "object", 0, {"box": Field("object", item=BOX), "grasps": Field("list", item=GRASP)}
+)
+SCENE = Schema(
+    "scene",
+    0,
+    {
+        "seed": Field("int"),
+        "difficulty": Field("str", choices=DIFFICULTIES),
+        "objects": Field("list", item=OBJECT),
+        "obstacles": Field("list", item=BOX),
+        "start_position": Field("vector", length=3),
+        "start_orientation": Field("vector", length=4),
+    },
+)
+STATE_BODY = Schema("state", 0, {k: v for k, v in STATE.fields.items()})
+
+SESSION_START = Schema(
+    "assist.session.start",
+    1,
+    {
+        "session": Field("str", required=False),
+        "seed": Field("int", required=False, default=0, low=0),
+        "difficulty": Field("str", required=False, default="easy", choices=DIFFICULTIES),
+        "arbitration": Field("str", required=False, default="timid"),
+        "clock": Field("str", required=False, default="real", choices=CLOCKS),
+        "min_goals": Field("int", required=False, default=3, low=1, high=12),
+    },
+)
+
+SESSION_STARTED = Schema(
+    "assist.session.started",
+    1,
+    {
+        "user": Field("str"),
+        "session": Field("str"),
+        "episode": Field("int", low=0),
+        "keys": Field("any"),
+        "scene": Field("object", item=SCENE),
+        "state": Field("object", item=STATE_BODY),
+        "control_hz": Field("number", low=1.0),
+        "arbitration": Field("str"),
+        "clock": Field("str", choices=CLOCKS),
+    },
+)
+
+EPISODE_START = Schema("assist.episode.start", 1, {"arbitration": Field("str", required=False)})
+EPISODE_STARTED = Schema(
+    "assist.episode.started",
+    1,
+    {
+        "episode": Field("int", low=0),
+        "arbitration": Field("str"),
+        "state": Field("object", item=STATE_BODY),
+    },
+)
+
+SESSION_END = Schema("assist.session.end", 1, {})
+SESSION_ENDED = Schema(
+    "assist.session.ended",
+    1,
+    {"user": Field("str"), "session": Field("str"), "episodes": Field("int", low=0)},
+)
+
+DEMO = Schema(
+    "assist.demo",
+    1,
+    {
+        "user": Field("str"),
+        "session": Field("str"),
+        "episode": Field("int", low=0),
+        "outcome": Field("str", choices=OUTCOMES),
+        "at_goal": Field("int", nullable=True),
+        "ticks": Field("int", low=0),
+        "dt": Field("number", low=0.0),
+        "arbitration": Field("str"),
+        "clock": Field("str", choices=CLOCKS),
+        "goals": Field("list", item=Field("str")),
+        "time": Field("vector"),
+        "position": Field("list", item=Field("vector", length=3)),
+        "orientation": Field("list", item=Field("vector", length=4)),
+        "user_twist": Field("list", item=Field("vector", length=6)),
+        "command_twist": Field("list", item=Field("vector", length=6)),
+        "posterior": Field("list", item=Field("vector")),
+        "alpha": Field("vector"),
+    },
+)
+
+# Robot control (the assist service is the robot's only client for these).
+ROBOT_OPEN = Schema(
+    "assist.robot.open",
+    1,
+    {
+        "seed": Field("int", low=0),
+        "difficulty": Field("str", choices=DIFFICULTIES),
+        "clock": Field("str", choices=CLOCKS),
+        "min_goals": Field("int", low=1, high=12),
+        "episode": Field("int", required=False, default=0, low=0),
+        "resume": Field("object", item=STATE_BODY, required=False, nullable=True),
+    },
+)
+ROBOT_OPENED = Schema(
+    "assist.robot.opened",
+    1,
+    {"scene": Field("object", item=SCENE), "state": Field("object", item=STATE_BODY)},
+)
+ROBOT_RESET = Schema("assist.robot.reset", 1, {"episode": Field("int", low=0)})
+ROBOT_STATE = Schema("assist.robot.state", 1, {"state": Field("object", item=STATE_BODY)})
+EMPTY = Schema("assist.empty", 1, {})

@@ -1,0 +1,188 @@
+"""A small declarative validator for JSON messages, so every service checks every message the
+same way and a sender learns exactly which field was wrong.
+
+A message is a JSON object with a `schema` field naming its type and version
+("assist.input/1"). Numbers must be finite: JSON's NaN/Infinity extensions are refused.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+ERROR_CODES = (
+    "malformed_json",  # the payload is not UTF-8 JSON, or not an object
+    "wrong_schema",  # the schema id, a missing or unknown field, or a field's type is wrong
+    "not_finite",  # a number is NaN or infinite
+    "out_of_range",  # a value lies outside its declared range (or the robot's limits)
+    "unknown_session",  # no live session has this user and session id
+    "bad_key",  # the key expression does not fit the key space
+    "unavailable",  # a service the request needs is not alive
+    "episode_over",  # input after the episode ended; start another episode first
+    "out_of_order",  # a simulated-clock command for a tick the robot is not at
+    "internal",  # the service failed; the message was dropped and nothing stored changed
+)
+
+
+class ProtocolError(ValueError):
+    """A message refused, with a machine-readable code and a message for people."""
+
+    def __init__(self, code: str, message: str):
+        if code not in ERROR_CODES:
+            raise ValueError(f"unknown error code {code!r}")
+        super().__init__(f"{code}: {message}")
+        self.code = code
+        self.message = message
+
+
+@dataclass(frozen=True)
+class Field:
+    """One field: `kind` is number, int, str, bool, vector, list, object or any.
+
+    vector: `length` numbers (or any length when None); list: items checked by `item`;
+    object: a nested `Schema` (without a schema id). `low`/`high` bound numbers and each
+    vector component; `choices` restricts strings; `norm` bounds a vector's Euclidean norm.
+    """
+
+    kind: str
+    required: bool = True
+    default: Any = None
+    length: int | None = None
+    low: float | None = None
+    high: float | None = None
+    norm: float | None = None
+    choices: tuple[str, ...] = ()
+    item: Field | Schema | None = None
+    nullable: bool = False
+
+
+@dataclass(frozen=True)
+class Schema:
+    name: str
+    version: int
+    fields: dict[str, Field] = field(default_factory=dict)
+
+    @property
+    def id(self) -> str:
+        return f"{self.name}/{self.version}" if self.version else self.name
+
+    def parse(self, payload: bytes | str) -> dict:
+        """Decode and validate; raises ProtocolError. Vectors come back as lists of floats."""
+        return self.validate(loads(payload))
+
+    def validate(self, message: Any) -> dict:
+        if not isinstance(message, dict):
+            raise ProtocolError("malformed_json", f"{self.id}: expected a JSON object")
+        if self.version:
+            got = message.get("schema")
+            if got != self.id:
+                raise ProtocolError("wrong_schema", f"expected schema {self.id!r}, got {got!r}")
+        return _check_object(self, message, "")
+
+    def dump(self, **values: Any) -> bytes:
+        """Encode a message of this schema (the sender's values are trusted, not checked)."""
+        return dumps({"schema": self.id, **values}) if self.version else dumps(values)
+
+
+def _refuse_constant(name: str) -> float:
+    raise ProtocolError("not_finite", f"{name} is not a JSON number; numbers must be finite")
+
+
+def loads(payload: bytes | str) -> Any:
+    try:
+        text = payload.decode("utf-8") if isinstance(payload, bytes | bytearray) else payload
+        return json.loads(text, parse_constant=_refuse_constant)
+    except ProtocolError:
+        raise
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ProtocolError("malformed_json", str(exc)) from None
+
+
+def dumps(message: Any) -> bytes:
+    return json.dumps(message, separators=(",", ":"), allow_nan=False).encode()
+
+
+def _check_object(schema: Schema, message: dict, where: str) -> dict:
+    unknown = set(message) - set(schema.fields) - {"schema"}
+    if unknown:
+        raise ProtocolError("wrong_schema", f"{schema.id}: unknown field(s) {sorted(unknown)}")
+    out = {}
+    for name, spec in schema.fields.items():
+        path = f"{where}{name}"
+        if name not in message:
+            if spec.required:
+                raise ProtocolError("wrong_schema", f"{schema.id}: missing field {path!r}")
+            out[name] = list(spec.default) if isinstance(spec.default, list) else spec.default
+            continue
+        out[name] = _check(spec, message[name], path)
+    return out
+
+
+def _number(value: Any, path: str, integer: bool = False) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        kind = "an integer" if integer else "a number"
+        raise ProtocolError("wrong_schema", f"{path} must be {kind}, got {value!r}")
+    if integer and not isinstance(value, int):
+        if not float(value).is_integer():
+            raise ProtocolError("wrong_schema", f"{path} must be an integer, got {value!r}")
+        value = int(value)
+    if not math.isfinite(value):
+        raise ProtocolError("not_finite", f"{path} must be finite, got {value!r}")
+    return value
+
+
+def _bounded(spec: Field, value: float, path: str) -> None:
+    if (spec.low is not None and value < spec.low) or (spec.high is not None and value > spec.high):
+        raise ProtocolError(
+            "out_of_range", f"{path} = {value!r} is outside [{spec.low}, {spec.high}]"
+        )
+
+
+def _check(spec: Field, value: Any, path: str) -> Any:
+    if value is None and spec.nullable:
+        return None
+    kind = spec.kind
+    if kind in ("number", "int"):
+        number = _number(value, path, integer=kind == "int")
+        _bounded(spec, number, path)
+        return float(number) if kind == "number" else number
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ProtocolError("wrong_schema", f"{path} must be a string, got {value!r}")
+        if spec.choices and value not in spec.choices:
+            raise ProtocolError("out_of_range", f"{path} = {value!r}; choose from {spec.choices}")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ProtocolError("wrong_schema", f"{path} must be true or false, got {value!r}")
+        return value
+    if kind == "vector":
+        if not isinstance(value, list) or (spec.length is not None and len(value) != spec.length):
+            size = f"{spec.length} numbers" if spec.length is not None else "numbers"
+            raise ProtocolError("wrong_schema", f"{path} must be a list of {size}, got {value!r}")
+        numbers = [float(_number(v, f"{path}[{i}]")) for i, v in enumerate(value)]
+        for i, v in enumerate(numbers):
+            _bounded(spec, v, f"{path}[{i}]")
+        if spec.norm is not None and math.sqrt(sum(v * v for v in numbers)) > spec.norm:
+            raise ProtocolError("out_of_range", f"{path} has norm above {spec.norm}: {numbers}")
+        return numbers
+    if kind == "list":
+        if not isinstance(value, list):
+            raise ProtocolError("wrong_schema", f"{path} must be a list, got {value!r}")
+        item = spec.item
+        if isinstance(item, Schema):
+            return [_nested(item, v, f"{path}[{i}]") for i, v in enumerate(value)]
+        return [_check(item, v, f"{path}[{i}]") for i, v in enumerate(value)]
+    if kind == "object":
+        return _nested(spec.item, value, path)
+    if kind == "any":
+        return value
+    raise ValueError(f"unknown field kind {kind!r}")
+
+
+def _nested(schema: Schema, value: Any, path: str) -> dict:
+    if not isinstance(value, dict):
+        raise ProtocolError("wrong_schema", f"{path} must be an object, got {value!r}")
+    return _check_object(schema, value, f"{path}.")
