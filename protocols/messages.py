@@ -12,7 +12,7 @@ MAX_LINEAR = 1.0  # m/s per component: beyond this a twist is refused, not clamp
 MAX_ANGULAR = 3.0  # rad/s per component
 CLOCKS = ("real", "sim")
 DIFFICULTIES = ("easy", "hard")
-OUTCOMES = ("closed", "restarted", "ended", "timeout")
+OUTCOMES = ("closed", "restarted", "ended")
 STATUSES = ("assisting", "holding", "over")
 
 _linear = Field("vector", length=3, low=-MAX_LINEAR, high=MAX_LINEAR)

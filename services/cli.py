@@ -1,19 +1,28 @@
 """The `assist` command line.
 
-assist demo                 # the simulated study, ~3 min on 2 cores, table + plots
-assist demo --quick --json  # a small run, one JSON object on stdout
-assist bench tick --json    # one assistance tick: p50/p99 and length ratio
+assist demo                   # the simulated study through the services, table + plots
+assist demo --quick --json    # a small run, one JSON object on stdout
+assist up                     # robot + assist services on loopback peers, until Ctrl-C
+assist status                 # which services are alive, and their counters
+assist simulate --users 2     # simulated users as Zenoh clients of running services
+assist drive --user alice     # teleoperate from the keyboard, with live belief bars
+assist router                 # a Zenoh router (for services and clients in client mode)
+assist serve robot            # one service in the foreground (assist up runs both)
+assist bench tick --json      # one assistance tick: p50/p99 and length ratio
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
 import os
 import sys
 import time
 from pathlib import Path
+
+from services.zconfig import add_zenoh_flags
 
 log = logging.getLogger("assist")
 
@@ -43,7 +52,10 @@ def _demo(args: argparse.Namespace) -> int:
     log.info("demo start seed=%s scenes=%s episodes=%s", config.seed, scenes, config.episodes)
     progress = _progress_bar(config.episodes, args.no_progress)
     try:
-        result = run_study(config, on_progress=progress.update)
+        if args.in_process or args.gui:
+            result = run_study(config, on_progress=progress.update)
+        else:
+            result = _study_over_services(args, config, out, progress)
     finally:
         progress.close()
     summary = summarize(result)
@@ -59,6 +71,41 @@ def _demo(args: argparse.Namespace) -> int:
         print(f"\nplots: {', '.join(summary['plots'].values())}")
         print(f"figures: {out / 'demo.json'}  ({summary['elapsed_s']:.0f} s)")
     return 0
+
+
+def _study_over_services(args: argparse.Namespace, config, out: Path, progress):
+    """The study with every simulated user a Zenoh client; services found running are used,
+    otherwise they are started for the run (on free loopback ports) and stopped after."""
+    import zenoh
+
+    from services.simulate import run_study_over_services
+    from services.up import SERVICES, Supervisor, alive_services, free_port_base, port_endpoints
+    from services.zconfig import DEFAULT_CONNECT, zenoh_config
+
+    supervisor = None
+    with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as probe:
+        time.sleep(0.2)
+        alive = alive_services(probe, timeout=0.5)
+    try:
+        if all(name in alive for name in SERVICES):
+            config_z = zenoh_config(args, connect=DEFAULT_CONNECT)
+            log.info("demo uses the running services")
+        else:
+            supervisor = Supervisor(
+                endpoints=port_endpoints(free_port_base()),
+                log_path=out / "services.log",
+                verbose=args.verbose,
+            )
+            supervisor.start()
+            supervisor.wait_ready()
+            config_z = zenoh_config(connect=supervisor.client_endpoints())
+        with zenoh.open(config_z) as session:
+            return run_study_over_services(
+                session, config, concurrency=args.sessions, on_progress=progress.update
+            )
+    finally:
+        if supervisor is not None:
+            supervisor.stop()
 
 
 def _plots(summary: dict, result, out: Path) -> dict:
@@ -103,6 +150,113 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def _serve(args: argparse.Namespace) -> int:
+    from services.up import install_stop_signals
+    from services.zconfig import ASSIST_ENDPOINT, ROBOT_ENDPOINT, zenoh_config
+
+    install_stop_signals()
+    listen = {"robot": ROBOT_ENDPOINT, "assist": ASSIST_ENDPOINT}[args.service]
+    config = zenoh_config(args, listen=[listen])
+    if args.service == "robot":
+        from services.robot import serve
+    else:
+        from services.assist import serve
+    with contextlib.suppress(KeyboardInterrupt):
+        serve(config)
+    return 0
+
+
+def _up(args: argparse.Namespace) -> int:
+    from services.up import SERVICES, Supervisor, install_stop_signals
+    from services.zconfig import ASSIST_ENDPOINT, ROBOT_ENDPOINT, flags_from_args
+
+    install_stop_signals()
+    listen = list(args.listen) or [ROBOT_ENDPOINT, ASSIST_ENDPOINT]
+    while len(listen) < len(SERVICES):
+        host, _, port = listen[-1].rpartition(":")
+        listen.append(f"{host}:{int(port) + 1}")
+    supervisor = Supervisor(
+        endpoints=dict(zip(SERVICES, listen, strict=False)),
+        flags=flags_from_args(args),
+        mode=args.mode or "peer",
+        connect=list(args.connect),
+        restart=not args.no_restart,
+        verbose=args.verbose,
+    )
+    supervisor.start()
+    try:
+        supervisor.wait_ready(timeout=args.timeout)
+        for name, proc in supervisor.procs.items():
+            where = supervisor.endpoints.get(name) if supervisor.mode != "client" else "client"
+            print(f"{name:<7} pid {proc.pid:<8} {where}", flush=True)
+        connect = " ".join(f"-e {e}" for e in supervisor.client_endpoints())
+        print(f"ready: connect clients with {connect}  (Ctrl-C stops all)", flush=True)
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        print("assist up: stopping", file=sys.stderr, flush=True)
+    except (TimeoutError, RuntimeError) as exc:
+        print(f"assist up: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        supervisor.stop()
+    return 0
+
+
+def _router(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from services.up import install_stop_signals
+    from services.zconfig import ROUTER_ENDPOINT, zenoh_config
+
+    install_stop_signals()
+    config = zenoh_config(args, listen=[ROUTER_ENDPOINT], mode="router")
+    try:
+        with zenoh.open(config):
+            where = ", ".join(args.listen or [ROUTER_ENDPOINT])
+            print(f"router listening on {where} (Ctrl-C stops)", flush=True)
+            while True:
+                time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    return 0
+
+
+def _status(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from protocols import keys
+    from protocols.schema import loads
+    from services.up import alive_services
+    from services.zconfig import DEFAULT_CONNECT, zenoh_config
+
+    config = zenoh_config(args, connect=DEFAULT_CONNECT)
+    with zenoh.open(config) as session:
+        time.sleep(0.2)  # let the connections come up
+        alive = alive_services(session, timeout=args.timeout)
+        report = {}
+        for service in sorted(alive):
+            stats = None
+            for reply in session.get(keys.stats_key(service), timeout=args.timeout):
+                if reply.ok is not None:
+                    stats = loads(reply.ok.payload.to_bytes())
+            report[service] = {"instances": sorted(alive[service]), "stats": stats}
+    if args.json:
+        print(json.dumps(report))
+    elif not report:
+        print("no service is alive (are they running? try `assist up`)")
+        return 1
+    else:
+        for service, entry in report.items():
+            stats = entry["stats"] or {}
+            sessions = stats.get("sessions", [])
+            counters = ", ".join(f"{k}={v}" for k, v in sorted(stats.get("counters", {}).items()))
+            print(f"{service:<7} {', '.join(entry['instances'])}")
+            print(f"        sessions: {len(sessions)} {' '.join(sessions)}")
+            print(f"        counters: {counters or '-'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="assist",
@@ -117,12 +271,16 @@ def build_parser() -> argparse.ArgumentParser:
         help="run the simulated study of assistance and print its figures",
         description="Simulated users of every strategy steer a headless PyBullet Panda on "
         "easy and hard tasks under every arbitration mode, with right and wrong "
-        "predictions. Prints a table (or --json), writes PNG plots and demo.json.",
+        "predictions. Each simulated user is a Zenoh client of the robot and assist "
+        "services (started for the run unless they are running), on the simulated clock. "
+        "Prints a table (or --json), writes PNG plots and demo.json.",
     )
     demo.add_argument("--quick", action="store_true", help="one scene per difficulty (~20 s)")
     demo.add_argument("--seed", type=int, default=0, help="study seed (default 0)")
     demo.add_argument("--scenes", type=int, help="scenes per difficulty (default 12)")
-    demo.add_argument("--workers", type=int, default=2, help="worker processes (default 2)")
+    demo.add_argument(
+        "--workers", type=int, default=2, help="worker processes with --in-process (default 2)"
+    )
     demo.add_argument(
         "--modes", help="comma-separated arbitration modes (default none,timid,aggressive)"
     )
@@ -132,9 +290,61 @@ def build_parser() -> argparse.ArgumentParser:
         action="store_true",
         help="watch one scene per difficulty in a PyBullet window, in real time (needs a display)",
     )
+    demo.add_argument(
+        "--sessions", type=int, default=8, help="simulated users' sessions at once (default 8)"
+    )
+    demo.add_argument(
+        "--in-process",
+        action="store_true",
+        help="run the study in worker processes without the services (the issue-2 path)",
+    )
     demo.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
+    add_zenoh_flags(demo)
     demo.set_defaults(run=_demo)
+
+    serve = commands.add_parser(
+        "serve",
+        help="run one service in the foreground",
+        description="Run the robot or the assist service in this process until Ctrl-C "
+        "(`assist up` starts both). Listens on loopback by default.",
+    )
+    serve.add_argument("service", choices=["robot", "assist"], help="which service")
+    add_zenoh_flags(serve)
+    serve.set_defaults(run=_serve)
+
+    up = commands.add_parser(
+        "up",
+        help="start every service, each its own process, until Ctrl-C",
+        description="Start the robot and assist services as processes on loopback peers "
+        "(no router needed), wait until all are live, print where they listen. Ctrl-C "
+        "stops all of them. -l gives the services' endpoints in order (robot, assist); "
+        "a missing one takes the next port. A service that dies is restarted.",
+    )
+    add_zenoh_flags(up)
+    up.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for liveness")
+    up.add_argument("--no-restart", action="store_true", help="do not restart a dead service")
+    up.set_defaults(run=_up)
+
+    router = commands.add_parser(
+        "router",
+        help="run a Zenoh router (a Python session in router mode)",
+        description="Route between services and clients in client mode, or between hosts. "
+        "Listens on tcp/127.0.0.1:7447 unless -l says otherwise.",
+    )
+    add_zenoh_flags(router)
+    router.set_defaults(run=_router)
+
+    status = commands.add_parser(
+        "status",
+        help="list the live services and their counters",
+        description="Ask the liveliness tokens which services are alive, and each "
+        "service's stats queryable for its sessions and counters.",
+    )
+    add_zenoh_flags(status)
+    status.add_argument("--timeout", type=float, default=1.0, help="seconds to wait (1)")
+    status.add_argument("--json", action="store_true", help="print one JSON object")
+    status.set_defaults(run=_status)
 
     bench = commands.add_parser(
         "bench",
@@ -157,6 +367,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         return args.run(args)
+    except ValueError as exc:  # bad flag values (a --cfg, a config path): say so, no trace
+        print(f"assist {args.command}: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("assist: interrupted", file=sys.stderr)
         return 130

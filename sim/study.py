@@ -22,7 +22,7 @@ from learners.arbitration import ARBITRATION_MODES
 from learners.prediction import GoalPredictor
 from sim.episode import Trace, run_episode
 from sim.scenes import DIFFICULTIES
-from sim.users import STRATEGIES, sample_user
+from sim.users import STRATEGIES, UserParams, sample_user
 from sim.world import open_world
 
 CONDITIONS = ("right", "wrong")
@@ -77,56 +77,76 @@ class StudyResult:
     trace: Trace | None = None
 
 
-def _scene_seed(config: StudyConfig, difficulty: str, scene: int) -> int:
+def scene_seed(config: StudyConfig, difficulty: str, scene: int) -> int:
     return config.seed * 10_000 + scene * 10 + config.difficulties.index(difficulty)
 
 
+@dataclass(frozen=True)
+class UserPlan:
+    """One simulated user of a scene: who they are, what they reach for, the decoy they
+    head for first in the wrong condition, and the seed of their noise."""
+
+    strategy: str
+    params: UserParams
+    goal: int
+    decoy: int
+    noise_seed: int
+
+
+def plan_user(
+    config: StudyConfig, difficulty: str, scene: int, s: int, strategy: str, n_goals: int
+) -> UserPlan:
+    rng = np.random.default_rng([config.seed, scene, s, config.difficulties.index(difficulty)])
+    params = sample_user(strategy, rng)
+    goal = int(rng.integers(n_goals))
+    decoy = int((goal + 1 + rng.integers(n_goals - 1)) % n_goals)
+    return UserPlan(strategy, params, goal, decoy, int(rng.integers(2**31)))
+
+
+def episode_cells(config: StudyConfig) -> list[tuple[str, str]]:
+    """(condition, mode) of every episode a user does, in order."""
+    return [(c, m) for c in CONDITIONS for m in config.modes]
+
+
 def run_scene(config: StudyConfig, difficulty: str, scene: int):
-    """Every episode of one scene; returns (records, trace or None)."""
-    world = open_world(_scene_seed(config, difficulty, scene), difficulty, gui=config.gui)
+    """Every episode of one scene, in this process; returns (records, trace or None)."""
+    world = open_world(scene_seed(config, difficulty, scene), difficulty, gui=config.gui)
     predictor = GoalPredictor(world.scene.goal_set())
     n_goals = len(world.scene.objects)
     records, trace = [], None
     try:
         for s, strategy in enumerate(config.strategies):
-            rng = np.random.default_rng(
-                [config.seed, scene, s, config.difficulties.index(difficulty)]
-            )
-            params = sample_user(strategy, rng)
-            goal = int(rng.integers(n_goals))
-            decoy = int((goal + 1 + rng.integers(n_goals - 1)) % n_goals)
-            noise_seed = int(rng.integers(2**31))
-            for condition in CONDITIONS:
-                for mode in config.modes:
-                    keep = scene == 0 and (difficulty, strategy, condition, mode) == TRACE_CELL
-                    result = run_episode(
-                        world,
-                        predictor,
-                        params,
-                        goal,
-                        ARBITRATION_MODES[mode],
-                        noise_seed,
-                        decoy=decoy if condition == "wrong" else None,
-                        max_time=config.max_time,
-                        keep_trace=keep,
-                        realtime=config.gui,
+            plan = plan_user(config, difficulty, scene, s, strategy, n_goals)
+            for condition, mode in episode_cells(config):
+                keep = scene == 0 and (difficulty, strategy, condition, mode) == TRACE_CELL
+                result = run_episode(
+                    world,
+                    predictor,
+                    plan.params,
+                    plan.goal,
+                    ARBITRATION_MODES[mode],
+                    plan.noise_seed,
+                    decoy=plan.decoy if condition == "wrong" else None,
+                    max_time=config.max_time,
+                    keep_trace=keep,
+                    realtime=config.gui,
+                )
+                if keep:
+                    trace = result.trace
+                records.append(
+                    EpisodeRecord(
+                        difficulty,
+                        scene,
+                        strategy,
+                        condition,
+                        mode,
+                        n_goals,
+                        result.success,
+                        result.time_s,
+                        result.frac_correct,
+                        result.settled_at,
                     )
-                    if keep:
-                        trace = result.trace
-                    records.append(
-                        EpisodeRecord(
-                            difficulty,
-                            scene,
-                            strategy,
-                            condition,
-                            mode,
-                            n_goals,
-                            result.success,
-                            result.time_s,
-                            result.frac_correct,
-                            result.settled_at,
-                        )
-                    )
+                )
     finally:
         world.close()
     return records, trace

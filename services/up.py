@@ -1,0 +1,204 @@
+"""Start every service as its own process, wait until all are live, stop them all.
+
+`assist up` and `assist demo` use it; so do the tests and the benchmarks. A child gets
+SIGTERM if its parent dies (prctl), so no service outlives the command that started it.
+A service that exits on its own is restarted (after half a second), which is how a robot
+service killed mid-session comes back.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import logging
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from protocols import keys
+from services.zconfig import ASSIST_ENDPOINT, ROBOT_ENDPOINT, zenoh_config
+
+log = logging.getLogger("assist.up")
+SERVICES = ("robot", "assist")
+STOP_GRACE_S = 1.5
+RESTART_DELAY_S = 0.5
+
+
+def _die_with_parent() -> None:
+    libc = ctypes.CDLL("libc.so.6", use_errno=True)
+    libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+
+
+def port_endpoints(base: int, host: str = "127.0.0.1") -> dict[str, str]:
+    return {name: f"tcp/{host}:{base + i}" for i, name in enumerate(SERVICES)}
+
+
+@dataclass
+class Supervisor:
+    """The services' processes. `endpoints` maps a service to where it listens (peer mode);
+    `flags` are zenoh flags for every child (mode, connect, config, --cfg)."""
+
+    endpoints: dict[str, str] = field(
+        default_factory=lambda: {"robot": ROBOT_ENDPOINT, "assist": ASSIST_ENDPOINT}
+    )
+    flags: list[str] = field(default_factory=list)
+    mode: str = "peer"
+    connect: list[str] = field(default_factory=list)
+    restart: bool = True
+    verbose: bool = False
+    log_path: Path | None = None
+    procs: dict[str, subprocess.Popen] = field(default_factory=dict)
+    restarts: int = 0
+
+    def __post_init__(self) -> None:
+        self._stopping = threading.Event()
+        self._log = open(self.log_path, "ab") if self.log_path else None  # noqa: SIM115
+        self._monitor: threading.Thread | None = None
+
+    def command(self, name: str) -> list[str]:
+        cmd = [sys.executable, "-m", "services.cli"]
+        if self.verbose:
+            cmd.append("-v")
+        cmd += ["serve", name, *self.flags]
+        if self.mode != "client":
+            cmd += ["-l", self.endpoints[name]]
+            for other, endpoint in self.endpoints.items():
+                if other != name and self.mode == "peer":
+                    cmd += ["-e", endpoint]
+        return cmd
+
+    def spawn(self, name: str) -> subprocess.Popen:
+        proc = subprocess.Popen(
+            self.command(name),
+            stdin=subprocess.DEVNULL,
+            stdout=self._log or None,
+            stderr=self._log or None,
+            preexec_fn=_die_with_parent,
+            cwd=Path(__file__).resolve().parents[1],
+        )
+        self.procs[name] = proc
+        log.info("service=%s pid=%d started", name, proc.pid)
+        return proc
+
+    def start(self) -> None:
+        for name in SERVICES:
+            self.spawn(name)
+        self._monitor = threading.Thread(target=self._watch, daemon=True)
+        self._monitor.start()
+
+    def client_endpoints(self) -> list[str]:
+        """Where a client connects to reach these services."""
+        if self.mode == "client" or not self.endpoints:
+            return list(self.connect)
+        return [*self.endpoints.values(), *self.connect]
+
+    def client_mode(self) -> str:
+        return "client" if self.mode == "client" else "peer"
+
+    def wait_ready(self, timeout: float = 60.0) -> None:
+        """Until every service's liveliness token is seen, or TimeoutError."""
+        import zenoh
+
+        config = zenoh_config(connect=self.client_endpoints(), mode=self.client_mode())
+        deadline = time.monotonic() + timeout
+        with zenoh.open(config) as session:
+            while True:
+                alive = alive_services(session, timeout=0.5)
+                if all(name in alive for name in SERVICES):
+                    return
+                for name, proc in self.procs.items():
+                    if proc.poll() is not None and not self.restart:
+                        raise RuntimeError(f"service {name} exited with {proc.returncode}")
+                if time.monotonic() > deadline:
+                    missing = [n for n in SERVICES if n not in alive]
+                    raise TimeoutError(f"services not live after {timeout:.0f} s: {missing}")
+                time.sleep(0.1)
+
+    def _watch(self) -> None:
+        while not self._stopping.wait(0.1):
+            for name, proc in list(self.procs.items()):
+                if proc.poll() is None or self._stopping.is_set():
+                    continue
+                log.warning("service=%s pid=%d exited with %s", name, proc.pid, proc.returncode)
+                if self.restart:
+                    if self._stopping.wait(RESTART_DELAY_S):
+                        return
+                    self.restarts += 1
+                    self.spawn(name)
+
+    def stop(self) -> None:
+        """SIGINT to every service, SIGKILL to any still there after the grace period."""
+        self._stopping.set()
+        if self._monitor is not None:
+            self._monitor.join(timeout=1.0)
+        for proc in self.procs.values():
+            if proc.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + STOP_GRACE_S
+        for name, proc in self.procs.items():
+            try:
+                proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                log.warning("service=%s pid=%d did not stop in time: killed", name, proc.pid)
+                proc.kill()
+                proc.wait()
+        if self._log is not None:
+            self._log.close()
+
+    def __enter__(self):
+        self.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.stop()
+
+
+def alive_services(session, timeout: float = 1.0) -> dict[str, list[str]]:
+    """Service name -> live instances, from the liveliness tokens."""
+    alive: dict[str, list[str]] = {}
+    for reply in session.liveliness().get(f"{keys.ALIVE}/**", timeout=timeout):
+        if reply.ok is None:
+            continue
+        parts = str(reply.ok.key_expr).split("/")
+        if len(parts) >= 5:
+            alive.setdefault(parts[3], []).append(parts[4])
+    return alive
+
+
+def free_port_base(count: int = len(SERVICES)) -> int:
+    """A base port with `count` consecutive free loopback ports."""
+    import socket
+
+    for _ in range(50):
+        with socket.socket() as probe:
+            probe.bind(("127.0.0.1", 0))
+            base = probe.getsockname()[1]
+        if base + count >= 65535:
+            continue
+        try:
+            sockets = []
+            for port in range(base, base + count):
+                s = socket.socket()
+                sockets.append(s)
+                s.bind(("127.0.0.1", port))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in sockets:
+                s.close()
+    raise RuntimeError("no free loopback ports")
+
+
+def install_stop_signals() -> None:
+    """SIGTERM ends a service as Ctrl-C does, through its finally blocks."""
+
+    def _raise(signum, frame):
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, _raise)

@@ -1,0 +1,114 @@
+"""The standard Zenoh flags (as in zenoh-python's examples) and the Config they build.
+
+Multicast scouting is off unless a config file (-c) turns it on: on a shared network it
+would join other people's peers. Without -l, a service listens only where it is told to by
+its caller (loopback by default), never on every interface.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
+ROBOT_ENDPOINT = "tcp/127.0.0.1:7451"
+ASSIST_ENDPOINT = "tcp/127.0.0.1:7452"
+DEFAULT_CONNECT = (ROBOT_ENDPOINT, ASSIST_ENDPOINT)
+
+
+def add_zenoh_flags(parser: argparse.ArgumentParser) -> None:
+    group = parser.add_argument_group("zenoh")
+    group.add_argument(
+        "-m", "--mode", choices=("peer", "client", "router"), help="zenoh mode (default peer)"
+    )
+    group.add_argument(
+        "-e",
+        "--connect",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)",
+    )
+    group.add_argument(
+        "-l",
+        "--listen",
+        action="append",
+        default=[],
+        metavar="ENDPOINT",
+        help="endpoint to listen on, e.g. tcp/127.0.0.1:7451 (repeatable)",
+    )
+    group.add_argument("-c", "--config", metavar="FILE", help="zenoh config file (json5)")
+    group.add_argument(
+        "--no-multicast-scouting",
+        action="store_true",
+        help="disable multicast scouting (already off unless a -c config turns it on)",
+    )
+    group.add_argument(
+        "--cfg",
+        action="append",
+        default=[],
+        metavar="KEY:VALUE",
+        help="set a zenoh config key to a JSON5 value, e.g. --cfg 'scouting/delay:0'",
+    )
+
+
+def zenoh_config(
+    args: argparse.Namespace | None = None,
+    listen: list[str] | tuple[str, ...] = (),
+    connect: list[str] | tuple[str, ...] = (),
+    mode: str = "peer",
+):
+    """A zenoh.Config from the flags; `listen`/`connect`/`mode` are the caller's defaults,
+    used where the flags say nothing."""
+    import zenoh
+
+    if args is not None and args.config:
+        path = Path(args.config)
+        if not path.is_file():
+            raise ValueError(f"zenoh config {path} does not exist")
+        config = zenoh.Config.from_file(str(path))
+    else:
+        config = zenoh.Config()
+        config.insert_json5("scouting/multicast/enabled", "false")
+    mode = (args.mode if args is not None and args.mode else None) or mode
+    config.insert_json5("mode", json.dumps(mode))
+    connect = (args.connect if args is not None and args.connect else None) or list(connect)
+    listen = (args.listen if args is not None and args.listen else None) or list(listen)
+    if mode == "client":
+        listen = []
+    if connect:
+        config.insert_json5("connect/endpoints", json.dumps(list(connect)))
+    if listen:
+        config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+    elif mode != "client" and (args is None or not args.config):
+        config.insert_json5("listen/endpoints", json.dumps([]))
+    if args is not None:
+        if args.no_multicast_scouting:
+            config.insert_json5("scouting/multicast/enabled", "false")
+        for item in args.cfg:
+            key, sep, value = item.partition(":")
+            if not sep or not key:
+                raise ValueError(f"--cfg wants KEY:VALUE, got {item!r}")
+            try:
+                config.insert_json5(key, value)
+            except Exception as exc:
+                raise ValueError(f"--cfg {item!r}: {exc}") from None
+    return config
+
+
+def flags_from_args(args: argparse.Namespace) -> list[str]:
+    """The zenoh flags again, as arguments for a child process (without -l, which the
+    caller sets per service)."""
+    out = []
+    if args.mode:
+        out += ["-m", args.mode]
+    for endpoint in args.connect:
+        out += ["-e", endpoint]
+    if args.config:
+        out += ["-c", args.config]
+    if args.no_multicast_scouting:
+        out.append("--no-multicast-scouting")
+    for item in args.cfg:
+        out += ["--cfg", item]
+    return out
