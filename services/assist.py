@@ -128,6 +128,7 @@ class AssistService(ServiceNode):
             ),
             self.session.declare_queryable(keys.all_sessions("end"), self._deferred(self._end)),
         ]
+        self.announce()
 
     # --- queries, answered on worker threads (they wait on the robot) -----------------------
 
@@ -507,7 +508,6 @@ class AssistService(ServiceNode):
             )
 
     def _resume_all(self) -> None:
-        time.sleep(0.2)  # let the new robot's queryable reach us
         for live in list(self.sessions.values()):
             if not live.robot_lost:
                 continue

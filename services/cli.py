@@ -139,14 +139,37 @@ def _bench(args: argparse.Namespace) -> int:
         from bench.tick import run
 
         figures = run()
-    else:  # argparse's choices make this unreachable; kept as a clear error anyway
-        print(f"assist bench: unknown benchmark {args.name!r}", file=sys.stderr)
-        return 2
+    elif args.name == "latency":
+        from bench.latency import run
+
+        figures = run(inputs=args.inputs, verbose=args.verbose)
+    else:
+        from bench.load import run
+
+        def show(point: dict) -> None:
+            if not args.json:
+                print(
+                    f"{point['sessions']:>3} sessions  p50 {point['p50_ms']:.2f} ms  "
+                    f"p99 {point['p99_ms']:.2f} ms  lost {point['lost']}  "
+                    f"{'held' if point['held'] else 'NOT held'}",
+                    file=sys.stderr,
+                    flush=True,
+                )
+
+        figures = run(
+            seconds=args.seconds,
+            step=args.step,
+            max_sessions=args.max_sessions,
+            verbose=args.verbose,
+            on_point=show,
+        )
     if args.json:
         print(json.dumps(figures))
     else:
         for key, value in figures.items():
-            print(f"{key:<22} {value:.3f}" if isinstance(value, float) else f"{key:<22} {value}")
+            if key == "curve":
+                continue
+            print(f"{key:<24} {value:.3f}" if isinstance(value, float) else f"{key:<24} {value}")
     return 0
 
 
@@ -157,12 +180,15 @@ def _serve(args: argparse.Namespace) -> int:
     install_stop_signals()
     listen = {"robot": ROBOT_ENDPOINT, "assist": ASSIST_ENDPOINT}[args.service]
     config = zenoh_config(args, listen=[listen])
-    if args.service == "robot":
-        from services.robot import serve
-    else:
-        from services.assist import serve
     with contextlib.suppress(KeyboardInterrupt):
-        serve(config)
+        if args.service == "robot":
+            from services.robot import serve
+
+            serve(config, users=args.users)
+        else:
+            from services.assist import serve
+
+            serve(config)
     return 0
 
 
@@ -257,6 +283,83 @@ def _status(args: argparse.Namespace) -> int:
     return 0
 
 
+def _simulate(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from services.client import wait_for_services
+    from services.simulate import simulate_users
+    from services.zconfig import DEFAULT_CONNECT, zenoh_config
+
+    results = []
+
+    def report(user: str, outcome) -> None:
+        results.append((user, outcome))
+        if not args.json:
+            demo = outcome.demo
+            print(
+                f"{user:<24} episode {demo['episode']}  goal {outcome.spec.goal}  "
+                f"{'success' if outcome.success else 'failure':<8} {outcome.time_s:6.2f} s  "
+                f"right {outcome.frac_correct:4.0%}  settled at {outcome.settled_at:4.2f}",
+                flush=True,
+            )
+
+    with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as session:
+        wait_for_services(session, timeout=args.timeout)
+        simulate_users(
+            session,
+            args.users,
+            args.episodes,
+            args.difficulty,
+            args.arbitration,
+            args.clock,
+            args.seed,
+            args.strategy,
+            on_episode=report,
+        )
+    summary = {
+        "episodes": len(results),
+        "success_rate": sum(o.success for _, o in results) / max(1, len(results)),
+        "time_s": sum(o.time_s for _, o in results) / max(1, len(results)),
+        "frac_correct": sum(o.frac_correct for _, o in results) / max(1, len(results)),
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(
+            f"{summary['episodes']} episodes: success {summary['success_rate']:.0%}, "
+            f"mean time {summary['time_s']:.2f} s, prediction right {summary['frac_correct']:.0%}"
+        )
+    return 0
+
+
+def _drive(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from services.client import SessionClient, wait_for_services
+    from services.drive import run
+    from services.zconfig import DEFAULT_CONNECT, zenoh_config
+
+    if not sys.stdin.isatty():
+        print("assist drive: needs a terminal (stdin is not a TTY)", file=sys.stderr)
+        return 2
+    with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as session:
+        wait_for_services(session, timeout=args.timeout)
+        client = SessionClient.start(
+            session,
+            args.user,
+            seed=args.seed,
+            difficulty=args.difficulty,
+            arbitration=args.arbitration,
+            clock="real",
+        )
+        try:
+            run(client)
+        finally:
+            client.end()
+            client.close()
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="assist",
@@ -310,6 +413,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(`assist up` starts both). Listens on loopback by default.",
     )
     serve.add_argument("service", choices=["robot", "assist"], help="which service")
+    serve.add_argument(
+        "--users",
+        default="*",
+        help="robot: whose sessions to serve, a Zenoh key chunk (default *, all; 'a$*' "
+        "users whose names start with a), so several robot services can share the users",
+    )
     add_zenoh_flags(serve)
     serve.set_defaults(run=_serve)
 
@@ -346,13 +455,69 @@ def build_parser() -> argparse.ArgumentParser:
     status.add_argument("--json", action="store_true", help="print one JSON object")
     status.set_defaults(run=_status)
 
+    simulate = commands.add_parser(
+        "simulate",
+        help="run simulated users as Zenoh clients of running services",
+        description="Simulated users (direct, axis, over, around in turn) each start a "
+        "session on the running services and reach for goals drawn at random. The "
+        "simulated clock (default) runs faster than real time; --clock real runs as a "
+        "person would, at 100 Hz.",
+    )
+    simulate.add_argument("--users", type=int, default=2, help="users at once (default 2)")
+    simulate.add_argument("--episodes", type=int, default=2, help="episodes per user (2)")
+    simulate.add_argument("--difficulty", choices=["easy", "hard"], default="easy")
+    simulate.add_argument(
+        "--arbitration",
+        default="timid",
+        help="none, timid, aggressive, or ramp:LOW:HIGH:ALPHA_MAX (default timid)",
+    )
+    simulate.add_argument(
+        "--strategy",
+        choices=["direct", "axis", "over", "around"],
+        help="one strategy for every user (default: in turn)",
+    )
+    simulate.add_argument("--clock", choices=["sim", "real"], default="sim")
+    simulate.add_argument("--seed", type=int, default=0, help="seed of scenes and users")
+    simulate.add_argument(
+        "--timeout", type=float, default=10.0, help="seconds to wait for the services (10)"
+    )
+    simulate.add_argument("--json", action="store_true", help="print one JSON summary")
+    add_zenoh_flags(simulate)
+    simulate.set_defaults(run=_simulate)
+
+    drive = commands.add_parser(
+        "drive",
+        help="teleoperate from the keyboard, with live belief bars",
+        description="Start a session for USER on the running services and steer the arm "
+        "from the keyboard (w/s a/d r/f move, j/l i/k u/o turn, space closes the gripper, "
+        "n next episode, q quit), watching the robot's belief over the goals.",
+    )
+    drive.add_argument("--user", required=True, help="your user name (letters, digits, _.-)")
+    drive.add_argument("--difficulty", choices=["easy", "hard"], default="easy")
+    drive.add_argument("--arbitration", default="timid", help="none, timid, aggressive, ramp:...")
+    drive.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    drive.add_argument(
+        "--timeout", type=float, default=10.0, help="seconds to wait for the services (10)"
+    )
+    add_zenoh_flags(drive)
+    drive.set_defaults(run=_drive)
+
     bench = commands.add_parser(
         "bench",
         help="run a benchmark and print its figures",
         description="Benchmarks print figures measured here and now; compare ratios, "
         "not absolute times, across machines.",
     )
-    bench.add_argument("name", choices=["tick"], help="tick: one predict+arbitrate+blend tick")
+    bench.add_argument(
+        "name",
+        choices=["tick", "latency", "load"],
+        help="tick: one predict+arbitrate+blend tick; latency: input to command accepted in "
+        "the robot, peer and router; load: sessions held at 100 Hz within 5 ms p99",
+    )
+    bench.add_argument("--inputs", type=int, default=3000, help="latency: inputs per mode")
+    bench.add_argument("--seconds", type=float, default=5.0, help="load: seconds per point")
+    bench.add_argument("--step", type=int, default=4, help="load: sessions added per point")
+    bench.add_argument("--max-sessions", type=int, default=40, help="load: the most tried")
     bench.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     bench.set_defaults(run=_bench)
     return parser

@@ -37,8 +37,13 @@ class ServiceNode:
         self._lock = threading.Lock()
         self.started = time.time()
         self._stats = self.session.declare_queryable(keys.stats_key(service), self._on_stats)
+        self._token = None
+
+    def announce(self) -> None:
+        """Declare the liveliness token: call it last, once every key is being served, so
+        whoever sees the token can use the service at once."""
         self._token = self.session.liveliness().declare_token(
-            keys.alive_key(service, self.instance)
+            keys.alive_key(self.service, self.instance)
         )
 
     def count(self, name: str, n: int = 1) -> None:
@@ -96,7 +101,8 @@ class ServiceNode:
 
     def close(self) -> None:
         try:
-            self._token.undeclare()
+            if self._token is not None:
+                self._token.undeclare()
             self._stats.undeclare()
         finally:
             self.session.close()

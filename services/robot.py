@@ -7,7 +7,7 @@ wall clock; a command arriving on `<user>/<session>/command` is validated, clamp
 the target of the session's next physics step; with no command for 100 ms the arm holds
 still (the deadman). Simulated-clock sessions do not advance on their own: each command
 for tick k runs one 10 ms control period at once and publishes the state of tick k + 1, so
-simulated users may run faster than real time. State is published at 120 Hz (real clock)
+simulated users may run faster than real time. State is published at 80 Hz (real clock)
 or once per tick (simulated clock). Zenoh callbacks validate; PyBullet is
 touched by the physics thread, by one opener thread building new worlds, and (for a
 simulated-clock session, under its lock) by the thread that received its command.
@@ -45,7 +45,7 @@ from sim.world import World, open_world
 log = logging.getLogger("assist.robot")
 PHYSICS_HZ = 240.0
 DEADMAN_S = 0.100
-STATE_EVERY = 2  # physics steps between state messages on the real clock (120 Hz)
+STATE_EVERY = 3  # physics steps between state messages on the real clock (80 Hz)
 MAX_LINEAR_SPEED = 0.5  # m/s: twists are scaled down to this, not refused
 MAX_ANGULAR_SPEED = 2.0  # rad/s
 LATENCY_SAMPLES = 100_000
@@ -94,7 +94,9 @@ def clamp_twist(twist: list[float]) -> np.ndarray:
 
 
 class RobotService(ServiceNode):
-    def __init__(self, config: zenoh.Config, physics_hz: float = PHYSICS_HZ):
+    def __init__(self, config: zenoh.Config, users: str = "*", physics_hz: float = PHYSICS_HZ):
+        """`users`: a Zenoh key-expression chunk choosing whose sessions this robot serves
+        (`*` all; `a$*` names starting with a), so several robot services can share users."""
         super().__init__("robot", config)
         self.period = 1.0 / physics_hz
         self.sessions: dict[tuple[str, str], RobotSession] = {}
@@ -104,9 +106,12 @@ class RobotService(ServiceNode):
         self.opener = ThreadPoolExecutor(1, thread_name_prefix="robot-open")
         self.overruns = 0
         self._commands = self.session.declare_subscriber(
-            keys.all_sessions("command"), self._on_command
+            f"{keys.PREFIX}/{users}/*/command", self._on_command
         )
-        self._control = self.session.declare_queryable(keys.ROBOT_ALL, self._on_control)
+        self._control = self.session.declare_queryable(
+            f"{keys.PREFIX}/@robot/{users}/*/*", self._on_control
+        )
+        self.announce()
 
     # --- zenoh callbacks (validate and queue only) ------------------------------------------
 
@@ -359,9 +364,9 @@ class RobotService(ServiceNode):
             super().close()
 
 
-def serve(config: zenoh.Config, stop: threading.Event | None = None) -> None:
+def serve(config: zenoh.Config, users: str = "*", stop: threading.Event | None = None) -> None:
     stop = stop or threading.Event()
     sys.setswitchinterval(0.0002)  # a physics loop must not delay command callbacks by 5 ms
-    with RobotService(config) as robot:
+    with RobotService(config, users) as robot:
         log.info("service=robot instance=%s up", robot.instance)
         robot.run(stop)

@@ -310,3 +310,41 @@ def run_study_over_services(
             raise
     result.records.sort(key=lambda r: (r.difficulty, r.scene, r.strategy, r.condition, r.mode))
     return result
+
+
+def simulate_users(
+    zsession: zenoh.Session,
+    users: int,
+    episodes: int,
+    difficulty: str,
+    arbitration: str,
+    clock: str,
+    seed: int,
+    strategy: str | None = None,
+    on_episode: Callable[[str, EpisodeOutcome], None] | None = None,
+) -> list[tuple[str, EpisodeOutcome]]:
+    """`users` simulated users at once (strategies in turn unless one is given), each in
+    its own session of `episodes` episodes with a goal drawn anew each time."""
+    from sim.users import STRATEGIES, sample_user
+
+    def one(index: int) -> list[tuple[str, EpisodeOutcome]]:
+        rng = np.random.default_rng([seed, index])
+        kind = strategy or STRATEGIES[index % len(STRATEGIES)]
+        name = f"sim-{kind}-{seed}-{index}"
+        session = SimulatedSession(
+            zsession, name, seed * 1000 + index, difficulty, arbitration, clock
+        )
+        params = sample_user(kind, rng)
+        n_goals = len(session.scene.objects)
+        specs = [
+            EpisodeSpec(params, int(rng.integers(n_goals)), arbitration, int(rng.integers(2**31)))
+            for _ in range(episodes)
+        ]
+        outcomes = session.run(specs)
+        for outcome in outcomes:
+            if on_episode is not None:
+                on_episode(name, outcome)
+        return [(name, o) for o in outcomes]
+
+    with ThreadPoolExecutor(users, thread_name_prefix="sim-user") as pool:
+        return [pair for result in pool.map(one, range(users)) for pair in result]

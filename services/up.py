@@ -28,7 +28,7 @@ STOP_GRACE_S = 1.5
 RESTART_DELAY_S = 0.5
 
 
-def _die_with_parent() -> None:
+def die_with_parent() -> None:
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
     libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
@@ -63,7 +63,9 @@ class Supervisor:
         cmd = [sys.executable, "-m", "services.cli"]
         if self.verbose:
             cmd.append("-v")
-        cmd += ["serve", name, *self.flags]
+        cmd += ["serve", name, "-m", self.mode, *self.flags]
+        for endpoint in self.connect:
+            cmd += ["-e", endpoint]
         if self.mode != "client":
             cmd += ["-l", self.endpoints[name]]
             for other, endpoint in self.endpoints.items():
@@ -77,7 +79,7 @@ class Supervisor:
             stdin=subprocess.DEVNULL,
             stdout=self._log or None,
             stderr=self._log or None,
-            preexec_fn=_die_with_parent,
+            preexec_fn=die_with_parent,
             cwd=Path(__file__).resolve().parents[1],
         )
         self.procs[name] = proc

@@ -98,13 +98,9 @@ def zenoh_config(
 
 
 def flags_from_args(args: argparse.Namespace) -> list[str]:
-    """The zenoh flags again, as arguments for a child process (without -l, which the
-    caller sets per service)."""
+    """The zenoh flags again, as arguments for a child process (without -m, -e and -l,
+    which the supervisor sets per service)."""
     out = []
-    if args.mode:
-        out += ["-m", args.mode]
-    for endpoint in args.connect:
-        out += ["-e", endpoint]
     if args.config:
         out += ["-c", args.config]
     if args.no_multicast_scouting:

@@ -13,7 +13,10 @@ def run(*args, timeout=300):
     return subprocess.run([*ASSIST, *args], capture_output=True, text=True, timeout=timeout)
 
 
-@pytest.mark.parametrize("command", [[], ["demo"], ["bench"]])
+@pytest.mark.parametrize(
+    "command",
+    [[], ["demo"], ["bench"], ["serve"], ["up"], ["router"], ["status"], ["simulate"], ["drive"]],
+)
 def test_every_command_has_help(command):
     result = run(*command, "--help")
     assert result.returncode == 0
@@ -31,6 +34,31 @@ def test_bad_arguments_give_clear_errors(tmp_path):
     result = run("demo", "--quick", "--modes", "none,bold", "--out", str(tmp_path))
     assert result.returncode == 2 and "unknown mode 'bold'" in result.stderr
     assert run("bench", "nope").returncode == 2
+
+
+def test_clients_without_services_say_so():
+    from services.up import free_port_base
+
+    nowhere = f"tcp/127.0.0.1:{free_port_base(1)}"
+    result = run("status", "-e", nowhere, "--timeout", "0.3")
+    assert result.returncode == 1 and "no service is alive" in result.stdout
+    result = run("simulate", "-e", nowhere, "--timeout", "0.5")
+    assert result.returncode == 2 and "services not alive" in result.stderr
+    result = run("status", "--cfg", "nonsense")
+    assert result.returncode == 2 and "KEY:VALUE" in result.stderr
+    result = run("status", "-c", "/nonexistent.json5")
+    assert result.returncode == 2 and "does not exist" in result.stderr
+
+
+def test_drive_needs_a_terminal():
+    result = subprocess.run(
+        [*ASSIST, "drive", "--user", "alice"],
+        capture_output=True,
+        text=True,
+        stdin=subprocess.DEVNULL,
+        timeout=60,
+    )
+    assert result.returncode == 2 and "needs a terminal" in result.stderr
 
 
 def test_gui_without_a_display_is_a_clear_error(tmp_path, monkeypatch):

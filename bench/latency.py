@@ -1,0 +1,137 @@
+"""assist bench latency: from a client's input to the command accepted in the robot process.
+
+A client process (this one) starts a real-clock session and puts user input at 100 Hz, each
+stamped with its send time. The assist service turns it into a command; the robot records,
+per command, when it was accepted (validated, clamped, set as the target of its next physics
+step) and when that step ran. Same host, so the stamps share one clock. Run with peers on
+loopback, then with every process a client of a Zenoh router. The baseline is a bare zenoh
+round trip between two processes, measured in the same run at the same rate.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import subprocess
+import sys
+import threading
+import time
+
+import zenoh
+
+from bench.common import percentiles, robot_stats
+from services.client import SessionClient, wait_for_services
+from services.up import Supervisor, die_with_parent, free_port_base, port_endpoints
+from services.zconfig import zenoh_config
+
+RATE_HZ = 100.0
+WARMUP = 100
+
+
+def _paced(count: int, rate: float):
+    start = time.monotonic()
+    for i in range(count):
+        time.sleep(max(0.0, start + i / rate - time.monotonic()))
+        yield i
+
+
+def measure_session(config: zenoh.Config, inputs: int, user: str) -> dict:
+    with zenoh.open(config) as zsession:
+        wait_for_services(zsession, timeout=30.0)
+        client = SessionClient.start(zsession, user, seed=0, arbitration="timid", clock="real")
+        try:
+            for i in _paced(WARMUP + inputs, RATE_HZ):
+                phase = 2 * math.pi * i / (4 * RATE_HZ)  # small circles: the arm keeps moving
+                linear = [0.03 * math.cos(phase), 0.03 * math.sin(phase), 0.0]
+                client.send(linear, sent_ns=time.time_ns())
+            time.sleep(0.2)
+            stats = robot_stats(zsession, client.user, client.session)
+            client.end()
+        finally:
+            client.close()
+    accepted = stats["accepted_ms"][WARMUP:]
+    applied = stats["applied_ms"][WARMUP:]
+    p50, p99 = percentiles(accepted, 50, 99)
+    (applied_p50,) = percentiles(applied, 50)
+    return {
+        "p50_ms": p50,
+        "p99_ms": p99,
+        "applied_p50_ms": applied_p50,
+        "inputs": inputs,
+        "lost": WARMUP + inputs - stats["commands"],
+    }
+
+
+def echo(endpoint: str) -> None:
+    """The far end of the bare round trip: pong every ping, until stdin closes."""
+    config = zenoh_config(listen=[endpoint])
+    with zenoh.open(config) as session:
+        publisher = session.declare_publisher("bench/pong", express=True)
+        subscriber = session.declare_subscriber(
+            "bench/ping", lambda sample: publisher.put(sample.payload.to_bytes())
+        )
+        print("ready", flush=True)
+        sys.stdin.read()
+        subscriber.undeclare()
+
+
+def zenoh_rtt(samples: int) -> float:
+    endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "bench.latency", "--echo", endpoint],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        preexec_fn=die_with_parent,
+    )
+    try:
+        proc.stdout.readline()
+        with zenoh.open(zenoh_config(connect=[endpoint])) as session:
+            arrived = threading.Event()
+            subscriber = session.declare_subscriber("bench/pong", lambda s: arrived.set())
+            publisher = session.declare_publisher("bench/ping", express=True)
+            rtts = []
+            for _ in _paced(WARMUP + samples, RATE_HZ):
+                arrived.clear()
+                sent = time.perf_counter()
+                publisher.put(b"ping")
+                if arrived.wait(1.0):
+                    rtts.append((time.perf_counter() - sent) * 1e3)
+            subscriber.undeclare()
+    finally:
+        proc.stdin.close()
+        proc.wait(timeout=5)
+    return percentiles(rtts[WARMUP:], 50)[0]
+
+
+def run(inputs: int = 3000, verbose: bool = False) -> dict:
+    figures: dict = {}
+    figures["zenoh_rtt_p50_ms"] = zenoh_rtt(500)
+    with Supervisor(endpoints=port_endpoints(free_port_base()), verbose=verbose) as services:
+        services.wait_ready()
+        peer = measure_session(zenoh_config(connect=services.client_endpoints()), inputs, "bench")
+    router_endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
+    router = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "router", "-l", router_endpoint],
+        stdout=subprocess.DEVNULL,
+        preexec_fn=die_with_parent,
+    )
+    try:
+        with Supervisor(endpoints={}, mode="client", connect=[router_endpoint]) as services:
+            services.wait_ready()
+            config = zenoh_config(connect=[router_endpoint], mode="client")
+            routed = measure_session(config, inputs, "bench")
+    finally:
+        router.send_signal(2)
+        router.wait(timeout=5)
+    for name, result in (("peer", peer), ("router", routed)):
+        for key, value in result.items():
+            figures[f"{name}.{key}"] = value
+    figures["applied_p50_ms"] = peer["applied_p50_ms"]
+    figures["peer_p50/zenoh_rtt_p50"] = peer["p50_ms"] / figures["zenoh_rtt_p50_ms"]
+    return figures
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description="the echo end of the bare zenoh round trip")
+    parser.add_argument("--echo", required=True, metavar="ENDPOINT")
+    echo(parser.parse_args().echo)

@@ -1,0 +1,205 @@
+"""The services as separate processes over real Zenoh on loopback."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from protocols import keys
+from protocols.messages import BELIEF, DEMO, ERROR, SESSION_START, SESSION_STARTED, STATE
+from protocols.schema import ProtocolError, dumps
+from services.client import SessionClient, query
+from services.simulate import EpisodeSpec, SimulatedSession
+from sim.users import sample_user
+from tests.services.conftest import Inbox
+
+
+def error_of(code: str):
+    def check(payload: bytes):
+        error = ERROR.parse(payload)
+        return error if error["code"] == code else None
+
+    return check
+
+
+def test_a_simulated_session_runs_through_the_services(zsession):
+    session = SimulatedSession(zsession, "alice", 3, "easy", "timid", clock="sim")
+    params = sample_user("direct", np.random.default_rng(0))
+    specs = [EpisodeSpec(params, 0, "timid", 11), EpisodeSpec(params, 1, "aggressive", 12)]
+    outcomes = session.run(specs)
+    assert [o.demo["episode"] for o in outcomes] == [0, 1]
+    assert all(o.success for o in outcomes), [o.demo["outcome"] for o in outcomes]
+    assert outcomes[1].demo["arbitration"] == "aggressive"
+    assert all(o.demo["user"] == "alice" for o in outcomes)
+    assert not session.errors
+
+
+def test_the_simulated_clock_is_deterministic(zsession):
+    """The same user in the same scene gives the same demo, tick for tick."""
+    params = sample_user("axis", np.random.default_rng(1))
+    runs = []
+    for name in ("carol", "dave"):
+        session = SimulatedSession(zsession, name, 5, "easy", "aggressive", clock="sim")
+        runs.append(session.run([EpisodeSpec(params, 1, "aggressive", 7)])[0].demo)
+    assert runs[0]["ticks"] == runs[1]["ticks"]
+    assert runs[0]["position"] == runs[1]["position"]
+
+
+def test_two_users_at_once_stay_separate(zsession):
+    params = sample_user("direct", np.random.default_rng(2))
+    seen: dict[str, set] = {"erin": set(), "frank": set()}
+    results = {}
+
+    def watch(user):
+        def on(sample):
+            seen[user].add(str(sample.key_expr).split("/")[3])
+
+        return on
+
+    watchers = [zsession.declare_subscriber(f"assist/v1/{u}/*/state", watch(u)) for u in seen]
+
+    def run(user, seed, goal):
+        session = SimulatedSession(zsession, user, seed, "easy", "timid", clock="sim")
+        results[user] = (session, session.run([EpisodeSpec(params, goal, "timid", 3)])[0])
+
+    threads = [
+        threading.Thread(target=run, args=("erin", 1, 0)),
+        threading.Thread(target=run, args=("frank", 2, 1)),
+    ]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    for w in watchers:
+        w.undeclare()
+    for user, (session, outcome) in results.items():
+        assert outcome.success, user
+        assert outcome.demo["user"] == user
+        assert outcome.demo["session"] == session.client.session
+        assert seen[user] == {session.client.session}
+    assert results["erin"][1].demo["position"][0] != results["frank"][1].demo["position"][-1]
+    assert results["erin"][0].scene.seed != results["frank"][0].scene.seed
+
+
+def test_the_deadman_holds_the_arm_when_input_stops(zsession):
+    states = []
+    client = SessionClient.start(
+        zsession,
+        "grace",
+        seed=1,
+        arbitration="none",
+        clock="real",
+        subscriptions={"state": lambda p: states.append((time.monotonic(), STATE.parse(p)))},
+    )
+    try:
+        start = time.monotonic()
+        while time.monotonic() - start < 0.6:
+            client.send([0.08, 0.0, 0.0])
+            time.sleep(0.01)
+        stopped = time.monotonic()
+        time.sleep(0.6)
+        moving = [s for t, s in states if start + 0.3 < t < stopped]
+        assert moving and not any(s["holding"] for s in moving)
+        after = [s for t, s in states if t > stopped + 0.3]
+        assert after and all(s["holding"] for s in after)
+        travel = np.linalg.norm(np.subtract(after[-1]["position"], after[0]["position"]))
+        assert travel < 1e-3
+        assert np.linalg.norm(np.subtract(after[0]["position"], moving[0]["position"])) > 0.01
+    finally:
+        client.end()
+        client.close()
+
+
+def test_every_class_of_bad_input_is_refused_and_the_sender_told(zsession):
+    client = SessionClient.start(zsession, "heidi", seed=2, clock="real")
+    errors = Inbox(zsession, client.keys["error"])
+    stranger = Inbox(zsession, "assist/v1/heidi/nosuch/error")
+    beliefs = Inbox(zsession, client.keys["belief"])
+    try:
+        put = lambda payload: zsession.put(client.keys["input"], payload)  # noqa: E731
+        cases = [
+            (b"{oops", "malformed_json"),
+            (dumps({"schema": "assist.input/9", "linear": [0, 0, 0]}), "wrong_schema"),
+            (b'{"schema": "assist.input/1", "linear": [NaN, 0, 0]}', "not_finite"),
+            (b'{"schema": "assist.input/1", "linear": [0, 1e999, 0]}', "not_finite"),
+            (dumps({"schema": "assist.input/1", "linear": [5, 0, 0]}), "out_of_range"),
+        ]
+        for payload, code in cases:
+            put(payload)
+            error = errors.wait(error_of(code))
+            assert error is not None, code
+            assert error["service"] == "assist" and error["key"] == client.keys["input"]
+        zsession.put(
+            "assist/v1/heidi/nosuch/input", dumps({"schema": "assist.input/1", "linear": [0, 0, 0]})
+        )
+        assert stranger.wait(error_of("unknown_session")) is not None
+        limits = np.array([2.9, 1.76, 2.9, -0.07, 2.9, 3.75, 2.9])
+        zsession.put(
+            client.keys["command"],
+            dumps(
+                {
+                    "schema": "assist.command/1",
+                    "episode": 0,
+                    "tick": 0,
+                    "joints": (limits + 1).tolist(),
+                }
+            ),
+        )
+        error = errors.wait(lambda p: (e := ERROR.parse(p))["service"] == "robot" and e)
+        assert error["code"] == "out_of_range" and "limits" in error["message"]
+        with pytest.raises(ProtocolError) as info:
+            query(zsession, keys.start_key("heidi"), b"[", SESSION_STARTED)
+        assert info.value.code == "malformed_json"
+        with pytest.raises(ProtocolError) as info:
+            query(
+                zsession,
+                keys.start_key("heidi"),
+                SESSION_START.dump(difficulty="medium"),
+                SESSION_STARTED,
+            )
+        assert info.value.code == "out_of_range"
+        with pytest.raises(ProtocolError) as info:
+            query(
+                zsession,
+                keys.start_key("heidi"),
+                SESSION_START.dump(arbitration="bold"),
+                SESSION_STARTED,
+            )
+        assert info.value.code == "out_of_range"
+        # still serving: a good input gets a belief
+        client.send([0.02, 0.0, 0.0])
+        assert beliefs.wait(lambda p: BELIEF.parse(p)["status"] == "assisting") is not None
+        stats = query(zsession, keys.stats_key("assist"), b"", _any())
+        assert stats["counters"]["refused.not_finite"] >= 2
+    finally:
+        for inbox in (errors, stranger, beliefs):
+            inbox.close()
+        client.end()
+        client.close()
+
+
+def test_input_after_the_episode_ends_is_refused(zsession):
+    client = SessionClient.start(zsession, "ivan", seed=2, clock="real")
+    errors = Inbox(zsession, client.keys["error"])
+    demos = Inbox(zsession, client.keys["demo"])
+    try:
+        client.send([0.0, 0.0, 0.0], close=True)
+        demo = demos.wait(lambda p: DEMO.parse(p))
+        assert demo["outcome"] == "closed" and demo["at_goal"] is None
+        client.send([0.01, 0.0, 0.0])
+        assert errors.wait(error_of("episode_over")) is not None
+        assert client.next_episode()["episode"] == 1
+    finally:
+        errors.close()
+        demos.close()
+        client.end()
+        client.close()
+
+
+def _any():
+    from protocols.schema import Schema
+
+    return Schema("any", 0, {})
