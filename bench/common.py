@@ -5,10 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from protocols import keys
-from protocols.schema import Schema
+from protocols.messages import STATS
 from services.client import query
-
-ANY = Schema("any", 0, {})
 
 
 def percentiles(samples, *qs: float) -> list[float]:
@@ -20,4 +18,4 @@ def percentiles(samples, *qs: float) -> list[float]:
 def robot_stats(zsession, user: str, session: str) -> dict:
     """The robot's own record of one session: commands received, and for each accepted
     command the ms from the input's stamp to acceptance and to the physics step applying it."""
-    return query(zsession, keys.robot_key(user, session, "stats"), b"", ANY)
+    return query(zsession, keys.robot_key(user, session, "stats"), b"", STATS)

@@ -226,3 +226,6 @@ ROBOT_OPENED = Schema(
 ROBOT_RESET = Schema("assist.robot.reset", 1, {"episode": Field("int", low=0)})
 ROBOT_STATE = Schema("assist.robot.state", 1, {"state": Field("object", item=STATE_BODY)})
 EMPTY = Schema("assist.empty", 1, {})
+
+# Replies whose fields are figures and counters (stats, a closed world): any JSON object.
+STATS = Schema("stats", 0, {}, strict=False)

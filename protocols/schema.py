@@ -60,9 +60,13 @@ class Field:
 
 @dataclass(frozen=True)
 class Schema:
+    """`strict`: unknown fields are refused (a sender's typo should not pass silently);
+    open schemas (stats replies, whose counters grow) keep them."""
+
     name: str
     version: int
     fields: dict[str, Field] = field(default_factory=dict)
+    strict: bool = True
 
     @property
     def id(self) -> str:
@@ -106,9 +110,9 @@ def dumps(message: Any) -> bytes:
 
 def _check_object(schema: Schema, message: dict, where: str) -> dict:
     unknown = set(message) - set(schema.fields) - {"schema"}
-    if unknown:
+    if unknown and schema.strict:
         raise ProtocolError("wrong_schema", f"{schema.id}: unknown field(s) {sorted(unknown)}")
-    out = {}
+    out = {name: message[name] for name in unknown}
     for name, spec in schema.fields.items():
         path = f"{where}{name}"
         if name not in message:

@@ -46,6 +46,7 @@ from protocols.messages import (
     SESSION_START,
     SESSION_STARTED,
     STATE,
+    STATS,
 )
 from protocols.schema import ProtocolError, Schema, loads
 from services.node import ServiceNode, reply_error, split_key
@@ -287,7 +288,7 @@ class AssistService(ServiceNode):
         live.command_pub.undeclare()
         live.belief_pub.undeclare()
         try:
-            self._robot(live.user, live.session, "close", b"", _ANY)
+            self._robot(live.user, live.session, "close", b"", STATS)
         except ProtocolError as error:  # the session is over for us either way
             log.warning("user=%s session=%s robot close: %s", live.user, live.session, error)
         log.info(
@@ -555,9 +556,6 @@ class AssistService(ServiceNode):
             self.workers.shutdown(wait=True, cancel_futures=True)
         finally:
             super().close()
-
-
-_ANY = Schema("any", 0, {})
 
 
 def serve(config: zenoh.Config, stop: threading.Event | None = None) -> None:

@@ -9,7 +9,15 @@ import numpy as np
 import pytest
 
 from protocols import keys
-from protocols.messages import BELIEF, DEMO, ERROR, SESSION_START, SESSION_STARTED, STATE
+from protocols.messages import (
+    BELIEF,
+    DEMO,
+    ERROR,
+    SESSION_START,
+    SESSION_STARTED,
+    STATE,
+    STATS,
+)
 from protocols.schema import ProtocolError, dumps
 from services.client import SessionClient, query
 from services.simulate import EpisodeSpec, SimulatedSession
@@ -172,7 +180,7 @@ def test_every_class_of_bad_input_is_refused_and_the_sender_told(zsession):
         # still serving: a good input gets a belief
         client.send([0.02, 0.0, 0.0])
         assert beliefs.wait(lambda p: BELIEF.parse(p)["status"] == "assisting") is not None
-        stats = query(zsession, keys.stats_key("assist"), b"", _any())
+        stats = query(zsession, keys.stats_key("assist"), b"", STATS)
         assert stats["counters"]["refused.not_finite"] >= 2
     finally:
         for inbox in (errors, stranger, beliefs):
@@ -197,9 +205,3 @@ def test_input_after_the_episode_ends_is_refused(zsession):
         demos.close()
         client.end()
         client.close()
-
-
-def _any():
-    from protocols.schema import Schema
-
-    return Schema("any", 0, {})
