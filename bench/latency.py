@@ -112,10 +112,12 @@ def run(inputs: int = 3000, verbose: bool = False) -> dict:
     router_endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
     router = subprocess.Popen(
         [sys.executable, "-m", "services.cli", "router", "-l", router_endpoint],
-        stdout=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        text=True,
         preexec_fn=die_with_parent,
     )
     try:
+        router.stdout.readline()  # "router listening on ...": clients may connect now
         with Supervisor(endpoints={}, mode="client", connect=[router_endpoint]) as services:
             services.wait_ready()
             config = zenoh_config(connect=[router_endpoint], mode="client")

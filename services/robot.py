@@ -334,6 +334,8 @@ class RobotService(ServiceNode):
                 tasks, self.tasks = self.tasks, []
             for task in tasks:
                 self._guarded(task)
+            if tasks:  # a task may have opened or closed a session
+                real = [r for r in self.sessions.values() if r.clock == "real"]
             now = time.monotonic()
             if not real:
                 next_step = now

@@ -205,3 +205,28 @@ def test_input_after_the_episode_ends_is_refused(zsession):
         demos.close()
         client.end()
         client.close()
+
+
+def test_status_and_simulate_commands_against_running_services(services):
+    import json
+    import subprocess
+    import sys
+
+    flags = [arg for endpoint in services.client_endpoints() for arg in ("-e", endpoint)]
+    cli = [sys.executable, "-m", "services.cli"]
+    status = subprocess.run(
+        [*cli, "status", *flags, "--json"], capture_output=True, text=True, timeout=60
+    )
+    assert status.returncode == 0, status.stderr
+    report = json.loads(status.stdout)
+    assert set(report) == {"robot", "assist"}
+    assert report["assist"]["stats"]["service"] == "assist"
+    simulate = subprocess.run(
+        [*cli, "simulate", *flags, "--users", "2", "--episodes", "1", "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert simulate.returncode == 0, simulate.stderr
+    summary = json.loads(simulate.stdout)
+    assert summary["episodes"] == 2 and 0.0 <= summary["success_rate"] <= 1.0
