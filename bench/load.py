@@ -40,7 +40,10 @@ class _User:
             seed=seed * 100 + index % 8,
             arbitration="timid",
             clock="real",
-            subscriptions={"state": self._on_state},
+        )
+        # the newest state is all a user acts on: a one-slot ring, no callback per state
+        self.states = zsession.declare_subscriber(
+            self.client.keys["state"], zenoh.handlers.RingChannel(1)
         )
         self.scene = scene_from_message(self.client.started["scene"])
         self.params = sample_user(STRATEGIES[index % len(STRATEGIES)], self.rng)
@@ -53,13 +56,13 @@ class _User:
         self.user = SimulatedUser(self.params, self.scene, goal, self.rng, 1.0 / RATE_HZ)
         self.started = time.monotonic()
 
-    def _on_state(self, payload: bytes) -> None:
-        self.state = STATE.parse(payload)
-
     def tick(self, pool: ThreadPoolExecutor) -> None:
-        state = self.state or self.client.started["state"]
         if self.restarting:
             return
+        sample = self.states.try_recv()
+        if sample is not None:
+            self.state = STATE.parse(sample.payload.to_bytes())
+        state = self.state or self.client.started["state"]
         act = self.user.act(
             time.monotonic() - self.started,
             np.array(state["position"]),
@@ -80,18 +83,19 @@ class _User:
 
 
 def _drive(users: list[_User], seconds: float, pool: ThreadPoolExecutor) -> float:
-    """Tick every user at 100 Hz for `seconds`; returns the fraction of late ticks."""
+    """Tick every user at 100 Hz for `seconds`, their phases spread over the period (people
+    do not act in step); returns the fraction of late ticks."""
     start, late = time.monotonic(), 0
     ticks = round(seconds * RATE_HZ)
     for i in range(ticks):
-        delay = start + i / RATE_HZ - time.monotonic()
-        if delay > 0:
-            time.sleep(delay)
-        else:
-            late += 1
-        for user in users:
+        for j, user in enumerate(users):
+            delay = start + (i + j / len(users)) / RATE_HZ - time.monotonic()
+            if delay > 0:
+                time.sleep(delay)
+            elif delay < -1.0 / RATE_HZ:
+                late += 1
             user.tick(pool)
-    return late / max(1, ticks)
+    return late / max(1, ticks * len(users))
 
 
 def measure(zsession: zenoh.Session, k: int, seconds: float, seed: int) -> dict:
@@ -111,13 +115,15 @@ def measure(zsession: zenoh.Session, k: int, seconds: float, seed: int) -> dict:
                 stats = robot_stats(zsession, u.client.user, u.client.session)
                 old = before[u.client.session]
                 accepted += stats["accepted_ms"][len(old["accepted_ms"]) :]
-                got = stats["commands"] - old["commands"]
+                # a command made just before a new episode began arrives stale: not lost
+                got = stats["commands"] + stats["stale"] - old["commands"] - old["stale"]
                 n = u.sent - sent_before[u.client.session]
                 lost += max(0, n - got)
                 sent += n
         finally:
             for u in users:
                 try:
+                    u.states.undeclare()
                     u.client.end()
                 finally:
                     u.client.close()

@@ -19,8 +19,10 @@ import logging
 import secrets
 import threading
 import time
+from array import array
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import zenoh
@@ -68,15 +70,45 @@ def arbitration_of(spec: str) -> Arbitration:
         ) from None
 
 
-@dataclass
 class Recording:
-    time: list = field(default_factory=list)
-    position: list = field(default_factory=list)
-    orientation: list = field(default_factory=list)
-    user_twist: list = field(default_factory=list)
-    command_twist: list = field(default_factory=list)
-    posterior: list = field(default_factory=list)
-    alpha: list = field(default_factory=list)
+    """A demonstration as it is recorded: flat columns of doubles. Rows of Python lists
+    would be objects the garbage collector scans again and again while a long episode
+    grows, and its pauses would show as command latency."""
+
+    WIDTHS: ClassVar[dict[str, int]] = {
+        "time": 1,
+        "position": 3,
+        "orientation": 4,
+        "user_twist": 6,
+        "command_twist": 6,
+        "alpha": 1,
+    }
+
+    def __init__(self, goals: int):
+        self.columns = {name: array("d") for name in self.WIDTHS}
+        self.columns["posterior"] = array("d")
+        self.widths = {**self.WIDTHS, "posterior": goals}
+
+    def add(self, **row) -> None:
+        for name, value in row.items():
+            column = self.columns[name]
+            if self.widths[name] == 1:
+                column.append(value)
+            else:
+                column.extend(value)
+
+    def message(self) -> dict:
+        """The demo message's columns: vectors of width 1, lists of rows otherwise."""
+        out = {}
+        for name, column in self.columns.items():
+            width = self.widths[name]
+            values = column.tolist()
+            out[name] = (
+                values
+                if width == 1
+                else [values[i : i + width] for i in range(0, len(values), width)]
+            )
+        return out
 
 
 @dataclass
@@ -101,7 +133,7 @@ class AssistSession:
     ticks: int = 0
     watched: bool = False
     belief_listener: object = None
-    recording: Recording = field(default_factory=Recording)
+    recording: Recording | None = None
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     @property
@@ -178,18 +210,24 @@ class AssistService(ServiceNode):
         name = keys.check_name("session", request["session"] or secrets.token_hex(4))
         if (user, name) in self.sessions:
             raise ProtocolError("out_of_range", f"session {user}/{name} is already running")
-        opened = self._robot(
-            user,
-            name,
-            "open",
-            ROBOT_OPEN.dump(
-                seed=request["seed"],
-                difficulty=request["difficulty"],
-                clock=request["clock"],
-                min_goals=request["min_goals"],
-            ),
-            ROBOT_OPENED,
-        )
+        # the state subscriber comes first, so the robot's first state cannot be missed
+        state_sub = self._state_subscriber(user, name, request["clock"])
+        try:
+            opened = self._robot(
+                user,
+                name,
+                "open",
+                ROBOT_OPEN.dump(
+                    seed=request["seed"],
+                    difficulty=request["difficulty"],
+                    clock=request["clock"],
+                    min_goals=request["min_goals"],
+                ),
+                ROBOT_OPENED,
+            )
+        except BaseException:
+            state_sub.undeclare()
+            raise
         scene = scene_from_message(opened["scene"])
         live = AssistSession(
             user,
@@ -207,6 +245,8 @@ class AssistService(ServiceNode):
             ),
             self.session.declare_publisher(keys.session_key(user, name, "belief"), express=True),
         )
+        live.state_sub = state_sub
+        live.recording = Recording(len(scene.objects))
         self._watch_beliefs(live)
         self.sessions[(user, name)] = live
         self.count("sessions")
@@ -230,6 +270,29 @@ class AssistService(ServiceNode):
             arbitration=request["arbitration"],
             clock=request["clock"],
         )
+
+    def _state_subscriber(self, user: str, name: str, clock: str):
+        """Simulated clock: a callback, since a held-back input waits for its state. Real
+        clock: a one-slot ring read at each input, so the ~60 states a second cost no
+        Python call each (the robot's newest state is all an input needs)."""
+        key = keys.session_key(user, name, "state")
+        if clock == "sim":
+            return self.session.declare_subscriber(key, self._on_state)
+        return self.session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+
+    def _latest_state(self, live: AssistSession) -> None:
+        """Real clock: take the newest state from the ring, if one came (under live.lock)."""
+        sample = live.state_sub.try_recv()
+        if sample is None:
+            return
+        key = str(sample.key_expr)
+        try:
+            state = STATE.parse(sample.payload.to_bytes())
+        except ProtocolError as error:
+            self.refuse(error, key, live.user, live.session)
+            return
+        if state["episode"] == live.episode:
+            live.state = state
 
     def _watch_beliefs(self, live: AssistSession) -> None:
         """Encode beliefs only while someone subscribes (a simulated user does not)."""
@@ -267,7 +330,7 @@ class AssistService(ServiceNode):
             live.arbitration_spec, live.arbitration = spec, arbitration
             live.state, live.pending, live.last_input = reply["state"], None, None
             live.predictor.reset()
-            live.recording, live.ticks, live.over = Recording(), 0, False
+            live.recording, live.ticks, live.over = Recording(len(live.scene.objects)), 0, False
         log.info(
             "user=%s session=%s episode=%d arbitration=%s",
             live.user,
@@ -284,6 +347,7 @@ class AssistService(ServiceNode):
             self._finish(live, "ended")
             live.over = True
         self.sessions.pop((live.user, live.session), None)
+        live.state_sub.undeclare()
         live.belief_listener.undeclare()
         live.command_pub.undeclare()
         live.belief_pub.undeclare()
@@ -321,6 +385,8 @@ class AssistService(ServiceNode):
                             f"input for tick {message['tick']}, the robot is at "
                             f"{live.state['tick']}",
                         )
+                else:
+                    self._latest_state(live)
                 self._assist(live, message)
         except ProtocolError as error:
             self.refuse(error, key, user, session)
@@ -389,14 +455,15 @@ class AssistService(ServiceNode):
                 status="assisting",
             )
         )
-        rec = live.recording
-        rec.time.append(state["time"])
-        rec.position.append(state["position"])
-        rec.orientation.append(state["orientation"])
-        rec.user_twist.append(user_twist.tolist())
-        rec.command_twist.append(twist.tolist())
-        rec.posterior.append(posterior.tolist())
-        rec.alpha.append(float(alpha))
+        live.recording.add(
+            time=state["time"],
+            position=state["position"],
+            orientation=state["orientation"],
+            user_twist=user_twist,
+            command_twist=twist,
+            posterior=posterior,
+            alpha=float(alpha),
+        )
         live.ticks += 1
 
     def _command(self, live: AssistSession, twist, close: bool, sent_ns) -> None:
@@ -424,7 +491,6 @@ class AssistService(ServiceNode):
             at_goal = grasped_goal(
                 live.predictor.goals, np.array(state["position"]), np.array(state["orientation"])
             )
-        rec = live.recording
         self.session.put(
             keys.session_key(live.user, live.session, "demo"),
             DEMO.dump(
@@ -438,13 +504,7 @@ class AssistService(ServiceNode):
                 arbitration=live.arbitration_spec,
                 clock=live.clock,
                 goals=list(live.predictor.goals.names),
-                time=rec.time,
-                position=rec.position,
-                orientation=rec.orientation,
-                user_twist=rec.user_twist,
-                command_twist=rec.command_twist,
-                posterior=rec.posterior,
-                alpha=rec.alpha,
+                **live.recording.message(),
             ),
             congestion_control=zenoh.CongestionControl.BLOCK,
         )

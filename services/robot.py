@@ -7,7 +7,7 @@ wall clock; a command arriving on `<user>/<session>/command` is validated, clamp
 the target of the session's next physics step; with no command for 100 ms the arm holds
 still (the deadman). Simulated-clock sessions do not advance on their own: each command
 for tick k runs one 10 ms control period at once and publishes the state of tick k + 1, so
-simulated users may run faster than real time. State is published at 80 Hz (real clock)
+simulated users may run faster than real time. State is published at 60 Hz (real clock)
 or once per tick (simulated clock). Zenoh callbacks validate; PyBullet is
 touched by the physics thread, by one opener thread building new worlds, and (for a
 simulated-clock session, under its lock) by the thread that received its command.
@@ -45,7 +45,7 @@ from sim.world import World, open_world
 log = logging.getLogger("assist.robot")
 PHYSICS_HZ = 240.0
 DEADMAN_S = 0.100
-STATE_EVERY = 3  # physics steps between state messages on the real clock (80 Hz)
+STATE_EVERY = 4  # physics steps between state messages on the real clock (60 Hz)
 MAX_LINEAR_SPEED = 0.5  # m/s: twists are scaled down to this, not refused
 MAX_ANGULAR_SPEED = 2.0  # rad/s
 LATENCY_SAMPLES = 100_000
@@ -178,6 +178,15 @@ class RobotService(ServiceNode):
             with query:
                 reply_error(query, error, self.service)
             return
+        if verb == "stats":  # figures only, no PyBullet: answer here, not on the physics thread
+            robot = self.sessions.get((user, session))
+            with query:
+                if robot is None:
+                    error = ProtocolError("unknown_session", f"no robot session {user}/{session}")
+                    reply_error(query, error, self.service)
+                else:
+                    query.reply(query.key_expr, dumps(self.session_stats(robot)))
+            return
         self._queue(lambda: self._answer(query, user, session, verb, request))
 
     def _queue(self, task) -> None:
@@ -252,8 +261,6 @@ class RobotService(ServiceNode):
                 robot.publisher.undeclare()
                 log.info("user=%s session=%s closed", user, session)
                 query.reply(query.key_expr, dumps({}))
-            else:
-                query.reply(query.key_expr, dumps(self.session_stats(robot)))
 
     def session_stats(self, robot: RobotSession) -> dict:
         return {

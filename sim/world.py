@@ -86,7 +86,18 @@ class World:
             self.close()
             raise RuntimeError(f"scene {scene.seed}/{scene.difficulty}: no reachable grasp")
         self.goal_set = self.scene.goal_set()
+        self._ignore_self_contacts()
         self.reset()
+
+    def _ignore_self_contacts(self) -> None:
+        """Self-collision counts when grasps are checked (above); while the arm is driven,
+        its joint limits and the posture pull keep the links apart, and testing every link
+        pair would cost 60% of each physics step (82 -> 32 us)."""
+        links = range(-1, self.bullet.getNumJoints(self.robot))
+        for a in links:
+            for b in links:
+                if a < b:
+                    self.bullet.setCollisionFilterPair(self.robot, self.robot, a, b, 0)
 
     def _add_box(self, box: Box, color) -> int:
         b = self.bullet
@@ -220,8 +231,10 @@ class World:
         damped = jac.T @ np.linalg.inv(jac @ jac.T + DAMPING**2 * np.eye(6))
         rates = damped @ twist
         if posture_gain > 0:
-            # The exact projector, so the posture pull cannot leak into the hand's motion.
-            null = np.eye(7) - np.linalg.pinv(jac) @ jac
+            # The exact projector, so the posture pull cannot leak into the hand's motion:
+            # I - J+ J, with J+ = J^T (J J^T)^-1 for this 6x7 Jacobian of full rank (the
+            # limits keep the arm away from singular poses), cheaper than an SVD.
+            null = np.eye(7) - jac.T @ np.linalg.solve(jac @ jac.T, jac)
             rates += null @ (posture_gain * (REST_POSTURE - joints))
         return rates
 
