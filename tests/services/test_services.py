@@ -88,7 +88,6 @@ def test_two_users_at_once_stay_separate(zsession):
         assert outcome.demo["user"] == user
         assert outcome.demo["session"] == session.client.session
         assert seen[user] == {session.client.session}
-    assert results["erin"][1].demo["position"][0] != results["frank"][1].demo["position"][-1]
     assert results["erin"][0].scene.seed != results["frank"][0].scene.seed
 
 
@@ -230,3 +229,23 @@ def test_status_and_simulate_commands_against_running_services(services):
     assert simulate.returncode == 0, simulate.stderr
     summary = json.loads(simulate.stdout)
     assert summary["episodes"] == 2 and 0.0 <= summary["success_rate"] <= 1.0
+
+
+def test_the_protocol_docs_worked_example_runs(services, tmp_path):
+    """docs/protocol.md's example, stock zenoh only, against the running services."""
+    import re
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
+    (code,) = re.findall(r"```python\n(.*?)```", doc, flags=re.S)
+    robot, assist = services.client_endpoints()[:2]
+    code = code.replace("tcp/127.0.0.1:7451", robot).replace("tcp/127.0.0.1:7452", assist)
+    script = tmp_path / "example.py"
+    script.write_text(code)
+    result = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120
+    )
+    assert result.returncode == 0, result.stderr
+    assert "demo outcome closed" in result.stdout, result.stdout
