@@ -9,6 +9,7 @@
     <user>/<session>/error           put        refused messages        (services -> sender)
     <user>/<session>/episode         queryable  start the next episode  (assist)
     <user>/<session>/end             queryable  end the session         (assist)
+    <user>/<session>/scene           queryable  goals, grasps, obstacles (robot)
     @robot/<user>/<session>/<verb>   queryable  open|reset|close|stats  (robot, for assist)
     @<service>/stats                 queryable  a service's counters
     @alive/<service>/<instance>      liveliness tokens
@@ -25,7 +26,17 @@ from protocols import VERSION
 from protocols.schema import ProtocolError
 
 PREFIX = f"assist/{VERSION}"
-SESSION_TOPICS = ("input", "command", "state", "belief", "demo", "error", "episode", "end")
+SESSION_TOPICS = (
+    "input",
+    "command",
+    "state",
+    "belief",
+    "demo",
+    "error",
+    "episode",
+    "end",
+    "scene",
+)
 ROBOT_VERBS = ("open", "reset", "close", "stats")
 SERVICES = ("robot", "assist")
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")

@@ -132,6 +132,7 @@ SCENE = Schema(
         "start_orientation": Field("vector", length=4),
     },
 )
+SCENE_REPLY = Schema("assist.scene", 1, {"scene": Field("object", item=SCENE)})
 STATE_BODY = Schema("state", 0, {k: v for k, v in STATE.fields.items()})
 
 SESSION_START = Schema(

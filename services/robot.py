@@ -35,6 +35,7 @@ from protocols.messages import (
     ROBOT_OPENED,
     ROBOT_RESET,
     ROBOT_STATE,
+    SCENE_REPLY,
     STATE,
 )
 from protocols.schema import ProtocolError, dumps
@@ -64,6 +65,7 @@ class RobotSession:
     world: World
     clock: str
     publisher: zenoh.Publisher
+    scene: dict
     episode: int = 0
     tick: int = 0
     holding: bool = True
@@ -110,6 +112,9 @@ class RobotService(ServiceNode):
         )
         self._control = self.session.declare_queryable(
             f"{keys.PREFIX}/@robot/{users}/*/*", self._on_control
+        )
+        self._scene = self.session.declare_queryable(
+            f"{keys.PREFIX}/{users}/*/scene", self._on_scene
         )
         self.announce()
 
@@ -189,6 +194,17 @@ class RobotService(ServiceNode):
             return
         self._queue(lambda: self._answer(query, user, session, verb, request))
 
+    def _on_scene(self, query: zenoh.Query) -> None:
+        """A session's scene, for whoever joins late (a viewer, a logger)."""
+        user, session = split_key(str(query.key_expr))
+        robot = self.sessions.get((user, session))
+        with query:
+            if robot is None:
+                error = ProtocolError("unknown_session", f"no robot session {user}/{session}")
+                reply_error(query, error, self.service)
+            else:
+                query.reply(query.key_expr, SCENE_REPLY.dump(scene=robot.scene))
+
     def _queue(self, task) -> None:
         with self.cond:
             self.tasks.append(task)
@@ -213,7 +229,9 @@ class RobotService(ServiceNode):
             express=True,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
-        robot = RobotSession(user, session, world, request["clock"], publisher)
+        robot = RobotSession(
+            user, session, world, request["clock"], publisher, scene_to_message(world.scene)
+        )
         robot.episode = request["episode"]
         resume = request["resume"]
         if resume is not None:
@@ -238,7 +256,7 @@ class RobotService(ServiceNode):
             with query:
                 query.reply(
                     query.key_expr,
-                    ROBOT_OPENED.dump(scene=scene_to_message(world.scene), state=robot.state()),
+                    ROBOT_OPENED.dump(scene=robot.scene, state=robot.state()),
                 )
 
         self._queue(install)
@@ -365,6 +383,7 @@ class RobotService(ServiceNode):
         try:
             self._commands.undeclare()
             self._control.undeclare()
+            self._scene.undeclare()
             self.opener.shutdown(wait=True, cancel_futures=True)
             for robot in self.sessions.values():
                 robot.world.close()

@@ -13,6 +13,7 @@ from protocols.messages import (
     BELIEF,
     DEMO,
     ERROR,
+    SCENE_REPLY,
     SESSION_START,
     SESSION_STARTED,
     STATE,
@@ -43,6 +44,19 @@ def test_a_simulated_session_runs_through_the_services(zsession):
     assert outcomes[1].demo["arbitration"] == "aggressive"
     assert all(o.demo["user"] == "alice" for o in outcomes)
     assert not session.errors
+
+
+def test_a_late_viewer_gets_the_scene_from_the_robot(zsession):
+    client = SessionClient.start(zsession, "oscar", seed=4, clock="real")
+    try:
+        reply = query(zsession, client.keys["scene"], b"", SCENE_REPLY)
+        assert reply["scene"] == client.started["scene"]
+        with pytest.raises(ProtocolError) as info:
+            query(zsession, "assist/v1/oscar/nosuch/scene", b"", SCENE_REPLY)
+        assert info.value.code == "unknown_session"
+    finally:
+        client.end()
+        client.close()
 
 
 def test_the_simulated_clock_is_deterministic(zsession):
