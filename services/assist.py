@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import secrets
+import sys
 import threading
 import time
 from array import array
@@ -50,7 +51,7 @@ from protocols.messages import (
     STATE,
     STATS,
 )
-from protocols.schema import ProtocolError, Schema, loads
+from protocols.schema import ProtocolError, Schema, dumps, loads
 from services.node import ServiceNode, reply_error, split_key
 from services.wire import scene_from_message
 from sim.scenes import Scene
@@ -146,6 +147,7 @@ class AssistService(ServiceNode):
         super().__init__("assist", config)
         self.sessions: dict[tuple[str, str], AssistSession] = {}
         self.workers = ThreadPoolExecutor(4, thread_name_prefix="assist-query")
+        self.demo_writer = ThreadPoolExecutor(1, thread_name_prefix="assist-demo")
         self.robots: set[str] = set()
         self._subs = [
             self.session.declare_subscriber(keys.all_sessions("input"), self._on_input),
@@ -491,23 +493,20 @@ class AssistService(ServiceNode):
             at_goal = grasped_goal(
                 live.predictor.goals, np.array(state["position"]), np.array(state["orientation"])
             )
-        self.session.put(
-            keys.session_key(live.user, live.session, "demo"),
-            DEMO.dump(
-                user=live.user,
-                session=live.session,
-                episode=live.episode,
-                outcome=outcome,
-                at_goal=at_goal,
-                ticks=live.ticks,
-                dt=1.0 / CONTROL_HZ,
-                arbitration=live.arbitration_spec,
-                clock=live.clock,
-                goals=list(live.predictor.goals.names),
-                **live.recording.message(),
-            ),
-            congestion_control=zenoh.CongestionControl.BLOCK,
-        )
+        header = {
+            "user": live.user,
+            "session": live.session,
+            "episode": live.episode,
+            "outcome": outcome,
+            "at_goal": at_goal,
+            "ticks": live.ticks,
+            "dt": 1.0 / CONTROL_HZ,
+            "arbitration": live.arbitration_spec,
+            "clock": live.clock,
+            "goals": list(live.predictor.goals.names),
+        }
+        key = keys.session_key(live.user, live.session, "demo")
+        self.demo_writer.submit(self._publish_demo, key, header, live.recording)
         live.belief_pub.put(
             BELIEF.dump(
                 episode=live.episode,
@@ -529,6 +528,20 @@ class AssistService(ServiceNode):
             at_goal,
             live.ticks,
         )
+
+    def _publish_demo(self, key: str, header: dict, recording: Recording) -> None:
+        """Encode a demo column by column on its own thread: one json.dumps of a long
+        episode holds the GIL for ~10 ms, which every other session's input would wait out."""
+        try:
+            parts = [DEMO.dump(**header)[:-1]]
+            for name, values in recording.message().items():
+                parts.append(b',"' + name.encode() + b'":' + dumps(values))
+            self.session.put(
+                key, b"".join(parts) + b"}", congestion_control=zenoh.CongestionControl.BLOCK
+            )
+        except Exception:
+            self.count("refused.internal")
+            log.exception("demo on %s could not be published", key)
 
     # --- the robot coming and going ---------------------------------------------------------
 
@@ -614,12 +627,14 @@ class AssistService(ServiceNode):
             for handle in [*self._subs, *self._queryables]:
                 handle.undeclare()
             self.workers.shutdown(wait=True, cancel_futures=True)
+            self.demo_writer.shutdown(wait=True)
         finally:
             super().close()
 
 
 def serve(config: zenoh.Config, stop: threading.Event | None = None) -> None:
     stop = stop or threading.Event()
+    sys.setswitchinterval(0.0005)  # a demo being encoded must not hold inputs up for 5 ms
     with AssistService(config) as assist:
         log.info("service=assist instance=%s up", assist.instance)
         while not stop.wait(0.2):
