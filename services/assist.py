@@ -558,7 +558,8 @@ class AssistService(ServiceNode):
                 self.workers.submit(self._resume_all)
 
     def _robot_lost(self) -> None:
-        log.warning("robot service lost: %d session(s) hold", len(self.sessions))
+        level = logging.WARNING if self.sessions else logging.INFO
+        log.log(level, "robot service lost: %d session(s) hold", len(self.sessions))
         for live in list(self.sessions.values()):
             with live.lock:
                 live.robot_lost = True
