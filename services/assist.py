@@ -215,18 +215,7 @@ class AssistService(ServiceNode):
         # the state subscriber comes first, so the robot's first state cannot be missed
         state_sub = self._state_subscriber(user, name, request["clock"])
         try:
-            opened = self._robot(
-                user,
-                name,
-                "open",
-                ROBOT_OPEN.dump(
-                    seed=request["seed"],
-                    difficulty=request["difficulty"],
-                    clock=request["clock"],
-                    min_goals=request["min_goals"],
-                ),
-                ROBOT_OPENED,
-            )
+            opened = self._open_on_robot(user, name, request)
         except BaseException:
             state_sub.undeclare()
             raise
@@ -304,6 +293,17 @@ class AssistService(ServiceNode):
 
         live.watched = live.belief_pub.matching_status.matching
         live.belief_listener = live.belief_pub.declare_matching_listener(on_matching)
+
+    def _open_on_robot(self, user: str, name: str, request: dict, **resume) -> dict:
+        """Have the robot open the session's world (`episode`, `resume`: where it was)."""
+        body = ROBOT_OPEN.dump(
+            seed=request["seed"],
+            difficulty=request["difficulty"],
+            clock=request["clock"],
+            min_goals=request["min_goals"],
+            **resume,
+        )
+        return self._robot(user, name, "open", body, ROBOT_OPENED)
 
     def _live(self, key: str) -> AssistSession:
         user, session, _ = keys.parse_session_key(key)
@@ -588,19 +588,8 @@ class AssistService(ServiceNode):
                 continue
             request = live.request
             try:
-                opened = self._robot(
-                    live.user,
-                    live.session,
-                    "open",
-                    ROBOT_OPEN.dump(
-                        seed=request["seed"],
-                        difficulty=request["difficulty"],
-                        clock=request["clock"],
-                        min_goals=request["min_goals"],
-                        episode=live.episode,
-                        resume=live.state,
-                    ),
-                    ROBOT_OPENED,
+                opened = self._open_on_robot(
+                    live.user, live.session, request, episode=live.episode, resume=live.state
                 )
             except ProtocolError as error:
                 log.warning(

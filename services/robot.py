@@ -184,26 +184,24 @@ class RobotService(ServiceNode):
                 reply_error(query, error, self.service)
             return
         if verb == "stats":  # figures only, no PyBullet: answer here, not on the physics thread
-            robot = self.sessions.get((user, session))
-            with query:
-                if robot is None:
-                    error = ProtocolError("unknown_session", f"no robot session {user}/{session}")
-                    reply_error(query, error, self.service)
-                else:
-                    query.reply(query.key_expr, dumps(self.session_stats(robot)))
+            self._reply_for(query, user, session, lambda r: dumps(self.session_stats(r)))
             return
         self._queue(lambda: self._answer(query, user, session, verb, request))
 
     def _on_scene(self, query: zenoh.Query) -> None:
         """A session's scene, for whoever joins late (a viewer, a logger)."""
         user, session = split_key(str(query.key_expr))
+        self._reply_for(query, user, session, lambda r: SCENE_REPLY.dump(scene=r.scene))
+
+    def _reply_for(self, query: zenoh.Query, user, session, body) -> None:
+        """Answer with `body(robot_session)`, or unknown_session."""
         robot = self.sessions.get((user, session))
         with query:
             if robot is None:
                 error = ProtocolError("unknown_session", f"no robot session {user}/{session}")
                 reply_error(query, error, self.service)
             else:
-                query.reply(query.key_expr, SCENE_REPLY.dump(scene=robot.scene))
+                query.reply(query.key_expr, body(robot))
 
     def _queue(self, task) -> None:
         with self.cond:

@@ -271,18 +271,7 @@ def run_study_over_services(
         records, trace = [], None
         for (condition, mode), out in zip(cells, outcomes, strict=True):
             records.append(
-                EpisodeRecord(
-                    difficulty,
-                    scene,
-                    strategy,
-                    condition,
-                    mode,
-                    n_goals,
-                    out.success,
-                    out.time_s,
-                    out.frac_correct,
-                    out.settled_at,
-                )
+                EpisodeRecord.of(difficulty, scene, strategy, condition, mode, n_goals, out)
             )
             if scene == 0 and (difficulty, strategy, condition, mode) == TRACE_CELL:
                 demo = out.demo

@@ -69,6 +69,23 @@ class EpisodeRecord:
     frac_correct: float
     settled_at: float
 
+    @classmethod
+    def of(cls, difficulty, scene, strategy, condition, mode, goals, result) -> EpisodeRecord:
+        """The record of an episode's result (anything with success, time_s, frac_correct
+        and settled_at: an in-process EpisodeResult or an outcome read from a demo)."""
+        return cls(
+            difficulty,
+            scene,
+            strategy,
+            condition,
+            mode,
+            goals,
+            result.success,
+            result.time_s,
+            result.frac_correct,
+            result.settled_at,
+        )
+
 
 @dataclass
 class StudyResult:
@@ -134,18 +151,7 @@ def run_scene(config: StudyConfig, difficulty: str, scene: int):
                 if keep:
                     trace = result.trace
                 records.append(
-                    EpisodeRecord(
-                        difficulty,
-                        scene,
-                        strategy,
-                        condition,
-                        mode,
-                        n_goals,
-                        result.success,
-                        result.time_s,
-                        result.frac_correct,
-                        result.settled_at,
-                    )
+                    EpisodeRecord.of(difficulty, scene, strategy, condition, mode, n_goals, result)
                 )
     finally:
         world.close()
