@@ -360,6 +360,57 @@ def _drive(args: argparse.Namespace) -> int:
     return 0
 
 
+def _models(args: argparse.Namespace) -> int:
+    from services.store import Store, StoreError
+
+    try:
+        with Store(args.db) as store:
+            if args.action == "list":
+                rows = store.current_models()
+                if args.json:
+                    print(json.dumps(rows))
+                elif not rows:
+                    print(f"no models stored yet in {store.path}")
+                for row in [] if args.json else rows:
+                    print(
+                        f"{row['user']:<24} {row['kind']:<16} v{row['version']:<4} "
+                        f"{row['created_at']}  {_metrics_line(row['metrics'])}"
+                    )
+                return 0
+            if args.action == "show":
+                print(json.dumps(store.model(args.user, args.kind, args.version), indent=2))
+            elif args.action == "history":
+                rows = store.history(args.user, args.kind)
+                if args.json:
+                    print(json.dumps(rows))
+                for row in [] if args.json else rows:
+                    mark = "*" if row["current"] else " "
+                    print(
+                        f"{mark} {row['kind']:<16} v{row['version']:<4} {row['created_at']}  "
+                        f"{_metrics_line(row['metrics'])}"
+                    )
+            elif args.action == "rollback":
+                row = store.rollback(args.user, args.kind, args.version)
+                print(f"{args.user}: {row['kind']} v{row['version']} is current again")
+            else:
+                text = json.dumps(store.export(args.user), indent=2)
+                if args.out:
+                    Path(args.out).write_text(text)
+                    print(f"wrote {args.out}")
+                else:
+                    print(text)
+    except StoreError as exc:
+        print(f"assist models: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _metrics_line(metrics: dict) -> str:
+    return " ".join(
+        f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in sorted(metrics.items())
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="assist",
@@ -501,6 +552,53 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_zenoh_flags(drive)
     drive.set_defaults(run=_drive)
+
+    models = commands.add_parser(
+        "models",
+        help="inspect and manage the stored per-user models",
+        description="Every user's model versions in the store (SQLite). The file: --db, "
+        "else $ASSIST_DB, else ~/.local/share/assist/assist.db.",
+    )
+    models.add_argument("--db", help="the store's SQLite file")
+    actions = models.add_subparsers(dest="action", required=True, metavar="ACTION")
+    listing = actions.add_parser(
+        "list",
+        help="every user's current models",
+        description="One line per user and model kind: the current "
+        "version, when it was made, its metrics at fit time.",
+    )
+    listing.add_argument("--json", action="store_true", help="print JSON")
+    show = actions.add_parser(
+        "show",
+        help="one model version, whole",
+        description="The current version of USER's model, or --version.",
+    )
+    history = actions.add_parser(
+        "history",
+        help="every version of a user's models",
+        description="Every version, oldest first; * marks the current.",
+    )
+    history.add_argument("--json", action="store_true", help="print JSON")
+    rollback = actions.add_parser(
+        "rollback",
+        help="make an earlier version current again",
+        description="The later versions stay in the history.",
+    )
+    export = actions.add_parser(
+        "export",
+        help="everything stored for a user, as JSON",
+        description="Sessions, model versions and demos of USER.",
+    )
+    export.add_argument("--out", help="write to this file instead of stdout")
+    for sub in (show, history, rollback, export):
+        sub.add_argument("user", help="the user's name")
+    for sub in (show, history, rollback):
+        sub.add_argument("--kind", default="goal-weights", help="model kind (goal-weights)")
+    show.add_argument("--version", type=int, help="a version (default: the current one)")
+    rollback.add_argument("version", type=int, help="the version to make current")
+    for sub in (show, history, rollback, export):
+        sub.set_defaults(json=False)
+    models.set_defaults(run=_models)
 
     bench = commands.add_parser(
         "bench",

@@ -15,7 +15,21 @@ def run(*args, timeout=300):
 
 @pytest.mark.parametrize(
     "command",
-    [[], ["demo"], ["bench"], ["serve"], ["up"], ["router"], ["status"], ["simulate"], ["drive"]],
+    [
+        [],
+        ["demo"],
+        ["bench"],
+        ["serve"],
+        ["up"],
+        ["router"],
+        ["status"],
+        ["simulate"],
+        ["drive"],
+        ["models"],
+        ["models", "list"],
+        ["models", "show"],
+        ["models", "export"],
+    ],
 )
 def test_every_command_has_help(command):
     result = run(*command, "--help")

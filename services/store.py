@@ -1,0 +1,392 @@
+"""Per-user persistence: sessions, demonstrations and model versions in one SQLite file.
+
+The schema is made and upgraded by sqlite-utils migrations; the file runs in WAL mode, so
+readers (another process, `assist models`) never block the writer. Every write that must
+be whole (a demo, a model version and the pointer to it) is one transaction: a crash leaves
+the old state or the new one, never half of one.
+
+Trajectories are stored compactly and exactly: each column as little-endian float64 bytes,
+zlib-compressed, with its shape in the row, so a demo read back equals the one written, bit
+for bit.
+
+The path: `--db`, else $ASSIST_DB, else $XDG_DATA_HOME/assist/assist.db (by default
+~/.local/share/assist/assist.db).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+import os
+import zlib
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+from sqlite_utils import Database
+from sqlite_utils.migrations import Migrations
+
+DB_ENV = "ASSIST_DB"
+DEMO_COLUMNS = (
+    "time",
+    "position",
+    "orientation",
+    "user_twist",
+    "command_twist",
+    "posterior",
+    "alpha",
+)
+migrations = Migrations("assist")
+
+
+class StoreError(ValueError):
+    """A request the store refuses: an unknown user, model or version, or a bad demo."""
+
+
+def default_path() -> Path:
+    if os.environ.get(DB_ENV):
+        return Path(os.environ[DB_ENV])
+    base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
+    return Path(base) / "assist" / "assist.db"
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="microseconds")
+
+
+@migrations()
+def m001_initial(db: Database) -> None:
+    db["users"].create({"name": str, "created_at": str}, pk="name")
+    db["sessions"].create(
+        {
+            "user": str,
+            "session": str,
+            "seed": int,
+            "difficulty": str,
+            "arbitration": str,
+            "clock": str,
+            "started_at": str,
+            "ended_at": str,
+        },
+        pk=("user", "session"),
+        foreign_keys=[("user", "users", "name")],
+    )
+    db["demos"].create(
+        {
+            "id": int,
+            "user": str,
+            "session": str,
+            "episode": int,
+            "outcome": str,
+            "at_goal": int,
+            "ticks": int,
+            "dt": float,
+            "arbitration": str,
+            "clock": str,
+            "goals": str,
+            "shapes": str,
+            "data": bytes,
+            "created_at": str,
+        },
+        pk="id",
+        foreign_keys=[("user", "users", "name")],
+    )
+    db["demos"].create_index(["user", "session", "episode"], unique=True)
+    db["models"].create(
+        {
+            "user": str,
+            "kind": str,
+            "version": int,
+            "params": str,
+            "metrics": str,
+            "created_at": str,
+        },
+        pk=("user", "kind", "version"),
+        foreign_keys=[("user", "users", "name")],
+    )
+    db["current_models"].create({"user": str, "kind": str, "version": int}, pk=("user", "kind"))
+
+
+@migrations()
+def m002_demo_weight(db: Database) -> None:
+    """Learning while assisting: each demo gets the weight the learner gave it (1 kept,
+    0 rejected, between: down-weighted) and why."""
+    db["demos"].add_column("weight", float, not_null_default=1.0)
+    db["demos"].add_column("weight_reason", str, not_null_default="")
+
+
+def _encode(demo: dict) -> tuple[dict, bytes]:
+    """The demo's columns as one zlib blob of float64s, with each column's shape."""
+    shapes, chunks = {}, []
+    for name in DEMO_COLUMNS:
+        values = np.asarray(demo[name], dtype="<f8")
+        if values.size and not np.all(np.isfinite(values)):
+            raise StoreError(f"demo column {name!r} has NaN or infinite values")
+        shapes[name] = list(values.shape)
+        chunks.append(values.tobytes())
+    return shapes, zlib.compress(b"".join(chunks), 6)
+
+
+def _decode(shapes: dict, data: bytes) -> dict:
+    raw = zlib.decompress(data)
+    out, offset = {}, 0
+    for name in DEMO_COLUMNS:
+        shape = shapes[name]
+        count = math.prod(shape)
+        values = np.frombuffer(raw, dtype="<f8", count=count, offset=offset).reshape(shape)
+        offset += 8 * count
+        out[name] = values.tolist()
+    return out
+
+
+class Store:
+    """One SQLite file of every user's records. Open one per thread or process."""
+
+    def __init__(self, path: str | Path | None = None):
+        self.path = Path(path) if path is not None else default_path()
+        if str(self.path) != ":memory:":
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        memory = str(self.path) == ":memory:"
+        self.db = Database(None if memory else self.path, memory=memory)
+        self.db.execute("PRAGMA journal_mode=WAL")
+        self.db.execute("PRAGMA synchronous=NORMAL")
+        self.db.execute("PRAGMA busy_timeout=5000")
+        self.db.execute("PRAGMA foreign_keys=ON")
+        migrations.apply(self.db)
+
+    def close(self) -> None:
+        self.db.close()
+
+    @contextlib.contextmanager
+    def _transaction(self):
+        """One write, whole or not at all. (sqlite-utils' own writes commit as they go, so
+        writes inside use plain SQL.)"""
+        conn = self.db.conn
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield conn
+        except BaseException:
+            conn.rollback()
+            raise
+        conn.commit()
+
+    @staticmethod
+    def _insert(conn, table: str, row: dict, verb: str = "INSERT") -> int:
+        columns = ", ".join(f"[{c}]" for c in row)
+        marks = ", ".join("?" for _ in row)
+        cursor = conn.execute(
+            f"{verb} INTO [{table}] ({columns}) VALUES ({marks})", list(row.values())
+        )
+        return cursor.lastrowid
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # --- users and sessions ----------------------------------------------------------------
+
+    @staticmethod
+    def _ensure_user(conn, user: str) -> None:
+        conn.execute("INSERT OR IGNORE INTO users (name, created_at) VALUES (?, ?)", [user, _now()])
+
+    def users(self) -> list[str]:
+        return [row["name"] for row in self.db["users"].rows_where(order_by="name")]
+
+    def _known(self, user: str) -> None:
+        if not self.db["users"].count_where("name = ?", [user]):
+            raise StoreError(f"unknown user {user!r}")
+
+    def start_session(self, user: str, session: str, request: dict) -> None:
+        with self._transaction() as conn:
+            self._ensure_user(conn, user)
+            row = {
+                "user": user,
+                "session": session,
+                "seed": request["seed"],
+                "difficulty": request["difficulty"],
+                "arbitration": request["arbitration"],
+                "clock": request["clock"],
+                "started_at": _now(),
+                "ended_at": None,
+            }
+            self._insert(conn, "sessions", row, "INSERT OR REPLACE")
+
+    def end_session(self, user: str, session: str) -> None:
+        with self._transaction() as conn:
+            conn.execute(
+                "UPDATE sessions SET ended_at = ? WHERE user = ? AND session = ?",
+                [_now(), user, session],
+            )
+
+    def sessions(self, user: str) -> list[dict]:
+        self._known(user)
+        return list(self.db["sessions"].rows_where("user = ?", [user], order_by="started_at"))
+
+    # --- demonstrations --------------------------------------------------------------------
+
+    def add_demo(self, demo: dict, weight: float = 1.0, reason: str = "") -> int:
+        """Store a validated demo message body; returns its id."""
+        if demo["ticks"] < 1:
+            raise StoreError("an empty demo (no ticks) is not stored")
+        for name in DEMO_COLUMNS:
+            if len(demo[name]) != demo["ticks"]:
+                raise StoreError(
+                    f"demo column {name!r} has {len(demo[name])} rows, not {demo['ticks']}"
+                )
+        shapes, data = _encode(demo)
+        with self._transaction() as conn:
+            self._ensure_user(conn, demo["user"])
+            row = {
+                "user": demo["user"],
+                "session": demo["session"],
+                "episode": demo["episode"],
+                "outcome": demo["outcome"],
+                "at_goal": demo["at_goal"],
+                "ticks": demo["ticks"],
+                "dt": demo["dt"],
+                "arbitration": demo["arbitration"],
+                "clock": demo["clock"],
+                "goals": json.dumps(demo["goals"]),
+                "shapes": json.dumps(shapes),
+                "data": data,
+                "created_at": _now(),
+                "weight": float(weight),
+                "weight_reason": reason,
+            }
+            return self._insert(conn, "demos", row, "INSERT OR REPLACE")
+
+    def demo(self, demo_id: int) -> dict:
+        rows = list(self.db["demos"].rows_where("id = ?", [demo_id]))
+        if not rows:
+            raise StoreError(f"no demo {demo_id}")
+        return self._demo_of(rows[0])
+
+    def demos(self, user: str) -> list[dict]:
+        self._known(user)
+        return [
+            self._demo_of(r) for r in self.db["demos"].rows_where("user = ?", [user], order_by="id")
+        ]
+
+    @staticmethod
+    def _demo_of(row: dict) -> dict:
+        out = {
+            k: row[k]
+            for k in (
+                "id",
+                "user",
+                "session",
+                "episode",
+                "outcome",
+                "at_goal",
+                "ticks",
+                "dt",
+                "arbitration",
+                "clock",
+                "weight",
+                "weight_reason",
+                "created_at",
+            )
+        }
+        out["goals"] = json.loads(row["goals"])
+        out.update(_decode(json.loads(row["shapes"]), row["data"]))
+        return out
+
+    # --- model versions --------------------------------------------------------------------
+
+    def save_model(self, user: str, kind: str, params: dict, metrics: dict) -> int:
+        """A new version of a user's model, made current, in one transaction."""
+        text_params, text_metrics = (
+            json.dumps(params, allow_nan=False),
+            json.dumps(metrics, allow_nan=False),
+        )
+        with self._transaction() as conn:
+            self._ensure_user(conn, user)
+            latest = conn.execute(
+                "SELECT MAX(version) FROM models WHERE user = ? AND kind = ?", [user, kind]
+            ).fetchone()[0]
+            version = (latest or 0) + 1
+            row = {
+                "user": user,
+                "kind": kind,
+                "version": version,
+                "params": text_params,
+                "metrics": text_metrics,
+                "created_at": _now(),
+            }
+            self._insert(conn, "models", row)
+            self._insert(
+                conn,
+                "current_models",
+                {"user": user, "kind": kind, "version": version},
+                "INSERT OR REPLACE",
+            )
+        return version
+
+    def model(self, user: str, kind: str, version: int | None = None) -> dict:
+        """The current version of a user's model (or the one asked for)."""
+        self._known(user)
+        if version is None:
+            rows = list(self.db["current_models"].rows_where("user = ? AND kind = ?", [user, kind]))
+            if not rows:
+                raise StoreError(f"user {user!r} has no {kind!r} model yet")
+            version = rows[0]["version"]
+        rows = list(
+            self.db["models"].rows_where(
+                "user = ? AND kind = ? AND version = ?", [user, kind, version]
+            )
+        )
+        if not rows:
+            raise StoreError(f"user {user!r} has no {kind!r} model version {version}")
+        return self._model_of(rows[0], current=self._current_version(user, kind))
+
+    def _current_version(self, user: str, kind: str) -> int | None:
+        rows = list(self.db["current_models"].rows_where("user = ? AND kind = ?", [user, kind]))
+        return rows[0]["version"] if rows else None
+
+    @staticmethod
+    def _model_of(row: dict, current: int | None) -> dict:
+        return {
+            "user": row["user"],
+            "kind": row["kind"],
+            "version": row["version"],
+            "params": json.loads(row["params"]),
+            "metrics": json.loads(row["metrics"]),
+            "created_at": row["created_at"],
+            "current": row["version"] == current,
+        }
+
+    def history(self, user: str, kind: str | None = None) -> list[dict]:
+        self._known(user)
+        where, args = (
+            ("user = ?", [user]) if kind is None else ("user = ? AND kind = ?", [user, kind])
+        )
+        rows = list(self.db["models"].rows_where(where, args, order_by="kind, version"))
+        return [self._model_of(r, self._current_version(r["user"], r["kind"])) for r in rows]
+
+    def current_models(self) -> list[dict]:
+        rows = self.db["current_models"].rows_where(order_by="user, kind")
+        return [self.model(r["user"], r["kind"], r["version"]) for r in rows]
+
+    def rollback(self, user: str, kind: str, version: int) -> dict:
+        """Make an earlier version current again (the later ones stay in the history)."""
+        model = self.model(user, kind, version)
+        with self._transaction() as conn:
+            self._insert(
+                conn,
+                "current_models",
+                {"user": user, "kind": kind, "version": version},
+                "INSERT OR REPLACE",
+            )
+        return {**model, "current": True}
+
+    def export(self, user: str) -> dict:
+        """Everything stored for a user, as JSON-ready data."""
+        return {
+            "user": user,
+            "sessions": self.sessions(user),
+            "models": self.history(user),
+            "demos": self.demos(user),
+        }

@@ -1,0 +1,186 @@
+import json
+import sqlite3
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from sqlite_utils import Database
+
+from services.store import Store, StoreError, migrations
+
+
+def make_demo(rng, ticks=50, goals=3, user="alice", episode=0) -> dict:
+    posterior = rng.random((ticks, goals))
+    posterior /= posterior.sum(axis=1, keepdims=True)
+    return {
+        "user": user,
+        "session": "s1",
+        "episode": episode,
+        "outcome": "closed",
+        "at_goal": 1,
+        "ticks": ticks,
+        "dt": 0.01,
+        "arbitration": "timid",
+        "clock": "sim",
+        "goals": [f"object{i}" for i in range(goals)],
+        "time": (np.arange(ticks) * 0.01).tolist(),
+        "position": rng.normal(size=(ticks, 3)).tolist(),
+        "orientation": rng.normal(size=(ticks, 4)).tolist(),
+        "user_twist": rng.normal(size=(ticks, 6)).tolist(),
+        "command_twist": rng.normal(size=(ticks, 6)).tolist(),
+        "posterior": posterior.tolist(),
+        "alpha": rng.random(ticks).tolist(),
+    }
+
+
+@pytest.fixture
+def store(tmp_path):
+    with Store(tmp_path / "assist.db") as s:
+        yield s
+
+
+def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
+    assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
+    assert {"users", "sessions", "demos", "models", "current_models"} <= set(store.db.table_names())
+    assert [m.name for m in migrations.applied(store.db)] == ["m001_initial", "m002_demo_weight"]
+
+
+def test_migrating_from_the_previous_schema_keeps_the_data(tmp_path):
+    path = tmp_path / "old.db"
+    db = Database(path)
+    migrations.apply(db, stop_before="m002_demo_weight")
+    db["users"].insert({"name": "bob", "created_at": "then"})
+    db["demos"].insert(
+        {
+            "user": "bob",
+            "session": "s",
+            "episode": 0,
+            "outcome": "closed",
+            "ticks": 0,
+            "goals": "[]",
+            "shapes": "{}",
+            "data": b"",
+        }
+    )
+    db.close()
+    with Store(path) as store:
+        (row,) = store.db["demos"].rows
+        assert row["user"] == "bob" and row["weight"] == 1.0 and row["weight_reason"] == ""
+        assert store.users() == ["bob"]
+
+
+def test_a_demo_stored_and_read_back_is_identical(store, rng):
+    demo = make_demo(rng)
+    demo_id = store.add_demo(demo, weight=0.5, reason="fought the command")
+    back = store.demo(demo_id)
+    for key, value in demo.items():
+        assert back[key] == value, key
+    assert back["weight"] == 0.5 and back["weight_reason"] == "fought the command"
+    size = len(store.db.execute("SELECT data FROM demos").fetchone()[0])
+    assert size < 8 * 50 * 29  # compressed below the raw float64s
+
+
+def test_bad_demos_are_refused_and_nothing_is_stored(store, rng):
+    demo = make_demo(rng)
+    demo["position"][3][1] = float("nan")
+    with pytest.raises(StoreError, match="NaN"):
+        store.add_demo(demo)
+    empty = make_demo(rng, ticks=0)
+    with pytest.raises(StoreError, match="empty"):
+        store.add_demo(empty)
+    short = make_demo(rng)
+    short["alpha"] = short["alpha"][:-1]
+    with pytest.raises(StoreError, match="rows"):
+        store.add_demo(short)
+    assert store.db["demos"].count == 0
+
+
+def test_model_versions_history_and_rollback(store):
+    assert store.save_model("alice", "goal-weights", {"w": [1.0, 0.0]}, {"n": 1}) == 1
+    assert store.save_model("alice", "goal-weights", {"w": [0.5, 0.5]}, {"n": 2}) == 2
+    assert store.model("alice", "goal-weights")["params"] == {"w": [0.5, 0.5]}
+    store.rollback("alice", "goal-weights", 1)
+    current = store.model("alice", "goal-weights")
+    assert current["version"] == 1 and current["current"]
+    assert [m["version"] for m in store.history("alice")] == [1, 2]
+    assert store.save_model("alice", "goal-weights", {"w": [0.2, 0.8]}, {}) == 3
+    with pytest.raises(StoreError, match="unknown user"):
+        store.model("nobody", "goal-weights")
+    with pytest.raises(StoreError, match="version 9"):
+        store.rollback("alice", "goal-weights", 9)
+
+
+def test_a_failed_write_leaves_the_old_version_whole(store):
+    store.save_model("carol", "goal-weights", {"w": [1.0]}, {})
+    with pytest.raises(ValueError):
+        store.save_model("carol", "goal-weights", {"w": [float("nan")]}, {})
+    conn = store.db.conn
+    with pytest.raises(sqlite3.IntegrityError), store._transaction() as tx:
+        store._insert(
+            tx,
+            "models",
+            {
+                "user": "carol",
+                "kind": "goal-weights",
+                "version": 2,
+                "params": "{}",
+                "metrics": "{}",
+                "created_at": "now",
+            },
+        )
+        store._insert(
+            tx,
+            "models",
+            {
+                "user": "carol",
+                "kind": "goal-weights",
+                "version": 2,
+                "params": "{}",
+                "metrics": "{}",
+                "created_at": "now",
+            },
+        )
+    assert [m["version"] for m in store.history("carol")] == [1]
+    assert store.model("carol", "goal-weights")["version"] == 1
+    assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+
+
+def test_a_second_process_sees_the_first_ones_model(tmp_path):
+    path = tmp_path / "shared.db"
+    with Store(path) as store:
+        store.save_model("dave", "goal-weights", {"w": [0.3, 0.7]}, {"acc": 0.9})
+        code = (
+            "import json, sys; from services.store import Store; "
+            "print(json.dumps(Store(sys.argv[1]).model('dave', 'goal-weights')['params']))"
+        )
+        out = subprocess.run(
+            [sys.executable, "-c", code, str(path)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=True,
+        )
+        assert json.loads(out.stdout) == {"w": [0.3, 0.7]}
+
+
+def test_the_models_command(tmp_path, rng):
+    path = tmp_path / "cli.db"
+    with Store(path) as store:
+        store.save_model("erin", "goal-weights", {"w": [1.0]}, {"acc": 0.5})
+        store.save_model("erin", "goal-weights", {"w": [0.9]}, {"acc": 0.7})
+        store.add_demo(make_demo(rng, user="erin"))
+    cli = [sys.executable, "-m", "services.cli", "models", "--db", str(path)]
+
+    def run(*args):
+        return subprocess.run([*cli, *args], capture_output=True, text=True, timeout=60)
+
+    listing = run("list", "--json")
+    assert listing.returncode == 0 and json.loads(listing.stdout)[0]["version"] == 2
+    assert "v1" in run("history", "erin").stdout
+    assert run("rollback", "erin", "1").returncode == 0
+    assert json.loads(run("show", "erin").stdout)["version"] == 1
+    export = json.loads(run("export", "erin").stdout)
+    assert len(export["models"]) == 2 and len(export["demos"]) == 1
+    missing = run("show", "nobody")
+    assert missing.returncode == 1 and "unknown user 'nobody'" in missing.stderr
