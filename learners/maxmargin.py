@@ -1,0 +1,113 @@
+"""Online max-margin planning (Ratliff, Bagnell & Zinkevich 2006) for a user's cost weights.
+
+After each demonstration xi_i to goal G_i, with features f_i and candidate trajectories xi to
+the same goal with features F and loss L(xi_i, xi):
+
+    minimise   lambda/2 ||w||^2 + sum_i c_i zeta_i
+    subject to w . (F - f_i) + zeta_i >= L       for every candidate kept for demo i
+               w >= 0, zeta >= 0
+
+c_i is the demo's weight (1 kept, 0 dropped, between: down-weighted). The problem is built
+once with cvxpy Parameters (DPP), for a bounded number of demo slots and constraint rows,
+and re-solved after each demo; rows not in use are made void (zero row, bound -1e3).
+Constraint rows are cutting planes: when the pool is full, the rows least violated under
+the current weights go first.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+
+VOID_BOUND = -1e3
+
+
+@dataclass
+class _Row:
+    slot: int
+    difference: np.ndarray  # F - f_i
+    loss: float
+
+
+class MaxMarginLearner:
+    """Cost weights learned online from demonstrations, one convex re-solve per demo."""
+
+    def __init__(
+        self,
+        n_features: int,
+        max_demos: int = 32,
+        max_rows: int = 128,
+        regularization: float = 1.0,
+    ):
+        if n_features < 1 or max_demos < 1 or max_rows < 1 or regularization <= 0:
+            raise ValueError("n_features, max_demos and max_rows >= 1; regularization > 0")
+        self.n_features, self.max_demos, self.max_rows = n_features, max_demos, max_rows
+        self.w = cp.Variable(n_features, nonneg=True)
+        self.zeta = cp.Variable(max_demos, nonneg=True)
+        self._A = cp.Parameter((max_rows, n_features))
+        self._b = cp.Parameter(max_rows)
+        self._S = cp.Parameter((max_rows, max_demos), nonneg=True)
+        self._c = cp.Parameter(max_demos, nonneg=True)
+        objective = regularization / 2 * cp.sum_squares(self.w) + self._c @ self.zeta
+        self.problem = cp.Problem(
+            cp.Minimize(objective), [self._A @ self.w + self._S @ self.zeta >= self._b]
+        )
+        if not self.problem.is_dpp():  # a guard on the formulation, not on input
+            raise AssertionError("the max-margin problem must be DPP")
+        self.rows: list[_Row] = []
+        self.demo_weights = np.zeros(max_demos)
+        self._next_slot = 0
+        self.demos_seen = 0
+        self.weights = np.zeros(n_features)
+
+    def add_demo(
+        self,
+        demo_features: np.ndarray,
+        candidate_features: np.ndarray,
+        losses: np.ndarray,
+        weight: float = 1.0,
+    ) -> None:
+        """A demonstration's features, its candidates' (m, d) features and losses (m,)."""
+        f = np.asarray(demo_features, dtype=float)
+        F = np.atleast_2d(np.asarray(candidate_features, dtype=float))
+        L = np.asarray(losses, dtype=float)
+        if f.shape != (self.n_features,) or F.shape[1:] != (self.n_features,):
+            raise ValueError(f"features must have {self.n_features} entries")
+        if len(F) != len(L) or len(F) == 0:
+            raise ValueError("one loss per candidate, and at least one candidate")
+        finite = np.all(np.isfinite(f)) and np.all(np.isfinite(F)) and np.all(np.isfinite(L))
+        if not finite or not np.isfinite(weight) or weight < 0:
+            raise ValueError("features, losses and the weight must be finite (weight >= 0)")
+        slot = self._next_slot
+        self._next_slot = (slot + 1) % self.max_demos
+        self.rows = [r for r in self.rows if r.slot != slot]  # the oldest demo gives way
+        self.demo_weights[slot] = weight
+        if weight > 0:  # a dropped demo adds no rows (its slack would cost nothing)
+            self.rows += [_Row(slot, F[k] - f, float(L[k])) for k in range(len(F))]
+        if len(self.rows) > self.max_rows:
+            violation = np.array([r.loss - r.difference @ self.weights for r in self.rows])
+            keep = np.sort(np.argsort(-violation, kind="stable")[: self.max_rows])
+            self.rows = [self.rows[k] for k in keep]
+        self.demos_seen += 1
+
+    def fit(self) -> np.ndarray:
+        """Re-solve with the current rows; returns (and keeps) the weights."""
+        A = np.zeros((self.max_rows, self.n_features))
+        b = np.full(self.max_rows, VOID_BOUND)
+        S = np.zeros((self.max_rows, self.max_demos))
+        for k, row in enumerate(self.rows):
+            A[k], b[k], S[k, row.slot] = row.difference, row.loss, 1.0
+        self._A.value, self._b.value, self._S.value = A, b, S
+        # a slot with no rows still costs its slack, or the optimum would not be unique
+        self._c.value = np.where(self.demo_weights > 0, self.demo_weights, 1.0)
+        self.problem.solve(solver=cp.CLARABEL)
+        if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
+            raise RuntimeError(f"max-margin solve ended {self.problem.status}")
+        self.weights = np.maximum(np.asarray(self.w.value, dtype=float), 0.0)
+        return self.weights
+
+    @property
+    def objective(self) -> float:
+        return float(self.problem.value)
