@@ -1,0 +1,75 @@
+import itertools
+
+import numpy as np
+import pytest
+
+from learners.candidates import (
+    candidate_trajectories,
+    constraint_terms,
+    route_shapes,
+    trajectory_loss,
+)
+from learners.goals import Goal, Grasp
+from learners.maxmargin import MaxMarginLearner
+
+DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # hand pointing down (x-axis flip), xyzw
+
+
+def goal_at(x, y, z=0.05) -> Goal:
+    return Goal("g", (Grasp(np.array([x, y, z]), DOWN, np.array([0.0, 0.0, -1.0])),))
+
+
+def test_every_route_shape_ends_at_the_pregrasp_and_axis_routes_are_l1():
+    start, pre = np.array([0.3, 0.0, 0.4]), np.array([0.6, 0.2, 0.15])
+    shapes = route_shapes(start, pre)
+    assert len(shapes) == 1 + 6 + 2 + 4
+    for waypoints in shapes.values():
+        np.testing.assert_allclose(waypoints[-1], pre)
+    l1 = np.abs(pre - start).sum()
+    for name, waypoints in shapes.items():
+        length = sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(waypoints))
+        if name.startswith("axis"):
+            assert length == pytest.approx(l1)
+        assert length >= np.linalg.norm(pre - start) - 1e-9
+
+
+def test_candidates_reach_every_grasp_and_turn_the_hand():
+    goal = goal_at(0.6, 0.2)
+    cands = candidate_trajectories(np.array([0.3, 0.0, 0.4]), np.array([0, 0, 0, 1.0]), goal)
+    assert len(cands) == 13
+    for _, positions, orientations in cands:
+        np.testing.assert_allclose(positions[-1], goal.grasps[0].position)
+        assert abs(orientations[-1] @ DOWN) == pytest.approx(1.0)
+        assert np.max(np.linalg.norm(np.diff(positions, axis=0), axis=1)) <= 0.0101
+
+
+def test_the_loss_is_zero_to_itself_symmetric_and_grows_with_the_detour():
+    a = np.linspace([0, 0, 0], [1, 0, 0], 50)
+    near = a + np.array([0, 0.01, 0])
+    far = a + np.array([0, 0.1, 0])
+    assert trajectory_loss(a, a) == pytest.approx(0.0)
+    assert trajectory_loss(a, far) == pytest.approx(trajectory_loss(far, a))
+    assert trajectory_loss(a, near) < trajectory_loss(a, far)
+    assert trajectory_loss(a, a[::7]) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_demos_that_go_one_axis_at_a_time_teach_axis_weights():
+    """Demos along the x-then-y-then-z route make the axis features cheap."""
+    rng = np.random.default_rng(3)
+    learner = MaxMarginLearner(6)
+    for _ in range(6):
+        goal = goal_at(rng.uniform(0.45, 0.7), rng.uniform(-0.3, 0.3))
+        start, quat = np.array([0.3, 0.0, 0.4]), DOWN
+        ((_, positions, orientations),) = [
+            c for c in candidate_trajectories(start, quat, goal) if c[0] == "axis-xyz@0"
+        ]
+        f, F, L = constraint_terms(positions, orientations, goal, loss_scale=5.0)
+        learner.add_demo(f, F, L)
+        learner.fit()
+    w = learner.weights
+    assert w[1:4].sum() > w[0], w
+
+
+def test_a_demo_of_one_point_is_refused():
+    with pytest.raises(ValueError):
+        constraint_terms(np.zeros((1, 3)), np.array([[0, 0, 0, 1.0]]), goal_at(0.5, 0.0))
