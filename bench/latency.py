@@ -21,7 +21,7 @@ import zenoh
 
 from bench.common import percentiles, robot_stats
 from services.client import SessionClient, wait_for_services
-from services.up import Supervisor, die_with_parent, free_port_base, port_endpoints
+from services.up import ASSISTANCE, Supervisor, die_with_parent, free_port_base, port_endpoints
 from services.zconfig import zenoh_config
 
 RATE_HZ = 100.0
@@ -106,7 +106,11 @@ def zenoh_rtt(samples: int) -> float:
 def run(inputs: int = 3000, verbose: bool = False) -> dict:
     figures: dict = {}
     figures["zenoh_rtt_p50_ms"] = zenoh_rtt(500)
-    with Supervisor(endpoints=port_endpoints(free_port_base()), verbose=verbose) as services:
+    with Supervisor(
+        endpoints=port_endpoints(free_port_base(), services=ASSISTANCE),
+        services=ASSISTANCE,
+        verbose=verbose,
+    ) as services:
         services.wait_ready()
         peer = measure_session(zenoh_config(connect=services.client_endpoints()), inputs, "bench")
     router_endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
@@ -118,7 +122,9 @@ def run(inputs: int = 3000, verbose: bool = False) -> dict:
     )
     try:
         router.stdout.readline()  # "router listening on ...": clients may connect now
-        with Supervisor(endpoints={}, mode="client", connect=[router_endpoint]) as services:
+        with Supervisor(
+            endpoints={}, mode="client", connect=[router_endpoint], services=ASSISTANCE
+        ) as services:
             services.wait_ready()
             config = zenoh_config(connect=[router_endpoint], mode="client")
             routed = measure_session(config, inputs, "bench")

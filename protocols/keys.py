@@ -10,6 +10,8 @@
     <user>/<session>/episode         queryable  start the next episode  (assist)
     <user>/<session>/end             queryable  end the session         (assist)
     <user>/<session>/scene           queryable  goals, grasps, obstacles (robot)
+    <user>/model/current|history     queryable  the user's learned model (goal-learner)
+    <user>/model/updated             put        a new model version      (goal-learner)
     @robot/<user>/<session>/<verb>   queryable  open|reset|close|stats  (robot, for assist)
     @<service>/stats                 queryable  a service's counters
     @alive/<service>/<instance>      liveliness tokens
@@ -38,7 +40,7 @@ SESSION_TOPICS = (
     "scene",
 )
 ROBOT_VERBS = ("open", "reset", "close", "stats")
-SERVICES = ("robot", "assist")
+SERVICES = ("robot", "assist", "goal-learner")
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 ALIVE = f"{PREFIX}/@alive"
 
@@ -49,7 +51,26 @@ def check_name(kind: str, name: str) -> str:
         raise ProtocolError(
             "bad_key", f"{kind} {name!r} must be 1-64 letters, digits, '_', '.' or '-'"
         )
+    if kind == "session" and name in RESERVED_SESSIONS:
+        raise ProtocolError("bad_key", f"session name {name!r} is reserved")
     return name
+
+
+MODEL_QUERIES = ("current", "history")
+RESERVED_SESSIONS = ("model",)  # <user>/model/** is the learner's
+
+
+def model_key(user: str, what: str) -> str:
+    if what not in (*MODEL_QUERIES, "updated"):
+        raise ValueError(f"unknown model key {what!r}")
+    return f"{PREFIX}/{user}/model/{what}"
+
+
+def parse_model_key(key: str) -> tuple[str, str]:
+    parts = str(key).split("/")
+    if len(parts) != 5 or parts[3] != "model" or parts[4] not in MODEL_QUERIES:
+        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/<user>/model/current|history")
+    return check_name("user", parts[2]), parts[4]
 
 
 def session_key(user: str, session: str, topic: str) -> str:

@@ -161,6 +161,7 @@ SESSION_STARTED = Schema(
         "control_hz": Field("number", low=1.0),
         "arbitration": Field("str"),
         "clock": Field("str", choices=CLOCKS),
+        "model_version": Field("int", nullable=True),
     },
 )
 
@@ -172,6 +173,7 @@ EPISODE_STARTED = Schema(
         "episode": Field("int", low=0),
         "arbitration": Field("str"),
         "state": Field("object", item=STATE_BODY),
+        "model_version": Field("int", nullable=True),
     },
 )
 
@@ -196,6 +198,8 @@ DEMO = Schema(
         "arbitration": Field("str"),
         "clock": Field("str", choices=CLOCKS),
         "goals": Field("list", item=Field("str")),
+        "scene": Field("object", item=SCENE),
+        "model_version": Field("int", nullable=True),
         "time": Field("vector"),
         "position": Field("list", item=Field("vector", length=3)),
         "orientation": Field("list", item=Field("vector", length=4)),
@@ -230,3 +234,20 @@ EMPTY = Schema("assist.empty", 1, {})
 
 # Replies whose fields are figures and counters (stats, a closed world): any JSON object.
 STATS = Schema("stats", 0, {}, strict=False)
+
+MODEL = Schema(
+    "assist.model",
+    1,
+    {
+        "user": Field("str"),
+        "kind": Field("str"),
+        "version": Field("int", low=1),
+        "params": Field("any"),
+        "metrics": Field("any"),
+        "created_at": Field("str"),
+        "current": Field("bool"),
+    },
+)
+MODEL_HISTORY = Schema(
+    "assist.model.history", 1, {"user": Field("str"), "models": Field("list", item=Field("any"))}
+)

@@ -18,6 +18,7 @@ ERROR_CODES = (
     "not_finite",  # a number is NaN or infinite
     "out_of_range",  # a value lies outside its declared range (or the robot's limits)
     "unknown_session",  # no live session has this user and session id
+    "unknown_user",  # nothing is stored for this user
     "bad_key",  # the key expression does not fit the key space
     "unavailable",  # a service the request needs is not alive
     "episode_over",  # input after the episode ended; start another episode first

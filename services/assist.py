@@ -29,6 +29,7 @@ import numpy as np
 import zenoh
 
 from learners.arbitration import ARBITRATION_MODES, Arbitration, arbitration_from_spec, blend
+from learners.features import DEFAULT_WEIGHTS
 from learners.goals import grasped_goal
 from learners.policy import closest_grasp, straight_line_prediction
 from learners.prediction import GoalPredictor
@@ -52,12 +53,14 @@ from protocols.messages import (
     STATS,
 )
 from protocols.schema import ProtocolError, Schema, dumps, loads
+from services.client import query_model
 from services.node import ServiceNode, reply_error, split_key
 from services.wire import scene_from_message
 from sim.scenes import Scene
 
 log = logging.getLogger("assist.assist")
 CONTROL_HZ = 100.0
+MODEL_TIMEOUT_S = 1.0
 ROBOT_TIMEOUT_S = 20.0  # opening a hard scene checks every grasp: allow for a slow machine
 MAX_REAL_DT = 0.05
 
@@ -132,6 +135,8 @@ class AssistSession:
     last_command: bytes | None = None
     last_command_tick: int = -1
     ticks: int = 0
+    scene_message: dict | None = None
+    model_version: int | None = None
     watched: bool = False
     belief_listener: object = None
     recording: Recording | None = None
@@ -149,11 +154,15 @@ class AssistService(ServiceNode):
         self.workers = ThreadPoolExecutor(4, thread_name_prefix="assist-query")
         self.demo_writer = ThreadPoolExecutor(1, thread_name_prefix="assist-demo")
         self.robots: set[str] = set()
+        self.learners: set[str] = set()
         self._subs = [
             self.session.declare_subscriber(keys.all_sessions("input"), self._on_input),
             self.session.declare_subscriber(keys.all_sessions("state"), self._on_state),
             self.session.liveliness().declare_subscriber(
                 f"{keys.ALIVE}/robot/*", self._on_robot_alive, history=True
+            ),
+            self.session.liveliness().declare_subscriber(
+                f"{keys.ALIVE}/goal-learner/*", self._on_learner_alive, history=True
             ),
         ]
         self._queryables = [
@@ -220,12 +229,13 @@ class AssistService(ServiceNode):
             state_sub.undeclare()
             raise
         scene = scene_from_message(opened["scene"])
+        weights, version = self._user_weights(user)
         live = AssistSession(
             user,
             name,
             request,
             scene,
-            GoalPredictor(scene.goal_set()),
+            GoalPredictor(scene.goal_set(), weights),
             request["arbitration"],
             arbitration,
             opened["state"],
@@ -237,6 +247,7 @@ class AssistService(ServiceNode):
             self.session.declare_publisher(keys.session_key(user, name, "belief"), express=True),
         )
         live.state_sub = state_sub
+        live.scene_message, live.model_version = opened["scene"], version
         live.recording = Recording(len(scene.objects))
         self._watch_beliefs(live)
         self.sessions[(user, name)] = live
@@ -260,7 +271,21 @@ class AssistService(ServiceNode):
             control_hz=CONTROL_HZ,
             arbitration=request["arbitration"],
             clock=request["clock"],
+            model_version=version,
         )
+
+    def _user_weights(self, user: str) -> tuple[np.ndarray, int | None]:
+        """The user's current learned weights from the goal-learner service, or the
+        default ones (no learner alive, nothing learned yet, or no answer in time)."""
+        if not self.learners:
+            return DEFAULT_WEIGHTS, None
+        try:
+            model = query_model(self.session, user, timeout=MODEL_TIMEOUT_S)
+        except ProtocolError as error:
+            if error.code != "unknown_user":
+                log.warning("user=%s no learned weights: %s", user, error)
+            return DEFAULT_WEIGHTS, None
+        return np.asarray(model["params"]["weights"], dtype=float), model["version"]
 
     def _state_subscriber(self, user: str, name: str, clock: str):
         """Simulated clock: a callback, since a held-back input waits for its state. Real
@@ -327,9 +352,13 @@ class AssistService(ServiceNode):
             ROBOT_RESET.dump(episode=live.episode + 1),
             ROBOT_STATE,
         )
+        weights, version = self._user_weights(live.user)
         with live.lock:
             live.episode += 1
             live.arbitration_spec, live.arbitration = spec, arbitration
+            if version != live.model_version:  # learned from the last demo: use it now
+                live.predictor = GoalPredictor(live.predictor.goals, weights)
+                live.model_version = version
             live.state, live.pending, live.last_input = reply["state"], None, None
             live.predictor.reset()
             live.recording, live.ticks, live.over = Recording(len(live.scene.objects)), 0, False
@@ -340,7 +369,12 @@ class AssistService(ServiceNode):
             live.episode,
             spec,
         )
-        return EPISODE_STARTED.dump(episode=live.episode, arbitration=spec, state=reply["state"])
+        return EPISODE_STARTED.dump(
+            episode=live.episode,
+            arbitration=spec,
+            state=reply["state"],
+            model_version=live.model_version,
+        )
 
     def _end(self, key: str, payload: bytes) -> bytes:
         live = self._live(key)
@@ -504,6 +538,8 @@ class AssistService(ServiceNode):
             "arbitration": live.arbitration_spec,
             "clock": live.clock,
             "goals": list(live.predictor.goals.names),
+            "scene": live.scene_message,
+            "model_version": live.model_version,
         }
         key = keys.session_key(live.user, live.session, "demo")
         self.demo_writer.submit(self._publish_demo, key, header, live.recording)
@@ -556,6 +592,12 @@ class AssistService(ServiceNode):
             self.robots.add(name)
             if was_lost and any(s.robot_lost for s in self.sessions.values()):
                 self.workers.submit(self._resume_all)
+
+    def _on_learner_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.learners.discard(str(sample.key_expr))
+        else:
+            self.learners.add(str(sample.key_expr))
 
     def _robot_lost(self) -> None:
         level = logging.WARNING if self.sessions else logging.INFO

@@ -79,7 +79,7 @@ def _study_over_services(args: argparse.Namespace, config, out: Path, progress):
     import zenoh
 
     from services.simulate import run_study_over_services
-    from services.up import SERVICES, Supervisor, alive_services, free_port_base, port_endpoints
+    from services.up import ASSISTANCE, Supervisor, alive_services, free_port_base, port_endpoints
     from services.zconfig import DEFAULT_CONNECT, zenoh_config
 
     supervisor = None
@@ -87,12 +87,14 @@ def _study_over_services(args: argparse.Namespace, config, out: Path, progress):
         time.sleep(0.2)
         alive = alive_services(probe, timeout=0.5)
     try:
-        if all(name in alive for name in SERVICES):
+        if all(name in alive for name in ASSISTANCE):
             config_z = zenoh_config(args, connect=DEFAULT_CONNECT)
             log.info("demo uses the running services")
         else:
+            # the study measures assistance with default weights: no learner in its run
             supervisor = Supervisor(
-                endpoints=port_endpoints(free_port_base()),
+                endpoints=port_endpoints(free_port_base(), services=ASSISTANCE),
+                services=ASSISTANCE,
                 log_path=out / "services.log",
                 verbose=args.verbose,
             )
@@ -175,29 +177,40 @@ def _bench(args: argparse.Namespace) -> int:
 
 def _serve(args: argparse.Namespace) -> int:
     from services.up import install_stop_signals
-    from services.zconfig import ASSIST_ENDPOINT, ROBOT_ENDPOINT, zenoh_config
+    from services.zconfig import ASSIST_ENDPOINT, LEARNER_ENDPOINT, ROBOT_ENDPOINT, zenoh_config
 
     install_stop_signals()
-    listen = {"robot": ROBOT_ENDPOINT, "assist": ASSIST_ENDPOINT}[args.service]
+    listen = {"robot": ROBOT_ENDPOINT, "assist": ASSIST_ENDPOINT, "goal-learner": LEARNER_ENDPOINT}[
+        args.service
+    ]
     config = zenoh_config(args, listen=[listen])
     with contextlib.suppress(KeyboardInterrupt):
         if args.service == "robot":
             from services.robot import serve
 
             serve(config, users=args.users)
-        else:
+        elif args.service == "assist":
             from services.assist import serve
 
             serve(config)
+        else:
+            from services.learner import serve
+
+            serve(config, db=args.db)
     return 0
 
 
 def _up(args: argparse.Namespace) -> int:
     from services.up import SERVICES, Supervisor, install_stop_signals
-    from services.zconfig import ASSIST_ENDPOINT, ROBOT_ENDPOINT, flags_from_args
+    from services.zconfig import (
+        ASSIST_ENDPOINT,
+        LEARNER_ENDPOINT,
+        ROBOT_ENDPOINT,
+        flags_from_args,
+    )
 
     install_stop_signals()
-    listen = list(args.listen) or [ROBOT_ENDPOINT, ASSIST_ENDPOINT]
+    listen = list(args.listen) or [ROBOT_ENDPOINT, ASSIST_ENDPOINT, LEARNER_ENDPOINT]
     while len(listen) < len(SERVICES):
         host, _, port = listen[-1].rpartition(":")
         listen.append(f"{host}:{int(port) + 1}")
@@ -208,6 +221,7 @@ def _up(args: argparse.Namespace) -> int:
         connect=list(args.connect),
         restart=not args.no_restart,
         verbose=args.verbose,
+        extra={"goal-learner": ["--db", args.db]} if args.db else {},
     )
     supervisor.start()
     try:
@@ -463,7 +477,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run the robot or the assist service in this process until Ctrl-C "
         "(`assist up` starts both). Listens on loopback by default.",
     )
-    serve.add_argument("service", choices=["robot", "assist"], help="which service")
+    serve.add_argument("service", choices=["robot", "assist", "goal-learner"], help="which service")
+    serve.add_argument("--db", help="goal-learner: the store's SQLite file (else $ASSIST_DB)")
     serve.add_argument(
         "--users",
         default="*",
@@ -476,14 +491,16 @@ def build_parser() -> argparse.ArgumentParser:
     up = commands.add_parser(
         "up",
         help="start every service, each its own process, until Ctrl-C",
-        description="Start the robot and assist services as processes on loopback peers "
-        "(no router needed), wait until all are live, print where they listen. Ctrl-C "
-        "stops all of them. -l gives the services' endpoints in order (robot, assist); "
+        description="Start the robot, assist and goal-learner services as processes on "
+        "loopback peers (no router needed), wait until all are live, print where they "
+        "listen. Ctrl-C stops all of them. -l gives the services' endpoints in order "
+        "(robot, assist, goal-learner); "
         "a missing one takes the next port. A service that dies is restarted.",
     )
     add_zenoh_flags(up)
     up.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for liveness")
     up.add_argument("--no-restart", action="store_true", help="do not restart a dead service")
+    up.add_argument("--db", help="the goal-learner's SQLite file (else $ASSIST_DB)")
     up.set_defaults(run=_up)
 
     router = commands.add_parser(

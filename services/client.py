@@ -39,15 +39,15 @@ def query(
 
 def wait_for_services(session: zenoh.Session, timeout: float = 10.0) -> None:
     """Until the assist service's start queryable answers liveliness (robot too)."""
-    from services.up import SERVICES, alive_services
+    from services.up import ASSISTANCE, alive_services
 
     deadline = time.monotonic() + timeout
     while True:
         alive = alive_services(session, timeout=0.5)
-        if all(name in alive for name in SERVICES):
+        if all(name in alive for name in ASSISTANCE):
             return
         if time.monotonic() > deadline:
-            missing = [n for n in SERVICES if n not in alive]
+            missing = [n for n in ASSISTANCE if n not in alive]
             raise ProtocolError("unavailable", f"services not alive: {missing}")
         time.sleep(0.1)
 
@@ -141,3 +141,10 @@ class SessionClient:
             subscriber.undeclare()
         self._subscribers.clear()
         self._input.undeclare()
+
+
+def query_model(session: zenoh.Session, user: str, timeout: float = 2.0) -> dict:
+    """A user's current learned model from the goal-learner service."""
+    from protocols.messages import MODEL
+
+    return query(session, keys.model_key(user, "current"), b"", MODEL, timeout=timeout)

@@ -116,6 +116,14 @@ def m002_demo_weight(db: Database) -> None:
     db["demos"].add_column("weight_reason", str, not_null_default="")
 
 
+@migrations()
+def m003_demo_scene(db: Database) -> None:
+    """A demo carries its scene (goals and grasps) and the model version it was made
+    under, so it can be learned from and evaluated offline."""
+    db["demos"].add_column("scene", str)
+    db["demos"].add_column("model_version", int)
+
+
 def _encode(demo: dict) -> tuple[dict, bytes]:
     """The demo's columns as one zlib blob of float64s, with each column's shape."""
     shapes, chunks = {}, []
@@ -255,6 +263,8 @@ class Store:
                 "created_at": _now(),
                 "weight": float(weight),
                 "weight_reason": reason,
+                "scene": json.dumps(demo.get("scene")),
+                "model_version": demo.get("model_version"),
             }
             return self._insert(conn, "demos", row, "INSERT OR REPLACE")
 
@@ -291,6 +301,8 @@ class Store:
             )
         }
         out["goals"] = json.loads(row["goals"])
+        out["scene"] = json.loads(row["scene"]) if row.get("scene") else None
+        out["model_version"] = row.get("model_version")
         out.update(_decode(json.loads(row["shapes"]), row["data"]))
         return out
 

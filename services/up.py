@@ -20,10 +20,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from protocols import keys
-from services.zconfig import ASSIST_ENDPOINT, ROBOT_ENDPOINT, zenoh_config
+from services.zconfig import ASSIST_ENDPOINT, LEARNER_ENDPOINT, ROBOT_ENDPOINT, zenoh_config
 
 log = logging.getLogger("assist.up")
-SERVICES = ("robot", "assist")
+SERVICES = ("robot", "assist", "goal-learner")
+ASSISTANCE = ("robot", "assist")  # what a session needs; the learner is optional
 STOP_GRACE_S = 1.5
 RESTART_DELAY_S = 0.5
 
@@ -33,8 +34,10 @@ def die_with_parent() -> None:
     libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
-def port_endpoints(base: int, host: str = "127.0.0.1") -> dict[str, str]:
-    return {name: f"tcp/{host}:{base + i}" for i, name in enumerate(SERVICES)}
+def port_endpoints(
+    base: int, host: str = "127.0.0.1", services: tuple[str, ...] = SERVICES
+) -> dict[str, str]:
+    return {name: f"tcp/{host}:{base + i}" for i, name in enumerate(services)}
 
 
 @dataclass
@@ -43,8 +46,14 @@ class Supervisor:
     `flags` are zenoh flags for every child (mode, connect, config, --cfg)."""
 
     endpoints: dict[str, str] = field(
-        default_factory=lambda: {"robot": ROBOT_ENDPOINT, "assist": ASSIST_ENDPOINT}
+        default_factory=lambda: {
+            "robot": ROBOT_ENDPOINT,
+            "assist": ASSIST_ENDPOINT,
+            "goal-learner": LEARNER_ENDPOINT,
+        }
     )
+    services: tuple[str, ...] = SERVICES
+    extra: dict[str, list[str]] = field(default_factory=dict)
     flags: list[str] = field(default_factory=list)
     mode: str = "peer"
     connect: list[str] = field(default_factory=list)
@@ -63,13 +72,13 @@ class Supervisor:
         cmd = [sys.executable, "-m", "services.cli"]
         if self.verbose:
             cmd.append("-v")
-        cmd += ["serve", name, "-m", self.mode, *self.flags]
+        cmd += ["serve", name, "-m", self.mode, *self.flags, *self.extra.get(name, [])]
         for endpoint in self.connect:
             cmd += ["-e", endpoint]
         if self.mode != "client":
             cmd += ["-l", self.endpoints[name]]
             for other, endpoint in self.endpoints.items():
-                if other != name and self.mode == "peer":
+                if other != name and other in self.services and self.mode == "peer":
                     cmd += ["-e", endpoint]
         return cmd
 
@@ -87,7 +96,7 @@ class Supervisor:
         return proc
 
     def start(self) -> None:
-        for name in SERVICES:
+        for name in self.services:
             self.spawn(name)
         self._monitor = threading.Thread(target=self._watch, daemon=True)
         self._monitor.start()
@@ -96,7 +105,7 @@ class Supervisor:
         """Where a client connects to reach these services."""
         if self.mode == "client" or not self.endpoints:
             return list(self.connect)
-        return [*self.endpoints.values(), *self.connect]
+        return [*(self.endpoints[n] for n in self.services), *self.connect]
 
     def client_mode(self) -> str:
         return "client" if self.mode == "client" else "peer"
@@ -110,13 +119,13 @@ class Supervisor:
         with zenoh.open(config) as session:
             while True:
                 alive = alive_services(session, timeout=0.5)
-                if all(name in alive for name in SERVICES):
+                if all(name in alive for name in self.services):
                     return
                 for name, proc in self.procs.items():
                     if proc.poll() is not None and not self.restart:
                         raise RuntimeError(f"service {name} exited with {proc.returncode}")
                 if time.monotonic() > deadline:
-                    missing = [n for n in SERVICES if n not in alive]
+                    missing = [n for n in self.services if n not in alive]
                     raise TimeoutError(f"services not live after {timeout:.0f} s: {missing}")
                 time.sleep(0.1)
 

@@ -70,7 +70,7 @@ def start_up(*extra: str) -> tuple[subprocess.Popen, dict[str, int], list[str]]:
 def test_assist_up_runs_a_session_and_ctrl_c_leaves_no_process():
     proc, pids, endpoints = start_up()
     try:
-        assert set(pids) == {"robot", "assist"}
+        assert set(pids) == {"robot", "assist", "goal-learner"}
         with zenoh.open(zenoh_config(connect=endpoints)) as zs:
             session = SimulatedSession(zs, "judy", 6, "easy", "timid", clock="sim")
             params = sample_user("over", np.random.default_rng(3))

@@ -232,7 +232,7 @@ def test_status_and_simulate_commands_against_running_services(services):
     )
     assert status.returncode == 0, status.stderr
     report = json.loads(status.stdout)
-    assert set(report) == {"robot", "assist"}
+    assert set(report) == {"robot", "assist", "goal-learner"}
     assert report["assist"]["stats"]["service"] == "assist"
     simulate = subprocess.run(
         [*cli, "simulate", *flags, "--users", "2", "--episodes", "1", "--json"],

@@ -24,6 +24,8 @@ def make_demo(rng, ticks=50, goals=3, user="alice", episode=0) -> dict:
         "arbitration": "timid",
         "clock": "sim",
         "goals": [f"object{i}" for i in range(goals)],
+        "scene": {"seed": 1, "objects": []},
+        "model_version": None,
         "time": (np.arange(ticks) * 0.01).tolist(),
         "position": rng.normal(size=(ticks, 3)).tolist(),
         "orientation": rng.normal(size=(ticks, 4)).tolist(),
@@ -43,7 +45,11 @@ def store(tmp_path):
 def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
     assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
     assert {"users", "sessions", "demos", "models", "current_models"} <= set(store.db.table_names())
-    assert [m.name for m in migrations.applied(store.db)] == ["m001_initial", "m002_demo_weight"]
+    assert [m.name for m in migrations.applied(store.db)] == [
+        "m001_initial",
+        "m002_demo_weight",
+        "m003_demo_scene",
+    ]
 
 
 def test_migrating_from_the_previous_schema_keeps_the_data(tmp_path):
@@ -67,6 +73,7 @@ def test_migrating_from_the_previous_schema_keeps_the_data(tmp_path):
     with Store(path) as store:
         (row,) = store.db["demos"].rows
         assert row["user"] == "bob" and row["weight"] == 1.0 and row["weight_reason"] == ""
+        assert row["scene"] is None
         assert store.users() == ["bob"]
 
 
@@ -184,3 +191,44 @@ def test_the_models_command(tmp_path, rng):
     assert len(export["models"]) == 2 and len(export["demos"]) == 1
     missing = run("show", "nobody")
     assert missing.returncode == 1 and "unknown user 'nobody'" in missing.stderr
+
+
+WRITER = """
+import sys
+from services.store import Store
+store = Store(sys.argv[1])
+print("ready", flush=True)
+n = 0
+while True:
+    n += 1
+    store.save_model("kim", "goal-weights", {"weights": [n * 0.001] * 6, "n": n},
+                     {"demos": n, "update_ms": 1.0})
+"""
+
+
+def test_killing_a_writer_mid_update_leaves_the_store_whole(tmp_path):
+    """20 times: SIGKILL a process that is writing model versions as fast as it can; the
+    file stays consistent and the latest version is complete."""
+    import signal
+    import time
+
+    path = tmp_path / "killed.db"
+    rng = np.random.default_rng(7)
+    last = 0
+    for _ in range(20):
+        proc = subprocess.Popen(
+            [sys.executable, "-c", WRITER, str(path)], stdout=subprocess.PIPE, text=True
+        )
+        assert proc.stdout.readline().strip() == "ready"
+        time.sleep(float(rng.uniform(0.01, 0.1)))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        with Store(path) as store:
+            assert store.db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+            model = store.model("kim", "goal-weights")
+            assert model["version"] >= last and model["current"]
+            n = model["params"]["n"]
+            assert model["params"]["weights"] == [n * 0.001] * 6 and model["metrics"]["demos"] == n
+            versions = [m["version"] for m in store.history("kim")]
+            assert versions == list(range(1, len(versions) + 1))
+            last = model["version"]
