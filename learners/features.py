@@ -13,16 +13,21 @@ Features, in order:
                integral of max(0, 1 - z / CLEARANCE_HEIGHT) ds (m). Users who go over
                obstacles pay for being low.
     rotation   angle turned by the hand (rad).
+    diagonal   how much of the path is not along an axis: per segment, its length along the
+               three axes minus its Euclidean length (m), 0 for a move along one axis. A
+               user who moves one axis at a time pays for diagonal moves; `dx`, `dy`, `dz`
+               alone cannot say this (a monotone straight line and an axis route travel
+               the same distance along each axis).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-FEATURE_NAMES: tuple[str, ...] = ("length", "dx", "dy", "dz", "low", "rotation")
+FEATURE_NAMES: tuple[str, ...] = ("length", "dx", "dy", "dz", "low", "rotation", "diagonal")
 N_FEATURES = len(FEATURE_NAMES)
 CLEARANCE_HEIGHT = 0.15
-DEFAULT_WEIGHTS = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+DEFAULT_WEIGHTS = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
 
 def validate_weights(weights: np.ndarray) -> np.ndarray:
@@ -61,7 +66,11 @@ def trajectory_features(positions: np.ndarray, orientations: np.ndarray) -> np.n
     low = lengths * _mean_lowness(positions[:-1, 2], positions[1:, 2])
     dots = np.abs(np.sum(orientations[:-1] * orientations[1:], axis=1))
     rotation = 2.0 * np.arccos(np.minimum(1.0, dots))
-    return np.concatenate([[lengths.sum()], np.abs(d).sum(axis=0), [low.sum(), rotation.sum()]])
+    along_axes = np.abs(d).sum(axis=0)
+    diagonal = along_axes.sum() - lengths.sum()
+    return np.concatenate(
+        [[lengths.sum()], along_axes, [low.sum(), rotation.sum(), max(0.0, diagonal)]]
+    )
 
 
 def straight_line_features(
@@ -75,7 +84,8 @@ def straight_line_features(
     lengths = np.sqrt(np.einsum("ij,ij->i", d, d))
     low = lengths * _mean_lowness(np.full(len(ends), start[2]), ends[:, 2])
     rotation = 2.0 * np.arccos(np.minimum(1.0, np.abs(end_quats @ start_quat)))
-    return np.column_stack([lengths, np.abs(d), low, rotation])
+    diagonal = np.maximum(0.0, np.abs(d).sum(axis=1) - lengths)
+    return np.column_stack([lengths, np.abs(d), low, rotation, diagonal])
 
 
 class StraightLineCost:
@@ -97,7 +107,7 @@ class StraightLineCost:
         """Costs (m, n) from each of m poses to each of the n grasps."""
         w = self.weights
         d = self.grasp_positions[None, :, :] - positions[:, None, :]
-        if w[0] > 0 or w[4] > 0:
+        if w[0] > 0 or w[4] > 0 or w[6] > 0:
             lengths = np.sqrt(np.einsum("mnk,mnk->mn", d, d))
             cost = w[0] * lengths
         else:
@@ -111,4 +121,6 @@ class StraightLineCost:
         if w[5] > 0:
             dots = np.abs(quats @ self.grasp_quats.T)
             cost += w[5] * 2.0 * np.arccos(np.minimum(1.0, dots))
+        if w[6] > 0:
+            cost += w[6] * np.maximum(0.0, np.abs(d).sum(axis=2) - lengths)
         return cost

@@ -3,15 +3,20 @@
 After each demonstration xi_i to goal G_i, with features f_i and candidate trajectories xi to
 the same goal with features F and loss L(xi_i, xi):
 
-    minimise   lambda/2 ||w||^2 + sum_i c_i zeta_i
-    subject to w . (F - f_i) + zeta_i >= L       for every candidate kept for demo i
+    minimise   lambda/2 ||w||^2 + sum_i c_i / n_i sum_k zeta_ik
+    subject to w . (F_k - f_i) + zeta_ik >= L_k  for every candidate k kept for demo i
                w >= 0, zeta >= 0
 
-c_i is the demo's weight (1 kept, 0 dropped, between: down-weighted). The problem is built
-once with cvxpy Parameters (DPP), for a bounded number of demo slots and constraint rows,
-and re-solved after each demo; rows not in use are made void (zero row, bound -1e3).
-Constraint rows are cutting planes: when the pool is full, the rows least violated under
-the current weights go first.
+c_i is the demo's weight (1 kept, 0 dropped, between: down-weighted), n_i its number of
+kept candidates. Each candidate has its own slack (the sum of hinge losses, not the max):
+with one slack per demo, a candidate that no weights can separate (another route with the
+same features and a positive loss) would fix the slack by itself, and the optimum would
+give up on every other candidate, w -> 0.
+
+The problem is built once with cvxpy Parameters (DPP) for a bounded number of constraint
+rows, and re-solved after each demo; rows not in use are void (zero row, bound -1e3).
+Demos live in a ring of slots (the oldest gives way); rows are cutting planes: when the
+pool is full, the rows least violated under the current weights go first.
 """
 
 from __future__ import annotations
@@ -45,15 +50,12 @@ class MaxMarginLearner:
             raise ValueError("n_features, max_demos and max_rows >= 1; regularization > 0")
         self.n_features, self.max_demos, self.max_rows = n_features, max_demos, max_rows
         self.w = cp.Variable(n_features, nonneg=True)
-        self.zeta = cp.Variable(max_demos, nonneg=True)
+        self.zeta = cp.Variable(max_rows, nonneg=True)
         self._A = cp.Parameter((max_rows, n_features))
         self._b = cp.Parameter(max_rows)
-        self._S = cp.Parameter((max_rows, max_demos), nonneg=True)
-        self._c = cp.Parameter(max_demos, nonneg=True)
+        self._c = cp.Parameter(max_rows, nonneg=True)
         objective = regularization / 2 * cp.sum_squares(self.w) + self._c @ self.zeta
-        self.problem = cp.Problem(
-            cp.Minimize(objective), [self._A @ self.w + self._S @ self.zeta >= self._b]
-        )
+        self.problem = cp.Problem(cp.Minimize(objective), [self._A @ self.w + self.zeta >= self._b])
         if not self.problem.is_dpp():  # a guard on the formulation, not on input
             raise AssertionError("the max-margin problem must be DPP")
         self.rows: list[_Row] = []
@@ -96,12 +98,12 @@ class MaxMarginLearner:
         """Re-solve with the current rows; returns (and keeps) the weights."""
         A = np.zeros((self.max_rows, self.n_features))
         b = np.full(self.max_rows, VOID_BOUND)
-        S = np.zeros((self.max_rows, self.max_demos))
+        c = np.ones(self.max_rows)  # a void row's slack still costs, so the optimum is unique
+        per_slot = np.bincount([r.slot for r in self.rows], minlength=self.max_demos)
         for k, row in enumerate(self.rows):
-            A[k], b[k], S[k, row.slot] = row.difference, row.loss, 1.0
-        self._A.value, self._b.value, self._S.value = A, b, S
-        # a slot with no rows still costs its slack, or the optimum would not be unique
-        self._c.value = np.where(self.demo_weights > 0, self.demo_weights, 1.0)
+            A[k], b[k] = row.difference, row.loss
+            c[k] = self.demo_weights[row.slot] / per_slot[row.slot]
+        self._A.value, self._b.value, self._c.value = A, b, c
         self.problem.solve(solver=cp.CLARABEL)
         if self.problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE):
             raise RuntimeError(f"max-margin solve ended {self.problem.status}")

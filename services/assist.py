@@ -29,7 +29,7 @@ import numpy as np
 import zenoh
 
 from learners.arbitration import ARBITRATION_MODES, Arbitration, arbitration_from_spec, blend
-from learners.features import DEFAULT_WEIGHTS
+from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
 from learners.goals import grasped_goal
 from learners.policy import closest_grasp, straight_line_prediction
 from learners.prediction import GoalPredictor
@@ -284,6 +284,14 @@ class AssistService(ServiceNode):
         except ProtocolError as error:
             if error.code != "unknown_user":
                 log.warning("user=%s no learned weights: %s", user, error)
+            return DEFAULT_WEIGHTS, None
+        if model["params"].get("features") != list(FEATURE_NAMES):  # learned on other features
+            log.warning(
+                "user=%s model v%s has features %s: default weights",
+                user,
+                model["version"],
+                model["params"].get("features"),
+            )
             return DEFAULT_WEIGHTS, None
         return np.asarray(model["params"]["weights"], dtype=float), model["version"]
 

@@ -613,6 +613,8 @@ def build_parser() -> argparse.ArgumentParser:
         sub.add_argument("--kind", default="goal-weights", help="model kind (goal-weights)")
     show.add_argument("--version", type=int, help="a version (default: the current one)")
     rollback.add_argument("version", type=int, help="the version to make current")
+    for sub in (listing, show, history, rollback, export):
+        sub.add_argument("--db", default=argparse.SUPPRESS, help="the store's SQLite file")
     for sub in (show, history, rollback, export):
         sub.set_defaults(json=False)
     models.set_defaults(run=_models)

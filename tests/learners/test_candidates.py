@@ -9,6 +9,7 @@ from learners.candidates import (
     route_shapes,
     trajectory_loss,
 )
+from learners.features import FEATURE_NAMES, N_FEATURES, trajectory_features
 from learners.goals import Goal, Grasp
 from learners.maxmargin import MaxMarginLearner
 
@@ -53,10 +54,10 @@ def test_the_loss_is_zero_to_itself_symmetric_and_grows_with_the_detour():
     assert trajectory_loss(a, a[::7]) == pytest.approx(0.0, abs=1e-9)
 
 
-def test_demos_that_go_one_axis_at_a_time_teach_axis_weights():
-    """Demos along the x-then-y-then-z route make the axis features cheap."""
+def test_demos_that_go_one_axis_at_a_time_teach_a_price_on_diagonal_moves():
+    """Demos along the x-then-y-then-z route: straight lines must cost more than they."""
     rng = np.random.default_rng(3)
-    learner = MaxMarginLearner(6)
+    learner = MaxMarginLearner(N_FEATURES)
     for _ in range(6):
         goal = goal_at(rng.uniform(0.45, 0.7), rng.uniform(-0.3, 0.3))
         start, quat = np.array([0.3, 0.0, 0.4]), DOWN
@@ -67,7 +68,10 @@ def test_demos_that_go_one_axis_at_a_time_teach_axis_weights():
         learner.add_demo(f, F, L)
         learner.fit()
     w = learner.weights
-    assert w[1:4].sum() > w[0], w
+    diagonal = FEATURE_NAMES.index("diagonal")
+    assert w[diagonal] > 0.5 * w.max(), w
+    direct = next(c for c in candidate_trajectories(start, quat, goal) if c[0] == "direct@0")
+    assert w @ trajectory_features(*direct[1:]) > w @ trajectory_features(positions, orientations)
 
 
 def test_a_demo_of_one_point_is_refused():

@@ -43,7 +43,7 @@ def test_straight_line_closed_form_matches_fine_discretisation():
 
 
 def test_default_weights_are_path_length():
-    assert FEATURE_NAMES[0] == "length" and DEFAULT_WEIGHTS.tolist() == [1, 0, 0, 0, 0, 0]
+    assert FEATURE_NAMES[0] == "length" and DEFAULT_WEIGHTS.tolist() == [1, 0, 0, 0, 0, 0, 0]
     cost = StraightLineCost(DEFAULT_WEIGHTS, np.array([[0.3, 0.4, 0.0]]), DOWN[None, :])
     assert cost.costs(np.zeros((1, 3)), DOWN[None, :])[0, 0] == pytest.approx(0.5)
 

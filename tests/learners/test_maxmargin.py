@@ -5,26 +5,28 @@ from scipy.optimize import minimize
 from learners.maxmargin import MaxMarginLearner
 
 
-def brute_force(demo_rows, n_features, n_demos, reg, weights):
-    """The same QP with scipy's SLSQP over (w, zeta): an independent solver."""
+def brute_force(rows, n_features, reg):
+    """The same QP with scipy's SLSQP over (w, zeta): an independent solver. `rows` are
+    (difference, loss, cost of its slack)."""
+    n = len(rows)
+    costs = np.array([c for _, _, c in rows])
 
     def objective(x):
         w, zeta = x[:n_features], x[n_features:]
-        return reg / 2 * w @ w + weights @ zeta
+        return reg / 2 * w @ w + costs @ zeta
 
     constraints = [
         {
             "type": "ineq",
-            "fun": lambda x, d=d, loss=loss, s=s: d @ x[:n_features] + x[n_features + s] - loss,
+            "fun": lambda x, k=k, d=d, loss=loss: d @ x[:n_features] + x[n_features + k] - loss,
         }
-        for s, d, loss in demo_rows
+        for k, (d, loss, _) in enumerate(rows)
     ]
-    x0 = np.ones(n_features + n_demos)
     result = minimize(
         objective,
-        x0,
+        np.ones(n_features + n),
         constraints=constraints,
-        bounds=[(0, None)] * (n_features + n_demos),
+        bounds=[(0, None)] * (n_features + n),
         method="SLSQP",
         options={"ftol": 1e-12, "maxiter": 500},
     )
@@ -36,16 +38,14 @@ def test_the_qp_agrees_with_an_independent_solver(rng):
     n_features, reg = 3, 0.5
     learner = MaxMarginLearner(n_features, max_demos=4, max_rows=16, regularization=reg)
     rows = []
-    for slot in range(3):
+    for weight in (1.0, 0.5, 1.0):
         f = rng.random(n_features)
         F = rng.random((4, n_features))
         losses = rng.random(4)
-        learner.add_demo(f, F, losses, weight=1.0)
-        rows += [(slot, F[k] - f, losses[k]) for k in range(4)]
+        learner.add_demo(f, F, losses, weight=weight)
+        rows += [(F[k] - f, losses[k], weight / 4) for k in range(4)]
     w = learner.fit()
-    expected_w, expected_objective = brute_force(
-        rows, n_features, 4, reg, np.array([1.0, 1.0, 1.0, 0.0])
-    )
+    expected_w, expected_objective = brute_force(rows, n_features, reg)
     assert learner.objective == pytest.approx(expected_objective, abs=1e-5)
     np.testing.assert_allclose(w, expected_w, atol=1e-3)
 

@@ -32,8 +32,8 @@ def random_walk(rng, steps=300, dt=0.01):
     "weights",
     [
         DEFAULT_WEIGHTS,
-        np.array([0.0, 1.0, 1.0, 1.0, 0.0, 0.0]),
-        np.array([0.5, 0.2, 0.1, 0.8, 0.6, 0.05]),
+        np.array([0.0, 1.0, 1.0, 1.0, 0.0, 0.0, 0.0]),
+        np.array([0.5, 0.2, 0.1, 0.8, 0.6, 0.05, 0.7]),
     ],
 )
 def test_incremental_update_matches_batch_eq2(rng, weights):

@@ -7,6 +7,7 @@ import time
 import numpy as np
 import pytest
 
+from learners.features import N_FEATURES
 from protocols.messages import ERROR, SESSION_STARTED
 from protocols.schema import ProtocolError, dumps
 from services.client import SessionClient, query_model
@@ -39,7 +40,7 @@ def test_demos_become_model_versions_and_the_next_session_starts_from_them(zsess
     assert learned >= 1
     model = wait_for_model(zsession, "lena", learned)
     weights = np.array(model["params"]["weights"])
-    assert weights.shape == (6,) and np.all(weights >= 0) and model["current"]
+    assert weights.shape == (N_FEATURES,) and np.all(weights >= 0) and model["current"]
     assert model["metrics"]["demos"] == learned
     client = SessionClient.start(zsession, "lena", seed=2, clock="real")
     try:
