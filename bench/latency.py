@@ -21,7 +21,7 @@ import zenoh
 
 from bench.common import percentiles, robot_stats
 from services.client import SessionClient, wait_for_services
-from services.up import ASSISTANCE, Supervisor, die_with_parent, free_port_base, port_endpoints
+from services.up import ASSISTANCE, Supervisor, die_with_parent, free_port_base, local_router
 from services.zconfig import zenoh_config
 
 RATE_HZ = 100.0
@@ -106,31 +106,15 @@ def zenoh_rtt(samples: int) -> float:
 def run(inputs: int = 3000, verbose: bool = False) -> dict:
     figures: dict = {}
     figures["zenoh_rtt_p50_ms"] = zenoh_rtt(500)
-    with Supervisor(
-        endpoints=port_endpoints(free_port_base(), services=ASSISTANCE),
-        services=ASSISTANCE,
-        verbose=verbose,
-    ) as services:
+    with Supervisor.on_free_ports(ASSISTANCE, verbose=verbose) as services:
         services.wait_ready()
         peer = measure_session(zenoh_config(connect=services.client_endpoints()), inputs, "bench")
-    router_endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
-    router = subprocess.Popen(
-        [sys.executable, "-m", "services.cli", "router", "-l", router_endpoint],
-        stdout=subprocess.PIPE,
-        text=True,
-        preexec_fn=die_with_parent,
-    )
-    try:
-        router.stdout.readline()  # "router listening on ...": clients may connect now
-        with Supervisor(
-            endpoints={}, mode="client", connect=[router_endpoint], services=ASSISTANCE
-        ) as services:
-            services.wait_ready()
-            config = zenoh_config(connect=[router_endpoint], mode="client")
-            routed = measure_session(config, inputs, "bench")
-    finally:
-        router.send_signal(2)
-        router.wait(timeout=5)
+    with (
+        local_router() as router,
+        Supervisor(endpoints={}, mode="client", connect=[router], services=ASSISTANCE) as services,
+    ):
+        services.wait_ready()
+        routed = measure_session(zenoh_config(connect=[router], mode="client"), inputs, "bench")
     for name, result in (("peer", peer), ("router", routed)):
         for key, value in result.items():
             figures[f"{name}.{key}"] = value

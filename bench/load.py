@@ -20,7 +20,7 @@ import zenoh
 from bench.common import percentiles, robot_stats
 from protocols.messages import STATE
 from services.client import SessionClient, wait_for_services
-from services.up import ASSISTANCE, Supervisor, free_port_base, port_endpoints
+from services.up import ASSISTANCE, Supervisor
 from services.wire import scene_from_message
 from sim.users import STRATEGIES, SimulatedUser, sample_user
 
@@ -148,11 +148,7 @@ def run(
     on_point=None,
 ) -> dict:
     curve, held, failures = [], 0, 0
-    with Supervisor(
-        endpoints=port_endpoints(free_port_base(), services=ASSISTANCE),
-        services=ASSISTANCE,
-        verbose=verbose,
-    ) as services:
+    with Supervisor.on_free_ports(ASSISTANCE, verbose=verbose) as services:
         services.wait_ready()
         from services.zconfig import zenoh_config
 

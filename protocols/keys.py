@@ -40,7 +40,6 @@ SESSION_TOPICS = (
     "scene",
 )
 ROBOT_VERBS = ("open", "reset", "close", "stats")
-SERVICES = ("robot", "assist", "goal-learner")
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 ALIVE = f"{PREFIX}/@alive"
 
@@ -114,9 +113,6 @@ def robot_key(user: str, session: str, verb: str) -> str:
     if verb not in ROBOT_VERBS:
         raise ValueError(f"unknown robot verb {verb!r}")
     return f"{PREFIX}/@robot/{user}/{session}/{verb}"
-
-
-ROBOT_ALL = f"{PREFIX}/@robot/*/*/*"
 
 
 def parse_robot_key(key: str) -> tuple[str, str, str]:

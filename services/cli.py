@@ -2,12 +2,13 @@
 
 assist demo                   # the simulated study through the services, table + plots
 assist demo --quick --json    # a small run, one JSON object on stdout
-assist up                     # robot + assist services on loopback peers, until Ctrl-C
+assist up                     # robot, assist, goal-learner on loopback peers, until Ctrl-C
 assist status                 # which services are alive, and their counters
 assist simulate --users 2     # simulated users as Zenoh clients of running services
 assist drive --user alice     # teleoperate from the keyboard, with live belief bars
 assist router                 # a Zenoh router (for services and clients in client mode)
-assist serve robot            # one service in the foreground (assist up runs both)
+assist serve robot            # one service in the foreground (assist up runs them all)
+assist models list            # every user's current model in the store
 assist bench tick --json      # one assistance tick: p50/p99 and length ratio
 """
 
@@ -79,7 +80,7 @@ def _study_over_services(args: argparse.Namespace, config, out: Path, progress):
     import zenoh
 
     from services.simulate import run_study_over_services
-    from services.up import ASSISTANCE, Supervisor, alive_services, free_port_base, port_endpoints
+    from services.up import ASSISTANCE, Supervisor, alive_services
     from services.zconfig import DEFAULT_CONNECT, zenoh_config
 
     supervisor = None
@@ -92,11 +93,8 @@ def _study_over_services(args: argparse.Namespace, config, out: Path, progress):
             log.info("demo uses the running services")
         else:
             # the study measures assistance with default weights: no learner in its run
-            supervisor = Supervisor(
-                endpoints=port_endpoints(free_port_base(), services=ASSISTANCE),
-                services=ASSISTANCE,
-                log_path=out / "services.log",
-                verbose=args.verbose,
+            supervisor = Supervisor.on_free_ports(
+                ASSISTANCE, log_path=out / "services.log", verbose=args.verbose
             )
             supervisor.start()
             supervisor.wait_ready()
@@ -474,8 +472,8 @@ def build_parser() -> argparse.ArgumentParser:
     serve = commands.add_parser(
         "serve",
         help="run one service in the foreground",
-        description="Run the robot or the assist service in this process until Ctrl-C "
-        "(`assist up` starts both). Listens on loopback by default.",
+        description="Run one service (robot, assist or goal-learner) in this process until "
+        "Ctrl-C (`assist up` starts them all). Listens on loopback by default.",
     )
     serve.add_argument("service", choices=["robot", "assist", "goal-learner"], help="which service")
     serve.add_argument("--db", help="goal-learner: the store's SQLite file (else $ASSIST_DB)")

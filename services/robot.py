@@ -53,12 +53,6 @@ LATENCY_SAMPLES = 100_000
 
 
 @dataclass
-class Pending:
-    command: dict
-    accepted_ns: int
-
-
-@dataclass
 class RobotSession:
     user: str
     session: str
@@ -71,7 +65,7 @@ class RobotSession:
     holding: bool = True
     last_command: float = 0.0
     steps: int = 0
-    latest: Pending | None = None
+    latest: dict | None = None  # the command for the next physics step (real clock)
     accepted_ms: deque = field(default_factory=lambda: deque(maxlen=LATENCY_SAMPLES))
     applied_ms: deque = field(default_factory=lambda: deque(maxlen=LATENCY_SAMPLES))
     commands: int = 0
@@ -154,14 +148,13 @@ class RobotService(ServiceNode):
         robot.commands += 1
         if command["sent_ns"] is not None:
             robot.accepted_ms.append((now_ns - command["sent_ns"]) / 1e6)
-        pending = Pending(command, now_ns)
         if robot.clock == "sim":
             # at once, on this thread: a hand-off to the physics thread would cost a
             # thread wake-up per tick, and the lockstep waits on every one of them
             with robot.lock:
-                self._guarded(self._advance_sim, robot, pending)
+                self._guarded(self._advance_sim, robot, command)
         else:
-            robot.latest = pending
+            robot.latest = command
 
     def _on_control(self, query: zenoh.Query) -> None:
         key = str(query.key_expr)
@@ -296,8 +289,7 @@ class RobotService(ServiceNode):
 
     # --- the physics thread ----------------------------------------------------------------
 
-    def _apply(self, robot: RobotSession, pending: Pending) -> None:
-        command = pending.command
+    def _apply(self, robot: RobotSession, command: dict) -> None:
         if command["joints"] is not None:
             robot.world.control_joints(command["joints"], command["close"])
         else:
@@ -307,11 +299,10 @@ class RobotService(ServiceNode):
         if command["sent_ns"] is not None:
             robot.applied_ms.append((time.time_ns() - command["sent_ns"]) / 1e6)
 
-    def _advance_sim(self, robot: RobotSession, pending: Pending) -> None:
+    def _advance_sim(self, robot: RobotSession, command: dict) -> None:
         """One control period of a simulated-clock session, then its state."""
         if (user_session := (robot.user, robot.session)) not in self.sessions:
             return
-        command = pending.command
         if command["episode"] != robot.episode:
             robot.stale += 1
             return
@@ -321,7 +312,7 @@ class RobotService(ServiceNode):
             )
             self.refuse(error, keys.session_key(*user_session, "command"), *user_session)
             return
-        self._apply(robot, pending)
+        self._apply(robot, command)
         world = robot.world
         world.time += world.control_dt
         while world.physics_time + 1e-9 < world.time:
@@ -330,9 +321,9 @@ class RobotService(ServiceNode):
         robot.publish()
 
     def _step_real(self, robot: RobotSession, now: float) -> None:
-        pending, robot.latest = robot.latest, None
-        if pending is not None:
-            self._apply(robot, pending)
+        command, robot.latest = robot.latest, None
+        if command is not None:
+            self._apply(robot, command)
             robot.tick += 1
         elif not robot.holding and now - robot.last_command > DEADMAN_S:
             robot.world.hold()

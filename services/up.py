@@ -68,6 +68,12 @@ class Supervisor:
         self._log = open(self.log_path, "ab") if self.log_path else None  # noqa: SIM115
         self._monitor: threading.Thread | None = None
 
+    @classmethod
+    def on_free_ports(cls, services: tuple[str, ...] = SERVICES, **options) -> Supervisor:
+        """Peers on free loopback ports: for a run of its own (a test, a benchmark, a demo)."""
+        endpoints = port_endpoints(free_port_base(len(services)), services=services)
+        return cls(endpoints=endpoints, services=services, **options)
+
     def command(self, name: str) -> list[str]:
         cmd = [sys.executable, "-m", "services.cli"]
         if self.verbose:
@@ -167,6 +173,29 @@ class Supervisor:
 
     def __exit__(self, *exc) -> None:
         self.stop()
+
+
+@contextlib.contextmanager
+def local_router(endpoint: str | None = None):
+    """`assist router` on a loopback endpoint (free when not given) for the length of a
+    with-block; yields the endpoint once the router listens (a client may connect then)."""
+    endpoint = endpoint or f"tcp/127.0.0.1:{free_port_base(1)}"
+    router = subprocess.Popen(
+        [sys.executable, "-m", "services.cli", "router", "-l", endpoint],
+        stdout=subprocess.PIPE,
+        text=True,
+        preexec_fn=die_with_parent,
+        cwd=Path(__file__).resolve().parents[1],
+    )
+    try:
+        line = router.stdout.readline()
+        if "router listening" not in line:
+            raise RuntimeError(f"assist router did not start (exit {router.wait()})")
+        yield endpoint
+    finally:
+        if router.poll() is None:
+            router.send_signal(signal.SIGINT)
+        router.wait(timeout=5)
 
 
 def alive_services(session, timeout: float = 1.0) -> dict[str, list[str]]:

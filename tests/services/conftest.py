@@ -8,14 +8,14 @@ import time
 import pytest
 import zenoh
 
-from services.up import Supervisor, free_port_base, port_endpoints
+from services.up import Supervisor
 from services.zconfig import zenoh_config
 
 
 @pytest.fixture(scope="module")
 def services(tmp_path_factory):
     log = tmp_path_factory.mktemp("services") / "services.log"
-    supervisor = Supervisor(endpoints=port_endpoints(free_port_base()), log_path=log)
+    supervisor = Supervisor.on_free_ports(log_path=log)
     supervisor.start()
     try:
         supervisor.wait_ready()

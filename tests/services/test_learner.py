@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from learners.features import N_FEATURES
-from protocols.messages import ERROR, SESSION_STARTED
+from protocols.messages import ERROR
 from protocols.schema import ProtocolError, dumps
 from services.client import SessionClient, query_model
 from services.learner import demo_weight
@@ -178,4 +178,3 @@ def test_sessions_refuse_the_reserved_name(zsession):
     with pytest.raises(ProtocolError) as info:
         SessionClient.start(zsession, "olga", name="model")
     assert info.value.code == "bad_key"
-    assert SESSION_STARTED.id == "assist.session.started/1"

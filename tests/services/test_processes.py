@@ -18,7 +18,7 @@ import zenoh
 from protocols.messages import BELIEF, ERROR, STATE
 from services.client import SessionClient
 from services.simulate import EpisodeSpec, SimulatedSession
-from services.up import Supervisor, free_port_base, port_endpoints
+from services.up import Supervisor, free_port_base, local_router
 from services.zconfig import zenoh_config
 from sim.users import sample_user
 from tests.services.conftest import Inbox
@@ -91,9 +91,7 @@ def test_assist_up_runs_a_session_and_ctrl_c_leaves_no_process():
 
 
 def test_a_robot_killed_mid_session_is_noticed_and_the_session_resumes(tmp_path):
-    supervisor = Supervisor(
-        endpoints=port_endpoints(free_port_base()), log_path=tmp_path / "services.log"
-    )
+    supervisor = Supervisor.on_free_ports(log_path=tmp_path / "services.log")
     supervisor.start()
     try:
         supervisor.wait_ready()
@@ -157,23 +155,14 @@ def test_a_robot_killed_mid_session_is_noticed_and_the_session_resumes(tmp_path)
 
 @pytest.mark.slow
 def test_services_as_clients_of_a_router_end_to_end():
-    endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
-    router = subprocess.Popen(
-        [sys.executable, "-m", "services.cli", "router", "-l", endpoint],
-        stdout=subprocess.PIPE,
-        text=True,
-        cwd=ROOT,
-    )
-    try:
-        assert "router listening" in router.stdout.readline()
-        with Supervisor(endpoints={}, mode="client", connect=[endpoint]) as supervisor:
-            supervisor.wait_ready()
-            with zenoh.open(zenoh_config(connect=[endpoint], mode="client")) as zs:
-                session = SimulatedSession(zs, "niaj", 8, "hard", "aggressive", clock="sim")
-                params = sample_user("direct", np.random.default_rng(4))
-                (outcome,) = session.run([EpisodeSpec(params, 0, "aggressive", 9)])
-                assert outcome.demo["outcome"] in ("closed", "ended")
-                assert outcome.demo["ticks"] > 50
-    finally:
-        router.send_signal(signal.SIGINT)
-        router.wait(timeout=5)
+    with (
+        local_router() as router,
+        Supervisor(endpoints={}, mode="client", connect=[router]) as supervisor,
+    ):
+        supervisor.wait_ready()
+        with zenoh.open(zenoh_config(connect=[router], mode="client")) as zs:
+            session = SimulatedSession(zs, "niaj", 8, "hard", "aggressive", clock="sim")
+            params = sample_user("direct", np.random.default_rng(4))
+            (outcome,) = session.run([EpisodeSpec(params, 0, "aggressive", 9)])
+            assert outcome.demo["outcome"] in ("closed", "ended")
+            assert outcome.demo["ticks"] > 50

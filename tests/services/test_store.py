@@ -123,31 +123,17 @@ def test_a_failed_write_leaves_the_old_version_whole(store):
     with pytest.raises(ValueError):
         store.save_model("carol", "goal-weights", {"w": [float("nan")]}, {})
     conn = store.db.conn
+    row = {
+        "user": "carol",
+        "kind": "goal-weights",
+        "version": 2,
+        "params": "{}",
+        "metrics": "{}",
+        "created_at": "now",
+    }
     with pytest.raises(sqlite3.IntegrityError), store._transaction() as tx:
-        store._insert(
-            tx,
-            "models",
-            {
-                "user": "carol",
-                "kind": "goal-weights",
-                "version": 2,
-                "params": "{}",
-                "metrics": "{}",
-                "created_at": "now",
-            },
-        )
-        store._insert(
-            tx,
-            "models",
-            {
-                "user": "carol",
-                "kind": "goal-weights",
-                "version": 2,
-                "params": "{}",
-                "metrics": "{}",
-                "created_at": "now",
-            },
-        )
+        store._insert(tx, "models", row)
+        store._insert(tx, "models", row)  # the same key again: the first insert must go too
     assert [m["version"] for m in store.history("carol")] == [1]
     assert store.model("carol", "goal-weights")["version"] == 1
     assert conn.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
