@@ -4,7 +4,8 @@
 and p99 over 10,000 ticks, and `length_ratio`: the median tick time of a predictor with
 10,000 ticks behind it over that of one with at most 10, run alternately on the same inputs;
 it stays near 1 when a tick is O(goals), not O(trajectory length). As a side-by-side
-baseline it also times the brute-force batch posterior over the same 10,000-tick trajectory.
+baseline it also times the brute-force batch posterior over the same 10,000-tick trajectory,
+and a learned user's tick (cost-to-go along routes past a wall) against the straight-line one.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from learners.geometry import hand_orientation
 from learners.goals import Goal, GoalSet, Grasp
 from learners.policy import closest_grasp, straight_line_prediction
 from learners.prediction import GoalPredictor, batch_log_posterior
+from sim.scenes import Box
 
 PERIOD_S = 4.0
 CENTER = np.array([0.55, 0.0, 0.2])
@@ -80,6 +82,17 @@ def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
             short_run.reset()
         late[k] = tick(long_run, position, user)
         early[k] = tick(short_run, position, user)
+    # A learned user's tick: cost-to-go along the cheapest clear route past a wall, under
+    # weights that use every feature; side by side with the straight-line tick.
+    wall = Box("wall", np.array([0.36, 0.0, 0.17]), np.array([0.02, 0.12, 0.17]))
+    learned = np.array([0.6, 0.1, 0.2, 0.4, 0.5, 0.05, 0.3])
+    routes = GoalPredictor(goals, learned, obstacles=(wall,))
+    straight = GoalPredictor(goals, learned)
+    route_ticks, line_ticks = np.empty(side_by_side), np.empty(side_by_side)
+    for k in range(side_by_side):
+        position, user = _sweep(k, dt, rng)
+        route_ticks[k] = tick(routes, position, user)
+        line_ticks[k] = tick(straight, position, user)
     quats = np.repeat(orientation[None, :], ticks + 1, axis=0)
     batch_start = time.perf_counter_ns()
     batch_log_posterior(goals, positions, quats)
@@ -94,4 +107,6 @@ def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
         "length_ratio": float(np.median(late) / np.median(early)),
         "batch_us_at_10000": float(batch_ns / 1e3),
         "batch_over_tick_p50": float(batch_ns / np.percentile(timed, 50)),
+        "route_p50_us": float(np.median(route_ticks) / 1e3),
+        "route_over_straight_p50": float(np.median(route_ticks) / np.median(line_ticks)),
     }

@@ -1,11 +1,11 @@
 """Candidate trajectories to a goal, and the loss between two trajectories: the other side of
 each max-margin constraint (learners/maxmargin.py).
 
-A candidate library per goal: from the demo's start to each of the goal's grasps, by way of
-its pregrasp, along every route shape the simulated strategies use (straight; one axis at a
-time, in every order; up and over; around to either side) at a few sizes. The hand turns at a
-constant rate from the start orientation to the grasp's. The loss is how far apart two
-trajectories run: the mean distance between points at equal fractions of their length.
+The candidates are the planner's routes (learners/routes.py) from the demo's start to each of
+the goal's grasps, every shape that keeps clear of the scene's obstacles: what the user could
+have done instead. The hand turns at a constant rate from the start orientation to the
+grasp's. The loss is how far apart two trajectories run: the mean distance between points at
+equal fractions of their length.
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ import itertools
 
 import numpy as np
 
-from learners.features import trajectory_features
-from learners.goals import Goal
+from learners.features import N_FEATURES, trajectory_features
+from learners.goals import Goal, GoalSet
+from learners.policy import closest_grasp
+from learners.routes import RouteCost, route_feasible, waypoints_of
 
 POINTS_PER_METRE = 100
 LOSS_SAMPLES = 32
-OVER_HEIGHTS = (0.10, 0.20)
-AROUND_OFFSETS = (0.10, 0.20)
 
 
 def _polyline(waypoints: list[np.ndarray]) -> np.ndarray:
@@ -41,46 +41,24 @@ def _turning(start_quat: np.ndarray, end_quat: np.ndarray, count: int) -> np.nda
     return q / np.linalg.norm(q, axis=1, keepdims=True)
 
 
-def route_shapes(start: np.ndarray, pregrasp: np.ndarray) -> dict[str, list[np.ndarray]]:
-    """Waypoints from a start to a pregrasp for every route shape."""
-    shapes = {"direct": [start, pregrasp]}
-    for order in itertools.permutations(range(3)):
-        here, waypoints = start.copy(), [start]
-        for axis in order:
-            here = here.copy()
-            here[axis] = pregrasp[axis]
-            waypoints.append(here)
-        shapes["axis-" + "".join("xyz"[a] for a in order)] = waypoints
-    for height in OVER_HEIGHTS:
-        top = max(start[2], pregrasp[2]) + height
-        shapes[f"over-{height:.2f}"] = [
-            start,
-            np.array([*start[:2], top]),
-            np.array([*pregrasp[:2], top]),
-            pregrasp,
-        ]
-    flat = pregrasp[:2] - start[:2]
-    side = np.array([-flat[1], flat[0]]) / (np.linalg.norm(flat) + 1e-12)
-    middle = 0.5 * (start + pregrasp)
-    for offset in AROUND_OFFSETS:
-        for sign, name in ((1, "left"), (-1, "right")):
-            detour = middle.copy()
-            detour[:2] += sign * offset * side
-            shapes[f"around-{name}-{offset:.2f}"] = [start, detour, pregrasp]
-    return shapes
-
-
 def candidate_trajectories(
-    start: np.ndarray, start_quat: np.ndarray, goal: Goal
+    start: np.ndarray, start_quat: np.ndarray, goal: Goal, obstacles: tuple = ()
 ) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """(name, positions, orientations) of every route shape to every grasp of a goal."""
+    """(name, positions, orientations) of every clear route shape to every grasp of a goal."""
+    start = np.asarray(start, dtype=float)
+    start_quat = np.asarray(start_quat, dtype=float)
+    routes = RouteCost(np.zeros(N_FEATURES), GoalSet([goal]), obstacles)
+    points, _, _ = routes.route_features(start[None], start_quat[None])
+    clear = route_feasible(points, routes.obstacles)[0]
+    if not clear.any():  # a start inside an obstacle's margin: every shape, as the predictor
+        clear[:] = True
     out = []
     for index, grasp in enumerate(goal.grasps):
-        for name, waypoints in route_shapes(np.asarray(start, float), grasp.pregrasp).items():
-            positions = _polyline([*waypoints, grasp.position])
-            orientations = _turning(
-                np.asarray(start_quat, float), grasp.orientation, len(positions)
-            )
+        for shape, name in enumerate(routes.names):
+            if not clear[index, shape]:
+                continue
+            positions = _polyline(waypoints_of(points[0, index, shape]))
+            orientations = _turning(start_quat, grasp.orientation, len(positions))
             out.append((f"{name}@{index}", positions, orientations))
     return out
 
@@ -121,14 +99,41 @@ def constraint_terms(
     demo_orientations: np.ndarray,
     goal: Goal,
     loss_scale: float = 1.0,
+    obstacles: tuple = (),
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """What a demo to `goal` gives the learner: its features, and the candidates' features
-    and losses (each scaled by `loss_scale`) from the demo's own start."""
+    """What a demo to `goal` gives the learner: the features of the route it took, and the
+    other clear candidates' features and losses (scaled by `loss_scale`) from its start.
+
+    The route it took is the candidate nearest to it (by the loss) among those to the grasp
+    it closed at: a hand's path is that route plus noise (corners cut, wobble, a stop to
+    turn), and the noise is not something the user chose. Measured raw, the demo would be a
+    few centimetres longer than its own route and could never beat it; the QP would then
+    spend its margin explaining noise. So the demo counts as its route, and each other
+    candidate must cost more by how far it runs from that route (its loss minus the route's).
+    Candidates to the goal's other grasps come along the same shape only: they tell the
+    learner what the grasp choice says (turning), and nothing about routes it has already.
+    """
     demo_positions = np.asarray(demo_positions, dtype=float)
     demo_orientations = np.asarray(demo_orientations, dtype=float)
     if len(demo_positions) < 2:
         raise ValueError("a demo needs at least two points")
-    cands = candidate_trajectories(demo_positions[0], demo_orientations[0], goal)
-    features = np.array([trajectory_features(p, q) for _, p, q in cands])
+    reached = closest_grasp(GoalSet([goal]), 0, demo_positions[-1], demo_orientations[-1])
+    reached_index = next(k for k, g in enumerate(goal.grasps) if g is reached)
+    cands = candidate_trajectories(demo_positions[0], demo_orientations[0], goal, obstacles)
+    grasp_of = np.array([int(name.rsplit("@", 1)[1]) for name, _, _ in cands])
+    shape_of = [name.rsplit("@", 1)[0] for name, _, _ in cands]
     losses = np.array([loss_scale * trajectory_loss(demo_positions, p) for _, p, _ in cands])
-    return trajectory_features(*_as_drawn(demo_positions, demo_orientations)), features, losses
+    own = np.flatnonzero(grasp_of == reached_index)
+    if len(own) == 0:  # no clear route to that grasp: the nearest of any
+        own = np.arange(len(cands))
+    route = int(own[np.argmin(losses[own])])
+    keep = [
+        k
+        for k in range(len(cands))
+        if k != route and (grasp_of[k] == reached_index or shape_of[k] == shape_of[route])
+    ]
+    features = np.array([trajectory_features(p, q) for _, p, q in cands])
+    if not keep:  # the only way there: nothing to compare it with
+        keep = [route]
+    relative = np.maximum(0.0, losses[keep] - losses[route])
+    return features[route], features[keep], relative

@@ -9,9 +9,9 @@ Features, in order:
                constant speed, and the default cost.
     dx, dy, dz path length along each axis (m): a user who moves one axis at a time is cheap
                under these and expensive under `length`; dz also prices going over things.
-    low        path length spent close to the table, weighted by how close:
-               integral of max(0, 1 - z / CLEARANCE_HEIGHT) ds (m). Users who go over
-               obstacles pay for being low.
+    low        path length spent below the height that clears everything on these tables,
+               weighted by how far below: integral of max(0, 1 - z / CLEARANCE_HEIGHT) ds
+               (m). Users who go over obstacles pay for being low.
     rotation   angle turned by the hand (rad).
     diagonal   how much of the path is not along an axis: per segment, its length along the
                three axes minus its Euclidean length (m), 0 for a move along one axis. A
@@ -26,7 +26,7 @@ import numpy as np
 
 FEATURE_NAMES: tuple[str, ...] = ("length", "dx", "dy", "dz", "low", "rotation", "diagonal")
 N_FEATURES = len(FEATURE_NAMES)
-CLEARANCE_HEIGHT = 0.15
+CLEARANCE_HEIGHT = 0.40  # above the tallest wall (0.36 m) with the hand's clearance
 DEFAULT_WEIGHTS = np.array([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
 

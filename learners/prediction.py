@@ -23,6 +23,7 @@ import numpy as np
 from learners.features import DEFAULT_WEIGHTS, StraightLineCost, trajectory_features
 from learners.geometry import integrate_angular_velocity
 from learners.goals import GoalSet
+from learners.routes import RouteCost
 
 DEFAULT_BETA = 40.0
 
@@ -46,7 +47,12 @@ class GoalPredictor:
         forget_rate: float = 0.05,
         idle_rate: float = 0.5,
         idle_speed: float = 0.005,
+        obstacles: tuple | None = None,
     ):
+        """`obstacles` picks the cost-to-go: None, straight lines to the grasps (cheap; right
+        for the default weights in open scenes); a tuple (empty too), the cheapest clear
+        route around those obstacles (learners/routes.py), which learned weights need: under
+        them the best way to a goal is often not a straight line."""
         if not isinstance(goals, GoalSet):
             goals = GoalSet(goals)
         if not (math.isfinite(beta) and beta > 0):
@@ -62,7 +68,10 @@ class GoalPredictor:
         if prior.shape != (n,) or not np.all(np.isfinite(prior)) or np.any(prior <= 0):
             raise ValueError(f"prior must be {n} positive finite numbers")
         self.goals = goals
-        self.cost = StraightLineCost(weights, goals.positions, goals.quats)
+        if obstacles is None:
+            self.cost = StraightLineCost(weights, goals.positions, goals.quats)
+        else:
+            self.cost = RouteCost(weights, goals, tuple(obstacles))
         self.beta = float(beta)
         self.log_prior = np.log(prior / prior.sum())
         cap = max(cap, 1.0 / n)  # a lone goal holds everything
@@ -142,8 +151,13 @@ class GoalPredictor:
         top = int(np.argmax(log_post))
         if log_post[top] <= self.log_cap or len(log_post) == 1:
             return log_post
-        log_others_mass = math.log1p(-math.exp(float(log_post[top])))
-        capped = log_post + (self.log_rest - log_others_mass)
+        others = np.delete(log_post, top)
+        most = float(others.max())
+        if not math.isfinite(most):  # the others underflowed: share the rest evenly
+            capped = np.full_like(log_post, self.log_rest - math.log(len(others)))
+        else:  # their mass from their own log-sum-exp: 1 - p_top rounds to 0 near certainty
+            log_others_mass = most + math.log(float(np.exp(others - most).sum()))
+            capped = log_post + (self.log_rest - log_others_mass)
         capped[top] = self.log_cap
         return capped
 

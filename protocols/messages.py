@@ -11,7 +11,7 @@ from protocols.schema import Field, Schema
 MAX_LINEAR = 1.0  # m/s per component: beyond this a twist is refused, not clamped
 MAX_ANGULAR = 3.0  # rad/s per component
 CLOCKS = ("real", "sim")
-DIFFICULTIES = ("easy", "hard")
+DIFFICULTIES = ("easy", "hard", "wall")  # wall: scenes for learning how a user moves
 OUTCOMES = ("closed", "restarted", "ended")
 STATUSES = ("assisting", "holding", "over")
 

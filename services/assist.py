@@ -115,6 +115,14 @@ class Recording:
         return out
 
 
+def user_predictor(scene: Scene, weights: np.ndarray, version: int | None) -> GoalPredictor:
+    """The default weights predict along straight lines (cheap, and right for path length
+    in open scenes); learned weights along the cheapest clear route under them, as the
+    learner assumed (learners/routes.py)."""
+    obstacles = None if version is None else scene.obstacles
+    return GoalPredictor(scene.goal_set(), weights, obstacles=obstacles)
+
+
 @dataclass
 class AssistSession:
     user: str
@@ -235,7 +243,7 @@ class AssistService(ServiceNode):
             name,
             request,
             scene,
-            GoalPredictor(scene.goal_set(), weights),
+            user_predictor(scene, weights, version),
             request["arbitration"],
             arbitration,
             opened["state"],
@@ -365,7 +373,7 @@ class AssistService(ServiceNode):
             live.episode += 1
             live.arbitration_spec, live.arbitration = spec, arbitration
             if version != live.model_version:  # learned from the last demo: use it now
-                live.predictor = GoalPredictor(live.predictor.goals, weights)
+                live.predictor = user_predictor(live.scene, weights, version)
                 live.model_version = version
             live.state, live.pending, live.last_input = reply["state"], None, None
             live.predictor.reset()

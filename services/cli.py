@@ -10,6 +10,7 @@ assist router                 # a Zenoh router (for services and clients in clie
 assist serve robot            # one service in the foreground (assist up runs them all)
 assist models list            # every user's current model in the store
 assist bench tick --json      # one assistance tick: p50/p99 and length ratio
+assist bench learning         # learning curves of simulated users, and a PNG of them
 """
 
 from __future__ import annotations
@@ -126,12 +127,12 @@ class _NoProgress:
         pass
 
 
-def _progress_bar(total: int, disabled: bool):
+def _progress_bar(total: int, disabled: bool, unit: str = "episode", desc: str = "simulated study"):
     if disabled:
         return _NoProgress()
     from tqdm import tqdm
 
-    return tqdm(total=total, unit="episode", desc="simulated study", file=sys.stderr)
+    return tqdm(total=total, unit=unit, desc=desc, file=sys.stderr)
 
 
 def _bench(args: argparse.Namespace) -> int:
@@ -143,6 +144,8 @@ def _bench(args: argparse.Namespace) -> int:
         from bench.latency import run
 
         figures = run(inputs=args.inputs, verbose=args.verbose)
+    elif args.name == "learning":
+        return _bench_learning(args)
     else:
         from bench.load import run
 
@@ -170,6 +173,47 @@ def _bench(args: argparse.Namespace) -> int:
             if key == "curve":
                 continue
             print(f"{key:<24} {value:.3f}" if isinstance(value, float) else f"{key:<24} {value}")
+    return 0
+
+
+def _bench_learning(args: argparse.Namespace) -> int:
+    from bench.learning import LearningConfig, plot, run
+    from sim.users import STRATEGIES
+
+    config = LearningConfig(
+        users=args.users,
+        demos=args.demos,
+        held_out=args.held_out,
+        seed=args.seed,
+        workers=args.workers,
+        scenes=args.scenes,
+    )
+    bar = _progress_bar(2 * len(STRATEGIES) * config.users, args.json, "user", "learning")
+    try:
+        figures, _ = run(config, progress=bar)
+    finally:
+        bar.close()
+    if args.plot:
+        plot(figures, args.plot)
+        figures["plot"] = args.plot
+    if args.json:
+        print(json.dumps(figures))
+        return 0
+    print(
+        f"{'strategy':<8} {'default':>8} {'oracle':>8} "
+        + " ".join(
+            f"{'after ' + k:>8}" for k in next(iter(figures["strategies"].values()))["after"]
+        )
+    )
+    for name, row in figures["strategies"].items():
+        after = " ".join(f"{v:>8.3f}" for v in row["after"].values())
+        print(f"{name:<8} {row['default']:>8.3f} {row['oracle']:>8.3f} {after}")
+    for key in ("update_ms_p50", "store_write_ms_p50", "demo_write_ms_p50"):
+        print(f"{key:<24} {figures[key]}")
+    if "corrupted" in figures:
+        print("corrupted", json.dumps(figures["corrupted"]))
+    if args.plot:
+        print(f"plot: {args.plot}")
     return 0
 
 
@@ -625,14 +669,31 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "name",
-        choices=["tick", "latency", "load"],
+        choices=["tick", "latency", "load", "learning"],
         help="tick: one predict+arbitrate+blend tick; latency: input to command accepted in "
-        "the robot, peer and router; load: sessions held at 100 Hz within 5 ms p99",
+        "the robot, peer and router; load: sessions held at 100 Hz within 5 ms p99; "
+        "learning: held-out prediction of simulated users after 0-10 demos, against the "
+        "default and the true weights",
     )
     bench.add_argument("--inputs", type=int, default=3000, help="latency: inputs per mode")
     bench.add_argument("--seconds", type=float, default=5.0, help="load: seconds per point")
     bench.add_argument("--step", type=int, default=4, help="load: sessions added per point")
     bench.add_argument("--max-sessions", type=int, default=40, help="load: the most tried")
+    bench.add_argument("--users", type=int, default=5, help="learning: users per strategy")
+    bench.add_argument("--demos", type=int, default=10, help="learning: demos per user")
+    bench.add_argument(
+        "--held-out", type=int, default=4, help="learning: held-out episodes per user"
+    )
+    bench.add_argument(
+        "--scenes", default="wall", choices=["wall", "hard", "easy"], help="learning: scenes"
+    )
+    bench.add_argument("--seed", type=int, default=0, help="learning: seed of the users")
+    bench.add_argument("--workers", type=int, default=2, help="learning: processes (one user each)")
+    bench.add_argument(
+        "--plot",
+        default="learning.png",
+        help="learning: PNG of the learning curves ('' for none)",
+    )
     bench.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     bench.set_defaults(run=_bench)
     return parser

@@ -35,6 +35,7 @@ from protocols.schema import ProtocolError
 from services.node import ServiceNode, reply_error, split_key
 from services.store import Store, StoreError
 from services.wire import scene_from_message
+from sim.scenes import Scene
 
 log = logging.getLogger("assist.learner")
 KIND = "goal-weights"
@@ -56,6 +57,37 @@ def demo_weight(demo: dict) -> tuple[float, str]:
     if bent > HALVE_ABOVE:
         return 0.5, f"wrong prediction while the robot led for {bent:.0%} of the demo"
     return 1.0, ""
+
+
+def new_learner() -> MaxMarginLearner:
+    """A user's learner before any demo: regularised toward the default weights, so that a
+    first demo or two moves the weights only as far as they must (and no demo, not at all)."""
+    return MaxMarginLearner(N_FEATURES, prior=DEFAULT_WEIGHTS)
+
+
+def add_demo(
+    learner: MaxMarginLearner,
+    scene: Scene,
+    positions: np.ndarray,
+    orientations: np.ndarray,
+    at_goal: int,
+    weight: float,
+) -> None:
+    """Give a demo to `at_goal` in `scene` to the learner: its constraints against the clear
+    routes (learners/candidates.py) to that goal's grasps, counting `weight`."""
+    goal = scene.goal_set().goals[at_goal]
+    features, candidates, losses = constraint_terms(
+        positions, orientations, goal, loss_scale=LOSS_SCALE, obstacles=scene.obstacles
+    )
+    learner.add_demo(features, candidates, losses, weight)
+
+
+def learned_weights(learner: MaxMarginLearner) -> np.ndarray:
+    """What a model stores: the learner's weights in metres of path (path_scaled), or the
+    default ones before any demo taught something."""
+    if not np.any(learner.demo_weights > 0) or not np.any(learner.weights > 0):
+        return DEFAULT_WEIGHTS.copy()
+    return learner.path_scaled()
 
 
 def check_demo(demo: dict) -> None:
@@ -113,9 +145,8 @@ class GoalLearnerService(ServiceNode):
             learner = self._learner(store, user)
             if weight > 0:
                 self._add(learner, demo, weight)
-                weights = learner.fit()
-            else:
-                weights = learner.weights if learner.demos_seen else DEFAULT_WEIGHTS
+                learner.fit()
+            weights = learned_weights(learner)
             elapsed_ms = (time.perf_counter() - started) * 1e3
             store.add_demo(demo, weight=weight, reason=reason)
             if weight > 0:
@@ -163,7 +194,7 @@ class GoalLearnerService(ServiceNode):
         """The user's learner, rebuilt from their stored demos the first time."""
         learner = self.learners.get(user)
         if learner is None:
-            learner = self.learners[user] = MaxMarginLearner(N_FEATURES)
+            learner = self.learners[user] = new_learner()
             if user in store.users():
                 for demo in store.demos(user):
                     if demo["weight"] > 0 and demo["scene"]:
@@ -175,11 +206,7 @@ class GoalLearnerService(ServiceNode):
     @staticmethod
     def _add(learner: MaxMarginLearner, demo: dict, weight: float) -> None:
         scene = scene_from_message(demo["scene"])
-        goal = scene.goal_set().goals[demo["at_goal"]]
-        features, candidates, losses = constraint_terms(
-            demo["position"], demo["orientation"], goal, loss_scale=LOSS_SCALE
-        )
-        learner.add_demo(features, candidates, losses, weight)
+        add_demo(learner, scene, demo["position"], demo["orientation"], demo["at_goal"], weight)
 
     # --- model queries, from the store (a reading connection per thread) -------------------
 

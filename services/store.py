@@ -133,7 +133,7 @@ def _encode(demo: dict) -> tuple[dict, bytes]:
             raise StoreError(f"demo column {name!r} has NaN or infinite values")
         shapes[name] = list(values.shape)
         chunks.append(values.tobytes())
-    return shapes, zlib.compress(b"".join(chunks), 6)
+    return shapes, zlib.compress(b"".join(chunks), 1)  # level 6: 2.5x the time, 2% smaller
 
 
 def _decode(shapes: dict, data: bytes) -> dict:

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from learners.arbitration import Arbitration, blend
+from learners.goals import grasped_goal
 from learners.policy import closest_grasp, straight_line_prediction
 from learners.prediction import GoalPredictor
 from sim.users import SimulatedUser, UserParams
@@ -112,3 +113,65 @@ def run_episode(
         ticks=ticks,
         trace=trace,
     )
+
+
+def record_demo(
+    world: World,
+    user: SimulatedUser,
+    predictor: GoalPredictor | None = None,
+    arbitration: Arbitration | None = None,
+    max_time: float = 40.0,
+) -> dict:
+    """One episode of `user`, recorded as a demonstration: the columns and outcome of the
+    wire's DEMO message (protocols/messages.py), as arrays, one row per tick.
+
+    Without a predictor the user moves alone. With one (and an arbitration), the robot
+    assists as in `run_episode`, and the demo keeps its posterior and alpha per tick: what
+    the goal-learner's rejection rule judges."""
+    world.reset()
+    dt = world.control_dt
+    n_goals = len(world.goal_set)
+    if predictor is not None:
+        predictor.reset()
+    names = ("time", "position", "orientation", "user_twist", "command_twist", "posterior")
+    rows: dict[str, list] = {k: [] for k in (*names, "alpha")}
+    uniform = np.full(n_goals, 1.0 / n_goals)
+    outcome = "ended"  # the time ran out
+    for _ in range(round(max_time / dt)):
+        hand = world.hand()
+        command = user.act(world.time, hand.position, hand.orientation, hand.linear_velocity)
+        if command.close:
+            outcome = "closed"
+            break
+        twist, alpha, posterior = command.twist, 0.0, uniform
+        if predictor is not None:
+            posterior = predictor.update(
+                hand.position, hand.orientation, command.linear, command.angular, dt
+            ).copy()
+            if arbitration is not None:
+                alpha = arbitration.alpha(arbitration.confidence_of(posterior))
+            if alpha > 0.0:
+                grasp = closest_grasp(
+                    predictor.goals, int(np.argmax(posterior)), hand.position, hand.orientation
+                )
+                prediction = straight_line_prediction(hand.position, hand.orientation, grasp)
+                twist = blend(twist, prediction, alpha)
+        for name, value in zip(
+            names,
+            (world.time, hand.position, hand.orientation, command.twist, twist, posterior),
+            strict=True,
+        ):
+            rows[name].append(value)
+        rows["alpha"].append(alpha)
+        world.apply(twist, close_gripper=False)
+    hand = world.hand()
+    at_goal = grasped_goal(world.goal_set, hand.position, hand.orientation)
+    demo = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
+    demo.update(
+        outcome=outcome,
+        at_goal=at_goal if outcome == "closed" else None,
+        ticks=len(demo["alpha"]),
+        dt=dt,
+        arbitration="none" if arbitration is None else arbitration.name,
+    )
+    return demo

@@ -5,11 +5,15 @@ Pure geometry (no PyBullet), so scenes can be made, checked and compared anywher
 collision. Coordinates: the table top is z = 0, the Panda's base is at the origin, objects
 lie in front of it (+x).
 
-Two difficulties:
+Two difficulties, for the study of assistance:
     easy  3-6 objects far apart (>= 18 cm), top grasps, no obstacle.
     hard  4-7 tall, elongated objects close together (>= 13 cm), side grasps and top grasps
           across the narrow side only (either way the hand must be turned to fit), and a
           wall between the start and the objects.
+and one more kind, for learning how a user moves:
+    wall  3-5 objects as in easy (>= 15 cm apart), behind a wall taller than the start,
+          so that the straight way to most of them is blocked and people choose: over the
+          wall, around its ends, or one axis at a time (`assist bench learning`).
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from learners.geometry import hand_orientation
 from learners.goals import Goal, GoalSet, Grasp
 
 DIFFICULTIES = ("easy", "hard")
+SCENE_KINDS = (*DIFFICULTIES, "wall")
 MAX_GRIPPER_SPAN = 0.065
 TOP_GRASP_DEPTH = 0.025
 MIN_GRASP_HEIGHT = 0.045
@@ -142,11 +147,41 @@ def _place(rng: np.random.Generator, n: int, x_range, y_range, separation: float
     raise RuntimeError(f"could not place {n} objects {separation} m apart")
 
 
+def _easy_objects(rng: np.random.Generator, xy: np.ndarray) -> tuple[SceneObject, ...]:
+    objects = []
+    for i, (x, y) in enumerate(xy):
+        half = np.array([rng.uniform(0.015, 0.03), rng.uniform(0.015, 0.03), 0.0])
+        half[2] = rng.uniform(0.04, 0.08)
+        box = Box(
+            f"object{i}",
+            np.array([x, y, half[2]]),
+            half,
+            float(rng.uniform(0.0, np.pi / 2)),
+            PALETTE[i % len(PALETTE)],
+        )
+        objects.append(SceneObject(box, top_grasps(box)))
+    return tuple(objects)
+
+
+def _wall_scene(seed: int, rng: np.random.Generator, n_objects: int | None) -> Scene:
+    n = int(rng.integers(3, 6)) if n_objects is None else n_objects
+    if not 3 <= n <= 8:
+        raise ValueError(f"a scene has 3-8 objects, asked for {n}")
+    xy = _place(rng, n, (0.50, 0.72), (-0.30, 0.30), 0.15)
+    half = np.array([0.02, rng.uniform(0.12, 0.16), rng.uniform(0.16, 0.18)])
+    center = np.array([rng.uniform(0.40, 0.42), rng.uniform(-0.03, 0.03), half[2]])
+    wall = Box("wall", center, half, 0.0, (0.5, 0.5, 0.55, 1.0))
+    start = np.array([0.28, 0.0, 0.30])
+    return Scene(seed, "wall", _easy_objects(rng, xy), (wall,), start)
+
+
 def make_scene(seed: int, difficulty: str, n_objects: int | None = None) -> Scene:
     """A new tabletop for a session; the same seed and difficulty give the same scene."""
-    if difficulty not in DIFFICULTIES:
-        raise ValueError(f"unknown difficulty {difficulty!r}; choose one of {DIFFICULTIES}")
-    rng = np.random.default_rng([seed, DIFFICULTIES.index(difficulty)])
+    if difficulty not in SCENE_KINDS:
+        raise ValueError(f"unknown difficulty {difficulty!r}; choose one of {SCENE_KINDS}")
+    rng = np.random.default_rng([seed, SCENE_KINDS.index(difficulty)])
+    if difficulty == "wall":
+        return _wall_scene(seed, rng, n_objects)
     easy = difficulty == "easy"
     low, high = (3, 6) if easy else (4, 7)
     n = int(rng.integers(low, high + 1)) if n_objects is None else n_objects

@@ -22,9 +22,11 @@ from itertools import permutations
 
 import numpy as np
 
+from learners.features import FEATURE_NAMES, validate_weights
 from learners.geometry import quat_angle, rotation_error
 from learners.goals import Grasp
 from learners.policy import approach_target, closest_grasp
+from learners.routes import RouteCost, waypoints_of
 from sim.scenes import Box, Scene
 
 STRATEGIES: tuple[str, ...] = ("direct", "axis", "over", "around")
@@ -81,6 +83,29 @@ def sample_user(strategy: str, rng: np.random.Generator) -> UserParams:
         detour=float(rng.uniform(0.10, 0.18)),
         detour_side=float(rng.choice([-1.0, 1.0])),
     )
+
+
+# Hidden cost weights per strategy, in the order of learners.features.FEATURE_NAMES
+# (length, dx, dy, dz, low, rotation, diagonal): what makes that strategy's routes the
+# cheapest among the clear ones (learners/routes.py).
+STRATEGY_WEIGHTS: dict[str, tuple[float, ...]] = {
+    "direct": (1.0, 0.0, 0.0, 0.0, 0.0, 0.05, 0.0),  # the shortest clear route
+    "axis": (0.2, 0.8, 0.8, 0.8, 0.0, 0.05, 2.0),  # pays for every off-axis move
+    "over": (1.0, 0.0, 0.0, 0.0, 3.0, 0.05, 0.0),  # pays for being low: stays high
+    "around": (1.0, 0.0, 0.0, 3.0, 0.0, 0.05, 0.0),  # pays for moving up and down
+}
+WEIGHT_SPREAD = 0.25  # each weight times exp(N(0, spread^2))
+WEIGHT_FLOOR = 0.05  # the weights a strategy does not use are uniform in [0, floor]
+
+
+def sample_true_weights(strategy: str, rng: np.random.Generator) -> np.ndarray:
+    """Hidden weights for one user of a strategy, drawn around the strategy's own."""
+    if strategy not in STRATEGY_WEIGHTS:
+        raise ValueError(f"unknown strategy {strategy!r}; choose one of {STRATEGIES}")
+    prototype = np.array(STRATEGY_WEIGHTS[strategy])
+    spread = np.exp(WEIGHT_SPREAD * rng.standard_normal(len(FEATURE_NAMES)))
+    unused = rng.uniform(0.0, WEIGHT_FLOOR, len(FEATURE_NAMES))
+    return np.where(prototype > 0, prototype * spread, unused)
 
 
 @dataclass(frozen=True)
@@ -355,3 +380,37 @@ def _cosine(a: np.ndarray, b: np.ndarray) -> float:
     if na < 1e-9 or nb < 1e-9:
         return 1.0
     return float(a @ b) / (na * nb)
+
+
+class WeightedUser(SimulatedUser):
+    """A simulated user whose route comes from hidden cost weights: the cheapest clear route
+    (learners/routes.py) to the cheapest grasp of the goal, then driven with the same hands
+    as everyone else (speed, noise, hesitation, pushing back). The weights are the oracle
+    the learner is compared with."""
+
+    def __init__(
+        self,
+        params: UserParams,
+        scene: Scene,
+        goal: int,
+        rng: np.random.Generator,
+        weights: np.ndarray,
+        dt: float = 0.01,
+        decoy: int | None = None,
+        switch_fraction: float = 0.45,
+    ):
+        super().__init__(params, scene, goal, rng, dt, decoy, switch_fraction)
+        self.weights = validate_weights(weights)
+        self.cost = RouteCost(self.weights, self.goals, scene.obstacles)
+        self.shape = ""
+
+    def _head_for(self, goal: int, position: np.ndarray, orientation: np.ndarray) -> None:
+        first = int(self.goals.starts[goal])
+        indices = range(first, first + len(self.goals.goals[goal].grasps))
+        grasp, shape, points = self.cost.best_route(position, orientation, indices)
+        self.heading_for = goal
+        self.grasp = self.goals.grasp(goal, grasp - first)
+        self.shape = self.cost.names[shape]
+        self.route = waypoints_of(points[:-1])[1:] or [self.grasp.pregrasp]
+        self.route_start = position.copy()
+        self.stage = "route"

@@ -1,17 +1,12 @@
-import itertools
-
 import numpy as np
 import pytest
 
-from learners.candidates import (
-    candidate_trajectories,
-    constraint_terms,
-    route_shapes,
-    trajectory_loss,
-)
+from learners.candidates import candidate_trajectories, constraint_terms, trajectory_loss
 from learners.features import FEATURE_NAMES, N_FEATURES, trajectory_features
 from learners.goals import Goal, Grasp
 from learners.maxmargin import MaxMarginLearner
+from learners.routes import shape_names
+from sim.scenes import Box
 
 DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # hand pointing down (x-axis flip), xyzw
 
@@ -20,28 +15,23 @@ def goal_at(x, y, z=0.05) -> Goal:
     return Goal("g", (Grasp(np.array([x, y, z]), DOWN, np.array([0.0, 0.0, -1.0])),))
 
 
-def test_every_route_shape_ends_at_the_pregrasp_and_axis_routes_are_l1():
-    start, pre = np.array([0.3, 0.0, 0.4]), np.array([0.6, 0.2, 0.15])
-    shapes = route_shapes(start, pre)
-    assert len(shapes) == 1 + 6 + 2 + 4
-    for waypoints in shapes.values():
-        np.testing.assert_allclose(waypoints[-1], pre)
-    l1 = np.abs(pre - start).sum()
-    for name, waypoints in shapes.items():
-        length = sum(np.linalg.norm(b - a) for a, b in itertools.pairwise(waypoints))
-        if name.startswith("axis"):
-            assert length == pytest.approx(l1)
-        assert length >= np.linalg.norm(pre - start) - 1e-9
-
-
 def test_candidates_reach_every_grasp_and_turn_the_hand():
     goal = goal_at(0.6, 0.2)
     cands = candidate_trajectories(np.array([0.3, 0.0, 0.4]), np.array([0, 0, 0, 1.0]), goal)
-    assert len(cands) == 13
+    assert len(cands) == len(shape_names(0))
     for _, positions, orientations in cands:
         np.testing.assert_allclose(positions[-1], goal.grasps[0].position)
         assert abs(orientations[-1] @ DOWN) == pytest.approx(1.0)
         assert np.max(np.linalg.norm(np.diff(positions, axis=0), axis=1)) <= 0.0101
+
+
+def test_routes_through_an_obstacle_are_no_candidates():
+    wall = Box("wall", np.array([0.45, 0.0, 0.17]), np.array([0.02, 0.1, 0.17]))
+    goal = goal_at(0.6, 0.0)
+    start = np.array([0.3, 0.0, 0.3])
+    names = {c[0] for c in candidate_trajectories(start, DOWN, goal, (wall,))}
+    assert "direct@0" not in names and "axis-xyz@0" not in names
+    assert {"over-0.00@0", "wall0-left@0", "wall0-right@0"} <= names
 
 
 def test_the_loss_is_zero_to_itself_symmetric_and_grows_with_the_detour():

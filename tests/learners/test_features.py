@@ -49,7 +49,7 @@ def test_default_weights_are_path_length():
 
 
 def test_low_feature_is_zero_above_clearance_and_full_on_table():
-    high = trajectory_features(np.array([[0, 0, 0.3], [0.1, 0, 0.3]]), np.array([DOWN, DOWN]))
+    high = trajectory_features(np.array([[0, 0, 0.45], [0.1, 0, 0.45]]), np.array([DOWN, DOWN]))
     low = trajectory_features(np.array([[0, 0, 0.0], [0.1, 0, 0.0]]), np.array([DOWN, DOWN]))
     assert high[4] == 0.0 and low[4] == pytest.approx(0.1)
     assert CLEARANCE_HEIGHT > 0

@@ -100,3 +100,16 @@ def test_bad_demos_are_refused(demo, candidates, losses, weight):
     with pytest.raises(ValueError):
         learner.add_demo(np.array(demo), np.array(candidates), np.array(losses), weight)
     assert learner.demos_seen == 0 and not learner.rows
+
+
+def test_path_scaled_weights_make_the_demos_cost_their_length(rng):
+    learner = MaxMarginLearner(3, max_demos=4, max_rows=16)
+    for _ in range(3):
+        f = np.array([1.0, 0.2, 0.1]) * rng.uniform(0.5, 1.5)
+        candidates = f + rng.uniform(0.1, 0.5, (4, 3))
+        learner.add_demo(f, candidates, rng.uniform(0.05, 0.2, 4))
+    learner.fit()
+    scaled = learner.path_scaled()
+    kept = learner.demo_features[:3]
+    assert (kept @ scaled).sum() == pytest.approx(kept[:, 0].sum())
+    np.testing.assert_allclose(scaled / scaled.sum(), learner.weights / learner.weights.sum())

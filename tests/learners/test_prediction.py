@@ -9,6 +9,7 @@ from learners.features import DEFAULT_WEIGHTS, N_FEATURES
 from learners.geometry import hand_orientation, integrate_angular_velocity
 from learners.goals import Goal, GoalSet, Grasp
 from learners.prediction import GoalPredictor, batch_log_posterior, log_normalize
+from sim.scenes import Box
 
 DOWN = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
 
@@ -161,3 +162,43 @@ def test_empty_goal_list_and_bad_settings_raise():
         GoalPredictor(goals, weights=np.ones(N_FEATURES - 1))
     with pytest.raises(ValueError, match="weights"):
         GoalPredictor(goals, weights=-np.ones(N_FEATURES))
+
+
+def test_certainty_does_not_break_the_cap():
+    """Learned weights can be large: a posterior that rounds to exactly 1 is still capped."""
+    goal_set = GoalSet(
+        [
+            Goal(f"g{i}", (Grasp(np.array([0.5, y, 0.1]), DOWN, np.array([0, 0, -1.0])),))
+            for i, y in enumerate((-0.3, 0.0, 0.3))
+        ]
+    )
+    predictor = GoalPredictor(goal_set, np.array([100.0, 0, 0, 0, 0, 0, 0]), cap=0.99)
+    for _ in range(50):
+        posterior = predictor.update(
+            np.array([0.5, 0.2, 0.2]), DOWN, np.array([0, 0.25, 0]), np.zeros(3), 0.01
+        )
+    assert posterior.max() == pytest.approx(0.99) and np.all(posterior > 0)
+    assert posterior.sum() == pytest.approx(1.0)
+
+
+def test_route_cost_to_go_reads_a_detour_past_a_wall():
+    """With a wall in the way, moving toward its end is the way to a goal behind it: the
+    route-aware predictor gives the goal behind it far more weight than the straight-line
+    one, which reads the move as heading for the side goal."""
+    wall = Box("wall", np.array([0.45, 0.0, 0.17]), np.array([0.02, 0.12, 0.17]))
+    goal_set = GoalSet(
+        [
+            Goal(name, (Grasp(np.array([0.65, y, 0.05]), DOWN, np.array([0, 0, -1.0])),))
+            for name, y in (("behind", 0.0), ("side", 0.45))
+        ]
+    )
+    routes = GoalPredictor(goal_set, obstacles=(wall,))
+    lines = GoalPredictor(goal_set)
+    position = np.array([0.3, 0.0, 0.25])
+    for _ in range(60):  # 0.6 s toward the wall's end (+y), at 0.15 m/s
+        velocity = np.array([0.05, 0.14, 0.0])
+        routes.update(position, DOWN, velocity, np.zeros(3), 0.01)
+        lines.update(position, DOWN, velocity, np.zeros(3), 0.01)
+        position = position + velocity * 0.01
+    assert lines.posterior[1] > lines.posterior[0]
+    assert routes.posterior[0] > 2 * lines.posterior[0]

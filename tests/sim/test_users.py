@@ -3,9 +3,15 @@ import pytest
 
 from learners.arbitration import ARBITRATION_MODES
 from learners.prediction import GoalPredictor
-from sim.episode import run_episode, settled_fraction
-from sim.scenes import Box
-from sim.users import STRATEGIES, sample_user, segment_hits_box
+from sim.episode import record_demo, run_episode, settled_fraction
+from sim.scenes import Box, make_scene
+from sim.users import (
+    STRATEGIES,
+    WeightedUser,
+    sample_true_weights,
+    sample_user,
+    segment_hits_box,
+)
 from sim.world import open_world
 
 
@@ -51,3 +57,56 @@ def test_settled_fraction():
     assert settled_fraction(np.array([True, True])) == 0.0
     assert settled_fraction(np.array([False, True, True, True])) == 0.25
     assert settled_fraction(np.array([True, False])) == 1.0
+
+
+EXPECTED_ROUTES = {
+    "direct": ("direct", "over-0.00", "around", "wall"),
+    "axis": ("axis", "over-axis"),
+    "over": ("over",),
+    "around": ("around", "wall"),
+}
+
+
+@pytest.mark.parametrize("strategy", STRATEGIES)
+def test_hidden_weights_choose_the_strategys_routes(strategy):
+    """Users whose routes come from weights drawn around a strategy take that strategy's
+    kind of route past a wall, mostly (a much shorter way round tempts some)."""
+    rng = np.random.default_rng([11, STRATEGIES.index(strategy)])
+    chosen = []
+    for seed in range(12):
+        scene = make_scene(seed, "wall")
+        weights = sample_true_weights(strategy, rng)
+        for goal in range(len(scene.objects)):
+            user = WeightedUser(sample_user(strategy, rng), scene, goal, rng, weights)
+            user._head_for(goal, scene.start_position, scene.start_orientation)
+            chosen.append(user.shape)
+            assert np.allclose(user.route[-1], user.grasp.pregrasp)
+    typical = np.mean([s.startswith(EXPECTED_ROUTES[strategy]) for s in chosen])
+    assert typical >= 0.8, (strategy, chosen)
+
+
+def test_true_weights_are_non_negative_and_spread_around_the_strategy():
+    rng = np.random.default_rng(0)
+    draws = np.array([sample_true_weights("over", rng) for _ in range(200)])
+    assert np.all(draws >= 0)
+    assert np.median(draws[:, 4]) == pytest.approx(3.0, rel=0.1)
+    assert draws[:, 4].std() > 0.3
+    with pytest.raises(ValueError, match="unknown strategy"):
+        sample_true_weights("sideways", rng)
+
+
+def test_a_weighted_user_gets_past_the_wall_to_the_goal():
+    world = open_world(5, "wall")
+    try:
+        rng = np.random.default_rng(5)
+        for strategy, goal in (("over", 0), ("around", 1)):
+            weights = sample_true_weights(strategy, rng)
+            user = WeightedUser(
+                sample_user(strategy, rng), world.scene, goal, rng, weights, world.control_dt
+            )
+            demo = record_demo(world, user, max_time=30.0)
+            assert demo["outcome"] == "closed" and demo["at_goal"] == goal, user.shape
+            assert demo["position"].shape == (demo["ticks"], 3)
+            assert np.all(demo["alpha"] == 0)
+    finally:
+        world.close()

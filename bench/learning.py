@@ -1,0 +1,318 @@
+"""`assist bench learning`: does a user's next episode get predicted better after each demo?
+
+For each strategy (direct, axis, over, around), seeded simulated users whose routes come from
+hidden cost weights drawn around the strategy's (sim.users.WeightedUser), in wall scenes
+where the straight way is mostly blocked. Each user gives demonstrations one at a time to the
+goal-learner's code path: the rejection rule, constraints against the clear routes, one
+re-solve of the max-margin QP, the demo and a model version written to a SQLite store.
+
+Prediction is scored on held-out episodes of the same user in scenes the learner never sees:
+accuracy = the fraction of ticks at which the posterior's argmax is the user's goal. Every
+column uses the same predictor (eq. 2, cost-to-go along the cheapest clear route,
+learners/routes.py) and differs only in weights: `default` (path length), `oracle` (the
+user's hidden weights) and `after.K` (learned from the first K demos).
+
+The corrupted run: the same kind of users, with 30% of their demos made under aggressive
+assistance that starts out sure of a wrong goal (prior 0.9 on it); the user fights it to
+their goal, and the path is bent. The learner learns from those demos once with the
+rejection rule (services/learner.py) and once taking every demo that reached a goal.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench.common import percentiles
+from learners.arbitration import ARBITRATION_MODES
+from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
+from learners.prediction import DEFAULT_BETA, GoalPredictor
+from services.learner import KIND, add_demo, demo_weight, learned_weights, new_learner
+from services.store import Store
+from services.wire import scene_to_message
+from sim.episode import record_demo
+from sim.users import STRATEGIES, WeightedUser, sample_true_weights, sample_user
+from sim.world import open_world
+
+CHECKPOINTS = (0, 1, 3, 5, 10)
+BETA_FACTORS = (0.25, 4.0)  # the oracle again with beta this many times the predictor's
+WRONG_PRIOR = 0.9
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    users: int = 5  # per strategy
+    demos: int = 10
+    held_out: int = 4
+    corrupted_fraction: float = 0.3
+    seed: int = 0
+    workers: int = 2
+    max_time: float = 30.0
+    scenes: str = "wall"
+
+
+@dataclass(frozen=True)
+class UserJob:
+    strategy: str
+    index: int
+    corrupted: bool
+    config: LearningConfig
+
+
+def _episode_seed(job: UserJob, kind: int, k: int) -> int:
+    strategy = STRATEGIES.index(job.strategy)
+    sequence = np.random.SeedSequence([job.config.seed, strategy, job.index, kind, k])
+    return int(sequence.generate_state(1)[0])
+
+
+def accuracy(
+    demo: dict, scene, weights: np.ndarray, beta: float = DEFAULT_BETA, routes: bool = True
+) -> float:
+    """Fraction of a recorded episode's ticks at which the argmax is the user's goal, with
+    cost-to-go along routes past the scene's obstacles (or, `routes` False, straight lines:
+    the predictor a user without a model gets)."""
+    obstacles = scene.obstacles if routes else None
+    predictor = GoalPredictor(scene.goal_set(), weights, beta=beta, obstacles=obstacles)
+    twist, right = demo["user_twist"], 0
+    for t in range(demo["ticks"]):
+        posterior = predictor.update(
+            demo["position"][t], demo["orientation"][t], twist[t, :3], twist[t, 3:], demo["dt"]
+        )
+        right += int(np.argmax(posterior)) == demo["goal"]
+    return right / max(1, demo["ticks"])
+
+
+def _episode(job: UserJob, kind: int, k: int, params, weights, assist_wrong: bool):
+    """One recorded episode of the user: (scene, demo)."""
+    rng = np.random.default_rng(_episode_seed(job, kind, k))
+    world = open_world(int(rng.integers(2**31)), job.config.scenes)
+    try:
+        scene = world.scene
+        goal = int(rng.integers(len(scene.objects)))
+        user = WeightedUser(params, scene, goal, rng, weights, world.control_dt)
+        predictor = arbitration = None
+        if assist_wrong:
+            wrong = int(rng.choice([g for g in range(len(scene.objects)) if g != goal]))
+            prior = np.full(len(scene.objects), (1 - WRONG_PRIOR) / (len(scene.objects) - 1))
+            prior[wrong] = WRONG_PRIOR
+            predictor = GoalPredictor(scene.goal_set(), prior=prior)
+            arbitration = ARBITRATION_MODES["aggressive"]
+        demo = record_demo(world, user, predictor, arbitration, job.config.max_time)
+    finally:
+        world.close()
+    demo["goal"] = goal
+    demo["route"] = user.shape
+    return scene, demo
+
+
+def _wire_demo(demo: dict, scene, user: str, episode: int) -> dict:
+    """The demo as the store keeps one from the wire."""
+    out = {k: demo[k] for k in ("outcome", "at_goal", "ticks", "dt", "arbitration")}
+    out.update({k: demo[k].tolist() for k in ("time", "position", "orientation")})
+    out.update({k: demo[k].tolist() for k in ("user_twist", "command_twist", "posterior")})
+    out.update(
+        user=user,
+        session="bench",
+        episode=episode,
+        clock="sim",
+        goals=[o.name for o in scene.objects],
+        scene=scene_to_message(scene),
+        model_version=None,
+        alpha=demo["alpha"].tolist(),
+    )
+    return out
+
+
+def _learn(job, demos, store: Store | None, reject: bool, timings: dict) -> list[np.ndarray]:
+    """Weights after each demo (index 0: before any), learning as the service does."""
+    learner = new_learner()
+    user = f"{job.strategy}-{job.index}-{'reject' if reject else 'all'}"
+    out = [DEFAULT_WEIGHTS.copy()]
+    for k, (scene, demo) in enumerate(demos):
+        weight, reason = demo_weight(demo)
+        if not reject and demo["at_goal"] is not None:
+            weight, reason = 1.0, ""
+        started = time.perf_counter()
+        if weight > 0:
+            add_demo(learner, scene, demo["position"], demo["orientation"], demo["at_goal"], weight)
+            learner.fit()
+            if learner.demos_seen > 1:
+                timings["update_ms"].append((time.perf_counter() - started) * 1e3)
+        timings["kept"].append(weight)
+        weights = learned_weights(learner)
+        if store is not None:
+            started = time.perf_counter()
+            store.add_demo(_wire_demo(demo, scene, user, k), weight=weight, reason=reason)
+            timings["demo_write_ms"].append((time.perf_counter() - started) * 1e3)
+            started = time.perf_counter()
+            store.save_model(
+                user,
+                KIND,
+                {"weights": weights.tolist(), "features": list(FEATURE_NAMES)},
+                {"demos": learner.demos_seen},
+            )
+            timings["model_write_ms"].append((time.perf_counter() - started) * 1e3)
+        out.append(weights)
+    return out
+
+
+def run_user(job: UserJob) -> dict:
+    """Everything one simulated user contributes to the benchmark."""
+    config = job.config
+    rng = np.random.default_rng(_episode_seed(job, 0, 0))
+    params = sample_user(job.strategy, rng)
+    true_weights = sample_true_weights(job.strategy, rng)
+    held_out = [_episode(job, 1, k, params, true_weights, False) for k in range(config.held_out)]
+    n_bent = round(config.corrupted_fraction * config.demos) if job.corrupted else 0
+    bent = set(rng.choice(config.demos, size=n_bent, replace=False).tolist())
+    demos = [_episode(job, 2, k, params, true_weights, k in bent) for k in range(config.demos)]
+    timings = {k: [] for k in ("update_ms", "demo_write_ms", "model_write_ms", "kept")}
+
+    def score(weights: np.ndarray, beta: float = DEFAULT_BETA, routes: bool = True) -> float:
+        return float(np.mean([accuracy(d, s, weights, beta, routes) for s, d in held_out]))
+
+    out = {
+        "strategy": job.strategy,
+        "corrupted": job.corrupted,
+        "true_weights": true_weights.tolist(),
+        "routes": [d["route"] for _, d in demos],
+        "reached": float(np.mean([d["at_goal"] == d["goal"] for _, d in held_out + demos])),
+        "default": score(DEFAULT_WEIGHTS),
+        "default_straight": score(DEFAULT_WEIGHTS, routes=False),
+        "oracle": score(true_weights),
+    }
+    with tempfile.TemporaryDirectory() as folder, Store(os.path.join(folder, "b.db")) as store:
+        if job.corrupted:
+            kept = _learn(job, demos, store, True, timings)[-1]
+            taken = _learn(job, demos, None, False, {k: [] for k in timings})[-1]
+            out["with_rejection"] = score(kept)
+            out["without_rejection"] = score(taken)
+            out["bent"] = sorted(bent)
+            out["kept"] = timings["kept"]
+        else:
+            curve = _learn(job, demos, store, True, timings)
+            out["after"] = {str(k): score(curve[k]) for k in CHECKPOINTS if k <= config.demos}
+            out["learned_weights"] = curve[-1].tolist()
+            out["oracle_beta"] = {
+                str(f): score(true_weights, f * DEFAULT_BETA) for f in BETA_FACTORS
+            }
+    out["timings"] = timings
+    return out
+
+
+def _p(samples: list[float], q: float) -> float | None:
+    """A percentile rounded for the report; None where nothing was measured."""
+    return round(percentiles(samples, q)[0], 2) if samples else None
+
+
+def _mean(rows: list[dict], key) -> float:
+    return round(float(np.mean([key(r) for r in rows])), 3)
+
+
+def summarize(results: list[dict]) -> dict:
+    clean = [r for r in results if not r["corrupted"]]
+    corrupted = [r for r in results if r["corrupted"]]
+    strategies = {}
+    for strategy in STRATEGIES:
+        rows = [r for r in clean if r["strategy"] == strategy]
+        if not rows:
+            continue
+        strategies[strategy] = {
+            "users": len(rows),
+            "default": _mean(rows, lambda r: r["default"]),
+            "default_straight": _mean(rows, lambda r: r["default_straight"]),
+            "oracle": _mean(rows, lambda r: r["oracle"]),
+            "after": {k: _mean(rows, lambda r, k=k: r["after"][k]) for k in rows[0]["after"]},
+            "reached": _mean(rows, lambda r: r["reached"]),
+            "oracle_beta_x": {
+                f: _mean(rows, lambda r, f=f: r["oracle_beta"][f]) for f in rows[0]["oracle_beta"]
+            },
+        }
+    updates = [v for r in results for v in r["timings"]["update_ms"]]
+    demo_writes = [v for r in results for v in r["timings"]["demo_write_ms"]]
+    model_writes = [v for r in results for v in r["timings"]["model_write_ms"]]
+    figures = {
+        "strategies": strategies,
+        "update_ms_p50": _p(updates, 50),
+        "update_ms_p99": _p(updates, 99),
+        "store_write_ms_p50": _p(model_writes, 50),
+        "demo_write_ms_p50": _p(demo_writes, 50),
+    }
+    if corrupted:
+        figures["corrupted"] = {
+            "users": len(corrupted),
+            "with_rejection": _mean(corrupted, lambda r: r["with_rejection"]),
+            "without_rejection": _mean(corrupted, lambda r: r["without_rejection"]),
+            "oracle": _mean(corrupted, lambda r: r["oracle"]),
+            "default": _mean(corrupted, lambda r: r["default"]),
+            "bent_dropped": _mean(
+                corrupted, lambda r: np.mean([r["kept"][k] == 0 for k in r["bent"]])
+            ),
+            "clean_dropped": _mean(
+                corrupted,
+                lambda r: np.mean(
+                    [r["kept"][k] == 0 for k in range(len(r["kept"])) if k not in r["bent"]]
+                ),
+            ),
+        }
+    return figures
+
+
+def run(config: LearningConfig = LearningConfig(), progress=None) -> tuple[dict, list[dict]]:
+    """The figures, and every user's own results (for the plot)."""
+    jobs = [
+        UserJob(strategy, index, corrupted, config)
+        for corrupted in (False, True)
+        for strategy in STRATEGIES
+        for index in range(config.users)
+    ]
+    results = []
+    with ProcessPoolExecutor(max_workers=config.workers) as pool:
+        for result in pool.map(run_user, jobs):
+            results.append(result)
+            if progress is not None:
+                progress.update(1)
+    figures = summarize(results)
+    figures["config"] = {
+        "users_per_strategy": config.users,
+        "demos": config.demos,
+        "held_out": config.held_out,
+        "corrupted_fraction": config.corrupted_fraction,
+        "seed": config.seed,
+        "scenes": config.scenes,
+    }
+    return figures, results
+
+
+def plot(figures: dict, path: str) -> None:
+    """Learning curves per strategy against the default and oracle weights."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    strategies = figures["strategies"]
+    fig, axes = plt.subplots(1, len(strategies), figsize=(4 * len(strategies), 3.6), sharey=True)
+    for ax, (name, row) in zip(np.atleast_1d(axes), strategies.items(), strict=True):
+        demos = [int(k) for k in row["after"]]
+        ax.plot(demos, list(row["after"].values()), "o-", label="learned")
+        ax.axhline(row["oracle"], color="tab:green", ls="--", label="oracle (true weights)")
+        ax.axhline(row["default"], color="tab:red", ls=":", label="default (path length)")
+        ax.axhline(
+            row["default_straight"], color="0.5", ls="-.", lw=1, label="default, straight lines"
+        )
+        ax.set_title(name)
+        ax.set_xlabel("demonstrations")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].set_ylabel("held-out accuracy (argmax = goal)")
+    np.atleast_1d(axes)[0].legend(loc="lower right", fontsize=8)
+    fig.suptitle("Online max-margin learning of each user's cost weights")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

@@ -1,0 +1,89 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from bench.learning import LearningConfig, UserJob, accuracy, plot, run_user, summarize
+from learners.features import DEFAULT_WEIGHTS
+from learners.geometry import hand_orientation
+from sim.scenes import make_scene
+
+TINY = LearningConfig(users=1, demos=3, held_out=1, workers=1)
+
+
+@pytest.fixture(scope="module")
+def results():
+    return [
+        run_user(UserJob("around", 0, False, TINY)),
+        run_user(UserJob("around", 0, True, TINY)),
+    ]
+
+
+def test_a_user_gives_a_learning_curve_and_timings(results):
+    clean = results[0]
+    assert set(clean["after"]) == {"0", "1", "3"}
+    for value in [clean["default"], clean["oracle"], *clean["after"].values()]:
+        assert 0.0 <= value <= 1.0
+    assert clean["after"]["0"] == clean["default"]  # no demo yet: the default weights
+    assert clean["reached"] > 0.5
+    assert len(clean["timings"]["model_write_ms"]) == TINY.demos
+    assert len(clean["learned_weights"]) == len(DEFAULT_WEIGHTS)
+
+
+def test_a_corrupted_user_is_learned_with_and_without_rejection(results):
+    corrupted = results[1]
+    assert len(corrupted["bent"]) == round(TINY.corrupted_fraction * TINY.demos)
+    assert 0.0 <= corrupted["with_rejection"] <= 1.0
+    assert 0.0 <= corrupted["without_rejection"] <= 1.0
+
+
+def test_figures_and_plot(results, tmp_path):
+    figures = summarize(results)
+    row = figures["strategies"]["around"]
+    assert {"default", "oracle", "after", "default_straight"} <= row.keys()
+    assert {"with_rejection", "without_rejection", "oracle"} <= figures["corrupted"].keys()
+    assert figures["update_ms_p50"] > 0 and figures["store_write_ms_p50"] > 0
+    path = tmp_path / "curves.png"
+    plot(figures, str(path))
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_accuracy_counts_the_ticks_the_argmax_is_right():
+    scene = make_scene(2, "wall")
+    goal = 0
+    target = scene.objects[goal].grasps[0].pregrasp
+    start = scene.start_position
+    quat = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
+    ticks = 100
+    positions = np.linspace(start, target, ticks)
+    twist = np.zeros((ticks, 6))
+    twist[:, :3] = (target - start) / (ticks * 0.01)
+    demo = {
+        "ticks": ticks,
+        "dt": 0.01,
+        "goal": goal,
+        "position": positions,
+        "orientation": np.tile(quat, (ticks, 1)),
+        "user_twist": twist,
+    }
+    right = accuracy(demo, scene, DEFAULT_WEIGHTS)
+    demo["goal"] = 1
+    assert 0.0 <= accuracy(demo, scene, DEFAULT_WEIGHTS) < right
+
+
+@pytest.mark.slow
+def test_the_command_prints_the_figures_the_issue_names(tmp_path):
+    png = tmp_path / "learning.png"
+    command = [sys.executable, "-m", "services.cli", "bench", "learning", "--json"]
+    command += ["--users", "1", "--demos", "1", "--held-out", "1", "--plot", str(png)]
+    result = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert result.returncode == 0, result.stderr
+    figures = json.loads(result.stdout)
+    assert set(figures["strategies"]) == {"direct", "axis", "over", "around"}
+    for row in figures["strategies"].values():
+        assert {"default", "oracle", "after"} <= row.keys()
+        assert set(row["after"]) == {"0", "1"}
+    assert {"update_ms_p50", "store_write_ms_p50", "corrupted"} <= figures.keys()
+    assert png.exists()
