@@ -7,12 +7,15 @@ import time
 import numpy as np
 import pytest
 
-from learners.features import N_FEATURES
+from learners.features import DEFAULT_WEIGHTS, N_FEATURES, StraightLineCost
+from learners.routes import RouteCost
 from protocols.messages import ERROR
 from protocols.schema import ProtocolError, dumps
+from services.assist import user_predictor
 from services.client import SessionClient, query_model
-from services.learner import demo_weight
+from services.learner import add_demo, demo_weight, learned_weights, new_learner
 from services.simulate import EpisodeSpec, SimulatedSession
+from sim.scenes import make_scene
 from sim.users import sample_user
 from tests.services.conftest import Inbox
 
@@ -178,3 +181,30 @@ def test_sessions_refuse_the_reserved_name(zsession):
     with pytest.raises(ProtocolError) as info:
         SessionClient.start(zsession, "olga", name="model")
     assert info.value.code == "bad_key"
+
+
+def test_a_learned_user_is_predicted_along_routes_past_the_wall():
+    scene = make_scene(4, "wall")
+    default = user_predictor(scene, DEFAULT_WEIGHTS, None)
+    learned = user_predictor(scene, np.array([1.0, 0, 0, 2.0, 0, 0.05, 0]), 3)
+    assert isinstance(default.cost, StraightLineCost)
+    assert isinstance(learned.cost, RouteCost) and learned.cost.obstacles == scene.obstacles
+
+
+def test_the_learner_starts_at_the_default_weights_and_stores_them_path_scaled():
+    learner = new_learner()
+    np.testing.assert_allclose(learned_weights(learner), DEFAULT_WEIGHTS)
+    scene = make_scene(4, "wall")
+    goal = 0
+    grasp = scene.objects[goal].grasps[0]
+    start = scene.start_position
+    over = np.array([start[0], start[1], 0.45])
+    path = np.vstack(
+        [np.linspace(start, over, 20), np.linspace(over, grasp.pregrasp, 40), grasp.position]
+    )
+    orientations = np.tile(grasp.orientation, (len(path), 1))
+    add_demo(learner, scene, path, orientations, goal, 1.0)
+    learner.fit()
+    weights = learned_weights(learner)
+    kept = learner.demo_features[:1]
+    assert float((kept @ weights)[0]) == pytest.approx(float(kept[0, 0]), rel=1e-6)
