@@ -1,0 +1,140 @@
+"""The Panda as a trajectory optimiser sees it: its kinematic chain and collision spheres,
+both read from the URDF and meshes PyBullet loads (pybullet_data's franka_panda), so the
+optimiser and the simulator agree on the robot.
+
+Spheres: each link's collision mesh is cut into slices along its longest axis (about
+SPHERE_SPACING apart); each slice gets the sphere around its centre that holds all of the
+slice's vertices. Every vertex of the mesh is then inside a sphere of its link (a test checks
+it), so the spheres cover the robot, a little generously.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+import xml.etree.ElementTree as ET
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet_data
+
+from learners.kinematics import Chain, Joint
+
+URDF = "franka_panda/panda.urdf"
+ARM_LINKS = tuple(f"panda_link{k}" for k in range(1, 8))
+SPHERE_LINKS = (*ARM_LINKS, "panda_hand")  # the fingers ride inside the hand's spheres
+GRASP_LINK = "panda_grasptarget"
+SPHERE_SPACING = 0.06
+
+
+def _transform(xyz: str, rpy: str) -> np.ndarray:
+    x, y, z = (float(v) for v in xyz.split())
+    roll, pitch, yaw = (float(v) for v in rpy.split())
+    cr, sr, cp, sp, cy, sy = (
+        np.cos(roll),
+        np.sin(roll),
+        np.cos(pitch),
+        np.sin(pitch),
+        np.cos(yaw),
+        np.sin(yaw),
+    )
+    out = np.eye(4)
+    out[:3, :3] = np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+    out[:3, 3] = (x, y, z)
+    return out
+
+
+def _urdf() -> ET.Element:
+    return ET.parse(os.path.join(pybullet_data.getDataPath(), URDF)).getroot()
+
+
+@functools.cache
+def panda_chain() -> Chain:
+    """Base (panda_link0) to the grasp point: 7 revolute joints and the fixed ones after."""
+    joints = {j.find("child").get("link"): j for j in _urdf().findall("joint")}
+    order, link = [], GRASP_LINK
+    while link in joints:
+        order.append(joints[link])
+        link = joints[link].find("parent").get("link")
+    chain = []
+    for element in reversed(order):
+        origin = element.find("origin")
+        transform = _transform(origin.get("xyz", "0 0 0"), origin.get("rpy", "0 0 0"))
+        child = element.find("child").get("link")
+        if element.get("type") == "revolute":
+            axis = np.array([float(v) for v in element.find("axis").get("xyz").split()])
+            limit = element.find("limit")
+            chain.append(
+                Joint(
+                    element.get("name"),
+                    child,
+                    transform,
+                    axis / np.linalg.norm(axis),
+                    float(limit.get("lower")),
+                    float(limit.get("upper")),
+                )
+            )
+        else:
+            chain.append(Joint(element.get("name"), child, transform))
+    return Chain(chain)
+
+
+def _mesh_vertices(link: str) -> np.ndarray:
+    element = next(e for e in _urdf().findall("link") if e.get("name") == link)
+    filename = element.find("collision/geometry/mesh").get("filename")
+    path = os.path.join(
+        pybullet_data.getDataPath(), "franka_panda", filename.replace("package://", "")
+    )
+    with open(path) as f:
+        rows = [line.split()[1:4] for line in f if line.startswith("v ")]
+    return np.array(rows, dtype=float)
+
+
+@dataclass(frozen=True)
+class Spheres:
+    """Collision spheres: the link index (in panda_chain().links) each rides on, its centre
+    in that link's frame, its radius."""
+
+    links: np.ndarray
+    centers: np.ndarray
+    radii: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.radii)
+
+
+def fit_spheres(vertices: np.ndarray, spacing: float = SPHERE_SPACING):
+    """Centres and radii of spheres covering a vertex cloud, in slices along its long axis."""
+    middle = vertices.mean(axis=0)
+    _, _, axes = np.linalg.svd(vertices - middle, full_matrices=False)
+    along = (vertices - middle) @ axes[0]
+    count = max(1, int(np.ceil((along.max() - along.min()) / spacing)))
+    edges = np.linspace(along.min(), along.max(), count + 1)
+    slot = np.clip(np.searchsorted(edges, along, side="right") - 1, 0, count - 1)
+    centers, radii = [], []
+    for k in range(count):
+        members = vertices[slot == k]
+        if len(members) == 0:
+            continue
+        center = 0.5 * (members.min(axis=0) + members.max(axis=0))
+        centers.append(center)
+        radii.append(float(np.linalg.norm(members - center, axis=1).max()))
+    return np.array(centers), np.array(radii)
+
+
+@functools.cache
+def panda_spheres(spacing: float = SPHERE_SPACING) -> Spheres:
+    chain = panda_chain()
+    links, centers, radii = [], [], []
+    for link in SPHERE_LINKS:
+        c, r = fit_spheres(_mesh_vertices(link), spacing)
+        links += [chain.link(link)] * len(r)
+        centers.append(c)
+        radii.append(r)
+    return Spheres(np.array(links), np.vstack(centers), np.concatenate(radii))
