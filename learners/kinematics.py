@@ -100,7 +100,7 @@ class Chain:
         links = np.asarray(links, dtype=int)
         local = np.asarray(local, dtype=float)
         on = frames[:, links]  # (N, P, 4, 4)
-        positions = np.einsum("npij,pj->npi", on[..., :3, :3], local) + on[..., :3, 3]
+        positions = (on[..., :3, :3] @ local[None, :, :, None])[..., 0] + on[..., :3, 3]
         if not jacobians:
             return positions, None
         lever = positions[:, :, None, :] - origins[:, None, :, :]  # (N, P, dof, 3)

@@ -35,7 +35,8 @@ class BoxField:
         if len(self) == 0:
             return np.full(shape, np.inf), np.zeros((*shape, 3))
         # each point in each box's frame: (M, B, 3)
-        local = np.einsum("bji,mbj->mbi", self.rotations, p[:, None, :] - self.centers[None])
+        offsets = p[:, None, :] - self.centers[None]
+        local = (offsets[:, :, None, :] @ self.rotations[None])[:, :, 0, :]  # R^T (p - c)
         q = np.abs(local) - self.half_extents[None]
         outside = np.maximum(q, 0.0)
         out_norm = np.linalg.norm(outside, axis=-1)
@@ -50,5 +51,5 @@ class BoxField:
             sign * out_n / np.maximum(out_norm[rows, nearest], 1e-12)[:, None],
             sign * (np.arange(3)[None] == np.argmax(q_n, axis=1)[:, None]),
         )
-        grad = np.einsum("mij,mj->mi", self.rotations[nearest], grad_local)
+        grad = (self.rotations[nearest] @ grad_local[:, :, None])[:, :, 0]
         return d[rows, nearest].reshape(shape), grad.reshape(*shape, 3)
