@@ -50,7 +50,7 @@ class PlanningError(ValueError):
 class ChompSettings:
     waypoints: int = 50
     iterations: int = 30
-    warm_iterations: int = 10
+    warm_iterations: int = 6
     step: float = 0.2
     obstacle_weight: float = 30.0
     self_weight: float = 1.0
@@ -163,7 +163,7 @@ class Chomp:
         """The obstacle cost and its gradient per sphere position (t, s, 3)."""
         d, normal = self.field.distance(points)
         clearance = d - self.robot.sphere_radii[None]
-        cost, slope = _cost(clearance, self.settings.epsilon)
+        cost, slope = _cost(clearance - self.settings.margin, self.settings.epsilon)
         n = len(points)
         return float(cost.sum()) / n, slope[..., None] * normal / n, float(clearance.min())
 
@@ -261,15 +261,20 @@ class Chomp:
     def initial(self, start: np.ndarray, goals: GoalSet) -> tuple[np.ndarray, GoalSet]:
         """The straight joint-space line to the nearest grasp that IK reaches from the start,
         and the goal set cut down to the grasps it reaches (the others cannot be ended on)."""
+        lines, kept = self._lines(start, goals)
+        return lines[0], kept
+
+    def _lines(self, start: np.ndarray, goals: GoalSet) -> tuple[list[np.ndarray], GoalSet]:
+        """Straight joint-space lines to every grasp IK reaches, the nearest first."""
         ends = [(g, self._ik(start, goals, g)) for g in range(len(goals.positions))]
         ends = [(g, q) for g, q in ends if q is not None]
         if not ends:
             raise PlanningError("no grasp of the goal set is reachable within the joint limits")
-        _, end = min(ends, key=lambda item: float(np.sum((item[1] - start) ** 2)))
-        reachable = [g for g, _ in ends]
+        ends.sort(key=lambda item: float(np.sum((item[1] - start) ** 2)))
+        reachable = sorted(g for g, _ in ends)
         t = np.linspace(0.0, 1.0, self.settings.waypoints + 1)[1:, None]
         kept = GoalSet(goals.positions[reachable], goals.quats[reachable])
-        return start + t * (end - start), kept
+        return [start + t * (end - start) for _, end in ends], kept
 
     def optimise(self, start: np.ndarray, goals: GoalSet, xi: np.ndarray, iterations: int) -> Plan:
         s, chain = self.settings, self.robot.chain
@@ -344,15 +349,22 @@ class Chomp:
     def plan(self, start: np.ndarray, goals: GoalSet) -> Plan:
         """A trajectory from `start` to any grasp of `goals`, from a cold start."""
         start = self._check(start)
-        xi, reachable = self.initial(start, goals)
-        plan = self.optimise(start, reachable, xi, self.settings.iterations)
-        plan.goals = reachable
-        return plan
+        lines, reachable = self._lines(start, goals)
+        best = None
+        for xi in lines:  # the nearest grasp first; the others where that one fails
+            plan = self.optimise(start, reachable, xi, self.settings.iterations)
+            plan.goals = reachable
+            if plan.ok(self.settings):
+                return plan
+            if best is None or plan.clearance > best.clearance:
+                best = plan
+        return best
 
     def replan(self, start: np.ndarray, goals: GoalSet, previous: Plan) -> Plan:
         """From a new start (the arm moved), reusing the last trajectory: its waypoints are
         shifted by the start's move, fading linearly to nothing at the end (which the goal
-        holds), then a few iterations more."""
+        holds), then a few iterations more; as many again while the result is not clear, and a
+        cold plan if it still is not."""
         start = self._check(start)
         xi = previous.trajectory[1:]
         shift = start - previous.trajectory[0]
@@ -360,5 +372,9 @@ class Chomp:
         xi = np.clip(xi + np.outer(fade, shift), self.robot.chain.lower, self.robot.chain.upper)
         reachable = previous.goals if previous.goals is not None else goals
         plan = self.optimise(start, reachable, xi, self.settings.warm_iterations)
+        if not plan.ok(self.settings):
+            plan = self.optimise(start, reachable, plan.trajectory[1:], self.settings.iterations)
+        if not plan.ok(self.settings):
+            return self.plan(start, goals)
         plan.goals = reachable
         return plan

@@ -11,6 +11,7 @@ assist serve robot            # one service in the foreground (assist up runs th
 assist models list            # every user's current model in the store
 assist bench tick --json      # one assistance tick: p50/p99 and length ratio
 assist bench learning         # learning curves of simulated users, and a PNG of them
+assist bench trajopt          # CHOMP against RRT-Connect: success, times, repeatability
 """
 
 from __future__ import annotations
@@ -146,6 +147,8 @@ def _bench(args: argparse.Namespace) -> int:
         figures = run(inputs=args.inputs, verbose=args.verbose)
     elif args.name == "learning":
         return _bench_learning(args)
+    elif args.name == "trajopt":
+        return _bench_trajopt(args)
     else:
         from bench.load import run
 
@@ -214,6 +217,26 @@ def _bench_learning(args: argparse.Namespace) -> int:
         print("corrupted", json.dumps(figures["corrupted"]))
     if args.plot:
         print(f"plot: {args.plot}")
+    return 0
+
+
+def _bench_trajopt(args: argparse.Namespace) -> int:
+    from bench.trajopt import plot, run
+
+    bar = _progress_bar(args.trajopt_scenes, args.json, "scene", "trajopt")
+    try:
+        figures, paths = run(scenes=args.trajopt_scenes, repeats=args.repeats, progress=bar)
+    finally:
+        bar.close()
+    target = args.plot if args.plot != "learning.png" else "trajopt.png"
+    if target:
+        plot(paths, target)
+        figures["plot"] = target
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        for key, value in figures.items():
+            print(f"{key:<28} {value:.3f}" if isinstance(value, float) else f"{key:<28} {value}")
     return 0
 
 
@@ -669,11 +692,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "name",
-        choices=["tick", "latency", "load", "learning"],
+        choices=["tick", "latency", "load", "learning", "trajopt"],
         help="tick: one predict+arbitrate+blend tick; latency: input to command accepted in "
         "the robot, peer and router; load: sessions held at 100 Hz within 5 ms p99; "
         "learning: held-out prediction of simulated users after 0-10 demos, against the "
-        "default and the true weights",
+        "default and the true weights; trajopt: CHOMP against RRT-Connect on wall scenes",
     )
     bench.add_argument("--inputs", type=int, default=3000, help="latency: inputs per mode")
     bench.add_argument("--seconds", type=float, default=5.0, help="load: seconds per point")
@@ -692,8 +715,13 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--plot",
         default="learning.png",
-        help="learning: PNG of the learning curves ('' for none)",
+        help="learning: PNG of the learning curves; trajopt: of the hand's paths "
+        "(default trajopt.png); '' for none",
     )
+    bench.add_argument(
+        "--trajopt-scenes", type=int, default=50, help="trajopt: tasks (one per scene)"
+    )
+    bench.add_argument("--repeats", type=int, default=20, help="trajopt: runs of the repeated task")
     bench.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     bench.set_defaults(run=_bench)
     return parser
