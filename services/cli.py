@@ -62,6 +62,17 @@ def _demo(args: argparse.Namespace) -> int:
     finally:
         progress.close()
     summary = summarize(result)
+    p_scenes = args.p_scenes if args.p_scenes is not None else (0 if args.quick else 4)
+    if not args.gui and p_scenes > 0:
+        from sim.study import compare_predictions
+
+        bar = _progress_bar(p_scenes, args.no_progress, "scene", "P: straight vs optimised")
+        try:
+            summary["p_comparison"] = compare_predictions(
+                p_scenes, seed=args.seed, workers=args.workers, on_progress=bar.update
+            )
+        finally:
+            bar.close()
     summary["elapsed_s"] = time.perf_counter() - started
     summary["plots"] = _plots(summary, result, out)
     (out / "demo.json").write_text(json.dumps(summary, indent=2))
@@ -71,6 +82,14 @@ def _demo(args: argparse.Namespace) -> int:
         from services.report import format_table
 
         print(format_table(summary))
+        if "p_comparison" in summary:
+            c = summary["p_comparison"]
+            print(f"\nP on wall scenes ({c['scenes']} scenes, aggressive), success / mean time:")
+            for mode in ("straight", "optimised"):
+                t = c[mode]["time_s_mean"]
+                print(
+                    f"  {mode:<10} {c[mode]['success_rate']:.2f} / {t:.1f} s" if t else f"  {mode}"
+                )
         print(f"\nplots: {', '.join(summary['plots'].values())}")
         print(f"figures: {out / 'demo.json'}  ({summary['elapsed_s']:.0f} s)")
     return 0
@@ -530,6 +549,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--in-process",
         action="store_true",
         help="run the study in worker processes without the services (the issue-2 path)",
+    )
+    demo.add_argument(
+        "--p-scenes",
+        type=int,
+        help="wall scenes on which the straight-line and the optimised P are compared "
+        "(in process; default 4, 0 with --quick)",
     )
     demo.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")

@@ -63,9 +63,14 @@ def run_episode(
     max_time: float = 40.0,
     keep_trace: bool = False,
     realtime: bool = False,
+    prediction=None,
 ) -> EpisodeResult:
+    """`prediction(goal, position, orientation) -> twist` replaces the straight-line P
+    (sim.planning.PlannedPrediction: P from the trajectory optimiser)."""
     world.reset()
     predictor.reset()
+    if prediction is not None and hasattr(prediction, "reset"):
+        prediction.reset()
     rng = np.random.default_rng(seed)
     user = SimulatedUser(params, world.scene, goal, rng, world.control_dt, decoy=decoy)
     dt = world.control_dt
@@ -90,9 +95,12 @@ def run_episode(
         alpha = arbitration.alpha(arbitration.confidence_of(posterior))
         twist = command.twist
         if alpha > 0.0:
-            grasp = closest_grasp(predictor.goals, predicted, hand.position, hand.orientation)
-            prediction = straight_line_prediction(hand.position, hand.orientation, grasp)
-            twist = blend(twist, prediction, alpha)
+            if prediction is None:
+                grasp = closest_grasp(predictor.goals, predicted, hand.position, hand.orientation)
+                p = straight_line_prediction(hand.position, hand.orientation, grasp)
+            else:
+                p = prediction(predicted, hand.position, hand.orientation)
+            twist = blend(twist, p, alpha)
         world.apply(twist, close_gripper=False)
         correct[ticks] = predicted == goal
         if keep_trace:

@@ -8,7 +8,15 @@ import functools
 
 import numpy as np
 
-from learners.chomp import Chomp, ChompSettings, GoalSet, RobotModel
+from learners.chomp import Chomp, ChompSettings, GoalSet, Plan, PlanningError, RobotModel
+from learners.geometry import quat_from_matrix
+from learners.policy import (
+    TwistLimits,
+    approach_target,
+    closest_grasp,
+    straight_line_prediction,
+    twist_toward,
+)
 from learners.sdf import BoxField
 from sim.panda import GRASP_LINK, panda_chain, panda_spheres
 from sim.world import REST_POSTURE, World
@@ -65,3 +73,67 @@ def goal_set(world: World, goal: int) -> GoalSet:
 def planner(world: World, goal: int, settings: ChompSettings | None = None) -> Chomp:
     """CHOMP for reaching `goal` in this world (its object left out of the field)."""
     return Chomp(panda_model(), scene_boxes(world, leave_out=goal), settings or ChompSettings())
+
+
+LOOKAHEAD = 4  # waypoints ahead of the nearest one: where P heads
+NEAR_PREGRASP = 0.06  # m: from here in, P is the straight line to the user's grasp
+REPLAN_TICKS = 10  # a warm replan every this many ticks (10 Hz at the control rate)
+
+
+class PlannedPrediction:
+    """The robot's P from the optimiser: the twist toward a point a few waypoints ahead on
+    the optimised trajectory to the predicted goal (replacing learners.policy's straight
+    line). One plan per goal, warm-replanned from the arm's joints every REPLAN_TICKS calls;
+    once the hand is in the goal's approach, or where no plan can be made (the arm pushed
+    into an obstacle's margin), the straight-line P."""
+
+    def __init__(self, world: World, limits: TwistLimits | None = None):
+        self.world = world
+        self.limits = limits or TwistLimits()
+        self.plans: dict[int, tuple[Chomp, GoalSet, Plan | None, int]] = {}
+        self.calls = 0
+        self.failures = 0
+
+    def reset(self) -> None:
+        self.plans.clear()
+
+    def __call__(self, goal: int, position: np.ndarray, orientation: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        grasp = closest_grasp(self.world.goal_set, goal, position, orientation)
+        straight = straight_line_prediction(position, orientation, grasp, self.limits)
+        near = np.linalg.norm(position - grasp.pregrasp) < NEAR_PREGRASP
+        if near or approach_target(position, grasp) is grasp.position:
+            return straight
+        joints = self.world.joint_positions()
+        plan = self._plan(goal, joints)
+        if plan is None:
+            return straight
+        path = plan.trajectory
+        nearest = int(np.argmin(np.linalg.norm(path - joints, axis=1)))
+        target = path[min(nearest + LOOKAHEAD, len(path) - 1)]
+        frames, _, _ = panda_model().chain.frames(target[None])
+        tool = frames[0, panda_model().tool_link]
+        twist = twist_toward(
+            position, orientation, tool[:3, 3], quat_from_matrix(tool[:3, :3]), self.limits
+        )
+        # The way from the plan; the turn toward the grasp the user is turning to (the plan
+        # may end on another grasp of the goal set, and the two would fight at the end).
+        twist[3:] = straight[3:]
+        return twist
+
+    def _plan(self, goal: int, joints: np.ndarray) -> Plan | None:
+        entry = self.plans.get(goal)
+        if entry is None:
+            entry = (planner(self.world, goal), goal_set(self.world, goal), None, -REPLAN_TICKS)
+        chomp, goals, plan, planned_at = entry
+        if plan is None or self.calls - planned_at >= REPLAN_TICKS:
+            try:
+                plan = (
+                    chomp.plan(joints, goals) if plan is None else chomp.replan(joints, goals, plan)
+                )
+            except PlanningError:
+                self.failures += 1
+                plan = None
+            planned_at = self.calls
+        self.plans[goal] = (chomp, goals, plan, planned_at)
+        return plan

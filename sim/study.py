@@ -280,3 +280,70 @@ def targets(summary: dict) -> dict:
 
 def _target(value: float, met: bool) -> dict:
     return {"value": float(value), "met": bool(met)}
+
+
+P_MODES = ("straight", "optimised")
+
+
+def _p_scene(job: tuple[int, int]) -> list[dict]:
+    """One wall scene: every strategy once, aggressive assistance, with each P."""
+    from sim.planning import PlannedPrediction
+
+    seed, scene = job
+    world = open_world(seed * 10_000 + scene, "wall")
+    rows = []
+    try:
+        for s, strategy in enumerate(STRATEGIES):
+            rng = np.random.default_rng([seed, scene, s, 7])
+            params = sample_user(strategy, rng)
+            goal = int(rng.integers(len(world.scene.objects)))
+            for mode in P_MODES:
+                prediction = PlannedPrediction(world) if mode == "optimised" else None
+                result = run_episode(
+                    world,
+                    GoalPredictor(world.scene.goal_set()),
+                    params,
+                    goal,
+                    ARBITRATION_MODES["aggressive"],
+                    seed=seed * 1000 + scene * 10 + s,
+                    prediction=prediction,
+                )
+                rows.append({"mode": mode, "success": result.success, "time_s": result.time_s})
+    finally:
+        world.close()
+    return rows
+
+
+def compare_predictions(
+    scenes: int, seed: int = 0, workers: int = 2, on_progress: Callable[[int], None] | None = None
+) -> dict:
+    """Hard tasks with an obstacle in the way (wall scenes), aggressive assistance, every
+    strategy: success and completion time with the straight-line P and with P from the
+    trajectory optimiser, on the same users and seeds."""
+    rows: list[dict] = []
+    jobs = [(seed, k) for k in range(scenes)]
+    workers = max(1, min(workers, scenes))
+    if workers == 1:
+        results = map(_p_scene, jobs)
+    else:
+        pool = multiprocessing.get_context("spawn").Pool(workers)
+        results = pool.imap_unordered(_p_scene, jobs)
+    try:
+        for scene_rows in results:
+            rows += scene_rows
+            if on_progress is not None:
+                on_progress(1)
+    finally:
+        if workers > 1:
+            pool.close()
+            pool.join()
+    out = {"difficulty": "wall", "mode": "aggressive", "scenes": scenes}
+    for mode in P_MODES:
+        mine = [r for r in rows if r["mode"] == mode]
+        done = [r["time_s"] for r in mine if r["success"]]
+        out[mode] = {
+            "episodes": len(mine),
+            "success_rate": float(np.mean([r["success"] for r in mine])),
+            "time_s_mean": float(np.mean(done)) if done else None,
+        }
+    return out

@@ -298,6 +298,8 @@ class SimulatedUser:
                 # Pulled away while turning: stop turning and steer back first.
                 self.stage, self.route = "route", [grasp.pregrasp]
                 return self._remember(velocity, zero, UserInput(zero, zero))
+            if self._at_another_grasp(position, orientation):
+                return UserInput(zero, zero, close=True)
             if angle <= TURN_OVERSHOOT * p.angle_tolerance:
                 self.stage = "approach"
             else:
@@ -312,11 +314,21 @@ class SimulatedUser:
         target = approach_target(position, grasp)
         distance = float(np.linalg.norm(grasp.position - position))
         if distance <= p.position_tolerance:
-            if angle > p.angle_tolerance:
+            if angle > p.angle_tolerance and not self._at_another_grasp(position, orientation):
                 self.stage = "turn"
                 return self._remember(velocity, zero, UserInput(zero, zero))
             return UserInput(zero, zero, close=True)
         return self._move(now, position, velocity, target, stop=True)
+
+    def _at_another_grasp(self, position: np.ndarray, orientation: np.ndarray) -> bool:
+        """The robot has brought the hand onto another grasp of the same object (within the
+        user's tolerances): a person takes the object that way rather than turn away."""
+        p = self.params
+        return any(
+            np.linalg.norm(g.position - position) <= p.position_tolerance
+            and quat_angle(orientation, g.orientation) <= p.angle_tolerance
+            for g in self.goals.goals[self.goal].grasps
+        )
 
     def _progress(self, position: np.ndarray) -> float:
         total = float(np.linalg.norm(self.grasp.pregrasp - self.route_start))

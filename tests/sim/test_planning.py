@@ -123,3 +123,30 @@ def test_bad_tasks_are_refused_with_a_clear_error(wall_world):
     unreachable = type(far)(far.positions + np.array([2.0, 0.0, 0.0]), far.quats)
     with pytest.raises(PlanningError, match="reachable"):
         chomp.plan(start, unreachable)
+
+
+@pytest.mark.slow
+def test_assistance_with_the_optimised_p_gets_the_user_there():
+    from learners.arbitration import ARBITRATION_MODES
+    from learners.prediction import GoalPredictor
+    from sim.episode import run_episode
+    from sim.planning import PlannedPrediction
+    from sim.users import sample_user
+
+    world = open_world(1, "wall")
+    try:
+        rng = np.random.default_rng(3)
+        prediction = PlannedPrediction(world)
+        result = run_episode(
+            world,
+            GoalPredictor(world.scene.goal_set()),
+            sample_user("direct", rng),
+            0,
+            ARBITRATION_MODES["aggressive"],
+            seed=3,
+            prediction=prediction,
+        )
+        assert result.success, result
+        assert prediction.calls > 0 and len(prediction.plans) >= 1
+    finally:
+        world.close()

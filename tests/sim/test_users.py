@@ -7,6 +7,7 @@ from sim.episode import record_demo, run_episode, settled_fraction
 from sim.scenes import Box, make_scene
 from sim.users import (
     STRATEGIES,
+    SimulatedUser,
     WeightedUser,
     sample_true_weights,
     sample_user,
@@ -108,5 +109,21 @@ def test_a_weighted_user_gets_past_the_wall_to_the_goal():
             assert demo["outcome"] == "closed" and demo["at_goal"] == goal, user.shape
             assert demo["position"].shape == (demo["ticks"], 3)
             assert np.all(demo["alpha"] == 0)
+    finally:
+        world.close()
+
+
+def test_a_user_takes_the_object_at_another_of_its_grasps():
+    world = open_world(2, "wall")
+    try:
+        rng = np.random.default_rng(0)
+        goal = next(i for i, o in enumerate(world.scene.objects) if len(o.grasps) > 1)
+        user = SimulatedUser(sample_user("direct", rng), world.scene, goal, rng)
+        first, other = world.scene.objects[goal].grasps[:2]
+        user._head_for(goal, first.position, first.orientation)
+        user.grasp, user.stage = first, "approach"
+        # the robot has turned the hand onto the other grasp, at the same place
+        command = user.act(10.0, other.position, other.orientation, np.zeros(3))
+        assert command.close
     finally:
         world.close()
