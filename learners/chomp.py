@@ -2,7 +2,7 @@
 
 A trajectory is n waypoints q_1..q_n after the fixed start q_0. It minimises
 
-    U = smoothness + w_o obstacle + w_s self + w_g goal
+    U = smoothness + w_o obstacle + w_s self,   the end held on the goal set
 
     smoothness  n/2 sum_t ||q_t - q_{t-1}||^2 = 1/2 xi^T A xi + b^T xi + c, A = n K^T K
                 (K: finite differences; the end is free, so A's last row is that of a
@@ -12,14 +12,13 @@ A trajectory is n waypoints q_1..q_n after the fixed start q_0. It minimises
                 epsilon, quadratic inside it, linear in penetration
     self        1/n sum_t sum_(a,b) c(|x_ta - x_tb| - r_a - r_b) over sphere pairs on links
                 that are not neighbours
-    goal        1/2 (||p(q_n) - p_g||^2 + rho^2 ||rotation error||^2) toward the nearest grasp
-                g of the goal set, chosen anew at each iteration: the end may land on any
-                grasp (goal-set CHOMP, Dragan, Ratliff & Srinivasa 2011)
-
 and is updated covariantly, xi <- xi - step A^{-1} grad U, so a push on one waypoint moves its
-neighbours smoothly. Joint limits are kept by clipping after each update. At the end the last
-waypoint is projected onto its grasp (damped least squares on the end, spread over the whole
-trajectory through A^{-1}, so the projection stays smooth).
+neighbours smoothly. Joint limits are kept by clipping after each update. After each update
+the last waypoint is projected onto a grasp of the goal set (damped least squares on the
+end, spread over the whole trajectory through A^{-1}, so the projection stays smooth): the
+end may land on any grasp, and moves to another when that one is much nearer (goal-set
+CHOMP, Dragan, Ratliff & Srinivasa 2011). The grasp is chosen by position error plus
+rho^2 times the squared rotation error.
 
 Deterministic: the initial trajectory is the straight joint-space line to an IK solution
 found by damped least squares from the start, the iterations are a fixed computation, so the
@@ -57,7 +56,7 @@ class ChompSettings:
     project_steps: int = 10
     max_update: float = 0.05  # rad: the most a joint of a waypoint moves in one iteration
     epsilon: float = 0.04  # m: the obstacle cost starts this far from a surface
-    rho: float = 0.1  # m per radian, in the goal term
+    rho: float = 0.1  # m per radian, in choosing the nearest grasp
     margin: float = 0.005  # m: the clearance a trajectory must keep to count as clear
     # m: how far two of the robot's own spheres may overlap and still count as clear. The
     # spheres hold every vertex of their link, so they reach a few cm past its surface; at
@@ -212,12 +211,6 @@ class Chomp:
         if current is not None and (not switch or score[g] > 0.5 * score[current]):
             g = current
         return g, np.concatenate([dp[g], dr[g]]), jac
-
-    def _goal(self, q: np.ndarray, goals: GoalSet) -> tuple[float, np.ndarray, int]:
-        g, error, jac = self._goal_error(q, goals)
-        rho2 = self.settings.rho**2
-        weights = np.array([1.0, 1.0, 1.0, rho2, rho2, rho2])
-        return 0.5 * float(weights @ error**2), -(jac.T @ (weights * error)), g
 
     def objective(self, start: np.ndarray, xi: np.ndarray) -> tuple[float, np.ndarray]:
         """U without the goal (which the projection holds): its value and gradient (n, dof)."""

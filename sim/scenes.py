@@ -163,6 +163,22 @@ def _easy_objects(rng: np.random.Generator, xy: np.ndarray) -> tuple[SceneObject
     return tuple(objects)
 
 
+def _hard_objects(rng: np.random.Generator, xy: np.ndarray) -> list[SceneObject]:
+    objects = []
+    for i, (x, y) in enumerate(xy):
+        half = np.array([rng.uniform(0.045, 0.07), rng.uniform(0.015, 0.03), 0.0])
+        half[2] = rng.uniform(0.09, 0.12)
+        box = Box(
+            f"object{i}",
+            np.array([x, y, half[2]]),
+            half,
+            float(np.arctan2(y, x) + rng.uniform(-0.4, 0.4)),
+            PALETTE[i % len(PALETTE)],
+        )
+        objects.append(SceneObject(box, side_grasps(box) + top_grasps(box)))
+    return objects
+
+
 def _wall_scene(seed: int, rng: np.random.Generator, n_objects: int | None) -> Scene:
     n = int(rng.integers(3, 6)) if n_objects is None else n_objects
     if not 3 <= n <= 8:
@@ -191,25 +207,7 @@ def make_scene(seed: int, difficulty: str, n_objects: int | None = None) -> Scen
         xy = _place(rng, n, (0.40, 0.70), (-0.32, 0.32), 0.18)
     else:
         xy = _place(rng, n, (0.48, 0.70), (-0.30, 0.30), 0.13)
-    objects = []
-    for i, (x, y) in enumerate(xy):
-        if easy:
-            half = np.array([rng.uniform(0.015, 0.03), rng.uniform(0.015, 0.03), 0.0])
-            half[2] = rng.uniform(0.04, 0.08)
-        else:
-            half = np.array([rng.uniform(0.045, 0.07), rng.uniform(0.015, 0.03), 0.0])
-            half[2] = rng.uniform(0.09, 0.12)
-        box = Box(
-            f"object{i}",
-            np.array([x, y, half[2]]),
-            half,
-            float(rng.uniform(0.0, np.pi / 2))
-            if easy
-            else float(np.arctan2(y, x) + rng.uniform(-0.4, 0.4)),
-            PALETTE[i % len(PALETTE)],
-        )
-        grasps = top_grasps(box) if easy else side_grasps(box) + top_grasps(box)
-        objects.append(SceneObject(box, grasps))
+    objects = list(_easy_objects(rng, xy)) if easy else _hard_objects(rng, xy)
     obstacles: tuple[Box, ...] = ()
     if not easy:
         half = np.array([0.02, rng.uniform(0.08, 0.12), rng.uniform(0.05, 0.07)])
