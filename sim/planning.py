@@ -75,7 +75,7 @@ def planner(world: World, goal: int, settings: ChompSettings | None = None) -> C
     return Chomp(panda_model(), scene_boxes(world, leave_out=goal), settings or ChompSettings())
 
 
-LOOKAHEAD = 4  # waypoints ahead of the nearest one: where P heads
+LOOKAHEAD = 16  # waypoints ahead of the nearest: where P heads (chosen on seed 1, docs/science.md)
 NEAR_PREGRASP = 0.06  # m: from here in, P is the straight line to the user's grasp
 REPLAN_TICKS = 10  # a warm replan every this many ticks (10 Hz at the control rate)
 
