@@ -59,8 +59,7 @@ def _blocked_task(seed: int, scenes: int):
         world = open_world(seed * 100_003 + k, "wall")
         goal = k % len(world.scene.objects)
         chomp = planner(world, goal)
-        line, reachable = chomp.initial(world.start_joints, goal_set(world, goal))
-        if chomp._finish(world.start_joints, reachable, line, 0).clearance < chomp.settings.margin:
+        if not chomp.straight_line_clear(world.start_joints, goal_set(world, goal)):
             return world, goal
         world.close()
     return open_world(seed * 100_003, "wall"), 0
@@ -76,8 +75,7 @@ def run(scenes: int = 50, repeats: int = 20, seed: int = 0, progress=None) -> tu
             chomp = planner(world, goal)
             goals = goal_set(world, goal)
             start = world.start_joints
-            line, reachable = chomp.initial(start, goals)
-            blocked = chomp._finish(start, reachable, line, 0).clearance < chomp.settings.margin
+            blocked = not chomp.straight_line_clear(start, goals)
             began = time.perf_counter()
             plan = chomp.plan(start, goals)
             plan_ms = (time.perf_counter() - began) * 1e3

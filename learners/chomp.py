@@ -80,7 +80,7 @@ class RobotModel:
 
 
 @dataclass(frozen=True)
-class GoalSet:
+class GraspSet:
     """Grasp poses of the tool link: positions (G, 3) and orientations as quaternions (G, 4)."""
 
     positions: np.ndarray
@@ -101,7 +101,7 @@ class Plan:
     end_angle_error: float  # rad
     smoothness: float
     iterations: int
-    goals: GoalSet | None = None  # the grasps it may end on (those reachable from its start)
+    goals: GraspSet | None = None  # the grasps it may end on (those reachable from its start)
 
     def ok(
         self, settings: ChompSettings, position_tol: float = 0.01, angle_tol: float = END_ANGLE
@@ -133,9 +133,9 @@ class Chomp:
     """One robot in one scene; plans toward goal sets from any start."""
 
     def __init__(
-        self, robot: RobotModel, field_: BoxField, settings: ChompSettings = ChompSettings()
+        self, robot: RobotModel, distance: BoxField, settings: ChompSettings = ChompSettings()
     ):
-        self.robot, self.field, self.settings = robot, field_, settings
+        self.robot, self.field, self.settings = robot, distance, settings
         n = settings.waypoints
         k = np.eye(n) - np.eye(n, k=-1)
         self.A = n * k.T @ k
@@ -192,13 +192,13 @@ class Chomp:
         chain = self.robot.chain
         frames, axes, origins = chain.frames(q[None])
         frame = frames[0, self.robot.tool_link]
-        moved = chain._moved[self.robot.tool_link]
+        moved = chain.moves[self.robot.tool_link]
         linear = np.cross(axes[0], frame[:3, 3] - origins[0]).T * moved
         angular = axes[0].T * moved
         return frame[:3, 3], frame[:3, :3], np.vstack([linear, angular])
 
     def _goal_error(
-        self, q: np.ndarray, goals: GoalSet, current: int | None = None, switch: bool = True
+        self, q: np.ndarray, goals: GraspSet, current: int | None = None, switch: bool = True
     ):
         """The grasp to head for, the 6-D error to it and the tool Jacobian. The nearest
         grasp, except that the `current` one is kept unless another is twice as near: near
@@ -224,11 +224,11 @@ class Chomp:
 
     # --- solving -----------------------------------------------------------------------------
 
-    def _ik(self, start: np.ndarray, goals: GoalSet, grasp: int) -> np.ndarray | None:
+    def _ik(self, start: np.ndarray, goals: GraspSet, grasp: int) -> np.ndarray | None:
         """Damped least squares from the start to one grasp, within the limits."""
         chain = self.robot.chain
         q = start.copy()
-        target = GoalSet(goals.positions[grasp : grasp + 1], goals.quats[grasp : grasp + 1])
+        target = GraspSet(goals.positions[grasp : grasp + 1], goals.quats[grasp : grasp + 1])
         for _ in range(self.settings.ik_iterations):
             _, error, jac = self._goal_error(q, target)
             if np.linalg.norm(error[:3]) < 1e-4 and np.linalg.norm(error[3:]) < 1e-3:
@@ -251,13 +251,19 @@ class Chomp:
             raise PlanningError(f"the start is in collision (a sphere {-clearance:.3f} m deep)")
         return start
 
-    def initial(self, start: np.ndarray, goals: GoalSet) -> tuple[np.ndarray, GoalSet]:
+    def straight_line_clear(self, start: np.ndarray, goals: GraspSet) -> bool:
+        """Whether the initial trajectory (the straight joint-space line) is already clear:
+        a task with nothing in the way."""
+        line, reachable = self.initial(self._check(start), goals)
+        return self._finish(start, reachable, line, 0).clearance >= self.settings.margin
+
+    def initial(self, start: np.ndarray, goals: GraspSet) -> tuple[np.ndarray, GraspSet]:
         """The straight joint-space line to the nearest grasp that IK reaches from the start,
         and the goal set cut down to the grasps it reaches (the others cannot be ended on)."""
         lines, kept = self._lines(start, goals)
         return lines[0], kept
 
-    def _lines(self, start: np.ndarray, goals: GoalSet) -> tuple[list[np.ndarray], GoalSet]:
+    def _lines(self, start: np.ndarray, goals: GraspSet) -> tuple[list[np.ndarray], GraspSet]:
         """Straight joint-space lines to every grasp IK reaches, the nearest first."""
         ends = [(g, self._ik(start, goals, g)) for g in range(len(goals.positions))]
         ends = [(g, q) for g, q in ends if q is not None]
@@ -266,10 +272,10 @@ class Chomp:
         ends.sort(key=lambda item: float(np.sum((item[1] - start) ** 2)))
         reachable = sorted(g for g, _ in ends)
         t = np.linspace(0.0, 1.0, self.settings.waypoints + 1)[1:, None]
-        kept = GoalSet(goals.positions[reachable], goals.quats[reachable])
+        kept = GraspSet(goals.positions[reachable], goals.quats[reachable])
         return [start + t * (end - start) for _, end in ends], kept
 
-    def optimise(self, start: np.ndarray, goals: GoalSet, xi: np.ndarray, iterations: int) -> Plan:
+    def optimise(self, start: np.ndarray, goals: GraspSet, xi: np.ndarray, iterations: int) -> Plan:
         s, chain = self.settings, self.robot.chain
         grasp = None
         for _ in range(iterations):
@@ -281,7 +287,7 @@ class Chomp:
         return self._finish(start, goals, xi, iterations, grasp)
 
     def _project(
-        self, xi: np.ndarray, goals: GoalSet, steps: int, grasp: int | None = None
+        self, xi: np.ndarray, goals: GraspSet, steps: int, grasp: int | None = None
     ) -> tuple[np.ndarray, int]:
         """Move the end onto its grasp (damped least squares, at most MAX_PROJECTION rad a
         step), the correction spread over the trajectory through A^{-1}: goal-set CHOMP's
@@ -306,7 +312,7 @@ class Chomp:
         return xi, grasp
 
     def _finish(
-        self, start: np.ndarray, goals: GoalSet, xi: np.ndarray, iterations: int, grasp=None
+        self, start: np.ndarray, goals: GraspSet, xi: np.ndarray, iterations: int, grasp=None
     ) -> Plan:
         xi, g = self._project(xi, goals, 30, grasp)
         _, error, _ = self._goal_error(xi[-1], goals, g, switch=False)
@@ -339,7 +345,7 @@ class Chomp:
         steps = path[:-1][None] + t * np.diff(path, axis=0)[None]
         return np.vstack([steps.transpose(1, 0, 2).reshape(-1, path.shape[1]), path[-1:]])
 
-    def plan(self, start: np.ndarray, goals: GoalSet) -> Plan:
+    def plan(self, start: np.ndarray, goals: GraspSet) -> Plan:
         """A trajectory from `start` to any grasp of `goals`, from a cold start."""
         start = self._check(start)
         lines, reachable = self._lines(start, goals)
@@ -353,7 +359,7 @@ class Chomp:
                 best = plan
         return best
 
-    def replan(self, start: np.ndarray, goals: GoalSet, previous: Plan) -> Plan:
+    def replan(self, start: np.ndarray, goals: GraspSet, previous: Plan) -> Plan:
         """From a new start (the arm moved), reusing the last trajectory: its waypoints are
         shifted by the start's move, fading linearly to nothing at the end (which the goal
         holds), then a few iterations more; as many again while the result is not clear, and a

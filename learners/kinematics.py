@@ -54,12 +54,12 @@ class Chain:
             index.append(counter if joint.moves else -1)
             counter += joint.moves
         self._index = tuple(index)
-        # moved[k, i]: moving joint i comes before link k, so it moves that link
-        self._moved = np.zeros((len(self.joints), self.dof), dtype=bool)
+        # moves[k, i]: moving joint i comes before link k, so it moves that link
+        self.moves = np.zeros((len(self.joints), self.dof), dtype=bool)
         for k in range(len(self.joints)):
             for i in index[: k + 1]:
                 if i >= 0:
-                    self._moved[k, i] = True
+                    self.moves[k, i] = True
 
     def link(self, name: str) -> int:
         try:
@@ -104,5 +104,5 @@ class Chain:
         if not jacobians:
             return positions, None
         lever = positions[:, :, None, :] - origins[:, None, :, :]  # (N, P, dof, 3)
-        jac = np.cross(axes[:, None, :, :], lever) * self._moved[links][None, :, :, None]
+        jac = np.cross(axes[:, None, :, :], lever) * self.moves[links][None, :, :, None]
         return positions, np.swapaxes(jac, 2, 3)

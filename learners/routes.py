@@ -222,7 +222,8 @@ class RouteCost:
         inside = (depth > 0) & (depth < PREGRASP_DISTANCE + 0.02) & (across < APPROACH_RADIUS)
         if inside.any():
             ends = np.broadcast_to(self.grasp_positions[None], offset.shape)
-            straight = polyline_features(np.stack([positions[:, None, :] + 0 * ends, ends], -2))
+            hands = np.broadcast_to(positions[:, None, :], offset.shape)
+            straight = polyline_features(np.stack([hands, ends], -2))
             cost = np.where(inside, straight @ self._route_weights, cost)
         if self.weights[ROTATION] > 0:
             cost = cost + self.weights[ROTATION] * _rotations(quats, self.grasp_quats)

@@ -215,9 +215,10 @@ def _bench_learning(args: argparse.Namespace) -> int:
         figures, _ = run(config, progress=bar)
     finally:
         bar.close()
-    if args.plot:
-        plot(figures, args.plot)
-        figures["plot"] = args.plot
+    target = "learning.png" if args.plot is None else args.plot
+    if target:
+        plot(figures, target)
+        figures["plot"] = target
     if args.json:
         print(json.dumps(figures))
         return 0
@@ -234,8 +235,8 @@ def _bench_learning(args: argparse.Namespace) -> int:
         print(f"{key:<24} {figures[key]}")
     if "corrupted" in figures:
         print("corrupted", json.dumps(figures["corrupted"]))
-    if args.plot:
-        print(f"plot: {args.plot}")
+    if target:
+        print(f"plot: {target}")
     return 0
 
 
@@ -247,7 +248,7 @@ def _bench_trajopt(args: argparse.Namespace) -> int:
         figures, paths = run(scenes=args.trajopt_scenes, repeats=args.repeats, progress=bar)
     finally:
         bar.close()
-    target = args.plot if args.plot != "learning.png" else "trajopt.png"
+    target = "trajopt.png" if args.plot is None else args.plot
     if target:
         plot(paths, target)
         figures["plot"] = target
@@ -739,9 +740,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--workers", type=int, default=2, help="learning: processes (one user each)")
     bench.add_argument(
         "--plot",
-        default="learning.png",
-        help="learning: PNG of the learning curves; trajopt: of the hand's paths "
-        "(default trajopt.png); '' for none",
+        help="learning: PNG of the learning curves (default learning.png); trajopt: of the "
+        "hand's paths (default trajopt.png); '' for none",
     )
     bench.add_argument(
         "--trajopt-scenes", type=int, default=50, help="trajopt: tasks (one per scene)"

@@ -8,7 +8,7 @@ import functools
 
 import numpy as np
 
-from learners.chomp import Chomp, ChompSettings, GoalSet, Plan, PlanningError, RobotModel
+from learners.chomp import Chomp, ChompSettings, GraspSet, Plan, PlanningError, RobotModel
 from learners.geometry import quat_from_matrix
 from learners.policy import (
     TwistLimits,
@@ -19,6 +19,7 @@ from learners.policy import (
 )
 from learners.sdf import BoxField
 from sim.panda import GRASP_LINK, panda_chain, panda_spheres
+from sim.sdf import scene_field
 from sim.world import REST_POSTURE, World
 
 NEIGHBOURS = 3  # spheres on links this close in the chain may touch
@@ -53,8 +54,6 @@ def panda_model() -> RobotModel:
 def scene_boxes(world: World, leave_out: int | None = None) -> BoxField:
     """The field of the table, the walls and every object but `leave_out` (an index into
     world.scene.objects)."""
-    from sim.sdf import scene_field
-
     full = scene_field(world)
     if leave_out is None:
         return full
@@ -63,9 +62,9 @@ def scene_boxes(world: World, leave_out: int | None = None) -> BoxField:
     return BoxField(full.centers[keep], full.rotations[keep], full.half_extents[keep])
 
 
-def goal_set(world: World, goal: int) -> GoalSet:
+def goal_set(world: World, goal: int) -> GraspSet:
     grasps = world.scene.objects[goal].grasps
-    return GoalSet(
+    return GraspSet(
         np.array([g.position for g in grasps]), np.array([g.orientation for g in grasps])
     )
 
@@ -90,7 +89,7 @@ class PlannedPrediction:
     def __init__(self, world: World, limits: TwistLimits | None = None):
         self.world = world
         self.limits = limits or TwistLimits()
-        self.plans: dict[int, tuple[Chomp, GoalSet, Plan | None, int]] = {}
+        self.plans: dict[int, tuple[Chomp, GraspSet, Plan | None, int]] = {}
         self.calls = 0
         self.failures = 0
 

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from learners.chomp import Chomp, GoalSet
+from learners.chomp import Chomp, GraspSet
 
 
 def _ompl():
@@ -37,7 +37,7 @@ def clear(chomp: Chomp, q: np.ndarray) -> bool:
 
 
 def rrt_connect(
-    chomp: Chomp, start: np.ndarray, goals: GoalSet, waypoints: int, time_limit: float = 2.0
+    chomp: Chomp, start: np.ndarray, goals: GraspSet, waypoints: int, time_limit: float = 2.0
 ) -> np.ndarray | None:
     """A simplified RRT-Connect path from start to the IK solution CHOMP would head for,
     as `waypoints + 1` states evenly spaced along it; None if none was found in time."""
