@@ -59,7 +59,7 @@ def _blocked_task(seed: int, scenes: int):
         world = open_world(seed * 100_003 + k, "wall")
         goal = k % len(world.scene.objects)
         chomp = planner(world, goal)
-        if not chomp.straight_line_clear(world.start_joints, goal_set(world, goal)):
+        if not chomp.straight_line_clear(world.start_joints, goal_set(world.scene, goal)):
             return world, goal
         world.close()
     return open_world(seed * 100_003, "wall"), 0
@@ -73,7 +73,7 @@ def run(scenes: int = 50, repeats: int = 20, seed: int = 0, progress=None) -> tu
         try:
             goal = k % len(world.scene.objects)
             chomp = planner(world, goal)
-            goals = goal_set(world, goal)
+            goals = goal_set(world.scene, goal)
             start = world.start_joints
             blocked = not chomp.straight_line_clear(start, goals)
             began = time.perf_counter()
@@ -107,7 +107,7 @@ def run(scenes: int = 50, repeats: int = 20, seed: int = 0, progress=None) -> tu
             progress.update(1)
     world, goal = _blocked_task(seed, scenes)
     try:
-        chomp, goals = planner(world, goal), goal_set(world, goal)
+        chomp, goals = planner(world, goal), goal_set(world.scene, goal)
         ours = [chomp.plan(world.start_joints, goals).trajectory for _ in range(repeats)]
         theirs = [rrt_connect(chomp, world.start_joints, goals, chomp.settings.waypoints)]
         theirs += [

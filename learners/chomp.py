@@ -275,9 +275,18 @@ class Chomp:
         kept = GraspSet(goals.positions[reachable], goals.quats[reachable])
         return [start + t * (end - start) for _, end in ends], kept
 
-    def optimise(self, start: np.ndarray, goals: GraspSet, xi: np.ndarray, iterations: int) -> Plan:
+    def optimise(
+        self,
+        start: np.ndarray,
+        goals: GraspSet,
+        xi: np.ndarray,
+        iterations: int,
+        grasp: int | None = None,
+    ) -> Plan:
+        """`grasp`: the grasp the end holds to unless another is near (a warm replan keeps
+        its plan's; left free, symmetric grasps of one object made the end flip between
+        wrist turns from one replan to the next, and the hand dipped on the way)."""
         s, chain = self.settings, self.robot.chain
-        grasp = None
         for _ in range(iterations):
             _, grad = self.objective(start, xi)
             update = s.step * (self.A_inv @ grad)
@@ -370,9 +379,12 @@ class Chomp:
         fade = 1.0 - np.arange(1, len(xi) + 1) / len(xi)
         xi = np.clip(xi + np.outer(fade, shift), self.robot.chain.lower, self.robot.chain.upper)
         reachable = previous.goals if previous.goals is not None else goals
-        plan = self.optimise(start, reachable, xi, self.settings.warm_iterations)
+        warm = self.settings.warm_iterations
+        plan = self.optimise(start, reachable, xi, warm, previous.grasp)
         if not plan.ok(self.settings):
-            plan = self.optimise(start, reachable, plan.trajectory[1:], self.settings.iterations)
+            plan = self.optimise(
+                start, reachable, plan.trajectory[1:], self.settings.iterations, plan.grasp
+            )
         if not plan.ok(self.settings):
             return self.plan(start, goals)
         plan.goals = reachable

@@ -14,6 +14,7 @@ CLOCKS = ("real", "sim")
 DIFFICULTIES = ("easy", "hard", "wall")  # wall: scenes for learning how a user moves
 OUTCOMES = ("closed", "restarted", "ended")
 STATUSES = ("assisting", "holding", "over")
+PREDICTIONS = ("straight", "optimised")  # the robot's P: straight line, or CHOMP's trajectory
 
 _linear = Field("vector", length=3, low=-MAX_LINEAR, high=MAX_LINEAR)
 _angular = Field("vector", length=3, low=-MAX_ANGULAR, high=MAX_ANGULAR)
@@ -128,6 +129,8 @@ SCENE = Schema(
         "difficulty": Field("str", choices=DIFFICULTIES),
         "objects": Field("list", item=OBJECT),
         "obstacles": Field("list", item=BOX),
+        # objects no grasp reaches: not goals, still boxes in the way
+        "unreachable": Field("list", item=BOX, required=False, default=[]),
         "start_position": Field("vector", length=3),
         "start_orientation": Field("vector", length=4),
     },
@@ -145,6 +148,7 @@ SESSION_START = Schema(
         "arbitration": Field("str", required=False, default="timid"),
         "clock": Field("str", required=False, default="real", choices=CLOCKS),
         "min_goals": Field("int", required=False, default=3, low=1, high=12),
+        "prediction": Field("str", required=False, default="straight", choices=PREDICTIONS),
     },
 )
 
@@ -162,6 +166,7 @@ SESSION_STARTED = Schema(
         "arbitration": Field("str"),
         "clock": Field("str", choices=CLOCKS),
         "model_version": Field("int", nullable=True),
+        "prediction": Field("str", required=False, default="straight", choices=PREDICTIONS),
     },
 )
 

@@ -7,7 +7,9 @@ A client starts a session on `<user>/@start`; the service has the robot open a w
 answers with the session's keys, its scene and the first state. Each input on
 `<user>/<session>/input` is folded into the goal predictor (evidence from the user's own
 twist), arbitration turns confidence into alpha, and (1 - alpha) U + alpha P goes to the
-robot on `command`; the belief goes to the user on `belief`. Closing the gripper ends the
+robot on `command` (P the straight line to the predicted goal, or with `prediction`
+"optimised" the next step along CHOMP's trajectory to it, sim/planning.py); the belief
+goes to the user on `belief`. Closing the gripper ends the
 episode; the demonstration is published on `demo`. If the robot service disappears
 (liveliness), sessions hold and tell their users; when it is back, they are reopened where
 the arm was and go on.
@@ -56,6 +58,7 @@ from protocols.schema import ProtocolError, Schema, dumps, loads
 from services.client import query_model
 from services.node import ServiceNode, reply_error, split_key
 from services.wire import scene_from_message
+from sim.planning import PlannedPrediction
 from sim.scenes import Scene
 
 log = logging.getLogger("assist.assist")
@@ -148,6 +151,7 @@ class AssistSession:
     watched: bool = False
     belief_listener: object = None
     recording: Recording | None = None
+    planned: PlannedPrediction | None = None  # P from the optimiser, or the straight line
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     @property
@@ -257,17 +261,20 @@ class AssistService(ServiceNode):
         live.state_sub = state_sub
         live.scene_message, live.model_version = opened["scene"], version
         live.recording = Recording(len(scene.objects))
+        if request["prediction"] == "optimised":
+            live.planned = PlannedPrediction(scene, background=request["clock"] == "real")
         self._watch_beliefs(live)
         self.sessions[(user, name)] = live
         self.count("sessions")
         log.info(
-            "user=%s session=%s started seed=%s difficulty=%s arbitration=%s clock=%s",
+            "user=%s session=%s started seed=%s difficulty=%s arbitration=%s clock=%s P=%s",
             user,
             name,
             request["seed"],
             request["difficulty"],
             request["arbitration"],
             request["clock"],
+            request["prediction"],
         )
         return SESSION_STARTED.dump(
             user=user,
@@ -280,6 +287,7 @@ class AssistService(ServiceNode):
             arbitration=request["arbitration"],
             clock=request["clock"],
             model_version=version,
+            prediction=request["prediction"],
         )
 
     def _user_weights(self, user: str) -> tuple[np.ndarray, int | None]:
@@ -377,6 +385,8 @@ class AssistService(ServiceNode):
                 live.model_version = version
             live.state, live.pending, live.last_input = reply["state"], None, None
             live.predictor.reset()
+            if live.planned is not None:
+                live.planned.reset()
             live.recording, live.ticks, live.over = Recording(len(live.scene.objects)), 0, False
         log.info(
             "user=%s session=%s episode=%d arbitration=%s",
@@ -403,6 +413,10 @@ class AssistService(ServiceNode):
         live.belief_listener.undeclare()
         live.command_pub.undeclare()
         live.belief_pub.undeclare()
+        if live.planned is not None:
+            live.planned.close()
+            self.count("plans", live.planned.made)
+            self.count("plan_failures", live.planned.failures)
         try:
             self._robot(live.user, live.session, "close", b"", STATS)
         except ProtocolError as error:  # the session is over for us either way
@@ -493,8 +507,12 @@ class AssistService(ServiceNode):
         user_twist = np.concatenate([linear, angular])
         twist = user_twist
         if alpha > 0.0:
-            grasp = closest_grasp(live.predictor.goals, predicted, position, orientation)
-            twist = blend(twist, straight_line_prediction(position, orientation, grasp), alpha)
+            if live.planned is None:
+                grasp = closest_grasp(live.predictor.goals, predicted, position, orientation)
+                p = straight_line_prediction(position, orientation, grasp)
+            else:
+                p = live.planned(predicted, position, orientation, np.array(state["joints"]))
+            twist = blend(twist, p, alpha)
         self._command(live, twist, close=False, sent_ns=message["sent_ns"])
         live.belief_pub.put(
             BELIEF.dump(

@@ -34,6 +34,7 @@ def _demo(args: argparse.Namespace) -> int:
     from sim.study import StudyConfig, run_study, summarize
 
     scenes = args.scenes if args.scenes is not None else (1 if args.quick else 12)
+    default_p = 0 if args.quick else 4
     modes = tuple(args.modes.split(",")) if args.modes else ("none", "timid", "aggressive")
     if args.gui and not os.environ.get("DISPLAY"):
         print("assist demo: --gui needs a display (DISPLAY is not set)", file=sys.stderr)
@@ -53,54 +54,62 @@ def _demo(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     started = time.perf_counter()
     log.info("demo start seed=%s scenes=%s episodes=%s", config.seed, scenes, config.episodes)
+    p_scenes = 0 if args.gui else (args.p_scenes if args.p_scenes is not None else default_p)
     progress = _progress_bar(config.episodes, args.no_progress)
     try:
         if args.in_process or args.gui:
             result = run_study(config, on_progress=progress.update)
+            comparison = _compare_in_process(args, p_scenes) if p_scenes else None
         else:
-            result = _study_over_services(args, config, out, progress)
+            result, comparison = _study_over_services(args, config, out, progress, p_scenes)
     finally:
         progress.close()
     summary = summarize(result)
-    p_scenes = args.p_scenes if args.p_scenes is not None else (0 if args.quick else 4)
-    if not args.gui and p_scenes > 0:
-        from sim.study import compare_predictions
-
-        bar = _progress_bar(p_scenes, args.no_progress, "scene", "P: straight vs optimised")
-        try:
-            summary["p_comparison"] = compare_predictions(
-                p_scenes, seed=args.seed, workers=args.workers, on_progress=bar.update
-            )
-        finally:
-            bar.close()
+    if comparison is not None:
+        summary["p_comparison"] = comparison
     summary["elapsed_s"] = time.perf_counter() - started
     summary["plots"] = _plots(summary, result, out)
     (out / "demo.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))
     else:
-        from services.report import format_table
+        from services.report import format_p_comparison, format_table
 
         print(format_table(summary))
         if "p_comparison" in summary:
-            c = summary["p_comparison"]
-            print(f"\nP on wall scenes ({c['scenes']} scenes, aggressive), success / mean time:")
-            for mode in ("straight", "optimised"):
-                t = c[mode]["time_s_mean"]
-                print(
-                    f"  {mode:<10} {c[mode]['success_rate']:.2f} / {t:.1f} s" if t else f"  {mode}"
-                )
+            print(format_p_comparison(summary["p_comparison"]))
         print(f"\nplots: {', '.join(summary['plots'].values())}")
         print(f"figures: {out / 'demo.json'}  ({summary['elapsed_s']:.0f} s)")
     return 0
 
 
-def _study_over_services(args: argparse.Namespace, config, out: Path, progress):
-    """The study with every simulated user a Zenoh client; services found running are used,
-    otherwise they are started for the run (on free loopback ports) and stopped after."""
+def _p_bar(args: argparse.Namespace, p_scenes: int):
+    from sim.study import P_DIFFICULTIES, P_MODES
+    from sim.users import STRATEGIES
+
+    episodes = p_scenes * len(P_DIFFICULTIES) * len(STRATEGIES) * len(P_MODES)
+    return _progress_bar(episodes, args.no_progress, "episode", "P: straight vs optimised")
+
+
+def _compare_in_process(args: argparse.Namespace, p_scenes: int) -> dict:
+    from sim.study import compare_predictions
+
+    bar = _p_bar(args, p_scenes)
+    try:
+        return compare_predictions(
+            p_scenes, seed=args.seed, workers=args.workers, on_progress=bar.update
+        )
+    finally:
+        bar.close()
+
+
+def _study_over_services(args: argparse.Namespace, config, out: Path, progress, p_scenes: int):
+    """The study with every simulated user a Zenoh client, then (`p_scenes` > 0) the two P
+    side by side; services found running are used, otherwise they are started for the run
+    (on free loopback ports) and stopped after. Returns (study result, P comparison)."""
     import zenoh
 
-    from services.simulate import run_study_over_services
+    from services.simulate import compare_predictions_over_services, run_study_over_services
     from services.up import ASSISTANCE, Supervisor, alive_services
     from services.zconfig import DEFAULT_CONNECT, zenoh_config
 
@@ -121,9 +130,20 @@ def _study_over_services(args: argparse.Namespace, config, out: Path, progress):
             supervisor.wait_ready()
             config_z = zenoh_config(connect=supervisor.client_endpoints())
         with zenoh.open(config_z) as session:
-            return run_study_over_services(
+            result = run_study_over_services(
                 session, config, concurrency=args.sessions, on_progress=progress.update
             )
+            if not p_scenes:
+                return result, None
+            progress.close()
+            bar = _p_bar(args, p_scenes)
+            try:
+                comparison = compare_predictions_over_services(
+                    session, p_scenes, args.seed, args.sessions, on_progress=bar.update
+                )
+            finally:
+                bar.close()
+            return result, comparison
     finally:
         if supervisor is not None:
             supervisor.stop()
@@ -554,8 +574,9 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument(
         "--p-scenes",
         type=int,
-        help="wall scenes on which the straight-line and the optimised P are compared "
-        "(in process; default 4, 0 with --quick)",
+        help="scenes of each kind (the study's hard ones, wall) on which the straight-line "
+        "and the optimised P are compared, through the services unless --in-process "
+        "(default 4, 0 with --quick)",
     )
     demo.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     demo.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")

@@ -84,6 +84,7 @@ class SessionClient:
         clock: str = "real",
         name: str | None = None,
         subscriptions: dict | None = None,
+        prediction: str = "straight",
     ) -> SessionClient:
         """Start a session; `subscriptions` maps topics (state, belief, demo, error) to
         callbacks taking the payload bytes, declared before the session starts."""
@@ -97,6 +98,7 @@ class SessionClient:
                 "difficulty": difficulty,
                 "arbitration": arbitration,
                 "clock": clock,
+                "prediction": prediction,
             }
             client.started = query(
                 session, keys.start_key(user), SESSION_START.dump(**body), SESSION_STARTED

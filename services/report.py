@@ -43,6 +43,35 @@ def format_table(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def format_p_comparison(comparison: dict) -> str:
+    """The straight-line P against the optimised one, a line per difficulty and P."""
+    lines = [
+        "",
+        f"P on tasks with an obstacle ({comparison['scenes']} scenes each, aggressive "
+        "assistance, every strategy):",
+        f"  {'difficulty':<10} {'P':<10} {'n':>3} {'success':>8} {'time_s':>7} "
+        f"{'paired':>7} {'median':>7}",
+    ]
+    for difficulty, cell in comparison.items():
+        if not isinstance(cell, dict):
+            continue
+        ratio, median = cell["time_ratio_optimised/straight"], cell["time_ratio_median"]
+        for mode in ("straight", "optimised"):
+            c = cell[mode]
+            time_s = f"{c['time_s_mean']:>7.2f}" if c["time_s_mean"] is not None else f"{'-':>7}"
+            paired = ""
+            if mode == "optimised" and ratio is not None:
+                paired = f"{ratio:>7.3f} {median:>7.3f}"
+            lines.append(
+                f"  {difficulty:<10} {mode:<10} {c['episodes']:>3} {c['success_rate']:>8.2f} "
+                f"{time_s} {paired}"
+            )
+    lines.append(
+        "  paired, median: time ratio optimised / straight over the episodes both completed"
+    )
+    return "\n".join(lines)
+
+
 def plot_prediction_trace(trace: Trace, path: Path) -> Path:
     fig, (top, belief) = plt.subplots(1, 2, figsize=(11, 4.2))
     colors = np.where(trace.correct, RIGHT, WRONG)

@@ -27,13 +27,19 @@ from services.wire import scene_from_message
 from sim.episode import Trace, settled_fraction
 from sim.scenes import Scene
 from sim.study import (
+    P_DIFFICULTIES,
+    P_MODES,
     TRACE_CELL,
     EpisodeRecord,
     StudyConfig,
     StudyResult,
     episode_cells,
+    p_row,
+    p_scene_seed,
+    p_user,
     plan_user,
     scene_seed,
+    summarize_predictions,
 )
 from sim.users import SimulatedUser, UserParams
 
@@ -120,6 +126,7 @@ class SimulatedSession:
         arbitration: str,
         clock: str = "sim",
         max_time: float = 40.0,
+        prediction: str = "straight",
     ):
         self.clock = clock
         self._current: _Episode | None = None
@@ -135,6 +142,7 @@ class SimulatedSession:
             arbitration=arbitration,
             clock=clock,
             subscriptions={"state": self._on_state, "demo": self._on_demo, "error": self._on_error},
+            prediction=prediction,
         )
         started = self.client.started
         self.scene: Scene = scene_from_message(started["scene"])
@@ -299,6 +307,50 @@ def run_study_over_services(
             raise
     result.records.sort(key=lambda r: (r.difficulty, r.scene, r.strategy, r.condition, r.mode))
     return result
+
+
+def compare_predictions_over_services(
+    zsession: zenoh.Session,
+    scenes: int,
+    seed: int = 0,
+    concurrency: int = 8,
+    on_progress: Callable[[int], None] | None = None,
+) -> dict:
+    """sim.study.compare_predictions with each user a Zenoh client on the simulated clock:
+    a session per user and P (the assist service plans the optimised P from the scene in
+    the robot's message). The same users, goals and seeds as in process."""
+    from sim.users import STRATEGIES
+
+    def job(difficulty: str, scene: int, s: int, mode: str) -> dict:
+        name = f"p-{seed}-{difficulty}-{scene}-{STRATEGIES[s]}-{mode}"
+        world_seed = p_scene_seed(seed, difficulty, scene)
+        session = SimulatedSession(
+            zsession, name, world_seed, difficulty, "aggressive", "sim", prediction=mode
+        )
+        params, goal, noise_seed = p_user(seed, difficulty, scene, s, len(session.scene.objects))
+        out = session.run([EpisodeSpec(params, goal, "aggressive", noise_seed)])[0]
+        return p_row(difficulty, scene, s, mode, out.success, out.time_s)
+
+    jobs = [
+        (d, k, s, mode)
+        for d in P_DIFFICULTIES
+        for k in range(scenes)
+        for s in range(len(STRATEGIES))
+        for mode in P_MODES
+    ]
+    rows = []
+    with ThreadPoolExecutor(concurrency, thread_name_prefix="sim-user") as pool:
+        futures = [pool.submit(job, *j) for j in jobs]
+        try:
+            for future in futures:
+                rows.append(future.result())
+                if on_progress is not None:
+                    on_progress(1)
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+    return summarize_predictions(rows, scenes)
 
 
 def simulate_users(

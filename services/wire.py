@@ -34,6 +34,7 @@ def scene_to_message(scene: Scene) -> dict:
             {"box": _box(o.box), "grasps": [_grasp(g) for g in o.grasps]} for o in scene.objects
         ],
         "obstacles": [_box(b) for b in scene.obstacles],
+        "unreachable": [_box(b) for b in scene.unreachable],
         "start_position": np.asarray(scene.start_position).tolist(),
         "start_orientation": np.asarray(scene.start_orientation).tolist(),
     }
@@ -68,6 +69,7 @@ def scene_from_message(message: dict) -> Scene:
         tuple(_box_from(b) for b in message["obstacles"]),
         np.array(message["start_position"]),
         np.array(message["start_orientation"]),
+        tuple(_box_from(b) for b in message["unreachable"]),
     )
 
 

@@ -65,7 +65,7 @@ def run_episode(
     realtime: bool = False,
     prediction=None,
 ) -> EpisodeResult:
-    """`prediction(goal, position, orientation) -> twist` replaces the straight-line P
+    """`prediction(goal, position, orientation, joints) -> twist` replaces the straight-line P
     (sim.planning.PlannedPrediction: P from the trajectory optimiser)."""
     world.reset()
     predictor.reset()
@@ -99,7 +99,7 @@ def run_episode(
                 grasp = closest_grasp(predictor.goals, predicted, hand.position, hand.orientation)
                 p = straight_line_prediction(hand.position, hand.orientation, grasp)
             else:
-                p = prediction(predicted, hand.position, hand.orientation)
+                p = prediction(predicted, hand.position, hand.orientation, world.joint_positions())
             twist = blend(twist, p, alpha)
         world.apply(twist, close_gripper=False)
         correct[ticks] = predicted == goal

@@ -1,25 +1,26 @@
-"""The trajectory optimiser wired to a PyBullet world: the Panda's model, the scene's field
-(without the goal object, which the hand must reach into), and a goal's grasps as a goal set.
+"""The trajectory optimiser wired to a scene: the Panda's model, the scene's field (without
+the goal object, which the hand must reach into), a goal's grasps as a goal set, and the
+robot's P taken from the optimised trajectory.
 """
 
 from __future__ import annotations
 
 import functools
+import threading
 
 import numpy as np
 
 from learners.chomp import Chomp, ChompSettings, GraspSet, Plan, PlanningError, RobotModel
-from learners.geometry import quat_from_matrix
 from learners.policy import (
     TwistLimits,
     approach_target,
     closest_grasp,
     straight_line_prediction,
-    twist_toward,
 )
 from learners.sdf import BoxField
 from sim.panda import GRASP_LINK, panda_chain, panda_spheres
-from sim.sdf import scene_field
+from sim.scenes import Scene
+from sim.sdf import geometry_field, scene_field
 from sim.world import REST_POSTURE, World
 
 NEIGHBOURS = 3  # spheres on links this close in the chain may touch
@@ -53,7 +54,7 @@ def panda_model() -> RobotModel:
 
 def scene_boxes(world: World, leave_out: int | None = None) -> BoxField:
     """The field of the table, the walls and every object but `leave_out` (an index into
-    world.scene.objects)."""
+    world.scene.objects), as PyBullet holds them."""
     full = scene_field(world)
     if leave_out is None:
         return full
@@ -62,11 +63,12 @@ def scene_boxes(world: World, leave_out: int | None = None) -> BoxField:
     return BoxField(full.centers[keep], full.rotations[keep], full.half_extents[keep])
 
 
-def goal_set(world: World, goal: int) -> GraspSet:
-    grasps = world.scene.objects[goal].grasps
-    return GraspSet(
-        np.array([g.position for g in grasps]), np.array([g.orientation for g in grasps])
-    )
+def goal_set(scene: Scene, goal: int, standoff: bool = False) -> GraspSet:
+    """The goal's grasps as CHOMP's goal set; `standoff`: their pregrasps instead (the
+    poses PREGRASP_DISTANCE back along the approach, from where the hand moves straight in)."""
+    grasps = scene.objects[goal].grasps
+    positions = [g.pregrasp if standoff else g.position for g in grasps]
+    return GraspSet(np.array(positions), np.array([g.orientation for g in grasps]))
 
 
 def planner(world: World, goal: int, settings: ChompSettings | None = None) -> Chomp:
@@ -82,57 +84,150 @@ REPLAN_TICKS = 10  # a warm replan every this many ticks (10 Hz at the control r
 class PlannedPrediction:
     """The robot's P from the optimiser: the twist toward a point a few waypoints ahead on
     the optimised trajectory to the predicted goal (replacing learners.policy's straight
-    line). One plan per goal, warm-replanned from the arm's joints every REPLAN_TICKS calls;
-    once the hand is in the goal's approach, or where no plan can be made (the arm pushed
-    into an obstacle's margin), the straight-line P."""
+    line). The trajectory ends at a pregrasp of the goal, with the goal object itself in
+    the field (planned to the grasp with the object left out, the hand came at a top grasp
+    from the side and pressed against the object). One plan per goal, warm-replanned from
+    the arm's joints every REPLAN_TICKS calls; once the hand is near the pregrasp or in
+    the goal's approach, or while there is no plan (none made yet, or none possible: the
+    arm pushed into an obstacle's margin), the straight-line P.
 
-    def __init__(self, world: World, limits: TwistLimits | None = None):
-        self.world = world
+    The field comes from the scene's geometry (sim.sdf.geometry_field), so the assist
+    service, which knows the scene from its message, plans what the in-process study does.
+    Planning runs inline (`background` False: deterministic, for the simulated clock) or
+    on a thread of its own (`background` True: for the real clock, where a cold plan of
+    ~120 ms cannot hold up the 100 Hz inputs; P uses the newest plan there is)."""
+
+    def __init__(self, scene: Scene, limits: TwistLimits | None = None, background: bool = False):
+        self.scene = scene
+        self.goals = scene.goal_set()
         self.limits = limits or TwistLimits()
-        self.plans: dict[int, tuple[Chomp, GraspSet, Plan | None, int]] = {}
+        self.background = background
+        self.plans: dict[int, Plan | None] = {}
         self.calls = 0
+        self.made = 0  # plans made (cold or warm)
         self.failures = 0
+        self._planned_at: dict[int, int] = {}
+        self._path_of: Plan | None = None
+        self._path: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros(0))
+        self._chomp: Chomp | None = None  # one field for every goal: all objects in it
+        self._planners: dict[int, tuple[Chomp, GraspSet]] = {}
+        self._lock = threading.Condition()
+        self._generation = 0
+        self._wanted: tuple[int, int, np.ndarray] | None = None  # generation, goal, joints
+        self._thread: threading.Thread | None = None
+        self._closed = False
 
     def reset(self) -> None:
-        self.plans.clear()
+        """A new episode: the arm is back at its start, and old plans are of no use."""
+        with self._lock:
+            self._generation += 1
+            self.plans.clear()
+            self._planned_at.clear()
+            self._wanted = None
 
-    def __call__(self, goal: int, position: np.ndarray, orientation: np.ndarray) -> np.ndarray:
+    def close(self) -> None:
+        with self._lock:
+            self._closed = True
+            self._lock.notify_all()
+        if self._thread is not None:
+            self._thread.join()
+
+    def __call__(
+        self, goal: int, position: np.ndarray, orientation: np.ndarray, joints: np.ndarray
+    ) -> np.ndarray:
         self.calls += 1
-        grasp = closest_grasp(self.world.goal_set, goal, position, orientation)
+        grasp = closest_grasp(self.goals, goal, position, orientation)
         straight = straight_line_prediction(position, orientation, grasp, self.limits)
         near = np.linalg.norm(position - grasp.pregrasp) < NEAR_PREGRASP
         if near or approach_target(position, grasp) is grasp.position:
             return straight
-        joints = self.world.joint_positions()
-        plan = self._plan(goal, joints)
+        plan = self._plan(goal, np.asarray(joints, dtype=float))
         if plan is None:
             return straight
-        path = plan.trajectory
-        nearest = int(np.argmin(np.linalg.norm(path - joints, axis=1)))
-        target = path[min(nearest + LOOKAHEAD, len(path) - 1)]
-        frames, _, _ = panda_model().chain.frames(target[None])
-        tool = frames[0, panda_model().tool_link]
-        twist = twist_toward(
-            position, orientation, tool[:3, 3], quat_from_matrix(tool[:3, :3]), self.limits
-        )
-        # The way from the plan; the turn toward the grasp the user is turning to (the plan
-        # may end on another grasp of the goal set, and the two would fight at the end).
-        twist[3:] = straight[3:]
+        hand_path, remaining = self._hand_path(plan)
+        # Where the hand is along the plan, in the hand's own space: the arm's posture
+        # drifts from the plan's (the user's input, the controller's posture pull), and a
+        # joint-space nearest waypoint then lags behind the hand.
+        nearest = int(np.argmin(np.linalg.norm(hand_path - position, axis=1)))
+        offset = hand_path[min(nearest + LOOKAHEAD, len(hand_path) - 1)] - position
+        distance = float(np.linalg.norm(offset))
+        twist = straight.copy()
+        if distance > 1e-9:
+            # Heading from the plan; speed as the straight line's would be for the way left.
+            to_go = remaining[nearest] + float(np.linalg.norm(hand_path[nearest] - position))
+            speed = min(self.limits.linear_speed, self.limits.linear_gain * to_go)
+            twist[:3] = offset * (speed / distance)
+        # The turn is the straight-line P's, toward the grasp the user is turning to (the
+        # plan may end on another grasp of the goal set, and the two would fight at the end).
         return twist
 
-    def _plan(self, goal: int, joints: np.ndarray) -> Plan | None:
-        entry = self.plans.get(goal)
-        if entry is None:
-            entry = (planner(self.world, goal), goal_set(self.world, goal), None, -REPLAN_TICKS)
-        chomp, goals, plan, planned_at = entry
-        if plan is None or self.calls - planned_at >= REPLAN_TICKS:
-            try:
-                plan = (
-                    chomp.plan(joints, goals) if plan is None else chomp.replan(joints, goals, plan)
-                )
-            except PlanningError:
-                self.failures += 1
-                plan = None
-            planned_at = self.calls
-        self.plans[goal] = (chomp, goals, plan, planned_at)
+    def _hand_path(self, plan: Plan) -> tuple[np.ndarray, np.ndarray]:
+        """The hand's positions along a plan, and the path length left from each."""
+        if self._path_of is not plan:
+            model = panda_model()
+            frames, _, _ = model.chain.frames(plan.trajectory)
+            hand = frames[:, model.tool_link, :3, 3]
+            steps = np.linalg.norm(np.diff(hand, axis=0), axis=1)
+            remaining = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
+            self._path_of, self._path = plan, (hand, remaining)
+        return self._path
+
+    def _planner(self, goal: int) -> tuple[Chomp, GraspSet]:
+        if goal not in self._planners:
+            if self._chomp is None:
+                self._chomp = Chomp(panda_model(), geometry_field(self.scene))
+            self._planners[goal] = (self._chomp, goal_set(self.scene, goal, standoff=True))
+        return self._planners[goal]
+
+    def _solve(self, goal: int, joints: np.ndarray, previous: Plan | None) -> Plan | None:
+        chomp, goals = self._planner(goal)
+        try:
+            plan = (
+                chomp.plan(joints, goals)
+                if previous is None
+                else chomp.replan(joints, goals, previous)
+            )
+        except PlanningError:
+            self.failures += 1
+            return None
+        self.made += 1
         return plan
+
+    def _plan(self, goal: int, joints: np.ndarray) -> Plan | None:
+        """The plan P follows now: made or refreshed here (inline), or asked of the
+        planner thread (background) while the newest one it made is used."""
+        with self._lock:
+            plan = self.plans.get(goal)
+            due = self.calls - self._planned_at.get(goal, -REPLAN_TICKS) >= REPLAN_TICKS
+            if not due:
+                return plan
+            self._planned_at[goal] = self.calls
+            if self.background:
+                self._wanted = (self._generation, goal, joints.copy())
+                self._start_thread()
+                self._lock.notify_all()
+                return plan
+        plan = self._solve(goal, joints, plan)
+        self.plans[goal] = plan
+        return plan
+
+    def _start_thread(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._serve, name="planner", daemon=True)
+            self._thread.start()
+
+    def _serve(self) -> None:
+        """The planner thread: the newest request wins; a plan made for an episode that
+        has since been reset is dropped."""
+        while True:
+            with self._lock:
+                self._lock.wait_for(lambda: self._closed or self._wanted is not None)
+                if self._closed:
+                    return
+                generation, goal, joints = self._wanted
+                self._wanted = None
+                previous = self.plans.get(goal)
+            plan = self._solve(goal, joints, previous)
+            with self._lock:
+                if generation == self._generation:
+                    self.plans[goal] = plan

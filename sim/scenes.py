@@ -50,6 +50,11 @@ class Box:
         return np.array([c, s, 0.0]), np.array([-s, c, 0.0])
 
 
+TABLE = Box(  # every scene's table: its top is z = 0
+    "table", np.array([0.45, 0.0, -0.02]), np.array([0.65, 0.8, 0.02]), color=(0.8, 0.7, 0.55, 1.0)
+)
+
+
 @dataclass(frozen=True)
 class SceneObject:
     box: Box
@@ -68,11 +73,16 @@ class Scene:
     obstacles: tuple[Box, ...]
     start_position: np.ndarray
     start_orientation: np.ndarray = field(default_factory=lambda: START_ORIENTATION.copy())
+    # objects no grasp of the arm reaches: not goals, but still boxes on the table
+    unreachable: tuple[Box, ...] = ()
 
     def goal_set(self) -> GoalSet:
         return GoalSet([Goal(o.name, o.grasps) for o in self.objects])
 
     def with_objects(self, objects: tuple[SceneObject, ...]) -> Scene:
+        """The scene with only `objects` as goals; the others become unreachable boxes."""
+        kept = {o.name for o in objects}
+        dropped = tuple(o.box for o in self.objects if o.name not in kept)
         return Scene(
             self.seed,
             self.difficulty,
@@ -80,6 +90,7 @@ class Scene:
             self.obstacles,
             self.start_position,
             self.start_orientation,
+            self.unreachable + dropped,
         )
 
 

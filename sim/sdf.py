@@ -1,6 +1,10 @@
-"""The signed distance field of a PyBullet scene: every box-shaped body but the robot (the
-table, the objects, the walls), read back from PyBullet itself, so the field is of what the
-simulator collides with. Cached per scene (seed, difficulty and the bodies' poses)."""
+"""The signed distance field of a scene: its boxes (the table, the objects, the walls).
+
+Two builders of the same field. `scene_field` reads the boxes back from PyBullet, so the
+field is of what the simulator collides with (the trajectory benchmark plans on it).
+`geometry_field` builds it from the scene's own geometry, for a service that knows the
+scene only from its message and has no simulator (the assist service's P); a test holds
+the two together. Both are cached per scene."""
 
 from __future__ import annotations
 
@@ -8,15 +12,24 @@ import numpy as np
 import pybullet
 
 from learners.sdf import BoxField
+from sim.scenes import TABLE, Box, Scene
 
 _CACHE: dict[tuple, BoxField] = {}
 
 
+def _cached(key: tuple, centers, rotations, halves) -> BoxField:
+    key = (*key, np.round(np.array(centers), 6).tobytes())
+    if key not in _CACHE:
+        _CACHE[key] = BoxField(np.array(centers), np.array(rotations), np.array(halves))
+    return _CACHE[key]
+
+
 def scene_field(world, include_objects: bool = True) -> BoxField:
     """The field of a sim.world.World's scene. `include_objects` False leaves out the
-    objects (the goals the hand must reach into) and keeps the table and the walls."""
+    objects (the goals the hand must reach into) and keeps the table, the walls and the
+    objects no grasp reaches."""
     b = world.bullet
-    bodies = [world.table, *world.obstacle_ids]
+    bodies = [world.table, *world.obstacle_ids, *world.unreachable_ids]
     if include_objects:
         bodies += world.object_ids
     centers, rotations, halves = [], [], []
@@ -29,12 +42,24 @@ def scene_field(world, include_objects: bool = True) -> BoxField:
             centers.append(np.asarray(position) + rotation @ np.asarray(shape[5]))
             rotations.append(rotation)
             halves.append(0.5 * np.asarray(shape[3]))
-    key = (
-        world.scene.seed,
-        world.scene.difficulty,
-        include_objects,
-        np.round(np.array(centers), 6).tobytes(),
+    key = ("bullet", world.scene.seed, world.scene.difficulty, include_objects)
+    return _cached(key, centers, rotations, halves)
+
+
+def _yaw_matrix(box: Box) -> np.ndarray:
+    c, s = np.cos(box.yaw), np.sin(box.yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def geometry_field(scene: Scene, leave_out: int | None = None) -> BoxField:
+    """The field of the table, the obstacles and every object of `scene` but `leave_out`
+    (an index into scene.objects: the goal, which the hand must reach into)."""
+    boxes = [TABLE, *scene.obstacles, *scene.unreachable]
+    boxes += [o.box for k, o in enumerate(scene.objects) if k != leave_out]
+    key = ("geometry", scene.seed, scene.difficulty, leave_out)
+    return _cached(
+        key,
+        [b.center for b in boxes],
+        [_yaw_matrix(b) for b in boxes],
+        [b.half_extents for b in boxes],
     )
-    if key not in _CACHE:
-        _CACHE[key] = BoxField(np.array(centers), np.array(rotations), np.array(halves))
-    return _CACHE[key]

@@ -283,46 +283,72 @@ def _target(value: float, met: bool) -> dict:
 
 
 P_MODES = ("straight", "optimised")
+P_DIFFICULTIES = ("hard", "wall")  # tasks with an obstacle in the way
 
 
-def _p_scene(job: tuple[int, int]) -> list[dict]:
-    """One wall scene: every strategy once, aggressive assistance, with each P."""
+def p_scene_seed(seed: int, difficulty: str, scene: int) -> int:
+    """The study's own hard scenes; wall scenes drawn from the seed."""
+    if difficulty == "hard":
+        return scene_seed(StudyConfig(seed=seed), "hard", scene)
+    return seed * 10_000 + scene
+
+
+def p_user(seed: int, difficulty: str, scene: int, s: int, n_goals: int):
+    """The user of strategy STRATEGIES[s] in one scene of the P comparison: their params,
+    goal and noise seed (the same in process and through the services)."""
+    rng = np.random.default_rng([seed, scene, s, 7, P_DIFFICULTIES.index(difficulty)])
+    params = sample_user(STRATEGIES[s], rng)
+    return params, int(rng.integers(n_goals)), int(rng.integers(2**31))
+
+
+def _p_scene(job: tuple[int, str, int]) -> list[dict]:
+    """One scene: every strategy once, aggressive assistance, with each P."""
     from sim.planning import PlannedPrediction
 
-    seed, scene = job
-    world = open_world(seed * 10_000 + scene, "wall")
+    seed, difficulty, scene = job
+    world = open_world(p_scene_seed(seed, difficulty, scene), difficulty)
     rows = []
     try:
-        for s, strategy in enumerate(STRATEGIES):
-            rng = np.random.default_rng([seed, scene, s, 7])
-            params = sample_user(strategy, rng)
-            goal = int(rng.integers(len(world.scene.objects)))
+        for s in range(len(STRATEGIES)):
+            params, goal, noise_seed = p_user(seed, difficulty, scene, s, len(world.scene.objects))
             for mode in P_MODES:
-                prediction = PlannedPrediction(world) if mode == "optimised" else None
+                prediction = PlannedPrediction(world.scene) if mode == "optimised" else None
                 result = run_episode(
                     world,
                     GoalPredictor(world.scene.goal_set()),
                     params,
                     goal,
                     ARBITRATION_MODES["aggressive"],
-                    seed=seed * 1000 + scene * 10 + s,
+                    seed=noise_seed,
                     prediction=prediction,
                 )
-                rows.append({"mode": mode, "success": result.success, "time_s": result.time_s})
+                rows.append(p_row(difficulty, scene, s, mode, result.success, result.time_s))
     finally:
         world.close()
     return rows
 
 
+def p_row(difficulty: str, scene: int, s: int, mode: str, success: bool, time_s: float) -> dict:
+    return {
+        "difficulty": difficulty,
+        "scene": scene,
+        "strategy": STRATEGIES[s],
+        "mode": mode,
+        "success": bool(success),
+        "time_s": float(time_s),
+    }
+
+
 def compare_predictions(
     scenes: int, seed: int = 0, workers: int = 2, on_progress: Callable[[int], None] | None = None
 ) -> dict:
-    """Hard tasks with an obstacle in the way (wall scenes), aggressive assistance, every
-    strategy: success and completion time with the straight-line P and with P from the
-    trajectory optimiser, on the same users and seeds."""
+    """Hard tasks with an obstacle in the way (the study's hard scenes and wall scenes),
+    aggressive assistance, every strategy: success and completion time with the
+    straight-line P and with P from the trajectory optimiser, on the same users and seeds.
+    In process; services.simulate has the same through the services."""
     rows: list[dict] = []
-    jobs = [(seed, k) for k in range(scenes)]
-    workers = max(1, min(workers, scenes))
+    jobs = [(seed, d, k) for d in P_DIFFICULTIES for k in range(scenes)]
+    workers = max(1, min(workers, len(jobs)))
     if workers == 1:
         results = map(_p_scene, jobs)
     else:
@@ -332,18 +358,41 @@ def compare_predictions(
         for scene_rows in results:
             rows += scene_rows
             if on_progress is not None:
-                on_progress(1)
+                on_progress(len(scene_rows))
     finally:
         if workers > 1:
             pool.close()
             pool.join()
-    out = {"difficulty": "wall", "mode": "aggressive", "scenes": scenes}
-    for mode in P_MODES:
-        mine = [r for r in rows if r["mode"] == mode]
-        done = [r["time_s"] for r in mine if r["success"]]
-        out[mode] = {
-            "episodes": len(mine),
-            "success_rate": float(np.mean([r["success"] for r in mine])),
-            "time_s_mean": float(np.mean(done)) if done else None,
-        }
+    return summarize_predictions(rows, scenes)
+
+
+def summarize_predictions(rows: list[dict], scenes: int) -> dict:
+    """Per difficulty and P: episodes, success rate, mean time of the successful ones; and
+    the paired ratio of times (optimised over straight, over the episodes both P
+    completed: its mean and, less swayed by one long episode, its median)."""
+    out: dict = {"mode": "aggressive", "scenes": scenes}
+    for difficulty in P_DIFFICULTIES:
+        mine = [r for r in rows if r["difficulty"] == difficulty]
+        if not mine:
+            continue
+        cell: dict = {}
+        for mode in P_MODES:
+            these = [r for r in mine if r["mode"] == mode]
+            done = [r["time_s"] for r in these if r["success"]]
+            cell[mode] = {
+                "episodes": len(these),
+                "success_rate": float(np.mean([r["success"] for r in these])),
+                "time_s_mean": float(np.mean(done)) if done else None,
+            }
+        by_user = {}
+        for r in mine:
+            by_user.setdefault((r["scene"], r["strategy"]), {})[r["mode"]] = r
+        ratios = [
+            pair["optimised"]["time_s"] / pair["straight"]["time_s"]
+            for pair in by_user.values()
+            if len(pair) == 2 and pair["optimised"]["success"] and pair["straight"]["success"]
+        ]
+        cell["time_ratio_optimised/straight"] = float(np.mean(ratios)) if ratios else None
+        cell["time_ratio_median"] = float(np.median(ratios)) if ratios else None
+        out[difficulty] = cell
     return out

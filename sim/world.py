@@ -17,7 +17,7 @@ import numpy as np
 from learners.geometry import rotation_error
 from learners.goals import Grasp, grasped_goal
 from sim.quiet import quiet_c_output
-from sim.scenes import Box, Scene, SceneObject, make_scene
+from sim.scenes import TABLE, Box, Scene, SceneObject, make_scene
 
 with quiet_c_output():
     import pybullet
@@ -67,10 +67,7 @@ class World:
             )
         self.bullet.setGravity(0, 0, -9.81)
         self.bullet.setTimeStep(self.physics_dt)
-        self.table = self._add_box(
-            Box("table", np.array([0.45, 0.0, -0.02]), np.array([0.65, 0.8, 0.02])),
-            (0.8, 0.7, 0.55, 1.0),
-        )
+        self.table = self._add_box(TABLE, TABLE.color)
         infos = [self.bullet.getJointInfo(self.robot, j) for j in ARM_JOINTS]
         self.lower = np.array([i[8] for i in infos])
         self.upper = np.array([i[9] for i in infos])
@@ -78,10 +75,16 @@ class World:
         self.finger_speed = self.bullet.getJointInfo(self.robot, FINGER_JOINTS[0])[11]
         self.obstacle_ids = [self._add_box(b, b.color) for b in scene.obstacles]
         self.object_ids = [self._add_box(o.box, o.box.color) for o in scene.objects]
+        self.unreachable_ids = [self._add_box(b, b.color) for b in scene.unreachable]
         self.finger_target = FINGER_OPEN
         self.start_joints: np.ndarray | None = None
         self.start_joints = self._solve_ik(scene.start_position, scene.start_orientation)
         self.scene = scene if filtered else scene.with_objects(self._reachable_objects(scene))
+        if not filtered:  # object_ids[k] is scene.objects[k]; the rest stay as boxes
+            kept = {o.name for o in self.scene.objects}
+            ids = dict(zip([o.name for o in scene.objects], self.object_ids, strict=True))
+            self.object_ids = [ids[o.name] for o in self.scene.objects]
+            self.unreachable_ids += [ids[o.name] for o in scene.objects if o.name not in kept]
         if not self.scene.objects:
             self.close()
             raise RuntimeError(f"scene {scene.seed}/{scene.difficulty}: no reachable grasp")
@@ -154,7 +157,7 @@ class World:
     def _in_collision(self) -> bool:
         """Whether the arm (its base excepted, which stands on the table) or its own links
         come within the margin of anything."""
-        for body in [self.table, *self.obstacle_ids, *self.object_ids]:
+        for body in [self.table, *self.obstacle_ids, *self.object_ids, *self.unreachable_ids]:
             for contact in self.bullet.getClosestPoints(self.robot, body, COLLISION_MARGIN):
                 if contact[3] > 0:
                     return True

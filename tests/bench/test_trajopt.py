@@ -25,7 +25,7 @@ def test_rrt_connect_finds_a_clear_path_where_one_exists():
     world = open_world(1, "wall")
     try:
         chomp = planner(world, 1)
-        goals = goal_set(world, 1)
+        goals = goal_set(world.scene, 1)
         path = rrt_connect(chomp, world.start_joints, goals, 50)
         assert path is not None and path.shape == (51, 7)
         np.testing.assert_allclose(path[0], world.start_joints)

@@ -95,6 +95,7 @@ def test_demo_quick_end_to_end(tmp_path):
                 cell = summary["arbitration"][difficulty][condition][mode]
                 assert cell["time_s"] > 0 and 0.0 <= cell["success_rate"] <= 1.0
     assert summary["episodes"] == 2 * 4 * 2 * 3
+    assert "p_comparison" not in summary  # --quick leaves it out
     for path in summary["plots"].values():
         with open(path, "rb") as png:
             assert png.read(8) == b"\x89PNG\r\n\x1a\n"
@@ -110,12 +111,19 @@ def test_demo_table_output(tmp_path):
         "none",
         "--workers",
         "1",
+        "--p-scenes",
+        "1",
         "--no-progress",
         "--out",
         str(tmp_path),
     )
     assert result.returncode == 0, result.stderr
     assert "difficulty" in result.stdout and "target" in result.stdout
+    assert "P on tasks with an obstacle" in result.stdout
+    comparison = json.loads((tmp_path / "demo.json").read_text())["p_comparison"]
+    for difficulty in ("hard", "wall"):  # through the services: one scene, every strategy
+        for mode in ("straight", "optimised"):
+            assert comparison[difficulty][mode]["episodes"] == 4
 
 
 def test_bench_tick_prints_its_figures():

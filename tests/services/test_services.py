@@ -263,3 +263,58 @@ def test_the_protocol_docs_worked_example_runs(services, tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert "demo outcome closed" in result.stdout, result.stdout
+
+
+def test_the_optimised_p_through_the_services_is_the_in_process_one(zsession):
+    """On the simulated clock the assist service plans inline, from the scene it got in
+    the robot's message: the episode is the one the in-process study runs, tick for tick."""
+    from learners.arbitration import ARBITRATION_MODES
+    from learners.prediction import GoalPredictor
+    from sim.episode import run_episode
+    from sim.planning import PlannedPrediction
+    from sim.world import open_world
+
+    params = sample_user("direct", np.random.default_rng(4))
+    session = SimulatedSession(
+        zsession, "pat", 1, "wall", "aggressive", clock="sim", prediction="optimised"
+    )
+    served = session.run([EpisodeSpec(params, 0, "aggressive", 3)])[0]
+    world = open_world(1, "wall")
+    try:
+        local, straight = (
+            run_episode(
+                world,
+                GoalPredictor(world.scene.goal_set()),
+                params,
+                0,
+                ARBITRATION_MODES["aggressive"],
+                seed=3,
+                keep_trace=True,
+                prediction=prediction,
+            )
+            for prediction in (PlannedPrediction(world.scene), None)
+        )
+    finally:
+        world.close()
+    assert served.success and local.success
+    assert served.demo["ticks"] == local.ticks != straight.ticks
+    assert np.abs(np.array(served.demo["position"]) - local.trace.position).max() < 1e-9
+    assert not session.errors
+
+
+def test_the_optimised_p_on_the_real_clock_plans_off_the_input_path(zsession):
+    """Real clock: the planner runs on its own thread, and the user still gets there."""
+
+    def plans() -> int:
+        return query(zsession, keys.stats_key("assist"), b"", STATS)["counters"].get("plans", 0)
+
+    before = plans()
+    params = sample_user("over", np.random.default_rng(5))
+    session = SimulatedSession(
+        zsession, "quinn", 1, "wall", "aggressive", clock="real", prediction="optimised"
+    )
+    assert session.client.started["prediction"] == "optimised"
+    outcome = session.run([EpisodeSpec(params, 1, "aggressive", 8)])[0]
+    assert outcome.success, outcome.demo["outcome"]
+    assert not session.errors
+    assert plans() - before >= 5  # warm replans at ~10 Hz while assisting

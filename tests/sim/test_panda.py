@@ -7,7 +7,7 @@ from pybullet_utils.bullet_client import BulletClient
 from learners.sdf import BoxField
 from sim.panda import SPHERE_LINKS, _mesh_vertices, panda_chain, panda_spheres
 from sim.quiet import quiet_c_output
-from sim.sdf import scene_field
+from sim.sdf import geometry_field, scene_field
 from sim.world import open_world
 
 
@@ -70,7 +70,8 @@ def test_the_scene_field_is_the_boxes_pybullet_has():
     try:
         field = scene_field(world)
         assert isinstance(field, BoxField)
-        assert len(field) == 1 + len(world.obstacle_ids) + len(world.object_ids)  # reachable or not
+        boxes = len(world.obstacle_ids) + len(world.object_ids) + len(world.unreachable_ids)
+        assert len(field) == 1 + boxes
         wall = world.scene.obstacles[0]
         inside, _ = field.distance(wall.center[None])
         assert inside[0] == pytest.approx(-min(wall.half_extents))
@@ -78,6 +79,28 @@ def test_the_scene_field_is_the_boxes_pybullet_has():
         top = wall.center[2] + wall.half_extents[2]
         assert above[0] == pytest.approx(0.5 - top) and grad[0] == pytest.approx([0, 0, 1])
         assert scene_field(world) is field  # cached
-        assert len(scene_field(world, include_objects=False)) == 1 + len(world.scene.obstacles)
+        fixed = 1 + len(world.scene.obstacles) + len(world.scene.unreachable)
+        assert len(scene_field(world, include_objects=False)) == fixed
+    finally:
+        world.close()
+
+
+@pytest.mark.parametrize("kind", ["wall", "hard"])
+def test_the_field_from_the_scene_geometry_is_the_one_pybullet_has(kind):
+    """The assist service builds the field from the scene's message; it must be the field
+    of the boxes the simulator collides with."""
+    world = open_world(5, kind)
+    try:
+        bullet, geometry = scene_field(world), geometry_field(world.scene)
+        points = np.random.default_rng(0).uniform([-0.2, -0.8, -0.1], [1.0, 0.8, 0.8], (2000, 3))
+        d_bullet, g_bullet = bullet.distance(points)
+        d_geometry, g_geometry = geometry.distance(points)
+        assert np.abs(d_bullet - d_geometry).max() < 1e-6
+        assert np.abs(g_bullet - g_geometry).max() < 1e-4
+        without = geometry_field(world.scene, leave_out=0)
+        assert len(without) == len(geometry) - 1
+        inside, _ = without.distance(world.scene.objects[0].box.center[None])
+        assert inside[0] > 0  # the goal's own box is not an obstacle
+        assert geometry_field(world.scene) is geometry  # cached
     finally:
         world.close()
