@@ -34,7 +34,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from learners.geometry import quat_to_matrix
-from learners.kinematics import Chain
+from learners.kinematics import Chain, cross
 from learners.sdf import BoxField
 
 MAX_PROJECTION = 0.2  # rad: the largest joint step of one projection step
@@ -126,7 +126,8 @@ def _cost(d: np.ndarray, epsilon: float) -> tuple[np.ndarray, np.ndarray]:
 
 def _rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     """A rotation vector (..., 3) that turns `current` toward `target` (small-angle exact)."""
-    return 0.5 * np.sum(np.cross(current, target, axisa=-2, axisb=-2, axisc=-1), axis=-2)
+    columns = cross(np.swapaxes(current, -1, -2), np.swapaxes(target, -1, -2))
+    return 0.5 * np.sum(columns, axis=-2)
 
 
 class Chomp:
@@ -193,7 +194,7 @@ class Chomp:
         frames, axes, origins = chain.frames(q[None])
         frame = frames[0, self.robot.tool_link]
         moved = chain.moves[self.robot.tool_link]
-        linear = np.cross(axes[0], frame[:3, 3] - origins[0]).T * moved
+        linear = cross(axes[0], frame[:3, 3] - origins[0]).T * moved
         angular = axes[0].T * moved
         return frame[:3, 3], frame[:3, :3], np.vstack([linear, angular])
 

@@ -30,12 +30,17 @@ class Joint:
         return self.axis is not None
 
 
-def _rotations(axis: np.ndarray, angles: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) about a unit axis by N angles (Rodrigues)."""
+def _skew(axis: np.ndarray) -> np.ndarray:
     x, y, z = axis
-    k = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-    s, c = np.sin(angles)[:, None, None], np.cos(angles)[:, None, None]
-    return np.eye(3) + s * k + (1.0 - c) * (k @ k)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis, broadcast: np.cross costs more in its checks than in its
+    arithmetic on the optimiser's small arrays."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
 
 
 class Chain:
@@ -54,6 +59,9 @@ class Chain:
             index.append(counter if joint.moves else -1)
             counter += joint.moves
         self._index = tuple(index)
+        # Rodrigues' terms per moving joint: R(q) = I + sin(q) K + (1 - cos(q)) K^2
+        self._skews = tuple(_skew(j.axis) if j.moves else None for j in self.joints)
+        self._skews2 = tuple(k @ k if k is not None else None for k in self._skews)
         # moves[k, i]: moving joint i comes before link k, so it moves that link
         self.moves = np.zeros((len(self.joints), self.dof), dtype=bool)
         for k in range(len(self.joints)):
@@ -74,19 +82,21 @@ class Chain:
         if q.shape[1] != self.dof:
             raise ValueError(f"configurations need {self.dof} joint values, got {q.shape[1]}")
         n = len(q)
-        frame = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
         frames = np.empty((n, len(self.joints), 4, 4))
         axes = np.empty((n, self.dof, 3))
         origins = np.empty((n, self.dof, 3))
+        sines, cosines = np.sin(q)[:, :, None, None], 1.0 - np.cos(q)[:, :, None, None]
+        frame = np.broadcast_to(np.eye(4), (n, 4, 4))
         for k, joint in enumerate(self.joints):
             frame = frame @ joint.origin
             i = self._index[k]
             if i >= 0:
-                axes[:, i] = frame[:, :3, :3] @ joint.axis
+                rotation = frame[:, :3, :3]
+                axes[:, i] = rotation @ joint.axis
                 origins[:, i] = frame[:, :3, 3]
-                turn = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
-                turn[:, :3, :3] = _rotations(joint.axis, q[:, i])
-                frame = frame @ turn
+                # the turn about the joint's own axis: only the rotation part changes
+                turn = self._skews[k] * sines[:, i] + self._skews2[k] * cosines[:, i]
+                frame[:, :3, :3] = rotation + rotation @ turn
             frames[:, k] = frame
         return frames, axes, origins
 
@@ -100,9 +110,9 @@ class Chain:
         links = np.asarray(links, dtype=int)
         local = np.asarray(local, dtype=float)
         on = frames[:, links]  # (N, P, 4, 4)
-        positions = (on[..., :3, :3] @ local[None, :, :, None])[..., 0] + on[..., :3, 3]
+        positions = np.einsum("npij,pj->npi", on[..., :3, :3], local) + on[..., :3, 3]
         if not jacobians:
             return positions, None
         lever = positions[:, :, None, :] - origins[:, None, :, :]  # (N, P, dof, 3)
-        jac = np.cross(axes[:, None, :, :], lever) * self.moves[links][None, :, :, None]
+        jac = cross(axes[:, None, :, :], lever) * self.moves[links][None, :, :, None]
         return positions, np.swapaxes(jac, 2, 3)

@@ -34,22 +34,29 @@ class BoxField:
         p = points.reshape(-1, 3)
         if len(self) == 0:
             return np.full(shape, np.inf), np.zeros((*shape, 3))
-        # each point in each box's frame: (M, B, 3)
+        # each point in each box's frame, R^T (p - c): (M, B, 3), written out as three
+        # broadcasts (a batched matmul of 3x3s costs ten times as much in numpy)
         offsets = p[:, None, :] - self.centers[None]
-        local = (offsets[:, :, None, :] @ self.rotations[None])[:, :, 0, :]  # R^T (p - c)
+        rot = self.rotations
+        local = (
+            offsets[..., 0:1] * rot[None, :, 0, :]
+            + offsets[..., 1:2] * rot[None, :, 1, :]
+            + offsets[..., 2:3] * rot[None, :, 2, :]
+        )
         q = np.abs(local) - self.half_extents[None]
         outside = np.maximum(q, 0.0)
-        out_norm = np.linalg.norm(outside, axis=-1)
+        out_norm = np.sqrt(np.einsum("mbi,mbi->mb", outside, outside))
         inside = np.minimum(q.max(axis=-1), 0.0)
         d = out_norm + inside
         nearest = np.argmin(d, axis=1)
         rows = np.arange(len(p))
         local_n, q_n, out_n = local[rows, nearest], q[rows, nearest], outside[rows, nearest]
+        norm_n = out_norm[rows, nearest]
         sign = np.where(local_n >= 0, 1.0, -1.0)
         grad_local = np.where(
-            (out_norm[rows, nearest] > 0)[:, None],
-            sign * out_n / np.maximum(out_norm[rows, nearest], 1e-12)[:, None],
+            (norm_n > 0)[:, None],
+            sign * out_n / np.maximum(norm_n, 1e-12)[:, None],
             sign * (np.arange(3)[None] == np.argmax(q_n, axis=1)[:, None]),
         )
-        grad = (self.rotations[nearest] @ grad_local[:, :, None])[:, :, 0]
+        grad = np.einsum("mij,mj->mi", rot[nearest], grad_local)
         return d[rows, nearest].reshape(shape), grad.reshape(*shape, 3)

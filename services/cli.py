@@ -167,6 +167,16 @@ class _NoProgress:
         pass
 
 
+def _add_prediction_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--prediction",
+        choices=["straight", "optimised"],
+        default="straight",
+        help="the robot's P: the straight line to the predicted goal, or the next step "
+        "along the trajectory optimiser's path to it (default straight)",
+    )
+
+
 def _progress_bar(total: int, disabled: bool, unit: str = "episode", desc: str = "simulated study"):
     if disabled:
         return _NoProgress()
@@ -434,6 +444,7 @@ def _simulate(args: argparse.Namespace) -> int:
             args.seed,
             args.strategy,
             on_episode=report,
+            prediction=args.prediction,
         )
     summary = {
         "episodes": len(results),
@@ -470,6 +481,7 @@ def _drive(args: argparse.Namespace) -> int:
             difficulty=args.difficulty,
             arbitration=args.arbitration,
             clock="real",
+            prediction=args.prediction,
         )
         try:
             run(client)
@@ -645,7 +657,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     simulate.add_argument("--users", type=int, default=2, help="users at once (default 2)")
     simulate.add_argument("--episodes", type=int, default=2, help="episodes per user (2)")
-    simulate.add_argument("--difficulty", choices=["easy", "hard"], default="easy")
+    simulate.add_argument("--difficulty", choices=["easy", "hard", "wall"], default="easy")
     simulate.add_argument(
         "--arbitration",
         default="timid",
@@ -657,6 +669,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="one strategy for every user (default: in turn)",
     )
     simulate.add_argument("--clock", choices=["sim", "real"], default="sim")
+    _add_prediction_flag(simulate)
     simulate.add_argument("--seed", type=int, default=0, help="seed of scenes and users")
     simulate.add_argument(
         "--timeout", type=float, default=10.0, help="seconds to wait for the services (10)"
@@ -673,9 +686,10 @@ def build_parser() -> argparse.ArgumentParser:
         "n next episode, q quit), watching the robot's belief over the goals.",
     )
     drive.add_argument("--user", required=True, help="your user name (letters, digits, _.-)")
-    drive.add_argument("--difficulty", choices=["easy", "hard"], default="easy")
+    drive.add_argument("--difficulty", choices=["easy", "hard", "wall"], default="easy")
     drive.add_argument("--arbitration", default="timid", help="none, timid, aggressive, ramp:...")
     drive.add_argument("--seed", type=int, default=0, help="scene seed (default 0)")
+    _add_prediction_flag(drive)
     drive.add_argument(
         "--timeout", type=float, default=10.0, help="seconds to wait for the services (10)"
     )

@@ -363,6 +363,7 @@ def simulate_users(
     seed: int,
     strategy: str | None = None,
     on_episode: Callable[[str, EpisodeOutcome], None] | None = None,
+    prediction: str = "straight",
 ) -> list[tuple[str, EpisodeOutcome]]:
     """`users` simulated users at once (strategies in turn unless one is given), each in
     its own session of `episodes` episodes with a goal drawn anew each time."""
@@ -373,7 +374,13 @@ def simulate_users(
         kind = strategy or STRATEGIES[index % len(STRATEGIES)]
         name = f"sim-{kind}-{seed}-{index}"
         session = SimulatedSession(
-            zsession, name, seed * 1000 + index, difficulty, arbitration, clock
+            zsession,
+            name,
+            seed * 1000 + index,
+            difficulty,
+            arbitration,
+            clock,
+            prediction=prediction,
         )
         params = sample_user(kind, rng)
         n_goals = len(session.scene.objects)

@@ -234,8 +234,9 @@ def test_status_and_simulate_commands_against_running_services(services):
     report = json.loads(status.stdout)
     assert set(report) == {"robot", "assist", "goal-learner"}
     assert report["assist"]["stats"]["service"] == "assist"
+    optimised = ["--difficulty", "wall", "--prediction", "optimised"]
     simulate = subprocess.run(
-        [*cli, "simulate", *flags, "--users", "2", "--episodes", "1", "--json"],
+        [*cli, "simulate", *flags, "--users", "2", "--episodes", "1", "--json", *optimised],
         capture_output=True,
         text=True,
         timeout=120,
