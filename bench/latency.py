@@ -6,6 +6,11 @@ per command, when it was accepted (validated, clamped, set as the target of its 
 step) and when that step ran. Same host, so the stamps share one clock. Run with peers on
 loopback, then with every process a client of a Zenoh router. The baseline is a bare zenoh
 round trip between two processes, measured in the same run at the same rate.
+
+Then, with peers, the robot's P side by side: two sessions in a wall scene under aggressive
+assistance, one with the straight-line P and one with the optimised P, the user steering
+for each object's pregrasp in turn (3 s each), so that assistance is engaged and the
+planner thread replans and plans anew for each new goal while the inputs come in.
 """
 
 from __future__ import annotations
@@ -17,15 +22,21 @@ import sys
 import threading
 import time
 
+import numpy as np
 import zenoh
 
 from bench.common import percentiles, robot_stats
-from services.client import SessionClient, wait_for_services
+from learners.goals import PREGRASP_DISTANCE
+from protocols import keys
+from protocols.messages import STATE, STATS
+from services.client import SessionClient, query, wait_for_services
 from services.up import ASSISTANCE, Supervisor, die_with_parent, free_port_base, local_router
 from services.zconfig import zenoh_config
 
 RATE_HZ = 100.0
 WARMUP = 100
+STEER_SPEED = 0.1  # m/s toward the object steered for
+STEER_S = 3.0  # seconds per object
 
 
 def _paced(count: int, rate: float):
@@ -35,18 +46,47 @@ def _paced(count: int, rate: float):
         yield i
 
 
-def measure_session(config: zenoh.Config, inputs: int, user: str) -> dict:
+def measure_session(
+    config: zenoh.Config, inputs: int, user: str, prediction: str | None = None
+) -> dict:
+    """Small circles in an easy scene under timid assistance; or (`prediction` given) steer
+    for each object in turn in a wall scene under aggressive assistance with that P."""
+    steer = prediction is not None
     with zenoh.open(config) as zsession:
         wait_for_services(zsession, timeout=30.0)
-        client = SessionClient.start(zsession, user, seed=0, arbitration="timid", clock="real")
+        hand = {}
+        client = SessionClient.start(
+            zsession,
+            user,
+            seed=1 if steer else 0,
+            difficulty="wall" if steer else "easy",
+            arbitration="aggressive" if steer else "timid",
+            clock="real",
+            prediction=prediction or "straight",
+            subscriptions={"state": lambda b: hand.update(STATE.parse(b))} if steer else None,
+        )
+        targets = [  # each object's first pregrasp
+            np.array(g["position"]) - PREGRASP_DISTANCE * np.array(g["approach"])
+            for g in (o["grasps"][0] for o in client.started["scene"]["objects"])
+        ]
         try:
+            plans = _assist_counter(zsession, "plans")
             for i in _paced(WARMUP + inputs, RATE_HZ):
-                phase = 2 * math.pi * i / (4 * RATE_HZ)  # small circles: the arm keeps moving
-                linear = [0.03 * math.cos(phase), 0.03 * math.sin(phase), 0.0]
+                if steer:
+                    target = targets[int(i / RATE_HZ / STEER_S) % len(targets)]
+                    position = np.array(hand.get("position", client.started["state"]["position"]))
+                    offset = target - position
+                    distance = float(np.linalg.norm(offset))
+                    speed = min(STEER_SPEED, 2.0 * distance)
+                    linear = (offset * speed / max(distance, 1e-9)).tolist()
+                else:
+                    phase = 2 * math.pi * i / (4 * RATE_HZ)  # small circles: the arm keeps moving
+                    linear = [0.03 * math.cos(phase), 0.03 * math.sin(phase), 0.0]
                 client.send(linear, sent_ns=time.time_ns())
             time.sleep(0.2)
             stats = robot_stats(zsession, client.user, client.session)
             client.end()
+            plans = _assist_counter(zsession, "plans") - plans
         finally:
             client.close()
     accepted = stats["accepted_ms"][WARMUP:]
@@ -59,7 +99,12 @@ def measure_session(config: zenoh.Config, inputs: int, user: str) -> dict:
         "applied_p50_ms": applied_p50,
         "inputs": inputs,
         "lost": WARMUP + inputs - stats["commands"],
+        **({"plans": plans} if steer else {}),
     }
+
+
+def _assist_counter(zsession: zenoh.Session, name: str) -> int:
+    return query(zsession, keys.stats_key("assist"), b"", STATS)["counters"].get(name, 0)
 
 
 def echo(endpoint: str) -> None:
@@ -108,7 +153,12 @@ def run(inputs: int = 3000, verbose: bool = False) -> dict:
     figures["zenoh_rtt_p50_ms"] = zenoh_rtt(500)
     with Supervisor.on_free_ports(ASSISTANCE, verbose=verbose) as services:
         services.wait_ready()
-        peer = measure_session(zenoh_config(connect=services.client_endpoints()), inputs, "bench")
+        peers = zenoh_config(connect=services.client_endpoints())
+        peer = measure_session(peers, inputs, "bench")
+        for prediction in ("straight", "optimised"):
+            result = measure_session(peers, inputs, f"bench-{prediction}", prediction)
+            for key, value in result.items():
+                figures[f"wall_{prediction}.{key}"] = value
     with (
         local_router() as router,
         Supervisor(endpoints={}, mode="client", connect=[router], services=ASSISTANCE) as services,
@@ -120,6 +170,10 @@ def run(inputs: int = 3000, verbose: bool = False) -> dict:
             figures[f"{name}.{key}"] = value
     figures["applied_p50_ms"] = peer["applied_p50_ms"]
     figures["peer_p50/zenoh_rtt_p50"] = peer["p50_ms"] / figures["zenoh_rtt_p50_ms"]
+    for q in ("p50", "p99"):
+        figures[f"optimised_{q}/straight_{q}"] = (
+            figures[f"wall_optimised.{q}_ms"] / figures[f"wall_straight.{q}_ms"]
+        )
     return figures
 
 
