@@ -755,7 +755,8 @@ def build_parser() -> argparse.ArgumentParser:
         "name",
         choices=["tick", "latency", "load", "learning", "trajopt"],
         help="tick: one predict+arbitrate+blend tick; latency: input to command accepted in "
-        "the robot, peer and router; load: sessions held at 100 Hz within 5 ms p99; "
+        "the robot, peer and router, and with each P; load: sessions held at 100 Hz within "
+        "5 ms p99; "
         "learning: held-out prediction of simulated users after 0-10 demos, against the "
         "default and the true weights; trajopt: CHOMP against RRT-Connect on wall scenes",
     )
