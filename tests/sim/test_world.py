@@ -63,3 +63,28 @@ def test_hard_world_keeps_only_collision_free_grasps():
         assert isinstance(w, World)
     finally:
         w.close()
+
+
+def test_objects_no_grasp_reaches_stay_in_the_world_and_on_the_wire():
+    """Dropped as goals, they are still boxes: in the scene as `unreachable`, in PyBullet
+    (also in a world rebuilt from the filtered scene, as the robot's scene cache does),
+    and in the scene message."""
+    from services.wire import scene_from_message, scene_to_message
+    from sim.sdf import scene_field
+
+    world = open_world(1, "wall")  # a wall scene with objects behind the wall out of reach
+    try:
+        scene = world.scene
+        assert scene.unreachable and len(world.object_ids) == len(scene.objects)
+        assert len(world.unreachable_ids) == len(scene.unreachable)
+        again = scene_from_message(scene_to_message(scene))
+        assert [b.name for b in again.unreachable] == [b.name for b in scene.unreachable]
+        rebuilt = World(scene, filtered=True)
+        try:
+            first, second = scene_field(world), scene_field(rebuilt)
+            assert len(first) == len(second)
+            assert np.allclose(np.sort(first.centers, axis=0), np.sort(second.centers, axis=0))
+        finally:
+            rebuilt.close()
+    finally:
+        world.close()
