@@ -10,7 +10,8 @@ round trip between two processes, measured in the same run at the same rate.
 Then, with peers, the robot's P side by side: two sessions in a wall scene under aggressive
 assistance, one with the straight-line P and one with the optimised P, the user steering
 for each object's pregrasp in turn (3 s each), so that assistance is engaged and the
-planner thread replans and plans anew for each new goal while the inputs come in.
+planner thread replans and plans anew for each new goal while the inputs come in (the
+user keeps above the wall until over the object, so the arm is not pressed against it).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ RATE_HZ = 100.0
 WARMUP = 100
 STEER_SPEED = 0.1  # m/s toward the object steered for
 STEER_S = 3.0  # seconds per object
+OVER_Z = 0.45  # m: the steering user keeps above the wall until over the object
 
 
 def _paced(count: int, rate: float):
@@ -71,10 +73,13 @@ def measure_session(
         ]
         try:
             plans = _assist_counter(zsession, "plans")
+            failures = _assist_counter(zsession, "plan_failures")
             for i in _paced(WARMUP + inputs, RATE_HZ):
                 if steer:
-                    target = targets[int(i / RATE_HZ / STEER_S) % len(targets)]
+                    target = targets[int(i / RATE_HZ / STEER_S) % len(targets)].copy()
                     position = np.array(hand.get("position", client.started["state"]["position"]))
+                    if np.linalg.norm(target[:2] - position[:2]) > 0.05:
+                        target[2] = max(target[2], OVER_Z)
                     offset = target - position
                     distance = float(np.linalg.norm(offset))
                     speed = min(STEER_SPEED, 2.0 * distance)
@@ -87,6 +92,7 @@ def measure_session(
             stats = robot_stats(zsession, client.user, client.session)
             client.end()
             plans = _assist_counter(zsession, "plans") - plans
+            failures = _assist_counter(zsession, "plan_failures") - failures
         finally:
             client.close()
     accepted = stats["accepted_ms"][WARMUP:]
@@ -99,7 +105,7 @@ def measure_session(
         "applied_p50_ms": applied_p50,
         "inputs": inputs,
         "lost": WARMUP + inputs - stats["commands"],
-        **({"plans": plans} if steer else {}),
+        **({"plans": plans, "plan_failures": failures} if steer else {}),
     }
 
 

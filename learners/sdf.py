@@ -34,23 +34,22 @@ class BoxField:
         p = points.reshape(-1, 3)
         if len(self) == 0:
             return np.full(shape, np.inf), np.zeros((*shape, 3))
-        # each point in each box's frame, R^T (p - c): (M, B, 3), written out as three
-        # broadcasts (a batched matmul of 3x3s costs ten times as much in numpy)
-        offsets = p[:, None, :] - self.centers[None]
+        # Component by component, as (M, B) arrays: numpy's reductions and matmuls over an
+        # axis of 3 cost more than the arithmetic, and hold the GIL while they do (a plan
+        # on a background thread then held up the service's input thread by milliseconds).
+        offsets = [p[:, None, k] - self.centers[None, :, k] for k in range(3)]
         rot = self.rotations
-        local = (
-            offsets[..., 0:1] * rot[None, :, 0, :]
-            + offsets[..., 1:2] * rot[None, :, 1, :]
-            + offsets[..., 2:3] * rot[None, :, 2, :]
-        )
-        q = np.abs(local) - self.half_extents[None]
-        outside = np.maximum(q, 0.0)
-        out_norm = np.sqrt(np.einsum("mbi,mbi->mb", outside, outside))
-        inside = np.minimum(q.max(axis=-1), 0.0)
+        local = [sum(offsets[i] * rot[None, :, i, j] for i in range(3)) for j in range(3)]
+        q = [np.abs(local[j]) - self.half_extents[None, :, j] for j in range(3)]
+        outside = [np.maximum(qj, 0.0) for qj in q]
+        out_norm = np.sqrt(outside[0] ** 2 + outside[1] ** 2 + outside[2] ** 2)
+        inside = np.minimum(np.maximum(np.maximum(q[0], q[1]), q[2]), 0.0)
         d = out_norm + inside
         nearest = np.argmin(d, axis=1)
         rows = np.arange(len(p))
-        local_n, q_n, out_n = local[rows, nearest], q[rows, nearest], outside[rows, nearest]
+        local_n = np.stack([lj[rows, nearest] for lj in local], axis=1)
+        q_n = np.stack([qj[rows, nearest] for qj in q], axis=1)
+        out_n = np.stack([oj[rows, nearest] for oj in outside], axis=1)
         norm_n = out_norm[rows, nearest]
         sign = np.where(local_n >= 0, 1.0, -1.0)
         grad_local = np.where(
@@ -58,5 +57,6 @@ class BoxField:
             sign * out_n / np.maximum(norm_n, 1e-12)[:, None],
             sign * (np.arange(3)[None] == np.argmax(q_n, axis=1)[:, None]),
         )
-        grad = np.einsum("mij,mj->mi", rot[nearest], grad_local)
+        rot_n = rot[nearest]
+        grad = sum(rot_n[:, :, j] * grad_local[:, j : j + 1] for j in range(3))
         return d[rows, nearest].reshape(shape), grad.reshape(*shape, 3)

@@ -18,12 +18,14 @@ the arm was and go on.
 from __future__ import annotations
 
 import logging
+import multiprocessing
+import os
 import secrets
 import sys
 import threading
 import time
 from array import array
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -66,6 +68,17 @@ CONTROL_HZ = 100.0
 MODEL_TIMEOUT_S = 1.0
 ROBOT_TIMEOUT_S = 20.0  # opening a hard scene checks every grasp: allow for a slow machine
 MAX_REAL_DT = 0.05
+
+
+PLANNER_NICE = 10  # the planner process yields the CPU to the services' own work
+
+
+def planner_init() -> None:
+    """In the planner process: die with the service, and be nice to it."""
+    from services.up import die_with_parent
+
+    die_with_parent()
+    os.nice(PLANNER_NICE)
 
 
 def arbitration_of(spec: str) -> Arbitration:
@@ -167,6 +180,8 @@ class AssistService(ServiceNode):
         self.demo_writer = ThreadPoolExecutor(1, thread_name_prefix="assist-demo")
         self.robots: set[str] = set()
         self.learners: set[str] = set()
+        self._pool: ProcessPoolExecutor | None = None
+        self._pool_lock = threading.Lock()
         self._subs = [
             self.session.declare_subscriber(keys.all_sessions("input"), self._on_input),
             self.session.declare_subscriber(keys.all_sessions("state"), self._on_state),
@@ -262,7 +277,8 @@ class AssistService(ServiceNode):
         live.scene_message, live.model_version = opened["scene"], version
         live.recording = Recording(len(scene.objects))
         if request["prediction"] == "optimised":
-            live.planned = PlannedPrediction(scene, background=request["clock"] == "real")
+            pool = self._planner_pool() if request["clock"] == "real" else None
+            live.planned = PlannedPrediction(scene, planner=pool)
         self._watch_beliefs(live)
         self.sessions[(user, name)] = live
         self.count("sessions")
@@ -289,6 +305,19 @@ class AssistService(ServiceNode):
             model_version=version,
             prediction=request["prediction"],
         )
+
+    def _planner_pool(self) -> ProcessPoolExecutor:
+        """The process real-clock sessions' optimised P is planned in (started with the
+        first such session): plans there cannot take the GIL from the input path. Started
+        here, on a query thread that lives as long as the service, because the process
+        dies with the thread that started it (PR_SET_PDEATHSIG is per thread)."""
+        with self._pool_lock:
+            if self._pool is None:
+                self._pool = ProcessPoolExecutor(
+                    1, mp_context=multiprocessing.get_context("spawn"), initializer=planner_init
+                )
+                self._pool.submit(int).result()  # start its process now, from this thread
+            return self._pool
 
     def _user_weights(self, user: str) -> tuple[np.ndarray, int | None]:
         """The user's current learned weights from the goal-learner service, or the
@@ -694,6 +723,8 @@ class AssistService(ServiceNode):
                 handle.undeclare()
             self.workers.shutdown(wait=True, cancel_futures=True)
             self.demo_writer.shutdown(wait=True)
+            if self._pool is not None:
+                self._pool.shutdown(wait=True, cancel_futures=True)
         finally:
             super().close()
 

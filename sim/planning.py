@@ -6,7 +6,9 @@ robot's P taken from the optimised trajectory.
 from __future__ import annotations
 
 import functools
+import logging
 import threading
+from concurrent.futures import Executor
 
 import numpy as np
 
@@ -23,6 +25,7 @@ from sim.scenes import Scene
 from sim.sdf import geometry_field, scene_field
 from sim.world import REST_POSTURE, World
 
+log = logging.getLogger("assist.planning")
 NEIGHBOURS = 3  # spheres on links this close in the chain may touch
 
 
@@ -76,6 +79,24 @@ def planner(world: World, goal: int, settings: ChompSettings | None = None) -> C
     return Chomp(panda_model(), scene_boxes(world, leave_out=goal), settings or ChompSettings())
 
 
+@functools.cache
+def _chomp(field: BoxField) -> Chomp:
+    return Chomp(panda_model(), field)
+
+
+def solve(scene: Scene, goal: int, joints: np.ndarray, previous: Plan | None) -> Plan | None:
+    """PlannedPrediction's plan (or, from `previous`, replan) to a pregrasp of `goal`, with
+    every object in the field; None where no plan can be made. A function of its arguments
+    alone, so that it runs the same in this process or in a planner process."""
+    chomp, goals = _chomp(geometry_field(scene)), goal_set(scene, goal, standoff=True)
+    try:
+        if previous is None:
+            return chomp.plan(joints, goals)
+        return chomp.replan(joints, goals, previous)
+    except PlanningError:
+        return None
+
+
 LOOKAHEAD = 16  # waypoints ahead of the nearest: where P heads (chosen on seed 1, docs/science.md)
 NEAR_PREGRASP = 0.06  # m: from here in, P is the straight line to the user's grasp
 REPLAN_TICKS = 10  # a warm replan every this many ticks (10 Hz at the control rate)
@@ -93,15 +114,20 @@ class PlannedPrediction:
 
     The field comes from the scene's geometry (sim.sdf.geometry_field), so the assist
     service, which knows the scene from its message, plans what the in-process study does.
-    Planning runs inline (`background` False: deterministic, for the simulated clock) or
-    on a thread of its own (`background` True: for the real clock, where a cold plan of
-    ~120 ms cannot hold up the 100 Hz inputs; P uses the newest plan there is)."""
+    Planning runs inline (no `planner`: deterministic, for the simulated clock) or in the
+    background (for the real clock, where a cold plan of ~120 ms cannot hold up the 100 Hz
+    inputs; P uses the newest plan there is): a thread of this object's hands each request
+    to `planner`, an executor. The assist service's is a process of its own: on a thread
+    of the service, a plan held up its input thread's GIL by 5 ms at the 99th percentile.
+    """
 
-    def __init__(self, scene: Scene, limits: TwistLimits | None = None, background: bool = False):
+    def __init__(
+        self, scene: Scene, limits: TwistLimits | None = None, planner: Executor | None = None
+    ):
         self.scene = scene
         self.goals = scene.goal_set()
         self.limits = limits or TwistLimits()
-        self.background = background
+        self.planner = planner
         self.plans: dict[int, Plan | None] = {}
         self.calls = 0
         self.made = 0  # plans made (cold or warm)
@@ -109,8 +135,6 @@ class PlannedPrediction:
         self._planned_at: dict[int, int] = {}
         self._path_of: Plan | None = None
         self._path: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros(0))
-        self._chomp: Chomp | None = None  # one field for every goal: all objects in it
-        self._planners: dict[int, tuple[Chomp, GraspSet]] = {}
         self._lock = threading.Condition()
         self._generation = 0
         self._wanted: tuple[int, int, np.ndarray] | None = None  # generation, goal, joints
@@ -172,37 +196,27 @@ class PlannedPrediction:
             self._path_of, self._path = plan, (hand, remaining)
         return self._path
 
-    def _planner(self, goal: int) -> tuple[Chomp, GraspSet]:
-        if goal not in self._planners:
-            if self._chomp is None:
-                self._chomp = Chomp(panda_model(), geometry_field(self.scene))
-            self._planners[goal] = (self._chomp, goal_set(self.scene, goal, standoff=True))
-        return self._planners[goal]
-
     def _solve(self, goal: int, joints: np.ndarray, previous: Plan | None) -> Plan | None:
-        chomp, goals = self._planner(goal)
-        try:
-            plan = (
-                chomp.plan(joints, goals)
-                if previous is None
-                else chomp.replan(joints, goals, previous)
-            )
-        except PlanningError:
+        if self.planner is None:
+            plan = solve(self.scene, goal, joints, previous)
+        else:
+            plan = self.planner.submit(solve, self.scene, goal, joints, previous).result()
+        if plan is None:
             self.failures += 1
-            return None
-        self.made += 1
+        else:
+            self.made += 1
         return plan
 
     def _plan(self, goal: int, joints: np.ndarray) -> Plan | None:
         """The plan P follows now: made or refreshed here (inline), or asked of the
-        planner thread (background) while the newest one it made is used."""
+        planner (background) while the newest one it made is used."""
         with self._lock:
             plan = self.plans.get(goal)
             due = self.calls - self._planned_at.get(goal, -REPLAN_TICKS) >= REPLAN_TICKS
             if not due:
                 return plan
             self._planned_at[goal] = self.calls
-            if self.background:
+            if self.planner is not None:
                 self._wanted = (self._generation, goal, joints.copy())
                 self._start_thread()
                 self._lock.notify_all()
@@ -217,8 +231,8 @@ class PlannedPrediction:
             self._thread.start()
 
     def _serve(self) -> None:
-        """The planner thread: the newest request wins; a plan made for an episode that
-        has since been reset is dropped."""
+        """The thread handing requests to the planner: the newest request wins; a plan
+        made for an episode that has since been reset is dropped."""
         while True:
             with self._lock:
                 self._lock.wait_for(lambda: self._closed or self._wanted is not None)
@@ -227,7 +241,12 @@ class PlannedPrediction:
                 generation, goal, joints = self._wanted
                 self._wanted = None
                 previous = self.plans.get(goal)
-            plan = self._solve(goal, joints, previous)
+            try:
+                plan = self._solve(goal, joints, previous)
+            except Exception:  # the planner's process died: P stays the straight line
+                log.exception("the planner failed")
+                self.failures += 1
+                plan = None
             with self._lock:
                 if generation == self._generation:
                     self.plans[goal] = plan

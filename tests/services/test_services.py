@@ -304,18 +304,20 @@ def test_the_optimised_p_through_the_services_is_the_in_process_one(zsession):
 
 
 def test_the_optimised_p_on_the_real_clock_plans_off_the_input_path(zsession):
-    """Real clock: the planner runs on its own thread, and the user still gets there."""
+    """Real clock: the plans are made in the assist service's planner process, and the user
+    still gets there; the process outlives the session that started it."""
 
     def plans() -> int:
         return query(zsession, keys.stats_key("assist"), b"", STATS)["counters"].get("plans", 0)
 
-    before = plans()
-    params = sample_user("over", np.random.default_rng(5))
-    session = SimulatedSession(
-        zsession, "quinn", 1, "wall", "aggressive", clock="real", prediction="optimised"
-    )
-    assert session.client.started["prediction"] == "optimised"
-    outcome = session.run([EpisodeSpec(params, 1, "aggressive", 8)])[0]
-    assert outcome.success, outcome.demo["outcome"]
-    assert not session.errors
-    assert plans() - before >= 5  # warm replans at ~10 Hz while assisting
+    for name, seed in (("quinn", 5), ("rosa", 6)):
+        before = plans()
+        params = sample_user("over", np.random.default_rng(seed))
+        session = SimulatedSession(
+            zsession, name, 1, "wall", "aggressive", clock="real", prediction="optimised"
+        )
+        assert session.client.started["prediction"] == "optimised"
+        outcome = session.run([EpisodeSpec(params, 1, "aggressive", 8)])[0]
+        assert outcome.success, outcome.demo["outcome"]
+        assert not session.errors
+        assert plans() - before >= 5  # warm replans at ~10 Hz while assisting

@@ -157,13 +157,15 @@ def test_background_planning_answers_at_once_then_follows_the_same_plan(wall_wor
     until the planner thread has one, then the twist the inline planner gives."""
     import threading
     import time
+    from concurrent.futures import ThreadPoolExecutor
 
     from learners.policy import closest_grasp, straight_line_prediction
     from sim.planning import PlannedPrediction
 
     scene, hand, joints = wall_world.scene, wall_world.hand(), wall_world.start_joints
     inline = PlannedPrediction(scene)
-    background = PlannedPrediction(scene, background=True)
+    pool = ThreadPoolExecutor(1)
+    background = PlannedPrediction(scene, planner=pool)
     try:
         grasp = closest_grasp(scene.goal_set(), 0, hand.position, hand.orientation)
         straight = straight_line_prediction(hand.position, hand.orientation, grasp)
@@ -178,4 +180,5 @@ def test_background_planning_answers_at_once_then_follows_the_same_plan(wall_wor
         assert np.array_equal(followed, planned)
     finally:
         background.close()
+        pool.shutdown()
     assert all(thread.name != "planner" for thread in threading.enumerate())
