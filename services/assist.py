@@ -721,10 +721,10 @@ class AssistService(ServiceNode):
         try:
             for handle in [*self._subs, *self._queryables]:
                 handle.undeclare()
+            if self._pool is not None:  # first: it dies with the query thread that started it
+                self._pool.shutdown(wait=True, cancel_futures=True)
             self.workers.shutdown(wait=True, cancel_futures=True)
             self.demo_writer.shutdown(wait=True)
-            if self._pool is not None:
-                self._pool.shutdown(wait=True, cancel_futures=True)
         finally:
             super().close()
 
