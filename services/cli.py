@@ -150,12 +150,15 @@ def _study_over_services(args: argparse.Namespace, config, out: Path, progress, 
 
 
 def _plots(summary: dict, result, out: Path) -> dict:
-    from services.report import plot_completion_times, plot_prediction_trace
+    from services.report import plot_completion_times, plot_p_comparison, plot_prediction_trace
 
     plots = {"fig2_completion_time": str(plot_completion_times(summary, out / "fig2_time.png"))}
     if result.trace is not None:
         path = plot_prediction_trace(result.trace, out / "fig3_prediction.png")
         plots["fig3_prediction"] = str(path)
+    if "p_comparison" in summary:
+        path = plot_p_comparison(summary["p_comparison"], out / "p_comparison.png")
+        plots["p_comparison"] = str(path)
     return plots
 
 

@@ -112,3 +112,42 @@ def plot_completion_times(summary: dict, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def plot_p_comparison(comparison: dict, path: Path) -> Path:
+    """Each user's completion time with the optimised P against the straight-line P's, one
+    panel per kind of task: below the diagonal the optimised P was faster; a cross is an
+    episode that failed (40 s)."""
+    kinds = [k for k, cell in comparison.items() if isinstance(cell, dict)]
+    fig, axes = plt.subplots(1, len(kinds), figsize=(5 * len(kinds), 4.6), squeeze=False)
+    for ax, kind in zip(axes[0], kinds, strict=True):
+        pairs = comparison[kind]["pairs"]
+        straight = np.array([p["straight_s"] for p in pairs])
+        optimised = np.array([p["optimised_s"] for p in pairs])
+        both = np.array([p["straight_success"] and p["optimised_success"] for p in pairs])
+        top = max(10.0, float(max(straight.max(), optimised.max())) * 1.05)
+        ax.plot([0, top], [0, top], color="0.6", lw=1, zorder=1)
+        ax.scatter(straight[both], optimised[both], color=RIGHT, s=28, zorder=2, label="both done")
+        ax.scatter(
+            straight[~both],
+            optimised[~both],
+            color=WRONG,
+            marker="x",
+            s=40,
+            zorder=2,
+            label="one or both failed",
+        )
+        ax.set_xlim(0, top)
+        ax.set_ylim(0, top)
+        ax.set_aspect("equal")
+        ax.set_xlabel("straight-line P: completion time (s)")
+        ax.set_ylabel("optimised P: completion time (s)")
+        median = comparison[kind]["time_ratio_median"]
+        note = f", median ratio {median:.2f}" if median is not None else ""
+        ax.set_title(f"{kind} scenes: {len(pairs)} users{note}")
+        ax.legend(loc="upper left", fontsize=8)
+    fig.suptitle("The robot's P: the same users with each (aggressive assistance)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

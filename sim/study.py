@@ -369,7 +369,8 @@ def compare_predictions(
 def summarize_predictions(rows: list[dict], scenes: int) -> dict:
     """Per difficulty and P: episodes, success rate, mean time of the successful ones; and
     the paired ratio of times (optimised over straight, over the episodes both P
-    completed: its mean and, less swayed by one long episode, its median)."""
+    completed: its mean and, less swayed by one long episode, its median); and every
+    user's pair of episodes, for the plot."""
     out: dict = {"mode": "aggressive", "scenes": scenes}
     for difficulty in P_DIFFICULTIES:
         mine = [r for r in rows if r["difficulty"] == difficulty]
@@ -384,9 +385,21 @@ def summarize_predictions(rows: list[dict], scenes: int) -> dict:
                 "success_rate": float(np.mean([r["success"] for r in these])),
                 "time_s_mean": float(np.mean(done)) if done else None,
             }
-        by_user = {}
+        by_user: dict = {}
         for r in mine:
             by_user.setdefault((r["scene"], r["strategy"]), {})[r["mode"]] = r
+        cell["pairs"] = [
+            {
+                "scene": scene,
+                "strategy": strategy,
+                **{f"{m}_s": pair[m]["time_s"] for m in P_MODES},
+                **{f"{m}_success": pair[m]["success"] for m in P_MODES},
+            }
+            for (scene, strategy), pair in sorted(
+                by_user.items(), key=lambda item: (item[0][0], STRATEGIES.index(item[0][1]))
+            )
+            if len(pair) == 2
+        ]
         ratios = [
             pair["optimised"]["time_s"] / pair["straight"]["time_s"]
             for pair in by_user.values()

@@ -121,6 +121,7 @@ def test_demo_table_output(tmp_path):
     assert "difficulty" in result.stdout and "target" in result.stdout
     assert "P on tasks with an obstacle" in result.stdout
     comparison = json.loads((tmp_path / "demo.json").read_text())["p_comparison"]
+    assert (tmp_path / "p_comparison.png").read_bytes()[:4] == b"\x89PNG"
     for difficulty in ("hard", "wall"):  # through the services: one scene, every strategy
         for mode in ("straight", "optimised"):
             assert comparison[difficulty][mode]["episodes"] == 4

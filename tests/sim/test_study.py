@@ -28,3 +28,15 @@ def test_the_summary_pairs_each_user_s_two_episodes():
     assert cell["optimised"] == {"episodes": 2, "success_rate": 0.5, "time_s_mean": 4.5}
     assert cell["time_ratio_optimised/straight"] == pytest.approx(0.75)
     assert cell["time_ratio_median"] == pytest.approx(0.75)
+    assert [p["strategy"] for p in cell["pairs"]] == ["direct", "axis"]
+    assert cell["pairs"][1]["optimised_s"] == 40.0 and not cell["pairs"][1]["optimised_success"]
+
+
+def test_the_p_comparison_plot(tmp_path):
+    from services.report import plot_p_comparison
+
+    rows = [
+        p_row("wall", 0, s, m, s == 0, 5.0 + s) for s in range(2) for m in ("straight", "optimised")
+    ]
+    path = plot_p_comparison(summarize_predictions(rows, scenes=1), tmp_path / "p.png")
+    assert path.read_bytes()[:4] == b"\x89PNG"
