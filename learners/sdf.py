@@ -34,9 +34,8 @@ class BoxField:
         p = points.reshape(-1, 3)
         if len(self) == 0:
             return np.full(shape, np.inf), np.zeros((*shape, 3))
-        # Component by component, as (M, B) arrays: numpy's reductions and matmuls over an
-        # axis of 3 cost more than the arithmetic, and hold the GIL while they do (a plan
-        # on a background thread then held up the service's input thread by milliseconds).
+        # Component by component, as (M, B) arrays: numpy's reductions and batched matmuls
+        # over an axis of 3 cost more than the arithmetic (this halved the field's time).
         offsets = [p[:, None, k] - self.centers[None, :, k] for k in range(3)]
         rot = self.rotations
         local = [sum(offsets[i] * rot[None, :, i, j] for i in range(3)) for j in range(3)]

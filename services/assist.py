@@ -9,8 +9,8 @@ answers with the session's keys, its scene and the first state. Each input on
 twist), arbitration turns confidence into alpha, and (1 - alpha) U + alpha P goes to the
 robot on `command` (P the straight line to the predicted goal, or with `prediction`
 "optimised" the next step along CHOMP's trajectory to it, sim/planning.py); the belief
-goes to the user on `belief`. Closing the gripper ends the
-episode; the demonstration is published on `demo`. If the robot service disappears
+goes to the user on `belief`. Closing the gripper ends the episode; the demonstration is
+published on `demo`. If the robot service disappears
 (liveliness), sessions hold and tell their users; when it is back, they are reopened where
 the arm was and go on.
 """

@@ -171,9 +171,11 @@ class _NoProgress:
 
 
 def _add_prediction_flag(parser: argparse.ArgumentParser) -> None:
+    from protocols.messages import PREDICTIONS
+
     parser.add_argument(
         "--prediction",
-        choices=["straight", "optimised"],
+        choices=PREDICTIONS,
         default="straight",
         help="the robot's P: the straight line to the predicted goal, or the next step "
         "along the trajectory optimiser's path to it (default straight)",

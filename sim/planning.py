@@ -1,6 +1,6 @@
-"""The trajectory optimiser wired to a scene: the Panda's model, the scene's field (without
-the goal object, which the hand must reach into), a goal's grasps as a goal set, and the
-robot's P taken from the optimised trajectory.
+"""The trajectory optimiser wired to a scene: the Panda's model, the scene's field, a goal's
+grasps (or their pregrasps) as a goal set, and the robot's P taken from the optimised
+trajectory.
 """
 
 from __future__ import annotations
@@ -116,9 +116,9 @@ class PlannedPrediction:
     service, which knows the scene from its message, plans what the in-process study does.
     Planning runs inline (no `planner`: deterministic, for the simulated clock) or in the
     background (for the real clock, where a cold plan of ~120 ms cannot hold up the 100 Hz
-    inputs; P uses the newest plan there is): a thread of this object's hands each request
-    to `planner`, an executor. The assist service's is a process of its own: on a thread
-    of the service, a plan held up its input thread's GIL by 5 ms at the 99th percentile.
+    inputs; P uses the newest plan there is): a thread of this object hands each request
+    to `planner`, an executor. The assist service's executor is a process of its own:
+    planning on a thread of the service raised its input latency's p99 from 2 to 8 ms.
     """
 
     def __init__(
