@@ -6,7 +6,7 @@ import numpy as np
 
 from protocols import keys
 from protocols.messages import STATS
-from services.client import query
+from services.bus import query
 
 
 def percentiles(samples, *qs: float) -> list[float]:

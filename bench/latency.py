@@ -27,12 +27,16 @@ import numpy as np
 import zenoh
 
 from bench.common import percentiles, robot_stats
+from cli.args import integer
+from clients.session import SessionClient, wait_for_services
 from learners.goals import PREGRASP_DISTANCE
 from protocols import keys
-from protocols.messages import STATE, STATS
-from services.client import SessionClient, query, wait_for_services
-from services.up import ASSISTANCE, Supervisor, die_with_parent, free_port_base, local_router
-from services.zconfig import zenoh_config
+from protocols.messages import POLICIES, STATE, STATS, SessionOptions
+from protocols.pacing import CycleTimer
+from protocols.teleop import UserInput
+from services.bus import query, zenoh_config
+from services.registry import SESSION_SERVICES
+from services.supervisor import Supervisor, die_with_parent, free_port_base, local_router
 
 RATE_HZ = 100.0
 WARMUP = 100
@@ -42,29 +46,32 @@ OVER_Z = 0.45  # m: the steering user keeps above the wall until over the object
 
 
 def _paced(count: int, rate: float):
-    start = time.monotonic()
+    timer = CycleTimer(1.0 / rate, max_lag_s=None)  # every input counts: none skipped
     for i in range(count):
-        time.sleep(max(0.0, start + i / rate - time.monotonic()))
+        timer.wait()
         yield i
 
 
 def measure_session(
-    config: zenoh.Config, inputs: int, user: str, prediction: str | None = None
+    config: zenoh.Config, inputs: int, user: str, policy: str | None = None
 ) -> dict:
-    """Small circles in an easy scene under timid assistance; or (`prediction` given) steer
+    """Small circles in an easy scene under timid assistance; or (`policy` given) steer
     for each object in turn in a wall scene under aggressive assistance with that P."""
-    steer = prediction is not None
+    steer = policy is not None
     with zenoh.open(config) as zsession:
         wait_for_services(zsession, timeout=30.0)
         hand = {}
-        client = SessionClient.start(
-            zsession,
-            user,
+        options = SessionOptions(
             seed=1 if steer else 0,
             difficulty="wall" if steer else "easy",
             arbitration="aggressive" if steer else "timid",
             clock="real",
-            prediction=prediction or "straight",
+            policy=policy or "straight",
+        )
+        client = SessionClient.start(
+            zsession,
+            user,
+            options,
             subscriptions={"state": lambda b: hand.update(STATE.parse(b))} if steer else None,
         )
         targets = [  # each object's first pregrasp
@@ -76,18 +83,12 @@ def measure_session(
             failures = _assist_counter(zsession, "plan_failures")
             for i in _paced(WARMUP + inputs, RATE_HZ):
                 if steer:
-                    target = targets[int(i / RATE_HZ / STEER_S) % len(targets)].copy()
                     position = np.array(hand.get("position", client.started["state"]["position"]))
-                    if np.linalg.norm(target[:2] - position[:2]) > 0.05:
-                        target[2] = max(target[2], OVER_Z)
-                    offset = target - position
-                    distance = float(np.linalg.norm(offset))
-                    speed = min(STEER_SPEED, 2.0 * distance)
-                    linear = (offset * speed / max(distance, 1e-9)).tolist()
+                    linear = _steer(targets, i, position)
                 else:
                     phase = 2 * math.pi * i / (4 * RATE_HZ)  # small circles: the arm keeps moving
-                    linear = [0.03 * math.cos(phase), 0.03 * math.sin(phase), 0.0]
-                client.send(linear, sent_ns=time.time_ns())
+                    linear = np.array([0.03 * math.cos(phase), 0.03 * math.sin(phase), 0.0])
+                client.send(UserInput(linear, np.zeros(3)), sent_ns=time.time_ns())
             time.sleep(0.2)
             stats = robot_stats(zsession, client.user, client.session)
             client.end()
@@ -109,6 +110,17 @@ def measure_session(
     }
 
 
+def _steer(targets: list[np.ndarray], i: int, position: np.ndarray) -> np.ndarray:
+    """Input `i` of the steering user: toward the object of the moment, above the wall
+    until over it."""
+    target = targets[int(i / RATE_HZ / STEER_S) % len(targets)].copy()
+    if np.linalg.norm(target[:2] - position[:2]) > 0.05:
+        target[2] = max(target[2], OVER_Z)
+    offset = target - position
+    distance = float(np.linalg.norm(offset))
+    return offset * min(STEER_SPEED, 2.0 * distance) / max(distance, 1e-9)
+
+
 def _assist_counter(zsession: zenoh.Session, name: str) -> int:
     return query(zsession, keys.stats_key("assist"), b"", STATS)["counters"].get(name, 0)
 
@@ -117,9 +129,9 @@ def echo(endpoint: str) -> None:
     """The far end of the bare round trip: pong every ping, until stdin closes."""
     config = zenoh_config(listen=[endpoint])
     with zenoh.open(config) as session:
-        publisher = session.declare_publisher("bench/pong", express=True)
+        publisher = session.declare_publisher(keys.bench_key("pong"), express=True)
         subscriber = session.declare_subscriber(
-            "bench/ping", lambda sample: publisher.put(sample.payload.to_bytes())
+            keys.bench_key("ping"), lambda sample: publisher.put(sample.payload.to_bytes())
         )
         print("ready", flush=True)
         sys.stdin.read()
@@ -138,8 +150,8 @@ def zenoh_rtt(samples: int) -> float:
         proc.stdout.readline()
         with zenoh.open(zenoh_config(connect=[endpoint])) as session:
             arrived = threading.Event()
-            subscriber = session.declare_subscriber("bench/pong", lambda s: arrived.set())
-            publisher = session.declare_publisher("bench/ping", express=True)
+            subscriber = session.declare_subscriber(keys.bench_key("pong"), lambda s: arrived.set())
+            publisher = session.declare_publisher(keys.bench_key("ping"), express=True)
             rtts = []
             for _ in _paced(WARMUP + samples, RATE_HZ):
                 arrived.clear()
@@ -154,20 +166,30 @@ def zenoh_rtt(samples: int) -> float:
     return percentiles(rtts[WARMUP:], 50)[0]
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--inputs", type=integer(100), default=3000, help="inputs per mode (3000)")
+
+
+def main(options: argparse.Namespace) -> dict:
+    return run(inputs=options.inputs, verbose=options.verbose)
+
+
 def run(inputs: int = 3000, verbose: bool = False) -> dict:
     figures: dict = {}
     figures["zenoh_rtt_p50_ms"] = zenoh_rtt(500)
-    with Supervisor.on_free_ports(ASSISTANCE, verbose=verbose) as services:
+    with Supervisor.on_free_ports(SESSION_SERVICES, verbose=verbose) as services:
         services.wait_ready()
         peers = zenoh_config(connect=services.client_endpoints())
         peer = measure_session(peers, inputs, "bench")
-        for prediction in ("straight", "optimised"):
-            result = measure_session(peers, inputs, f"bench-{prediction}", prediction)
+        for policy in POLICIES:
+            result = measure_session(peers, inputs, f"bench-{policy}", policy)
             for key, value in result.items():
-                figures[f"wall_{prediction}.{key}"] = value
+                figures[f"wall_{policy}.{key}"] = value
     with (
         local_router() as router,
-        Supervisor(endpoints={}, mode="client", connect=[router], services=ASSISTANCE) as services,
+        Supervisor(
+            endpoints={}, mode="client", connect=[router], services=SESSION_SERVICES
+        ) as services,
     ):
         services.wait_ready()
         routed = measure_session(zenoh_config(connect=[router], mode="client"), inputs, "bench")

@@ -15,11 +15,13 @@ user's hidden weights) and `after.K` (learned from the first K demos).
 The corrupted run: the same kind of users, with 30% of their demos made under aggressive
 assistance that starts out sure of a wrong goal (prior 0.9 on it); the user fights it to
 their goal, and the path is bent. The learner learns from those demos once with the
-rejection rule (services/learner.py) and once taking every demo that reached a goal.
+rejection rule (learners/goal_learning.py) and once taking every demo that reached a goal.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
 import tempfile
 import time
@@ -29,13 +31,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from bench.common import percentiles
+from cli.args import integer
+from cli.progress import progress_bar
 from learners.arbitration import ARBITRATION_MODES
+from learners.assistance import Assistant, StraightLineP
 from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
+from learners.goal_learning import add_demo, demo_weight, learned_weights, new_learner
 from learners.prediction import DEFAULT_BETA, GoalPredictor
-from services.learner import KIND, add_demo, demo_weight, learned_weights, new_learner
+from protocols.messages import GOAL_WEIGHTS, SCENE_KINDS
 from services.store import Store
-from services.wire import scene_to_message
-from sim.episode import record_demo
+from sim.episode import run_episode
 from sim.users import STRATEGIES, WeightedUser, sample_true_weights, sample_user
 from sim.world import open_world
 
@@ -95,14 +100,15 @@ def _episode(job: UserJob, kind: int, k: int, params, weights, assist_wrong: boo
         scene = world.scene
         goal = int(rng.integers(len(scene.objects)))
         user = WeightedUser(params, scene, goal, rng, weights, world.control_dt)
-        predictor = arbitration = None
+        prior, arbitration = None, ARBITRATION_MODES["none"]  # the user alone
         if assist_wrong:
             wrong = int(rng.choice([g for g in range(len(scene.objects)) if g != goal]))
             prior = np.full(len(scene.objects), (1 - WRONG_PRIOR) / (len(scene.objects) - 1))
             prior[wrong] = WRONG_PRIOR
-            predictor = GoalPredictor(scene.goal_set(), prior=prior)
             arbitration = ARBITRATION_MODES["aggressive"]
-        demo = record_demo(world, user, predictor, arbitration, job.config.max_time)
+        goals = scene.goal_set()
+        assistant = Assistant(GoalPredictor(goals, prior=prior), arbitration, StraightLineP(goals))
+        demo = run_episode(world, assistant, user, job.config.max_time)
     finally:
         world.close()
     demo["goal"] = goal
@@ -121,7 +127,7 @@ def _wire_demo(demo: dict, scene, user: str, episode: int) -> dict:
         episode=episode,
         clock="sim",
         goals=[o.name for o in scene.objects],
-        scene=scene_to_message(scene),
+        scene=scene.to_dict(),
         model_version=None,
         alpha=demo["alpha"].tolist(),
     )
@@ -134,12 +140,15 @@ def _learn(job, demos, store: Store | None, reject: bool, timings: dict) -> list
     user = f"{job.strategy}-{job.index}-{'reject' if reject else 'all'}"
     out = [DEFAULT_WEIGHTS.copy()]
     for k, (scene, demo) in enumerate(demos):
-        weight, reason = demo_weight(demo)
+        weight, reason = demo_weight(
+            demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"]
+        )
         if not reject and demo["at_goal"] is not None:
             weight, reason = 1.0, ""
         started = time.perf_counter()
         if weight > 0:
-            add_demo(learner, scene, demo["position"], demo["orientation"], demo["at_goal"], weight)
+            goal = scene.goal_set().goals[demo["at_goal"]]
+            add_demo(learner, goal, scene.obstacles, demo["position"], demo["orientation"], weight)
             learner.fit()
             if learner.demos_seen > 1:
                 timings["update_ms"].append((time.perf_counter() - started) * 1e3)
@@ -152,7 +161,7 @@ def _learn(job, demos, store: Store | None, reject: bool, timings: dict) -> list
             started = time.perf_counter()
             store.save_model(
                 user,
-                KIND,
+                GOAL_WEIGHTS,
                 {"weights": weights.tolist(), "features": list(FEATURE_NAMES)},
                 {"demos": learner.demos_seen},
             )
@@ -316,3 +325,70 @@ def plot(figures: dict, path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    defaults = LearningConfig()
+    parser.add_argument(
+        "--users", type=integer(1), default=defaults.users, help="users per strategy (5)"
+    )
+    parser.add_argument(
+        "--demos", type=integer(1), default=defaults.demos, help="demos per user (10)"
+    )
+    parser.add_argument(
+        "--held-out",
+        type=integer(1),
+        default=defaults.held_out,
+        help="held-out episodes per user (4)",
+    )
+    parser.add_argument(
+        "--scenes", default=defaults.scenes, choices=SCENE_KINDS, help="scenes (wall)"
+    )
+    parser.add_argument(
+        "--seed", type=integer(0), default=defaults.seed, help="seed of the users (0)"
+    )
+    parser.add_argument(
+        "--workers", type=integer(1), default=defaults.workers, help="processes, one user each (2)"
+    )
+    parser.add_argument(
+        "--plot",
+        default="learning.png",
+        help="PNG of the learning curves (learning.png); '' for none",
+    )
+
+
+def main(options: argparse.Namespace) -> dict:
+    config = LearningConfig(
+        users=options.users,
+        demos=options.demos,
+        held_out=options.held_out,
+        seed=options.seed,
+        workers=options.workers,
+        scenes=options.scenes,
+    )
+    users = 2 * len(STRATEGIES) * config.users
+    with progress_bar(users, options.json, "user", "learning") as bar:
+        figures, _ = run(config, progress=bar)
+    if options.plot:
+        plot(figures, options.plot)
+        figures["plot"] = options.plot
+    return figures
+
+
+def report(figures: dict) -> list[str]:
+    """The learning curves as a table, then the timings and the corrupted run."""
+    checkpoints = next(iter(figures["strategies"].values()))["after"]
+    lines = [
+        f"{'strategy':<8} {'default':>8} {'oracle':>8} "
+        + " ".join(f"{'after ' + k:>8}" for k in checkpoints)
+    ]
+    for name, row in figures["strategies"].items():
+        after = " ".join(f"{v:>8.3f}" for v in row["after"].values())
+        lines.append(f"{name:<8} {row['default']:>8.3f} {row['oracle']:>8.3f} {after}")
+    for key in ("update_ms_p50", "store_write_ms_p50", "demo_write_ms_p50"):
+        lines.append(f"{key:<24} {figures[key]}")
+    if "corrupted" in figures:
+        lines.append(f"corrupted {json.dumps(figures['corrupted'])}")
+    if "plot" in figures:
+        lines.append(f"plot: {figures['plot']}")
+    return lines

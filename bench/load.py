@@ -11,6 +11,8 @@ row fail.
 
 from __future__ import annotations
 
+import argparse
+import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 
@@ -18,10 +20,15 @@ import numpy as np
 import zenoh
 
 from bench.common import percentiles, robot_stats
-from protocols.messages import STATE
-from services.client import SessionClient, wait_for_services
-from services.up import ASSISTANCE, Supervisor
-from services.wire import scene_from_message
+from cli.args import integer, number
+from clients.session import SessionClient, wait_for_services
+from learners.scene import Scene
+from protocols.messages import STATE, SessionOptions
+from protocols.pacing import CycleTimer
+from protocols.teleop import Observation
+from services.bus import zenoh_config
+from services.registry import SESSION_SERVICES
+from services.supervisor import Supervisor
 from sim.users import STRATEGIES, SimulatedUser, sample_user
 
 P99_LIMIT_MS = 5.0
@@ -37,15 +44,13 @@ class _User:
         self.client = SessionClient.start(
             zsession,
             f"load-{index}",
-            seed=seed * 100 + index % 8,
-            arbitration="timid",
-            clock="real",
+            SessionOptions(seed=seed * 100 + index % 8, arbitration="timid", clock="real"),
         )
         # the newest state is all a user acts on: a one-slot ring, no callback per state
         self.states = zsession.declare_subscriber(
             self.client.keys["state"], zenoh.handlers.RingChannel(1)
         )
-        self.scene = scene_from_message(self.client.started["scene"])
+        self.scene = Scene.from_dict(self.client.started["scene"])
         self.params = sample_user(STRATEGIES[index % len(STRATEGIES)], self.rng)
         self.sent = 0
         self.restarting = False
@@ -62,18 +67,14 @@ class _User:
         sample = self.states.try_recv()
         if sample is not None:
             self.state = STATE.parse(sample.payload.to_bytes())
-        state = self.state or self.client.started["state"]
-        act = self.user.act(
-            time.monotonic() - self.started,
-            np.array(state["position"]),
-            np.array(state["orientation"]),
-            np.array(state["linear_velocity"]),
-        )
+        state = dict(self.state or self.client.started["state"])
+        state["time"] = time.monotonic() - self.started
+        act = self.user.act(Observation.of_state(state))
         if act.close:  # reached: a new episode, so the load stays on
             self.restarting = True
             pool.submit(self._restart)
             return
-        self.client.send(act.linear.tolist(), act.angular.tolist(), sent_ns=time.time_ns())
+        self.client.send(act, sent_ns=time.time_ns())
         self.sent += 1
 
     def _restart(self) -> None:
@@ -85,15 +86,13 @@ class _User:
 def _drive(users: list[_User], seconds: float, pool: ThreadPoolExecutor) -> float:
     """Tick every user at 100 Hz for `seconds`, their phases spread over the period (people
     do not act in step); returns the fraction of late ticks."""
-    start, late = time.monotonic(), 0
+    timer = CycleTimer(1.0 / (RATE_HZ * len(users)), max_lag_s=None)  # one slot a user-tick
+    late = 0
     ticks = round(seconds * RATE_HZ)
-    for i in range(ticks):
-        for j, user in enumerate(users):
-            delay = start + (i + j / len(users)) / RATE_HZ - time.monotonic()
-            if delay > 0:
-                time.sleep(delay)
-            elif delay < -1.0 / RATE_HZ:
-                late += 1
+    for _ in range(ticks):
+        for user in users:
+            late += timer.remaining() < -1.0 / RATE_HZ
+            timer.wait()
             user.tick(pool)
     return late / max(1, ticks * len(users))
 
@@ -139,6 +138,30 @@ def measure(zsession: zenoh.Session, k: int, seconds: float, seed: int) -> dict:
     }
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--seconds", type=number(0.0, strict=True), default=5.0, help="seconds per point (5)"
+    )
+    parser.add_argument("--step", type=integer(1), default=4, help="sessions added per point (4)")
+    parser.add_argument("--max-sessions", type=integer(1), default=40, help="the most tried (40)")
+
+
+def main(options: argparse.Namespace) -> dict:
+    def show(point: dict) -> None:
+        if not options.json:
+            print(
+                f"{point['sessions']:>3} sessions  p50 {point['p50_ms']:.2f} ms  "
+                f"p99 {point['p99_ms']:.2f} ms  lost {point['lost']}  "
+                f"{'held' if point['held'] else 'NOT held'}",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    return run(
+        options.seconds, options.step, options.max_sessions, verbose=options.verbose, on_point=show
+    )
+
+
 def run(
     seconds: float = 5.0,
     step: int = 4,
@@ -148,10 +171,8 @@ def run(
     on_point=None,
 ) -> dict:
     curve, held, failures = [], 0, 0
-    with Supervisor.on_free_ports(ASSISTANCE, verbose=verbose) as services:
+    with Supervisor.on_free_ports(SESSION_SERVICES, verbose=verbose) as services:
         services.wait_ready()
-        from services.zconfig import zenoh_config
-
         with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
             wait_for_services(zsession)
             for k in range(step, max_sessions + 1, step):

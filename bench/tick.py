@@ -1,4 +1,5 @@
-"""Benchmark one assistance tick: predict (eq. 2, incremental) + arbitrate + blend.
+"""Benchmark one assistance tick (learners/assistance.py Assistant.step: predict with eq. 2,
+incremental + arbitrate + P + blend), the tick the services and the in-process study run.
 
 10 objects x 4 grasps, a hand sweeping over them with noisy input. Reports the tick's p50
 and p99 over 10,000 ticks, and `length_ratio`: the median tick time of a predictor with
@@ -10,16 +11,18 @@ and a learned user's tick (cost-to-go along routes past a wall) against the stra
 
 from __future__ import annotations
 
+import argparse
 import time
 
 import numpy as np
 
-from learners.arbitration import ARBITRATION_MODES, blend
+from cli.args import integer
+from learners.arbitration import ARBITRATION_MODES
+from learners.assistance import Assistant, StraightLineP
 from learners.geometry import hand_orientation
 from learners.goals import Goal, GoalSet, Grasp
-from learners.policy import closest_grasp, straight_line_prediction
 from learners.prediction import GoalPredictor, batch_log_posterior
-from sim.scenes import Box
+from learners.scene import Box
 
 PERIOD_S = 4.0
 CENTER = np.array([0.55, 0.0, 0.2])
@@ -49,23 +52,32 @@ def _sweep(k: int, dt: float, rng: np.random.Generator) -> tuple[np.ndarray, np.
     return position, user
 
 
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ticks", type=integer(100), default=10_000, help="ticks timed (10000)")
+    parser.add_argument(
+        "--seed", type=integer(0), default=0, help="seed of the goals and input (0)"
+    )
+
+
+def main(options: argparse.Namespace) -> dict:
+    return run(ticks=options.ticks, seed=options.seed)
+
+
 def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
     rng = np.random.default_rng(seed)
     goals = synthetic_goals(rng)
-    arbitration = ARBITRATION_MODES["aggressive"]
     orientation = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
     dt = 0.01
 
-    def tick(predictor: GoalPredictor, position: np.ndarray, user: np.ndarray) -> int:
+    def assistant(predictor: GoalPredictor) -> Assistant:
+        return Assistant(predictor, ARBITRATION_MODES["aggressive"], StraightLineP(goals))
+
+    def tick(assist: Assistant, position: np.ndarray, user: np.ndarray) -> int:
         start = time.perf_counter_ns()
-        posterior = predictor.update(position, orientation, user[:3], user[3:], dt)
-        predicted = int(np.argmax(posterior))
-        alpha = arbitration.alpha(arbitration.confidence_of(posterior))
-        grasp = closest_grasp(goals, predicted, position, orientation)
-        blend(user, straight_line_prediction(position, orientation, grasp), alpha)
+        assist.step(position, orientation, user, dt)
         return time.perf_counter_ns() - start
 
-    long_run = GoalPredictor(goals)
+    long_run = assistant(GoalPredictor(goals))
     durations = np.empty(ticks)
     positions = np.empty((ticks + 1, 3))
     for k in range(ticks):
@@ -74,7 +86,7 @@ def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
     positions[ticks] = positions[ticks - 1]
     # Side by side on the same inputs, alternating so machine noise hits both alike: the
     # predictor with 10,000 ticks behind it, and one restarted every 10 ticks.
-    short_run = GoalPredictor(goals)
+    short_run = assistant(GoalPredictor(goals))
     late, early = np.empty(side_by_side), np.empty(side_by_side)
     for k in range(side_by_side):
         position, user = _sweep(ticks + k, dt, rng)
@@ -86,8 +98,8 @@ def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
     # weights that use every feature; side by side with the straight-line tick.
     wall = Box("wall", np.array([0.36, 0.0, 0.17]), np.array([0.02, 0.12, 0.17]))
     learned = np.array([0.6, 0.1, 0.2, 0.4, 0.5, 0.05, 0.3])
-    routes = GoalPredictor(goals, learned, obstacles=(wall,))
-    straight = GoalPredictor(goals, learned)
+    routes = assistant(GoalPredictor(goals, learned, obstacles=(wall,)))
+    straight = assistant(GoalPredictor(goals, learned))
     route_ticks, line_ticks = np.empty(side_by_side), np.empty(side_by_side)
     for k in range(side_by_side):
         position, user = _sweep(k, dt, rng)

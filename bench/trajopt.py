@@ -12,15 +12,19 @@ optimiser's runs against the mean pairwise deviation of RRT's (the abstract's fi
 
 from __future__ import annotations
 
+import argparse
 import itertools
 import time
 
 import numpy as np
 
 from bench.common import percentiles
+from cli.args import integer
+from cli.progress import progress_bar
 from learners.chomp import Chomp
-from sim.panda import GRASP_LINK
-from sim.planning import goal_set, planner
+from learners.optimised import grasp_set
+from sim.panda import GRASP_LINK_NAME
+from sim.planning import planner
 from sim.rrt import rrt_connect
 from sim.world import open_world
 
@@ -41,7 +45,7 @@ def deviation(a: np.ndarray, b: np.ndarray) -> float:
 def hand_path(chomp: Chomp, path: np.ndarray) -> np.ndarray:
     chain = chomp.robot.chain
     frames, _, _ = chain.frames(path)
-    return frames[:, chain.link(GRASP_LINK), :3, 3]
+    return frames[:, chain.link(GRASP_LINK_NAME), :3, 3]
 
 
 def _moved_start(chomp: Chomp, plan) -> np.ndarray:
@@ -59,63 +63,62 @@ def _blocked_task(seed: int, scenes: int):
         world = open_world(seed * 100_003 + k, "wall")
         goal = k % len(world.scene.objects)
         chomp = planner(world, goal)
-        if not chomp.straight_line_clear(world.start_joints, goal_set(world.scene, goal)):
+        if not chomp.straight_line_clear(world.start_joints, grasp_set(world.scene, goal)):
             return world, goal
         world.close()
     return open_world(seed * 100_003, "wall"), 0
 
 
-def run(scenes: int = 50, repeats: int = 20, seed: int = 0, progress=None) -> tuple[dict, dict]:
-    """The figures, and the hand paths of the repeated task (for the plot)."""
-    rows = []
-    for k in range(scenes):
-        world = open_world(seed * 100_003 + k, "wall")
-        try:
-            goal = k % len(world.scene.objects)
-            chomp = planner(world, goal)
-            goals = goal_set(world.scene, goal)
-            start = world.start_joints
-            blocked = not chomp.straight_line_clear(start, goals)
-            began = time.perf_counter()
-            plan = chomp.plan(start, goals)
-            plan_ms = (time.perf_counter() - began) * 1e3
-            moved = _moved_start(chomp, plan)
-            began = time.perf_counter()
-            again = chomp.replan(moved, goals, plan)
-            replan_ms = (time.perf_counter() - began) * 1e3
-            began = time.perf_counter()
-            rrt = rrt_connect(chomp, start, goals, chomp.settings.waypoints)
-            rrt_ms = (time.perf_counter() - began) * 1e3
-            rows.append(
-                {
-                    "ok": plan.ok(chomp.settings),
-                    "replan_ok": again.ok(chomp.settings),
-                    "plan_ms": plan_ms,
-                    "replan_ms": replan_ms,
-                    "rrt_ok": rrt is not None,
-                    "rrt_ms": rrt_ms,
-                    "cost_ratio": path_cost(plan.trajectory) / path_cost(rrt)
-                    if rrt is not None
-                    else None,
-                    "clearance": plan.clearance,
-                    "blocked": blocked,
-                }
-            )
-        finally:
-            world.close()
-        if progress is not None:
-            progress.update(1)
+def _task(seed: int, k: int) -> dict:
+    """One task: a cold plan, a warm replan from 5 cm along it, RRT-Connect."""
+    world = open_world(seed * 100_003 + k, "wall")
+    try:
+        goal = k % len(world.scene.objects)
+        chomp = planner(world, goal)
+        goals = grasp_set(world.scene, goal)
+        start = world.start_joints
+        blocked = not chomp.straight_line_clear(start, goals)
+        began = time.perf_counter()
+        plan = chomp.plan(start, goals)
+        plan_ms = (time.perf_counter() - began) * 1e3
+        moved = _moved_start(chomp, plan)
+        began = time.perf_counter()
+        again = chomp.replan(moved, goals, plan)
+        replan_ms = (time.perf_counter() - began) * 1e3
+        began = time.perf_counter()
+        rrt = rrt_connect(chomp, start, goals, chomp.settings.waypoints)
+        rrt_ms = (time.perf_counter() - began) * 1e3
+    finally:
+        world.close()
+    return {
+        "ok": plan.ok(chomp.settings),
+        "replan_ok": again.ok(chomp.settings),
+        "plan_ms": plan_ms,
+        "replan_ms": replan_ms,
+        "rrt_ok": rrt is not None,
+        "rrt_ms": rrt_ms,
+        "cost_ratio": path_cost(plan.trajectory) / path_cost(rrt) if rrt is not None else None,
+        "clearance": plan.clearance,
+        "blocked": blocked,
+        "waypoints": chomp.settings.waypoints,
+    }
+
+
+def _repeated(seed: int, scenes: int, repeats: int) -> dict:
+    """The blocked task planned `repeats` times by each planner: their joint paths, and
+    the hand's paths for the plot."""
     world, goal = _blocked_task(seed, scenes)
     try:
-        chomp, goals = planner(world, goal), goal_set(world.scene, goal)
+        chomp, goals = planner(world, goal), grasp_set(world.scene, goal)
         ours = [chomp.plan(world.start_joints, goals).trajectory for _ in range(repeats)]
-        theirs = [rrt_connect(chomp, world.start_joints, goals, chomp.settings.waypoints)]
-        theirs += [
+        theirs = [
             rrt_connect(chomp, world.start_joints, goals, chomp.settings.waypoints)
-            for _ in range(repeats - 1)
+            for _ in range(repeats)
         ]
         theirs = [p for p in theirs if p is not None]
-        paths = {
+        return {
+            "ours": ours,
+            "theirs": theirs,
             "chomp": [hand_path(chomp, p) for p in ours],
             "rrt": [hand_path(chomp, p) for p in theirs],
             "wall": world.scene.obstacles[0],
@@ -123,10 +126,21 @@ def run(scenes: int = 50, repeats: int = 20, seed: int = 0, progress=None) -> tu
         }
     finally:
         world.close()
+
+
+def run(scenes: int = 50, repeats: int = 20, seed: int = 0, progress=None) -> tuple[dict, dict]:
+    """The figures, and the hand paths of the repeated task (for the plot)."""
+    rows = []
+    for k in range(scenes):
+        rows.append(_task(seed, k))
+        if progress is not None:
+            progress.update(1)
+    paths = _repeated(seed, scenes, repeats)
+    ours, theirs = paths.pop("ours"), paths.pop("theirs")
     ratios = [r["cost_ratio"] for r in rows if r["cost_ratio"] is not None]
     figures = {
         "scenes": scenes,
-        "waypoints": chomp.settings.waypoints,
+        "waypoints": rows[0]["waypoints"],
         "success_rate": float(np.mean([r["ok"] for r in rows])),
         "replan_success_rate": float(np.mean([r["replan_ok"] for r in rows])),
         "plan_ms_p50": percentiles([r["plan_ms"] for r in rows], 50)[0],
@@ -178,3 +192,22 @@ def plot(paths: dict, path: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--scenes", type=integer(1), default=50, help="tasks, one per scene (50)")
+    parser.add_argument(
+        "--repeats", type=integer(2), default=20, help="runs of the repeated task (20)"
+    )
+    parser.add_argument(
+        "--plot", default="trajopt.png", help="PNG of the hand's paths (trajopt.png); '' for none"
+    )
+
+
+def main(options: argparse.Namespace) -> dict:
+    with progress_bar(options.scenes, options.json, "scene", "trajopt") as bar:
+        figures, paths = run(scenes=options.scenes, repeats=options.repeats, progress=bar)
+    if options.plot:
+        plot(paths, options.plot)
+        figures["plot"] = options.plot
+    return figures

@@ -1,4 +1,5 @@
-"""Arbitration: how much of the robot's prediction P to blend into the user's input U.
+"""Arbitration: how much of the robot's P (its next action toward the goal it believes in)
+to blend into the user's input U.
 
     a = (1 - alpha) U + alpha P,    alpha = ramp(confidence)
 
@@ -75,14 +76,14 @@ def arbitration_from_spec(spec: str) -> Arbitration:
     return Arbitration(spec, low, high, alpha_max, measure)
 
 
-def blend(user: np.ndarray, prediction: np.ndarray, alpha: float) -> np.ndarray:
+def blend(user: np.ndarray, p: np.ndarray, alpha: float) -> np.ndarray:
     """(1 - alpha) U + alpha P, for twists (or any vectors) of the same shape."""
     if not (0.0 <= alpha <= 1.0):
         raise ValueError(f"alpha must be in [0, 1], got {alpha}")
     user = np.asarray(user, dtype=float)
-    prediction = np.asarray(prediction, dtype=float)
-    if user.shape != prediction.shape:
-        raise ValueError(f"shapes differ: user {user.shape}, prediction {prediction.shape}")
-    if not math.isfinite(float(user.sum()) + float(prediction.sum())):
-        raise ValueError("user input and prediction must be finite")
-    return (1.0 - alpha) * user + alpha * prediction
+    p = np.asarray(p, dtype=float)
+    if user.shape != p.shape:
+        raise ValueError(f"shapes differ: user {user.shape}, P {p.shape}")
+    if not math.isfinite(float(user.sum()) + float(p.sum())):
+        raise ValueError("user input and P must be finite")
+    return (1.0 - alpha) * user + alpha * p

@@ -82,18 +82,6 @@ def trajectory_loss(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.mean(np.linalg.norm(pa - pb, axis=1)))
 
 
-def _as_drawn(positions: np.ndarray, orientations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A recorded trajectory at the candidates' spacing (~1 cm along its length), so its
-    features are the path's and not the 100 Hz jitter of a hand: summed over hundreds of
-    millimetre steps, noise would add centimetres of `diagonal` and `length`."""
-    steps = np.linalg.norm(np.diff(positions, axis=0), axis=1)
-    along = np.concatenate([[0.0], np.cumsum(steps)])
-    count = max(2, int(np.ceil(along[-1] * POINTS_PER_METRE)) + 1)
-    targets = np.linspace(0.0, along[-1], count)
-    index = np.minimum(np.searchsorted(along, targets), len(positions) - 1)
-    return positions[index], orientations[index]
-
-
 def constraint_terms(
     demo_positions: np.ndarray,
     demo_orientations: np.ndarray,

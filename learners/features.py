@@ -73,21 +73,6 @@ def trajectory_features(positions: np.ndarray, orientations: np.ndarray) -> np.n
     )
 
 
-def straight_line_features(
-    start: np.ndarray, start_quat: np.ndarray, ends: np.ndarray, end_quats: np.ndarray
-) -> np.ndarray:
-    """Features (n, 6) of straight moves from one pose to each of n poses.
-
-    The hand turns at a constant rate along the way, so `rotation` is the geodesic angle.
-    """
-    d = ends - start
-    lengths = np.sqrt(np.einsum("ij,ij->i", d, d))
-    low = lengths * _mean_lowness(np.full(len(ends), start[2]), ends[:, 2])
-    rotation = 2.0 * np.arccos(np.minimum(1.0, np.abs(end_quats @ start_quat)))
-    diagonal = np.maximum(0.0, np.abs(d).sum(axis=1) - lengths)
-    return np.column_stack([lengths, np.abs(d), low, rotation, diagonal])
-
-
 class StraightLineCost:
     """Cost-to-go w^T f of straight moves from a hand pose to a fixed set of grasp poses.
 

@@ -25,10 +25,6 @@ def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     )
 
 
-def quat_conjugate(q: np.ndarray) -> np.ndarray:
-    return np.array([-q[0], -q[1], -q[2], q[3]])
-
-
 def quat_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
     """Quaternion of a rotation by |rotvec| radians about rotvec's direction."""
     angle = math.sqrt(rotvec[0] ** 2 + rotvec[1] ** 2 + rotvec[2] ** 2)
@@ -38,17 +34,6 @@ def quat_from_rotvec(rotvec: np.ndarray) -> np.ndarray:
         )
     s = math.sin(0.5 * angle) / angle
     return np.array([rotvec[0] * s, rotvec[1] * s, rotvec[2] * s, math.cos(0.5 * angle)])
-
-
-def quat_to_rotvec(q: np.ndarray) -> np.ndarray:
-    """Rotation vector of q, taking the short way round (angle in [0, pi])."""
-    if q[3] < 0:
-        q = -q
-    sin_half = math.sqrt(q[0] ** 2 + q[1] ** 2 + q[2] ** 2)
-    if sin_half < 1e-12:
-        return 2.0 * np.array(q[:3])
-    angle = 2.0 * math.atan2(sin_half, q[3])
-    return np.array(q[:3]) * (angle / sin_half)
 
 
 def integrate_angular_velocity(q: np.ndarray, omega: np.ndarray, dt: float) -> np.ndarray:

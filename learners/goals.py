@@ -57,7 +57,6 @@ class GoalSet:
             raise ValueError("grasp poses must be finite")
         counts = [len(g.grasps) for g in goals]
         self.starts = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.intp)
-        self.owner = np.repeat(np.arange(len(goals)), counts)
 
     def __len__(self) -> int:
         return len(self.goals)

@@ -70,7 +70,7 @@ def twist_toward(
     return twist
 
 
-def straight_line_prediction(
+def straight_line_p(
     position: np.ndarray,
     orientation: np.ndarray,
     grasp: Grasp,

@@ -26,15 +26,12 @@ boxes (the scenes' walls have no yaw).
 from __future__ import annotations
 
 import itertools
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from learners.features import N_FEATURES, _mean_lowness, validate_weights
 from learners.goals import PREGRASP_DISTANCE, GoalSet
-
-if TYPE_CHECKING:  # obstacles are anything with a center and half extents, like sim's Box
-    from sim.scenes import Box
+from learners.scene import Box
 
 CLEARANCE = 0.06
 FIRST_LEG_CLEARANCE = 0.01

@@ -3,13 +3,16 @@ what the trajectory optimiser's obstacle cost reads (positive outside, negative 
 
 Tabletop scenes are boxes (the table, the objects, the walls), so the field is computed
 exactly from them instead of sampled on a grid: no resolution to choose, no interpolation
-error near thin walls, and nothing to store. sim/sdf.py builds one from the boxes of a
-PyBullet scene.
+error near thin walls, and nothing to store. `geometry_field` builds one from a scene's own
+geometry (what a service that knows the scene only from its message has); sim/sdf.py reads
+one back from the boxes PyBullet holds, and a test holds the two together.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from learners.scene import Scene
 
 
 class BoxField:
@@ -59,3 +62,22 @@ class BoxField:
         rot_n = rot[nearest]
         grad = sum(rot_n[:, :, j] * grad_local[:, j : j + 1] for j in range(3))
         return d[rows, nearest].reshape(shape), grad.reshape(*shape, 3)
+
+
+_FIELDS: dict[tuple, BoxField] = {}
+
+
+def geometry_field(scene: Scene, leave_out: int | None = None) -> BoxField:
+    """The field of the table, the obstacles and every object of `scene` but `leave_out`
+    (an index into scene.objects: the goal, which the hand must reach into), cached per
+    scene."""
+    boxes = scene.boxes(leave_out)
+    centers = np.array([b.center for b in boxes])
+    key = (scene.seed, scene.difficulty, leave_out, np.round(centers, 6).tobytes())
+    if key not in _FIELDS:
+        _FIELDS[key] = BoxField(
+            centers,
+            np.array([b.rotation() for b in boxes]),
+            np.array([b.half_extents for b in boxes]),
+        )
+    return _FIELDS[key]

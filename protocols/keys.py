@@ -1,4 +1,5 @@
-"""The key space, all under `assist/v1` (who publishes -> who listens):
+"""The key space, all under `assist/v1` (who publishes -> who listens). Every key expression
+the project uses is built and parsed here, and nowhere else.
 
     <user>/@start                    queryable  start a session         (assist)
     <user>/<session>/input           put        user twist + gripper    (client -> assist)
@@ -6,6 +7,7 @@
     <user>/<session>/state           put        joint + hand state      (robot -> all)
     <user>/<session>/belief          put        posterior, alpha        (assist -> user)
     <user>/<session>/demo            put        a finished episode      (assist -> learners)
+    <user>/<session>/record          put        the session's record    (assist -> store)
     <user>/<session>/error           put        refused messages        (services -> sender)
     <user>/<session>/episode         queryable  start the next episode  (assist)
     <user>/<session>/end             queryable  end the session         (assist)
@@ -15,6 +17,7 @@
     @robot/<user>/<session>/<verb>   queryable  open|reset|close|stats  (robot, for assist)
     @<service>/stats                 queryable  a service's counters
     @alive/<service>/<instance>      liveliness tokens
+    @bench/<name>                    put        a benchmark's own traffic (bare round trips)
 
 Chunks starting with `@` are verbatim in Zenoh: `*` never matches them, so service keys never
 collide with user or session names (which may not start with `@`).
@@ -34,14 +37,18 @@ SESSION_TOPICS = (
     "state",
     "belief",
     "demo",
+    "record",
     "error",
     "episode",
     "end",
     "scene",
 )
 ROBOT_VERBS = ("open", "reset", "close", "stats")
+MODEL_QUERIES = ("current", "history")
+RESERVED_SESSIONS = ("model",)  # <user>/model/** is the learner's
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 ALIVE = f"{PREFIX}/@alive"
+START_ALL = f"{PREFIX}/*/@start"
 
 
 def check_name(kind: str, name: str) -> str:
@@ -55,21 +62,11 @@ def check_name(kind: str, name: str) -> str:
     return name
 
 
-MODEL_QUERIES = ("current", "history")
-RESERVED_SESSIONS = ("model",)  # <user>/model/** is the learner's
+def _chunks(key: str) -> list[str]:
+    return str(key).split("/")
 
 
-def model_key(user: str, what: str) -> str:
-    if what not in (*MODEL_QUERIES, "updated"):
-        raise ValueError(f"unknown model key {what!r}")
-    return f"{PREFIX}/{user}/model/{what}"
-
-
-def parse_model_key(key: str) -> tuple[str, str]:
-    parts = str(key).split("/")
-    if len(parts) != 5 or parts[3] != "model" or parts[4] not in MODEL_QUERIES:
-        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/<user>/model/current|history")
-    return check_name("user", parts[2]), parts[4]
+# --- sessions ---------------------------------------------------------------------------------
 
 
 def session_key(user: str, session: str, topic: str) -> str:
@@ -82,31 +79,64 @@ def session_keys(user: str, session: str) -> dict[str, str]:
     return {topic: session_key(user, session, topic) for topic in SESSION_TOPICS}
 
 
-def all_sessions(topic: str) -> str:
-    """The key expression matching one topic of every session."""
-    return f"{PREFIX}/*/*/{topic}"
+def every_session(topic: str, users: str = "*") -> str:
+    """One topic of every session (of the users a key chunk such as `*` or `a$*` matches)."""
+    if topic not in SESSION_TOPICS:
+        raise ValueError(f"unknown session topic {topic!r}")
+    return f"{PREFIX}/{users}/*/{topic}"
 
 
 def parse_session_key(key: str) -> tuple[str, str, str]:
     """(user, session, topic) of a session key; ProtocolError("bad_key") otherwise."""
-    parts = str(key).split("/")
+    parts = _chunks(key)
     if len(parts) != 5 or "/".join(parts[:2]) != PREFIX or parts[4] not in SESSION_TOPICS:
         raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/<user>/<session>/<topic>")
     return check_name("user", parts[2]), check_name("session", parts[3]), parts[4]
+
+
+def sender_of(key: str) -> tuple[str | None, str | None]:
+    """Best-effort (user, session) of a session key, to tell a sender what was wrong even
+    when the key itself is (None where no valid names can be read from it)."""
+    parts = _chunks(key)
+    if len(parts) < 5 or "/".join(parts[:2]) != PREFIX:
+        return None, None
+    try:
+        return check_name("user", parts[2]), check_name("session", parts[3])
+    except ProtocolError:
+        return None, None
 
 
 def start_key(user: str) -> str:
     return f"{PREFIX}/{user}/@start"
 
 
-START_ALL = f"{PREFIX}/*/@start"
-
-
 def parse_start_key(key: str) -> str:
-    parts = str(key).split("/")
-    if len(parts) != 4 or parts[3] != "@start":
+    parts = _chunks(key)
+    if len(parts) != 4 or "/".join(parts[:2]) != PREFIX or parts[3] != "@start":
         raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/<user>/@start")
     return check_name("user", parts[2])
+
+
+# --- models -----------------------------------------------------------------------------------
+
+
+def model_key(user: str, what: str) -> str:
+    if what not in (*MODEL_QUERIES, "updated"):
+        raise ValueError(f"unknown model key {what!r}")
+    return f"{PREFIX}/{user}/model/{what}"
+
+
+EVERY_MODEL_QUERY = f"{PREFIX}/*/model/*"
+
+
+def parse_model_key(key: str) -> tuple[str, str]:
+    parts = _chunks(key)
+    if len(parts) != 5 or parts[3] != "model" or parts[4] not in MODEL_QUERIES:
+        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/<user>/model/current|history")
+    return check_name("user", parts[2]), parts[4]
+
+
+# --- the robot's control keys -----------------------------------------------------------------
 
 
 def robot_key(user: str, session: str, verb: str) -> str:
@@ -115,11 +145,26 @@ def robot_key(user: str, session: str, verb: str) -> str:
     return f"{PREFIX}/@robot/{user}/{session}/{verb}"
 
 
+def every_robot_key(users: str = "*") -> str:
+    return f"{PREFIX}/@robot/{users}/*/*"
+
+
 def parse_robot_key(key: str) -> tuple[str, str, str]:
-    parts = str(key).split("/")
+    parts = _chunks(key)
     if len(parts) != 6 or parts[2] != "@robot" or parts[5] not in ROBOT_VERBS:
         raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/@robot/<user>/<session>/<verb>")
     return check_name("user", parts[3]), check_name("session", parts[4]), parts[5]
+
+
+def robot_sender(key: str) -> tuple[str | None, str | None]:
+    """Best-effort (user, session) of a robot control key, as `sender_of`."""
+    parts = _chunks(key)
+    if len(parts) != 6 or parts[2] != "@robot":
+        return None, None
+    return sender_of("/".join([*parts[:2], *parts[3:]]))
+
+
+# --- services ---------------------------------------------------------------------------------
 
 
 def stats_key(service: str) -> str:
@@ -128,3 +173,21 @@ def stats_key(service: str) -> str:
 
 def alive_key(service: str, instance: str) -> str:
     return f"{ALIVE}/{service}/{instance}"
+
+
+def every_alive(service: str = "*") -> str:
+    """The liveliness tokens of every instance of a service (`*`: of every service)."""
+    return f"{ALIVE}/{service}/*"
+
+
+def parse_alive_key(key: str) -> tuple[str, str]:
+    """(service, instance) of a liveliness token's key."""
+    parts = _chunks(key)
+    if len(parts) != 5 or "/".join(parts[:3]) != ALIVE:
+        raise ProtocolError("bad_key", f"{key!r} is not {ALIVE}/<service>/<instance>")
+    return parts[3], parts[4]
+
+
+def bench_key(name: str) -> str:
+    """A benchmark's own traffic (the bare round trip it compares the services with)."""
+    return f"{PREFIX}/@bench/{name}"

@@ -6,18 +6,37 @@ Units: metres, seconds, radians; quaternions are x, y, z, w; twists are
 
 from __future__ import annotations
 
+from dataclasses import asdict, dataclass
+from datetime import UTC, datetime
+
 from protocols.schema import Field, Schema
 
 MAX_LINEAR = 1.0  # m/s per component: beyond this a twist is refused, not clamped
 MAX_ANGULAR = 3.0  # rad/s per component
 CLOCKS = ("real", "sim")
-DIFFICULTIES = ("easy", "hard", "wall")  # wall: scenes for learning how a user moves
+# The kinds of scene a session may ask for (the `difficulty` field): easy and hard are the
+# study's tasks; wall, scenes for learning how a user moves.
+SCENE_KINDS = ("easy", "hard", "wall")
 OUTCOMES = ("closed", "restarted", "ended")
+SESSION_OUTCOMES = ("running", "ended")
 STATUSES = ("assisting", "holding", "over")
-PREDICTIONS = ("straight", "optimised")  # the robot's P: straight line, or CHOMP's trajectory
+POLICIES = ("straight", "optimised")  # the robot's P: straight line, or CHOMP's trajectory
+GOAL_WEIGHTS = "goal-weights"  # the goal-learner's model: a user's cost weights
+MODEL_KINDS = (GOAL_WEIGHTS,)
+
+
+def timestamp() -> str:
+    """Now, as every time on the wire and in the store is written: ISO 8601, UTC."""
+    return datetime.now(UTC).isoformat(timespec="microseconds")
+
 
 _linear = Field("vector", length=3, low=-MAX_LINEAR, high=MAX_LINEAR)
-_angular = Field("vector", length=3, low=-MAX_ANGULAR, high=MAX_ANGULAR)
+_twist = Field(
+    "vector",
+    length=6,
+    low=(*[-MAX_LINEAR] * 3, *[-MAX_ANGULAR] * 3),
+    high=(*[MAX_LINEAR] * 3, *[MAX_ANGULAR] * 3),
+)
 _tick = Field("int", low=0)
 _stamp = Field("int", required=False, low=0)
 
@@ -47,7 +66,12 @@ COMMAND = Schema(
         "episode": Field("int", low=0),
         "tick": _tick,
         "twist": Field(
-            "vector", length=6, low=-MAX_ANGULAR, high=MAX_ANGULAR, required=False, nullable=True
+            "vector",
+            length=6,
+            low=_twist.low,
+            high=_twist.high,
+            required=False,
+            nullable=True,
         ),
         "joints": Field("vector", length=7, required=False, nullable=True),
         "close": Field("bool", required=False, default=False),
@@ -126,7 +150,7 @@ SCENE = Schema(
     0,
     {
         "seed": Field("int"),
-        "difficulty": Field("str", choices=DIFFICULTIES),
+        "difficulty": Field("str", choices=SCENE_KINDS),
         "objects": Field("list", item=OBJECT),
         "obstacles": Field("list", item=BOX),
         # objects no grasp reaches: not goals, still boxes in the way
@@ -144,13 +168,44 @@ SESSION_START = Schema(
     {
         "session": Field("str", required=False),
         "seed": Field("int", required=False, default=0, low=0),
-        "difficulty": Field("str", required=False, default="easy", choices=DIFFICULTIES),
+        "difficulty": Field("str", required=False, default="easy", choices=SCENE_KINDS),
         "arbitration": Field("str", required=False, default="timid"),
         "clock": Field("str", required=False, default="real", choices=CLOCKS),
-        "min_goals": Field("int", required=False, default=3, low=1, high=12),
-        "prediction": Field("str", required=False, default="straight", choices=PREDICTIONS),
+        # at most what the scene kind holds (easy 6, hard 7, wall 5): the robot checks
+        "min_goals": Field("int", required=False, default=3, low=1, high=8),
+        "policy": Field("str", required=False, default="straight", choices=POLICIES),
     },
 )
+
+
+def _start_default(name: str):
+    return SESSION_START.fields[name].default
+
+
+@dataclass(frozen=True)
+class SessionOptions:
+    """What a session is started with: the fields of `assist.session.start/1`, its defaults
+    read from that schema. One object from the command line (or a test) to the wire, and
+    from the wire into the assist service."""
+
+    session: str | None = _start_default("session")
+    seed: int = _start_default("seed")
+    difficulty: str = _start_default("difficulty")
+    arbitration: str = _start_default("arbitration")
+    clock: str = _start_default("clock")
+    min_goals: int = _start_default("min_goals")
+    policy: str = _start_default("policy")
+
+    def message(self) -> bytes:
+        """The `assist.session.start/1` payload (a session name left out: the service draws one)."""
+        fields = {k: v for k, v in asdict(self).items() if v is not None}
+        return SESSION_START.dump(**fields)
+
+    @classmethod
+    def parse(cls, payload: bytes) -> SessionOptions:
+        """From an `assist.session.start/1` payload (ProtocolError when it is not one)."""
+        return cls(**SESSION_START.parse(payload))
+
 
 SESSION_STARTED = Schema(
     "assist.session.started",
@@ -166,7 +221,7 @@ SESSION_STARTED = Schema(
         "arbitration": Field("str"),
         "clock": Field("str", choices=CLOCKS),
         "model_version": Field("int", nullable=True),
-        "prediction": Field("str", required=False, default="straight", choices=PREDICTIONS),
+        "policy": Field("str", choices=POLICIES),
     },
 )
 
@@ -215,15 +270,34 @@ DEMO = Schema(
     },
 )
 
+SESSION_RECORD = Schema(
+    "assist.session.record",
+    1,
+    {
+        "user": Field("str"),
+        "session": Field("str"),
+        "seed": Field("int", low=0),
+        "difficulty": Field("str", choices=SCENE_KINDS),
+        "arbitration": Field("str"),
+        "policy": Field("str", choices=POLICIES),
+        "clock": Field("str", choices=CLOCKS),
+        "scene": Field("object", item=SCENE),
+        "started_at": Field("str"),
+        "ended_at": Field("str", nullable=True),
+        "outcome": Field("str", choices=SESSION_OUTCOMES),
+        "episodes": Field("int", low=0),
+    },
+)
+
 # Robot control (the assist service is the robot's only client for these).
 ROBOT_OPEN = Schema(
     "assist.robot.open",
     1,
     {
         "seed": Field("int", low=0),
-        "difficulty": Field("str", choices=DIFFICULTIES),
+        "difficulty": Field("str", choices=SCENE_KINDS),
         "clock": Field("str", choices=CLOCKS),
-        "min_goals": Field("int", low=1, high=12),
+        "min_goals": Field("int", low=1, high=8),
         "episode": Field("int", required=False, default=0, low=0),
         "resume": Field("object", item=STATE_BODY, required=False, nullable=True),
     },

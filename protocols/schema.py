@@ -44,15 +44,17 @@ class Field:
 
     vector: `length` numbers (or any length when None); list: items checked by `item`;
     object: a nested `Schema` (without a schema id). `low`/`high` bound numbers and each
-    vector component; `choices` restricts strings; `norm` bounds a vector's Euclidean norm.
+    vector component (a tuple: each component by its own bound); `choices` restricts
+    strings; `norm` bounds a vector's Euclidean norm. Every int is a JSON integer (no
+    fraction, no exponent) within 64 bits.
     """
 
     kind: str
     required: bool = True
     default: Any = None
     length: int | None = None
-    low: float | None = None
-    high: float | None = None
+    low: float | tuple[float, ...] | None = None
+    high: float | tuple[float, ...] | None = None
     norm: float | None = None
     choices: tuple[str, ...] = ()
     item: Field | Schema | None = None
@@ -95,13 +97,28 @@ def _refuse_constant(name: str) -> float:
     raise ProtocolError("not_finite", f"{name} is not a JSON number; numbers must be finite")
 
 
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict:
+    """An object whose keys are all different: with a repeated key, which value counts
+    would depend on the parser, so the message is refused."""
+    out = dict(pairs)
+    if len(out) != len(pairs):
+        seen: set[str] = set()
+        repeated = next(k for k, _ in pairs if k in seen or seen.add(k))
+        raise ProtocolError("malformed_json", f"the key {repeated!r} appears more than once")
+    return out
+
+
 def loads(payload: bytes | str) -> Any:
     try:
         text = payload.decode("utf-8") if isinstance(payload, bytes | bytearray) else payload
-        return json.loads(text, parse_constant=_refuse_constant)
+        return json.loads(text, parse_constant=_refuse_constant, object_pairs_hook=_unique_keys)
     except ProtocolError:
         raise
     except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ProtocolError("malformed_json", str(exc)) from None
+    except RecursionError:
+        raise ProtocolError("malformed_json", "the payload is nested too deeply") from None
+    except ValueError as exc:  # an integer of more digits than Python converts
         raise ProtocolError("malformed_json", str(exc)) from None
 
 
@@ -125,24 +142,36 @@ def _check_object(schema: Schema, message: dict, where: str) -> dict:
     return out
 
 
+INT64 = (-(2**63), 2**63 - 1)
+
+
 def _number(value: Any, path: str, integer: bool = False) -> float | int:
+    if integer:
+        if isinstance(value, bool) or not isinstance(value, int):
+            shown = f"{value!r:.40}"
+            raise ProtocolError("wrong_schema", f"{path} must be an integer, got {shown}")
+        if not INT64[0] <= value <= INT64[1]:
+            raise ProtocolError("out_of_range", f"{path} is outside the 64-bit integer range")
+        return value
     if isinstance(value, bool) or not isinstance(value, int | float):
-        kind = "an integer" if integer else "a number"
-        raise ProtocolError("wrong_schema", f"{path} must be {kind}, got {value!r}")
-    if integer and not isinstance(value, int):
-        if not float(value).is_integer():
-            raise ProtocolError("wrong_schema", f"{path} must be an integer, got {value!r}")
-        value = int(value)
-    if not math.isfinite(value):
-        raise ProtocolError("not_finite", f"{path} must be finite, got {value!r}")
+        raise ProtocolError("wrong_schema", f"{path} must be a number, got {value!r:.40}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer too large for a double
+        number = math.inf
+    if not math.isfinite(number):
+        raise ProtocolError("not_finite", f"{path} must be finite, got {value!r:.40}")
     return value
 
 
-def _bounded(spec: Field, value: float, path: str) -> None:
-    if (spec.low is not None and value < spec.low) or (spec.high is not None and value > spec.high):
-        raise ProtocolError(
-            "out_of_range", f"{path} = {value!r} is outside [{spec.low}, {spec.high}]"
-        )
+def _bound(bound: float | tuple[float, ...] | None, index: int | None) -> float | None:
+    return bound[index or 0] if isinstance(bound, tuple) else bound
+
+
+def _bounded(spec: Field, value: float, path: str, index: int | None = None) -> None:
+    low, high = _bound(spec.low, index), _bound(spec.high, index)
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise ProtocolError("out_of_range", f"{path} = {value!r} is outside [{low}, {high}]")
 
 
 def _check(spec: Field, value: Any, path: str) -> Any:
@@ -169,7 +198,7 @@ def _check(spec: Field, value: Any, path: str) -> Any:
             raise ProtocolError("wrong_schema", f"{path} must be a list of {size}, got {value!r}")
         numbers = [float(_number(v, f"{path}[{i}]")) for i, v in enumerate(value)]
         for i, v in enumerate(numbers):
-            _bounded(spec, v, f"{path}[{i}]")
+            _bounded(spec, v, f"{path}[{i}]", i)
         if spec.norm is not None and math.sqrt(sum(v * v for v in numbers)) > spec.norm:
             raise ProtocolError("out_of_range", f"{path} has norm above {spec.norm}: {numbers}")
         return numbers

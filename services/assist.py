@@ -1,42 +1,37 @@
-"""The assist service: sessions, and per session on every user input: goal posterior ->
-arbitration -> blended command to the robot.
+"""The assist service: sessions, and per session on every user input one assistance tick
+(learners/assistance.py: goal posterior -> arbitration -> the blended command to the robot).
 
     assist serve assist -l tcp/127.0.0.1:7452
 
 A client starts a session on `<user>/@start`; the service has the robot open a world, and
 answers with the session's keys, its scene and the first state. Each input on
-`<user>/<session>/input` is folded into the goal predictor (evidence from the user's own
-twist), arbitration turns confidence into alpha, and (1 - alpha) U + alpha P goes to the
-robot on `command` (P the straight line to the predicted goal, or with `prediction`
-"optimised" the next step along CHOMP's trajectory to it, sim/planning.py); the belief
-goes to the user on `belief`. Closing the gripper ends the episode; the demonstration is
-published on `demo`. If the robot service disappears
-(liveliness), sessions hold and tell their users; when it is back, they are reopened where
-the arm was and go on.
+`<user>/<session>/input` is one tick of the session's Assistant, whose P is the session's
+policy (sim/policies.py: the straight line, or the optimiser's plan, made inline on the
+simulated clock and in a planner process on the real clock, services/planner.py); the
+command goes to the robot, the belief to the user, the tick into the episode's recording.
+Closing the gripper ends the episode; its demonstration is published on `demo`. If the
+robot service disappears (liveliness), sessions hold and tell their users; when it is
+back, they are reopened where the arm was and go on.
 """
 
 from __future__ import annotations
 
 import logging
-import multiprocessing
-import os
 import secrets
 import sys
 import threading
 import time
-from array import array
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import ClassVar
 
 import numpy as np
 import zenoh
 
-from learners.arbitration import ARBITRATION_MODES, Arbitration, arbitration_from_spec, blend
+from learners.arbitration import Arbitration, arbitration_from_spec
+from learners.assistance import Assistant, Recording
 from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
-from learners.goals import grasped_goal
-from learners.policy import closest_grasp, straight_line_prediction
-from learners.prediction import GoalPredictor
+from learners.goal_learning import predictor_for
+from learners.scene import Scene
 from protocols import keys
 from protocols.messages import (
     BELIEF,
@@ -45,112 +40,59 @@ from protocols.messages import (
     EPISODE_START,
     EPISODE_STARTED,
     INPUT,
+    MODEL,
     ROBOT_OPEN,
     ROBOT_OPENED,
     ROBOT_RESET,
     ROBOT_STATE,
     SESSION_END,
     SESSION_ENDED,
-    SESSION_START,
+    SESSION_RECORD,
     SESSION_STARTED,
     STATE,
     STATS,
+    SessionOptions,
+    timestamp,
 )
-from protocols.schema import ProtocolError, Schema, dumps, loads
-from services.client import query_model
-from services.node import ServiceNode, reply_error, split_key
-from services.wire import scene_from_message
-from sim.planning import PlannedPrediction
-from sim.scenes import Scene
+from protocols.schema import ProtocolError, Schema, dumps
+from services.bus import query
+from services.node import ServiceNode, shown
+from services.planner import BackgroundPlans, PlannerProcess
+from sim.policies import p_policy
 
 log = logging.getLogger("assist.assist")
 CONTROL_HZ = 100.0
 MODEL_TIMEOUT_S = 1.0
 ROBOT_TIMEOUT_S = 20.0  # opening a hard scene checks every grasp: allow for a slow machine
+DEMO_PUBLISH_S = 5.0  # `end` answers once the last demo is out, or after this long
 MAX_REAL_DT = 0.05
-
-
-PLANNER_NICE = 10  # the planner process yields the CPU to the services' own work
-
-
-def planner_init() -> None:
-    """In the planner process: die with the service, and be nice to it."""
-    from services.up import die_with_parent
-
-    die_with_parent()
-    os.nice(PLANNER_NICE)
+MAX_TICKS_AHEAD = 1  # simulated clock: an input may name the tick after the robot's newest
 
 
 def arbitration_of(spec: str) -> Arbitration:
     try:
-        return ARBITRATION_MODES.get(spec) or arbitration_from_spec(spec)
+        return arbitration_from_spec(spec)
     except ValueError as exc:
-        raise ProtocolError(
-            "out_of_range", f"arbitration {spec!r}: {exc}; modes: {sorted(ARBITRATION_MODES)}"
-        ) from None
-
-
-class Recording:
-    """A demonstration as it is recorded: flat columns of doubles. Rows of Python lists
-    would be objects the garbage collector scans again and again while a long episode
-    grows, and its pauses would show as command latency."""
-
-    WIDTHS: ClassVar[dict[str, int]] = {
-        "time": 1,
-        "position": 3,
-        "orientation": 4,
-        "user_twist": 6,
-        "command_twist": 6,
-        "alpha": 1,
-    }
-
-    def __init__(self, goals: int):
-        self.columns = {name: array("d") for name in self.WIDTHS}
-        self.columns["posterior"] = array("d")
-        self.widths = {**self.WIDTHS, "posterior": goals}
-
-    def add(self, **row) -> None:
-        for name, value in row.items():
-            column = self.columns[name]
-            if self.widths[name] == 1:
-                column.append(value)
-            else:
-                column.extend(value)
-
-    def message(self) -> dict:
-        """The demo message's columns: vectors of width 1, lists of rows otherwise."""
-        out = {}
-        for name, column in self.columns.items():
-            width = self.widths[name]
-            values = column.tolist()
-            out[name] = (
-                values
-                if width == 1
-                else [values[i : i + width] for i in range(0, len(values), width)]
-            )
-        return out
-
-
-def user_predictor(scene: Scene, weights: np.ndarray, version: int | None) -> GoalPredictor:
-    """The default weights predict along straight lines (cheap, and right for path length
-    in open scenes); learned weights along the cheapest clear route under them, as the
-    learner assumed (learners/routes.py)."""
-    obstacles = None if version is None else scene.obstacles
-    return GoalPredictor(scene.goal_set(), weights, obstacles=obstacles)
+        raise ProtocolError("out_of_range", str(exc)) from None
 
 
 @dataclass
 class AssistSession:
+    """One user's session as the assist service holds it."""
+
     user: str
     session: str
-    request: dict
+    options: SessionOptions
     scene: Scene
-    predictor: GoalPredictor
-    arbitration_spec: str
-    arbitration: Arbitration
+    scene_message: dict
+    assistant: Assistant
     state: dict
+    state_sub: zenoh.Subscriber
     command_pub: zenoh.Publisher
     belief_pub: zenoh.Publisher
+    model_version: int | None
+    arbitration_spec: str
+    started_at: str
     episode: int = 0
     over: bool = False
     robot_lost: bool = False
@@ -158,21 +100,25 @@ class AssistSession:
     last_input: float | None = None
     last_command: bytes | None = None
     last_command_tick: int = -1
-    ticks: int = 0
-    scene_message: dict | None = None
-    model_version: int | None = None
-    watched: bool = False
-    belief_listener: object = None
     recording: Recording | None = None
-    planned: PlannedPrediction | None = None  # P from the optimiser, or the straight line
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     @property
     def clock(self) -> str:
-        return self.request["clock"]
+        return self.options.clock
 
 
 class AssistService(ServiceNode):
+    """Owns the users' sessions: each one's Assistant (predictor, arbitration, P), its
+    episode's recording and its robot world's state.
+
+    Subscribes to every session's `input`, its own sessions' `state`, and the robot's and
+    the goal-learner's liveliness. Answers `<user>/@start`, `.../episode` and `.../end`.
+    Publishes `.../command` (to the robot), `.../belief` (to the user), `.../demo` (one per
+    episode), `.../record` (the session's record, at its start and end) and `.../error`.
+    Asks the robot's `@robot/<user>/<session>/open|reset|close` and the goal-learner's
+    `<user>/model/current`."""
+
     def __init__(self, config: zenoh.Config):
         super().__init__("assist", config)
         self.sessions: dict[tuple[str, str], AssistSession] = {}
@@ -180,117 +126,68 @@ class AssistService(ServiceNode):
         self.demo_writer = ThreadPoolExecutor(1, thread_name_prefix="assist-demo")
         self.robots: set[str] = set()
         self.learners: set[str] = set()
-        self._pool: ProcessPoolExecutor | None = None
-        self._pool_lock = threading.Lock()
+        self.planner = PlannerProcess()
+        liveliness = self.zenoh.liveliness()
         self._subs = [
-            self.session.declare_subscriber(keys.all_sessions("input"), self._on_input),
-            self.session.declare_subscriber(keys.all_sessions("state"), self._on_state),
-            self.session.liveliness().declare_subscriber(
-                f"{keys.ALIVE}/robot/*", self._on_robot_alive, history=True
+            self.zenoh.declare_subscriber(keys.every_session("input"), self.guard(self._on_input)),
+            liveliness.declare_subscriber(
+                keys.every_alive("robot"), self._on_robot_alive, history=True
             ),
-            self.session.liveliness().declare_subscriber(
-                f"{keys.ALIVE}/goal-learner/*", self._on_learner_alive, history=True
+            liveliness.declare_subscriber(
+                keys.every_alive("goal-learner"), self._on_learner_alive, history=True
             ),
         ]
         self._queryables = [
-            self.session.declare_queryable(keys.START_ALL, self._deferred(self._start)),
-            self.session.declare_queryable(
-                keys.all_sessions("episode"), self._deferred(self._next_episode)
+            self.zenoh.declare_queryable(keys.START_ALL, self._deferred(self._start)),
+            self.zenoh.declare_queryable(
+                keys.every_session("episode"), self._deferred(self._next_episode)
             ),
-            self.session.declare_queryable(keys.all_sessions("end"), self._deferred(self._end)),
+            self.zenoh.declare_queryable(keys.every_session("end"), self._deferred(self._end)),
         ]
         self.announce()
 
     # --- queries, answered on worker threads (they wait on the robot) -----------------------
 
     def _deferred(self, handler):
-        def callback(query: zenoh.Query) -> None:
-            self.workers.submit(self._answer, query, handler)
-
-        return callback
-
-    def _answer(self, query: zenoh.Query, handler) -> None:
-        with query:
-            try:
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                query.reply(query.key_expr, handler(str(query.key_expr), payload))
-            except ProtocolError as error:
-                user, session = split_key(str(query.key_expr))
-                self.count(f"refused.{error.code}")
-                log.warning(
-                    "user=%s session=%s refused query %s: %s", user, session, query.key_expr, error
-                )
-                reply_error(query, error, self.service)
-            except Exception as exc:
-                self.count("refused.internal")
-                log.exception("query %s failed", query.key_expr)
-                reply_error(query, ProtocolError("internal", str(exc)), self.service)
+        return lambda query: self.workers.submit(self.answer, query, handler)
 
     def _robot(self, user: str, session: str, verb: str, body: bytes, schema: Schema) -> dict:
         if not self.robots:
             raise ProtocolError("unavailable", "the robot service is not alive")
-        for reply in self.session.get(
-            keys.robot_key(user, session, verb), payload=body, timeout=ROBOT_TIMEOUT_S
-        ):
-            if reply.ok is not None:
-                return schema.parse(reply.ok.payload.to_bytes())
-            error = loads(reply.err.payload.to_bytes())
-            raise ProtocolError(
-                error.get("code", "internal") if isinstance(error, dict) else "internal",
-                f"robot: {error.get('message') if isinstance(error, dict) else error}",
+        try:
+            return query(
+                self.zenoh, keys.robot_key(user, session, verb), body, schema, ROBOT_TIMEOUT_S
             )
-        raise ProtocolError("unavailable", f"the robot did not answer {verb} in time")
+        except ProtocolError as error:
+            raise ProtocolError(error.code, f"robot: {error.message}") from None
 
     def _start(self, key: str, payload: bytes) -> bytes:
         user = keys.parse_start_key(key)
-        request = SESSION_START.parse(payload or SESSION_START.dump())
-        arbitration = arbitration_of(request["arbitration"])
-        name = keys.check_name("session", request["session"] or secrets.token_hex(4))
+        options = SessionOptions.parse(payload)
+        arbitration = arbitration_of(options.arbitration)
+        name = keys.check_name("session", options.session or secrets.token_hex(4))
         if (user, name) in self.sessions:
             raise ProtocolError("out_of_range", f"session {user}/{name} is already running")
         # the state subscriber comes first, so the robot's first state cannot be missed
-        state_sub = self._state_subscriber(user, name, request["clock"])
+        state_sub = self._state_subscriber(user, name, options.clock)
         try:
-            opened = self._open_on_robot(user, name, request)
+            opened = self._open_on_robot(user, name, options)
+            live = self._new_session(user, name, options, arbitration, opened, state_sub)
         except BaseException:
             state_sub.undeclare()
             raise
-        scene = scene_from_message(opened["scene"])
-        weights, version = self._user_weights(user)
-        live = AssistSession(
-            user,
-            name,
-            request,
-            scene,
-            user_predictor(scene, weights, version),
-            request["arbitration"],
-            arbitration,
-            opened["state"],
-            self.session.declare_publisher(
-                keys.session_key(user, name, "command"),
-                express=True,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            ),
-            self.session.declare_publisher(keys.session_key(user, name, "belief"), express=True),
-        )
-        live.state_sub = state_sub
-        live.scene_message, live.model_version = opened["scene"], version
-        live.recording = Recording(len(scene.objects))
-        if request["prediction"] == "optimised":
-            pool = self._planner_pool() if request["clock"] == "real" else None
-            live.planned = PlannedPrediction(scene, planner=pool)
-        self._watch_beliefs(live)
         self.sessions[(user, name)] = live
         self.count("sessions")
+        self._record(live)
         log.info(
             "user=%s session=%s started seed=%s difficulty=%s arbitration=%s clock=%s P=%s",
             user,
             name,
-            request["seed"],
-            request["difficulty"],
-            request["arbitration"],
-            request["clock"],
-            request["prediction"],
+            options.seed,
+            options.difficulty,
+            shown(options.arbitration),
+            options.clock,
+            options.policy,
         )
         return SESSION_STARTED.dump(
             user=user,
@@ -300,24 +197,46 @@ class AssistService(ServiceNode):
             scene=opened["scene"],
             state=opened["state"],
             control_hz=CONTROL_HZ,
-            arbitration=request["arbitration"],
-            clock=request["clock"],
-            model_version=version,
-            prediction=request["prediction"],
+            arbitration=options.arbitration,
+            clock=options.clock,
+            model_version=live.model_version,
+            policy=options.policy,
         )
 
-    def _planner_pool(self) -> ProcessPoolExecutor:
-        """The process real-clock sessions' optimised P is planned in (started with the
-        first such session): plans there cannot take the GIL from the input path. Started
-        here, on a query thread that lives as long as the service, because the process
-        dies with the thread that started it (PR_SET_PDEATHSIG is per thread)."""
-        with self._pool_lock:
-            if self._pool is None:
-                self._pool = ProcessPoolExecutor(
-                    1, mp_context=multiprocessing.get_context("spawn"), initializer=planner_init
-                )
-                self._pool.submit(int).result()  # start its process now, from this thread
-            return self._pool
+    def _new_session(
+        self, user, name, options: SessionOptions, arbitration, opened: dict, state_sub
+    ) -> AssistSession:
+        scene = Scene.from_dict(opened["scene"])
+        weights, version = self._user_weights(user)
+        planning = None
+        if options.clock == "real":  # plans in the planner process, off the input path
+            planning = lambda s: BackgroundPlans(s, self.planner.executor())  # noqa: E731
+        assistant = Assistant(
+            predictor_for(scene, weights, learned=version is not None),
+            arbitration,
+            p_policy(options.policy, scene, planning),
+        )
+        live = AssistSession(
+            user,
+            name,
+            options,
+            scene,
+            opened["scene"],
+            assistant,
+            opened["state"],
+            state_sub,
+            self.zenoh.declare_publisher(
+                keys.session_key(user, name, "command"),
+                express=True,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            ),
+            self.zenoh.declare_publisher(keys.session_key(user, name, "belief"), express=True),
+            version,
+            options.arbitration,
+            timestamp(),
+        )
+        live.recording = Recording(len(scene.objects))
+        return live
 
     def _user_weights(self, user: str) -> tuple[np.ndarray, int | None]:
         """The user's current learned weights from the goal-learner service, or the
@@ -325,17 +244,14 @@ class AssistService(ServiceNode):
         if not self.learners:
             return DEFAULT_WEIGHTS, None
         try:
-            model = query_model(self.session, user, timeout=MODEL_TIMEOUT_S)
+            model = query(self.zenoh, keys.model_key(user, "current"), b"", MODEL, MODEL_TIMEOUT_S)
         except ProtocolError as error:
             if error.code != "unknown_user":
                 log.warning("user=%s no learned weights: %s", user, error)
             return DEFAULT_WEIGHTS, None
         if model["params"].get("features") != list(FEATURE_NAMES):  # learned on other features
             log.warning(
-                "user=%s model v%s has features %s: default weights",
-                user,
-                model["version"],
-                model["params"].get("features"),
+                "user=%s model v%s has other features: default weights", user, model["version"]
             )
             return DEFAULT_WEIGHTS, None
         return np.asarray(model["params"]["weights"], dtype=float), model["version"]
@@ -346,39 +262,29 @@ class AssistService(ServiceNode):
         Python call each (the robot's newest state is all an input needs)."""
         key = keys.session_key(user, name, "state")
         if clock == "sim":
-            return self.session.declare_subscriber(key, self._on_state)
-        return self.session.declare_subscriber(key, zenoh.handlers.RingChannel(1))
+            return self.zenoh.declare_subscriber(key, self.guard(self._on_state))
+        return self.zenoh.declare_subscriber(key, zenoh.handlers.RingChannel(1))
 
     def _latest_state(self, live: AssistSession) -> None:
         """Real clock: take the newest state from the ring, if one came (under live.lock)."""
         sample = live.state_sub.try_recv()
         if sample is None:
             return
-        key = str(sample.key_expr)
         try:
             state = STATE.parse(sample.payload.to_bytes())
-        except ProtocolError as error:
-            self.refuse(error, key, live.user, live.session)
+        except ProtocolError as error:  # the input goes on with the state before
+            self.refuse(error, str(sample.key_expr), live.user, live.session)
             return
         if state["episode"] == live.episode:
             live.state = state
 
-    def _watch_beliefs(self, live: AssistSession) -> None:
-        """Encode beliefs only while someone subscribes (a simulated user does not)."""
-
-        def on_matching(status: zenoh.MatchingStatus) -> None:
-            live.watched = status.matching
-
-        live.watched = live.belief_pub.matching_status.matching
-        live.belief_listener = live.belief_pub.declare_matching_listener(on_matching)
-
-    def _open_on_robot(self, user: str, name: str, request: dict, **resume) -> dict:
+    def _open_on_robot(self, user: str, name: str, options: SessionOptions, **resume) -> dict:
         """Have the robot open the session's world (`episode`, `resume`: where it was)."""
         body = ROBOT_OPEN.dump(
-            seed=request["seed"],
-            difficulty=request["difficulty"],
-            clock=request["clock"],
-            min_goals=request["min_goals"],
+            seed=options.seed,
+            difficulty=options.difficulty,
+            clock=options.clock,
+            min_goals=options.min_goals,
             **resume,
         )
         return self._robot(user, name, "open", body, ROBOT_OPENED)
@@ -392,12 +298,11 @@ class AssistService(ServiceNode):
 
     def _next_episode(self, key: str, payload: bytes) -> bytes:
         live = self._live(key)
-        request = EPISODE_START.parse(payload or EPISODE_START.dump())
+        request = EPISODE_START.parse(payload)
         spec = request["arbitration"] or live.arbitration_spec
         arbitration = arbitration_of(spec)
         with live.lock:
             self._finish(live, "restarted")
-            live.over = True  # inputs wait for the reset below
         reply = self._robot(
             live.user,
             live.session,
@@ -408,21 +313,20 @@ class AssistService(ServiceNode):
         weights, version = self._user_weights(live.user)
         with live.lock:
             live.episode += 1
-            live.arbitration_spec, live.arbitration = spec, arbitration
+            live.arbitration_spec, live.assistant.arbitration = spec, arbitration
             if version != live.model_version:  # learned from the last demo: use it now
-                live.predictor = user_predictor(live.scene, weights, version)
+                learned = version is not None
+                live.assistant.predictor = predictor_for(live.scene, weights, learned)
                 live.model_version = version
             live.state, live.pending, live.last_input = reply["state"], None, None
-            live.predictor.reset()
-            if live.planned is not None:
-                live.planned.reset()
-            live.recording, live.ticks, live.over = Recording(len(live.scene.objects)), 0, False
+            live.assistant.reset()
+            live.recording, live.over = Recording(len(live.scene.objects)), False
         log.info(
             "user=%s session=%s episode=%d arbitration=%s",
             live.user,
             live.session,
             live.episode,
-            spec,
+            shown(spec),
         )
         return EPISODE_STARTED.dump(
             episode=live.episode,
@@ -433,19 +337,19 @@ class AssistService(ServiceNode):
 
     def _end(self, key: str, payload: bytes) -> bytes:
         live = self._live(key)
-        SESSION_END.parse(payload or SESSION_END.dump())
+        SESSION_END.parse(payload)
         with live.lock:
-            self._finish(live, "ended")
-            live.over = True
-        self.sessions.pop((live.user, live.session), None)
-        live.state_sub.undeclare()
-        live.belief_listener.undeclare()
-        live.command_pub.undeclare()
-        live.belief_pub.undeclare()
-        if live.planned is not None:
-            live.planned.close()
-            self.count("plans", live.planned.made)
-            self.count("plan_failures", live.planned.failures)
+            published = self._finish(live, "ended")
+        if self.sessions.pop((live.user, live.session), None) is None:
+            raise ProtocolError("unknown_session", f"session {live.user}/{live.session} ended")
+        for handle in (live.state_sub, live.command_pub, live.belief_pub):
+            handle.undeclare()
+        live.assistant.close()
+        for name, n in live.assistant.p_policy.counters().items():
+            self.count(name, n)
+        if published is not None:
+            published.result(timeout=DEMO_PUBLISH_S)
+        self._record(live, ended_at=timestamp())
         try:
             self._robot(live.user, live.session, "close", b"", STATS)
         except ProtocolError as error:  # the session is over for us either way
@@ -455,51 +359,67 @@ class AssistService(ServiceNode):
         )
         return SESSION_ENDED.dump(user=live.user, session=live.session, episodes=live.episode + 1)
 
+    def _record(self, live: AssistSession, ended_at: str | None = None) -> None:
+        """The session's record for the store: at its start, and again at its end."""
+        options = live.options
+        self.zenoh.put(
+            keys.session_key(live.user, live.session, "record"),
+            SESSION_RECORD.dump(
+                user=live.user,
+                session=live.session,
+                seed=options.seed,
+                difficulty=options.difficulty,
+                arbitration=options.arbitration,
+                policy=options.policy,
+                clock=options.clock,
+                scene=live.scene_message,
+                started_at=live.started_at,
+                ended_at=ended_at,
+                outcome="running" if ended_at is None else "ended",
+                episodes=live.episode + 1,
+            ),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+
     # --- the per-input path -----------------------------------------------------------------
 
     def _on_input(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
-        user, session = split_key(key)
-        try:
-            live = self._live(key)
-            message = INPUT.parse(sample.payload.to_bytes())
-            with live.lock:
-                if live.over:
-                    raise ProtocolError("episode_over", "the episode is over; query `episode`")
-                if live.robot_lost:
-                    raise ProtocolError("unavailable", "the robot service is gone; holding")
-                if live.clock == "sim":
-                    if message["tick"] is None:
-                        raise ProtocolError("wrong_schema", "a simulated-clock input needs tick")
-                    if message["tick"] > live.state["tick"]:
-                        live.pending = message  # its state has not arrived yet
-                        return
-                    if message["tick"] < live.state["tick"]:
-                        raise ProtocolError(
-                            "out_of_order",
-                            f"input for tick {message['tick']}, the robot is at "
-                            f"{live.state['tick']}",
-                        )
-                else:
-                    self._latest_state(live)
-                self._assist(live, message)
-        except ProtocolError as error:
-            self.refuse(error, key, user, session)
-        except Exception as exc:
-            self.refuse(ProtocolError("internal", str(exc)), key, user, session)
-            log.exception("input on %s failed", key)
+        live = self._live(key)
+        message = INPUT.parse(sample.payload.to_bytes())
+        with live.lock:
+            if live.over:
+                raise ProtocolError("episode_over", "the episode is over; query `episode`")
+            if live.robot_lost:
+                raise ProtocolError("unavailable", "the robot service is gone; holding")
+            if live.clock == "real":
+                self._latest_state(live)
+            elif not self._in_step(live, message):
+                return  # held until its state arrives
+            self._assist(live, message)
+
+    def _in_step(self, live: AssistSession, message: dict) -> bool:
+        """Simulated clock: whether an input is for the robot's tick now (False: for the
+        next one, held until its state comes); refused for any other tick."""
+        tick, now = message["tick"], live.state["tick"]
+        if tick is None:
+            raise ProtocolError("wrong_schema", "a simulated-clock input needs tick")
+        if tick < now or tick > now + MAX_TICKS_AHEAD:
+            raise ProtocolError(
+                "out_of_order",
+                f"input for tick {tick}, the robot is at {now}: answer each state's tick",
+            )
+        if tick > now:
+            live.pending = message
+            return False
+        return True
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        user, session = split_key(key)
+        user, session = keys.sender_of(str(sample.key_expr))
         live = self.sessions.get((user, session))
         if live is None:
             return  # a session that ended moments ago
-        try:
-            state = STATE.parse(sample.payload.to_bytes())
-        except ProtocolError as error:
-            self.refuse(error, key, user, session)
-            return
+        state = STATE.parse(sample.payload.to_bytes())
         with live.lock:
             if state["episode"] != live.episode or state["tick"] < live.state["tick"]:
                 return
@@ -507,16 +427,11 @@ class AssistService(ServiceNode):
             pending = live.pending
             if pending is not None and pending["tick"] == state["tick"] and not live.over:
                 live.pending = None
-                try:
-                    self._assist(live, pending)
-                except Exception as exc:
-                    self.refuse(ProtocolError("internal", str(exc)), key, user, session)
-                    log.exception("input on %s failed", key)
+                self._assist(live, pending)
 
     def _assist(self, live: AssistSession, message: dict) -> None:
-        """Belief, arbitration and the blended command for one input (under live.lock)."""
+        """One assistance tick for one input (under live.lock)."""
         state = live.state
-        position, orientation = np.array(state["position"]), np.array(state["orientation"])
         if message["close"]:
             self._finish(live, "closed")
             if live.clock == "real":
@@ -528,45 +443,25 @@ class AssistService(ServiceNode):
             now = time.monotonic()
             dt = 1.0 / CONTROL_HZ if live.last_input is None else now - live.last_input
             dt, live.last_input = min(max(dt, 0.0), MAX_REAL_DT), now
-        linear, angular = np.array(message["linear"]), np.array(message["angular"])
-        posterior = live.predictor.update(position, orientation, linear, angular, dt)
-        predicted = int(np.argmax(posterior))
-        confidence = live.arbitration.confidence_of(posterior)
-        alpha = live.arbitration.alpha(confidence)
-        user_twist = np.concatenate([linear, angular])
-        twist = user_twist
-        if alpha > 0.0:
-            if live.planned is None:
-                grasp = closest_grasp(live.predictor.goals, predicted, position, orientation)
-                p = straight_line_prediction(position, orientation, grasp)
-            else:
-                p = live.planned(predicted, position, orientation, np.array(state["joints"]))
-            twist = blend(twist, p, alpha)
-        self._command(live, twist, close=False, sent_ns=message["sent_ns"])
+        position, orientation = np.array(state["position"]), np.array(state["orientation"])
+        user_twist = np.array(message["linear"] + message["angular"])
+        step = live.assistant.step(position, orientation, user_twist, dt, np.array(state["joints"]))
+        self._command(live, step.twist, close=False, sent_ns=message["sent_ns"])
         live.belief_pub.put(
             BELIEF.dump(
                 episode=live.episode,
                 tick=state["tick"],
-                posterior=posterior.tolist(),
-                predicted=predicted,
-                confidence=float(confidence),
-                alpha=float(alpha),
+                posterior=step.posterior.tolist(),
+                predicted=step.predicted,
+                confidence=float(step.confidence),
+                alpha=float(step.alpha),
                 status="assisting",
             )
         )
-        live.recording.add(
-            time=state["time"],
-            position=state["position"],
-            orientation=state["orientation"],
-            user_twist=user_twist,
-            command_twist=twist,
-            posterior=posterior,
-            alpha=float(alpha),
-        )
-        live.ticks += 1
+        live.recording.add(state["time"], position, orientation, user_twist, step)
 
     def _command(self, live: AssistSession, twist, close: bool, sent_ns) -> None:
-        tick = live.state["tick"] if live.clock == "sim" else live.ticks
+        tick = live.state["tick"] if live.clock == "sim" else live.recording.ticks
         body = {
             "episode": live.episode,
             "tick": tick,
@@ -579,45 +474,34 @@ class AssistService(ServiceNode):
         live.last_command, live.last_command_tick = payload, tick
         live.command_pub.put(payload)
 
-    def _finish(self, live: AssistSession, outcome: str) -> None:
-        """End the running episode (under live.lock): publish its demonstration."""
-        if live.over:
-            return
-        live.over = True
-        state = live.state
-        at_goal = None
-        if outcome == "closed":
-            at_goal = grasped_goal(
-                live.predictor.goals, np.array(state["position"]), np.array(state["orientation"])
-            )
-        header = {
-            "user": live.user,
-            "session": live.session,
-            "episode": live.episode,
-            "outcome": outcome,
-            "at_goal": at_goal,
-            "ticks": live.ticks,
-            "dt": 1.0 / CONTROL_HZ,
-            "arbitration": live.arbitration_spec,
-            "clock": live.clock,
-            "goals": list(live.predictor.goals.names),
-            "scene": live.scene_message,
-            "model_version": live.model_version,
-        }
-        key = keys.session_key(live.user, live.session, "demo")
-        self.demo_writer.submit(self._publish_demo, key, header, live.recording)
+    def _belief_over(self, live: AssistSession, status: str) -> None:
+        posterior = live.assistant.predictor.posterior
         live.belief_pub.put(
             BELIEF.dump(
                 episode=live.episode,
-                tick=state["tick"],
-                posterior=live.predictor.posterior.tolist(),
-                predicted=int(np.argmax(live.predictor.posterior)),
+                tick=live.state["tick"],
+                posterior=posterior.tolist(),
+                predicted=int(np.argmax(posterior)),
                 confidence=0.0,
                 alpha=0.0,
-                status="over",
+                status=status,
             )
         )
-        self.count("demos")
+
+    def _finish(self, live: AssistSession, outcome: str) -> Future | None:
+        """End the running episode (under live.lock): publish its demonstration, if it has
+        a tick (a demo of none has no trajectory); returns the publication under way."""
+        if live.over:
+            return None
+        live.over = True
+        self._belief_over(live, "over")
+        recording = live.recording
+        at_goal = None
+        if outcome == "closed":
+            state = live.state
+            at_goal = live.assistant.goal_at(
+                np.array(state["position"]), np.array(state["orientation"])
+            )
         log.info(
             "user=%s session=%s episode=%d over: %s at_goal=%s ticks=%d",
             live.user,
@@ -625,8 +509,27 @@ class AssistService(ServiceNode):
             live.episode,
             outcome,
             at_goal,
-            live.ticks,
+            recording.ticks,
         )
+        if recording.ticks == 0:
+            return None
+        header = {
+            "user": live.user,
+            "session": live.session,
+            "episode": live.episode,
+            "outcome": outcome,
+            "at_goal": at_goal,
+            "ticks": recording.ticks,
+            "dt": 1.0 / CONTROL_HZ,
+            "arbitration": live.arbitration_spec,
+            "clock": live.clock,
+            "goals": list(live.assistant.goals.names),
+            "scene": live.scene_message,
+            "model_version": live.model_version,
+        }
+        self.count("demos")
+        key = keys.session_key(live.user, live.session, "demo")
+        return self.demo_writer.submit(self._publish_demo, key, header, recording)
 
     def _publish_demo(self, key: str, header: dict, recording: Recording) -> None:
         """Encode a demo column by column on its own thread: one json.dumps of a long
@@ -635,12 +538,12 @@ class AssistService(ServiceNode):
             parts = [DEMO.dump(**header)[:-1]]
             for name, values in recording.message().items():
                 parts.append(b',"' + name.encode() + b'":' + dumps(values))
-            self.session.put(
+            self.zenoh.put(
                 key, b"".join(parts) + b"}", congestion_control=zenoh.CongestionControl.BLOCK
             )
         except Exception:
             self.count("refused.internal")
-            log.exception("demo on %s could not be published", key)
+            log.exception("demo on %s could not be published", shown(key))
 
     # --- the robot coming and going ---------------------------------------------------------
 
@@ -675,26 +578,15 @@ class AssistService(ServiceNode):
                 live.user,
                 live.session,
             )
-            live.belief_pub.put(
-                BELIEF.dump(
-                    episode=live.episode,
-                    tick=live.state["tick"],
-                    posterior=live.predictor.posterior.tolist(),
-                    predicted=int(np.argmax(live.predictor.posterior)),
-                    confidence=0.0,
-                    alpha=0.0,
-                    status="holding",
-                )
-            )
+            self._belief_over(live, "holding")
 
     def _resume_all(self) -> None:
         for live in list(self.sessions.values()):
             if not live.robot_lost:
                 continue
-            request = live.request
             try:
                 opened = self._open_on_robot(
-                    live.user, live.session, request, episode=live.episode, resume=live.state
+                    live.user, live.session, live.options, episode=live.episode, resume=live.state
                 )
             except ProtocolError as error:
                 log.warning(
@@ -721,8 +613,7 @@ class AssistService(ServiceNode):
         try:
             for handle in [*self._subs, *self._queryables]:
                 handle.undeclare()
-            if self._pool is not None:  # first: it dies with the query thread that started it
-                self._pool.shutdown(wait=True, cancel_futures=True)
+            self.planner.shutdown()  # first: it dies with the query thread that started it
             self.workers.shutdown(wait=True, cancel_futures=True)
             self.demo_writer.shutdown(wait=True)
         finally:

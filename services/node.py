@@ -1,5 +1,6 @@
 """What every service shares: a Zenoh session, a liveliness token, counters, a stats
-queryable, and refusing bad messages the same way (error key, counter, log line)."""
+queryable, refusing bad messages the same way (error key, counter, log line), and guards
+that keep any failure inside a callback from escaping into Zenoh's threads."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import socket
 import threading
 import time
 from collections import Counter
+from collections.abc import Callable
 
 import zenoh
 
@@ -18,31 +20,41 @@ from protocols.schema import ProtocolError, dumps
 
 log = logging.getLogger("assist.node")
 LOG_EVERY_S = 1.0  # at most one log line per second per (session, code): a flood stays readable
+MAX_LOG_TAGS = 10_000  # the rate limiter forgets its oldest senders beyond this many
 
 
 def instance_name() -> str:
     return f"{socket.gethostname()}-{os.getpid()}"
 
 
+def shown(text: object, limit: int = 200) -> str:
+    """Untrusted text (a key, a name) as it may go into a log line: control characters and
+    non-ASCII escaped, so it cannot forge lines or send escape codes, and cut at `limit`."""
+    escaped = str(text).encode("unicode_escape").decode("ascii")
+    return escaped if len(escaped) <= limit else escaped[:limit] + "..."
+
+
 class ServiceNode:
-    """A named service on a Zenoh session. Close it (or use `with`) so no callback thread
-    outlives the interpreter."""
+    """A named service on a Zenoh session (`self.zenoh`). Close it (or use `with`) so no
+    callback thread outlives the interpreter."""
 
     def __init__(self, service: str, config: zenoh.Config):
         self.service = service
         self.instance = instance_name()
-        self.session = zenoh.open(config)
+        self.zenoh = zenoh.open(config)
         self.counters: Counter[str] = Counter()
         self._logged: dict[tuple[str, str], float] = {}
         self._lock = threading.Lock()
         self.started = time.time()
-        self._stats = self.session.declare_queryable(keys.stats_key(service), self._on_stats)
+        self._stats = self.zenoh.declare_queryable(
+            keys.stats_key(service), self.query_guard(lambda key, payload: dumps(self.stats()))
+        )
         self._token = None
 
     def announce(self) -> None:
         """Declare the liveliness token: call it last, once every key is being served, so
         whoever sees the token can use the service at once."""
-        self._token = self.session.liveliness().declare_token(
+        self._token = self.zenoh.liveliness().declare_token(
             keys.alive_key(self.service, self.instance)
         )
 
@@ -61,19 +73,24 @@ class ServiceNode:
             "counters": counters,
         }
 
-    def _on_stats(self, query: zenoh.Query) -> None:
-        with query:
-            query.reply(query.key_expr, dumps(self.stats()))
+    def _should_log(self, tag: tuple[str, str]) -> bool:
+        now = time.monotonic()
+        with self._lock:
+            if now - self._logged.get(tag, -1e9) < LOG_EVERY_S:
+                return False
+            if len(self._logged) >= MAX_LOG_TAGS:
+                self._logged.clear()
+            self._logged[tag] = now
+            return True
 
     def refuse(self, error: ProtocolError, key: str, user: str | None, session: str | None):
         """Drop a message: publish the error where its sender listens, count it, log it."""
         self.count(f"refused.{error.code}")
         total = self.counters[f"refused.{error.code}"]
-        if user and session and "/" not in user + session and not (user + session).count("*"):
-            error_key = f"{keys.PREFIX}/{user}/{session}/error"
+        if user and session:
             try:
-                self.session.put(
-                    error_key,
+                self.zenoh.put(
+                    keys.session_key(user, session, "error"),
                     ERROR.dump(
                         service=self.service,
                         code=error.code,
@@ -83,21 +100,75 @@ class ServiceNode:
                     ),
                 )
             except zenoh.ZError:
-                log.debug("could not publish error on %s", error_key)
-        now = time.monotonic()
-        tag = (f"{user}/{session}", error.code)
-        if now - self._logged.get(tag, -1e9) >= LOG_EVERY_S:
-            self._logged[tag] = now
+                log.debug("could not publish an error for %s/%s", user, session)
+        if self._should_log((f"{user}/{session}", error.code)):
             log.warning(
                 "service=%s user=%s session=%s refused %s on %s: %s (total %d)",
                 self.service,
-                user,
-                session,
+                shown(user),
+                shown(session),
                 error.code,
-                key,
-                error.message,
+                shown(key),
+                shown(error.message, 500),
                 total,
             )
+
+    def failed(self, key: str, user: str | None, session: str | None) -> ProtocolError:
+        """A callback failed on a message: log the trace (rate-limited) and refuse it."""
+        error = ProtocolError("internal", "the service failed on this message; it was dropped")
+        if self._should_log((f"{user}/{session}", "traceback")):
+            log.exception("service=%s failed on %s", self.service, shown(key))
+        self.refuse(error, key, user, session)
+        return error
+
+    def guard(self, callback: Callable[[zenoh.Sample], None]) -> Callable[[zenoh.Sample], None]:
+        """A subscriber callback that refuses what it cannot handle instead of raising
+        into Zenoh's thread."""
+
+        def guarded(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            try:
+                callback(sample)
+            except ProtocolError as error:
+                self.refuse(error, key, *keys.sender_of(key))
+            except Exception:
+                self.failed(key, *keys.sender_of(key))
+
+        return guarded
+
+    def answer(self, query: zenoh.Query, handler: Callable[[str, bytes], bytes]) -> None:
+        """Reply to a query with `handler(key, payload)`, or with an error reply whose code
+        says what was wrong (`internal` for a failure of the service's own)."""
+        key = str(query.key_expr)
+        user, session = keys.sender_of(key)
+        if user is None:
+            user, session = keys.robot_sender(key)
+        with query:
+            try:
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                query.reply(query.key_expr, handler(key, payload))
+            except ProtocolError as error:
+                self.count(f"refused.{error.code}")
+                if self._should_log((f"{user}/{session}", error.code)):
+                    log.warning(
+                        "service=%s user=%s session=%s refused query %s: %s",
+                        self.service,
+                        shown(user),
+                        shown(session),
+                        shown(key),
+                        shown(error.message, 500),
+                    )
+                reply_error(query, error, self.service)
+            except Exception:
+                self.count("refused.internal")
+                if self._should_log((f"{user}/{session}", "traceback")):
+                    log.exception("service=%s query %s failed", self.service, shown(key))
+                error = ProtocolError("internal", "the service failed on this query")
+                reply_error(query, error, self.service)
+
+    def query_guard(self, handler: Callable[[str, bytes], bytes]) -> Callable[[zenoh.Query], None]:
+        """A queryable callback answering at once, on Zenoh's thread (for quick answers)."""
+        return lambda query: self.answer(query, handler)
 
     def close(self) -> None:
         try:
@@ -105,22 +176,13 @@ class ServiceNode:
                 self._token.undeclare()
             self._stats.undeclare()
         finally:
-            self.session.close()
+            self.zenoh.close()
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-
-def split_key(key: str) -> tuple[str | None, str | None]:
-    """Best-effort (user, session) chunks of a session key, to send an error back even when
-    the key itself is what is wrong."""
-    parts = str(key).split("/")
-    if len(parts) >= 5 and "/".join(parts[:2]) == keys.PREFIX:
-        return parts[2], parts[3]
-    return None, None
 
 
 def reply_error(query: zenoh.Query, error: ProtocolError, service: str) -> None:

@@ -15,7 +15,6 @@ simulated-clock session, under its lock) by the thread that received its command
 
 from __future__ import annotations
 
-import contextlib
 import logging
 import sys
 import threading
@@ -38,9 +37,10 @@ from protocols.messages import (
     SCENE_REPLY,
     STATE,
 )
+from protocols.pacing import CycleTimer
 from protocols.schema import ProtocolError, dumps
-from services.node import ServiceNode, reply_error, split_key
-from services.wire import scene_to_message, world_state
+from services.node import ServiceNode
+from sim.scenes import OBJECT_COUNTS
 from sim.world import World, open_world
 
 log = logging.getLogger("assist.robot")
@@ -73,7 +73,21 @@ class RobotSession:
     lock: threading.Lock = field(default_factory=threading.Lock)
 
     def state(self) -> dict:
-        return world_state(self.world, self.episode, self.tick, self.holding, self.clock)
+        """The `assist.state/1` body: what every client sees of the arm."""
+        world = self.world
+        hand = world.hand()
+        return {
+            "episode": self.episode,
+            "tick": self.tick,
+            "time": float(world.time),
+            "joints": world.joint_positions().tolist(),
+            "position": hand.position.tolist(),
+            "orientation": hand.orientation.tolist(),
+            "linear_velocity": hand.linear_velocity.tolist(),
+            "aperture": float(hand.aperture),
+            "holding": self.holding,
+            "clock": self.clock,
+        }
 
     def publish(self) -> None:
         self.publisher.put(STATE.dump(**self.state()))
@@ -90,25 +104,29 @@ def clamp_twist(twist: list[float]) -> np.ndarray:
 
 
 class RobotService(ServiceNode):
+    """Owns the PyBullet worlds: one physics client per session, stepped by one physics
+    thread (real clock) or by each command (simulated clock).
+
+    Subscribes to the sessions' `command` (of the users it serves). Answers the assist
+    service's `@robot/<user>/<session>/open|reset|close|stats` and anyone's
+    `<user>/<session>/scene`. Publishes each session's `state` and `error`."""
+
     def __init__(self, config: zenoh.Config, users: str = "*", physics_hz: float = PHYSICS_HZ):
         """`users`: a Zenoh key-expression chunk choosing whose sessions this robot serves
         (`*` all; `a$*` names starting with a), so several robot services can share users."""
         super().__init__("robot", config)
-        self.period = 1.0 / physics_hz
+        self.timer = CycleTimer(1.0 / physics_hz)
         self.sessions: dict[tuple[str, str], RobotSession] = {}
         self.scene_cache: dict = {}
         self.cond = threading.Condition()
         self.tasks: list = []
         self.opener = ThreadPoolExecutor(1, thread_name_prefix="robot-open")
-        self.overruns = 0
-        self._commands = self.session.declare_subscriber(
-            f"{keys.PREFIX}/{users}/*/command", self._on_command
+        self._commands = self.zenoh.declare_subscriber(
+            keys.every_session("command", users), self.guard(self._on_command)
         )
-        self._control = self.session.declare_queryable(
-            f"{keys.PREFIX}/@robot/{users}/*/*", self._on_control
-        )
-        self._scene = self.session.declare_queryable(
-            f"{keys.PREFIX}/{users}/*/scene", self._on_scene
+        self._control = self.zenoh.declare_queryable(keys.every_robot_key(users), self._on_control)
+        self._scene = self.zenoh.declare_queryable(
+            keys.every_session("scene", users), self.query_guard(self._scene_of)
         )
         self.announce()
 
@@ -116,34 +134,28 @@ class RobotService(ServiceNode):
 
     def _on_command(self, sample: zenoh.Sample) -> None:
         now_ns = time.time_ns()
-        key = str(sample.key_expr)
-        user, session = split_key(key)
-        try:
-            keys.parse_session_key(key)
-            command = COMMAND.parse(sample.payload.to_bytes())
-            robot = self.sessions.get((user, session))
-            if robot is None:
-                raise ProtocolError("unknown_session", f"no robot session {user}/{session}")
-            if command["episode"] != robot.episode:
-                robot.stale += 1  # a command for an episode already reset: not an error
-                return
-            if command["twist"] is None and command["joints"] is None:
-                raise ProtocolError("wrong_schema", "a command needs `twist` or `joints`")
-            if command["joints"] is not None:
-                joints = np.array(command["joints"])
-                world = robot.world
-                if np.any(joints < world.lower) or np.any(joints > world.upper):
-                    raise ProtocolError(
-                        "out_of_range",
-                        f"joints {joints.round(3).tolist()} outside the limits "
-                        f"{world.lower.round(3).tolist()} .. {world.upper.round(3).tolist()}",
-                    )
-                command["joints"] = joints
-            else:
-                command["twist"] = clamp_twist(command["twist"])
-        except ProtocolError as error:
-            self.refuse(error, key, user, session)
+        user, session, _ = keys.parse_session_key(str(sample.key_expr))
+        command = COMMAND.parse(sample.payload.to_bytes())
+        robot = self.sessions.get((user, session))
+        if robot is None:
+            raise ProtocolError("unknown_session", f"no robot session {user}/{session}")
+        if command["episode"] != robot.episode:
+            robot.stale += 1  # a command for an episode already reset: not an error
             return
+        if command["twist"] is None and command["joints"] is None:
+            raise ProtocolError("wrong_schema", "a command needs `twist` or `joints`")
+        if command["joints"] is not None:
+            joints = np.array(command["joints"])
+            world = robot.world
+            if np.any(joints < world.lower) or np.any(joints > world.upper):
+                raise ProtocolError(
+                    "out_of_range",
+                    f"joints {joints.round(3).tolist()} outside the limits "
+                    f"{world.lower.round(3).tolist()} .. {world.upper.round(3).tolist()}",
+                )
+            command["joints"] = joints
+        else:
+            command["twist"] = clamp_twist(command["twist"])
         self.count("commands")
         robot.commands += 1
         if command["sent_ns"] is not None:
@@ -157,44 +169,43 @@ class RobotService(ServiceNode):
             robot.latest = command
 
     def _on_control(self, query: zenoh.Query) -> None:
-        key = str(query.key_expr)
+        """Validate at once; open on the opener thread, reset and close on the physics
+        thread, which answer when done; stats (figures, no PyBullet) here."""
         try:
-            user, session, verb = keys.parse_robot_key(key)
+            user, session, verb = keys.parse_robot_key(str(query.key_expr))
             payload = query.payload.to_bytes() if query.payload is not None else b""
             if verb == "open":
                 request = ROBOT_OPEN.parse(payload)
+                check_min_goals(request["difficulty"], request["min_goals"])
                 self.opener.submit(self._open, query, user, session, request)
                 return
             if verb == "reset":
                 request = ROBOT_RESET.parse(payload)
-            else:
+            else:  # close and stats take assist.empty/1 or no payload
                 request = EMPTY.parse(payload) if payload else {}
-            if (user, session) not in self.sessions:
-                raise ProtocolError("unknown_session", f"no robot session {user}/{session}")
+            robot = self._robot_session(user, session)
+            if verb == "stats":
+                self.answer(query, lambda key, payload: dumps(self.session_stats(robot)))
+                return
         except ProtocolError as error:
-            self.count(f"refused.{error.code}")
-            with query:
-                reply_error(query, error, self.service)
+            self.answer(query, _raise(error))
             return
-        if verb == "stats":  # figures only, no PyBullet: answer here, not on the physics thread
-            self._reply_for(query, user, session, lambda r: dumps(self.session_stats(r)))
+        except Exception:
+            self.answer(query, _raise(RuntimeError("the control query failed")))
             return
-        self._queue(lambda: self._answer(query, user, session, verb, request))
+        work = lambda key, payload: self._reset_or_close(user, session, verb, request)  # noqa: E731
+        self._queue(lambda: self.answer(query, work))
 
-    def _on_scene(self, query: zenoh.Query) -> None:
-        """A session's scene, for whoever joins late (a viewer, a logger)."""
-        user, session = split_key(str(query.key_expr))
-        self._reply_for(query, user, session, lambda r: SCENE_REPLY.dump(scene=r.scene))
-
-    def _reply_for(self, query: zenoh.Query, user, session, body) -> None:
-        """Answer with `body(robot_session)`, or unknown_session."""
+    def _robot_session(self, user: str, session: str) -> RobotSession:
         robot = self.sessions.get((user, session))
-        with query:
-            if robot is None:
-                error = ProtocolError("unknown_session", f"no robot session {user}/{session}")
-                reply_error(query, error, self.service)
-            else:
-                query.reply(query.key_expr, body(robot))
+        if robot is None:
+            raise ProtocolError("unknown_session", f"no robot session {user}/{session}")
+        return robot
+
+    def _scene_of(self, key: str, payload: bytes) -> bytes:
+        """A session's scene, for whoever joins late (a viewer, a logger)."""
+        user, session, _ = keys.parse_session_key(key)
+        return SCENE_REPLY.dump(scene=self._robot_session(user, session).scene)
 
     def _queue(self, task) -> None:
         with self.cond:
@@ -209,24 +220,27 @@ class RobotService(ServiceNode):
             world = open_world(
                 request["seed"], request["difficulty"], request["min_goals"], cache=self.scene_cache
             )
-        except Exception as exc:  # a scene that cannot be built: the request fails, not us
+        except (ValueError, RuntimeError) as exc:  # no such scene: the request fails, not us
+            log.warning("user=%s session=%s open refused: %s", user, session, exc)
+            self.answer(query, _raise(ProtocolError("out_of_range", str(exc))))
+            return
+        except Exception:
             log.exception("user=%s session=%s open failed", user, session)
-            with query:
-                reply_error(query, ProtocolError("internal", str(exc)), self.service)
+            self.answer(query, _raise(RuntimeError("the world could not be built")))
             return
         # BLOCK, not DROP: on the simulated clock a dropped state would stall the lockstep
-        publisher = self.session.declare_publisher(
+        publisher = self.zenoh.declare_publisher(
             keys.session_key(user, session, "state"),
             express=True,
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
         robot = RobotSession(
-            user, session, world, request["clock"], publisher, scene_to_message(world.scene)
+            user, session, world, request["clock"], publisher, world.scene.to_dict()
         )
         robot.episode = request["episode"]
         resume = request["resume"]
         if resume is not None:
-            world.restore(np.array(resume["joints"]), resume["time"])
+            world.resume(np.array(resume["joints"]), resume["time"])
             robot.tick, robot.episode = resume["tick"], resume["episode"]
 
         def install() -> None:
@@ -244,32 +258,25 @@ class RobotService(ServiceNode):
                 robot.clock,
                 resume is not None,
             )
-            with query:
-                query.reply(
-                    query.key_expr,
-                    ROBOT_OPENED.dump(scene=robot.scene, state=robot.state()),
-                )
+            opened = ROBOT_OPENED.dump(scene=robot.scene, state=robot.state())
+            self.answer(query, lambda key, payload: opened)
 
         self._queue(install)
 
-    def _answer(self, query: zenoh.Query, user: str, session: str, verb: str, request) -> None:
-        robot = self.sessions.get((user, session))
-        with query, robot.lock if robot is not None else contextlib.nullcontext():
-            if robot is None:
-                error = ProtocolError("unknown_session", f"no robot session {user}/{session}")
-                reply_error(query, error, self.service)
-                return
+    def _reset_or_close(self, user: str, session: str, verb: str, request: dict) -> bytes:
+        """Reset or close a session's world (on the physics thread)."""
+        robot = self._robot_session(user, session)
+        with robot.lock:
             if verb == "reset":
                 robot.world.reset()
                 robot.episode, robot.tick, robot.steps = request["episode"], 0, 0
                 robot.holding, robot.latest = True, None
-                query.reply(query.key_expr, ROBOT_STATE.dump(state=robot.state()))
-            elif verb == "close":
-                del self.sessions[(user, session)]
-                robot.world.close()
-                robot.publisher.undeclare()
-                log.info("user=%s session=%s closed", user, session)
-                query.reply(query.key_expr, dumps({}))
+                return ROBOT_STATE.dump(state=robot.state())
+            del self.sessions[(robot.user, robot.session)]
+            robot.world.close()
+            robot.publisher.undeclare()
+            log.info("user=%s session=%s closed", robot.user, robot.session)
+            return dumps({})
 
     def session_stats(self, robot: RobotSession) -> dict:
         return {
@@ -284,7 +291,7 @@ class RobotService(ServiceNode):
     def stats(self) -> dict:
         out = super().stats()
         out["sessions"] = [f"{u}/{s}" for u, s in list(self.sessions)]
-        out["overruns"] = self.overruns
+        out["overruns"] = self.timer.skipped
         return out
 
     # --- the physics thread ----------------------------------------------------------------
@@ -336,13 +343,14 @@ class RobotService(ServiceNode):
             robot.publish()
 
     def run(self, stop: threading.Event) -> None:
-        """The physics loop, until `stop` is set."""
-        next_step = time.monotonic()
+        """The physics loop, until `stop` is set: tasks as they come, and every real-clock
+        world stepped once a physics period (a late loop skips ahead rather than spiral)."""
+        timer = self.timer
         while not stop.is_set():
             real = [r for r in self.sessions.values() if r.clock == "real"]
             with self.cond:
                 if not self.tasks:
-                    wait = next_step - time.monotonic() if real else 0.05
+                    wait = timer.remaining() if real else 0.05
                     if wait > 0:
                         self.cond.wait(min(wait, 0.05))
                 tasks, self.tasks = self.tasks, []
@@ -350,23 +358,21 @@ class RobotService(ServiceNode):
                 self._guarded(task)
             if tasks:  # a task may have opened or closed a session
                 real = [r for r in self.sessions.values() if r.clock == "real"]
-            now = time.monotonic()
             if not real:
-                next_step = now
-            elif now >= next_step:
+                timer.restart()
+            elif timer.remaining() <= 0:
+                now = time.monotonic()
                 for robot in real:
                     self._guarded(self._step_real, robot, now)
-                next_step += self.period
-                if now - next_step > 0.05:  # far behind: skip ahead, do not spiral
-                    self.overruns += 1
-                    next_step = now + self.period
+                timer.advance()
 
     def _guarded(self, task, *args) -> None:
         try:
             task(*args)
         except Exception:
             self.count("refused.internal")
-            log.exception("physics task failed; the service goes on")
+            if self._should_log(("physics", "traceback")):
+                log.exception("physics task failed; the service goes on")
 
     def close(self) -> None:
         try:
@@ -381,7 +387,25 @@ class RobotService(ServiceNode):
             super().close()
 
 
-def serve(config: zenoh.Config, users: str = "*", stop: threading.Event | None = None) -> None:
+def check_min_goals(difficulty: str, min_goals: int) -> None:
+    """Refuse at once a scene that can never be found: more goals than the kind holds."""
+    most = OBJECT_COUNTS[difficulty][1]
+    if min_goals > most:
+        raise ProtocolError(
+            "out_of_range", f"min_goals {min_goals}: a {difficulty} scene holds at most {most}"
+        )
+
+
+def _raise(error: Exception):
+    """A query handler that fails with `error` (so `answer` replies as for any failure)."""
+
+    def handler(key: str, payload: bytes) -> bytes:
+        raise error
+
+    return handler
+
+
+def serve(config: zenoh.Config, stop: threading.Event | None = None, users: str = "*") -> None:
     stop = stop or threading.Event()
     sys.setswitchinterval(0.0002)  # a physics loop must not delay command callbacks by 5 ms
     with RobotService(config, users) as robot:

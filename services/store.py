@@ -1,4 +1,5 @@
 """Per-user persistence: sessions, demonstrations and model versions in one SQLite file.
+The goal-learner service is its one writer; `assist models` and the benchmarks read it.
 
 The schema is made and upgraded by sqlite-utils migrations; the file runs in WAL mode, so
 readers (another process, `assist models`) never block the writer. Every write that must
@@ -20,12 +21,13 @@ import json
 import math
 import os
 import zlib
-from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
 from sqlite_utils import Database
 from sqlite_utils.migrations import Migrations
+
+from protocols.messages import timestamp
 
 DB_ENV = "ASSIST_DB"
 DEMO_COLUMNS = (
@@ -36,6 +38,19 @@ DEMO_COLUMNS = (
     "command_twist",
     "posterior",
     "alpha",
+)
+SESSION_COLUMNS = (
+    "user",
+    "session",
+    "seed",
+    "difficulty",
+    "arbitration",
+    "policy",
+    "clock",
+    "started_at",
+    "ended_at",
+    "outcome",
+    "episodes",
 )
 migrations = Migrations("assist")
 
@@ -49,10 +64,6 @@ def default_path() -> Path:
         return Path(os.environ[DB_ENV])
     base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
     return Path(base) / "assist" / "assist.db"
-
-
-def _now() -> str:
-    return datetime.now(UTC).isoformat(timespec="microseconds")
 
 
 @migrations()
@@ -122,6 +133,14 @@ def m003_demo_scene(db: Database) -> None:
     under, so it can be learned from and evaluated offline."""
     db["demos"].add_column("scene", str)
     db["demos"].add_column("model_version", int)
+
+
+@migrations()
+def m004_session_records(db: Database) -> None:
+    """A session's record as the assist service reports it (assist.session.record/1): its
+    P policy, its scene, how it ended and how many episodes it had."""
+    for name, kind in (("policy", str), ("scene", str), ("outcome", str), ("episodes", int)):
+        db["sessions"].add_column(name, kind)
 
 
 def _encode(demo: dict) -> tuple[dict, bytes]:
@@ -198,7 +217,9 @@ class Store:
 
     @staticmethod
     def _ensure_user(conn, user: str) -> None:
-        conn.execute("INSERT OR IGNORE INTO users (name, created_at) VALUES (?, ?)", [user, _now()])
+        conn.execute(
+            "INSERT OR IGNORE INTO users (name, created_at) VALUES (?, ?)", [user, timestamp()]
+        )
 
     def users(self) -> list[str]:
         return [row["name"] for row in self.db["users"].rows_where(order_by="name")]
@@ -207,31 +228,21 @@ class Store:
         if not self.db["users"].count_where("name = ?", [user]):
             raise StoreError(f"unknown user {user!r}")
 
-    def start_session(self, user: str, session: str, request: dict) -> None:
+    def record_session(self, record: dict) -> None:
+        """A session's record (an `assist.session.record/1` body): made at its start,
+        completed at its end."""
+        row = {k: record[k] for k in SESSION_COLUMNS}
+        row["scene"] = json.dumps(record["scene"])
         with self._transaction() as conn:
-            self._ensure_user(conn, user)
-            row = {
-                "user": user,
-                "session": session,
-                "seed": request["seed"],
-                "difficulty": request["difficulty"],
-                "arbitration": request["arbitration"],
-                "clock": request["clock"],
-                "started_at": _now(),
-                "ended_at": None,
-            }
+            self._ensure_user(conn, record["user"])
             self._insert(conn, "sessions", row, "INSERT OR REPLACE")
-
-    def end_session(self, user: str, session: str) -> None:
-        with self._transaction() as conn:
-            conn.execute(
-                "UPDATE sessions SET ended_at = ? WHERE user = ? AND session = ?",
-                [_now(), user, session],
-            )
 
     def sessions(self, user: str) -> list[dict]:
         self._known(user)
-        return list(self.db["sessions"].rows_where("user = ?", [user], order_by="started_at"))
+        rows = self.db["sessions"].rows_where("user = ?", [user], order_by="started_at")
+        return [
+            {**row, "scene": json.loads(row["scene"]) if row["scene"] else None} for row in rows
+        ]
 
     # --- demonstrations --------------------------------------------------------------------
 
@@ -260,7 +271,7 @@ class Store:
                 "goals": json.dumps(demo["goals"]),
                 "shapes": json.dumps(shapes),
                 "data": data,
-                "created_at": _now(),
+                "created_at": timestamp(),
                 "weight": float(weight),
                 "weight_reason": reason,
                 "scene": json.dumps(demo.get("scene")),
@@ -326,7 +337,7 @@ class Store:
                 "version": version,
                 "params": text_params,
                 "metrics": text_metrics,
-                "created_at": _now(),
+                "created_at": timestamp(),
             }
             self._insert(conn, "models", row)
             self._insert(

@@ -1,8 +1,3 @@
-"""The simulated side: PyBullet world, scenes, simulated users, the study and a Gym env."""
-
-import gymnasium
-
-ENV_ID = "AssistiveReach-v0"
-
-if ENV_ID not in gymnasium.registry:
-    gymnasium.register(id=ENV_ID, entry_point="sim.env:AssistiveReachEnv")
+"""The simulated side: PyBullet world, scene drawing, simulated users, episodes, the study
+and a Gym env (`import sim.env` registers it). Importing this package imports no PyBullet:
+sim/world.py does, when it is imported."""

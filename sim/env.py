@@ -1,6 +1,6 @@
 """A Gymnasium environment: reach and grasp one object of a fresh tabletop by twist commands.
 
-    import gymnasium as gym, sim
+    import gymnasium as gym, sim.env
     env = gym.make("AssistiveReach-v0", difficulty="hard")
     obs, info = env.reset(seed=0)
 
@@ -19,9 +19,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from sim.scenes import DIFFICULTIES
+from protocols.messages import SCENE_KINDS
 from sim.world import World, open_world
 
+ENV_ID = "AssistiveReach-v0"
 MAX_OBJECTS = 8
 LINEAR_SCALE = 0.25
 ANGULAR_SCALE = 1.0
@@ -31,8 +32,8 @@ class AssistiveReachEnv(gym.Env):
     metadata: ClassVar[dict] = {"render_modes": []}
 
     def __init__(self, difficulty: str = "easy", max_steps: int = 3000):
-        if difficulty not in DIFFICULTIES:
-            raise ValueError(f"unknown difficulty {difficulty!r}; choose one of {DIFFICULTIES}")
+        if difficulty not in SCENE_KINDS:
+            raise ValueError(f"unknown difficulty {difficulty!r}; choose one of {SCENE_KINDS}")
         self.difficulty = difficulty
         self.max_steps = max_steps
         size = 3 + 4 + 1 + 3 * MAX_OBJECTS + 2 * MAX_OBJECTS
@@ -84,3 +85,7 @@ class AssistiveReachEnv(gym.Env):
         if self.world is not None:
             self.world.close()
             self.world = None
+
+
+if ENV_ID not in gym.registry:
+    gym.register(id=ENV_ID, entry_point="sim.env:AssistiveReachEnv")

@@ -1,24 +1,49 @@
-"""One assisted episode: a simulated user steers, the robot predicts, arbitrates and blends.
+"""One assisted episode in process, and what an episode came to.
 
-Every tick (100 Hz): the user looks at the hand and gives a twist; the predictor folds that
-*input* into its belief; arbitration turns the belief's confidence into alpha; the robot
-executes (1 - alpha) U + alpha P, with P the straight-line twist toward the predicted goal's
-nearest grasp. The episode ends when the user closes the gripper, or at the time limit.
+`run_episode`: a user (any Teleoperator, protocols/teleop.py) looks at the hand each 100 Hz
+tick and gives an input; the Assistant (learners/assistance.py) folds it into its belief,
+arbitrates and blends in P; the world executes the blend. Every tick goes into a Recording,
+the same recorder the assist service keeps, so an episode in process and one through the
+services on the simulated clock are the same demo, tick for tick. The episode ends when the
+user closes the gripper, or at the time limit.
+
+`result_of`: what an episode of a user whose goal is known (a simulated one) came to, read
+from its demo alike whether it was recorded here or came over the wire.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from learners.arbitration import Arbitration, blend
-from learners.goals import grasped_goal
-from learners.policy import closest_grasp, straight_line_prediction
-from learners.prediction import GoalPredictor
+from learners.assistance import Assistant, Recording
+from learners.scene import Scene
+from protocols.pacing import CycleTimer
+from protocols.teleop import Observation, Teleoperator, UserInput
 from sim.users import SimulatedUser, UserParams
-from sim.world import World
+
+if TYPE_CHECKING:  # the world only to run an episode; results need no simulator
+    from sim.world import World
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode of a simulated user: who they are, the goal they reach for, the seed of
+    their noise, the decoy they head for first (None: straight for the goal), the robot's
+    arbitration, and whether to keep the episode's trace for a plot."""
+
+    params: UserParams
+    goal: int
+    arbitration: str
+    noise_seed: int
+    decoy: int | None = None
+    keep_trace: bool = False
+
+    def user(self, scene: Scene, dt: float) -> SimulatedUser:
+        rng = np.random.default_rng(self.noise_seed)
+        return SimulatedUser(self.params, scene, self.goal, rng, dt, decoy=self.decoy)
 
 
 @dataclass
@@ -31,12 +56,14 @@ class Trace:
     correct: np.ndarray
 
 
-@dataclass
+@dataclass(frozen=True)
 class EpisodeResult:
-    success: bool
+    """What one episode came to, for a user whose goal is known."""
+
+    success: bool  # closed the gripper at a grasp of the goal
     time_s: float
-    frac_correct: float
-    settled_at: float
+    frac_correct: float  # fraction of ticks at which the predicted goal was the goal
+    settled_at: float  # fraction of the motion after which the prediction stayed right
     ticks: int
     trace: Trace | None = None
 
@@ -52,70 +79,22 @@ def settled_fraction(correct: np.ndarray) -> float:
     return float(wrong[-1] + 1) / len(correct)
 
 
-def run_episode(
-    world: World,
-    predictor: GoalPredictor,
-    params: UserParams,
-    goal: int,
-    arbitration: Arbitration,
-    seed: int,
-    decoy: int | None = None,
-    max_time: float = 40.0,
-    keep_trace: bool = False,
-    realtime: bool = False,
-    prediction=None,
-) -> EpisodeResult:
-    """`prediction(goal, position, orientation, joints) -> twist` replaces the straight-line P
-    (sim.planning.PlannedPrediction: P from the trajectory optimiser)."""
-    world.reset()
-    predictor.reset()
-    if prediction is not None and hasattr(prediction, "reset"):
-        prediction.reset()
-    rng = np.random.default_rng(seed)
-    user = SimulatedUser(params, world.scene, goal, rng, world.control_dt, decoy=decoy)
-    dt = world.control_dt
-    max_ticks = round(max_time / dt)
-    correct = np.zeros(max_ticks, dtype=bool)
-    times, positions, p_true = [], [], []
-    closed = False
-    ticks = 0
-    started = time.perf_counter()
-    for ticks in range(max_ticks):
-        if realtime:  # so a person watching the GUI sees the motion at its real speed
-            time.sleep(max(0.0, world.time - (time.perf_counter() - started)))
-        hand = world.hand()
-        command = user.act(world.time, hand.position, hand.orientation, hand.linear_velocity)
-        if command.close:
-            closed = True
-            break
-        posterior = predictor.update(
-            hand.position, hand.orientation, command.linear, command.angular, dt
-        )
-        predicted = int(np.argmax(posterior))
-        alpha = arbitration.alpha(arbitration.confidence_of(posterior))
-        twist = command.twist
-        if alpha > 0.0:
-            if prediction is None:
-                grasp = closest_grasp(predictor.goals, predicted, hand.position, hand.orientation)
-                p = straight_line_prediction(hand.position, hand.orientation, grasp)
-            else:
-                p = prediction(predicted, hand.position, hand.orientation, world.joint_positions())
-            twist = blend(twist, p, alpha)
-        world.apply(twist, close_gripper=False)
-        correct[ticks] = predicted == goal
-        if keep_trace:
-            times.append(world.time)
-            positions.append(hand.position)
-            p_true.append(posterior[goal])
+def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:
+    """An episode's result from its demo (the wire's `assist.demo/1` body, or
+    `run_episode`'s: columns as lists or arrays)."""
+    ticks = demo["ticks"]
+    if ticks:
+        posterior = np.asarray(demo["posterior"], dtype=float).reshape(ticks, -1)
+        correct = posterior.argmax(axis=1) == goal
     else:
-        ticks = max_ticks
-    correct = correct[:ticks]
+        posterior, correct = np.zeros((0, goal + 1)), np.zeros(0, dtype=bool)
     trace = None
     if keep_trace:
-        trace = Trace(np.array(times), np.array(positions), np.array(p_true), correct.copy())
+        positions = np.asarray(demo["position"], dtype=float).reshape(ticks, 3)
+        trace = Trace(np.asarray(demo["time"], dtype=float), positions, posterior[:, goal], correct)
     return EpisodeResult(
-        success=closed and world.at_grasp(goal),
-        time_s=ticks * dt,
+        success=demo["outcome"] == "closed" and demo["at_goal"] == goal,
+        time_s=ticks * demo["dt"],
         frac_correct=float(correct.mean()) if ticks else 0.0,
         settled_at=settled_fraction(correct),
         ticks=ticks,
@@ -123,63 +102,46 @@ def run_episode(
     )
 
 
-def record_demo(
+def run_episode(
     world: World,
-    user: SimulatedUser,
-    predictor: GoalPredictor | None = None,
-    arbitration: Arbitration | None = None,
+    assistant: Assistant,
+    user: Teleoperator,
     max_time: float = 40.0,
+    realtime: bool = False,
 ) -> dict:
-    """One episode of `user`, recorded as a demonstration: the columns and outcome of the
-    wire's DEMO message (protocols/messages.py), as arrays, one row per tick.
-
-    Without a predictor the user moves alone. With one (and an arbitration), the robot
-    assists as in `run_episode`, and the demo keeps its posterior and alpha per tick: what
-    the goal-learner's rejection rule judges."""
+    """One episode from the start pose; returns its demo: the columns (as arrays) and the
+    outcome of the wire's `assist.demo/1`. `realtime` paces the ticks at the wall clock, so
+    a person watching the GUI sees the motion at its real speed."""
     world.reset()
+    assistant.reset()
     dt = world.control_dt
-    n_goals = len(world.goal_set)
-    if predictor is not None:
-        predictor.reset()
-    names = ("time", "position", "orientation", "user_twist", "command_twist", "posterior")
-    rows: dict[str, list] = {k: [] for k in (*names, "alpha")}
-    uniform = np.full(n_goals, 1.0 / n_goals)
+    recording = Recording(len(assistant.goals))
+    pacer = CycleTimer(dt) if realtime else None
     outcome = "ended"  # the time ran out
     for _ in range(round(max_time / dt)):
+        if pacer is not None:
+            pacer.wait()
         hand = world.hand()
-        command = user.act(world.time, hand.position, hand.orientation, hand.linear_velocity)
+        seen = Observation(
+            world.time, hand.position, hand.orientation, hand.linear_velocity, hand.aperture
+        )
+        command = user.act(seen) or UserInput.still()
         if command.close:
             outcome = "closed"
             break
-        twist, alpha, posterior = command.twist, 0.0, uniform
-        if predictor is not None:
-            posterior = predictor.update(
-                hand.position, hand.orientation, command.linear, command.angular, dt
-            ).copy()
-            if arbitration is not None:
-                alpha = arbitration.alpha(arbitration.confidence_of(posterior))
-            if alpha > 0.0:
-                grasp = closest_grasp(
-                    predictor.goals, int(np.argmax(posterior)), hand.position, hand.orientation
-                )
-                prediction = straight_line_prediction(hand.position, hand.orientation, grasp)
-                twist = blend(twist, prediction, alpha)
-        for name, value in zip(
-            names,
-            (world.time, hand.position, hand.orientation, command.twist, twist, posterior),
-            strict=True,
-        ):
-            rows[name].append(value)
-        rows["alpha"].append(alpha)
-        world.apply(twist, close_gripper=False)
+        user_twist = command.twist
+        step = assistant.step(
+            hand.position, hand.orientation, user_twist, dt, world.joint_positions()
+        )
+        recording.add(world.time, hand.position, hand.orientation, user_twist, step)
+        world.apply(step.twist, close_gripper=False)
     hand = world.hand()
-    at_goal = grasped_goal(world.goal_set, hand.position, hand.orientation)
-    demo = {k: np.asarray(v, dtype=float) for k, v in rows.items()}
-    demo.update(
-        outcome=outcome,
-        at_goal=at_goal if outcome == "closed" else None,
-        ticks=len(demo["alpha"]),
-        dt=dt,
-        arbitration="none" if arbitration is None else arbitration.name,
-    )
-    return demo
+    at_goal = assistant.goal_at(hand.position, hand.orientation) if outcome == "closed" else None
+    return {
+        **recording.arrays(),
+        "outcome": outcome,
+        "at_goal": at_goal,
+        "ticks": recording.ticks,
+        "dt": dt,
+        "arbitration": assistant.arbitration.name,
+    }

@@ -1,6 +1,7 @@
 """The Panda as a trajectory optimiser sees it: its kinematic chain and collision spheres,
-both read from the URDF and meshes PyBullet loads (pybullet_data's franka_panda), so the
-optimiser and the simulator agree on the robot.
+both read from the URDF and meshes PyBullet loads (pybullet_data's franka_panda, files only:
+PyBullet itself is not imported), so the optimiser and the simulator agree on the robot.
+`panda_model()` is the robot CHOMP plans for (learners/chomp.py RobotModel).
 
 Spheres: each link's collision mesh is cut into slices along its longest axis (about
 SPHERE_SPACING apart); each slice gets the sphere around its centre that holds all of the
@@ -18,13 +19,16 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet_data
 
+from learners.chomp import RobotModel
 from learners.kinematics import Chain, Joint
 
 URDF = "franka_panda/panda.urdf"
 ARM_LINKS = tuple(f"panda_link{k}" for k in range(1, 8))
 SPHERE_LINKS = (*ARM_LINKS, "panda_hand")  # the fingers ride inside the hand's spheres
-GRASP_LINK = "panda_grasptarget"
+GRASP_LINK_NAME = "panda_grasptarget"  # the point between the fingertips
 SPHERE_SPACING = 0.06
+REST_POSTURE = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])  # a comfortable posture
+NEIGHBOURS = 3  # spheres on links this close in the chain may touch
 
 
 def _transform(xyz: str, rpy: str) -> np.ndarray:
@@ -58,7 +62,7 @@ def _urdf() -> ET.Element:
 def panda_chain() -> Chain:
     """Base (panda_link0) to the grasp point: 7 revolute joints and the fixed ones after."""
     joints = {j.find("child").get("link"): j for j in _urdf().findall("joint")}
-    order, link = [], GRASP_LINK
+    order, link = [], GRASP_LINK_NAME
     while link in joints:
         order.append(joints[link])
         link = joints[link].find("parent").get("link")
@@ -138,3 +142,29 @@ def panda_spheres(spacing: float = SPHERE_SPACING) -> Spheres:
         centers.append(c)
         radii.append(r)
     return Spheres(np.array(links), np.vstack(centers), np.concatenate(radii))
+
+
+@functools.cache
+def panda_model() -> RobotModel:
+    """The Panda's chain and spheres, and the sphere pairs that must keep apart: on links
+    more than NEIGHBOURS apart and clear of each other in the rest posture (the spheres are
+    generous, so some pairs of a folded wrist always overlap; those are left out)."""
+    chain = panda_chain()
+    spheres = panda_spheres()
+    points, _ = chain.points(REST_POSTURE[None], spheres.links, spheres.centers, jacobians=False)
+    pairs = []
+    for a in range(len(spheres)):
+        for b in range(a + 1, len(spheres)):
+            if abs(int(spheres.links[a]) - int(spheres.links[b])) <= NEIGHBOURS:
+                continue
+            gap = np.linalg.norm(points[0, a] - points[0, b]) - spheres.radii[a] - spheres.radii[b]
+            if gap > 0:
+                pairs.append((a, b))
+    return RobotModel(
+        chain,
+        spheres.links,
+        spheres.centers,
+        spheres.radii,
+        np.array(pairs, dtype=int).reshape(-1, 2),
+        chain.link(GRASP_LINK_NAME),
+    )

@@ -1,9 +1,8 @@
 """Tabletop scenes drawn from a seed: objects, their grasp sets, obstacles and the start pose.
 
-Pure geometry (no PyBullet), so scenes can be made, checked and compared anywhere. The world
-(`sim.world`) then builds a scene in PyBullet and drops grasps the arm cannot reach without
-collision. Coordinates: the table top is z = 0, the Panda's base is at the origin, objects
-lie in front of it (+x).
+Pure geometry (no PyBullet), so scenes can be made, checked and compared anywhere; the data
+types are learners/scene.py's. The world (`sim.world`) then builds a scene in PyBullet and
+drops grasps the arm cannot reach without collision.
 
 Two difficulties, for the study of assistance:
     easy  3-6 objects far apart (>= 18 cm), top grasps, no obstacle.
@@ -18,80 +17,22 @@ and one more kind, for learning how a user moves:
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import numpy as np
 
 from learners.geometry import hand_orientation
-from learners.goals import Goal, GoalSet, Grasp
+from learners.goals import Grasp
+from learners.scene import Box, Scene, SceneObject
+from protocols.messages import SCENE_KINDS
 
-DIFFICULTIES = ("easy", "hard")
-SCENE_KINDS = (*DIFFICULTIES, "wall")
+STUDY_DIFFICULTIES = ("easy", "hard")  # the study's tasks; SCENE_KINDS adds wall
+# how many objects a scene of each kind holds, fewest and most: no scene of a kind can
+# offer more goals than its most
+OBJECT_COUNTS = {"easy": (3, 6), "hard": (4, 7), "wall": (3, 5)}
 MAX_GRIPPER_SPAN = 0.065
 TOP_GRASP_DEPTH = 0.025
 MIN_GRASP_HEIGHT = 0.045
 SIDE_GRASP_BELOW_TOP = 0.035
 SIDE_GRASP_INSET = 0.02
-START_ORIENTATION = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
-
-
-@dataclass(frozen=True)
-class Box:
-    """An oriented box resting on the table (yaw only)."""
-
-    name: str
-    center: np.ndarray
-    half_extents: np.ndarray
-    yaw: float = 0.0
-    color: tuple[float, float, float, float] = (0.6, 0.6, 0.6, 1.0)
-
-    def axes(self) -> tuple[np.ndarray, np.ndarray]:
-        c, s = np.cos(self.yaw), np.sin(self.yaw)
-        return np.array([c, s, 0.0]), np.array([-s, c, 0.0])
-
-
-TABLE = Box(  # every scene's table: its top is z = 0
-    "table", np.array([0.45, 0.0, -0.02]), np.array([0.65, 0.8, 0.02]), color=(0.8, 0.7, 0.55, 1.0)
-)
-
-
-@dataclass(frozen=True)
-class SceneObject:
-    box: Box
-    grasps: tuple[Grasp, ...]
-
-    @property
-    def name(self) -> str:
-        return self.box.name
-
-
-@dataclass(frozen=True)
-class Scene:
-    seed: int
-    difficulty: str
-    objects: tuple[SceneObject, ...]
-    obstacles: tuple[Box, ...]
-    start_position: np.ndarray
-    start_orientation: np.ndarray = field(default_factory=lambda: START_ORIENTATION.copy())
-    # objects no grasp of the arm reaches: not goals, but still boxes on the table
-    unreachable: tuple[Box, ...] = ()
-
-    def goal_set(self) -> GoalSet:
-        return GoalSet([Goal(o.name, o.grasps) for o in self.objects])
-
-    def with_objects(self, objects: tuple[SceneObject, ...]) -> Scene:
-        """The scene with only `objects` as goals; the others become unreachable boxes."""
-        kept = {o.name for o in objects}
-        dropped = tuple(o.box for o in self.objects if o.name not in kept)
-        return Scene(
-            self.seed,
-            self.difficulty,
-            objects,
-            self.obstacles,
-            self.start_position,
-            self.start_orientation,
-            self.unreachable + dropped,
-        )
 
 
 PALETTE = (
@@ -190,10 +131,16 @@ def _hard_objects(rng: np.random.Generator, xy: np.ndarray) -> list[SceneObject]
     return objects
 
 
-def _wall_scene(seed: int, rng: np.random.Generator, n_objects: int | None) -> Scene:
-    n = int(rng.integers(3, 6)) if n_objects is None else n_objects
+def _object_count(difficulty: str, rng: np.random.Generator, n_objects: int | None) -> int:
+    fewest, most = OBJECT_COUNTS[difficulty]
+    n = int(rng.integers(fewest, most + 1)) if n_objects is None else n_objects
     if not 3 <= n <= 8:
         raise ValueError(f"a scene has 3-8 objects, asked for {n}")
+    return n
+
+
+def _wall_scene(seed: int, rng: np.random.Generator, n_objects: int | None) -> Scene:
+    n = _object_count("wall", rng, n_objects)
     xy = _place(rng, n, (0.50, 0.72), (-0.30, 0.30), 0.15)
     half = np.array([0.02, rng.uniform(0.12, 0.16), rng.uniform(0.16, 0.18)])
     center = np.array([rng.uniform(0.40, 0.42), rng.uniform(-0.03, 0.03), half[2]])
@@ -210,10 +157,7 @@ def make_scene(seed: int, difficulty: str, n_objects: int | None = None) -> Scen
     if difficulty == "wall":
         return _wall_scene(seed, rng, n_objects)
     easy = difficulty == "easy"
-    low, high = (3, 6) if easy else (4, 7)
-    n = int(rng.integers(low, high + 1)) if n_objects is None else n_objects
-    if not 3 <= n <= 8:
-        raise ValueError(f"a scene has 3-8 objects, asked for {n}")
+    n = _object_count(difficulty, rng, n_objects)
     if easy:
         xy = _place(rng, n, (0.40, 0.70), (-0.32, 0.32), 0.18)
     else:

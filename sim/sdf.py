@@ -1,27 +1,19 @@
-"""The signed distance field of a scene: its boxes (the table, the objects, the walls).
-
-Two builders of the same field. `scene_field` reads the boxes back from PyBullet, so the
-field is of what the simulator collides with (the trajectory benchmark plans on it).
-`geometry_field` builds it from the scene's own geometry, for a service that knows the
-scene only from its message and has no simulator (the assist service's P); a test holds
-the two together. Both are cached per scene."""
+"""The signed distance field of a world as PyBullet holds it: its boxes read back from the
+simulator, so the field is of what the simulator collides with (the trajectory benchmark
+plans on it). learners/sdf.py `geometry_field` builds the same field from the scene's own
+geometry; a test holds the two together."""
 
 from __future__ import annotations
 
 import numpy as np
-import pybullet
 
 from learners.sdf import BoxField
-from sim.scenes import TABLE, Box, Scene
+from sim.quiet import quiet_c_output
+
+with quiet_c_output():
+    import pybullet
 
 _CACHE: dict[tuple, BoxField] = {}
-
-
-def _cached(key: tuple, centers, rotations, halves) -> BoxField:
-    key = (*key, np.round(np.array(centers), 6).tobytes())
-    if key not in _CACHE:
-        _CACHE[key] = BoxField(np.array(centers), np.array(rotations), np.array(halves))
-    return _CACHE[key]
 
 
 def scene_field(world, include_objects: bool = True) -> BoxField:
@@ -42,24 +34,8 @@ def scene_field(world, include_objects: bool = True) -> BoxField:
             centers.append(np.asarray(position) + rotation @ np.asarray(shape[5]))
             rotations.append(rotation)
             halves.append(0.5 * np.asarray(shape[3]))
-    key = ("bullet", world.scene.seed, world.scene.difficulty, include_objects)
-    return _cached(key, centers, rotations, halves)
-
-
-def _yaw_matrix(box: Box) -> np.ndarray:
-    c, s = np.cos(box.yaw), np.sin(box.yaw)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
-def geometry_field(scene: Scene, leave_out: int | None = None) -> BoxField:
-    """The field of the table, the obstacles and every object of `scene` but `leave_out`
-    (an index into scene.objects: the goal, which the hand must reach into)."""
-    boxes = [TABLE, *scene.obstacles, *scene.unreachable]
-    boxes += [o.box for k, o in enumerate(scene.objects) if k != leave_out]
-    key = ("geometry", scene.seed, scene.difficulty, leave_out)
-    return _cached(
-        key,
-        [b.center for b in boxes],
-        [_yaw_matrix(b) for b in boxes],
-        [b.half_extents for b in boxes],
-    )
+    key = (world.scene.seed, world.scene.difficulty, include_objects)
+    key = (*key, np.round(np.array(centers), 6).tobytes())
+    if key not in _CACHE:
+        _CACHE[key] = BoxField(np.array(centers), np.array(rotations), np.array(halves))
+    return _CACHE[key]

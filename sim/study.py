@@ -1,5 +1,6 @@
 """A simulated user study of assistance: every strategy, difficulty, arbitration mode, and a
-right- and a wrong-prediction condition, on scenes drawn anew from the seed.
+right- and a wrong-prediction condition, on scenes drawn anew from the seed; and the
+comparison of the robot's two P policies on tasks with an obstacle in the way.
 
 Design: for each difficulty and scene, one new user of every strategy (their own speed,
 noise and habits), one goal drawn at random. Each user does the task under every mode in
@@ -7,26 +8,34 @@ both conditions with the same noise seed, so modes are compared on paired episod
 *wrong* condition the user first heads for another object (the decoy) and changes their mind
 after 45% of the way there, so the robot's early belief points at the wrong goal.
 
-The jobs (one per scene) run in worker processes, each with its own physics client.
+The orchestration is written once: the plans (a `SessionPlan` per simulated user: scene,
+user, the episodes they do), the records of what each episode came to, and the summaries.
+What executes a session is a runner: `InProcessRunner` below (worker processes, each with
+its own physics client) or clients/simulated.py `ServicesRunner` (each simulated user a
+Zenoh client of the running services). Both give the same records.
 """
 
 from __future__ import annotations
 
 import multiprocessing
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
+from typing import Protocol
 
 import numpy as np
 
-from learners.arbitration import ARBITRATION_MODES
+from learners.arbitration import arbitration_from_spec
+from learners.assistance import Assistant
 from learners.prediction import GoalPredictor
-from sim.episode import Trace, run_episode
-from sim.scenes import DIFFICULTIES
-from sim.users import STRATEGIES, UserParams, sample_user
-from sim.world import open_world
+from protocols.messages import POLICIES
+from sim.episode import EpisodeResult, EpisodeSpec, Trace, result_of, run_episode
+from sim.policies import p_policy
+from sim.scenes import STUDY_DIFFICULTIES
+from sim.users import STRATEGIES, sample_user
 
 CONDITIONS = ("right", "wrong")
-TRACE_CELL = ("easy", "axis", "right", "none")
+TRACE_CELL = ("easy", "axis", "right", "none")  # the episode whose trace fig. 3 plots
+P_DIFFICULTIES = ("hard", "wall")  # tasks with an obstacle in the way, for the P comparison
 
 
 @dataclass(frozen=True)
@@ -35,20 +44,28 @@ class StudyConfig:
     scenes: int = 12
     modes: tuple[str, ...] = ("none", "timid", "aggressive")
     strategies: tuple[str, ...] = STRATEGIES
-    difficulties: tuple[str, ...] = DIFFICULTIES
+    difficulties: tuple[str, ...] = STUDY_DIFFICULTIES
     max_time: float = 40.0
     workers: int = 2
     gui: bool = False
 
     def __post_init__(self) -> None:
         for mode in self.modes:
-            if mode not in ARBITRATION_MODES:
-                raise ValueError(f"unknown mode {mode!r}; choose from {sorted(ARBITRATION_MODES)}")
+            arbitration_from_spec(mode)  # any arbitration the services accept
         for strategy in self.strategies:
             if strategy not in STRATEGIES:
                 raise ValueError(f"unknown strategy {strategy!r}; choose from {STRATEGIES}")
-        if self.scenes < 1 or self.workers < 1 or self.max_time <= 0:
-            raise ValueError("scenes and workers must be >= 1 and max_time > 0")
+        for difficulty in self.difficulties:
+            if difficulty not in STUDY_DIFFICULTIES:
+                raise ValueError(
+                    f"unknown difficulty {difficulty!r}; choose from {STUDY_DIFFICULTIES}"
+                )
+        if self.scenes < 1:
+            raise ValueError(f"scenes must be at least 1, got {self.scenes}")
+        if self.workers < 1:
+            raise ValueError(f"workers must be at least 1, got {self.workers}")
+        if not self.max_time > 0:
+            raise ValueError(f"an episode's time limit must be > 0 s, got {self.max_time}")
 
     @property
     def episodes(self) -> int:
@@ -56,35 +73,71 @@ class StudyConfig:
         return len(self.difficulties) * self.scenes * per_scene
 
 
-@dataclass
+@dataclass(frozen=True)
+class SessionPlan:
+    """One simulated user's session: the scene (its seed and kind), the robot's P policy,
+    the user (drawn from `user_key` once the scene's reachable goals are known, which is
+    only once it is built), and the episodes they do, one per (condition, arbitration) cell."""
+
+    name: str  # the user's name over the services
+    difficulty: str
+    scene: int  # the scene's index in the study
+    scene_seed: int
+    strategy: str
+    user_key: tuple[int, ...]
+    cells: tuple[tuple[str, str], ...]
+    policy: str = "straight"
+    with_decoy: bool = True  # the user plan draws a decoy (the study) or not (the P comparison)
+    trace_cell: tuple[str, str] | None = None
+    max_time: float = 40.0
+
+    def episodes(self, n_goals: int) -> list[EpisodeSpec]:
+        """The user's episodes in a scene of `n_goals` goals."""
+        rng = np.random.default_rng(list(self.user_key))
+        params = sample_user(self.strategy, rng)
+        goal = int(rng.integers(n_goals))
+        decoy = int((goal + 1 + rng.integers(n_goals - 1)) % n_goals) if self.with_decoy else None
+        noise_seed = int(rng.integers(2**31))
+        return [
+            EpisodeSpec(
+                params,
+                goal,
+                mode,
+                noise_seed,
+                decoy if condition == "wrong" else None,
+                keep_trace=(condition, mode) == self.trace_cell,
+            )
+            for condition, mode in self.cells
+        ]
+
+
+@dataclass(frozen=True)
+class SessionOutcome:
+    """A session a runner ran: its plan, how many goals its scene had, each episode's result."""
+
+    plan: SessionPlan
+    goals: int
+    results: list[EpisodeResult]
+
+
+class Runner(Protocol):
+    """Executes sessions; yields each one's outcome as it completes, in any order."""
+
+    def run(self, plans: list[SessionPlan]) -> Iterator[SessionOutcome]: ...
+
+
+@dataclass(frozen=True)
 class EpisodeRecord:
+    """One episode of a study: its cell, and what it came to."""
+
     difficulty: str
     scene: int
     strategy: str
     condition: str
     mode: str
+    policy: str
     goals: int
-    success: bool
-    time_s: float
-    frac_correct: float
-    settled_at: float
-
-    @classmethod
-    def of(cls, difficulty, scene, strategy, condition, mode, goals, result) -> EpisodeRecord:
-        """The record of an episode's result (anything with success, time_s, frac_correct
-        and settled_at: an in-process EpisodeResult or an outcome read from a demo)."""
-        return cls(
-            difficulty,
-            scene,
-            strategy,
-            condition,
-            mode,
-            goals,
-            result.success,
-            result.time_s,
-            result.frac_correct,
-            result.settled_at,
-        )
+    result: EpisodeResult
 
 
 @dataclass
@@ -94,99 +147,81 @@ class StudyResult:
     trace: Trace | None = None
 
 
+def collect(
+    outcomes: Iterable[SessionOutcome], on_progress: Callable[[int], None] | None = None
+) -> tuple[list[EpisodeRecord], Trace | None]:
+    """Every episode of the outcomes as a record, in a fixed order, and the kept trace."""
+    records: list[EpisodeRecord] = []
+    trace = None
+    for outcome in outcomes:
+        plan = outcome.plan
+        for (condition, mode), episode in zip(plan.cells, outcome.results, strict=True):
+            records.append(
+                EpisodeRecord(
+                    plan.difficulty,
+                    plan.scene,
+                    plan.strategy,
+                    condition,
+                    mode,
+                    plan.policy,
+                    outcome.goals,
+                    episode,
+                )
+            )
+            if episode.trace is not None:
+                trace = episode.trace
+        if on_progress is not None:
+            on_progress(len(outcome.results))
+    records.sort(key=lambda r: (r.difficulty, r.scene, r.strategy, r.condition, r.mode, r.policy))
+    return records, trace
+
+
+# --- the study ---------------------------------------------------------------------------------
+
+
 def scene_seed(config: StudyConfig, difficulty: str, scene: int) -> int:
     return config.seed * 10_000 + scene * 10 + config.difficulties.index(difficulty)
 
 
-@dataclass(frozen=True)
-class UserPlan:
-    """One simulated user of a scene: who they are, what they reach for, the decoy they
-    head for first in the wrong condition, and the seed of their noise."""
-
-    strategy: str
-    params: UserParams
-    goal: int
-    decoy: int
-    noise_seed: int
-
-
-def plan_user(
-    config: StudyConfig, difficulty: str, scene: int, s: int, strategy: str, n_goals: int
-) -> UserPlan:
-    rng = np.random.default_rng([config.seed, scene, s, config.difficulties.index(difficulty)])
-    params = sample_user(strategy, rng)
-    goal = int(rng.integers(n_goals))
-    decoy = int((goal + 1 + rng.integers(n_goals - 1)) % n_goals)
-    return UserPlan(strategy, params, goal, decoy, int(rng.integers(2**31)))
-
-
-def episode_cells(config: StudyConfig) -> list[tuple[str, str]]:
-    """(condition, mode) of every episode a user does, in order."""
-    return [(c, m) for c in CONDITIONS for m in config.modes]
-
-
-def run_scene(config: StudyConfig, difficulty: str, scene: int):
-    """Every episode of one scene, in this process; returns (records, trace or None)."""
-    world = open_world(scene_seed(config, difficulty, scene), difficulty, gui=config.gui)
-    predictor = GoalPredictor(world.scene.goal_set())
-    n_goals = len(world.scene.objects)
-    records, trace = [], None
-    try:
-        for s, strategy in enumerate(config.strategies):
-            plan = plan_user(config, difficulty, scene, s, strategy, n_goals)
-            for condition, mode in episode_cells(config):
-                keep = scene == 0 and (difficulty, strategy, condition, mode) == TRACE_CELL
-                result = run_episode(
-                    world,
-                    predictor,
-                    plan.params,
-                    plan.goal,
-                    ARBITRATION_MODES[mode],
-                    plan.noise_seed,
-                    decoy=plan.decoy if condition == "wrong" else None,
-                    max_time=config.max_time,
-                    keep_trace=keep,
-                    realtime=config.gui,
+def study_plans(config: StudyConfig) -> list[SessionPlan]:
+    cells = tuple((c, m) for c in CONDITIONS for m in config.modes)
+    plans = []
+    for difficulty in config.difficulties:
+        index = config.difficulties.index(difficulty)
+        for scene in range(config.scenes):
+            for s, strategy in enumerate(config.strategies):
+                traced = scene == 0 and (difficulty, strategy) == TRACE_CELL[:2]
+                plans.append(
+                    SessionPlan(
+                        name=f"sim-{config.seed}-{difficulty}-{scene}-{strategy}",
+                        difficulty=difficulty,
+                        scene=scene,
+                        scene_seed=scene_seed(config, difficulty, scene),
+                        strategy=strategy,
+                        user_key=(config.seed, scene, s, index),
+                        cells=cells,
+                        trace_cell=TRACE_CELL[2:] if traced else None,
+                        max_time=config.max_time,
+                    )
                 )
-                if keep:
-                    trace = result.trace
-                records.append(
-                    EpisodeRecord.of(difficulty, scene, strategy, condition, mode, n_goals, result)
-                )
-    finally:
-        world.close()
-    return records, trace
+    return plans
 
 
-def _run_job(job):
-    return run_scene(*job)
-
-
-def run_study(config: StudyConfig, on_progress: Callable[[int], None] | None = None) -> StudyResult:
-    """Run every scene job (in `config.workers` processes) and collect the records."""
-    jobs = [(config, d, s) for d in config.difficulties for s in range(config.scenes)]
-    result = StudyResult(config)
-    for records, trace in _results(jobs, config.workers):
-        result.records.extend(records)
-        if trace is not None:
-            result.trace = trace
-        if on_progress is not None:
-            on_progress(len(records))
-    result.records.sort(key=lambda r: (r.difficulty, r.scene, r.strategy, r.condition, r.mode))
-    return result
-
-
-def _results(jobs, workers: int) -> Iterator:
-    if workers == 1:
-        yield from map(_run_job, jobs)
-        return
-    context = multiprocessing.get_context("spawn")
-    with context.Pool(workers) as pool:
-        yield from pool.imap_unordered(_run_job, jobs)
+def run_study(
+    config: StudyConfig, runner: Runner, on_progress: Callable[[int], None] | None = None
+) -> StudyResult:
+    """Every session of the study, executed by `runner`."""
+    records, trace = collect(runner.run(study_plans(config)), on_progress)
+    return StudyResult(config, records, trace)
 
 
 def _mean(records: list[EpisodeRecord], name: str) -> float:
-    return float(np.mean([getattr(r, name) for r in records])) if records else float("nan")
+    values = [getattr(r.result, name) for r in records]
+    return float(np.mean(values)) if values else float("nan")
+
+
+def _figures(cell: list[EpisodeRecord], names: tuple[str, ...]) -> dict:
+    return {**{name: _mean(cell, name) for name in names}, "n": len(cell)}
 
 
 def summarize(result: StudyResult) -> dict:
@@ -199,11 +234,7 @@ def summarize(result: StudyResult) -> dict:
 
     prediction = {
         d: {
-            s: {
-                "frac_correct": _mean(cell, "frac_correct"),
-                "settled_at": _mean(cell, "settled_at"),
-                "n": len(cell),
-            }
+            s: _figures(cell, ("frac_correct", "settled_at"))
             for s in config.strategies
             if (cell := select(difficulty=d, strategy=s, condition="right", mode="none"))
         }
@@ -225,25 +256,24 @@ def summarize(result: StudyResult) -> dict:
         }
         for d in config.difficulties
     }
-    cells = []
-    for d in config.difficulties:
-        for s in config.strategies:
-            for c in CONDITIONS:
-                for m in config.modes:
-                    cell = select(difficulty=d, strategy=s, condition=c, mode=m)
-                    cells.append(
-                        {
-                            "difficulty": d,
-                            "strategy": s,
-                            "condition": c,
-                            "mode": m,
-                            "n": len(cell),
-                            "success_rate": _mean(cell, "success"),
-                            "time_s": _mean(cell, "time_s"),
-                            "frac_correct": _mean(cell, "frac_correct"),
-                            "settled_at": _mean(cell, "settled_at"),
-                        }
-                    )
+    cells = [
+        {
+            "difficulty": d,
+            "strategy": s,
+            "condition": c,
+            "mode": m,
+            "n": len(cell),
+            "success_rate": _mean(cell, "success"),
+            "time_s": _mean(cell, "time_s"),
+            "frac_correct": _mean(cell, "frac_correct"),
+            "settled_at": _mean(cell, "settled_at"),
+        }
+        for d in config.difficulties
+        for s in config.strategies
+        for c in CONDITIONS
+        for m in config.modes
+        for cell in [select(difficulty=d, strategy=s, condition=c, mode=m)]
+    ]
     summary = {
         "config": {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(config).items()},
         "episodes": len(recs),
@@ -282,8 +312,7 @@ def _target(value: float, met: bool) -> dict:
     return {"value": float(value), "met": bool(met)}
 
 
-P_MODES = ("straight", "optimised")
-P_DIFFICULTIES = ("hard", "wall")  # tasks with an obstacle in the way
+# --- the P comparison ---------------------------------------------------------------------------
 
 
 def p_scene_seed(seed: int, difficulty: str, scene: int) -> int:
@@ -293,119 +322,135 @@ def p_scene_seed(seed: int, difficulty: str, scene: int) -> int:
     return seed * 10_000 + scene
 
 
-def p_user(seed: int, difficulty: str, scene: int, s: int, n_goals: int):
-    """The user of strategy STRATEGIES[s] in one scene of the P comparison: their params,
-    goal and noise seed (the same in process and through the services)."""
-    rng = np.random.default_rng([seed, scene, s, 7, P_DIFFICULTIES.index(difficulty)])
-    params = sample_user(STRATEGIES[s], rng)
-    return params, int(rng.integers(n_goals)), int(rng.integers(2**31))
+def policy_plans(scenes: int, seed: int = 0) -> list[SessionPlan]:
+    """Every strategy once per scene, aggressive assistance, a session with each P policy:
+    the same users, goals and seeds with either."""
+    return [
+        SessionPlan(
+            name=f"p-{seed}-{difficulty}-{scene}-{strategy}-{policy}",
+            difficulty=difficulty,
+            scene=scene,
+            scene_seed=p_scene_seed(seed, difficulty, scene),
+            strategy=strategy,
+            user_key=(seed, scene, s, 7, P_DIFFICULTIES.index(difficulty)),
+            cells=(("right", "aggressive"),),
+            policy=policy,
+            with_decoy=False,
+        )
+        for difficulty in P_DIFFICULTIES
+        for scene in range(scenes)
+        for s, strategy in enumerate(STRATEGIES)
+        for policy in POLICIES
+    ]
 
 
-def _p_scene(job: tuple[int, str, int]) -> list[dict]:
-    """One scene: every strategy once, aggressive assistance, with each P."""
-    from sim.planning import PlannedPrediction
-
-    seed, difficulty, scene = job
-    world = open_world(p_scene_seed(seed, difficulty, scene), difficulty)
-    rows = []
-    try:
-        for s in range(len(STRATEGIES)):
-            params, goal, noise_seed = p_user(seed, difficulty, scene, s, len(world.scene.objects))
-            for mode in P_MODES:
-                prediction = PlannedPrediction(world.scene) if mode == "optimised" else None
-                result = run_episode(
-                    world,
-                    GoalPredictor(world.scene.goal_set()),
-                    params,
-                    goal,
-                    ARBITRATION_MODES["aggressive"],
-                    seed=noise_seed,
-                    prediction=prediction,
-                )
-                rows.append(p_row(difficulty, scene, s, mode, result.success, result.time_s))
-    finally:
-        world.close()
-    return rows
-
-
-def p_row(difficulty: str, scene: int, s: int, mode: str, success: bool, time_s: float) -> dict:
-    return {
-        "difficulty": difficulty,
-        "scene": scene,
-        "strategy": STRATEGIES[s],
-        "mode": mode,
-        "success": bool(success),
-        "time_s": float(time_s),
-    }
-
-
-def compare_predictions(
-    scenes: int, seed: int = 0, workers: int = 2, on_progress: Callable[[int], None] | None = None
+def compare_policies(
+    scenes: int,
+    runner: Runner,
+    seed: int = 0,
+    on_progress: Callable[[int], None] | None = None,
 ) -> dict:
-    """Hard tasks with an obstacle in the way (the study's hard scenes and wall scenes),
-    aggressive assistance, every strategy: success and completion time with the
-    straight-line P and with P from the trajectory optimiser, on the same users and seeds.
-    In process; services.simulate has the same through the services."""
-    rows: list[dict] = []
-    jobs = [(seed, d, k) for d in P_DIFFICULTIES for k in range(scenes)]
-    workers = max(1, min(workers, len(jobs)))
-    if workers == 1:
-        results = map(_p_scene, jobs)
-    else:
-        pool = multiprocessing.get_context("spawn").Pool(workers)
-        results = pool.imap_unordered(_p_scene, jobs)
-    try:
-        for scene_rows in results:
-            rows += scene_rows
-            if on_progress is not None:
-                on_progress(len(scene_rows))
-    finally:
-        if workers > 1:
-            pool.close()
-            pool.join()
-    return summarize_predictions(rows, scenes)
+    """Success and completion time with the straight-line P and with P from the trajectory
+    optimiser, on tasks with an obstacle in the way (the study's hard scenes and wall
+    scenes), the same users and seeds with each."""
+    records, _ = collect(runner.run(policy_plans(scenes, seed)), on_progress)
+    return summarize_policies(records, scenes)
 
 
-def summarize_predictions(rows: list[dict], scenes: int) -> dict:
+def summarize_policies(records: list[EpisodeRecord], scenes: int) -> dict:
     """Per difficulty and P: episodes, success rate, mean time of the successful ones; and
     the paired ratio of times (optimised over straight, over the episodes both P
     completed: its mean and, less swayed by one long episode, its median); and every
     user's pair of episodes, for the plot."""
     out: dict = {"mode": "aggressive", "scenes": scenes}
     for difficulty in P_DIFFICULTIES:
-        mine = [r for r in rows if r["difficulty"] == difficulty]
+        mine = [r for r in records if r.difficulty == difficulty]
         if not mine:
             continue
         cell: dict = {}
-        for mode in P_MODES:
-            these = [r for r in mine if r["mode"] == mode]
-            done = [r["time_s"] for r in these if r["success"]]
-            cell[mode] = {
+        for policy in POLICIES:
+            these = [r.result for r in mine if r.policy == policy]
+            done = [r.time_s for r in these if r.success]
+            cell[policy] = {
                 "episodes": len(these),
-                "success_rate": float(np.mean([r["success"] for r in these])),
+                "success_rate": float(np.mean([r.success for r in these])),
                 "time_s_mean": float(np.mean(done)) if done else None,
             }
         by_user: dict = {}
         for r in mine:
-            by_user.setdefault((r["scene"], r["strategy"]), {})[r["mode"]] = r
+            by_user.setdefault((r.scene, r.strategy), {})[r.policy] = r.result
         cell["pairs"] = [
             {
                 "scene": scene,
                 "strategy": strategy,
-                **{f"{m}_s": pair[m]["time_s"] for m in P_MODES},
-                **{f"{m}_success": pair[m]["success"] for m in P_MODES},
+                **{f"{p}_s": pair[p].time_s for p in POLICIES},
+                **{f"{p}_success": pair[p].success for p in POLICIES},
             }
             for (scene, strategy), pair in sorted(
                 by_user.items(), key=lambda item: (item[0][0], STRATEGIES.index(item[0][1]))
             )
-            if len(pair) == 2
+            if len(pair) == len(POLICIES)
         ]
         ratios = [
-            pair["optimised"]["time_s"] / pair["straight"]["time_s"]
+            pair["optimised"].time_s / pair["straight"].time_s
             for pair in by_user.values()
-            if len(pair) == 2 and pair["optimised"]["success"] and pair["straight"]["success"]
+            if len(pair) == 2 and pair["optimised"].success and pair["straight"].success
         ]
         cell["time_ratio_optimised/straight"] = float(np.mean(ratios)) if ratios else None
         cell["time_ratio_median"] = float(np.median(ratios)) if ratios else None
         out[difficulty] = cell
     return out
+
+
+# --- the in-process runner ----------------------------------------------------------------------
+
+
+def run_sessions(plans: list[SessionPlan], gui: bool = False) -> list[SessionOutcome]:
+    """Sessions of one scene, in this process, on one world (reset for each episode)."""
+    from sim.world import open_world
+
+    world = open_world(plans[0].scene_seed, plans[0].difficulty, gui=gui)
+    try:
+        outcomes = []
+        for plan in plans:
+            scene = world.scene
+            episodes = plan.episodes(len(scene.objects))
+            assistant = Assistant(
+                GoalPredictor(scene.goal_set()),
+                arbitration_from_spec(episodes[0].arbitration),
+                p_policy(plan.policy, scene),
+            )
+            results = []
+            for spec in episodes:
+                assistant.arbitration = arbitration_from_spec(spec.arbitration)
+                user = spec.user(scene, world.control_dt)
+                demo = run_episode(world, assistant, user, plan.max_time, realtime=gui)
+                results.append(result_of(demo, spec.goal, spec.keep_trace))
+            assistant.close()
+            outcomes.append(SessionOutcome(plan, len(scene.objects), results))
+        return outcomes
+    finally:
+        world.close()
+
+
+class InProcessRunner:
+    """Sessions in worker processes (spawned: each its own physics client), the sessions of
+    a scene together on one world; `gui` in this process, in a window, in real time."""
+
+    def __init__(self, workers: int = 2, gui: bool = False):
+        self.workers = 1 if gui else workers
+        self.gui = gui
+
+    def run(self, plans: list[SessionPlan]) -> Iterator[SessionOutcome]:
+        groups: dict[tuple[int, str], list[SessionPlan]] = {}
+        for plan in plans:
+            groups.setdefault((plan.scene_seed, plan.difficulty), []).append(plan)
+        jobs = list(groups.values())
+        workers = max(1, min(self.workers, len(jobs)))
+        if workers == 1:
+            for job in jobs:
+                yield from run_sessions(job, self.gui)
+            return
+        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+            for outcomes in pool.imap_unordered(run_sessions, jobs):
+                yield from outcomes

@@ -27,7 +27,8 @@ from learners.geometry import quat_angle, rotation_error
 from learners.goals import Grasp
 from learners.policy import approach_target, closest_grasp
 from learners.routes import RouteCost, waypoints_of
-from sim.scenes import Box, Scene
+from learners.scene import Box, Scene
+from protocols.teleop import Observation, UserInput
 
 STRATEGIES: tuple[str, ...] = ("direct", "axis", "over", "around")
 DEVICE_MAX_SPEED = 0.25
@@ -106,17 +107,6 @@ def sample_true_weights(strategy: str, rng: np.random.Generator) -> np.ndarray:
     spread = np.exp(WEIGHT_SPREAD * rng.standard_normal(len(FEATURE_NAMES)))
     unused = rng.uniform(0.0, WEIGHT_FLOOR, len(FEATURE_NAMES))
     return np.where(prototype > 0, prototype * spread, unused)
-
-
-@dataclass(frozen=True)
-class UserInput:
-    linear: np.ndarray
-    angular: np.ndarray
-    close: bool = False
-
-    @property
-    def twist(self) -> np.ndarray:
-        return np.concatenate([self.linear, self.angular])
 
 
 def segment_hits_box(a: np.ndarray, b: np.ndarray, box: Box, inflate: float) -> bool:
@@ -204,7 +194,8 @@ class _Memory:
 
 class SimulatedUser:
     """One person steering toward `goal`, optionally heading for `decoy` first and changing
-    their mind once `switch_fraction` of the way there."""
+    their mind once `switch_fraction` of the way there: a Teleoperator
+    (protocols/teleop.py), for one episode."""
 
     def __init__(
         self,
@@ -263,8 +254,10 @@ class SimulatedUser:
         angular = angular + p.noise * float(np.linalg.norm(angular)) * self.noise[3:]
         return _clip(linear, DEVICE_MAX_SPEED), _clip(angular, DEVICE_MAX_TURN)
 
-    def act(self, now: float, position: np.ndarray, orientation: np.ndarray, velocity: np.ndarray):
+    def act(self, seen: Observation) -> UserInput:
         """The joystick input for this tick, given what the user sees of the hand."""
+        now, position, orientation = seen.time, seen.position, seen.orientation
+        velocity = seen.linear_velocity
         p = self.params
         if self.heading_for is None:
             self._head_for(self.goal if self.decoy is None else self.decoy, position, orientation)

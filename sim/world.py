@@ -16,8 +16,10 @@ import numpy as np
 
 from learners.geometry import rotation_error
 from learners.goals import Grasp, grasped_goal
+from learners.scene import TABLE, Box, Scene, SceneObject
+from sim.panda import REST_POSTURE
 from sim.quiet import quiet_c_output
-from sim.scenes import TABLE, Box, Scene, SceneObject, make_scene
+from sim.scenes import OBJECT_COUNTS, make_scene
 
 with quiet_c_output():
     import pybullet
@@ -26,8 +28,7 @@ with quiet_c_output():
 
 ARM_JOINTS = tuple(range(7))
 FINGER_JOINTS = (9, 10)
-GRASP_LINK = 11
-REST_POSTURE = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])
+GRASP_LINK_INDEX = 11  # PyBullet's index of sim.panda.GRASP_LINK_NAME
 FINGER_OPEN = 0.04
 DAMPING = 0.05
 POSTURE_GAIN = 0.5
@@ -42,6 +43,20 @@ class HandState:
     orientation: np.ndarray
     linear_velocity: np.ndarray
     aperture: float
+
+
+@dataclass(frozen=True)
+class WorldState:
+    """A snapshot of the whole simulation (`World.save_state`): PyBullet's bodies, joints
+    and contacts, and what the controller holds (its joint targets, the fingers', the
+    clocks), so a motion can be shown again from exactly there."""
+
+    bullet_state: int
+    commanded: np.ndarray
+    motor_velocities: np.ndarray
+    finger_target: float
+    time: float
+    physics_time: float
 
 
 class World:
@@ -136,7 +151,11 @@ class World:
             seeds.append(joints)
         self._set_joints(seeds[-1])
         free = self.bullet.calculateInverseKinematics(
-            self.robot, GRASP_LINK, position.tolist(), orientation.tolist(), maxNumIterations=200
+            self.robot,
+            GRASP_LINK_INDEX,
+            position.tolist(),
+            orientation.tolist(),
+            maxNumIterations=200,
         )
         seeds.append(np.clip(np.array(free[:7]), self.lower, self.upper))
         for joints in seeds:
@@ -151,7 +170,9 @@ class World:
         return None
 
     def _link_pose(self) -> tuple[np.ndarray, np.ndarray]:
-        state = self.bullet.getLinkState(self.robot, GRASP_LINK, computeForwardKinematics=True)
+        state = self.bullet.getLinkState(
+            self.robot, GRASP_LINK_INDEX, computeForwardKinematics=True
+        )
         return np.array(state[4]), np.array(state[5])
 
     def _in_collision(self) -> bool:
@@ -194,20 +215,57 @@ class World:
     def reset(self) -> None:
         """Arm at the start pose, gripper open, at rest."""
         self._set_joints(self.start_joints)
-        self.commanded = self.start_joints.copy()
         self.finger_target = FINGER_OPEN
         self.time = 0.0
         self._physics_time = 0.0
+        self._set_motors(self.start_joints.copy(), np.zeros(len(ARM_JOINTS)))
+        self._set_fingers()
+
+    def _set_motors(self, targets: np.ndarray, velocities: np.ndarray) -> None:
+        """The arm's joint targets for the next physics steps."""
+        self.commanded, self.motor_velocities = targets, velocities
         self.bullet.setJointMotorControlArray(
             self.robot,
             list(ARM_JOINTS),
             pybullet.POSITION_CONTROL,
-            targetPositions=self.commanded.tolist(),
+            targetPositions=targets.tolist(),
+            targetVelocities=velocities.tolist(),
         )
+
+    def _set_fingers(self) -> None:
+        self.bullet.setJointMotorControlArray(
+            self.robot,
+            list(FINGER_JOINTS),
+            pybullet.POSITION_CONTROL,
+            targetPositions=[self.finger_target] * 2,
+        )
+
+    def save_state(self) -> WorldState:
+        """The whole simulation now, to come back to with `restore_state`."""
+        return WorldState(
+            self.bullet.saveState(),
+            self.commanded.copy(),
+            self.motor_velocities.copy(),
+            self.finger_target,
+            self.time,
+            self._physics_time,
+        )
+
+    def restore_state(self, state: WorldState) -> None:
+        """Back to a snapshot of this world: what runs next runs as it did from there."""
+        self.bullet.restoreState(state.bullet_state)
+        self.finger_target = state.finger_target
+        self.time, self._physics_time = state.time, state.physics_time
+        self._set_motors(state.commanded.copy(), state.motor_velocities.copy())
+        self._set_fingers()
+
+    def forget_state(self, state: WorldState) -> None:
+        """Free a snapshot's memory in PyBullet."""
+        self.bullet.removeState(state.bullet_state)
 
     def hand(self) -> HandState:
         state = self.bullet.getLinkState(
-            self.robot, GRASP_LINK, computeLinkVelocity=1, computeForwardKinematics=True
+            self.robot, GRASP_LINK_INDEX, computeLinkVelocity=1, computeForwardKinematics=True
         )
         fingers = self.bullet.getJointStates(self.robot, list(FINGER_JOINTS))
         return HandState(
@@ -228,7 +286,7 @@ class World:
         positions = [*joints.tolist(), self.finger_target, self.finger_target]
         zeros = [0.0] * 9
         linear, angular = self.bullet.calculateJacobian(
-            self.robot, GRASP_LINK, [0.0, 0.0, 0.0], positions, zeros, zeros
+            self.robot, GRASP_LINK_INDEX, [0.0, 0.0, 0.0], positions, zeros, zeros
         )
         jac = np.vstack([np.array(linear)[:, :7], np.array(angular)[:, :7]])
         damped = jac.T @ np.linalg.inv(jac @ jac.T + DAMPING**2 * np.eye(6))
@@ -272,14 +330,7 @@ class World:
 
     def hold(self) -> None:
         """Stop where the arm is (the deadman): targets at the measured joints, at rest."""
-        self.commanded = self.joint_positions()
-        self.bullet.setJointMotorControlArray(
-            self.robot,
-            list(ARM_JOINTS),
-            pybullet.POSITION_CONTROL,
-            targetPositions=self.commanded.tolist(),
-            targetVelocities=[0.0] * len(ARM_JOINTS),
-        )
+        self._set_motors(self.joint_positions(), np.zeros(len(ARM_JOINTS)))
 
     def step_physics(self) -> None:
         self.bullet.stepSimulation()
@@ -289,7 +340,7 @@ class World:
     def physics_time(self) -> float:
         return self._physics_time
 
-    def restore(self, joints: np.ndarray, time: float) -> None:
+    def resume(self, joints: np.ndarray, time: float) -> None:
         """Put the arm at joint positions, at rest (to resume a session on a new process)."""
         joints = np.clip(np.asarray(joints, dtype=float), self.lower, self.upper)
         self._set_joints(joints)
@@ -314,24 +365,11 @@ class World:
             self.upper - LIMIT_MARGIN,
         )
         rates = (target - self.commanded) / self.control_dt
-        self.commanded = target
         goal = 0.0 if close_gripper else FINGER_OPEN
         step = self.finger_speed * self.control_dt
         self.finger_target += float(np.clip(goal - self.finger_target, -step, step))
-        b = self.bullet
-        b.setJointMotorControlArray(
-            self.robot,
-            list(ARM_JOINTS),
-            pybullet.POSITION_CONTROL,
-            targetPositions=target.tolist(),
-            targetVelocities=rates.tolist(),
-        )
-        b.setJointMotorControlArray(
-            self.robot,
-            list(FINGER_JOINTS),
-            pybullet.POSITION_CONTROL,
-            targetPositions=[self.finger_target] * 2,
-        )
+        self._set_motors(target, rates)
+        self._set_fingers()
         return rates
 
     def at_grasp(self, goal: int) -> bool:
@@ -349,19 +387,31 @@ def open_world(
     min_goals: int = 3,
     gui: bool = False,
     cache: dict[tuple[int, str, int], Scene] | None = None,
+    attempts: int = 20,
 ) -> World:
     """A world for a session's scene with at least `min_goals` reachable goals: a scene whose
-    grasps the arm cannot take is redrawn from a derived seed, deterministically.
+    grasps the arm cannot take is redrawn from a derived seed, deterministically, at most
+    `attempts` times. Asked for more goals than the kind's fewest objects, every scene drawn
+    has the kind's most; more than that can never be met (ValueError, at once).
 
     `cache` keeps filtered scenes, so a service opening the same scene again (another user,
     another session) skips the grasp checks.
     """
+    if difficulty not in OBJECT_COUNTS:
+        raise ValueError(f"unknown difficulty {difficulty!r}; choose one of {tuple(OBJECT_COUNTS)}")
+    fewest, most = OBJECT_COUNTS[difficulty]
+    if not 1 <= min_goals <= most:
+        raise ValueError(
+            f"min_goals {min_goals}: a {difficulty} scene holds 1 to {most} goals at most"
+        )
     key = (seed, difficulty, min_goals)
     if cache is not None and key in cache:
         return World(cache[key], gui=gui, filtered=True)
-    for attempt in range(20):
+    n_objects = None if min_goals <= fewest else most
+    for attempt in range(attempts):
         try:
-            world = World(make_scene(seed + 1_000_003 * attempt, difficulty), gui=gui)
+            scene = make_scene(seed + 1_000_003 * attempt, difficulty, n_objects)
+            world = World(scene, gui=gui)
         except RuntimeError:
             continue
         if len(world.scene.objects) >= min_goals:
@@ -369,4 +419,7 @@ def open_world(
                 cache[key] = world.scene
             return world
         world.close()
-    raise RuntimeError(f"no scene with {min_goals} reachable goals near seed {seed}")
+    raise RuntimeError(
+        f"no {difficulty} scene with {min_goals} reachable goals in {attempts} draws near seed "
+        f"{seed}: ask for fewer"
+    )

@@ -5,13 +5,14 @@ from __future__ import annotations
 import pytest
 
 from bench.latency import measure_session
-from services.up import ASSISTANCE, Supervisor
-from services.zconfig import zenoh_config
+from services.bus import zenoh_config
+from services.registry import SESSION_SERVICES
+from services.supervisor import Supervisor
 
 
 @pytest.mark.slow
 def test_the_optimised_p_session_plans_while_the_inputs_come():
-    with Supervisor.on_free_ports(ASSISTANCE) as services:
+    with Supervisor.on_free_ports(SESSION_SERVICES) as services:
         services.wait_ready()
         peers = zenoh_config(connect=services.client_endpoints())
         result = measure_session(peers, 400, "bench-test", "optimised")

@@ -76,7 +76,7 @@ def test_accuracy_counts_the_ticks_the_argmax_is_right():
 @pytest.mark.slow
 def test_the_command_prints_the_figures_the_issue_names(tmp_path):
     png = tmp_path / "learning.png"
-    command = [sys.executable, "-m", "services.cli", "bench", "learning", "--json"]
+    command = [sys.executable, "-m", "cli", "bench", "learning", "--json"]
     command += ["--users", "1", "--demos", "1", "--held-out", "1", "--plot", str(png)]
     result = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from bench.trajopt import deviation, path_cost, plot, run
-from sim.planning import goal_set, planner
+from learners.optimised import grasp_set
+from sim.planning import planner
 from sim.rrt import clear, rrt_connect
 from sim.world import open_world
 
@@ -25,13 +26,13 @@ def test_rrt_connect_finds_a_clear_path_where_one_exists():
     world = open_world(1, "wall")
     try:
         chomp = planner(world, 1)
-        goals = goal_set(world.scene, 1)
+        goals = grasp_set(world.scene, 1)
         # random by design: a generous limit, so a slow machine cannot fail the test
         path = rrt_connect(chomp, world.start_joints, goals, 50, time_limit=20.0)
         assert path is not None and path.shape == (51, 7)
         np.testing.assert_allclose(path[0], world.start_joints)
         assert all(clear(chomp, q) for q in path)
-        world.restore(path[-1], 0.0)
+        world.resume(path[-1], 0.0)
         assert world.at_grasp(1)
     finally:
         world.close()
@@ -57,8 +58,8 @@ def test_a_small_run_reports_every_figure(tmp_path):
 
 @pytest.mark.slow
 def test_the_command_prints_one_json_object(tmp_path):
-    command = [sys.executable, "-m", "services.cli", "bench", "trajopt", "--json"]
-    command += ["--trajopt-scenes", "2", "--repeats", "2", "--plot", str(tmp_path / "t.png")]
+    command = [sys.executable, "-m", "cli", "bench", "trajopt", "--json"]
+    command += ["--scenes", "2", "--repeats", "2", "--plot", str(tmp_path / "t.png")]
     result = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert result.returncode == 0, result.stderr
     figures = json.loads(result.stdout)

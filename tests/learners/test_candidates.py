@@ -6,7 +6,7 @@ from learners.features import FEATURE_NAMES, N_FEATURES, trajectory_features
 from learners.goals import Goal, Grasp
 from learners.maxmargin import MaxMarginLearner
 from learners.routes import shape_names
-from sim.scenes import Box
+from learners.scene import Box
 
 DOWN = np.array([1.0, 0.0, 0.0, 0.0])  # hand pointing down (x-axis flip), xyzw
 

@@ -6,7 +6,6 @@ from learners.features import (
     DEFAULT_WEIGHTS,
     FEATURE_NAMES,
     StraightLineCost,
-    straight_line_features,
     trajectory_features,
     validate_weights,
 )
@@ -38,7 +37,12 @@ def test_straight_line_closed_form_matches_fine_discretisation():
     slerp = Slerp([0, 1], Rotation.from_quat([DOWN, q_end]))
     quats = slerp(t[:, 0]).as_quat()
     fine = trajectory_features(line, quats)
-    closed = straight_line_features(start, DOWN, end[None, :], q_end[None, :])[0]
+    closed = [  # each feature alone: the cost under a weight of 1 on it
+        StraightLineCost(np.eye(len(FEATURE_NAMES))[k], end[None], q_end[None]).costs(
+            start[None], DOWN[None]
+        )[0, 0]
+        for k in range(len(FEATURE_NAMES))
+    ]
     np.testing.assert_allclose(closed, fine, rtol=1e-4, atol=1e-6)
 
 

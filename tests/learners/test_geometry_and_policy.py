@@ -1,17 +1,15 @@
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from learners.geometry import (
     hand_orientation,
     quat_angle,
-    quat_conjugate,
-    quat_multiply,
     quat_to_matrix,
-    quat_to_rotvec,
     rotation_error,
 )
 from learners.goals import Goal, GoalSet, Grasp
-from learners.policy import approach_target, closest_grasp, straight_line_prediction
+from learners.policy import approach_target, closest_grasp, straight_line_p
 
 DOWN_AXIS = np.array([0.0, 0.0, -1.0])
 
@@ -20,8 +18,8 @@ def test_rotation_error_turns_current_into_target(rng):
     for _ in range(50):
         a, b = rng.normal(size=4), rng.normal(size=4)
         a, b = a / np.linalg.norm(a), b / np.linalg.norm(b)
-        expected = quat_to_rotvec(quat_multiply(b, quat_conjugate(a)))
-        np.testing.assert_allclose(rotation_error(a, b), expected, atol=1e-12)
+        expected = (Rotation.from_quat(b) * Rotation.from_quat(a).inv()).as_rotvec()
+        np.testing.assert_allclose(rotation_error(a, b), expected, atol=1e-9)
 
 
 def test_hand_orientation_axes():
@@ -46,6 +44,6 @@ def test_prediction_goes_by_the_pregrasp_then_in():
     np.testing.assert_allclose(approach_target(beside, grasp), grasp.pregrasp)
     above = np.array([0.5, 0.0, 0.18])
     np.testing.assert_allclose(approach_target(above, grasp), grasp.position)
-    twist = straight_line_prediction(above, q, grasp)
+    twist = straight_line_p(above, q, grasp)
     assert twist[2] < 0 and np.allclose(twist[:2], 0) and np.allclose(twist[3:], 0)
     assert quat_angle(q, q) == pytest.approx(0.0)

@@ -9,7 +9,7 @@ from learners.features import DEFAULT_WEIGHTS, N_FEATURES
 from learners.geometry import hand_orientation, integrate_angular_velocity
 from learners.goals import Goal, GoalSet, Grasp
 from learners.prediction import GoalPredictor, batch_log_posterior, log_normalize
-from sim.scenes import Box
+from learners.scene import Box
 
 DOWN = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
 

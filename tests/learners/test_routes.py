@@ -13,7 +13,8 @@ from learners.routes import (
     shape_names,
     waypoints_of,
 )
-from sim.scenes import Box, make_scene
+from learners.scene import Box
+from sim.scenes import make_scene
 
 DOWN = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
 TURNED = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([1.0, 0.0, 0.0]))

@@ -1,7 +1,7 @@
 import pytest
 
 from protocols import keys
-from protocols.messages import COMMAND, INPUT, SCENE, SESSION_START, STATE
+from protocols.messages import COMMAND, INPUT, SCENE, SESSION_START, STATE, SessionOptions
 from protocols.schema import ERROR_CODES, ProtocolError, dumps
 
 
@@ -35,11 +35,44 @@ def test_each_class_of_bad_input_has_its_code():
     assert refused(INPUT, dumps({**good, "tick": -1})) == "out_of_range"
 
 
-def test_booleans_are_not_numbers_and_integers_must_be_whole():
+def test_booleans_are_not_numbers_and_integers_are_json_integers_of_64_bits():
     base = {"schema": "assist.command/1", "episode": 0, "twist": [0.0] * 6}
     assert refused(COMMAND, dumps({**base, "tick": True})) == "wrong_schema"
     assert refused(COMMAND, dumps({**base, "tick": 1.5})) == "wrong_schema"
-    assert COMMAND.parse(dumps({**base, "tick": 2.0}))["tick"] == 2
+    assert refused(COMMAND, dumps({**base, "tick": 2.0})) == "wrong_schema"
+    assert refused(COMMAND, b'{"schema": "assist.command/1", "episode": 0, "tick": 1e308}') == (
+        "wrong_schema"
+    )
+    assert refused(COMMAND, dumps({**base, "tick": 2**64})) == "out_of_range"
+    assert COMMAND.parse(dumps({**base, "tick": 2**63 - 1}))["tick"] == 2**63 - 1
+    assert refused(SESSION_START, SESSION_START.dump(seed=-(2**70))) == "out_of_range"
+
+
+def test_payloads_no_parser_reads_the_same_way_are_malformed():
+    good = '{"schema": "assist.input/1", "linear": [0, 0, 0]'
+    assert refused(INPUT, (good + ', "linear": [0.5, 0, 0]}').encode()) == "malformed_json"
+    assert refused(INPUT, b"[" * 100_000 + b"]" * 100_000) == "malformed_json"
+    assert refused(INPUT, b'{"schema": "assist.input/1", "tick": ' + b"9" * 5000 + b"}") == (
+        "malformed_json"
+    )
+    huge = b'{"schema": "assist.input/1", "linear": [' + b"9" * 400 + b", 0, 0]}"
+    assert refused(INPUT, huge) == "not_finite"
+
+
+def test_each_part_of_a_twist_is_bounded_by_its_own_limit():
+    base = {"schema": "assist.command/1", "episode": 0, "tick": 0}
+    assert COMMAND.parse(dumps({**base, "twist": [0.9, 0, 0, 2.9, 0, 0]}))["twist"][3] == 2.9
+    assert refused(COMMAND, dumps({**base, "twist": [1.5, 0, 0, 0, 0, 0]})) == "out_of_range"
+    assert refused(COMMAND, dumps({**base, "twist": [0, 0, 0, 0, 0, 3.5]})) == "out_of_range"
+
+
+def test_session_options_take_their_defaults_from_the_schema():
+    defaults = SessionOptions()
+    for name, spec in SESSION_START.fields.items():
+        assert getattr(defaults, name) == spec.default, name
+    options = SessionOptions(seed=4, difficulty="wall", policy="optimised", session="s")
+    assert SessionOptions.parse(options.message()) == options
+    assert b'"session"' not in SessionOptions().message()
 
 
 def test_choices_and_nested_objects_are_checked():
@@ -90,6 +123,21 @@ def test_session_keys_parse_back_and_bad_names_are_refused():
         assert info.value.code == "bad_key"
     with pytest.raises(ProtocolError):
         keys.check_name("user", "a" * 65)
+
+
+def test_every_key_is_built_and_parsed_in_one_place():
+    assert keys.every_session("command", "a$*") == "assist/v1/a$*/*/command"
+    assert keys.parse_alive_key(keys.alive_key("goal-learner", "host-1")) == (
+        "goal-learner",
+        "host-1",
+    )
+    assert keys.sender_of("assist/v1/alice/s1/input") == ("alice", "s1")
+    assert keys.sender_of("assist/v1/al ice/s1/input") == (None, None)
+    assert keys.sender_of("elsewhere/alice/s1/input") == (None, None)
+    assert keys.robot_sender(keys.robot_key("alice", "s1", "open")) == ("alice", "s1")
+    for bad in ("assist/v1/@alive/robot", "assist/v1/alive/robot/x"):
+        with pytest.raises(ProtocolError):
+            keys.parse_alive_key(bad)
 
 
 def test_every_message_and_key_is_documented():

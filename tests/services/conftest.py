@@ -8,12 +8,14 @@ import time
 import pytest
 import zenoh
 
-from services.up import Supervisor
-from services.zconfig import zenoh_config
+from services.bus import zenoh_config
+from services.supervisor import Supervisor
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def services(tmp_path_factory):
+    """One set of services for every test that needs running ones (each test its own
+    user names, so they stay apart)."""
     log = tmp_path_factory.mktemp("services") / "services.log"
     supervisor = Supervisor.on_free_ports(log_path=log)
     supervisor.start()

@@ -4,9 +4,9 @@ import sys
 
 import pytest
 
-from services.cli import build_parser
+from cli import build_parser
 
-ASSIST = [sys.executable, "-m", "services.cli"]
+ASSIST = [sys.executable, "-m", "cli"]
 
 
 def run(*args, timeout=300):
@@ -29,6 +29,11 @@ def run(*args, timeout=300):
         ["models", "list"],
         ["models", "show"],
         ["models", "export"],
+        ["serve", "robot"],
+        ["serve", "goal-learner"],
+        ["bench", "tick"],
+        ["bench", "learning"],
+        ["bench", "trajopt"],
     ],
 )
 def test_every_command_has_help(command):
@@ -46,12 +51,21 @@ def test_every_subcommand_is_described():
 
 def test_bad_arguments_give_clear_errors(tmp_path):
     result = run("demo", "--quick", "--modes", "none,bold", "--out", str(tmp_path))
-    assert result.returncode == 2 and "unknown mode 'bold'" in result.stderr
+    assert result.returncode == 2 and "unknown arbitration 'bold'" in result.stderr
+    assert result.stderr.count("aggressive") == 1  # the modes, listed once
     assert run("bench", "nope").returncode == 2
+    result = run("simulate", "--users", "0")
+    assert result.returncode == 2 and "--users: must be 1 to 64, got 0" in result.stderr
+    result = run("demo", "--scenes", "0")
+    assert result.returncode == 2 and "--scenes: must be at least 1, got 0" in result.stderr
+    result = run("drive", "--user", "a", "--seed", "-3")
+    assert result.returncode == 2 and "--seed: must be at least 0, got -3" in result.stderr
+    result = run("bench", "tick", "--ticks", "nine")
+    assert result.returncode == 2 and "--ticks: must be a whole number" in result.stderr
 
 
 def test_clients_without_services_say_so():
-    from services.up import free_port_base
+    from services.supervisor import free_port_base
 
     nowhere = f"tcp/127.0.0.1:{free_port_base(1)}"
     result = run("status", "-e", nowhere, "--timeout", "0.3")
@@ -81,36 +95,35 @@ def test_gui_without_a_display_is_a_clear_error(tmp_path, monkeypatch):
     assert result.returncode == 2 and "needs a display" in result.stderr
 
 
-@pytest.mark.slow
-def test_demo_quick_end_to_end(tmp_path):
-    result = run("demo", "--quick", "--json", "--no-progress", "--out", str(tmp_path))
+def test_demo_quick_in_process_prints_one_json_object(tmp_path):
+    result = run(
+        "demo",
+        "--quick",
+        "--in-process",
+        "--modes",
+        "none",
+        "--json",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+    )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
-    for difficulty in ("easy", "hard"):
-        for strategy in ("direct", "axis", "over", "around"):
-            cell = summary["prediction"][difficulty][strategy]
-            assert 0.0 <= cell["frac_correct"] <= 1.0 and 0.0 <= cell["settled_at"] <= 1.0
-        for condition in ("right", "wrong"):
-            for mode in ("none", "timid", "aggressive"):
-                cell = summary["arbitration"][difficulty][condition][mode]
-                assert cell["time_s"] > 0 and 0.0 <= cell["success_rate"] <= 1.0
-    assert summary["episodes"] == 2 * 4 * 2 * 3
+    assert summary["episodes"] == 2 * 4 * 2 * 1
     assert "p_comparison" not in summary  # --quick leaves it out
-    for path in summary["plots"].values():
-        with open(path, "rb") as png:
-            assert png.read(8) == b"\x89PNG\r\n\x1a\n"
-    assert (tmp_path / "demo.json").exists()
+    assert summary["config"]["modes"] == ["none"]
 
 
-def test_demo_table_output(tmp_path):
+@pytest.mark.slow
+def test_demo_end_to_end_through_the_services(tmp_path):
+    """The main job, small: the study and the P comparison with every simulated user a
+    client of services started for the run; the table, demo.json and the plots."""
     result = run(
         "demo",
         "--scenes",
         "1",
         "--modes",
         "none",
-        "--workers",
-        "1",
         "--p-scenes",
         "1",
         "--no-progress",
@@ -120,11 +133,24 @@ def test_demo_table_output(tmp_path):
     assert result.returncode == 0, result.stderr
     assert "difficulty" in result.stdout and "target" in result.stdout
     assert "P on tasks with an obstacle" in result.stdout
-    comparison = json.loads((tmp_path / "demo.json").read_text())["p_comparison"]
-    assert (tmp_path / "p_comparison.png").read_bytes()[:4] == b"\x89PNG"
-    for difficulty in ("hard", "wall"):  # through the services: one scene, every strategy
+    summary = json.loads((tmp_path / "demo.json").read_text())
+    for difficulty in ("easy", "hard"):
+        for strategy in ("direct", "axis", "over", "around"):
+            cell = summary["prediction"][difficulty][strategy]
+            assert 0.0 <= cell["frac_correct"] <= 1.0 and 0.0 <= cell["settled_at"] <= 1.0
+        for condition in ("right", "wrong"):
+            cell = summary["arbitration"][difficulty][condition]["none"]
+            assert cell["time_s"] > 0 and 0.0 <= cell["success_rate"] <= 1.0
+    assert summary["episodes"] == 2 * 4 * 2
+    assert "easy_direct_frac_correct>=0.8" in summary["targets"]
+    comparison = summary["p_comparison"]
+    for difficulty in ("hard", "wall"):  # one scene, every strategy
         for mode in ("straight", "optimised"):
             assert comparison[difficulty][mode]["episodes"] == 4
+    for path in summary["plots"].values():
+        with open(path, "rb") as png:
+            assert png.read(8) == b"\x89PNG\r\n\x1a\n"
+    assert set(summary["plots"]) == {"fig2_completion_time", "fig3_prediction", "p_comparison"}
 
 
 def test_bench_tick_prints_its_figures():

@@ -15,11 +15,14 @@ import numpy as np
 import pytest
 import zenoh
 
-from protocols.messages import BELIEF, ERROR, STATE
-from services.client import SessionClient
-from services.simulate import EpisodeSpec, SimulatedSession
-from services.up import Supervisor, free_port_base, local_router
-from services.zconfig import zenoh_config
+from clients.session import SessionClient
+from clients.simulated import SimulatedSession
+from protocols.messages import BELIEF, ERROR, STATE, SessionOptions
+from protocols.teleop import UserInput
+from services.bus import zenoh_config
+from services.registry import SERVICE_NAMES
+from services.supervisor import Supervisor, free_port_base, local_router
+from sim.episode import EpisodeSpec
 from sim.users import sample_user
 from tests.services.conftest import Inbox
 
@@ -42,7 +45,7 @@ def start_up(*extra: str) -> tuple[subprocess.Popen, dict[str, int], list[str]]:
         [
             sys.executable,
             "-m",
-            "services.cli",
+            "cli",
             "up",
             "-l",
             endpoints[0],
@@ -70,12 +73,13 @@ def start_up(*extra: str) -> tuple[subprocess.Popen, dict[str, int], list[str]]:
 def test_assist_up_runs_a_session_and_ctrl_c_leaves_no_process():
     proc, pids, endpoints = start_up()
     try:
-        assert set(pids) == {"robot", "assist", "goal-learner"}
+        assert set(pids) == set(SERVICE_NAMES)
         with zenoh.open(zenoh_config(connect=endpoints)) as zs:
-            session = SimulatedSession(zs, "judy", 6, "easy", "timid", clock="sim")
+            options = SessionOptions(seed=6, arbitration="timid", clock="sim")
+            session = SimulatedSession(zs, "judy", options)
             params = sample_user("over", np.random.default_rng(3))
-            (outcome,) = session.run([EpisodeSpec(params, 0, "timid", 5)])
-            assert outcome.success
+            (result,) = session.run([EpisodeSpec(params, 0, "timid", 5)])
+            assert result.success
         os.killpg(proc.pid, signal.SIGINT)  # what Ctrl-C in the terminal does
         started = time.monotonic()
         proc.wait(timeout=5)
@@ -100,9 +104,7 @@ def test_a_robot_killed_mid_session_is_noticed_and_the_session_resumes(tmp_path)
             client = SessionClient.start(
                 zs,
                 "mallory",
-                seed=3,
-                arbitration="none",
-                clock="real",
+                SessionOptions(seed=3, arbitration="none"),
                 subscriptions={"state": lambda p: states.append(STATE.parse(p))},
             )
             errors = Inbox(zs, client.keys["error"])
@@ -111,7 +113,7 @@ def test_a_robot_killed_mid_session_is_noticed_and_the_session_resumes(tmp_path)
 
             def steer():
                 while not stop.is_set():
-                    client.send([0.03, 0.0, 0.0])
+                    client.send(UserInput(np.array([0.03, 0.0, 0.0]), np.zeros(3)))
                     time.sleep(0.01)
 
             driver = threading.Thread(target=steer)
@@ -161,8 +163,11 @@ def test_services_as_clients_of_a_router_end_to_end():
     ):
         supervisor.wait_ready()
         with zenoh.open(zenoh_config(connect=[router], mode="client")) as zs:
-            session = SimulatedSession(zs, "niaj", 8, "hard", "aggressive", clock="sim")
+            options = SessionOptions(
+                seed=8, difficulty="hard", arbitration="aggressive", clock="sim"
+            )
+            session = SimulatedSession(zs, "niaj", options)
             params = sample_user("direct", np.random.default_rng(4))
-            (outcome,) = session.run([EpisodeSpec(params, 0, "aggressive", 9)])
-            assert outcome.demo["outcome"] in ("closed", "ended")
-            assert outcome.demo["ticks"] > 50
+            (result,) = session.run([EpisodeSpec(params, 0, "aggressive", 9)])
+            assert session.demos[0]["outcome"] in ("closed", "ended")
+            assert result.ticks > 50

@@ -8,6 +8,8 @@ import time
 import numpy as np
 import pytest
 
+from clients.session import SessionClient
+from clients.simulated import SimulatedSession
 from protocols import keys
 from protocols.messages import (
     BELIEF,
@@ -18,12 +20,25 @@ from protocols.messages import (
     SESSION_STARTED,
     STATE,
     STATS,
+    SessionOptions,
 )
 from protocols.schema import ProtocolError, dumps
-from services.client import SessionClient, query
-from services.simulate import EpisodeSpec, SimulatedSession
+from protocols.teleop import UserInput
+from services.bus import query
+from sim.episode import EpisodeSpec
 from sim.users import sample_user
 from tests.services.conftest import Inbox
+
+
+def simulated(zsession, user, seed, difficulty, arbitration, clock="sim", policy="straight"):
+    options = SessionOptions(
+        seed=seed, difficulty=difficulty, arbitration=arbitration, clock=clock, policy=policy
+    )
+    return SimulatedSession(zsession, user, options)
+
+
+def move(x: float, y: float = 0.0, z: float = 0.0, close: bool = False) -> UserInput:
+    return UserInput(np.array([x, y, z]), np.zeros(3), close)
 
 
 def error_of(code: str):
@@ -35,19 +50,19 @@ def error_of(code: str):
 
 
 def test_a_simulated_session_runs_through_the_services(zsession):
-    session = SimulatedSession(zsession, "alice", 3, "easy", "timid", clock="sim")
+    session = simulated(zsession, "alice", 3, "easy", "timid")
     params = sample_user("direct", np.random.default_rng(0))
     specs = [EpisodeSpec(params, 0, "timid", 11), EpisodeSpec(params, 1, "aggressive", 12)]
-    outcomes = session.run(specs)
-    assert [o.demo["episode"] for o in outcomes] == [0, 1]
-    assert all(o.success for o in outcomes), [o.demo["outcome"] for o in outcomes]
-    assert outcomes[1].demo["arbitration"] == "aggressive"
-    assert all(o.demo["user"] == "alice" for o in outcomes)
-    assert not session.errors
+    results = session.run(specs)
+    assert sorted(session.demos) == [0, 1]
+    assert all(r.success for r in results), [d["outcome"] for d in session.demos.values()]
+    assert session.demos[1]["arbitration"] == "aggressive"
+    assert all(d["user"] == "alice" for d in session.demos.values())
+    assert not session.errors  # a normal session: no error the user did not cause
 
 
 def test_a_late_viewer_gets_the_scene_from_the_robot(zsession):
-    client = SessionClient.start(zsession, "oscar", seed=4, clock="real")
+    client = SessionClient.start(zsession, "oscar", SessionOptions(seed=4))
     try:
         reply = query(zsession, client.keys["scene"], b"", SCENE_REPLY)
         assert reply["scene"] == client.started["scene"]
@@ -64,8 +79,9 @@ def test_the_simulated_clock_is_deterministic(zsession):
     params = sample_user("axis", np.random.default_rng(1))
     runs = []
     for name in ("carol", "dave"):
-        session = SimulatedSession(zsession, name, 5, "easy", "aggressive", clock="sim")
-        runs.append(session.run([EpisodeSpec(params, 1, "aggressive", 7)])[0].demo)
+        session = simulated(zsession, name, 5, "easy", "aggressive")
+        session.run([EpisodeSpec(params, 1, "aggressive", 7)])
+        runs.append(session.demos[0])
     assert runs[0]["ticks"] == runs[1]["ticks"]
     assert runs[0]["position"] == runs[1]["position"]
 
@@ -84,7 +100,7 @@ def test_two_users_at_once_stay_separate(zsession):
     watchers = [zsession.declare_subscriber(f"assist/v1/{u}/*/state", watch(u)) for u in seen]
 
     def run(user, seed, goal):
-        session = SimulatedSession(zsession, user, seed, "easy", "timid", clock="sim")
+        session = simulated(zsession, user, seed, "easy", "timid")
         results[user] = (session, session.run([EpisodeSpec(params, goal, "timid", 3)])[0])
 
     threads = [
@@ -97,10 +113,10 @@ def test_two_users_at_once_stay_separate(zsession):
         t.join(60)
     for w in watchers:
         w.undeclare()
-    for user, (session, outcome) in results.items():
-        assert outcome.success, user
-        assert outcome.demo["user"] == user
-        assert outcome.demo["session"] == session.client.session
+    for user, (session, result) in results.items():
+        assert result.success, user
+        assert session.demos[0]["user"] == user
+        assert session.demos[0]["session"] == session.client.session
         assert seen[user] == {session.client.session}
     assert results["erin"][0].scene.seed != results["frank"][0].scene.seed
 
@@ -110,15 +126,13 @@ def test_the_deadman_holds_the_arm_when_input_stops(zsession):
     client = SessionClient.start(
         zsession,
         "grace",
-        seed=1,
-        arbitration="none",
-        clock="real",
+        SessionOptions(seed=1, arbitration="none"),
         subscriptions={"state": lambda p: states.append((time.monotonic(), STATE.parse(p)))},
     )
     try:
         start = time.monotonic()
         while time.monotonic() - start < 0.6:
-            client.send([0.08, 0.0, 0.0])
+            client.send(move(0.08))
             time.sleep(0.01)
         stopped = time.monotonic()
         time.sleep(0.6)
@@ -135,7 +149,7 @@ def test_the_deadman_holds_the_arm_when_input_stops(zsession):
 
 
 def test_every_class_of_bad_input_is_refused_and_the_sender_told(zsession):
-    client = SessionClient.start(zsession, "heidi", seed=2, clock="real")
+    client = SessionClient.start(zsession, "heidi", SessionOptions(seed=2))
     errors = Inbox(zsession, client.keys["error"])
     stranger = Inbox(zsession, "assist/v1/heidi/nosuch/error")
     beliefs = Inbox(zsession, client.keys["belief"])
@@ -191,7 +205,7 @@ def test_every_class_of_bad_input_is_refused_and_the_sender_told(zsession):
             )
         assert info.value.code == "out_of_range"
         # still serving: a good input gets a belief
-        client.send([0.02, 0.0, 0.0])
+        client.send(move(0.02))
         assert beliefs.wait(lambda p: BELIEF.parse(p)["status"] == "assisting") is not None
         stats = query(zsession, keys.stats_key("assist"), b"", STATS)
         assert stats["counters"]["refused.not_finite"] >= 2
@@ -203,14 +217,15 @@ def test_every_class_of_bad_input_is_refused_and_the_sender_told(zsession):
 
 
 def test_input_after_the_episode_ends_is_refused(zsession):
-    client = SessionClient.start(zsession, "ivan", seed=2, clock="real")
+    client = SessionClient.start(zsession, "ivan", SessionOptions(seed=2))
     errors = Inbox(zsession, client.keys["error"])
     demos = Inbox(zsession, client.keys["demo"])
     try:
-        client.send([0.0, 0.0, 0.0], close=True)
+        client.send(move(0.01))
+        client.send(move(0.0, close=True))
         demo = demos.wait(lambda p: DEMO.parse(p))
         assert demo["outcome"] == "closed" and demo["at_goal"] is None
-        client.send([0.01, 0.0, 0.0])
+        client.send(move(0.01))
         assert errors.wait(error_of("episode_over")) is not None
         assert client.next_episode()["episode"] == 1
     finally:
@@ -226,7 +241,7 @@ def test_status_and_simulate_commands_against_running_services(services):
     import sys
 
     flags = [arg for endpoint in services.client_endpoints() for arg in ("-e", endpoint)]
-    cli = [sys.executable, "-m", "services.cli"]
+    cli = [sys.executable, "-m", "cli"]
     status = subprocess.run(
         [*cli, "status", *flags, "--json"], capture_output=True, text=True, timeout=60
     )
@@ -234,7 +249,7 @@ def test_status_and_simulate_commands_against_running_services(services):
     report = json.loads(status.stdout)
     assert set(report) == {"robot", "assist", "goal-learner"}
     assert report["assist"]["stats"]["service"] == "assist"
-    optimised = ["--difficulty", "wall", "--prediction", "optimised"]
+    optimised = ["--difficulty", "wall", "--policy", "optimised"]
     simulate = subprocess.run(
         [*cli, "simulate", *flags, "--users", "2", "--episodes", "1", "--json", *optimised],
         capture_output=True,
@@ -269,37 +284,24 @@ def test_the_protocol_docs_worked_example_runs(services, tmp_path):
 def test_the_optimised_p_through_the_services_is_the_in_process_one(zsession):
     """On the simulated clock the assist service plans inline, from the scene it got in
     the robot's message: the episode is the one the in-process study runs, tick for tick."""
-    from learners.arbitration import ARBITRATION_MODES
-    from learners.prediction import GoalPredictor
-    from sim.episode import run_episode
-    from sim.planning import PlannedPrediction
+    from sim.policies import p_policy
     from sim.world import open_world
+    from tests.helpers import episode
 
     params = sample_user("direct", np.random.default_rng(4))
-    session = SimulatedSession(
-        zsession, "pat", 1, "wall", "aggressive", clock="sim", prediction="optimised"
-    )
-    served = session.run([EpisodeSpec(params, 0, "aggressive", 3)])[0]
+    session = simulated(zsession, "pat", 1, "wall", "aggressive", policy="optimised")
+    served = session.run([EpisodeSpec(params, 0, "aggressive", 3, keep_trace=True)])[0]
     world = open_world(1, "wall")
     try:
         local, straight = (
-            run_episode(
-                world,
-                GoalPredictor(world.scene.goal_set()),
-                params,
-                0,
-                ARBITRATION_MODES["aggressive"],
-                seed=3,
-                keep_trace=True,
-                prediction=prediction,
-            )
-            for prediction in (PlannedPrediction(world.scene), None)
+            episode(world, params, 0, "aggressive", 3, keep_trace=True, p_policy=p)
+            for p in (p_policy("optimised", world.scene), None)
         )
     finally:
         world.close()
     assert served.success and local.success
-    assert served.demo["ticks"] == local.ticks != straight.ticks
-    assert np.abs(np.array(served.demo["position"]) - local.trace.position).max() < 1e-9
+    assert served.ticks == local.ticks != straight.ticks
+    assert np.abs(served.trace.position - local.trace.position).max() < 1e-9
     assert not session.errors
 
 
@@ -313,11 +315,32 @@ def test_the_optimised_p_on_the_real_clock_plans_off_the_input_path(zsession):
     for name, seed in (("quinn", 5), ("rosa", 6)):
         before = plans()
         params = sample_user("over", np.random.default_rng(seed))
-        session = SimulatedSession(
-            zsession, name, 1, "wall", "aggressive", clock="real", prediction="optimised"
-        )
-        assert session.client.started["prediction"] == "optimised"
-        outcome = session.run([EpisodeSpec(params, 1, "aggressive", 8)])[0]
-        assert outcome.success, outcome.demo["outcome"]
+        session = simulated(zsession, name, 1, "wall", "aggressive", "real", "optimised")
+        assert session.client.started["policy"] == "optimised"
+        result = session.run([EpisodeSpec(params, 1, "aggressive", 8)])[0]
+        assert result.success, session.demos[0]["outcome"]
         assert not session.errors
         assert plans() - before >= 5  # warm replans at ~10 Hz while assisting
+
+
+def test_a_session_through_the_services_is_the_in_process_episode_tick_for_tick(zsession):
+    """One tick, written once: the assist service and the in-process episode step the same
+    Assistant and record the same Recording, so a simulated-clock session is the episode."""
+    from sim.episode import run_episode
+    from sim.world import open_world
+    from tests.helpers import assistant
+
+    params = sample_user("around", np.random.default_rng(9))
+    spec = EpisodeSpec(params, 1, "aggressive", 21, decoy=0)
+    session = simulated(zsession, "quentin", 4, "hard", "aggressive")
+    session.run([spec])
+    served = session.demos[0]
+    world = open_world(4, "hard")
+    try:
+        local = run_episode(world, assistant(world, "aggressive"), spec.user(world.scene, 0.01))
+    finally:
+        world.close()
+    assert served["ticks"] == local["ticks"] > 50
+    assert (served["outcome"], served["at_goal"]) == (local["outcome"], local["at_goal"])
+    for column in ("position", "user_twist", "command_twist", "posterior", "alpha"):
+        np.testing.assert_allclose(np.array(served[column]), local[column], atol=1e-9)

@@ -49,6 +49,7 @@ def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
         "m001_initial",
         "m002_demo_weight",
         "m003_demo_scene",
+        "m004_session_records",
     ]
 
 
@@ -163,7 +164,7 @@ def test_the_models_command(tmp_path, rng):
         store.save_model("erin", "goal-weights", {"w": [1.0]}, {"acc": 0.5})
         store.save_model("erin", "goal-weights", {"w": [0.9]}, {"acc": 0.7})
         store.add_demo(make_demo(rng, user="erin"))
-    cli = [sys.executable, "-m", "services.cli", "models", "--db", str(path)]
+    cli = [sys.executable, "-m", "cli", "models", "--db", str(path)]
 
     def run(*args):
         return subprocess.run([*cli, *args], capture_output=True, text=True, timeout=60)

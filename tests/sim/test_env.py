@@ -3,12 +3,12 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-import sim
+import sim.env
 
 
 @pytest.mark.parametrize("difficulty", ["easy", "hard"])
 def test_registered_env_passes_the_checker(difficulty):
-    env = gym.make(sim.ENV_ID, difficulty=difficulty)
+    env = gym.make(sim.env.ENV_ID, difficulty=difficulty)
     try:
         check_env(env.unwrapped, skip_render_check=True)
     finally:
@@ -16,7 +16,7 @@ def test_registered_env_passes_the_checker(difficulty):
 
 
 def test_closing_the_gripper_ends_the_episode():
-    env = gym.make(sim.ENV_ID)
+    env = gym.make(sim.env.ENV_ID)
     try:
         obs, info = env.reset(seed=3)
         assert obs.shape == (48,) and "goal" in info

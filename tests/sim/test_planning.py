@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from learners.chomp import Chomp, ChompSettings, PlanningError
+from learners.optimised import grasp_set
 from learners.sdf import BoxField
-from sim.planning import goal_set, panda_model, planner
+from sim.panda import panda_model
+from sim.planning import planner
 from sim.world import open_world
 
 
@@ -23,7 +25,7 @@ def wall_world():
 def test_the_gradient_is_the_derivative_of_the_objective(wall_world, rng):
     chomp = planner(wall_world, 0, ChompSettings(waypoints=8))
     start = wall_world.start_joints
-    xi, _ = chomp.initial(start, goal_set(wall_world.scene, 0))
+    xi, _ = chomp.initial(start, grasp_set(wall_world.scene, 0))
     xi = xi + rng.normal(0, 0.05, xi.shape)
     _, grad = chomp.objective(start, xi)
     step = 1e-6
@@ -57,7 +59,7 @@ def test_plans_are_clear_and_end_on_a_grasp_of_the_goal(seed):
     try:
         goal = seed % len(world.scene.objects)
         chomp = planner(world, goal)
-        goals = goal_set(world.scene, goal)
+        goals = grasp_set(world.scene, goal)
         plan = chomp.plan(world.start_joints, goals)
         assert plan.ok(chomp.settings), plan
         assert plan.trajectory.shape == (chomp.settings.waypoints + 1, 7)
@@ -73,7 +75,7 @@ def test_plans_are_clear_and_end_on_a_grasp_of_the_goal(seed):
 
 def test_a_warm_replan_from_a_moved_start_is_clear(wall_world):
     chomp = planner(wall_world, 1)
-    goals = goal_set(wall_world.scene, 1)
+    goals = grasp_set(wall_world.scene, 1)
     plan = chomp.plan(wall_world.start_joints, goals)
     again = chomp.replan(plan.trajectory[5], goals, plan)
     assert again.ok(chomp.settings)
@@ -81,24 +83,25 @@ def test_a_warm_replan_from_a_moved_start_is_clear(wall_world):
 
 
 def test_the_same_task_gives_the_same_trajectory_bit_for_bit(wall_world):
-    first = planner(wall_world, 2).plan(wall_world.start_joints, goal_set(wall_world.scene, 2))
-    second = planner(wall_world, 2).plan(wall_world.start_joints, goal_set(wall_world.scene, 2))
+    first = planner(wall_world, 2).plan(wall_world.start_joints, grasp_set(wall_world.scene, 2))
+    second = planner(wall_world, 2).plan(wall_world.start_joints, grasp_set(wall_world.scene, 2))
     assert first.trajectory.tobytes() == second.trajectory.tobytes()
 
 
 PLAN_ELSEWHERE = """
 import json, sys
-from sim.planning import goal_set, planner
+from learners.optimised import grasp_set
+from sim.planning import planner
 from sim.world import open_world
 world = open_world(3, "wall")
-plan = planner(world, 2).plan(world.start_joints, goal_set(world.scene, 2))
+plan = planner(world, 2).plan(world.start_joints, grasp_set(world.scene, 2))
 print(json.dumps(plan.trajectory.tobytes().hex()))
 """
 
 
 @pytest.mark.slow
 def test_another_process_plans_the_same_trajectory(wall_world):
-    here = planner(wall_world, 2).plan(wall_world.start_joints, goal_set(wall_world.scene, 2))
+    here = planner(wall_world, 2).plan(wall_world.start_joints, grasp_set(wall_world.scene, 2))
     result = subprocess.run(
         [sys.executable, "-c", PLAN_ELSEWHERE], capture_output=True, text=True, timeout=120
     )
@@ -108,7 +111,7 @@ def test_another_process_plans_the_same_trajectory(wall_world):
 
 def test_bad_tasks_are_refused_with_a_clear_error(wall_world):
     chomp = planner(wall_world, 0)
-    goals = goal_set(wall_world.scene, 0)
+    goals = grasp_set(wall_world.scene, 0)
     start = wall_world.start_joints.copy()
     with pytest.raises(PlanningError, match="finite"):
         chomp.plan(np.where(np.arange(7) == 2, np.nan, start), goals)
@@ -119,7 +122,7 @@ def test_bad_tasks_are_refused_with_a_clear_error(wall_world):
     )  # a box around the whole arm
     with pytest.raises(PlanningError, match="in collision"):
         Chomp(panda_model(), inside).plan(start, goals)
-    far = goal_set(wall_world.scene, 0)
+    far = grasp_set(wall_world.scene, 0)
     unreachable = type(far)(far.positions + np.array([2.0, 0.0, 0.0]), far.quats)
     with pytest.raises(PlanningError, match="reachable"):
         chomp.plan(start, unreachable)
@@ -127,27 +130,19 @@ def test_bad_tasks_are_refused_with_a_clear_error(wall_world):
 
 @pytest.mark.slow
 def test_assistance_with_the_optimised_p_gets_the_user_there():
-    from learners.arbitration import ARBITRATION_MODES
-    from learners.prediction import GoalPredictor
-    from sim.episode import run_episode
-    from sim.planning import PlannedPrediction
+    from learners.optimised import OptimisedP
     from sim.users import sample_user
+    from tests.helpers import episode
 
     world = open_world(1, "wall")
     try:
         rng = np.random.default_rng(3)
-        prediction = PlannedPrediction(world.scene)
-        result = run_episode(
-            world,
-            GoalPredictor(world.scene.goal_set()),
-            sample_user("direct", rng),
-            0,
-            ARBITRATION_MODES["aggressive"],
-            seed=3,
-            prediction=prediction,
+        optimised = OptimisedP(world.scene, panda_model())
+        result = episode(
+            world, sample_user("direct", rng), 0, "aggressive", seed=3, p_policy=optimised
         )
         assert result.success, result
-        assert prediction.calls > 0 and len(prediction.plans) >= 1
+        assert optimised.calls > 0 and optimised.counters()["plans"] >= 1
     finally:
         world.close()
 
@@ -159,20 +154,21 @@ def test_background_planning_answers_at_once_then_follows_the_same_plan(wall_wor
     import time
     from concurrent.futures import ThreadPoolExecutor
 
-    from learners.policy import closest_grasp, straight_line_prediction
-    from sim.planning import PlannedPrediction
+    from learners.optimised import OptimisedP
+    from learners.policy import closest_grasp, straight_line_p
+    from services.planner import BackgroundPlans
 
     scene, hand, joints = wall_world.scene, wall_world.hand(), wall_world.start_joints
-    inline = PlannedPrediction(scene)
+    inline = OptimisedP(scene, panda_model())
     pool = ThreadPoolExecutor(1)
-    background = PlannedPrediction(scene, planner=pool)
+    background = OptimisedP(scene, panda_model(), plans=BackgroundPlans(scene, pool))
     try:
         grasp = closest_grasp(scene.goal_set(), 0, hand.position, hand.orientation)
-        straight = straight_line_prediction(hand.position, hand.orientation, grasp)
+        straight = straight_line_p(hand.position, hand.orientation, grasp)
         first = background(0, hand.position, hand.orientation, joints)
         assert np.array_equal(first, straight)
         deadline = time.monotonic() + 20
-        while background.plans.get(0) is None and time.monotonic() < deadline:
+        while background.plans.latest(0) is None and time.monotonic() < deadline:
             time.sleep(0.01)
         followed = background(0, hand.position, hand.orientation, joints)
         planned = inline(0, hand.position, hand.orientation, joints)

@@ -1,27 +1,108 @@
-"""The comparison of the two P: its users and its summary."""
+"""The study's orchestration: its plans, its records, the P comparison's users and summary,
+whichever runner executes the sessions."""
 
 from __future__ import annotations
 
 import pytest
 
-from sim.study import StudyConfig, p_row, p_scene_seed, p_user, scene_seed, summarize_predictions
+from sim.episode import EpisodeResult
+from sim.study import (
+    EpisodeRecord,
+    InProcessRunner,
+    SessionOutcome,
+    StudyConfig,
+    p_scene_seed,
+    policy_plans,
+    run_study,
+    scene_seed,
+    study_plans,
+    summarize,
+    summarize_policies,
+)
 
 
-def test_the_p_comparison_uses_the_study_s_hard_scenes_and_fixed_users():
+def record(difficulty, scene, strategy, policy, success, time_s) -> EpisodeRecord:
+    result = EpisodeResult(success, time_s, 1.0, 0.0, round(time_s * 100))
+    return EpisodeRecord(difficulty, scene, strategy, "right", "aggressive", policy, 4, result)
+
+
+def test_the_p_comparison_uses_the_study_s_hard_scenes_and_the_same_users_with_each_p():
     assert p_scene_seed(0, "hard", 2) == scene_seed(StudyConfig(), "hard", 2)
-    a, b = p_user(0, "wall", 1, 2, 4), p_user(0, "wall", 1, 2, 4)
-    assert a == b and 0 <= a[1] < 4
-    assert p_user(0, "hard", 1, 2, 4) != a  # each kind of scene has its own users
+    plans = policy_plans(scenes=2, seed=0)
+    assert len(plans) == 2 * 2 * 4 * 2  # kinds x scenes x strategies x P
+    by_user: dict = {}
+    for plan in plans:
+        by_user.setdefault((plan.difficulty, plan.scene, plan.strategy), []).append(plan)
+    for pair in by_user.values():
+        assert sorted(p.policy for p in pair) == ["optimised", "straight"]
+        first, second = (p.episodes(4) for p in pair)
+        assert first == second and first[0].decoy is None
+    wall, hard = by_user[("wall", 1, "over")][0], by_user[("hard", 1, "over")][0]
+    assert wall.episodes(4) != hard.episodes(4)  # each kind of scene has its own users
+
+
+def test_every_user_of_the_study_does_every_cell_with_the_same_noise():
+    config = StudyConfig(scenes=2, modes=("none", "ramp:0.4:0.8:0.6"))
+    plans = study_plans(config)
+    assert len(plans) == 2 * 2 * 4 and sum(len(p.cells) for p in plans) == config.episodes
+    episodes = plans[0].episodes(5)
+    assert len({(e.goal, e.noise_seed, e.params) for e in episodes}) == 1
+    assert [e.decoy is not None for e in episodes] == [False, False, True, True]
+    assert [p.trace_cell is not None for p in plans].count(True) == 1
+
+
+def test_any_arbitration_the_services_accept_is_a_mode_and_nothing_else():
+    StudyConfig(modes=("timid", "ramp:0.4:0.8:0.6:margin"))
+    with pytest.raises(ValueError, match="unknown arbitration 'bold'"):
+        StudyConfig(modes=("none", "bold"))
+    with pytest.raises(ValueError, match="scenes must be at least 1"):
+        StudyConfig(scenes=0)
+
+
+class ScriptedRunner:
+    """A runner that makes up each session's results: the orchestration alone."""
+
+    def run(self, plans):
+        for plan in reversed(plans):  # any order: the records come out sorted
+            results = [
+                EpisodeResult(mode == "aggressive", 10.0 + k, 0.5, 0.5, 1000)
+                for k, (_, mode) in enumerate(plan.cells)
+            ]
+            yield SessionOutcome(plan, 4, results)
+
+
+def test_the_orchestration_collects_every_runner_s_results_in_order():
+    config = StudyConfig(scenes=1, modes=("none", "aggressive"), strategies=("direct", "axis"))
+    result = run_study(config, ScriptedRunner())
+    assert len(result.records) == config.episodes
+    keys = [(r.difficulty, r.scene, r.strategy, r.condition, r.mode) for r in result.records]
+    assert keys == sorted(keys)
+    summary = summarize(result)
+    assert summary["arbitration"]["easy"]["right"]["aggressive"]["success_rate"] == 1.0
+    assert summary["arbitration"]["hard"]["wrong"]["none"]["success_rate"] == 0.0
+
+
+def test_a_ramp_mode_runs_in_process():
+    config = StudyConfig(
+        scenes=1,
+        modes=("ramp:0.4:0.8:0.6",),
+        strategies=("direct",),
+        difficulties=("easy",),
+        workers=1,
+    )
+    result = run_study(config, InProcessRunner(workers=1))
+    assert [r.mode for r in result.records] == ["ramp:0.4:0.8:0.6"] * 2
+    assert all(r.result.ticks > 0 for r in result.records)
 
 
 def test_the_summary_pairs_each_user_s_two_episodes():
-    rows = [
-        p_row("wall", 0, 0, "straight", True, 6.0),
-        p_row("wall", 0, 0, "optimised", True, 4.5),
-        p_row("wall", 0, 1, "straight", True, 5.0),
-        p_row("wall", 0, 1, "optimised", False, 40.0),  # a time-out: not in the times
+    records = [
+        record("wall", 0, "direct", "straight", True, 6.0),
+        record("wall", 0, "direct", "optimised", True, 4.5),
+        record("wall", 0, "axis", "straight", True, 5.0),
+        record("wall", 0, "axis", "optimised", False, 40.0),  # a time-out: not in the times
     ]
-    out = summarize_predictions(rows, scenes=1)
+    out = summarize_policies(records, scenes=1)
     assert "hard" not in out and out["scenes"] == 1
     cell = out["wall"]
     assert cell["straight"] == {"episodes": 2, "success_rate": 1.0, "time_s_mean": 5.5}
@@ -33,10 +114,12 @@ def test_the_summary_pairs_each_user_s_two_episodes():
 
 
 def test_the_p_comparison_plot(tmp_path):
-    from services.report import plot_p_comparison
+    from sim.report import plot_p_comparison
 
-    rows = [
-        p_row("wall", 0, s, m, s == 0, 5.0 + s) for s in range(2) for m in ("straight", "optimised")
+    records = [
+        record("wall", 0, s, p, s == "direct", 5.0 + k)
+        for k, s in enumerate(("direct", "axis"))
+        for p in ("straight", "optimised")
     ]
-    path = plot_p_comparison(summarize_predictions(rows, scenes=1), tmp_path / "p.png")
+    path = plot_p_comparison(summarize_policies(records, scenes=1), tmp_path / "p.png")
     assert path.read_bytes()[:4] == b"\x89PNG"

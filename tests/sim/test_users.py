@@ -1,10 +1,10 @@
 import numpy as np
 import pytest
 
-from learners.arbitration import ARBITRATION_MODES
-from learners.prediction import GoalPredictor
-from sim.episode import record_demo, run_episode, settled_fraction
-from sim.scenes import Box, make_scene
+from learners.scene import Box
+from protocols.teleop import Observation
+from sim.episode import run_episode, settled_fraction
+from sim.scenes import make_scene
 from sim.users import (
     STRATEGIES,
     SimulatedUser,
@@ -14,6 +14,7 @@ from sim.users import (
     segment_hits_box,
 )
 from sim.world import open_world
+from tests.helpers import assistant, episode
 
 
 @pytest.fixture(scope="module", params=["easy", "hard"])
@@ -25,19 +26,17 @@ def world(request):
 
 @pytest.mark.parametrize("strategy", STRATEGIES)
 def test_each_strategy_reaches_its_goal_unassisted(world, strategy):
-    predictor = GoalPredictor(world.scene.goal_set())
     rng = np.random.default_rng([7, STRATEGIES.index(strategy)])
     for goal in range(min(3, len(world.scene.objects))):
         params = sample_user(strategy, rng)
-        result = run_episode(world, predictor, params, goal, ARBITRATION_MODES["none"], seed=goal)
+        result = episode(world, params, goal, "none", seed=goal)
         assert result.success, (strategy, goal, result)
         assert result.time_s < 30
 
 
 def test_a_user_who_changes_their_mind_still_gets_there(world):
-    predictor = GoalPredictor(world.scene.goal_set())
     params = sample_user("direct", np.random.default_rng(1))
-    result = run_episode(world, predictor, params, 0, ARBITRATION_MODES["timid"], 3, decoy=1)
+    result = episode(world, params, 0, "timid", 3, decoy=1)
     assert result.success
     assert result.frac_correct < 1.0
 
@@ -105,7 +104,7 @@ def test_a_weighted_user_gets_past_the_wall_to_the_goal():
             user = WeightedUser(
                 sample_user(strategy, rng), world.scene, goal, rng, weights, world.control_dt
             )
-            demo = record_demo(world, user, max_time=30.0)
+            demo = run_episode(world, assistant(world, "none"), user, max_time=30.0)
             assert demo["outcome"] == "closed" and demo["at_goal"] == goal, user.shape
             assert demo["position"].shape == (demo["ticks"], 3)
             assert np.all(demo["alpha"] == 0)
@@ -123,7 +122,7 @@ def test_a_user_takes_the_object_at_another_of_its_grasps():
         user._head_for(goal, first.position, first.orientation)
         user.grasp, user.stage = first, "approach"
         # the robot has turned the hand onto the other grasp, at the same place
-        command = user.act(10.0, other.position, other.orientation, np.zeros(3))
+        command = user.act(Observation(10.0, other.position, other.orientation, np.zeros(3)))
         assert command.close
     finally:
         world.close()

@@ -69,7 +69,7 @@ def test_objects_no_grasp_reaches_stay_in_the_world_and_on_the_wire():
     """Dropped as goals, they are still boxes: in the scene as `unreachable`, in PyBullet
     (also in a world rebuilt from the filtered scene, as the robot's scene cache does),
     and in the scene message."""
-    from services.wire import scene_from_message, scene_to_message
+    from learners.scene import Scene
     from sim.sdf import scene_field
 
     world = open_world(1, "wall")  # a wall scene with objects behind the wall out of reach
@@ -77,7 +77,7 @@ def test_objects_no_grasp_reaches_stay_in_the_world_and_on_the_wire():
         scene = world.scene
         assert scene.unreachable and len(world.object_ids) == len(scene.objects)
         assert len(world.unreachable_ids) == len(scene.unreachable)
-        again = scene_from_message(scene_to_message(scene))
+        again = Scene.from_dict(scene.to_dict())
         assert [b.name for b in again.unreachable] == [b.name for b in scene.unreachable]
         rebuilt = World(scene, filtered=True)
         try:
@@ -88,3 +88,30 @@ def test_objects_no_grasp_reaches_stay_in_the_world_and_on_the_wire():
             rebuilt.close()
     finally:
         world.close()
+
+
+def _motion(world, ticks: int) -> np.ndarray:
+    """The hand's positions and the joints under a fixed, turning twist, tick by tick."""
+    rows = []
+    for k in range(ticks):
+        twist = np.array([0.08, 0.05 * math.sin(k / 10), -0.03, 0.0, 0.0, 0.3])
+        world.apply(twist, close_gripper=k > ticks // 2)
+        rows.append(np.concatenate([world.hand().position, world.joint_positions()]))
+    return np.array(rows)
+
+
+def test_a_snapshot_replays_the_same_motion_from_the_same_state(world):
+    """What the legibility learner needs: show a motion, rewind, show it again."""
+    world.reset()
+    _motion(world, 30)  # somewhere mid-motion, moving, the gripper closing
+    snapshot = world.save_state()
+    first = _motion(world, 60)
+    after_first = (world.time, world.commanded.copy(), world.finger_target)
+    world.restore_state(snapshot)
+    assert world.time == snapshot.time
+    second = _motion(world, 60)
+    np.testing.assert_array_equal(first, second)
+    assert (world.time, world.finger_target) == (after_first[0], after_first[2])
+    np.testing.assert_array_equal(world.commanded, after_first[1])
+    world.forget_state(snapshot)
+    world.reset()

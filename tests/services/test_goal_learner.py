@@ -7,15 +7,12 @@ import time
 import numpy as np
 import pytest
 
-from learners.features import DEFAULT_WEIGHTS, N_FEATURES, StraightLineCost
-from learners.routes import RouteCost
-from protocols.messages import ERROR
+from clients.session import SessionClient, query_model
+from clients.simulated import SimulatedSession
+from learners.features import N_FEATURES
+from protocols.messages import ERROR, SessionOptions
 from protocols.schema import ProtocolError, dumps
-from services.assist import user_predictor
-from services.client import SessionClient, query_model
-from services.learner import add_demo, demo_weight, learned_weights, new_learner
-from services.simulate import EpisodeSpec, SimulatedSession
-from sim.scenes import make_scene
+from sim.episode import EpisodeSpec
 from sim.users import sample_user
 from tests.services.conftest import Inbox
 
@@ -37,15 +34,16 @@ def wait_for_model(zsession, user: str, version: int, timeout: float = 30.0) -> 
 
 def test_demos_become_model_versions_and_the_next_session_starts_from_them(zsession):
     params = sample_user("axis", np.random.default_rng(5))
-    session = SimulatedSession(zsession, "lena", 2, "easy", "none", clock="sim")
-    outcomes = session.run([EpisodeSpec(params, 0, "none", 1), EpisodeSpec(params, 1, "none", 2)])
-    learned = sum(o.success for o in outcomes)
+    options = SessionOptions(seed=2, arbitration="none", clock="sim")
+    session = SimulatedSession(zsession, "lena", options)
+    results = session.run([EpisodeSpec(params, 0, "none", 1), EpisodeSpec(params, 1, "none", 2)])
+    learned = sum(r.success for r in results)
     assert learned >= 1
     model = wait_for_model(zsession, "lena", learned)
     weights = np.array(model["params"]["weights"])
     assert weights.shape == (N_FEATURES,) and np.all(weights >= 0) and model["current"]
     assert model["metrics"]["demos"] == learned
-    client = SessionClient.start(zsession, "lena", seed=2, clock="real")
+    client = SessionClient.start(zsession, "lena", SessionOptions(seed=2))
     try:
         assert client.started["model_version"] == model["version"]
     finally:
@@ -57,7 +55,7 @@ def test_a_user_with_nothing_stored_is_unknown(zsession):
     with pytest.raises(ProtocolError) as info:
         query_model(zsession, "nobody-at-all")
     assert info.value.code == "unknown_user"
-    client = SessionClient.start(zsession, "newcomer", seed=1, clock="real")
+    client = SessionClient.start(zsession, "newcomer", SessionOptions(seed=1))
     try:
         assert client.started["model_version"] is None
     finally:
@@ -161,50 +159,7 @@ def test_a_nan_in_a_demo_is_refused(zsession):
         errors.close()
 
 
-def test_the_rejection_rule():
-    goal = 0
-    right = np.tile([0.9, 0.1], (100, 1))
-    wrong = np.tile([0.1, 0.9], (100, 1))
-    demo = {"outcome": "closed", "at_goal": goal, "posterior": right, "alpha": np.full(100, 0.8)}
-    assert demo_weight(demo) == (1.0, "")
-    bent = {**demo, "posterior": np.vstack([wrong[:40], right[:60]])}
-    weight, reason = demo_weight(bent)
-    assert weight == 0.0 and "40%" in reason
-    half = {**demo, "posterior": np.vstack([wrong[:15], right[:85]])}
-    assert demo_weight(half)[0] == 0.5
-    timid = {**bent, "alpha": np.zeros(100)}  # wrong, but the robot did not lead: kept
-    assert demo_weight(timid)[0] == 1.0
-    assert demo_weight({**demo, "outcome": "ended", "at_goal": None})[0] == 0.0
-
-
 def test_sessions_refuse_the_reserved_name(zsession):
     with pytest.raises(ProtocolError) as info:
-        SessionClient.start(zsession, "olga", name="model")
+        SessionClient.start(zsession, "olga", SessionOptions(session="model"))
     assert info.value.code == "bad_key"
-
-
-def test_a_learned_user_is_predicted_along_routes_past_the_wall():
-    scene = make_scene(4, "wall")
-    default = user_predictor(scene, DEFAULT_WEIGHTS, None)
-    learned = user_predictor(scene, np.array([1.0, 0, 0, 2.0, 0, 0.05, 0]), 3)
-    assert isinstance(default.cost, StraightLineCost)
-    assert isinstance(learned.cost, RouteCost) and learned.cost.obstacles == scene.obstacles
-
-
-def test_the_learner_starts_at_the_default_weights_and_stores_them_path_scaled():
-    learner = new_learner()
-    np.testing.assert_allclose(learned_weights(learner), DEFAULT_WEIGHTS)
-    scene = make_scene(4, "wall")
-    goal = 0
-    grasp = scene.objects[goal].grasps[0]
-    start = scene.start_position
-    over = np.array([start[0], start[1], 0.45])
-    path = np.vstack(
-        [np.linspace(start, over, 20), np.linspace(over, grasp.pregrasp, 40), grasp.position]
-    )
-    orientations = np.tile(grasp.orientation, (len(path), 1))
-    add_demo(learner, scene, path, orientations, goal, 1.0)
-    learner.fit()
-    weights = learned_weights(learner)
-    kept = learner.demo_features[:1]
-    assert float((kept @ weights)[0]) == pytest.approx(float(kept[0, 0]), rel=1e-6)

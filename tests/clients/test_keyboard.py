@@ -1,4 +1,4 @@
-from services.drive import ANGULAR_SPEED, LINEAR_SPEED, belief_bars, twist_from_keys
+from clients.keyboard import ANGULAR_SPEED, LINEAR_SPEED, belief_bars, twist_from_keys
 
 
 def test_held_keys_make_a_twist_and_opposites_cancel():

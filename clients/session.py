@@ -3,6 +3,7 @@ uses them: start a session, send inputs, watch state and belief, run episodes, e
 
 from __future__ import annotations
 
+import dataclasses
 import secrets
 import time
 
@@ -12,42 +13,27 @@ from protocols import keys
 from protocols.messages import (
     EPISODE_START,
     EPISODE_STARTED,
-    INPUT,
+    MODEL,
     SESSION_END,
     SESSION_ENDED,
-    SESSION_START,
     SESSION_STARTED,
+    SessionOptions,
 )
-from protocols.schema import ProtocolError, Schema, loads
-
-QUERY_TIMEOUT_S = 30.0
-
-
-def query(
-    session: zenoh.Session, key: str, payload: bytes, schema: Schema, timeout=QUERY_TIMEOUT_S
-):
-    """One answer to a query, validated; a reply_err comes back as its ProtocolError."""
-    for reply in session.get(key, payload=payload, timeout=timeout):
-        if reply.ok is not None:
-            return schema.parse(reply.ok.payload.to_bytes())
-        error = loads(reply.err.payload.to_bytes())
-        if isinstance(error, dict) and error.get("code"):
-            raise ProtocolError(error["code"], error.get("message", ""))
-        raise ProtocolError("internal", f"error reply: {error!r}")
-    raise ProtocolError("unavailable", f"no answer on {key} within {timeout:.0f} s")
+from protocols.schema import ProtocolError
+from protocols.teleop import UserInput
+from services.bus import alive_services, query
+from services.registry import SESSION_SERVICES
 
 
-def wait_for_services(session: zenoh.Session, timeout: float = 10.0) -> None:
-    """Until the assist service's start queryable answers liveliness (robot too)."""
-    from services.up import ASSISTANCE, alive_services
-
+def wait_for_services(zsession: zenoh.Session, timeout: float = 10.0) -> None:
+    """Until every service a session needs answers liveliness."""
     deadline = time.monotonic() + timeout
     while True:
-        alive = alive_services(session, timeout=0.5)
-        if all(name in alive for name in ASSISTANCE):
+        alive = alive_services(zsession, timeout=0.5)
+        if all(name in alive for name in SESSION_SERVICES):
             return
         if time.monotonic() > deadline:
-            missing = [n for n in ASSISTANCE if n not in alive]
+            missing = [n for n in SESSION_SERVICES if n not in alive]
             raise ProtocolError("unavailable", f"services not alive: {missing}")
         time.sleep(0.1)
 
@@ -60,15 +46,15 @@ class SessionClient:
     right after a remote subscriber appears may be dropped; see docs/protocol.md).
     """
 
-    def __init__(self, session: zenoh.Session, user: str, name: str | None = None):
-        self.zenoh = session
+    def __init__(self, zsession: zenoh.Session, user: str, name: str | None = None):
+        self.zenoh = zsession
         self.user = keys.check_name("user", user)
         self.session = keys.check_name("session", name or secrets.token_hex(4))
         self.keys = keys.session_keys(self.user, self.session)
         self.started: dict = {}
         self.episode = 0
         self._subscribers: list = []
-        self._input = session.declare_publisher(
+        self._input = zsession.declare_publisher(
             self.keys["input"], express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
         self._closed = False
@@ -76,33 +62,20 @@ class SessionClient:
     @classmethod
     def start(
         cls,
-        session: zenoh.Session,
+        zsession: zenoh.Session,
         user: str,
-        seed: int = 0,
-        difficulty: str = "easy",
-        arbitration: str = "timid",
-        clock: str = "real",
-        name: str | None = None,
+        options: SessionOptions | None = None,
         subscriptions: dict | None = None,
-        prediction: str = "straight",
     ) -> SessionClient:
         """Start a session; `subscriptions` maps topics (state, belief, demo, error) to
         callbacks taking the payload bytes, declared before the session starts."""
-        client = cls(session, user, name)
+        options = options or SessionOptions()
+        client = cls(zsession, user, options.session)
         try:
             for topic, callback in (subscriptions or {}).items():
                 client.subscribe(topic, callback)
-            body = {
-                "session": client.session,
-                "seed": seed,
-                "difficulty": difficulty,
-                "arbitration": arbitration,
-                "clock": clock,
-                "prediction": prediction,
-            }
-            client.started = query(
-                session, keys.start_key(user), SESSION_START.dump(**body), SESSION_STARTED
-            )
+            body = dataclasses.replace(options, session=client.session).message()
+            client.started = query(zsession, keys.start_key(user), body, SESSION_STARTED)
         except BaseException:
             client.close()
             raise
@@ -116,13 +89,9 @@ class SessionClient:
             )
         )
 
-    def send(self, linear, angular=(0.0, 0.0, 0.0), close=False, tick=None, sent_ns=None):
-        body = {"linear": list(linear), "angular": list(angular), "close": close}
-        if tick is not None:
-            body["tick"] = tick
-        if sent_ns is not None:
-            body["sent_ns"] = sent_ns
-        self._input.put(INPUT.dump(**body))
+    def send(self, command: UserInput, tick: int | None = None, sent_ns: int | None = None):
+        """One input (`tick`: the state it answers, on the simulated clock)."""
+        self._input.put(command.message(tick, sent_ns))
 
     def next_episode(self, arbitration: str | None = None) -> dict:
         body = {} if arbitration is None else {"arbitration": arbitration}
@@ -131,8 +100,8 @@ class SessionClient:
         return reply
 
     def end(self) -> dict:
-        """End the session (its last demo is published before the answer is sent; close()
-        this client once you have it)."""
+        """End the session. The assist service publishes the running episode's demo before
+        it answers; close() this client once you have the answer."""
         return query(self.zenoh, self.keys["end"], SESSION_END.dump(), SESSION_ENDED)
 
     def close(self) -> None:
@@ -145,8 +114,6 @@ class SessionClient:
         self._input.undeclare()
 
 
-def query_model(session: zenoh.Session, user: str, timeout: float = 2.0) -> dict:
+def query_model(zsession: zenoh.Session, user: str, timeout: float = 2.0) -> dict:
     """A user's current learned model from the goal-learner service."""
-    from protocols.messages import MODEL
-
-    return query(session, keys.model_key(user, "current"), b"", MODEL, timeout=timeout)
+    return query(zsession, keys.model_key(user, "current"), b"", MODEL, timeout=timeout)

@@ -1,4 +1,7 @@
-"""The standard Zenoh flags (as in zenoh-python's examples) and the Config they build.
+"""The bus as every program uses it: the standard Zenoh flags (as in zenoh-python's
+examples), the Config they build, where the services listen by default, who is alive, and
+a query answered by one validated reply. Clients and services alike use this module (and
+nothing else of services/ is for clients).
 
 Multicast scouting is off unless a config file (-c) turns it on: on a shared network it
 would join other people's peers. Without -l, a service listens only where it is told to by
@@ -11,11 +14,15 @@ import argparse
 import json
 from pathlib import Path
 
+from protocols import keys
+from protocols.schema import ERROR_CODES, ProtocolError, Schema, loads
+from services.registry import SERVICES
+
+QUERY_TIMEOUT_S = 30.0
+
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
-ROBOT_ENDPOINT = "tcp/127.0.0.1:7451"
-ASSIST_ENDPOINT = "tcp/127.0.0.1:7452"
-LEARNER_ENDPOINT = "tcp/127.0.0.1:7453"
-DEFAULT_CONNECT = (ROBOT_ENDPOINT, ASSIST_ENDPOINT, LEARNER_ENDPOINT)
+DEFAULT_ENDPOINTS = {spec.name: spec.endpoint() for spec in SERVICES}
+DEFAULT_CONNECT = tuple(DEFAULT_ENDPOINTS.values())
 
 
 def add_zenoh_flags(parser: argparse.ArgumentParser) -> None:
@@ -109,3 +116,29 @@ def flags_from_args(args: argparse.Namespace) -> list[str]:
     for item in args.cfg:
         out += ["--cfg", item]
     return out
+
+
+def alive_services(zsession, timeout: float = 1.0) -> dict[str, list[str]]:
+    """Service name -> live instances, from the liveliness tokens."""
+    alive: dict[str, list[str]] = {}
+    for reply in zsession.liveliness().get(keys.every_alive(), timeout=timeout):
+        if reply.ok is None:
+            continue
+        try:
+            service, instance = keys.parse_alive_key(str(reply.ok.key_expr))
+        except ProtocolError:
+            continue  # a token of something else under the prefix
+        alive.setdefault(service, []).append(instance)
+    return alive
+
+
+def query(zsession, key: str, payload: bytes, schema: Schema, timeout: float = QUERY_TIMEOUT_S):
+    """One answer to a query, validated; an error reply comes back as its ProtocolError."""
+    for reply in zsession.get(key, payload=payload, timeout=timeout):
+        if reply.ok is not None:
+            return schema.parse(reply.ok.payload.to_bytes())
+        error = loads(reply.err.payload.to_bytes())
+        if isinstance(error, dict) and error.get("code") in ERROR_CODES:
+            raise ProtocolError(error["code"], str(error.get("message", "")))
+        raise ProtocolError("internal", f"error reply: {error!r:.200}")
+    raise ProtocolError("unavailable", f"no answer on {key} within {timeout:.0f} s")

@@ -1,4 +1,5 @@
-"""Start every service as its own process, wait until all are live, stop them all.
+"""Start every service (services/registry.py) as its own process, wait until all are live,
+stop them all.
 
 `assist up` and `assist demo` use it; so do the tests and the benchmarks. A child gets
 SIGTERM if its parent dies (prctl), so no service outlives the command that started it.
@@ -19,12 +20,11 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from protocols import keys
-from services.zconfig import ASSIST_ENDPOINT, LEARNER_ENDPOINT, ROBOT_ENDPOINT, zenoh_config
+from services.bus import DEFAULT_ENDPOINTS, alive_services, zenoh_config
+from services.registry import SERVICE_NAMES
 
-log = logging.getLogger("assist.up")
-SERVICES = ("robot", "assist", "goal-learner")
-ASSISTANCE = ("robot", "assist")  # what a session needs; the learner is optional
+log = logging.getLogger("assist.supervisor")
+ROOT = Path(__file__).resolve().parents[1]
 STOP_GRACE_S = 1.5
 RESTART_DELAY_S = 0.5
 
@@ -35,7 +35,7 @@ def die_with_parent() -> None:
 
 
 def port_endpoints(
-    base: int, host: str = "127.0.0.1", services: tuple[str, ...] = SERVICES
+    base: int, host: str = "127.0.0.1", services: tuple[str, ...] = SERVICE_NAMES
 ) -> dict[str, str]:
     return {name: f"tcp/{host}:{base + i}" for i, name in enumerate(services)}
 
@@ -43,16 +43,11 @@ def port_endpoints(
 @dataclass
 class Supervisor:
     """The services' processes. `endpoints` maps a service to where it listens (peer mode);
-    `flags` are zenoh flags for every child (mode, connect, config, --cfg)."""
+    `flags` are zenoh flags for every child (mode, connect, config, --cfg); `extra` a
+    service's own flags, by service."""
 
-    endpoints: dict[str, str] = field(
-        default_factory=lambda: {
-            "robot": ROBOT_ENDPOINT,
-            "assist": ASSIST_ENDPOINT,
-            "goal-learner": LEARNER_ENDPOINT,
-        }
-    )
-    services: tuple[str, ...] = SERVICES
+    endpoints: dict[str, str] = field(default_factory=lambda: dict(DEFAULT_ENDPOINTS))
+    services: tuple[str, ...] = SERVICE_NAMES
     extra: dict[str, list[str]] = field(default_factory=dict)
     flags: list[str] = field(default_factory=list)
     mode: str = "peer"
@@ -69,13 +64,13 @@ class Supervisor:
         self._monitor: threading.Thread | None = None
 
     @classmethod
-    def on_free_ports(cls, services: tuple[str, ...] = SERVICES, **options) -> Supervisor:
+    def on_free_ports(cls, services: tuple[str, ...] = SERVICE_NAMES, **options) -> Supervisor:
         """Peers on free loopback ports: for a run of its own (a test, a benchmark, a demo)."""
         endpoints = port_endpoints(free_port_base(len(services)), services=services)
         return cls(endpoints=endpoints, services=services, **options)
 
     def command(self, name: str) -> list[str]:
-        cmd = [sys.executable, "-m", "services.cli"]
+        cmd = [sys.executable, "-m", "cli"]
         if self.verbose:
             cmd.append("-v")
         cmd += ["serve", name, "-m", self.mode, *self.flags, *self.extra.get(name, [])]
@@ -95,7 +90,7 @@ class Supervisor:
             stdout=self._log or None,
             stderr=self._log or None,
             preexec_fn=die_with_parent,
-            cwd=Path(__file__).resolve().parents[1],
+            cwd=ROOT,
         )
         self.procs[name] = proc
         log.info("service=%s pid=%d started", name, proc.pid)
@@ -181,11 +176,11 @@ def local_router(endpoint: str | None = None):
     with-block; yields the endpoint once the router listens (a client may connect then)."""
     endpoint = endpoint or f"tcp/127.0.0.1:{free_port_base(1)}"
     router = subprocess.Popen(
-        [sys.executable, "-m", "services.cli", "router", "-l", endpoint],
+        [sys.executable, "-m", "cli", "router", "-l", endpoint],
         stdout=subprocess.PIPE,
         text=True,
         preexec_fn=die_with_parent,
-        cwd=Path(__file__).resolve().parents[1],
+        cwd=ROOT,
     )
     try:
         line = router.stdout.readline()
@@ -198,19 +193,7 @@ def local_router(endpoint: str | None = None):
         router.wait(timeout=5)
 
 
-def alive_services(session, timeout: float = 1.0) -> dict[str, list[str]]:
-    """Service name -> live instances, from the liveliness tokens."""
-    alive: dict[str, list[str]] = {}
-    for reply in session.liveliness().get(f"{keys.ALIVE}/**", timeout=timeout):
-        if reply.ok is None:
-            continue
-        parts = str(reply.ok.key_expr).split("/")
-        if len(parts) >= 5:
-            alive.setdefault(parts[3], []).append(parts[4])
-    return alive
-
-
-def free_port_base(count: int = len(SERVICES)) -> int:
+def free_port_base(count: int = len(SERVICE_NAMES)) -> int:
     """A base port with `count` consecutive free loopback ports."""
     import socket
 

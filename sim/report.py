@@ -15,9 +15,22 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from protocols.messages import POLICIES
 from sim.episode import Trace
 
 RIGHT, WRONG = "#2ca02c", "#d62728"
+
+
+def plots(summary: dict, trace: Trace | None, out: Path) -> dict[str, str]:
+    """Every figure the summary has the data for, written under `out`: name -> path."""
+    written = {"fig2_completion_time": plot_completion_times(summary, out / "fig2_time.png")}
+    if trace is not None:
+        written["fig3_prediction"] = plot_prediction_trace(trace, out / "fig3_prediction.png")
+    if "p_comparison" in summary:
+        written["p_comparison"] = plot_p_comparison(
+            summary["p_comparison"], out / "p_comparison.png"
+        )
+    return {name: str(path) for name, path in written.items()}
 
 
 def format_table(summary: dict) -> str:
@@ -56,7 +69,7 @@ def format_p_comparison(comparison: dict) -> str:
         if not isinstance(cell, dict):
             continue
         ratio, median = cell["time_ratio_optimised/straight"], cell["time_ratio_median"]
-        for mode in ("straight", "optimised"):
+        for mode in POLICIES:
             c = cell[mode]
             time_s = f"{c['time_s_mean']:>7.2f}" if c["time_s_mean"] is not None else f"{'-':>7}"
             paired = ""

@@ -1,0 +1,56 @@
+"""The `assist` command line: one module per command, each declaring its own arguments next
+to its handler (NAME, HELP, add_arguments(parser), run(args) -> exit code).
+
+assist demo                   # the simulated study through the services, table + plots
+assist demo --quick --json    # a small run, one JSON object on stdout
+assist up                     # every service on loopback peers, until Ctrl-C
+assist status                 # which services are alive, and their counters
+assist simulate --users 2     # simulated users as Zenoh clients of running services
+assist drive --user alice     # teleoperate from the keyboard, with live belief bars
+assist router                 # a Zenoh router (for services and clients in client mode)
+assist serve robot            # one service in the foreground (assist up runs them all)
+assist models list            # every user's current model in the store
+assist bench tick --json      # one assistance tick: p50/p99 and length ratio
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+
+from cli import bench, demo, drive, models, router, serve, simulate, status, up
+
+COMMANDS = (demo, up, serve, status, simulate, drive, router, models, bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="assist",
+        description="Assistive teleoperation with interactive learning (policy blending, "
+        "goal prediction, simulated users in PyBullet).",
+    )
+    parser.add_argument("-v", "--verbose", action="store_true", help="log one line per event")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for command in COMMANDS:
+        sub = commands.add_parser(command.NAME, help=command.HELP, description=command.DESCRIPTION)
+        command.add_arguments(sub)
+        sub.set_defaults(run=command.run)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s %(levelname)s %(name)s %(message)s",
+        stream=sys.stderr,
+    )
+    try:
+        return args.run(args)
+    except ValueError as exc:  # bad flag values (a --cfg, a config path): say so, no trace
+        print(f"assist {args.command}: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("assist: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,67 @@
+"""assist drive: teleoperate from the keyboard, with live belief bars.
+
+assist drive --user alice --difficulty hard --arbitration aggressive
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from cli.args import number
+from cli.session_flags import add_session_flags, session_options
+from services.bus import add_zenoh_flags
+
+NAME = "drive"
+HELP = "teleoperate from the keyboard, with live belief bars"
+DESCRIPTION = (
+    "Start a session for USER on the running services and steer the arm from the keyboard "
+    "(w/s a/d r/f move, j/l i/k u/o turn, space closes the gripper, n next episode, q quit), "
+    "watching the robot's belief over the goals. Real clock: a person drives in real time."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--user", required=True, help="your user name (letters, digits, _.-)")
+    add_session_flags(parser, clock=False)
+    parser.add_argument(
+        "--timeout",
+        type=number(0.0, strict=True),
+        default=10.0,
+        help="seconds to wait for the services (10)",
+    )
+    add_zenoh_flags(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    import zenoh
+
+    from clients.keyboard import Screen, drive
+    from clients.runner import SessionRunner
+    from clients.session import wait_for_services
+    from protocols.schema import ProtocolError
+    from services.bus import DEFAULT_CONNECT, zenoh_config
+
+    if not sys.stdin.isatty():
+        print("assist drive: needs a terminal (stdin is not a TTY)", file=sys.stderr)
+        return 2
+    with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as zsession:
+        try:
+            wait_for_services(zsession, timeout=args.timeout)
+        except ProtocolError as error:
+            print(f"assist drive: {error.message}", file=sys.stderr)
+            return 2
+        screens: list[Screen] = []
+        relay = {  # the screen is made once the session is, but listens from the start
+            "error": lambda p: screens and screens[0].on_error(p),
+            "demo": lambda p: screens and screens[0].on_demo(p),
+        }
+        runner = SessionRunner(
+            zsession, args.user, session_options(args, clock="real"), relay, show_belief=True
+        )
+        screens.append(Screen(runner))
+        try:
+            drive(runner, screens[0])
+        finally:
+            runner.end()
+    return 0

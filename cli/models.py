@@ -1,0 +1,119 @@
+"""assist models: the stored per-user models (the SQLite store), no services needed.
+
+assist models list
+assist models history alice
+assist models rollback alice 2
+assist models export alice --out alice.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from cli.args import integer
+from protocols.messages import GOAL_WEIGHTS, MODEL_KINDS
+
+NAME = "models"
+HELP = "inspect and manage the stored per-user models"
+DESCRIPTION = (
+    "Every user's model versions in the store (SQLite). The file: --db, else $ASSIST_DB, "
+    "else ~/.local/share/assist/assist.db."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--db", help="the store's SQLite file")
+    actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    listing = actions.add_parser(
+        "list",
+        help="every user's current models",
+        description="One line per user and model kind: the current version, when it was "
+        "made, its metrics at fit time.",
+    )
+    show = actions.add_parser(
+        "show", help="one model version, whole", description="The current version, or --version."
+    )
+    history = actions.add_parser(
+        "history",
+        help="every version of a user's models",
+        description="Every version, oldest first; * marks the current.",
+    )
+    rollback = actions.add_parser(
+        "rollback",
+        help="make an earlier version current again",
+        description="The later versions stay in the history.",
+    )
+    export = actions.add_parser(
+        "export",
+        help="everything stored for a user, as JSON",
+        description="Sessions, model versions and demos of USER.",
+    )
+    export.add_argument("--out", help="write to this file instead of stdout")
+    for sub in (show, history, rollback, export):
+        sub.add_argument("user", help="the user's name")
+    for sub in (show, history, rollback):
+        sub.add_argument(
+            "--kind", choices=MODEL_KINDS, default=GOAL_WEIGHTS, help=f"model kind ({GOAL_WEIGHTS})"
+        )
+    show.add_argument("--version", type=integer(1), help="a version (default: the current one)")
+    rollback.add_argument("version", type=integer(1), help="the version to make current")
+    for sub in (listing, history):
+        sub.add_argument("--json", action="store_true", help="print JSON")
+    for sub in (listing, show, history, rollback, export):
+        sub.add_argument("--db", default=argparse.SUPPRESS, help="the store's SQLite file")
+
+
+def _metrics_line(metrics: dict) -> str:
+    return " ".join(
+        f"{k}={v:.3g}" if isinstance(v, float) else f"{k}={v}" for k, v in sorted(metrics.items())
+    )
+
+
+def _lines(args: argparse.Namespace, store) -> list[str]:
+    """What the action prints, line by line."""
+    if args.action == "list":
+        rows = store.current_models()
+        if args.json:
+            return [json.dumps(rows)]
+        if not rows:
+            return [f"no models stored yet in {store.path}"]
+        return [
+            f"{r['user']:<24} {r['kind']:<16} v{r['version']:<4} {r['created_at']}  "
+            f"{_metrics_line(r['metrics'])}"
+            for r in rows
+        ]
+    if args.action == "show":
+        return [json.dumps(store.model(args.user, args.kind, args.version), indent=2)]
+    if args.action == "history":
+        rows = store.history(args.user, args.kind)
+        if args.json:
+            return [json.dumps(rows)]
+        return [
+            f"{'*' if r['current'] else ' '} {r['kind']:<16} v{r['version']:<4} "
+            f"{r['created_at']}  {_metrics_line(r['metrics'])}"
+            for r in rows
+        ]
+    if args.action == "rollback":
+        row = store.rollback(args.user, args.kind, args.version)
+        return [f"{args.user}: {row['kind']} v{row['version']} is current again"]
+    text = json.dumps(store.export(args.user), indent=2)
+    if not args.out:
+        return [text]
+    Path(args.out).write_text(text)
+    return [f"wrote {args.out}"]
+
+
+def run(args: argparse.Namespace) -> int:
+    from services.store import Store, StoreError
+
+    try:
+        with Store(args.db) as store:
+            for line in _lines(args, store):
+                print(line)
+    except StoreError as exc:
+        print(f"assist models: {exc}", file=sys.stderr)
+        return 1
+    return 0

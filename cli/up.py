@@ -1,0 +1,86 @@
+"""assist up: every service, each its own process, on loopback peers, until Ctrl-C.
+
+assist up
+assist up --db /tmp/assist.db -l tcp/127.0.0.1:8451
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+from cli.args import number
+from services.bus import add_zenoh_flags
+from services.registry import SERVICES, all_flags
+
+NAME = "up"
+HELP = "start every service, each its own process, until Ctrl-C"
+DESCRIPTION = (
+    f"Start the {', '.join(s.name for s in SERVICES)} services as processes on loopback peers "
+    "(no router needed), wait until all are live, print where they listen. Ctrl-C stops all "
+    "of them. -l gives the services' endpoints in that order; a missing one takes the next "
+    "port. A service that dies is restarted. A service's own flags go to that service."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_zenoh_flags(parser)
+    parser.add_argument(
+        "--timeout", type=number(0.0, strict=True), default=60.0, help="seconds to wait (60)"
+    )
+    parser.add_argument("--no-restart", action="store_true", help="do not restart a dead service")
+    for flag in all_flags():
+        owners = ", ".join(s.name for s in SERVICES if flag in s.flags)
+        parser.add_argument(flag.name, default=flag.default, help=f"{owners}: {flag.help}")
+
+
+def _endpoints(listen: list[str]) -> dict[str, str]:
+    listen = list(listen) or [spec.endpoint() for spec in SERVICES]
+    while len(listen) < len(SERVICES):
+        host, _, port = listen[-1].rpartition(":")
+        listen.append(f"{host}:{int(port) + 1}")
+    return {spec.name: endpoint for spec, endpoint in zip(SERVICES, listen, strict=False)}
+
+
+def run(args: argparse.Namespace) -> int:
+    from services.bus import flags_from_args
+    from services.supervisor import Supervisor, install_stop_signals
+
+    install_stop_signals()
+    extra = {
+        spec.name: [
+            part
+            for flag in spec.flags
+            if getattr(args, flag.dest) is not None
+            for part in (flag.name, getattr(args, flag.dest))
+        ]
+        for spec in SERVICES
+    }
+    supervisor = Supervisor(
+        endpoints=_endpoints(args.listen),
+        flags=flags_from_args(args),
+        mode=args.mode or "peer",
+        connect=list(args.connect),
+        restart=not args.no_restart,
+        verbose=args.verbose,
+        extra=extra,
+    )
+    supervisor.start()
+    try:
+        supervisor.wait_ready(timeout=args.timeout)
+        for name, proc in supervisor.procs.items():
+            where = supervisor.endpoints.get(name) if supervisor.mode != "client" else "client"
+            print(f"{name:<12} pid {proc.pid:<8} {where}", flush=True)
+        connect = " ".join(f"-e {e}" for e in supervisor.client_endpoints())
+        print(f"ready: connect clients with {connect}  (Ctrl-C stops all)", flush=True)
+        while True:
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        print("assist up: stopping", file=sys.stderr, flush=True)
+    except (TimeoutError, RuntimeError) as exc:
+        print(f"assist up: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        supervisor.stop()
+    return 0

@@ -1,0 +1,186 @@
+"""The robot's P from the trajectory optimiser: the twist toward a point a few waypoints
+ahead on CHOMP's trajectory (learners/chomp.py) to the predicted goal, in place of the
+straight line (learners/assistance.py StraightLineP), behind the same interface.
+
+The trajectory ends at a pregrasp of the goal, with the goal object itself in the field
+(planned to the grasp with the object left out, the hand came at a top grasp from the side
+and pressed against the object). One plan per goal, warm-replanned from the arm's joints
+every REPLAN_TICKS calls; once the hand is near the pregrasp or in the goal's approach, or
+while there is no plan (none made yet, or none possible: the arm pushed into an obstacle's
+margin), P is the straight line.
+
+Where plans come from is a `PlanSource`: `InlinePlans` makes each one at once on the
+caller's thread (deterministic: the simulated clock); the assist service's background
+source (services/planner.py) makes them in a planner process, for the real clock, where a
+cold plan of ~120 ms cannot hold up the 100 Hz inputs, and P uses the newest plan there is.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol
+
+import numpy as np
+
+from learners.chomp import Chomp, GraspSet, Plan, PlanningError, RobotModel
+from learners.policy import TwistLimits, approach_target, closest_grasp, straight_line_p
+from learners.scene import Scene
+from learners.sdf import BoxField, geometry_field
+
+LOOKAHEAD = 16  # waypoints ahead of the nearest: where P heads (chosen on seed 1, docs/science.md)
+NEAR_PREGRASP = 0.06  # m: from here in, P is the straight line to the user's grasp
+REPLAN_TICKS = 10  # a warm replan every this many ticks (10 Hz at the control rate)
+
+
+def grasp_set(scene: Scene, goal: int, standoff: bool = False) -> GraspSet:
+    """The goal's grasps as CHOMP's goal set; `standoff`: their pregrasps instead (the
+    poses PREGRASP_DISTANCE back along the approach, from where the hand moves straight in)."""
+    grasps = scene.objects[goal].grasps
+    positions = [g.pregrasp if standoff else g.position for g in grasps]
+    return GraspSet(np.array(positions), np.array([g.orientation for g in grasps]))
+
+
+_PLANNERS: dict[tuple[int, int], tuple[RobotModel, BoxField, Chomp]] = {}
+
+
+def _chomp(model: RobotModel, field: BoxField) -> Chomp:
+    key = (id(model), id(field))
+    if key not in _PLANNERS:  # the model and field are kept too, so their ids stay theirs
+        _PLANNERS[key] = (model, field, Chomp(model, field))
+    return _PLANNERS[key][2]
+
+
+def solve(
+    scene: Scene, model: RobotModel, goal: int, joints: np.ndarray, previous: Plan | None
+) -> Plan | None:
+    """A plan (or, from `previous`, a replan) to a pregrasp of `goal`, with every object in
+    the field; None where no plan can be made. A function of its arguments alone, so that
+    it runs the same in this process or in a planner process."""
+    chomp, goals = _chomp(model, geometry_field(scene)), grasp_set(scene, goal, standoff=True)
+    try:
+        if previous is None:
+            return chomp.plan(joints, goals)
+        return chomp.replan(joints, goals, previous)
+    except PlanningError:
+        return None
+
+
+class PlanSource(Protocol):
+    """Where OptimisedP's plans come from."""
+
+    made: int  # plans made, cold or warm
+    failures: int  # plans asked for that could not be made
+
+    def request(self, goal: int, joints: np.ndarray) -> None:
+        """A plan to `goal` from `joints` is due (warm from the last one to that goal)."""
+
+    def latest(self, goal: int) -> Plan | None:
+        """The newest plan to `goal` there is."""
+
+    def reset(self) -> None:
+        """A new episode: the old plans are of no use."""
+
+    def close(self) -> None: ...
+
+
+class InlinePlans:
+    """Each plan made at once, on the caller's thread."""
+
+    def __init__(self, scene: Scene, model: RobotModel):
+        self.scene, self.model = scene, model
+        self.plans: dict[int, Plan | None] = {}
+        self.made = self.failures = 0
+
+    def request(self, goal: int, joints: np.ndarray) -> None:
+        plan = solve(self.scene, self.model, goal, joints, self.plans.get(goal))
+        self.plans[goal] = plan
+        if plan is None:
+            self.failures += 1
+        else:
+            self.made += 1
+
+    def latest(self, goal: int) -> Plan | None:
+        return self.plans.get(goal)
+
+    def reset(self) -> None:
+        self.plans.clear()
+
+    def close(self) -> None:
+        pass
+
+
+class OptimisedP:
+    """P along the optimiser's plan to the predicted goal (module docstring)."""
+
+    def __init__(
+        self,
+        scene: Scene,
+        model: RobotModel,
+        limits: TwistLimits | None = None,
+        plans: PlanSource | None = None,
+    ):
+        self.goals = scene.goal_set()
+        self.model = model
+        self.limits = limits or TwistLimits()
+        self.plans = plans if plans is not None else InlinePlans(scene, model)
+        self.calls = 0
+        self._planned_at: dict[int, int] = {}
+        self._path_of: Plan | None = None
+        self._path: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros(0))
+
+    def reset(self) -> None:
+        self.plans.reset()
+        self._planned_at.clear()
+
+    def close(self) -> None:
+        self.plans.close()
+
+    def counters(self) -> dict[str, int]:
+        return {"plans": self.plans.made, "plan_failures": self.plans.failures}
+
+    def __call__(
+        self, goal: int, position: np.ndarray, orientation: np.ndarray, joints: np.ndarray | None
+    ) -> np.ndarray:
+        self.calls += 1
+        grasp = closest_grasp(self.goals, goal, position, orientation)
+        straight = straight_line_p(position, orientation, grasp, self.limits)
+        near = np.linalg.norm(position - grasp.pregrasp) < NEAR_PREGRASP
+        if near or approach_target(position, grasp) is grasp.position:
+            return straight
+        if joints is None:
+            raise ValueError("the optimised P plans from the arm's joints: pass them")
+        plan = self._plan(goal, np.asarray(joints, dtype=float))
+        if plan is None:
+            return straight
+        hand_path, remaining = self._hand_path(plan)
+        # Where the hand is along the plan, in the hand's own space: the arm's posture
+        # drifts from the plan's (the user's input, the controller's posture pull), and a
+        # joint-space nearest waypoint then lags behind the hand.
+        nearest = int(np.argmin(np.linalg.norm(hand_path - position, axis=1)))
+        offset = hand_path[min(nearest + LOOKAHEAD, len(hand_path) - 1)] - position
+        distance = float(np.linalg.norm(offset))
+        twist = straight.copy()
+        if distance > 1e-9:
+            # Heading from the plan; speed as the straight line's would be for the way left.
+            to_go = remaining[nearest] + float(np.linalg.norm(hand_path[nearest] - position))
+            speed = min(self.limits.linear_speed, self.limits.linear_gain * to_go)
+            twist[:3] = offset * (speed / distance)
+        # The turn is the straight-line P's, toward the grasp the user is turning to (the
+        # plan may end on another grasp of the goal set, and the two would fight at the end).
+        return twist
+
+    def _plan(self, goal: int, joints: np.ndarray) -> Plan | None:
+        """The plan P follows now, asked for anew every REPLAN_TICKS calls."""
+        if self.calls - self._planned_at.get(goal, -REPLAN_TICKS) >= REPLAN_TICKS:
+            self._planned_at[goal] = self.calls
+            self.plans.request(goal, joints)
+        return self.plans.latest(goal)
+
+    def _hand_path(self, plan: Plan) -> tuple[np.ndarray, np.ndarray]:
+        """The hand's positions along a plan, and the path length left from each."""
+        if self._path_of is not plan:
+            frames, _, _ = self.model.chain.frames(plan.trajectory)
+            hand = frames[:, self.model.tool_link, :3, 3]
+            steps = np.linalg.norm(np.diff(hand, axis=0), axis=1)
+            remaining = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
+            self._path_of, self._path = plan, (hand, remaining)
+        return self._path

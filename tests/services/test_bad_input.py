@@ -1,0 +1,180 @@
+"""A client written from docs/protocol.md alone, sending what it should and what it should
+not: every refusal gets its documented code from every service, nothing escapes into the
+log unescaped, a normal session ends without an error, and the session's record is kept."""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+import pytest
+
+from clients.runner import SessionRunner
+from clients.session import SessionClient
+from protocols import keys
+from protocols.messages import DEMO, ERROR, SESSION_STARTED, STATE, STATS, SessionOptions
+from protocols.schema import ProtocolError, dumps
+from protocols.teleop import UserInput
+from services.bus import query
+from services.store import Store
+from tests.services.conftest import Inbox
+
+DEEP = b"[" * 50_000 + b"]" * 50_000
+HUGE = b'{"schema": "assist.input/1", "linear": [0, 0, 0], "tick": ' + b"7" * 5000 + b"}"
+TWICE = b'{"schema": "assist.input/1", "linear": [0, 0, 0], "linear": [0.9, 0, 0]}'
+FLOAT_TICK = b'{"schema": "assist.input/1", "linear": [0, 0, 0], "tick": 2.0}'
+BAD = [(DEEP, "malformed_json"), (HUGE, "malformed_json"), (TWICE, "malformed_json")]
+
+
+def forward(x: float = 0.02) -> UserInput:
+    return UserInput(np.array([x, 0.0, 0.0]), np.zeros(3))
+
+
+def codes_from(inbox: Inbox, service: str, count: int) -> list[str]:
+    got: list[str] = []
+
+    def take(payload: bytes):
+        error = ERROR.parse(payload)
+        if error["service"] == service:
+            got.append(error["code"])
+        return len(got) >= count
+
+    inbox.wait(take, timeout=10)
+    return got
+
+
+def test_malformed_payloads_get_their_code_from_every_service(zsession):
+    client = SessionClient.start(zsession, "tess", SessionOptions(seed=1))
+    errors = Inbox(zsession, client.keys["error"])
+    try:
+        for payload, _ in [*BAD, (FLOAT_TICK, "wrong_schema")]:
+            zsession.put(client.keys["input"], payload)
+        assert codes_from(errors, "assist", 4) == [c for _, c in BAD] + ["wrong_schema"]
+        for payload, _ in BAD:
+            zsession.put(client.keys["command"], payload)
+        assert codes_from(errors, "robot", 3) == [c for _, c in BAD]
+        demo_key = keys.session_key("tess", client.session, "demo")
+        for payload, _ in BAD:
+            zsession.put(demo_key, payload)
+        assert codes_from(errors, "goal-learner", 3) == [c for _, c in BAD]
+        for key in (keys.start_key("tess"), keys.robot_key("tess", client.session, "reset")):
+            for payload, code in BAD:
+                with pytest.raises(ProtocolError) as info:
+                    query(zsession, key, payload, SESSION_STARTED, timeout=10)
+                assert info.value.code == code, key
+        # every service still serves
+        client.send(forward())
+        for service in ("robot", "assist", "goal-learner"):
+            stats = query(zsession, keys.stats_key(service), b"", STATS)
+            assert stats["counters"].get("refused.malformed_json", 0) >= 3, service
+            assert "refused.internal" not in stats["counters"], service
+    finally:
+        errors.close()
+        client.end()
+        client.close()
+
+
+def test_an_empty_payload_where_a_message_is_required_is_refused(zsession):
+    client = SessionClient.start(zsession, "uma", SessionOptions(seed=1))
+    try:
+        for key in (keys.start_key("uma"), client.keys["episode"], client.keys["end"]):
+            with pytest.raises(ProtocolError) as info:
+                query(zsession, key, b"", SESSION_STARTED)
+            assert info.value.code == "malformed_json", key
+    finally:
+        client.end()
+        client.close()
+
+
+def test_more_goals_than_the_kind_of_scene_holds_is_refused_at_once(zsession):
+    started = time.monotonic()
+    with pytest.raises(ProtocolError) as info:
+        SessionClient.start(zsession, "vic", SessionOptions(difficulty="wall", min_goals=6))
+    assert info.value.code == "out_of_range" and "at most 5" in info.value.message
+    assert time.monotonic() - started < 5.0  # refused, not searched for
+    with pytest.raises(ProtocolError) as info:
+        SessionClient.start(zsession, "vic", SessionOptions(min_goals=12))
+    assert info.value.code == "out_of_range"  # past the schema's own bound
+
+
+def test_an_input_for_a_tick_far_ahead_is_refused_and_the_session_goes_on(zsession):
+    states = Inbox(zsession, "assist/v1/walt/*/state")
+    client = SessionClient.start(zsession, "walt", SessionOptions(clock="sim"))
+    errors = Inbox(zsession, client.keys["error"])
+    try:
+        client.send(forward(), tick=50)
+        error = errors.wait(lambda p: (e := ERROR.parse(p))["code"] == "out_of_order" and e)
+        assert error is not None and "tick 50" in error["message"]
+        client.send(forward(), tick=1)  # the next tick's: held until its state comes
+        client.send(forward(), tick=0)
+        assert states.wait(lambda p: STATE.parse(p)["tick"] == 2) is not None
+    finally:
+        for inbox in (states, errors):
+            inbox.close()
+        client.end()
+        client.close()
+
+
+class Steady:
+    """A user who moves forward for a few ticks, then closes the gripper."""
+
+    def __init__(self, ticks: int):
+        self.left = ticks
+
+    def act(self, seen):
+        self.left -= 1
+        return UserInput.still(close=True) if self.left < 0 else forward()
+
+
+def test_a_normal_session_publishes_no_empty_demo_and_gets_no_error(zsession):
+    demos = Inbox(zsession, "assist/v1/xena/*/demo")
+    errors = Inbox(zsession, "assist/v1/xena/*/error")
+    runner = SessionRunner(zsession, "xena", SessionOptions(clock="sim"))
+    try:
+        runner.play(Steady(5), max_ticks=100)
+        assert demos.wait(lambda p: DEMO.parse(p)) is not None
+        runner.next_episode()  # and end at once: an episode of no tick
+    finally:
+        runner.end()
+    time.sleep(1.0)
+    assert len(demos.items) == 1 and DEMO.parse(demos.items[0])["ticks"] == 5
+    assert not errors.items, [ERROR.parse(e) for e in errors.items]
+    for inbox in (demos, errors):
+        inbox.close()
+
+
+def test_every_session_is_recorded_in_the_store(zsession):
+    options = SessionOptions(seed=3, difficulty="wall", arbitration="aggressive", clock="sim")
+    runner = SessionRunner(zsession, "yara", options)
+    try:
+        runner.play(Steady(3), max_ticks=100)
+        runner.next_episode()
+    finally:
+        runner.end()
+    deadline = time.monotonic() + 10
+    with Store(os.environ["ASSIST_DB"]) as store:
+        while time.monotonic() < deadline:
+            rows = store.sessions("yara") if "yara" in store.users() else []
+            if rows and rows[0]["outcome"] == "ended":
+                break
+            time.sleep(0.1)
+    (row,) = rows
+    assert row["session"] == runner.client.session and row["policy"] == "straight"
+    assert (row["seed"], row["difficulty"], row["arbitration"]) == (3, "wall", "aggressive")
+    assert row["episodes"] == 2 and row["started_at"] < row["ended_at"]
+    assert row["scene"] == runner.client.started["scene"]
+
+
+def test_untrusted_names_are_logged_escaped(zsession, services):
+    forged = "assist/v1/eve\nFORGED LINE\x1b[31m/s1/input"
+    zsession.put(forged, dumps({"schema": "assist.input/1", "linear": [0, 0, 0]}))
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        log = services.log_path.read_text(errors="replace")
+        if "FORGED LINE" in log:
+            break
+        time.sleep(0.1)
+    assert "eve\\nFORGED LINE\\x1b[31m" in log
+    assert not any(line.startswith("FORGED") for line in log.splitlines())
+    assert "\x1b" not in log
