@@ -1,10 +1,12 @@
 """Benchmark one assistance tick (learners/assistance.py Assistant.step: predict with eq. 2,
 incremental + arbitrate + P + blend), the tick the services and the in-process study run.
 
-10 objects x 4 grasps, a hand sweeping over them with noisy input. Reports the tick's p50
-and p99 over 10,000 ticks, and `length_ratio`: the median tick time of a predictor with
-10,000 ticks behind it over that of one with at most 10, run alternately on the same inputs;
-it stays near 1 when a tick is O(goals), not O(trajectory length). As a side-by-side
+10 objects x 4 grasps, a hand sweeping over them with noisy input, aggressive assistance.
+Reports the tick's p50 and p99 over 10,000 ticks, and `length_ratio`: the median tick time
+of an assistant with 10,000 ticks behind it over that of one reset every 10 ticks, run
+alternately on the same inputs; it stays near 1 when a tick is O(goals), not O(trajectory
+length). (Both arms of that side-by-side assist at every tick: aggressive assistance skips
+P while the belief is unsure, and a freshly reset belief always is.) As a side-by-side
 baseline it also times the brute-force batch posterior over the same 10,000-tick trajectory,
 and a learned user's tick (cost-to-go along routes past a wall) against the straight-line one.
 """
@@ -17,7 +19,7 @@ import time
 import numpy as np
 
 from cli.args import integer
-from learners.arbitration import ARBITRATION_MODES
+from learners.arbitration import arbitration_from_spec
 from learners.assistance import Assistant, StraightLineP
 from learners.geometry import hand_orientation
 from learners.goals import Goal, GoalSet, Grasp
@@ -25,6 +27,7 @@ from learners.prediction import GoalPredictor, batch_log_posterior
 from learners.scene import Box
 
 PERIOD_S = 4.0
+ALWAYS = "ramp:0.0:0.01:0.9"  # assists at every tick (the top goal always holds >= 1/10)
 CENTER = np.array([0.55, 0.0, 0.2])
 
 
@@ -69,8 +72,8 @@ def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
     orientation = hand_orientation(np.array([0.0, 0.0, -1.0]), np.array([0.0, -1.0, 0.0]))
     dt = 0.01
 
-    def assistant(predictor: GoalPredictor) -> Assistant:
-        return Assistant(predictor, ARBITRATION_MODES["aggressive"], StraightLineP(goals))
+    def assistant(predictor: GoalPredictor, arbitration: str = "aggressive") -> Assistant:
+        return Assistant(predictor, arbitration_from_spec(arbitration), StraightLineP(goals))
 
     def tick(assist: Assistant, position: np.ndarray, user: np.ndarray) -> int:
         start = time.perf_counter_ns()
@@ -86,7 +89,8 @@ def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
     positions[ticks] = positions[ticks - 1]
     # Side by side on the same inputs, alternating so machine noise hits both alike: the
     # predictor with 10,000 ticks behind it, and one restarted every 10 ticks.
-    short_run = assistant(GoalPredictor(goals))
+    long_run.arbitration = arbitration_from_spec(ALWAYS)
+    short_run = assistant(GoalPredictor(goals), ALWAYS)
     late, early = np.empty(side_by_side), np.empty(side_by_side)
     for k in range(side_by_side):
         position, user = _sweep(ticks + k, dt, rng)

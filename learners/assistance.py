@@ -69,9 +69,10 @@ class StraightLineP:
         return {}
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class AssistStep:
-    """One tick's outcome: the command to send, and the belief behind it."""
+    """One tick's outcome: the command to send, and the belief behind it. (Slots, not
+    frozen: a frozen dataclass's __init__ costs more than the rest of a tick's bookkeeping.)"""
 
     twist: np.ndarray  # the blended twist (vx, vy, vz, wx, wy, wz)
     posterior: np.ndarray  # over the goals, in the scene's object order
