@@ -128,9 +128,9 @@ def _assist_counter(zsession: zenoh.Session, name: str) -> int:
 def echo(endpoint: str) -> None:
     """The far end of the bare round trip: pong every ping, until stdin closes."""
     config = zenoh_config(listen=[endpoint])
-    with zenoh.open(config) as session:
-        publisher = session.declare_publisher(keys.bench_key("pong"), express=True)
-        subscriber = session.declare_subscriber(
+    with zenoh.open(config) as zsession:
+        publisher = zsession.declare_publisher(keys.bench_key("pong"), express=True)
+        subscriber = zsession.declare_subscriber(
             keys.bench_key("ping"), lambda sample: publisher.put(sample.payload.to_bytes())
         )
         print("ready", flush=True)
@@ -148,10 +148,12 @@ def zenoh_rtt(samples: int) -> float:
     )
     try:
         proc.stdout.readline()
-        with zenoh.open(zenoh_config(connect=[endpoint])) as session:
+        with zenoh.open(zenoh_config(connect=[endpoint])) as zsession:
             arrived = threading.Event()
-            subscriber = session.declare_subscriber(keys.bench_key("pong"), lambda s: arrived.set())
-            publisher = session.declare_publisher(keys.bench_key("ping"), express=True)
+            subscriber = zsession.declare_subscriber(
+                keys.bench_key("pong"), lambda s: arrived.set()
+            )
+            publisher = zsession.declare_publisher(keys.bench_key("ping"), express=True)
             rtts = []
             for _ in _paced(WARMUP + samples, RATE_HZ):
                 arrived.clear()

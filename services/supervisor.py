@@ -117,9 +117,9 @@ class Supervisor:
 
         config = zenoh_config(connect=self.client_endpoints(), mode=self.client_mode())
         deadline = time.monotonic() + timeout
-        with zenoh.open(config) as session:
+        with zenoh.open(config) as zsession:
             while True:
-                alive = alive_services(session, timeout=0.5)
+                alive = alive_services(zsession, timeout=0.5)
                 if all(name in alive for name in self.services):
                     return
                 for name, proc in self.procs.items():

@@ -28,8 +28,8 @@ def services(tmp_path_factory):
 
 @pytest.fixture
 def zsession(services):
-    with zenoh.open(zenoh_config(connect=services.client_endpoints())) as session:
-        yield session
+    with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
+        yield zsession
 
 
 class Inbox:
