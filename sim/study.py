@@ -183,28 +183,55 @@ def scene_seed(config: StudyConfig, difficulty: str, scene: int) -> int:
     return config.seed * 10_000 + scene * 10 + config.difficulties.index(difficulty)
 
 
+def _plans(
+    name: str,
+    difficulties: tuple[str, ...],
+    scenes: int,
+    scene_seed_of: Callable[[str, int], int],
+    user_key_of: Callable[[str, int, int], tuple[int, ...]],
+    cells: tuple[tuple[str, str], ...],
+    strategies: tuple[str, ...] = STRATEGIES,
+    policies: tuple[str, ...] = ("straight",),
+    trace_of: Callable[[str, int, str], tuple[str, str] | None] = lambda d, k, s: None,
+    **options,
+) -> list[SessionPlan]:
+    """A session for each user (a strategy) of each scene, and each P policy."""
+    return [
+        SessionPlan(
+            name=f"{name}-{difficulty}-{scene}-{strategy}-{policy}",
+            difficulty=difficulty,
+            scene=scene,
+            scene_seed=scene_seed_of(difficulty, scene),
+            strategy=strategy,
+            user_key=user_key_of(difficulty, scene, s),
+            cells=cells,
+            policy=policy,
+            trace_cell=trace_of(difficulty, scene, strategy),
+            **options,
+        )
+        for difficulty in difficulties
+        for scene in range(scenes)
+        for s, strategy in enumerate(strategies)
+        for policy in policies
+    ]
+
+
 def study_plans(config: StudyConfig) -> list[SessionPlan]:
-    cells = tuple((c, m) for c in CONDITIONS for m in config.modes)
-    plans = []
-    for difficulty in config.difficulties:
-        index = config.difficulties.index(difficulty)
-        for scene in range(config.scenes):
-            for s, strategy in enumerate(config.strategies):
-                traced = scene == 0 and (difficulty, strategy) == TRACE_CELL[:2]
-                plans.append(
-                    SessionPlan(
-                        name=f"sim-{config.seed}-{difficulty}-{scene}-{strategy}",
-                        difficulty=difficulty,
-                        scene=scene,
-                        scene_seed=scene_seed(config, difficulty, scene),
-                        strategy=strategy,
-                        user_key=(config.seed, scene, s, index),
-                        cells=cells,
-                        trace_cell=TRACE_CELL[2:] if traced else None,
-                        max_time=config.max_time,
-                    )
-                )
-    return plans
+    def traced(difficulty: str, scene: int, strategy: str) -> tuple[str, str] | None:
+        first = scene == 0 and (difficulty, strategy) == TRACE_CELL[:2]
+        return TRACE_CELL[2:] if first else None
+
+    return _plans(
+        f"sim-{config.seed}",
+        config.difficulties,
+        config.scenes,
+        lambda difficulty, scene: scene_seed(config, difficulty, scene),
+        lambda d, scene, s: (config.seed, scene, s, config.difficulties.index(d)),
+        tuple((c, m) for c in CONDITIONS for m in config.modes),
+        config.strategies,
+        trace_of=traced,
+        max_time=config.max_time,
+    )
 
 
 def run_study(
@@ -325,23 +352,16 @@ def p_scene_seed(seed: int, difficulty: str, scene: int) -> int:
 def policy_plans(scenes: int, seed: int = 0) -> list[SessionPlan]:
     """Every strategy once per scene, aggressive assistance, a session with each P policy:
     the same users, goals and seeds with either."""
-    return [
-        SessionPlan(
-            name=f"p-{seed}-{difficulty}-{scene}-{strategy}-{policy}",
-            difficulty=difficulty,
-            scene=scene,
-            scene_seed=p_scene_seed(seed, difficulty, scene),
-            strategy=strategy,
-            user_key=(seed, scene, s, 7, P_DIFFICULTIES.index(difficulty)),
-            cells=(("right", "aggressive"),),
-            policy=policy,
-            with_decoy=False,
-        )
-        for difficulty in P_DIFFICULTIES
-        for scene in range(scenes)
-        for s, strategy in enumerate(STRATEGIES)
-        for policy in POLICIES
-    ]
+    return _plans(
+        f"p-{seed}",
+        P_DIFFICULTIES,
+        scenes,
+        lambda difficulty, scene: p_scene_seed(seed, difficulty, scene),
+        lambda d, scene, s: (seed, scene, s, 7, P_DIFFICULTIES.index(d)),
+        (("right", "aggressive"),),
+        policies=POLICIES,
+        with_decoy=False,
+    )
 
 
 def compare_policies(
