@@ -86,7 +86,7 @@ def _task(seed: int, k: int) -> dict:
         again = chomp.replan(moved, goals, plan)
         replan_ms = (time.perf_counter() - began) * 1e3
         began = time.perf_counter()
-        rrt = rrt_connect(chomp, start, goals, chomp.settings.waypoints)
+        rrt = rrt_connect(chomp, start, goals, chomp.settings.waypoints, seed=seed * 100_003 + k)
         rrt_ms = (time.perf_counter() - began) * 1e3
     finally:
         world.close()
@@ -111,9 +111,9 @@ def _repeated(seed: int, scenes: int, repeats: int) -> dict:
     try:
         chomp, goals = planner(world, goal), grasp_set(world.scene, goal)
         ours = [chomp.plan(world.start_joints, goals).trajectory for _ in range(repeats)]
-        theirs = [
-            rrt_connect(chomp, world.start_joints, goals, chomp.settings.waypoints)
-            for _ in range(repeats)
+        theirs = [  # a seed a run: the spread is the planner's, and the figures repeat
+            rrt_connect(chomp, world.start_joints, goals, chomp.settings.waypoints, seed=r + 1)
+            for r in range(repeats)
         ]
         theirs = [p for p in theirs if p is not None]
         return {

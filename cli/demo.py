@@ -1,8 +1,9 @@
-"""assist demo: the simulated study of assistance, and the two P compared.
+"""assist demo: the simulated study of assistance, the two P compared, and the services
+shown giving the same episodes.
 
-assist demo                       # through the services (started for the run), table + plots
-assist demo --quick --json        # one scene per difficulty, one JSON object on stdout
-assist demo --in-process          # the same study in worker processes, no services
+    assist demo                       # in process, a segment again through the services
+    assist demo --quick --json        # one scene per difficulty, one JSON object on stdout
+    assist demo --full                # all of it through the services
 """
 
 from __future__ import annotations
@@ -14,11 +15,11 @@ import logging
 import os
 import sys
 import time
+from datetime import datetime
 from pathlib import Path
 
 from cli.args import arbitration, integer
 from cli.progress import progress_bar
-from services.bus import add_zenoh_flags
 
 log = logging.getLogger("assist")
 NAME = "demo"
@@ -27,18 +28,20 @@ DESCRIPTION = (
     "Simulated users of every strategy steer a headless PyBullet Panda on easy and hard "
     "tasks under every arbitration mode, with right and wrong predictions; then the "
     "straight-line and the optimised P are compared on tasks with an obstacle in the way. "
-    "Each simulated user is a Zenoh client of the robot and assist services (started for "
-    "the run unless they are running), on the simulated clock. Prints a table (or --json), "
-    "writes PNG plots and demo.json."
+    "By default the study runs in worker processes, and a segment of it runs again with each "
+    "simulated user a Zenoh client of robot and assist services started for the run (never "
+    "your running ones), which must give the same episodes; --full runs all of it through "
+    "the services. Prints a table (or --json); writes PNG plots and demo.json into a folder "
+    "of the run's own under --out, which OUT/latest points at."
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--quick", action="store_true", help="one scene per difficulty")
+    parser.add_argument("--quick", action="store_true", help="one scene per difficulty, no P")
     parser.add_argument("--seed", type=integer(0), default=0, help="study seed (default 0)")
     parser.add_argument("--scenes", type=integer(1), help="scenes per difficulty (default 12)")
     parser.add_argument(
-        "--workers", type=integer(1), default=2, help="worker processes with --in-process (2)"
+        "--workers", type=integer(1), default=2, help="worker processes in process (2)"
     )
     parser.add_argument(
         "--modes",
@@ -46,37 +49,45 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="comma-separated arbitration modes: named ones or ramp:LOW:HIGH:ALPHA_MAX "
         "(default none,timid,aggressive)",
     )
-    parser.add_argument("--out", default="out/demo", help="folder for plots (default out/demo)")
-    parser.add_argument(
-        "--gui",
-        action="store_true",
-        help="watch one scene per difficulty in a PyBullet window, in real time (needs a display)",
-    )
-    parser.add_argument(
-        "--sessions", type=integer(1), default=8, help="simulated users' sessions at once (8)"
-    )
-    parser.add_argument(
-        "--in-process",
-        action="store_true",
-        help="run the study in worker processes without the services",
-    )
     parser.add_argument(
         "--p-scenes",
         type=integer(0),
         help="scenes of each kind (the study's hard ones, wall) on which the straight-line "
         "and the optimised P are compared (default 4, 0 with --quick)",
     )
+    where = parser.add_mutually_exclusive_group()
+    where.add_argument(
+        "--full", action="store_true", help="run the whole study through the services"
+    )
+    where.add_argument(
+        "--in-process", action="store_true", help="run it in process only, no services"
+    )
+    where.add_argument(
+        "--gui",
+        action="store_true",
+        help="watch one scene per difficulty in a PyBullet window, in real time (needs a display)",
+    )
+    parser.add_argument(
+        "--check",
+        type=integer(0),
+        default=2,
+        help="simulated users of each difficulty's first scene run again through the "
+        "services, which must give the same episodes (default 2; 0: none)",
+    )
+    parser.add_argument(
+        "--sessions", type=integer(1), default=8, help="sessions at once through the services (8)"
+    )
+    parser.add_argument(
+        "--out", default="out/demo", help="where each run gets its folder (default out/demo)"
+    )
+    parser.add_argument("--name", help="the run's folder under --out (default: a timestamp)")
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar on stderr")
-    add_zenoh_flags(parser)
 
 
-def run(args: argparse.Namespace) -> int:
+def _config(args: argparse.Namespace):
     from sim.study import StudyConfig
 
-    if args.gui and not os.environ.get("DISPLAY"):
-        print("assist demo: --gui needs a display (DISPLAY is not set)", file=sys.stderr)
-        return 2
     scenes = args.scenes if args.scenes is not None else (1 if args.quick else 12)
     config = StudyConfig(
         seed=args.seed,
@@ -85,85 +96,119 @@ def run(args: argparse.Namespace) -> int:
         workers=1 if args.gui else args.workers,
         gui=args.gui,
     )
-    p_scenes = 0 if args.gui else (args.p_scenes if args.p_scenes is not None else 4)
-    if args.quick and args.p_scenes is None:
-        p_scenes = 0
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    default_p = 0 if args.quick else 4
+    p_scenes = 0 if args.gui else (args.p_scenes if args.p_scenes is not None else default_p)
+    return config, p_scenes
+
+
+def _run_folder(args: argparse.Namespace) -> Path:
+    """OUT/NAME (a timestamp unless --name), with OUT/latest pointing at it."""
+    base = Path(args.out)
+    name = args.name or datetime.now().strftime("%Y%m%d-%H%M%S")
+    if Path(name).name != name or name in ("", ".", "..", "latest"):
+        raise ValueError(f"--name {name!r}: give a plain folder name, not 'latest'")
+    folder = base / name
+    folder.mkdir(parents=True, exist_ok=args.name is not None)
+    latest = base / "latest"
+    if latest.is_symlink() or not latest.exists():
+        latest.unlink(missing_ok=True)
+        latest.symlink_to(name, target_is_directory=True)
+    return folder
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.gui and not os.environ.get("DISPLAY"):
+        print("assist demo: --gui needs a display (DISPLAY is not set)", file=sys.stderr)
+        return 2
+    config, p_scenes = _config(args)
+    out = _run_folder(args)
     started = time.perf_counter()
-    log.info("demo start seed=%s scenes=%s episodes=%s", config.seed, scenes, config.episodes)
-    with _runner(args, out) as runner:
-        result, comparison = _run(args, config, runner, p_scenes)
-    _report(args, result, comparison, out, time.perf_counter() - started)
-    return 0
+    log.info("demo start seed=%s episodes=%s out=%s", config.seed, config.episodes, out)
+    check = None
+    if args.full:
+        with _services(args, out) as runner:
+            result, p_records = _study(args, config, runner, p_scenes)
+    else:
+        from sim.study import InProcessRunner
+
+        runner = InProcessRunner(args.workers, gui=args.gui)
+        result, p_records = _study(args, config, runner, p_scenes)
+        if args.check and not (args.in_process or args.gui):
+            check = _check(args, config, p_scenes, result.records + p_records, out)
+    _report(args, result, p_records, p_scenes, check, out, started)
+    return 1 if check is not None and check["different"] else 0
 
 
-def _run(args: argparse.Namespace, config, runner, p_scenes: int):
-    from sim.study import compare_policies, policy_plans, run_study
+def _study(args: argparse.Namespace, config, runner, p_scenes: int):
+    """The study's records, then (`p_scenes`) the P comparison's."""
+    from sim.study import policy_plans, run_policies, run_study
 
     with progress_bar(config.episodes, args.no_progress, "episode", "simulated study") as bar:
         result = run_study(config, runner, on_progress=bar.update)
     if not p_scenes:
-        return result, None
+        return result, []
     episodes = len(policy_plans(p_scenes, args.seed))  # one episode per session
     with progress_bar(episodes, args.no_progress, "episode", "P: straight vs optimised") as bar:
-        return result, compare_policies(p_scenes, runner, args.seed, on_progress=bar.update)
+        return result, run_policies(p_scenes, runner, args.seed, on_progress=bar.update)
+
+
+def _check(args: argparse.Namespace, config, p_scenes: int, reference: list, out: Path):
+    """The segment again through the services: the same episodes, or what differed."""
+    from sim.study import check_plans, collect, compare_records
+
+    plans = check_plans(config, args.check, p_scenes)
+    episodes = sum(len(p.cells) for p in plans)
+    with (
+        _services(args, out) as services,
+        progress_bar(episodes, args.no_progress, "episode", "through the services") as bar,
+    ):
+        records, _ = collect(services.run(plans), bar.update)
+    return {"sessions": len(plans), **compare_records(reference, records)}
 
 
 @contextlib.contextmanager
-def _runner(args: argparse.Namespace, out: Path):
-    """What runs the sessions: worker processes (--in-process, --gui), or the services,
-    the running ones if there are, else started on free loopback ports for the run."""
-    if args.in_process or args.gui:
-        from sim.study import InProcessRunner
-
-        yield InProcessRunner(args.workers, gui=args.gui)
-        return
+def _services(args: argparse.Namespace, out: Path):
+    """The robot and assist services on free loopback ports for this run (no goal-learner:
+    the study measures assistance under the default weights), and a runner over them."""
     import zenoh
 
     from clients.simulated import ServicesRunner
-    from services.bus import DEFAULT_CONNECT, alive_services, zenoh_config
+    from services.bus import zenoh_config
     from services.registry import SESSION_SERVICES
     from services.supervisor import Supervisor
 
-    with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as probe:
-        time.sleep(0.2)
-        alive = alive_services(probe, timeout=0.5)
-    supervisor = None
-    if all(name in alive for name in SESSION_SERVICES):
-        config = zenoh_config(args, connect=DEFAULT_CONNECT)
-        log.info("demo uses the running services")
-    else:  # the study measures assistance with default weights: no learner in its run
-        supervisor = Supervisor.on_free_ports(
-            SESSION_SERVICES, log_path=out / "services.log", verbose=args.verbose
-        )
-        supervisor.start()
-        config = zenoh_config(connect=supervisor.client_endpoints())
+    supervisor = Supervisor.on_free_ports(
+        SESSION_SERVICES, log_path=out / "services.log", verbose=args.verbose
+    )
+    supervisor.start()
     try:
-        if supervisor is not None:
-            supervisor.wait_ready()
-        with zenoh.open(config) as zsession:
+        supervisor.wait_ready()
+        with zenoh.open(zenoh_config(connect=supervisor.client_endpoints())) as zsession:
             yield ServicesRunner(zsession, args.sessions)
     finally:
-        if supervisor is not None:
-            supervisor.stop()
+        supervisor.stop()
 
 
-def _report(args, result, comparison: dict | None, out: Path, elapsed_s: float) -> None:
-    from sim.report import format_p_comparison, format_table, plots
-    from sim.study import summarize
+def _report(args, result, p_records, p_scenes, check, out: Path, started: float) -> None:
+    from sim.report import format_check, format_p_comparison, format_table, plots
+    from sim.study import summarize, summarize_policies
 
     summary = summarize(result)
-    if comparison is not None:
-        summary["p_comparison"] = comparison
-    summary["elapsed_s"] = elapsed_s
-    summary["plots"] = plots(summary, result.trace, out)
+    if p_scenes:
+        summary["p_comparison"] = summarize_policies(p_records, p_scenes)
+    if check is not None:
+        summary["services_check"] = check
+    summary["out"] = str(out)
+    summary["elapsed_s"] = time.perf_counter() - started
+    summary["plots"] = plots(summary, result, out)
     (out / "demo.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))
         return
     print(format_table(summary))
-    if comparison is not None:
-        print(format_p_comparison(comparison))
+    if p_scenes:
+        print(format_p_comparison(summary["p_comparison"]))
+    if check is not None:
+        print(format_check(check))
     print(f"\nplots: {', '.join(summary['plots'].values())}")
-    print(f"figures: {out / 'demo.json'}  ({elapsed_s:.0f} s)")
+    print(f"figures: {out / 'demo.json'}  ({summary['elapsed_s']:.0f} s)")

@@ -1,14 +1,18 @@
-"""assist simulate: simulated users as Zenoh clients of running services.
+"""assist simulate: simulated users as Zenoh clients of services of their own.
 
 assist simulate --users 4 --difficulty hard --arbitration aggressive
-assist simulate --policy optimised --difficulty wall --clock real
+assist simulate --policy optimised --difficulty wall --clock real --db /tmp/sim.db
+assist simulate --use-running -e tcp/127.0.0.1:7451 -e tcp/127.0.0.1:7452
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import os
 import sys
+import tempfile
 
 from cli.args import integer, number
 from cli.session_flags import add_session_flags, session_options
@@ -16,10 +20,13 @@ from services.bus import add_zenoh_flags
 from sim.users import STRATEGIES
 
 NAME = "simulate"
-HELP = "run simulated users as Zenoh clients of running services"
+HELP = "run simulated users as Zenoh clients of the services"
 DESCRIPTION = (
-    f"Simulated users ({', '.join(STRATEGIES)} in turn) each start a session on the running "
-    "services and reach for goals drawn at random. The simulated clock (default) runs faster "
+    f"Simulated users ({', '.join(STRATEGIES)} in turn) each start a session and reach for "
+    "goals drawn at random. They get services of their own, started for the run on free "
+    "loopback ports, whose goal-learner keeps their demos and models in a store of its own "
+    "(a temporary one unless --db gives a file), never your store; --use-running sends them "
+    "to the services already running instead. The simulated clock (default) runs faster "
     "than real time; --clock real runs as a person would, at 100 Hz."
 )
 
@@ -32,22 +39,56 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--strategy", choices=STRATEGIES, help="one strategy for every user (default: in turn)"
     )
     parser.add_argument(
+        "--db", help="the store of this run's goal-learner, kept (default: a temporary one)"
+    )
+    parser.add_argument(
+        "--use-running",
+        action="store_true",
+        help="use the services already running (-e, else the default endpoints): their "
+        "goal-learner keeps these users' demos in its store",
+    )
+    parser.add_argument(
         "--timeout",
         type=number(0.0, strict=True),
         default=10.0,
-        help="seconds to wait for the services (10)",
+        help="seconds to wait for running services (10)",
     )
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
     add_zenoh_flags(parser)
 
 
-def run(args: argparse.Namespace) -> int:
+@contextlib.contextmanager
+def _services(args: argparse.Namespace):
+    """A Zenoh session with the services the users go to, and a line saying where."""
     import zenoh
 
     from clients.session import wait_for_services
+    from services.bus import DEFAULT_CONNECT, zenoh_config
+    from services.supervisor import Supervisor
+
+    if args.use_running:
+        with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as zsession:
+            wait_for_services(zsession, timeout=args.timeout)
+            yield zsession, "the running services; their goal-learner keeps the demos"
+        return
+    with tempfile.TemporaryDirectory(prefix="assist-simulate-") as folder:
+        db = args.db or os.path.join(folder, "assist.db")
+        supervisor = Supervisor.on_free_ports(
+            extra={"goal-learner": ["--db", db]},
+            log_path=os.path.join(folder, "services.log"),
+            verbose=args.verbose,
+        )
+        with supervisor:
+            supervisor.wait_ready()
+            config = zenoh_config(connect=supervisor.client_endpoints())
+            kept = "" if args.db else " (temporary: --db FILE keeps it)"
+            with zenoh.open(config) as zsession:
+                yield zsession, f"services of their own; their store: {db}{kept}"
+
+
+def run(args: argparse.Namespace) -> int:
     from clients.simulated import simulate_users
     from protocols.schema import ProtocolError
-    from services.bus import DEFAULT_CONNECT, zenoh_config
 
     def report(user: str, goal: int, result) -> None:
         if not args.json:
@@ -58,12 +99,13 @@ def run(args: argparse.Namespace) -> int:
                 flush=True,
             )
 
-    with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as zsession:
+    with contextlib.ExitStack() as stack:
         try:
-            wait_for_services(zsession, timeout=args.timeout)
+            zsession, where = stack.enter_context(_services(args))
         except ProtocolError as error:
             print(f"assist simulate: {error.message}", file=sys.stderr)
             return 2
+        print(f"assist simulate: the users go to {where}", file=sys.stderr)
         results = [
             r
             for _, r in simulate_users(

@@ -45,9 +45,22 @@ def _endpoints(listen: list[str]) -> dict[str, str]:
 
 def run(args: argparse.Namespace) -> int:
     from services.bus import flags_from_args
-    from services.supervisor import Supervisor, install_stop_signals
+    from services.supervisor import (
+        Supervisor,
+        endpoint_in_use,
+        install_stop_signals,
+        running_at,
+    )
 
     install_stop_signals()
+    endpoints = _endpoints(args.listen)
+    busy = [e for e in endpoints.values() if endpoint_in_use(e)] if args.mode != "client" else []
+    if busy:
+        print(
+            f"assist up: {running_at(busy)}; stop them, or give other ports with -l",
+            file=sys.stderr,
+        )
+        return 1
     extra = {
         spec.name: [
             part
@@ -58,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
         for spec in SERVICES
     }
     supervisor = Supervisor(
-        endpoints=_endpoints(args.listen),
+        endpoints=endpoints,
         flags=flags_from_args(args),
         mode=args.mode or "peer",
         connect=list(args.connect),
@@ -74,8 +87,10 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:<12} pid {proc.pid:<8} {where}", flush=True)
         connect = " ".join(f"-e {e}" for e in supervisor.client_endpoints())
         print(f"ready: connect clients with {connect}  (Ctrl-C stops all)", flush=True)
-        while True:
+        while supervisor.failed is None:
             time.sleep(0.5)
+        print(f"assist up: {supervisor.failed}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("assist up: stopping", file=sys.stderr, flush=True)
     except (TimeoutError, RuntimeError) as exc:

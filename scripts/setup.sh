@@ -1,7 +1,12 @@
 #!/usr/bin/env bash
-# Create .venv and install the project with its dev tools. Idempotent.
-# torch is installed first, pinned to the CPU build on this machine's disk, so that the
-# project's range (torch>=2.13,<2.15) is already met and no multi-GB CUDA build is fetched.
+# Create .venv and install the project with its dev tools. Idempotent and quiet: the project
+# is (re)installed only when pyproject.toml changed since the last install, and pip's output
+# goes to .venv/install.log (shown only if the install fails).
+#
+# torch is installed first, as its CPU build, so that the project's range (torch>=2.13,<2.15)
+# is already met and nothing larger is fetched: from this machine's own wheels where it has
+# them (pip's find-links), else from PyTorch's CPU index (PyPI's Linux wheel is the multi-GB
+# CUDA build).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-python3.11}
@@ -10,6 +15,24 @@ if [ ! -x .venv/bin/python ]; then
   "$PYTHON" -m venv .venv
 fi
 . .venv/bin/activate
-python -m pip install --quiet --upgrade pip
-python -c "import torch" 2>/dev/null || python -m pip install --quiet torch==2.13.0
-python -m pip install --quiet -e ".[dev]"
+LOG=.venv/install.log
+quietly() {
+  if ! "$@" >>"$LOG" 2>&1; then
+    echo "setup: '$*' failed; its output:" >&2
+    cat "$LOG" >&2
+    exit 1
+  fi
+}
+: >"$LOG"
+if ! python -c "import torch" 2>/dev/null; then
+  quietly python -m pip install --upgrade pip
+  if ! python -m pip install --no-index --no-deps torch==2.13.0 >>"$LOG" 2>&1; then
+    quietly python -m pip install --no-deps torch==2.13.0 \
+      --index-url https://download.pytorch.org/whl/cpu
+  fi
+fi
+STAMP=.venv/.installed-pyproject
+if [ ! -f "$STAMP" ] || ! cmp -s pyproject.toml "$STAMP"; then
+  quietly python -m pip install -e ".[dev]"
+  cp pyproject.toml "$STAMP"
+fi

@@ -4,7 +4,9 @@ stop them all.
 `assist up` and `assist demo` use it; so do the tests and the benchmarks. A child gets
 SIGTERM if its parent dies (prctl), so no service outlives the command that started it.
 A service that exits on its own is restarted (after half a second), which is how a robot
-service killed mid-session comes back.
+service killed mid-session comes back; one that dies within START_WINDOW_S of starting
+MAX_START_FAILURES times in a row is given up (`failed` says why, with the last line it
+wrote). Each child's stderr is relayed line by line (to the log, or this process's stderr).
 """
 
 from __future__ import annotations
@@ -27,6 +29,8 @@ log = logging.getLogger("assist.supervisor")
 ROOT = Path(__file__).resolve().parents[1]
 STOP_GRACE_S = 1.5
 RESTART_DELAY_S = 0.5
+START_WINDOW_S = 10.0  # a service that exits sooner than this after starting died at start
+MAX_START_FAILURES = 3
 
 
 def die_with_parent() -> None:
@@ -57,11 +61,16 @@ class Supervisor:
     log_path: Path | None = None
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     restarts: int = 0
+    failed: str | None = None  # why a service was given up
 
     def __post_init__(self) -> None:
         self._stopping = threading.Event()
         self._log = open(self.log_path, "ab") if self.log_path else None  # noqa: SIM115
         self._monitor: threading.Thread | None = None
+        self._spawned: dict[str, float] = {}
+        self._start_failures: dict[str, int] = {}
+        self._given_up: str | None = None
+        self.last_words: dict[str, str] = {}
 
     @classmethod
     def on_free_ports(cls, services: tuple[str, ...] = SERVICE_NAMES, **options) -> Supervisor:
@@ -88,13 +97,24 @@ class Supervisor:
             self.command(name),
             stdin=subprocess.DEVNULL,
             stdout=self._log or None,
-            stderr=self._log or None,
+            stderr=subprocess.PIPE,
             preexec_fn=die_with_parent,
             cwd=ROOT,
         )
-        self.procs[name] = proc
+        self.procs[name], self._spawned[name] = proc, time.monotonic()
+        threading.Thread(target=self._relay, args=(name, proc), daemon=True).start()
         log.info("service=%s pid=%d started", name, proc.pid)
         return proc
+
+    def _relay(self, name: str, proc: subprocess.Popen) -> None:
+        """The child's stderr, line by line, to the log (or ours); its last line kept."""
+        sink = self._log or sys.stderr.buffer
+        for line in proc.stderr:
+            if line.strip():
+                self.last_words[name] = line.decode(errors="replace").strip()
+            with contextlib.suppress(ValueError, OSError):  # the log closed at stop
+                sink.write(line)
+                sink.flush()
 
     def start(self) -> None:
         for name in self.services:
@@ -122,6 +142,8 @@ class Supervisor:
                 alive = alive_services(zsession, timeout=0.5)
                 if all(name in alive for name in self.services):
                     return
+                if self.failed:
+                    raise RuntimeError(self.failed)
                 for name, proc in self.procs.items():
                     if proc.poll() is not None and not self.restart:
                         raise RuntimeError(f"service {name} exited with {proc.returncode}")
@@ -133,14 +155,32 @@ class Supervisor:
     def _watch(self) -> None:
         while not self._stopping.wait(0.1):
             for name, proc in list(self.procs.items()):
-                if proc.poll() is None or self._stopping.is_set():
+                if proc.poll() is None or self._stopping.is_set() or name == self._given_up:
                     continue
                 log.warning("service=%s pid=%d exited with %s", name, proc.pid, proc.returncode)
+                if not self._may_restart(name, proc):
+                    continue
                 if self.restart:
                     if self._stopping.wait(RESTART_DELAY_S):
                         return
                     self.restarts += 1
                     self.spawn(name)
+
+    def _may_restart(self, name: str, proc: subprocess.Popen) -> bool:
+        """Count a death at start; False (and `failed` says why) once the service has died
+        at start too often in a row."""
+        early = time.monotonic() - self._spawned[name] < START_WINDOW_S
+        failures = self._start_failures[name] = (self._start_failures.get(name, 0) + 1) * early
+        if failures < MAX_START_FAILURES:
+            return True
+        last = self.last_words.get(name, "no output")
+        self.failed = (
+            f"{name} exited with {proc.returncode} at start {failures} times in a row "
+            f"(within {START_WINDOW_S:.0f} s each): {last}"
+        )
+        self._given_up = name
+        log.error("service=%s given up: %s", name, self.failed)
+        return False
 
     def stop(self) -> None:
         """SIGINT to every service, SIGKILL to any still there after the grace period."""
@@ -216,6 +256,45 @@ def free_port_base(count: int = len(SERVICE_NAMES)) -> int:
             for s in sockets:
                 s.close()
     raise RuntimeError("no free loopback ports")
+
+
+def endpoint_in_use(endpoint: str) -> bool:
+    """Whether a `tcp/HOST:PORT` endpoint's port is already taken on this host (other
+    kinds of endpoint are not checked)."""
+    import socket
+
+    kind, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if kind != "tcp" or not port.isdigit():
+        return False
+    host = host.strip("[]")
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    try:
+        with socket.socket(family) as probe:
+            probe.bind((host, int(port)))
+    except OSError:
+        return True
+    return False
+
+
+def running_at(endpoints: list[str]) -> str:
+    """Who listens at endpoints already in use, in words: the assist services alive there
+    (name and pid), or that something else holds them."""
+    import zenoh
+
+    try:
+        with zenoh.open(zenoh_config(connect=endpoints, mode="client")) as zsession:
+            alive = alive_services(zsession, timeout=1.0)
+    except zenoh.ZError:
+        alive = {}
+    if not alive:
+        return f"{', '.join(endpoints)} in use by a program that is not an assist service"
+    running = ", ".join(
+        f"{name} (pid {instance.rpartition('-')[2]})"
+        for name, instances in sorted(alive.items())
+        for instance in instances
+    )
+    return f"{', '.join(endpoints)} in use: {running} already run there"
 
 
 def install_stop_signals() -> None:

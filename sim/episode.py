@@ -48,12 +48,14 @@ class EpisodeSpec:
 
 @dataclass
 class Trace:
-    """What happened at each tick, kept for plots."""
+    """What happened at each tick, and where, kept for plots."""
 
     time: np.ndarray
     position: np.ndarray
     p_true: np.ndarray
     correct: np.ndarray
+    scene: Scene
+    goal: int
 
 
 @dataclass(frozen=True)
@@ -65,6 +67,7 @@ class EpisodeResult:
     frac_correct: float  # fraction of ticks at which the predicted goal was the goal
     settled_at: float  # fraction of the motion after which the prediction stayed right
     ticks: int
+    closed: bool = True  # the user closed the gripper (False: the time ran out)
     trace: Trace | None = None
 
 
@@ -91,13 +94,16 @@ def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:
     trace = None
     if keep_trace:
         positions = np.asarray(demo["position"], dtype=float).reshape(ticks, 3)
-        trace = Trace(np.asarray(demo["time"], dtype=float), positions, posterior[:, goal], correct)
+        times = np.asarray(demo["time"], dtype=float)
+        scene = Scene.from_dict(demo["scene"])
+        trace = Trace(times, positions, posterior[:, goal], correct, scene, goal)
     return EpisodeResult(
         success=demo["outcome"] == "closed" and demo["at_goal"] == goal,
         time_s=ticks * demo["dt"],
         frac_correct=float(correct.mean()) if ticks else 0.0,
         settled_at=settled_fraction(correct),
         ticks=ticks,
+        closed=demo["outcome"] == "closed",
         trace=trace,
     )
 
@@ -109,9 +115,9 @@ def run_episode(
     max_time: float = 40.0,
     realtime: bool = False,
 ) -> dict:
-    """One episode from the start pose; returns its demo: the columns (as arrays) and the
-    outcome of the wire's `assist.demo/1`. `realtime` paces the ticks at the wall clock, so
-    a person watching the GUI sees the motion at its real speed."""
+    """One episode from the start pose; returns its demo: the columns (as arrays), the
+    outcome and the scene of the wire's `assist.demo/1`. `realtime` paces the ticks at the
+    wall clock, so a person watching the GUI sees the motion at its real speed."""
     world.reset()
     assistant.reset()
     dt = world.control_dt
@@ -144,4 +150,5 @@ def run_episode(
         "ticks": recording.ticks,
         "dt": dt,
         "arbitration": assistant.arbitration.name,
+        "scene": world.scene.to_dict(),
     }

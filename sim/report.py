@@ -1,12 +1,15 @@
-"""What the demo shows a person: a table on the terminal and two PNG figures.
+"""What the demo shows a person: a table on the terminal and PNG figures.
 
 fig3: P(true goal) along one trajectory, right and wrong time-points marked (the abstract's
-      fig. 3), beside the hand's path seen from above, coloured the same way.
-fig2: completion time by arbitration mode, difficulty and right/wrong prediction (fig. 2).
+      fig. 3), beside the hand's path seen from above among the scene's objects, coloured
+      the same way.
+fig2: completion time by arbitration mode, difficulty and condition, with 95% intervals,
+      n and time-outs (the abstract's fig. 2).
 """
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -19,13 +22,21 @@ from protocols.messages import POLICIES
 from sim.episode import Trace
 
 RIGHT, WRONG = "#2ca02c", "#d62728"
+TARGETS_DOC = "docs/demo.md, section Targets"
+CONDITIONS_CAPTION = (
+    "right: the user heads for their goal from the start.  wrong: they head for another "
+    "object first and change their mind 45% of the way there, so the robot's early belief "
+    "points at the wrong goal.  Bars: the mean over n episodes, with its 95% interval; an "
+    "episode that timed out counts as 40 s, and x k marks k time-outs."
+)
 
 
-def plots(summary: dict, trace: Trace | None, out: Path) -> dict[str, str]:
+def plots(summary: dict, result, out: Path) -> dict[str, str]:
     """Every figure the summary has the data for, written under `out`: name -> path."""
     written = {"fig2_completion_time": plot_completion_times(summary, out / "fig2_time.png")}
-    if trace is not None:
-        written["fig3_prediction"] = plot_prediction_trace(trace, out / "fig3_prediction.png")
+    if result.trace is not None:
+        path = out / "fig3_prediction.png"
+        written["fig3_prediction"] = plot_prediction_trace(result.trace, path)
     if "p_comparison" in summary:
         written["p_comparison"] = plot_p_comparison(
             summary["p_comparison"], out / "p_comparison.png"
@@ -52,7 +63,20 @@ def format_table(summary: dict) -> str:
     lines.append("settled: fraction of the motion after which the prediction is right for good")
     lines.append("")
     for name, t in summary["targets"].items():
-        lines.append(f"target {name:<36} {t['value']:.3f}  {'met' if t['met'] else 'NOT met'}")
+        verdict = "met" if t["met"] else f"NOT met (why: {TARGETS_DOC})"
+        lines.append(f"target {name:<36} {t['value']:.3f}  {verdict}")
+    return "\n".join(lines)
+
+
+def format_check(check: dict) -> str:
+    """The segment run again through the services: the same episodes, or which differed."""
+    head = (
+        f"\nthrough the services: {check['same']} of {check['episodes']} episodes "
+        f"({check['sessions']} sessions) the same as in process"
+    )
+    lines = [head if not check["different"] else head + "  <- NOT the same:"]
+    for d in check["different"]:
+        lines.append(f"  {' '.join(map(str, d['cell']))}: expected {d['expected']}, got {d['got']}")
     return "\n".join(lines)
 
 
@@ -85,22 +109,61 @@ def format_p_comparison(comparison: dict) -> str:
     return "\n".join(lines)
 
 
+def _boxes(ax, trace: Trace) -> None:
+    """The scene from above (y to the left, x away from the robot): every object's
+    footprint, named, the goal bold; the walls; the hand's start."""
+    from matplotlib.patches import Polygon
+
+    scene = trace.scene
+    for k, obj in enumerate(scene.objects):
+        goal = k == trace.goal
+        corners = _footprint(obj.box)
+        ax.add_patch(
+            Polygon(corners[:, ::-1], closed=True, fc=obj.box.color, ec="k", lw=2 if goal else 0.5)
+        )
+        label = f"{obj.name} (goal)" if goal else obj.name
+        ax.annotate(
+            label,
+            (obj.box.center[1], obj.box.center[0]),
+            xytext=(0, 9),
+            textcoords="offset points",
+            ha="center",
+            fontsize=8,
+            fontweight="bold" if goal else "normal",
+        )
+    for box in (*scene.obstacles, *scene.unreachable):
+        corners = _footprint(box)
+        ax.add_patch(Polygon(corners[:, ::-1], closed=True, fc="0.75", ec="0.4", lw=0.5))
+    start = scene.start_position
+    ax.plot(start[1], start[0], marker="^", color="k", ms=8, ls="none", label="start")
+
+
+def _footprint(box) -> np.ndarray:
+    u, v = box.axes()
+    hx, hy = box.half_extents[:2]
+    signs = ((1, 1), (-1, 1), (-1, -1), (1, -1))
+    return np.array([box.center[:2] + a * hx * u[:2] + b * hy * v[:2] for a, b in signs])
+
+
 def plot_prediction_trace(trace: Trace, path: Path) -> Path:
-    fig, (top, belief) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (top, belief) = plt.subplots(1, 2, figsize=(11, 4.6))
     colors = np.where(trace.correct, RIGHT, WRONG)
+    _boxes(top, trace)
     top.plot(trace.position[:, 1], trace.position[:, 0], color="0.7", lw=1, zorder=1)
     top.scatter(trace.position[::5, 1], trace.position[::5, 0], c=colors[::5], s=9, zorder=2)
     top.set_xlabel("y (m)")
     top.set_ylabel("x (m), away from the robot")
-    top.set_title("hand path from above")
+    top.set_title("the hand's path from above, among the objects")
     top.invert_xaxis()
     top.set_aspect("equal", adjustable="datalim")
+    top.autoscale_view()
+    top.legend(loc="lower right", fontsize=8)
     belief.plot(trace.time, trace.p_true, color="0.3", lw=1)
     belief.scatter(trace.time[::5], trace.p_true[::5], c=colors[::5], s=9)
     belief.set_ylim(0, 1)
     belief.set_xlabel("time (s)")
     belief.set_ylabel("P(true goal | user input so far)")
-    belief.set_title("goal prediction: green right, red wrong")
+    belief.set_title("goal prediction: green right (argmax = goal), red wrong")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -111,17 +174,35 @@ def plot_completion_times(summary: dict, path: Path) -> Path:
     arbitration = summary["arbitration"]
     modes = summary["config"]["modes"]
     groups = [(d, c) for d in arbitration for c in arbitration[d] if arbitration[d][c]]
-    fig, ax = plt.subplots(figsize=(9, 4.2))
+    fig, ax = plt.subplots(figsize=(10, 5.2))
     width = 0.8 / max(1, len(modes))
     x = np.arange(len(groups))
     for i, mode in enumerate(modes):
-        values = [arbitration[d][c].get(mode, {}).get("time_s", np.nan) for d, c in groups]
-        ax.bar(x + (i - (len(modes) - 1) / 2) * width, values, width, label=mode)
-    ax.set_xticks(x, [f"{d}\n{c} prediction" for d, c in groups])
+        cells = [arbitration[d][c].get(mode, {}) for d, c in groups]
+        values = [cell.get("time_s", np.nan) for cell in cells]
+        errors = [cell.get("time_s_ci95") or 0.0 for cell in cells]
+        where = x + (i - (len(modes) - 1) / 2) * width
+        ax.bar(where, values, width, yerr=errors, capsize=3, label=mode)
+        for spot, value, error, cell in zip(where, values, errors, cells, strict=True):
+            note = f"n={cell.get('n', 0)}"
+            if cell.get("timeouts"):
+                note += f"\nx {cell['timeouts']}"
+            ax.annotate(
+                note,
+                (spot, value + error),
+                xytext=(0, 2),
+                textcoords="offset points",
+                ha="center",
+                va="bottom",
+                fontsize=7,
+            )
+    ax.set_xticks(x, [f"{d} task\n{c} prediction" for d, c in groups])
     ax.set_ylabel("mean completion time (s)")
-    ax.set_title("completion time by arbitration mode")
+    ax.set_title("completion time by arbitration mode (the abstract's fig. 2)")
     ax.legend(title="arbitration")
-    fig.tight_layout()
+    ax.margins(y=0.15)
+    fig.text(0.01, 0.01, textwrap.fill(CONDITIONS_CAPTION, 150), fontsize=7.5, va="bottom")
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

@@ -2,8 +2,9 @@
 (start, and the goal set's grasp CHOMP would start toward) and the same collision checker as
 the optimiser (the Panda's spheres against the scene's distance field, learners/chomp.py).
 
-Randomized by design: OMPL seeds itself from the clock, so two runs of one task give two
-paths: the abstract's fig. 5, which `assist bench trajopt` reproduces side by side.
+Randomized by design, and seeded: two seeds give two paths for one task (the abstract's
+fig. 5, which `assist bench trajopt` reproduces side by side with a seed per run), and one
+seed gives one path, in any process.
 """
 
 from __future__ import annotations
@@ -13,9 +14,14 @@ import numpy as np
 from learners.chomp import Chomp, GraspSet
 
 
-def _ompl():
+def _ompl(seed: int):
+    """OMPL's modules, its generator reseeded: every RNG a planner, sampler and simplifier
+    made after this draws from `seed` (OMPL says reseeding after the first RNG breaks
+    determinism; that holds for RNGs made before, and a run makes all of its own anew)."""
     from ompl import base, geometric, util
 
+    util.setLogLevel(util.LOG_NONE)  # silence its note on reseeding
+    util.RNG.setSeed(max(1, seed))  # 0 is not a seed to OMPL
     util.setLogLevel(util.LOG_ERROR)
     return base, geometric
 
@@ -37,11 +43,16 @@ def clear(chomp: Chomp, q: np.ndarray) -> bool:
 
 
 def rrt_connect(
-    chomp: Chomp, start: np.ndarray, goals: GraspSet, waypoints: int, time_limit: float = 2.0
+    chomp: Chomp,
+    start: np.ndarray,
+    goals: GraspSet,
+    waypoints: int,
+    seed: int,
+    time_limit: float = 2.0,
 ) -> np.ndarray | None:
     """A simplified RRT-Connect path from start to the IK solution CHOMP would head for,
     as `waypoints + 1` states evenly spaced along it; None if none was found in time."""
-    base, geometric = _ompl()
+    base, geometric = _ompl(seed)
     initial, _ = chomp.initial(start, goals)
     goal = initial[-1]
     chain = chomp.robot.chain

@@ -128,8 +128,9 @@ class Runner(Protocol):
 
 @dataclass(frozen=True)
 class EpisodeRecord:
-    """One episode of a study: its cell, and what it came to."""
+    """One episode of a study: whose (the session plan's name), its cell, what it came to."""
 
+    user: str
     difficulty: str
     scene: int
     strategy: str
@@ -158,6 +159,7 @@ def collect(
         for (condition, mode), episode in zip(plan.cells, outcome.results, strict=True):
             records.append(
                 EpisodeRecord(
+                    plan.name,
                     plan.difficulty,
                     plan.scene,
                     plan.strategy,
@@ -251,6 +253,14 @@ def _figures(cell: list[EpisodeRecord], names: tuple[str, ...]) -> dict:
     return {**{name: _mean(cell, name) for name in names}, "n": len(cell)}
 
 
+def _ci95(cell: list[EpisodeRecord], name: str) -> float | None:
+    """Half the width of the mean's 95% interval (normal approximation); None below 2."""
+    values = np.array([getattr(r.result, name) for r in cell], dtype=float)
+    if len(values) < 2:
+        return None
+    return float(1.96 * values.std(ddof=1) / np.sqrt(len(values)))
+
+
 def summarize(result: StudyResult) -> dict:
     """The study's figures as one JSON-ready dict (see docs/demo.md for each key)."""
     config = result.config
@@ -272,6 +282,8 @@ def summarize(result: StudyResult) -> dict:
             c: {
                 m: {
                     "time_s": _mean(cell, "time_s"),
+                    "time_s_ci95": _ci95(cell, "time_s"),
+                    "timeouts": sum(not r.result.closed for r in cell),
                     "success_rate": _mean(cell, "success"),
                     "frac_correct": _mean(cell, "frac_correct"),
                     "n": len(cell),
@@ -364,17 +376,53 @@ def policy_plans(scenes: int, seed: int = 0) -> list[SessionPlan]:
     )
 
 
-def compare_policies(
+def run_policies(
     scenes: int,
     runner: Runner,
     seed: int = 0,
     on_progress: Callable[[int], None] | None = None,
-) -> dict:
+) -> list[EpisodeRecord]:
     """Success and completion time with the straight-line P and with P from the trajectory
     optimiser, on tasks with an obstacle in the way (the study's hard scenes and wall
-    scenes), the same users and seeds with each."""
+    scenes), the same users and seeds with each: every episode's record."""
     records, _ = collect(runner.run(policy_plans(scenes, seed)), on_progress)
-    return summarize_policies(records, scenes)
+    return records
+
+
+def check_plans(config: StudyConfig, users: int, p_scenes: int) -> list[SessionPlan]:
+    """A short segment of the study (the first `users` strategies of each difficulty's first
+    scene) and, with a P comparison, its first wall user with each P: what the demo runs
+    again through the services to show they give the same episodes."""
+    study = [
+        p for p in study_plans(config) if p.scene == 0 and p.strategy in config.strategies[:users]
+    ]
+    policies = [
+        p
+        for p in policy_plans(1, config.seed)
+        if p.difficulty == "wall" and p.strategy == STRATEGIES[0]
+    ]
+    return study + (policies if p_scenes and users else [])
+
+
+def compare_records(reference: list[EpisodeRecord], records: list[EpisodeRecord]) -> dict:
+    """Whether each episode of `records` came to exactly what its cell's episode in
+    `reference` did (success, time, every tick's prediction): run by another runner, the
+    same episode must be the same."""
+
+    def cell(r: EpisodeRecord) -> tuple:
+        return (r.user, r.condition, r.mode)
+
+    def figures(r: EpisodeRecord) -> tuple:
+        e = r.result
+        return (e.success, e.ticks, e.time_s, e.frac_correct, e.settled_at)
+
+    known = {cell(r): figures(r) for r in reference}
+    different = [
+        {"cell": list(cell(r)), "expected": known.get(cell(r)), "got": figures(r)}
+        for r in records
+        if known.get(cell(r)) != figures(r)
+    ]
+    return {"episodes": len(records), "same": len(records) - len(different), "different": different}
 
 
 def summarize_policies(records: list[EpisodeRecord], scenes: int) -> dict:

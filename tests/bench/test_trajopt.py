@@ -27,8 +27,9 @@ def test_rrt_connect_finds_a_clear_path_where_one_exists():
     try:
         chomp = planner(world, 1)
         goals = grasp_set(world.scene, 1)
-        # random by design: a generous limit, so a slow machine cannot fail the test
-        path = rrt_connect(chomp, world.start_joints, goals, 50, time_limit=20.0)
+        # seeded: the same path in any process; a generous limit, so a slow machine cannot
+        # fail the test
+        path = rrt_connect(chomp, world.start_joints, goals, 50, seed=7, time_limit=20.0)
         assert path is not None and path.shape == (51, 7)
         np.testing.assert_allclose(path[0], world.start_joints)
         assert all(clear(chomp, q) for q in path)

@@ -23,7 +23,10 @@ from sim.study import (
 
 def record(difficulty, scene, strategy, policy, success, time_s) -> EpisodeRecord:
     result = EpisodeResult(success, time_s, 1.0, 0.0, round(time_s * 100))
-    return EpisodeRecord(difficulty, scene, strategy, "right", "aggressive", policy, 4, result)
+    user = f"p-{difficulty}-{scene}-{strategy}-{policy}"
+    return EpisodeRecord(
+        user, difficulty, scene, strategy, "right", "aggressive", policy, 4, result
+    )
 
 
 def test_the_p_comparison_uses_the_study_s_hard_scenes_and_the_same_users_with_each_p():
@@ -123,3 +126,20 @@ def test_the_p_comparison_plot(tmp_path):
     ]
     path = plot_p_comparison(summarize_policies(records, scenes=1), tmp_path / "p.png")
     assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_the_services_check_compares_each_user_s_own_episodes():
+    from dataclasses import replace
+
+    from sim.study import compare_records
+
+    study = replace(record("hard", 0, "direct", "straight", True, 3.0), user="sim-hard-0-direct")
+    p_user = record("hard", 0, "direct", "straight", True, 4.0)  # the same cell, another user
+    assert compare_records([study, p_user], [study, p_user]) == {
+        "episodes": 2,
+        "same": 2,
+        "different": [],
+    }
+    slower = replace(p_user, result=replace(p_user.result, ticks=401, time_s=4.01))
+    check = compare_records([study, p_user], [study, slower])
+    assert check["same"] == 1 and check["different"][0]["got"][1] == 401
