@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -367,6 +368,11 @@ def main(options: argparse.Namespace) -> dict:
         scenes=options.scenes,
     )
     users = 2 * len(STRATEGIES) * config.users
+    print(
+        "assist bench learning: each simulated user's demos and models go to a temporary "
+        "store of its own, removed after",
+        file=sys.stderr,
+    )
     with progress_bar(users, options.json, "user", "learning") as bar:
         figures, _ = run(config, progress=bar)
     if options.plot:

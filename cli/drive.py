@@ -6,6 +6,9 @@ assist drive --user alice --difficulty hard --arbitration aggressive
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import subprocess
 import sys
 
 from cli.args import number
@@ -15,15 +18,22 @@ from services.bus import add_zenoh_flags
 NAME = "drive"
 HELP = "teleoperate from the keyboard, with live belief bars"
 DESCRIPTION = (
-    "Start a session for USER on the running services and steer the arm from the keyboard "
-    "(w/s a/d r/f move, j/l i/k u/o turn, space closes the gripper, n next episode, q quit), "
-    "watching the robot's belief over the goals. Real clock: a person drives in real time."
+    "Start a session for USER on the running services and steer the arm from the keyboard, "
+    "watching the robot's belief over the goals and where each goal is from the hand. Keys "
+    "toggle a motion on their axis (press again to stop; x stops all): w/s a/d r/f move, "
+    "j/l i/k u/o turn, space closes the gripper, n next episode, q quit. A terminal reports "
+    "presses, not releases, and repeats only the last key held, so toggles are how two axes "
+    "move at once (w then a: diagonally). --gui opens a PyBullet window that follows the "
+    "session (it needs a display). Real clock: a person drives in real time."
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--user", required=True, help="your user name (letters, digits, _.-)")
     add_session_flags(parser, clock=False)
+    parser.add_argument(
+        "--gui", action="store_true", help="also watch the scene in a PyBullet window"
+    )
     parser.add_argument(
         "--timeout",
         type=number(0.0, strict=True),
@@ -45,6 +55,9 @@ def run(args: argparse.Namespace) -> int:
     if not sys.stdin.isatty():
         print("assist drive: needs a terminal (stdin is not a TTY)", file=sys.stderr)
         return 2
+    if args.gui and not os.environ.get("DISPLAY"):
+        print("assist drive: --gui needs a display (DISPLAY is not set)", file=sys.stderr)
+        return 2
     with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as zsession:
         try:
             wait_for_services(zsession, timeout=args.timeout)
@@ -61,7 +74,32 @@ def run(args: argparse.Namespace) -> int:
         )
         screens.append(Screen(runner))
         try:
-            drive(runner, screens[0])
+            with _viewer(args, runner.client.user, runner.client.session):
+                drive(runner, screens[0])
         finally:
             runner.end()
     return 0
+
+
+@contextlib.contextmanager
+def _viewer(args: argparse.Namespace, user: str, session: str):
+    """`assist view` on this session in a process of its own (with --gui), for as long
+    as the drive lasts."""
+    if not args.gui:
+        yield
+        return
+    from services.bus import flags_from_args
+
+    flags = flags_from_args(args) + [a for e in args.connect for a in ("-e", e)]
+    if args.mode:
+        flags += ["-m", args.mode]
+    viewer = subprocess.Popen(
+        [sys.executable, "-m", "cli", "view", user, session, *flags],
+        stdout=subprocess.DEVNULL,  # the terminal is the driver's screen
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        yield
+    finally:
+        viewer.terminate()
+        viewer.wait(timeout=5)

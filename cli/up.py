@@ -20,7 +20,9 @@ DESCRIPTION = (
     f"Start the {', '.join(s.name for s in SERVICES)} services as processes on loopback peers "
     "(no router needed), wait until all are live, print where they listen. Ctrl-C stops all "
     "of them. -l gives the services' endpoints in that order; a missing one takes the next "
-    "port. A service that dies is restarted. A service's own flags go to that service."
+    "port. It refuses to start on ports already in use, saying what holds them. A service "
+    "that dies is restarted; one that dies at start 3 times in a row is given up, and "
+    "`assist up` exits 1 with the reason. A service's own flags go to that service."
 )
 
 

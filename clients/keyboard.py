@@ -2,12 +2,17 @@
 
     assist drive --user alice --difficulty hard --arbitration aggressive
 
-Keys (hold them: the terminal's key repeat keeps an axis moving):
+Keys toggle a motion on its axis: press once to start, again to stop; the opposite key
+reverses it; x stops everything. (A terminal reports key presses but not releases, and
+repeats only the last key held, so two held keys cannot be told apart from one: toggles let
+w then a move diagonally. A held key's repeats are one press.)
     w/s  forward/back (x)     a/d  left/right (y)     r/f  up/down (z)
     j/l  turn (yaw)           i/k  tilt (pitch)       u/o  roll
-    space  close the gripper (ends the episode)       n  next episode      q  quit
-The bars show the posterior of each goal, the predicted one marked, with the confidence
-and alpha (how much the robot leads). The real clock only: a person drives in real time.
+    x  stop    space  close the gripper (ends the episode)    n  next episode    q  quit
+Each goal's line shows the robot's belief in it as a bar (the predicted one marked, with
+the confidence and alpha: how much the robot leads), and where its nearest grasp is from
+the hand, in cm. `assist drive --gui` also opens a window on the scene. The real clock
+only: a person drives in real time.
 
 The person is a Teleoperator (protocols/teleop.py) like any simulated user: the session
 runner (clients/runner.py) asks `KeyboardUser.act` for each tick's input.
@@ -26,9 +31,9 @@ from protocols.messages import DEMO, ERROR
 from protocols.pacing import CycleTimer
 from protocols.teleop import Observation, UserInput
 
-LINEAR_SPEED = 0.10  # m/s per held key
-ANGULAR_SPEED = 0.6  # rad/s per held key
-HOLD_S = 0.15  # a key counts as held this long after its last repeat
+LINEAR_SPEED = 0.10  # m/s on an axis
+ANGULAR_SPEED = 0.6  # rad/s about an axis
+REPEAT_GAP_S = 0.3  # a key seen again sooner than this is being held: its repeats are one press
 SCREEN_HZ = 20.0
 NO_LIMIT = 10**9  # ticks: a person's episode lasts until they end it
 KEYS = {
@@ -47,61 +52,82 @@ KEYS = {
 }
 
 
-def twist_from_keys(held: set[str]) -> tuple[list[float], list[float]]:
-    """The twist the held keys ask for (opposite keys cancel)."""
-    twist = np.zeros(6)
-    for key in held:
-        if key in KEYS:
-            axis, sign = KEYS[key]
-            twist[axis] += sign * (LINEAR_SPEED if axis < 3 else ANGULAR_SPEED)
-    return twist[:3].tolist(), twist[3:].tolist()
+SPEEDS = np.array([LINEAR_SPEED] * 3 + [ANGULAR_SPEED] * 3)
 
 
-def belief_bars(posterior: list[float], names: list[str], predicted: int, width: int) -> list[str]:
-    """One line per goal: name, a bar as long as its probability, the number."""
+def toggle(axes: np.ndarray, key: str) -> None:
+    """A movement key's press: its direction on its axis on, or off if it was on."""
+    axis, sign = KEYS[key]
+    axes[axis] = 0 if axes[axis] == sign else sign
+
+
+def where(offset: np.ndarray) -> str:
+    """An offset from the hand in the person's words: its length and the moves it takes
+    (x forward, y left, z up), in cm."""
+    words = (("fwd", "back"), ("left", "right"), ("up", "down"))
+    parts = [
+        f"{(ahead if v > 0 else behind)} {abs(v) * 100:.0f}"
+        for v, (ahead, behind) in zip(offset, words, strict=True)
+        if abs(v) >= 0.01
+    ]
+    return f"{np.linalg.norm(offset) * 100:4.0f} cm  {' '.join(parts) or 'here'}"
+
+
+def belief_bars(
+    posterior: list[float], names: list[str], predicted: int, width: int, offsets=None
+) -> list[str]:
+    """One line per goal: name, a bar as long as its probability, the number, and (given
+    `offsets`) where the goal is from the hand."""
     lines = []
     label = max((len(n) for n in names), default=4)
-    room = max(5, width - label - 14)
+    room = max(5, width - label - 14 - (34 if offsets is not None else 0))
     for i, (name, p) in enumerate(zip(names, posterior, strict=False)):
         mark = ">" if i == predicted else " "
         bar = "#" * round(p * room)
-        lines.append(f"{mark} {name:<{label}} {bar:<{room}} {p:5.2f}")
+        line = f"{mark} {name:<{label}} {bar:<{room}} {p:5.2f}"
+        lines.append(line if offsets is None else f"{line}  {where(offsets[i])}")
     return lines
 
 
 class KeyboardUser:
     """The person at the keyboard, as a Teleoperator: each act() reads the keys pressed
-    since the last tick; with no movement key held, no input (the robot's deadman holds)."""
+    since the last tick; with every axis stopped, no input (the robot's deadman holds)."""
 
-    def __init__(self, window):
+    def __init__(self, window, clock=time.monotonic):
         self.window = window
-        self.pressed: dict[str, float] = {}
+        self.clock = clock
+        self.axes = np.zeros(6)  # -1, 0 or +1 on each of x, y, z, roll, pitch, yaw
+        self.seen: dict[str, float] = {}  # when each movement key last came
         self.close_asked = self.next_asked = self.quit_asked = False
 
     def poll(self) -> None:
-        now = time.monotonic()
         while (code := self.window.getch()) != -1:
             key = chr(code).lower() if 0 <= code < 256 else ""
+            now = self.clock()
             if key == "q":
                 self.quit_asked = True
             elif key == "n":
                 self.next_asked = True
             elif key == " ":
                 self.close_asked = True
+            elif key == "x":
+                self.axes[:] = 0
             elif key in KEYS:
-                self.pressed[key] = now
+                held = now - self.seen.get(key, -1e9) < REPEAT_GAP_S
+                self.seen[key] = now
+                if not held:
+                    toggle(self.axes, key)
 
     def act(self, seen: Observation) -> UserInput | None:
         self.poll()
         if self.close_asked:
             self.close_asked = False
+            self.axes[:] = 0
             return UserInput.still(close=True)
-        now = time.monotonic()
-        held = {k for k, t in self.pressed.items() if now - t < HOLD_S}
-        if not held:
+        if not self.axes.any():
             return None
-        linear, angular = twist_from_keys(held)
-        return UserInput(np.array(linear), np.array(angular))
+        twist = self.axes * SPEEDS
+        return UserInput(twist[:3], twist[3:])
 
 
 class Screen:
@@ -137,22 +163,33 @@ class Screen:
             error, outcome = self.error, self.outcome
         client = runner.client
         lines = [f"user {client.user}  session {client.session}  episode {runner.episode}", ""]
+        hand = np.array(state["position"])
+        offsets = [self._nearest(k, hand) - hand for k in range(len(self.names))]
         if belief is not None:
-            lines += belief_bars(belief["posterior"], self.names, belief["predicted"], width)
+            lines += belief_bars(
+                belief["posterior"], self.names, belief["predicted"], width, offsets
+            )
             lines.append("")
             lines.append(
                 f"confidence {belief['confidence']:.2f}  alpha {belief['alpha']:.2f}  "
                 f"{belief['status']}"
             )
         else:
+            uniform = [1.0 / len(self.names)] * len(self.names)
+            lines += belief_bars(uniform, self.names, -1, width, offsets)
             lines.append("(move to see the robot's belief)")
         x, y, z = state["position"]
         lines.append(
             f"hand at ({x:+.3f}, {y:+.3f}, {z:+.3f}) m  "
             f"{'holding' if state['holding'] else 'moving'}"
         )
-        keys = "w/s a/d r/f move  j/l i/k u/o turn  space close  n next  q quit"
+        keys = "w/s a/d r/f move  j/l i/k u/o turn (each toggles)  x stop  space close  n next  q"
         return [*lines, "", outcome, error, "", keys]
+
+    def _nearest(self, goal: int, hand: np.ndarray) -> np.ndarray:
+        grasps = self.runner.client.started["scene"]["objects"][goal]["grasps"]
+        positions = np.array([g["position"] for g in grasps])
+        return positions[int(np.argmin(np.linalg.norm(positions - hand, axis=1)))]
 
 
 def drive(runner: SessionRunner, screen: Screen) -> None:

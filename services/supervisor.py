@@ -282,8 +282,10 @@ def running_at(endpoints: list[str]) -> str:
     (name and pid), or that something else holds them."""
     import zenoh
 
+    config = zenoh_config(connect=endpoints, mode="client")
+    config.insert_json5("transport/unicast/open_timeout", "1000")  # ms: a mute listener
     try:
-        with zenoh.open(zenoh_config(connect=endpoints, mode="client")) as zsession:
+        with zenoh.open(config) as zsession:
             alive = alive_services(zsession, timeout=1.0)
     except zenoh.ZError:
         alive = {}

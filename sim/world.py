@@ -134,6 +134,11 @@ class World:
         for j in FINGER_JOINTS:
             self.bullet.resetJointState(self.robot, j, fingers)
 
+    def show(self, joints: np.ndarray, aperture: float) -> None:
+        """Put the arm in a posture, as a viewer shows what another world does (no physics,
+        no motors: nothing here moves on its own)."""
+        self._set_joints(np.asarray(joints, dtype=float), float(aperture) / 2)
+
     def _solve_ik(self, position: np.ndarray, orientation: np.ndarray) -> np.ndarray | None:
         """Joint angles within limits putting the grasp point at a pose, or None.
 

@@ -4,6 +4,10 @@ import tempfile
 
 import numpy as np
 import pytest
+import zenoh
+
+from services.bus import zenoh_config
+from services.supervisor import Supervisor
 
 _STORE_DIR: str | None = None
 
@@ -24,3 +28,23 @@ def pytest_unconfigure(config):
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)
+
+
+@pytest.fixture(scope="session")
+def services(tmp_path_factory):
+    """One set of services for every test that needs running ones (each test its own
+    user names, so they stay apart)."""
+    log = tmp_path_factory.mktemp("services") / "services.log"
+    supervisor = Supervisor.on_free_ports(log_path=log)
+    supervisor.start()
+    try:
+        supervisor.wait_ready()
+        yield supervisor
+    finally:
+        supervisor.stop()
+
+
+@pytest.fixture
+def zsession(services):
+    with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
+        yield zsession

@@ -1,15 +1,84 @@
-from clients.keyboard import ANGULAR_SPEED, LINEAR_SPEED, belief_bars, twist_from_keys
+"""The keyboard client: toggled axes (a terminal gives presses, not releases), belief bars
+with where each goal is from the hand."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from clients.keyboard import ANGULAR_SPEED, LINEAR_SPEED, KeyboardUser, belief_bars, where
+from protocols.teleop import Observation
+
+SEEN = Observation(0.0, np.zeros(3), np.array([0.0, 0.0, 0.0, 1.0]), np.zeros(3))
 
 
-def test_held_keys_make_a_twist_and_opposites_cancel():
-    linear, angular = twist_from_keys({"w", "r", "j"})
-    assert linear == [LINEAR_SPEED, 0.0, LINEAR_SPEED]
-    assert angular == [0.0, 0.0, ANGULAR_SPEED]
-    assert twist_from_keys({"a", "d", "x"}) == ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])
+class Keys:
+    """A terminal that delivers scripted key presses, each at its own time."""
+
+    def __init__(self):
+        self.queue: list[tuple[float, int]] = []
+        self.now = 0.0  # when the next press comes
+        self.clock = 0.0  # when the key being read came
+
+    def press(self, keys: str, every: float = 0.5) -> None:
+        for key in keys:
+            self.queue.append((self.now, ord(key)))
+            self.now += every
+
+    def getch(self) -> int:
+        if not self.queue:
+            return -1
+        self.clock, code = self.queue.pop(0)
+        return code
 
 
-def test_belief_bars_mark_the_prediction_and_scale_with_probability():
+def user_on(keys: Keys) -> KeyboardUser:
+    return KeyboardUser(keys, clock=lambda: keys.clock)
+
+
+def test_keys_toggle_their_axis_so_two_axes_move_at_once():
+    keys = Keys()
+    person = user_on(keys)
+    assert person.act(SEEN) is None  # nothing pressed: hands off, the deadman holds
+    keys.press("wa")
+    command = person.act(SEEN)
+    np.testing.assert_allclose(command.linear, [LINEAR_SPEED, LINEAR_SPEED, 0.0])
+    keys.press("d")  # the opposite key reverses its axis
+    np.testing.assert_allclose(person.act(SEEN).linear, [LINEAR_SPEED, -LINEAR_SPEED, 0.0])
+    keys.press("wj")  # w again stops x; j turns about z
+    command = person.act(SEEN)
+    np.testing.assert_allclose(command.linear, [0.0, -LINEAR_SPEED, 0.0])
+    np.testing.assert_allclose(command.angular, [0.0, 0.0, ANGULAR_SPEED])
+    keys.press("x")
+    assert person.act(SEEN) is None
+
+
+def test_a_held_key_s_repeats_are_one_press():
+    keys = Keys()
+    person = user_on(keys)
+    keys.press("wwwwwwww", every=0.03)  # the terminal's auto-repeat while w is held
+    np.testing.assert_allclose(person.act(SEEN).linear, [LINEAR_SPEED, 0.0, 0.0])
+    keys.now += 0.5
+    keys.press("w")  # released, then pressed again: stop
+    assert person.act(SEEN) is None
+
+
+def test_space_closes_and_stops_and_the_session_keys_are_noted():
+    keys = Keys()
+    person = user_on(keys)
+    keys.press("w ")
+    assert person.act(SEEN).close
+    assert person.act(SEEN) is None
+    keys.press("nq")
+    person.poll()
+    assert person.next_asked and person.quit_asked
+
+
+def test_belief_bars_mark_the_prediction_scale_with_probability_and_say_where():
     lines = belief_bars([0.7, 0.2, 0.1], ["mug", "box", "can"], predicted=0, width=40)
     assert lines[0].startswith(">") and not lines[1].startswith(">")
     assert lines[0].count("#") > lines[1].count("#") > lines[2].count("#")
     assert lines[0].endswith("0.70")
+    offsets = [np.array([0.12, 0.05, -0.2]), np.array([0.0, -0.3, 0.0]), np.zeros(3)]
+    lines = belief_bars([0.7, 0.2, 0.1], ["mug", "box", "can"], 0, 100, offsets)
+    assert lines[0].endswith("fwd 12 left 5 down 20") and lines[1].endswith("right 30")
+    assert where(np.zeros(3)).endswith("here")

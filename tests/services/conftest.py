@@ -1,35 +1,11 @@
-"""Services started as real processes on free loopback ports, multicast off."""
+"""What the services tests share (their running services are tests/conftest.py's)."""
 
 from __future__ import annotations
 
 import threading
 import time
 
-import pytest
 import zenoh
-
-from services.bus import zenoh_config
-from services.supervisor import Supervisor
-
-
-@pytest.fixture(scope="session")
-def services(tmp_path_factory):
-    """One set of services for every test that needs running ones (each test its own
-    user names, so they stay apart)."""
-    log = tmp_path_factory.mktemp("services") / "services.log"
-    supervisor = Supervisor.on_free_ports(log_path=log)
-    supervisor.start()
-    try:
-        supervisor.wait_ready()
-        yield supervisor
-    finally:
-        supervisor.stop()
-
-
-@pytest.fixture
-def zsession(services):
-    with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
-        yield zsession
 
 
 class Inbox:

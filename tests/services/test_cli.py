@@ -70,7 +70,7 @@ def test_clients_without_services_say_so():
     nowhere = f"tcp/127.0.0.1:{free_port_base(1)}"
     result = run("status", "-e", nowhere, "--timeout", "0.3")
     assert result.returncode == 1 and "no service is alive" in result.stdout
-    result = run("simulate", "-e", nowhere, "--timeout", "0.5")
+    result = run("simulate", "--use-running", "-e", nowhere, "--timeout", "0.5")
     assert result.returncode == 2 and "services not alive" in result.stderr
     result = run("status", "--cfg", "nonsense")
     assert result.returncode == 2 and "KEY:VALUE" in result.stderr
@@ -116,24 +116,14 @@ def test_demo_quick_in_process_prints_one_json_object(tmp_path):
 
 @pytest.mark.slow
 def test_demo_end_to_end_through_the_services(tmp_path):
-    """The main job, small: the study and the P comparison with every simulated user a
-    client of services started for the run; the table, demo.json and the plots."""
+    """The main job, small, all of it through services started for the run: the table,
+    demo.json in the run's folder, and the plots."""
     result = run(
-        "demo",
-        "--scenes",
-        "1",
-        "--modes",
-        "none",
-        "--p-scenes",
-        "1",
-        "--no-progress",
-        "--out",
-        str(tmp_path),
+        "demo", "--full", "--quick", "--modes", "none", "--no-progress", "--out", str(tmp_path)
     )
     assert result.returncode == 0, result.stderr
     assert "difficulty" in result.stdout and "target" in result.stdout
-    assert "P on tasks with an obstacle" in result.stdout
-    summary = json.loads((tmp_path / "demo.json").read_text())
+    summary = json.loads((tmp_path / "latest" / "demo.json").read_text())
     for difficulty in ("easy", "hard"):
         for strategy in ("direct", "axis", "over", "around"):
             cell = summary["prediction"][difficulty][strategy]
@@ -141,16 +131,65 @@ def test_demo_end_to_end_through_the_services(tmp_path):
         for condition in ("right", "wrong"):
             cell = summary["arbitration"][difficulty][condition]["none"]
             assert cell["time_s"] > 0 and 0.0 <= cell["success_rate"] <= 1.0
+            assert cell["time_s_ci95"] >= 0 and cell["timeouts"] >= 0 and cell["n"] == 4
     assert summary["episodes"] == 2 * 4 * 2
     assert "easy_direct_frac_correct>=0.8" in summary["targets"]
-    comparison = summary["p_comparison"]
-    for difficulty in ("hard", "wall"):  # one scene, every strategy
-        for mode in ("straight", "optimised"):
-            assert comparison[difficulty][mode]["episodes"] == 4
+    assert "p_comparison" not in summary and "services_check" not in summary
     for path in summary["plots"].values():
         with open(path, "rb") as png:
             assert png.read(8) == b"\x89PNG\r\n\x1a\n"
-    assert set(summary["plots"]) == {"fig2_completion_time", "fig3_prediction", "p_comparison"}
+    assert set(summary["plots"]) == {"fig2_completion_time", "fig3_prediction"}
+
+
+def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_path):
+    """In process (the P comparison too), then a segment again through the services, the
+    optimised P among it; each run its own folder."""
+    first = run(
+        "demo",
+        "--quick",
+        "--modes",
+        "none",
+        "--p-scenes",
+        "1",
+        "--check",
+        "1",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+        "--name",
+        "first",
+    )
+    assert first.returncode == 0, first.stderr
+    assert "P on tasks with an obstacle" in first.stdout
+    assert "through the services: 6 of 6 episodes (4 sessions) the same" in first.stdout
+    summary = json.loads((tmp_path / "first" / "demo.json").read_text())
+    assert summary["services_check"] == {"sessions": 4, "episodes": 6, "same": 6, "different": []}
+    for difficulty in ("hard", "wall"):  # one scene, every strategy, each P
+        for policy in ("straight", "optimised"):
+            assert summary["p_comparison"][difficulty][policy]["episodes"] == 4
+    second = run(
+        "demo",
+        "--quick",
+        "--in-process",
+        "--modes",
+        "none",
+        "--json",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
+        "--name",
+        "second",
+    )
+    assert second.returncode == 0, second.stderr
+    assert "services_check" not in json.loads(second.stdout)
+    assert (tmp_path / "latest").resolve() == (tmp_path / "second").resolve()
+    assert sorted(p.name for p in (tmp_path / "first").iterdir()) == [
+        "demo.json",
+        "fig2_time.png",
+        "fig3_prediction.png",
+        "p_comparison.png",
+        "services.log",
+    ]
 
 
 def test_bench_tick_prints_its_figures():

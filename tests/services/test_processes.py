@@ -3,6 +3,7 @@ and everything as clients of a router."""
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -171,3 +172,78 @@ def test_services_as_clients_of_a_router_end_to_end():
             (result,) = session.run([EpisodeSpec(params, 0, "aggressive", 9)])
             assert session.demos[0]["outcome"] in ("closed", "ended")
             assert result.ticks > 50
+
+
+def test_assist_up_refuses_ports_already_in_use_and_says_by_what():
+    import socket
+
+    with socket.socket() as squatter:  # not an assist service
+        squatter.bind(("127.0.0.1", 0))
+        squatter.listen()
+        port = squatter.getsockname()[1]
+        result = subprocess.run(
+            [sys.executable, "-m", "cli", "up", "-l", f"tcp/127.0.0.1:{port}"],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=60,
+        )
+    assert result.returncode == 1
+    assert f"tcp/127.0.0.1:{port} in use by a program that is not an assist service" in (
+        result.stderr
+    )
+    with Supervisor.on_free_ports() as running:  # a first `assist up`
+        running.wait_ready()
+        endpoints = [running.endpoints[name] for name in SERVICE_NAMES]
+        result = subprocess.run(
+            [sys.executable, "-m", "cli", "up", *[a for e in endpoints for a in ("-l", e)]],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=60,
+        )
+        pids = {name: proc.pid for name, proc in running.procs.items()}
+    assert result.returncode == 1 and len(result.stderr.strip().splitlines()) == 1
+    for name, pid in pids.items():
+        assert f"{name} (pid {pid})" in result.stderr
+
+
+def test_a_service_that_dies_at_start_is_given_up_with_its_reason(tmp_path):
+    broken = Supervisor.on_free_ports(
+        extra={"robot": ["--no-such-flag"]}, log_path=tmp_path / "services.log"
+    )
+    broken.start()
+    try:
+        started = time.monotonic()
+        with pytest.raises(RuntimeError) as info:
+            broken.wait_ready(timeout=60)
+        assert time.monotonic() - started < 30
+    finally:
+        broken.stop()
+    message = str(info.value)
+    assert "robot exited with 2 at start 3 times in a row" in message
+    assert "unrecognized arguments: --no-such-flag" in message
+    assert broken.restarts == 2
+
+
+def test_simulated_users_get_a_store_of_their_own(tmp_path):
+    from services.store import Store
+
+    own = tmp_path / "sim.db"
+    command = [sys.executable, "-m", "cli", "simulate", "--users", "1", "--episodes", "2"]
+    result = subprocess.run(
+        [*command, "--json", "--db", str(own)], capture_output=True, text=True, cwd=ROOT
+    )
+    assert result.returncode == 0, result.stderr
+    assert f"their store: {own}" in result.stderr
+    with Store(own) as store:
+        assert store.users() == ["sim-direct-0-0"]
+        assert len(store.demos("sim-direct-0-0")) == 2
+        assert store.sessions("sim-direct-0-0")[0]["outcome"] == "ended"
+    default = Path(os.environ["ASSIST_DB"])
+    if default.exists():
+        with Store(default) as store:
+            assert "sim-direct-0-0" not in store.users()
+    again = subprocess.run([*command, "--json"], capture_output=True, text=True, cwd=ROOT)
+    assert again.returncode == 0 and "(temporary: --db FILE keeps it)" in again.stderr
+    assert json.loads(again.stdout) == json.loads(result.stdout)  # nothing learned carried over

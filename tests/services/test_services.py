@@ -249,9 +249,9 @@ def test_status_and_simulate_commands_against_running_services(services):
     report = json.loads(status.stdout)
     assert set(report) == {"robot", "assist", "goal-learner"}
     assert report["assist"]["stats"]["service"] == "assist"
-    optimised = ["--difficulty", "wall", "--policy", "optimised"]
+    users = ["--users", "2", "--episodes", "1", "--difficulty", "wall", "--policy", "optimised"]
     simulate = subprocess.run(
-        [*cli, "simulate", *flags, "--users", "2", "--episodes", "1", "--json", *optimised],
+        [*cli, "simulate", "--use-running", *flags, *users, "--json"],
         capture_output=True,
         text=True,
         timeout=120,
