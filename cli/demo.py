@@ -107,8 +107,17 @@ def _run_folder(args: argparse.Namespace) -> Path:
     name = args.name or datetime.now().strftime("%Y%m%d-%H%M%S")
     if Path(name).name != name or name in ("", ".", "..", "latest"):
         raise ValueError(f"--name {name!r}: give a plain folder name, not 'latest'")
+    if args.name is None:  # two runs in one second get a folder each
+        stamp, n = name, 1
+        while (base / name).exists():
+            n += 1
+            name = f"{stamp}-{n}"
     folder = base / name
-    folder.mkdir(parents=True, exist_ok=args.name is not None)
+    folder.mkdir(parents=True, exist_ok=True)
+    from sim.report import FIGURES
+
+    for old in ("demo.json", "services.log", *FIGURES.values()):  # nothing of a last run
+        (folder / old).unlink(missing_ok=True)
     latest = base / "latest"
     if latest.is_symlink() or not latest.exists():
         latest.unlink(missing_ok=True)

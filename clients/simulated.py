@@ -14,7 +14,7 @@ import dataclasses
 import logging
 import threading
 from collections.abc import Callable, Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor, as_completed
 
 import numpy as np
 import zenoh
@@ -135,7 +135,7 @@ class ServicesRunner:
         with ThreadPoolExecutor(self.concurrency, thread_name_prefix="sim-user") as pool:
             futures = [pool.submit(self._session, plan) for plan in plans]
             try:
-                for future in futures:
+                for future in as_completed(futures):  # as they end: progress shows at once
                     yield future.result()
             except BaseException:
                 for future in futures:
