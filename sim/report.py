@@ -29,17 +29,26 @@ CONDITIONS_CAPTION = (
     "points at the wrong goal.  Bars: the mean over n episodes, with its 95% interval; an "
     "episode that timed out counts as 40 s, and x k marks k time-outs."
 )
+FIGURES = {  # figure name -> file name in a run folder
+    "fig2_completion_time": "fig2_time.png",
+    "fig3_prediction": "fig3_prediction.png",
+    "p_comparison": "p_comparison.png",
+}
 
 
 def plots(summary: dict, result, out: Path) -> dict[str, str]:
     """Every figure the summary has the data for, written under `out`: name -> path."""
-    written = {"fig2_completion_time": plot_completion_times(summary, out / "fig2_time.png")}
+    written = {
+        "fig2_completion_time": plot_completion_times(
+            summary, out / FIGURES["fig2_completion_time"]
+        )
+    }
     if result.trace is not None:
-        path = out / "fig3_prediction.png"
+        path = out / FIGURES["fig3_prediction"]
         written["fig3_prediction"] = plot_prediction_trace(result.trace, path)
     if "p_comparison" in summary:
         written["p_comparison"] = plot_p_comparison(
-            summary["p_comparison"], out / "p_comparison.png"
+            summary["p_comparison"], out / FIGURES["p_comparison"]
         )
     return {name: str(path) for name, path in written.items()}
 
