@@ -123,6 +123,7 @@ def _wire_demo(demo: dict, scene, user: str, episode: int) -> dict:
     out.update({k: demo[k].tolist() for k in ("time", "position", "orientation")})
     out.update({k: demo[k].tolist() for k in ("user_twist", "command_twist", "posterior")})
     out.update(
+        demo_id=f"{user}-bench-{episode}",
         user=user,
         session="bench",
         episode=episode,

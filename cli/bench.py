@@ -22,6 +22,8 @@ BENCHES = {
     "learning": "held-out prediction of simulated users after 0-10 demos, against the default "
     "and the true weights",
     "trajopt": "CHOMP against RRT-Connect on wall scenes: success, times, repeatability",
+    "faults": "joint limits, deadman, demos, order, leases and stopping under kills and "
+    "extreme input",
 }
 DESCRIPTION = (
     "Benchmarks print figures measured here and now; compare ratios, not absolute times, "

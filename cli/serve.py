@@ -8,6 +8,10 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import logging
+import os
+import sys
+import threading
 
 from services.bus import add_zenoh_flags
 from services.registry import SERVICES
@@ -39,10 +43,32 @@ def run(args: argparse.Namespace) -> int:
     from services.registry import serve, spec_of
     from services.supervisor import install_stop_signals
 
-    install_stop_signals()
+    stop = threading.Event()
+    install_stop_signals(stop)
     spec = spec_of(args.service)
     config = zenoh_config(args, listen=[spec.endpoint()])
     flags = {flag.dest: getattr(args, flag.dest) for flag in spec.flags}
-    with contextlib.suppress(KeyboardInterrupt):
-        serve(spec.name, config, **flags)
-    return 0
+    code = 1
+    try:
+        serve(spec.name, config, stop=stop, **flags)
+        code = 0
+    except KeyboardInterrupt:
+        code = 0
+    except SystemExit as exc:
+        code = exc.code if isinstance(exc.code, int) else 1
+    except BaseException:
+        logging.getLogger("assist.serve").exception("service=%s failed", spec.name)
+    finally:
+        exit_now(code)
+    return code
+
+
+def exit_now(code: int) -> None:
+    """End the process once the service has closed (its Zenoh session, its store): skip the
+    interpreter's teardown of torch, cvxpy and pybullet (0.15-0.3 s a service, more on a
+    busy host), which keeps nothing safe that close() has not already."""
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(Exception):
+            stream.flush()
+    os._exit(code)

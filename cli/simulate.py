@@ -105,6 +105,9 @@ def run(args: argparse.Namespace) -> int:
         except ProtocolError as error:
             print(f"assist simulate: {error.message}", file=sys.stderr)
             return 2
+        except (RuntimeError, TimeoutError) as error:  # e.g. a --db another learner writes
+            print(f"assist simulate: its services did not start: {error}", file=sys.stderr)
+            return 2
         print(f"assist simulate: the users go to {where}", file=sys.stderr)
         results = [
             r

@@ -19,8 +19,8 @@ HELP = "start every service, each its own process, until Ctrl-C"
 DESCRIPTION = (
     f"Start the {', '.join(s.name for s in SERVICES)} services as processes on loopback peers "
     "(no router needed), wait until all are live, print where they listen. Ctrl-C stops all "
-    "of them. -l gives the services' endpoints in that order; a missing one takes the next "
-    "port. It refuses to start on ports already in use, saying what holds them. A service "
+    "of them within 2 s. -l gives the services' endpoints in that order; a missing one takes "
+    "the next port. It refuses to start on ports already in use, saying what holds them. A service "
     "that dies is restarted; one that dies at start 3 times in a row is given up, and "
     "`assist up` exits 1 with the reason. A service's own flags go to that service."
 )
@@ -81,8 +81,8 @@ def run(args: argparse.Namespace) -> int:
         verbose=args.verbose,
         extra=extra,
     )
-    supervisor.start()
-    try:
+    try:  # Ctrl-C from here on stops what has started (a repeat is ignored while it does)
+        supervisor.start()
         supervisor.wait_ready(timeout=args.timeout)
         for name, proc in supervisor.procs.items():
             where = supervisor.endpoints.get(name) if supervisor.mode != "client" else "client"

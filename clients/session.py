@@ -43,7 +43,10 @@ class SessionClient:
 
     The client names its session and subscribes to the session's topics *before* asking
     for it, so that the robot's first state after the first input cannot be lost (a put
-    right after a remote subscriber appears may be dropped; see docs/protocol.md).
+    right after a remote subscriber appears may be dropped; see docs/protocol.md). It holds
+    the session's lease (a liveliness token) from then until close(): when this process
+    goes, the session ends, its demo saved. Inputs carry a sequence number and queries the
+    last one sent, so the service handles them in the order they were sent.
     """
 
     def __init__(self, zsession: zenoh.Session, user: str, name: str | None = None):
@@ -57,6 +60,8 @@ class SessionClient:
         self._input = zsession.declare_publisher(
             self.keys["input"], express=True, congestion_control=zenoh.CongestionControl.BLOCK
         )
+        self._lease = zsession.liveliness().declare_token(keys.lease_key(self.user, self.session))
+        self._sent = 0  # inputs sent: the next one's seq
         self._closed = False
 
     @classmethod
@@ -91,18 +96,25 @@ class SessionClient:
 
     def send(self, command: UserInput, tick: int | None = None, sent_ns: int | None = None):
         """One input (`tick`: the state it answers, on the simulated clock)."""
-        self._input.put(command.message(tick, sent_ns))
+        self._input.put(command.message(tick, sent_ns, self._sent))
+        self._sent += 1
+
+    def _after(self) -> dict:
+        """A query's `after`: the seq of the last input sent before it."""
+        return {"after": self._sent - 1} if self._sent else {}
 
     def next_episode(self, arbitration: str | None = None) -> dict:
-        body = {} if arbitration is None else {"arbitration": arbitration}
+        body = (
+            self._after() if arbitration is None else {"arbitration": arbitration, **self._after()}
+        )
         reply = query(self.zenoh, self.keys["episode"], EPISODE_START.dump(**body), EPISODE_STARTED)
         self.episode = reply["episode"]
         return reply
 
     def end(self) -> dict:
-        """End the session. The assist service publishes the running episode's demo before
-        it answers; close() this client once you have the answer."""
-        return query(self.zenoh, self.keys["end"], SESSION_END.dump(), SESSION_ENDED)
+        """End the session. The assist service has the running episode's demo in its outbox
+        and published before it answers; close() this client once you have the answer."""
+        return query(self.zenoh, self.keys["end"], SESSION_END.dump(**self._after()), SESSION_ENDED)
 
     def close(self) -> None:
         if self._closed:
@@ -112,6 +124,7 @@ class SessionClient:
             subscriber.undeclare()
         self._subscribers.clear()
         self._input.undeclare()
+        self._lease.undeclare()
 
 
 def query_model(zsession: zenoh.Session, user: str, timeout: float = 2.0) -> dict:

@@ -15,6 +15,8 @@ the project uses is built and parsed here, and nowhere else.
     <user>/model/current|history     queryable  the user's learned model (goal-learner)
     <user>/model/updated             put        a new model version      (goal-learner)
     @robot/<user>/<session>/<verb>   queryable  open|reset|close|stats  (robot, for assist)
+    @learner/<user>/<session>/demo   queryable  deliver a demo; ack once stored (goal-learner)
+    @lease/<user>/<session>          liveliness a session's client is alive  (client)
     @<service>/stats                 queryable  a service's counters
     @alive/<service>/<instance>      liveliness tokens
     @bench/<name>                    put        a benchmark's own traffic (bare round trips)
@@ -156,12 +158,47 @@ def parse_robot_key(key: str) -> tuple[str, str, str]:
     return check_name("user", parts[3]), check_name("session", parts[4]), parts[5]
 
 
-def robot_sender(key: str) -> tuple[str | None, str | None]:
-    """Best-effort (user, session) of a robot control key, as `sender_of`."""
+def control_sender(key: str) -> tuple[str | None, str | None]:
+    """Best-effort (user, session) of a service's control key (@robot, @learner), as
+    `sender_of`."""
     parts = _chunks(key)
-    if len(parts) != 6 or parts[2] != "@robot":
+    if len(parts) != 6 or parts[2] not in ("@robot", "@learner"):
         return None, None
     return sender_of("/".join([*parts[:2], *parts[3:]]))
+
+
+# --- demo delivery and leases ----------------------------------------------------------------
+
+
+def learner_demo_key(user: str, session: str) -> str:
+    """Where the assist service delivers a session's demos to the goal-learner (a query,
+    answered once the demo is stored)."""
+    return f"{PREFIX}/@learner/{user}/{session}/demo"
+
+
+EVERY_LEARNER_DEMO = f"{PREFIX}/@learner/*/*/demo"
+
+
+def parse_learner_demo_key(key: str) -> tuple[str, str]:
+    parts = _chunks(key)
+    if len(parts) != 6 or "/".join(parts[:3]) != f"{PREFIX}/@learner" or parts[5] != "demo":
+        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/@learner/<user>/<session>/demo")
+    return check_name("user", parts[3]), check_name("session", parts[4])
+
+
+def lease_key(user: str, session: str) -> str:
+    """A session client's liveliness token: the session lives while it does."""
+    return f"{PREFIX}/@lease/{user}/{session}"
+
+
+EVERY_LEASE = f"{PREFIX}/@lease/*/*"
+
+
+def parse_lease_key(key: str) -> tuple[str, str]:
+    parts = _chunks(key)
+    if len(parts) != 5 or "/".join(parts[:3]) != f"{PREFIX}/@lease":
+        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/@lease/<user>/<session>")
+    return check_name("user", parts[3]), check_name("session", parts[4])
 
 
 # --- services ---------------------------------------------------------------------------------

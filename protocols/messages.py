@@ -17,7 +17,7 @@ CLOCKS = ("real", "sim")
 # The kinds of scene a session may ask for (the `difficulty` field): easy and hard are the
 # study's tasks; wall, scenes for learning how a user moves.
 SCENE_KINDS = ("easy", "hard", "wall")
-OUTCOMES = ("closed", "restarted", "ended")
+OUTCOMES = ("closed", "restarted", "ended", "cut_short")  # cut_short: its service died
 SESSION_OUTCOMES = ("running", "ended")
 STATUSES = ("assisting", "holding", "over")
 POLICIES = ("straight", "optimised")  # the robot's P: straight line, or CHOMP's trajectory
@@ -56,6 +56,9 @@ INPUT = Schema(
         "close": Field("bool", required=False, default=False),
         "tick": Field("int", required=False, low=0),
         "sent_ns": _stamp,
+        # the client's count of its inputs in this session (0, 1, ...): a query naming it in
+        # `after` is handled once every input up to it is (docs/protocol.md, Order)
+        "seq": Field("int", required=False, low=0),
     },
 )
 
@@ -225,7 +228,10 @@ SESSION_STARTED = Schema(
     },
 )
 
-EPISODE_START = Schema("assist.episode.start", 1, {"arbitration": Field("str", required=False)})
+_after = Field("int", required=False, low=0)  # the seq of the client's last input before it
+EPISODE_START = Schema(
+    "assist.episode.start", 1, {"arbitration": Field("str", required=False), "after": _after}
+)
 EPISODE_STARTED = Schema(
     "assist.episode.started",
     1,
@@ -237,7 +243,7 @@ EPISODE_STARTED = Schema(
     },
 )
 
-SESSION_END = Schema("assist.session.end", 1, {})
+SESSION_END = Schema("assist.session.end", 1, {"after": _after})
 SESSION_ENDED = Schema(
     "assist.session.ended",
     1,
@@ -248,6 +254,7 @@ DEMO = Schema(
     "assist.demo",
     1,
     {
+        "demo_id": Field("str"),  # unique: the learner stores a demo id once
         "user": Field("str"),
         "session": Field("str"),
         "episode": Field("int", low=0),
@@ -267,6 +274,18 @@ DEMO = Schema(
         "command_twist": Field("list", item=Field("vector", length=6)),
         "posterior": Field("list", item=Field("vector")),
         "alpha": Field("vector"),
+    },
+)
+
+# The goal-learner's answer to a demo delivered on @learner/<user>/<session>/demo: sent only
+# once the demo is stored; `duplicate`: it had been stored before (nothing learned again).
+DEMO_ACK = Schema(
+    "assist.demo.ack",
+    1,
+    {
+        "demo_id": Field("str"),
+        "duplicate": Field("bool"),
+        "version": Field("int", nullable=True),  # the model version it made, if any
     },
 )
 
@@ -300,6 +319,8 @@ ROBOT_OPEN = Schema(
         "min_goals": Field("int", low=1, high=8),
         "episode": Field("int", required=False, default=0, low=0),
         "resume": Field("object", item=STATE_BODY, required=False, nullable=True),
+        # the assist instance whose session it is: its liveliness gone, the world is freed
+        "owner": Field("str", required=False, nullable=True),
     },
 )
 ROBOT_OPENED = Schema(

@@ -61,8 +61,11 @@ class UserInput:
     def still(cls, close: bool = False) -> UserInput:
         return cls(np.zeros(3), np.zeros(3), close)
 
-    def message(self, tick: int | None = None, sent_ns: int | None = None) -> bytes:
-        """The `assist.input/1` payload (`tick` on the simulated clock)."""
+    def message(
+        self, tick: int | None = None, sent_ns: int | None = None, seq: int | None = None
+    ) -> bytes:
+        """The `assist.input/1` payload (`tick` on the simulated clock; `seq` the client's
+        count of its inputs, which keeps its queries in order with them)."""
         body = {
             "linear": np.asarray(self.linear, dtype=float).tolist(),
             "angular": np.asarray(self.angular, dtype=float).tolist(),
@@ -72,6 +75,8 @@ class UserInput:
             body["tick"] = tick
         if sent_ns is not None:
             body["sent_ns"] = sent_ns
+        if seq is not None:
+            body["seq"] = seq
         return INPUT.dump(**body)
 
 

@@ -9,13 +9,22 @@ answers with the session's keys, its scene and the first state. Each input on
 policy (sim/policies.py: the straight line, or the optimiser's plan, made inline on the
 simulated clock and in a planner process on the real clock, services/planner.py); the
 command goes to the robot, the belief to the user, the tick into the episode's recording.
-Closing the gripper ends the episode; its demonstration is published on `demo`. If the
-robot service disappears (liveliness), sessions hold and tell their users; when it is
-back, they are reopened where the arm was and go on.
+Closing the gripper ends the episode; its demonstration goes into the service's outbox
+(services/outbox.py), is published on `demo` for the session's user, and is delivered to
+the goal-learner on `@learner/<user>/<session>/demo` until it acknowledges it. A running
+episode's rows are journalled in the outbox, so a demo survives this service's death (sent
+as `cut_short` by the next one). If the robot service disappears (liveliness), sessions hold
+and tell their users; when it is back, they are reopened where the arm was and go on.
+
+A session's inputs and its `episode` and `end` queries are handled in the order the client
+sent them: inputs carry `seq`, a query names the last one sent in `after`, and waits for it.
+A session lives while its client's lease (liveliness token) does, or, for a client that holds
+none, until IDLE_S passes without an input or a query.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import secrets
 import sys
@@ -37,6 +46,7 @@ from protocols.messages import (
     BELIEF,
     COMMAND,
     DEMO,
+    DEMO_ACK,
     EPISODE_START,
     EPISODE_STARTED,
     INPUT,
@@ -56,7 +66,9 @@ from protocols.messages import (
 )
 from protocols.schema import ProtocolError, Schema, dumps
 from services.bus import query
-from services.node import ServiceNode, shown
+from services.node import CLOSE_WAIT_S, ServiceNode, drain, shown
+from services.outbox import JOURNAL_TICKS, Outbox, journal_bytes
+from services.outbox import default_path as default_outbox
 from services.planner import BackgroundPlans, PlannerProcess
 from sim.policies import p_policy
 
@@ -67,6 +79,12 @@ ROBOT_TIMEOUT_S = 20.0  # opening a hard scene checks every grasp: allow for a s
 DEMO_PUBLISH_S = 5.0  # `end` answers once the last demo is out, or after this long
 MAX_REAL_DT = 0.05
 MAX_TICKS_AHEAD = 1  # simulated clock: an input may name the tick after the robot's newest
+ORDER_WAIT_S = 2.0  # a query waits this long at most for the inputs sent before it
+IDLE_S = 60.0  # a session whose client holds no lease ends after this long without a word
+ACK_TIMEOUT_S = 30.0  # a goal-learner re-fitting a long history may take a while to store
+RETRY_S = 1.0  # how often unacknowledged demos are sent again
+RETRIED_CODES = ("unavailable", "internal")  # a learner refusing so may take it later
+LEARN_WAIT_S = 5.0  # the next episode waits this long at most for the last demo's model
 
 
 def arbitration_of(spec: str) -> Arbitration:
@@ -101,7 +119,17 @@ class AssistSession:
     last_command: bytes | None = None
     last_command_tick: int = -1
     recording: Recording | None = None
+    demo_id: str = ""
+    journalled: int = 0  # ticks of the running episode in the outbox's journal
+    last_seq: int = -1  # the newest input seq handled
+    barrier: int = -1  # inputs up to this seq were sent before the episode began: stale
+    leased: bool = False  # its client holds a lease (liveliness token)
+    learned: threading.Event | None = None  # set once the last demo is acknowledged
+    last_activity: float = field(default_factory=time.monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def __post_init__(self) -> None:
+        self.handled = threading.Condition(self.lock)  # an input's seq was handled
 
     @property
     def clock(self) -> str:
@@ -117,16 +145,26 @@ class AssistService(ServiceNode):
     Publishes `.../command` (to the robot), `.../belief` (to the user), `.../demo` (one per
     episode), `.../record` (the session's record, at its start and end) and `.../error`.
     Asks the robot's `@robot/<user>/<session>/open|reset|close` and the goal-learner's
-    `<user>/model/current`."""
+    `<user>/model/current`; delivers demos on `@learner/<user>/<session>/demo`. Follows the
+    clients' leases (`@lease/<user>/<session>`)."""
 
-    def __init__(self, config: zenoh.Config):
+    def __init__(self, config: zenoh.Config, outbox: str | None = None):
+        self.outbox = Outbox(outbox or default_outbox())  # refuses a second service first
         super().__init__("assist", config)
         self.sessions: dict[tuple[str, str], AssistSession] = {}
         self.workers = ThreadPoolExecutor(4, thread_name_prefix="assist-query")
         self.demo_writer = ThreadPoolExecutor(1, thread_name_prefix="assist-demo")
         self.robots: set[str] = set()
         self.learners: set[str] = set()
+        self.leases: set[tuple[str, str]] = set()
+        self._acks: dict[str, threading.Event] = {}  # demo id -> set when acknowledged
         self.planner = PlannerProcess()
+        self._stopping = threading.Event()
+        self._wake = threading.Event()
+        self._recover()
+        self._delivery = threading.Thread(target=self._deliver_loop, name="assist-deliver")
+        self._delivery.daemon = True
+        self._delivery.start()
         liveliness = self.zenoh.liveliness()
         self._subs = [
             self.zenoh.declare_subscriber(keys.every_session("input"), self.guard(self._on_input)),
@@ -136,6 +174,7 @@ class AssistService(ServiceNode):
             liveliness.declare_subscriber(
                 keys.every_alive("goal-learner"), self._on_learner_alive, history=True
             ),
+            liveliness.declare_subscriber(keys.EVERY_LEASE, self._on_lease, history=True),
         ]
         self._queryables = [
             self.zenoh.declare_queryable(keys.START_ALL, self._deferred(self._start)),
@@ -176,7 +215,9 @@ class AssistService(ServiceNode):
         except BaseException:
             state_sub.undeclare()
             raise
+        live.leased = (user, name) in self.leases
         self.sessions[(user, name)] = live
+        self._begin_journal(live)
         self.count("sessions")
         self._record(live)
         log.info(
@@ -285,6 +326,7 @@ class AssistService(ServiceNode):
             difficulty=options.difficulty,
             clock=options.clock,
             min_goals=options.min_goals,
+            owner=self.instance,  # the robot frees the world when this service goes
             **resume,
         )
         return self._robot(user, name, "open", body, ROBOT_OPENED)
@@ -294,7 +336,25 @@ class AssistService(ServiceNode):
         live = self.sessions.get((user, session))
         if live is None:
             raise ProtocolError("unknown_session", f"no session {user}/{session}")
+        live.last_activity = time.monotonic()
         return live
+
+    def _in_order(self, live: AssistSession, after: int | None) -> None:
+        """Wait (under live.lock) until the inputs the client sent before this query are
+        handled; any of them still to come afterwards belongs to the episode before."""
+        if after is None:
+            return
+        if not live.handled.wait_for(lambda: live.last_seq >= after, ORDER_WAIT_S):
+            self.count("order.gaps")
+            log.warning(
+                "user=%s session=%s inputs up to %d not seen in %.0f s (newest %d): going on",
+                live.user,
+                live.session,
+                after,
+                ORDER_WAIT_S,
+                live.last_seq,
+            )
+        live.barrier = max(live.barrier, after)
 
     def _next_episode(self, key: str, payload: bytes) -> bytes:
         live = self._live(key)
@@ -302,7 +362,11 @@ class AssistService(ServiceNode):
         spec = request["arbitration"] or live.arbitration_spec
         arbitration = arbitration_of(spec)
         with live.lock:
+            self._in_order(live, request["after"])
             self._finish(live, "restarted")
+            learned = live.learned
+        if learned is not None and self.learners:  # so the new episode has its model
+            learned.wait(LEARN_WAIT_S)
         reply = self._robot(
             live.user,
             live.session,
@@ -321,6 +385,7 @@ class AssistService(ServiceNode):
             live.state, live.pending, live.last_input = reply["state"], None, None
             live.assistant.reset()
             live.recording, live.over = Recording(len(live.scene.objects)), False
+            self._begin_journal(live)
         log.info(
             "user=%s session=%s episode=%d arbitration=%s",
             live.user,
@@ -337,10 +402,28 @@ class AssistService(ServiceNode):
 
     def _end(self, key: str, payload: bytes) -> bytes:
         live = self._live(key)
-        SESSION_END.parse(payload)
+        request = SESSION_END.parse(payload)
+        self._close_session(live, request["after"])
+        return SESSION_ENDED.dump(user=live.user, session=live.session, episodes=live.episode + 1)
+
+    def _expire(self, live: AssistSession, why: str) -> None:
+        """End a session nobody will end: its client is gone (its lease went, or it has
+        been silent for IDLE_S). Its demo is saved as for `end`."""
+        if self.sessions.get((live.user, live.session)) is not live:
+            return
+        log.info("user=%s session=%s expired: %s", live.user, live.session, why)
+        self.count("expired")
+        with contextlib.suppress(ProtocolError):  # ended meanwhile
+            self._close_session(live, None)
+
+    def _close_session(self, live: AssistSession, after: int | None) -> None:
+        """Finish the running episode (its demo safely in the outbox), free the session's
+        keys and its world in the robot, record its end."""
         with live.lock:
+            self._in_order(live, after)
             published = self._finish(live, "ended")
-        if self.sessions.pop((live.user, live.session), None) is None:
+            self._acks.pop(live.demo_id, None)  # nobody waits for it
+        if self.sessions.pop((live.user, live.session), None) is not live:
             raise ProtocolError("unknown_session", f"session {live.user}/{live.session} ended")
         for handle in (live.state_sub, live.command_pub, live.belief_pub):
             handle.undeclare()
@@ -357,7 +440,6 @@ class AssistService(ServiceNode):
         log.info(
             "user=%s session=%s ended after %d episodes", live.user, live.session, live.episode + 1
         )
-        return SESSION_ENDED.dump(user=live.user, session=live.session, episodes=live.episode + 1)
 
     def _record(self, live: AssistSession, ended_at: str | None = None) -> None:
         """The session's record for the store: at its start, and again at its end."""
@@ -387,16 +469,33 @@ class AssistService(ServiceNode):
         key = str(sample.key_expr)
         live = self._live(key)
         message = INPUT.parse(sample.payload.to_bytes())
+        seq = message["seq"]
         with live.lock:
-            if live.over:
-                raise ProtocolError("episode_over", "the episode is over; query `episode`")
-            if live.robot_lost:
-                raise ProtocolError("unavailable", "the robot service is gone; holding")
-            if live.clock == "real":
-                self._latest_state(live)
-            elif not self._in_step(live, message):
-                return  # held until its state arrives
-            self._assist(live, message)
+            if seq is not None and seq <= live.barrier:
+                self.count("stale_inputs")  # sent before the episode it would land in
+                return
+            held = False
+            try:
+                if live.over:
+                    raise ProtocolError("episode_over", "the episode is over; query `episode`")
+                if live.robot_lost:
+                    raise ProtocolError("unavailable", "the robot service is gone; holding")
+                if live.clock == "real":
+                    self._latest_state(live)
+                elif not self._in_step(live, message):
+                    held = True
+                    return  # held until its state arrives
+                self._assist(live, message)
+            finally:
+                if not held:
+                    self._handled(live, seq)
+
+    @staticmethod
+    def _handled(live: AssistSession, seq: int | None) -> None:
+        """An input is done with (under live.lock): wake a query waiting for it."""
+        if seq is not None and seq > live.last_seq:
+            live.last_seq = seq
+            live.handled.notify_all()
 
     def _in_step(self, live: AssistSession, message: dict) -> bool:
         """Simulated clock: whether an input is for the robot's tick now (False: for the
@@ -427,7 +526,10 @@ class AssistService(ServiceNode):
             pending = live.pending
             if pending is not None and pending["tick"] == state["tick"] and not live.over:
                 live.pending = None
-                self._assist(live, pending)
+                try:
+                    self._assist(live, pending)
+                finally:
+                    self._handled(live, pending["seq"])
 
     def _assist(self, live: AssistSession, message: dict) -> None:
         """One assistance tick for one input (under live.lock)."""
@@ -459,6 +561,8 @@ class AssistService(ServiceNode):
             )
         )
         live.recording.add(state["time"], position, orientation, user_twist, step)
+        if live.recording.ticks - live.journalled >= JOURNAL_TICKS:
+            self._journal_rows(live)
 
     def _command(self, live: AssistSession, twist, close: bool, sent_ns) -> None:
         tick = live.state["tick"] if live.clock == "sim" else live.recording.ticks
@@ -512,38 +616,149 @@ class AssistService(ServiceNode):
             recording.ticks,
         )
         if recording.ticks == 0:
+            self.demo_writer.submit(self.outbox.drop_journal, live.demo_id)
             return None
-        header = {
-            "user": live.user,
-            "session": live.session,
-            "episode": live.episode,
-            "outcome": outcome,
-            "at_goal": at_goal,
-            "ticks": recording.ticks,
-            "dt": 1.0 / CONTROL_HZ,
-            "arbitration": live.arbitration_spec,
-            "clock": live.clock,
-            "goals": list(live.assistant.goals.names),
-            "scene": live.scene_message,
-            "model_version": live.model_version,
-        }
+        header = _demo_header(live, outcome, at_goal, recording.ticks)
+        live.learned = self._acks[live.demo_id] = threading.Event()
         self.count("demos")
-        key = keys.session_key(live.user, live.session, "demo")
-        return self.demo_writer.submit(self._publish_demo, key, header, recording)
+        return self.demo_writer.submit(self._save_demo, header, recording.message())
 
-    def _publish_demo(self, key: str, header: dict, recording: Recording) -> None:
-        """Encode a demo column by column on its own thread: one json.dumps of a long
-        episode holds the GIL for ~10 ms, which every other session's input would wait out."""
+    def _save_demo(self, header: dict, columns: dict[str, list]) -> None:
+        """Encode a demo (on the demo thread: one json.dumps of a long episode holds the GIL
+        for ~10 ms, which every other session's input would wait out), put it in the outbox,
+        publish it for the session's user, and wake the delivery to the goal-learner. Raises
+        if the outbox cannot take it, so that `end` says so."""
+        user, session = header["user"], header["session"]
         try:
-            parts = [DEMO.dump(**header)[:-1]]
-            for name, values in recording.message().items():
-                parts.append(b',"' + name.encode() + b'":' + dumps(values))
-            self.zenoh.put(
-                key, b"".join(parts) + b"}", congestion_control=zenoh.CongestionControl.BLOCK
-            )
+            payload = _demo_payload(header, columns)
+            self.outbox.put(header["demo_id"], user, session, header["episode"], payload)
         except Exception:
             self.count("refused.internal")
-            log.exception("demo on %s could not be published", shown(key))
+            log.exception("user=%s session=%s demo could not be saved", user, session)
+            raise
+        self._wake.set()
+        try:
+            self.zenoh.put(
+                keys.session_key(user, session, "demo"),
+                payload,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+        except zenoh.ZError as error:  # the user misses it; the learner will not
+            log.warning("user=%s session=%s demo not published: %s", user, session, error)
+
+    # --- the outbox: journal, recovery, delivery ---------------------------------------------
+
+    def _begin_journal(self, live: AssistSession) -> None:
+        """A new episode (under live.lock or before the session is shared): its demo id, and
+        the journal its rows go into until it ends."""
+        live.demo_id, live.journalled = secrets.token_hex(12), 0
+        header = _demo_header(live, "cut_short", None, 0)
+        self.demo_writer.submit(
+            self._guarded_write, self.outbox.journal, live.demo_id, header, live.recording.widths
+        )
+
+    def _journal_rows(self, live: AssistSession) -> None:
+        """The ticks recorded since the last journal write (under live.lock)."""
+        recording, first = live.recording, live.journalled
+        data = journal_bytes(recording.columns, recording.widths, first, recording.ticks)
+        count = recording.ticks - first
+        live.journalled = recording.ticks
+        self.demo_writer.submit(
+            self._guarded_write, self.outbox.journal_rows, live.demo_id, first, count, data
+        )
+
+    def _guarded_write(self, write, *args) -> None:
+        try:
+            write(*args)
+        except Exception:
+            self.count("journal_failures")
+            if self._should_log(("outbox", "journal")):
+                log.exception("the outbox journal could not be written")
+
+    def _recover(self) -> None:
+        """The episodes a dead assist service left running: their rows so far, as demos
+        marked cut_short, into the outbox to be delivered."""
+        for header, columns in self.outbox.cut_short():
+            ticks = len(columns["time"])
+            if ticks == 0:
+                self.outbox.drop_journal(header["demo_id"])
+                continue
+            header = {**header, "ticks": ticks}
+            self.outbox.put(
+                header["demo_id"],
+                header["user"],
+                header["session"],
+                header["episode"],
+                _demo_payload(header, columns),
+            )
+            self.count("demos.cut_short")
+            log.info(
+                "user=%s session=%s episode=%d cut short at %d ticks: its demo is sent",
+                shown(header["user"]),
+                shown(header["session"]),
+                header["episode"],
+                ticks,
+            )
+
+    def _deliver_loop(self) -> None:
+        """Send the outbox's demos to a goal-learner, oldest first, until each is
+        acknowledged; wait RETRY_S after a try that got none."""
+        while not self._stopping.is_set():
+            self._wake.wait(RETRY_S)
+            self._wake.clear()
+            try:
+                if not self.learners:
+                    continue
+                for item in self.outbox.pending():
+                    if self._stopping.is_set() or not self._deliver(item):
+                        break
+            except Exception:
+                if self._stopping.is_set():
+                    return  # the outbox closed under us
+                self.count("delivery_failures")
+                if self._should_log(("outbox", "delivery")):
+                    log.exception("demo delivery failed; it is tried again")
+
+    def _deliver(self, item: dict) -> bool:
+        """One demo to the goal-learner; False when it got no answer it can act on (the
+        learner is busy or gone: the rest wait with it)."""
+        demo_id = item["demo_id"]
+        try:
+            ack = query(
+                self.zenoh,
+                keys.learner_demo_key(item["user"], item["session"]),
+                item["payload"],
+                DEMO_ACK,
+                ACK_TIMEOUT_S,
+            )
+        except ProtocolError as error:
+            refused = error.code not in RETRIED_CODES
+            self.outbox.failed(demo_id, str(error), refused=refused)
+            if refused:
+                self._acked(demo_id)
+            self.count("demos.refused" if refused else "demos.retried")
+            log.log(
+                logging.WARNING if refused else logging.INFO,
+                "user=%s session=%s episode=%d demo %s: %s",
+                item["user"],
+                item["session"],
+                item["episode"],
+                "refused, kept in the outbox" if refused else "not acknowledged, sent again",
+                error,
+            )
+            return refused
+        if ack["demo_id"] != demo_id:
+            self.outbox.failed(demo_id, f"acknowledged as {ack['demo_id']!r}")
+            return False
+        self.outbox.delivered(demo_id)
+        self._acked(demo_id)
+        self.count("demos.duplicate_acks" if ack["duplicate"] else "demos.delivered")
+        return True
+
+    def _acked(self, demo_id: str) -> None:
+        event = self._acks.pop(demo_id, None)
+        if event is not None:
+            event.set()
 
     # --- the robot coming and going ---------------------------------------------------------
 
@@ -564,6 +779,32 @@ class AssistService(ServiceNode):
             self.learners.discard(str(sample.key_expr))
         else:
             self.learners.add(str(sample.key_expr))
+            self._wake.set()
+
+    # --- the clients' leases ----------------------------------------------------------------
+
+    def _on_lease(self, sample: zenoh.Sample) -> None:
+        try:
+            user_session = keys.parse_lease_key(str(sample.key_expr))
+        except ProtocolError:
+            return  # a token of something else
+        live = self.sessions.get(user_session)
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.leases.discard(user_session)
+            if live is not None and live.leased:
+                self.workers.submit(self._expire, live, "its client's lease went")
+        else:
+            self.leases.add(user_session)
+            if live is not None:
+                live.leased = True
+
+    def expire_idle(self) -> None:
+        """End the sessions of lease-less clients silent for IDLE_S (called now and then)."""
+        now = time.monotonic()
+        for live in list(self.sessions.values()):
+            if not live.leased and now - live.last_activity > IDLE_S:
+                live.last_activity = now  # one expiry under way is enough
+                self.workers.submit(self._expire, live, f"no word for {IDLE_S:.0f} s")
 
     def _robot_lost(self) -> None:
         level = logging.WARNING if self.sessions else logging.INFO
@@ -607,23 +848,66 @@ class AssistService(ServiceNode):
         out = super().stats()
         out["sessions"] = [f"{u}/{s}" for u, s in list(self.sessions)]
         out["robots"] = sorted(self.robots)
+        out["outbox"] = self.outbox.counts()
         return out
 
     def close(self) -> None:
+        self.closing = True  # queries still queued are answered `unavailable` at once
+        deadline = time.monotonic() + CLOSE_WAIT_S
         try:
             for handle in [*self._subs, *self._queryables]:
                 handle.undeclare()
             self.planner.shutdown()  # first: it dies with the query thread that started it
-            self.workers.shutdown(wait=True, cancel_futures=True)
+            drain(self.workers, deadline)  # queries in flight: until the deadline, no longer
+            for live in list(self.sessions.values()):  # the next service sends them, cut short
+                with live.lock:
+                    if not live.over and live.recording.ticks > live.journalled:
+                        self._journal_rows(live)
             self.demo_writer.shutdown(wait=True)
+            self._stopping.set()
+            self._wake.set()
+            # a delivery in flight is abandoned (sent again): no later than the deadline
+            self._delivery.join(timeout=max(0.1, deadline - time.monotonic()))
         finally:
-            super().close()
+            try:
+                super().close()
+            finally:
+                self.outbox.close()
 
 
-def serve(config: zenoh.Config, stop: threading.Event | None = None) -> None:
+def _demo_header(live: AssistSession, outcome: str, at_goal: int | None, ticks: int) -> dict:
+    """The fields of a session's running episode's demo other than its columns."""
+    return {
+        "demo_id": live.demo_id,
+        "user": live.user,
+        "session": live.session,
+        "episode": live.episode,
+        "outcome": outcome,
+        "at_goal": at_goal,
+        "ticks": ticks,
+        "dt": 1.0 / CONTROL_HZ,
+        "arbitration": live.arbitration_spec,
+        "clock": live.clock,
+        "goals": list(live.assistant.goals.names),
+        "scene": live.scene_message,
+        "model_version": live.model_version,
+    }
+
+
+def _demo_payload(header: dict, columns: dict[str, list]) -> bytes:
+    """The `assist.demo/1` payload, written column by column."""
+    parts = [DEMO.dump(**header)[:-1]]
+    for name, values in columns.items():
+        parts.append(b',"' + name.encode() + b'":' + dumps(values))
+    return b"".join(parts) + b"}"
+
+
+def serve(
+    config: zenoh.Config, stop: threading.Event | None = None, outbox: str | None = None
+) -> None:
     stop = stop or threading.Event()
     sys.setswitchinterval(0.0005)  # a demo being encoded must not hold inputs up for 5 ms
-    with AssistService(config) as assist:
-        log.info("service=assist instance=%s up", assist.instance)
+    with AssistService(config, outbox) as assist:
+        log.info("service=assist instance=%s up outbox=%s", assist.instance, assist.outbox.path)
         while not stop.wait(0.2):
-            pass
+            assist.expire_idle()

@@ -4,7 +4,8 @@ a query answered by one validated reply. Clients and services alike use this mod
 nothing else of services/ is for clients).
 
 Multicast scouting is off unless a config file (-c) turns it on: on a shared network it
-would join other people's peers. Without -l, a service listens only where it is told to by
+would join other people's peers. A dropped link is tried again within 250 ms (CONNECT_RETRY),
+unless the config file says otherwise. Without -l, a service listens only where it is told to by
 its caller (loopback by default), never on every interface.
 """
 
@@ -12,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 
 from protocols import keys
@@ -19,6 +21,11 @@ from protocols.schema import ERROR_CODES, ProtocolError, Schema, loads
 from services.registry import SERVICES
 
 QUERY_TIMEOUT_S = 30.0
+# How often a peer (or a client) tries an endpoint of connect/endpoints again when it is not
+# there, at start and after the link dropped: 100 ms, then 150, 225, and every 250 ms.
+# Zenoh's own default (1 s, doubling up to 4 s) left a client's link to a restarted robot
+# service, and so its state stream, 1.2-2 s behind its session's resumption.
+CONNECT_RETRY = "{period_init_ms: 100, period_max_ms: 250, period_increase_factor: 1.5}"
 
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_ENDPOINTS = {spec.name: spec.endpoint() for spec in SERVICES}
@@ -68,7 +75,8 @@ def zenoh_config(
     mode: str = "peer",
 ):
     """A zenoh.Config from the flags; `listen`/`connect`/`mode` are the caller's defaults,
-    used where the flags say nothing."""
+    used where the flags say nothing. The connect retry schedule is CONNECT_RETRY unless
+    the config file sets `connect/retry` (or --cfg does)."""
     import zenoh
 
     if args is not None and args.config:
@@ -79,6 +87,8 @@ def zenoh_config(
     else:
         config = zenoh.Config()
         config.insert_json5("scouting/multicast/enabled", "false")
+    if config.get_json("connect/retry") == "null":
+        config.insert_json5("connect/retry", CONNECT_RETRY)
     mode = (args.mode if args is not None and args.mode else None) or mode
     config.insert_json5("mode", json.dumps(mode))
     connect = (args.connect if args is not None and args.connect else None) or list(connect)
@@ -133,7 +143,10 @@ def alive_services(zsession, timeout: float = 1.0) -> dict[str, list[str]]:
 
 
 def query(zsession, key: str, payload: bytes, schema: Schema, timeout: float = QUERY_TIMEOUT_S):
-    """One answer to a query, validated; an error reply comes back as its ProtocolError."""
+    """One answer to a query, validated; an error reply comes back as its ProtocolError,
+    and no answer at all (none in time, or the answering service went away) as
+    `unavailable`."""
+    started = time.monotonic()
     for reply in zsession.get(key, payload=payload, timeout=timeout):
         if reply.ok is not None:
             return schema.parse(reply.ok.payload.to_bytes())
@@ -141,4 +154,6 @@ def query(zsession, key: str, payload: bytes, schema: Schema, timeout: float = Q
         if isinstance(error, dict) and error.get("code") in ERROR_CODES:
             raise ProtocolError(error["code"], str(error.get("message", "")))
         raise ProtocolError("internal", f"error reply: {error!r:.200}")
+    if time.monotonic() - started < 0.9 * timeout:  # ended early, and with no reply
+        raise ProtocolError("unavailable", f"no answer on {key}: no service took it, or it left")
     raise ProtocolError("unavailable", f"no answer on {key} within {timeout:.0f} s")

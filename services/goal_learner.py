@@ -3,20 +3,31 @@ and the store's one writer (demos, model versions, session records).
 
     assist serve goal-learner --db ~/.local/share/assist/assist.db
 
-On `<user>/<session>/demo`: validate, store the demo, weigh it by the rejection rule, give it
-to the user's max-margin learner, re-solve, and store the weights as a new model version,
-announced on `<user>/model/updated` (the learning itself is learners/goal_learning.py).
+A demo is delivered as a query on `@learner/<user>/<session>/demo` (an assist.demo/1 body):
+validate it, weigh it by the rejection rule, give it to the user's max-margin learner,
+re-solve, store the demo and the weights' new model version in one transaction, announce the
+version on `<user>/model/updated`, and only then reply assist.demo.ack/1 (the learning
+itself is learners/goal_learning.py). A demo id already stored is acknowledged as a
+duplicate and not learned from again, so its sender re-sends a demo until it is
+acknowledged: no reply means try again later, an error reply that it was refused.
 `<user>/model/current` and `<user>/model/history` answer from the store, so a user's next
 session, in any process, starts from the last stored model. A user's learner is rebuilt
 from their stored demos the first time they are seen, so a restarted service goes on where
 it was. On `<user>/<session>/record`: the session's record (assist.session.record/1), kept
 in the store's sessions table.
+
+The service takes the store's writer lock before it announces itself; with another learner
+on the file it refuses to start and says which (exit 1). If its worker dies (the store
+failing), it withdraws its liveliness token at once and `serve` exits 1, so its supervisor
+starts it again; the demo it was on is left unanswered, to be re-sent.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import queue
+import sqlite3
 import threading
 import time
 
@@ -28,9 +39,16 @@ from learners.goal_learning import add_demo, demo_weight, learned_weights, new_l
 from learners.maxmargin import MaxMarginLearner
 from learners.scene import Scene
 from protocols import keys
-from protocols.messages import DEMO, GOAL_WEIGHTS, MODEL, MODEL_HISTORY, SESSION_RECORD
+from protocols.messages import (
+    DEMO,
+    DEMO_ACK,
+    GOAL_WEIGHTS,
+    MODEL,
+    MODEL_HISTORY,
+    SESSION_RECORD,
+)
 from protocols.schema import ProtocolError
-from services.node import ServiceNode
+from services.node import ServiceNode, shown
 from services.store import Store, StoreError
 
 log = logging.getLogger("assist.goal_learner")
@@ -56,6 +74,26 @@ def _from_its_sender(message: dict, key: str) -> None:
         raise ProtocolError("wrong_schema", "the message's user/session differ from its key")
 
 
+class StoreFailed(BaseException):
+    """The store failed under the worker: not the message's fault, so it is not refused
+    (no reply: its sender sends it again) and the worker ends. A BaseException, so that
+    the guards, which refuse any Exception, let it through."""
+
+
+@contextlib.contextmanager
+def _refusals():
+    """What the store refuses, as the protocol error its sender gets; the store itself
+    failing, as StoreFailed."""
+    try:
+        yield
+    except ProtocolError:
+        raise
+    except ValueError as exc:  # StoreError among them
+        raise ProtocolError("out_of_range", str(exc)) from None
+    except sqlite3.Error as exc:
+        raise StoreFailed(f"the store failed: {exc}") from exc
+
+
 def _add(learner: MaxMarginLearner, demo: dict, weight: float) -> None:
     scene = Scene.from_dict(demo["scene"])
     goal = scene.goal_set().goals[demo["at_goal"]]
@@ -66,72 +104,135 @@ class GoalLearnerService(ServiceNode):
     """Owns each user's learner and the store's writing connection (one worker thread
     takes demos and session records in the order they came).
 
-    Subscribes to every session's `demo` and `record`. Answers `<user>/model/current` and
-    `<user>/model/history` from the store. Publishes `<user>/model/updated` and the
-    sessions' `error`."""
+    Answers `@learner/<user>/<session>/demo` (once the demo is stored), `<user>/model/current`
+    and `<user>/model/history`. Subscribes to every session's `record`. Publishes
+    `<user>/model/updated` and the sessions' `error`. Raises StoreLocked (before any Zenoh
+    session is opened) when another writer holds the store; `dead` is set if the worker
+    dies."""
 
     def __init__(self, config: zenoh.Config, db: str | None = None):
-        super().__init__("goal-learner", config)
         self.db = db
         self.learners: dict[str, MaxMarginLearner] = {}
         self.update_ms: list[float] = []
+        self.dead = threading.Event()
+        self._stopping = threading.Event()
         self._inbox: queue.Queue = queue.Queue()
         self._reader = threading.local()
-        self._worker = threading.Thread(target=self._work, name="learner", daemon=True)
+        opened: queue.Queue[BaseException | None] = queue.Queue()
+        self._worker = threading.Thread(
+            target=self._work, args=(opened,), name="learner", daemon=True
+        )
         self._worker.start()
-        self._subscribers = [
-            self.zenoh.declare_subscriber(keys.every_session(topic), self._inbox.put)
-            for topic in ("demo", "record")
-        ]
-        self._queryable = self.zenoh.declare_queryable(
+        if (failure := opened.get()) is not None:
+            raise failure
+        try:
+            super().__init__("goal-learner", config)
+        except BaseException:
+            self._inbox.put(None)
+            raise
+        self._records = self.zenoh.declare_subscriber(keys.every_session("record"), self._inbox.put)
+        self._demos = self.zenoh.declare_queryable(keys.EVERY_LEARNER_DEMO, self._inbox.put)
+        self._models = self.zenoh.declare_queryable(
             keys.EVERY_MODEL_QUERY, self.query_guard(self._model_reply)
         )
         self.announce()
 
     # --- demos and records, in order on the worker thread (it owns the writing connection) -
 
-    def _work(self) -> None:
-        store = Store(self.db)
-        handle = self.guard(lambda sample: self._take(store, sample))
+    def _work(self, opened: queue.Queue) -> None:
+        """Open the store as its writer (telling __init__ how that went), then take the
+        inbox in order until None; anything escaping ends the service (`_die`)."""
         try:
-            while (sample := self._inbox.get()) is not None:
-                handle(sample)
+            store = Store(self.db, writer=True)  # the connection is this thread's
+        except BaseException as exc:
+            opened.put(exc)
+            return
+        opened.put(None)
+        try:
+            while (item := self._inbox.get()) is not None:
+                if self._stopping.is_set() and isinstance(item, zenoh.Query):
+                    item.drop()  # unanswered: its sender re-sends it to the next learner
+                    continue
+                self._handle(store, item)
+        except BaseException:
+            log.exception("service=goal-learner instance=%s worker died", self.instance)
+            self._die()
         finally:
             store.close()
 
-    def _take(self, store: Store, sample: zenoh.Sample) -> None:
-        key = str(sample.key_expr)
-        try:
-            if key.endswith("/record"):
-                record = SESSION_RECORD.parse(sample.payload.to_bytes())
-                _from_its_sender(record, key)
-                store.record_session(record)
-                self.count("records")
-            else:
-                self._learn(store, key, sample.payload.to_bytes())
-        except (StoreError, ValueError) as exc:
-            if isinstance(exc, ProtocolError):
-                raise
-            raise ProtocolError("out_of_range", str(exc)) from None
+    def _die(self) -> None:
+        """Withdraw the liveliness token now (nobody should count on this learner any
+        more) and tell `serve` to exit."""
+        with self._lock:
+            token, self._token = self._token, None
+        if token is not None:
+            token.undeclare()
+        self.dead.set()
 
-    def _learn(self, store: Store, key: str, payload: bytes) -> None:
-        demo = DEMO.parse(payload)
-        check_demo(demo)
-        _from_its_sender(demo, key)
+    def _handle(self, store: Store, item: zenoh.Query | zenoh.Sample) -> None:
+        """A demo (a query, answered) or a session record (a sample), refused the way every
+        service refuses; StoreFailed goes through."""
+        if isinstance(item, zenoh.Query):
+            self.answer(item, lambda key, payload: self._deliver(store, key, payload))
+            return
+        self.guard(lambda sample: self._record(store, sample))(item)
+
+    def _record(self, store: Store, sample: zenoh.Sample) -> None:
+        with _refusals():
+            record = SESSION_RECORD.parse(sample.payload.to_bytes())
+            _from_its_sender(record, str(sample.key_expr))
+            store.record_session(record)
+        self.count("records")
+
+    def _deliver(self, store: Store, key: str, payload: bytes) -> bytes:
+        """The ack of a demo, sent once it is stored (or was before: not learned again)."""
+        with _refusals():
+            user, session = keys.parse_learner_demo_key(key)
+            demo = DEMO.parse(payload)
+            check_demo(demo)
+            if (demo["user"], demo["session"]) != (user, session):
+                raise ProtocolError("wrong_schema", "the demo's user/session differ from its key")
+            duplicate = store.has_demo(demo["demo_id"])
+            version = None if duplicate else self._learn(store, demo)
+        if duplicate:
+            self.count("duplicates")
+            log.info(
+                "user=%s session=%s demo=%s stored before: acknowledged, not learned again",
+                user,
+                session,
+                shown(demo["demo_id"]),
+            )
+        return DEMO_ACK.dump(demo_id=demo["demo_id"], duplicate=duplicate, version=version)
+
+    def _learn(self, store: Store, demo: dict) -> int | None:
+        """Learn from a new demo; store it with the version it made (None: not learned
+        from) in one transaction, and announce the version."""
         user = demo["user"]
         weight, reason = demo_weight(
             demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"]
         )
         started = time.perf_counter()
-        learner = self._learner(store, user)
-        if weight > 0:
-            _add(learner, demo, weight)
-            learner.fit()
-        weights = learned_weights(learner)
-        elapsed_ms = (time.perf_counter() - started) * 1e3
-        store.add_demo(demo, weight=weight, reason=reason)
+        model = None
+        try:
+            learner = self._learner(store, user)
+            if weight > 0:
+                _add(learner, demo, weight)
+                learner.fit()
+                weights = learned_weights(learner)
+                elapsed_ms = (time.perf_counter() - started) * 1e3
+                params = {"weights": weights.tolist(), "features": list(FEATURE_NAMES)}
+                metrics = {
+                    "demos": learner.demos_seen,
+                    "objective": learner.objective,
+                    "update_ms": elapsed_ms,
+                }
+                model = (KIND, params, metrics)
+            _, version = store.add_demo(demo, weight=weight, reason=reason, model=model)
+        except BaseException:
+            self.learners.pop(user, None)  # it may hold a demo the store has not: rebuild it
+            raise
         self.count("demos")
-        if weight == 0:
+        if version is None:
             log.info(
                 "user=%s session=%s episode=%d not learned from: %s",
                 user,
@@ -139,14 +240,7 @@ class GoalLearnerService(ServiceNode):
                 demo["episode"],
                 reason,
             )
-            return
-        params = {"weights": weights.tolist(), "features": list(FEATURE_NAMES)}
-        metrics = {
-            "demos": learner.demos_seen,
-            "objective": learner.objective,
-            "update_ms": elapsed_ms,
-        }
-        version = store.save_model(user, KIND, params, metrics)
+            return None
         self.update_ms.append(elapsed_ms)
         self.zenoh.put(
             keys.model_key(user, "updated"), MODEL.dump(**store.model(user, KIND, version))
@@ -160,6 +254,7 @@ class GoalLearnerService(ServiceNode):
             elapsed_ms,
             np.round(weights, 3).tolist(),
         )
+        return version
 
     def _learner(self, store: Store, user: str) -> MaxMarginLearner:
         """The user's learner, rebuilt from their stored demos the first time."""
@@ -201,19 +296,37 @@ class GoalLearnerService(ServiceNode):
         return out
 
     def close(self) -> None:
+        """Stop answering, let the worker finish the message it is on (demos still queued
+        go unanswered, to be re-sent), and close. A worker still busy after CLOSE_WAIT_S
+        (a long history re-fitted) is left to the process's exit: the store's writes are
+        transactions, and the demo it was on, unacknowledged, is sent again."""
+        from services.node import CLOSE_WAIT_S
+
+        self.closing = True
         try:
-            for subscriber in self._subscribers:
-                subscriber.undeclare()
-            self._queryable.undeclare()
+            self._records.undeclare()
+            self._demos.undeclare()
+            self._models.undeclare()
+            self._stopping.set()
             self._inbox.put(None)
-            self._worker.join(timeout=5)
+            self._worker.join(timeout=CLOSE_WAIT_S)
         finally:
             super().close()
 
 
 def serve(config: zenoh.Config, stop: threading.Event | None = None, db: str | None = None) -> None:
+    """Until `stop` (or Ctrl-C); SystemExit(1) when the store cannot be had (the reason is
+    the last line logged) or the worker died, so a supervisor starts it again."""
     stop = stop or threading.Event()
-    with GoalLearnerService(config, db) as learner:
+    try:
+        learner = GoalLearnerService(config, db)
+    except (StoreError, sqlite3.Error, OSError) as exc:
+        log.error("service=goal-learner refused to start: %s", exc)
+        raise SystemExit(1) from None
+    with learner:
         log.info("service=goal-learner instance=%s up db=%s", learner.instance, db)
-        while not stop.wait(0.2):
+        while not learner.dead.is_set() and not stop.wait(0.05):
             pass
+    if learner.dead.is_set():
+        log.error("service=goal-learner instance=%s exits: its worker died", learner.instance)
+        raise SystemExit(1)

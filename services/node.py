@@ -11,6 +11,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 
 import zenoh
 
@@ -21,6 +22,7 @@ from protocols.schema import ProtocolError, dumps
 log = logging.getLogger("assist.node")
 LOG_EVERY_S = 1.0  # at most one log line per second per (session, code): a flood stays readable
 MAX_LOG_TAGS = 10_000  # the rate limiter forgets its oldest senders beyond this many
+CLOSE_WAIT_S = 1.0  # a closing service waits this long for work in flight, then closes anyway
 
 
 def instance_name() -> str:
@@ -36,7 +38,11 @@ def shown(text: object, limit: int = 200) -> str:
 
 class ServiceNode:
     """A named service on a Zenoh session (`self.zenoh`). Close it (or use `with`) so no
-    callback thread outlives the interpreter."""
+    callback thread outlives the interpreter. Once `closing` is set (the first thing a
+    close() does), a query still to be answered gets an `unavailable` error reply at once
+    instead of its handler."""
+
+    closing = False
 
     def __init__(self, service: str, config: zenoh.Config):
         self.service = service
@@ -142,9 +148,11 @@ class ServiceNode:
         key = str(query.key_expr)
         user, session = keys.sender_of(key)
         if user is None:
-            user, session = keys.robot_sender(key)
+            user, session = keys.control_sender(key)
         with query:
             try:
+                if self.closing:
+                    raise ProtocolError("unavailable", f"the {self.service} service is stopping")
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 query.reply(query.key_expr, handler(key, payload))
             except ProtocolError as error:
@@ -171,6 +179,7 @@ class ServiceNode:
         return lambda query: self.answer(query, handler)
 
     def close(self) -> None:
+        self.closing = True
         try:
             if self._token is not None:
                 self._token.undeclare()
@@ -183,6 +192,19 @@ class ServiceNode:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def drain(pool: ThreadPoolExecutor, deadline: float) -> bool:
+    """Shut a closing service's worker pool down: what it holds still runs (queries are
+    answered `unavailable` at once, as `closing` is set), and what runs is waited for until
+    `deadline` (time.monotonic()); True if all of it ended. Work that outlives the deadline
+    is abandoned to the process's exit (a query gets no reply, which its asker reads as
+    `unavailable`)."""
+    pool.shutdown(wait=False)
+    threads = list(getattr(pool, "_threads", ()))  # the pool's workers (CPython keeps them so)
+    for thread in threads:
+        thread.join(max(0.0, deadline - time.monotonic()))
+    return not any(thread.is_alive() for thread in threads)
 
 
 def reply_error(query: zenoh.Query, error: ProtocolError, service: str) -> None:

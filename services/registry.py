@@ -59,6 +59,13 @@ SERVICES: tuple[ServiceSpec, ...] = (
         "services.assist",
         7452,
         "sessions, and per input: goal posterior, arbitration, the blended command",
+        flags=(
+            Flag(
+                "--outbox",
+                "its outbox of demos not yet stored by a goal-learner, an SQLite file (else "
+                "$ASSIST_OUTBOX, else outbox.db beside the default store)",
+            ),
+        ),
     ),
     ServiceSpec(
         "goal-learner",

@@ -4,12 +4,15 @@
 
 One physics thread runs every world. Real-clock sessions step at 240 Hz, paced against the
 wall clock; a command arriving on `<user>/<session>/command` is validated, clamped and set as
-the target of the session's next physics step; with no command for 100 ms the arm holds
-still (the deadman). Simulated-clock sessions do not advance on their own: each command
-for tick k runs one 10 ms control period at once and publishes the state of tick k + 1, so
-simulated users may run faster than real time. State is published at 60 Hz (real clock)
-or once per tick (simulated clock). Zenoh callbacks validate; PyBullet is
-touched by the physics thread, by one opener thread building new worlds, and (for a
+the target of the session's next physics step (covering the physics time since the last,
+so a burst moves the arm no faster); with no command for 40 ms the arm holds still (the
+deadman: still within 100 ms of the last command). Joint velocities, positions and the
+hand's speed are held to their limits (sim/world.py) whatever arrives. Simulated-clock
+sessions do not advance on their own: each command for tick k runs one 10 ms control
+period at once and publishes the state of tick k + 1, so simulated users may run faster
+than real time. State is published at 60 Hz (real clock) or once per tick (simulated
+clock). A world whose assist service's liveliness goes is freed. Zenoh callbacks validate;
+PyBullet is touched by the physics thread, by one opener thread building new worlds, and (for a
 simulated-clock session, under its lock) by the thread that received its command.
 """
 
@@ -39,15 +42,15 @@ from protocols.messages import (
 )
 from protocols.pacing import CycleTimer
 from protocols.schema import ProtocolError, dumps
-from services.node import ServiceNode
+from services.node import ServiceNode, shown
 from sim.scenes import OBJECT_COUNTS
-from sim.world import World, open_world
+from sim.world import MAX_HAND_SPEED, World, open_world
 
 log = logging.getLogger("assist.robot")
 PHYSICS_HZ = 240.0
-DEADMAN_S = 0.100
+DEADMAN_S = 0.040  # no command for this long: hold (4 inputs missed; still well within 100 ms)
 STATE_EVERY = 4  # physics steps between state messages on the real clock (60 Hz)
-MAX_LINEAR_SPEED = 0.5  # m/s: twists are scaled down to this, not refused
+MAX_LINEAR_SPEED = MAX_HAND_SPEED  # m/s: twists are scaled down to this, not refused
 MAX_ANGULAR_SPEED = 2.0  # rad/s
 LATENCY_SAMPLES = 100_000
 
@@ -60,10 +63,12 @@ class RobotSession:
     clock: str
     publisher: zenoh.Publisher
     scene: dict
+    owner: str | None = None  # the assist instance whose session it is
     episode: int = 0
     tick: int = 0
     holding: bool = True
     last_command: float = 0.0
+    applied_at: float = -1.0  # physics time of the last applied command
     steps: int = 0
     latest: dict | None = None  # the command for the next physics step (real clock)
     accepted_ms: deque = field(default_factory=lambda: deque(maxlen=LATENCY_SAMPLES))
@@ -127,6 +132,9 @@ class RobotService(ServiceNode):
         self._control = self.zenoh.declare_queryable(keys.every_robot_key(users), self._on_control)
         self._scene = self.zenoh.declare_queryable(
             keys.every_session("scene", users), self.query_guard(self._scene_of)
+        )
+        self._owners = self.zenoh.liveliness().declare_subscriber(
+            keys.every_alive("assist"), self._on_assist_alive, history=True
         )
         self.announce()
 
@@ -207,6 +215,36 @@ class RobotService(ServiceNode):
         user, session, _ = keys.parse_session_key(key)
         return SCENE_REPLY.dump(scene=self._robot_session(user, session).scene)
 
+    def _on_assist_alive(self, sample: zenoh.Sample) -> None:
+        """An assist service gone: free the worlds of its sessions (nobody will close them)."""
+        if sample.kind != zenoh.SampleKind.DELETE:
+            return
+        try:
+            _, instance = keys.parse_alive_key(str(sample.key_expr))
+        except ProtocolError:
+            return
+        self._queue(lambda: self._free_worlds_of(instance))
+
+    def _free_worlds_of(self, owner: str) -> None:
+        """Close every world an assist instance opened (on the physics thread)."""
+        for robot in [r for r in self.sessions.values() if r.owner == owner]:
+            with robot.lock:
+                self._drop(robot)
+            self.count("freed")
+            log.info(
+                "user=%s session=%s freed: its assist service %s is gone",
+                robot.user,
+                robot.session,
+                shown(owner),
+            )
+
+    def _drop(self, robot: RobotSession) -> None:
+        """Forget a session and free its world (on the physics thread, under its lock)."""
+        if self.sessions.get((robot.user, robot.session)) is robot:
+            del self.sessions[(robot.user, robot.session)]
+        robot.world.close()
+        robot.publisher.undeclare()
+
     def _queue(self, task) -> None:
         with self.cond:
             self.tasks.append(task)
@@ -237,6 +275,7 @@ class RobotService(ServiceNode):
         robot = RobotSession(
             user, session, world, request["clock"], publisher, world.scene.to_dict()
         )
+        robot.owner = request["owner"]
         robot.episode = request["episode"]
         resume = request["resume"]
         if resume is not None:
@@ -270,11 +309,9 @@ class RobotService(ServiceNode):
             if verb == "reset":
                 robot.world.reset()
                 robot.episode, robot.tick, robot.steps = request["episode"], 0, 0
-                robot.holding, robot.latest = True, None
+                robot.holding, robot.latest, robot.applied_at = True, None, -1.0
                 return ROBOT_STATE.dump(state=robot.state())
-            del self.sessions[(robot.user, robot.session)]
-            robot.world.close()
-            robot.publisher.undeclare()
+            self._drop(robot)
             log.info("user=%s session=%s closed", robot.user, robot.session)
             return dumps({})
 
@@ -297,10 +334,16 @@ class RobotService(ServiceNode):
     # --- the physics thread ----------------------------------------------------------------
 
     def _apply(self, robot: RobotSession, command: dict) -> None:
+        world = robot.world
         if command["joints"] is not None:
-            robot.world.control_joints(command["joints"], command["close"])
-        else:
-            robot.world.control(command["twist"], command["close"])
+            world.control_joints(command["joints"], command["close"])
+        elif robot.clock == "sim":
+            world.control(command["twist"], command["close"])
+        else:  # a command covers the physics time since the last, at most a control period
+            since = world.physics_time - robot.applied_at
+            dt = min(max(since, world.physics_dt), world.control_dt)
+            world.control(command["twist"], command["close"], dt)
+        robot.applied_at = world.physics_time
         robot.holding = False
         robot.last_command = time.monotonic()
         if command["sent_ns"] is not None:
@@ -375,14 +418,21 @@ class RobotService(ServiceNode):
                 log.exception("physics task failed; the service goes on")
 
     def close(self) -> None:
+        self.closing = True  # queries still to be answered: `unavailable`
         try:
             self._commands.undeclare()
             self._control.undeclare()
             self._scene.undeclare()
-            self.opener.shutdown(wait=True, cancel_futures=True)
-            for robot in self.sessions.values():
-                robot.world.close()
-            self.sessions.clear()
+            self._owners.undeclare()
+            # a world being built (up to a second or more) is not waited for: its `open`
+            # gets no reply, which the assist service reads as `unavailable`
+            self.opener.shutdown(wait=False, cancel_futures=True)
+            for key, robot in list(self.sessions.items()):
+                # under its lock: a simulated-clock command may be stepping it on a Zenoh
+                # thread still, and one that comes later finds the session gone
+                with robot.lock:
+                    self.sessions.pop(key, None)
+                    robot.world.close()
         finally:
             super().close()
 

@@ -1,7 +1,12 @@
 """Per-user persistence: sessions, demonstrations and model versions in one SQLite file.
 The goal-learner service is its one writer; `assist models` and the benchmarks read it.
+`Store(path, writer=True)` holds an exclusive lock on `<file>-writer.lock` for its lifetime
+(a flock, released when the process dies), with the holder's pid and host in it: a second
+writer is refused (`StoreLocked`) and told who holds the file. Readers take no such lock.
 
-The schema is made and upgraded by sqlite-utils migrations; the file runs in WAL mode, so
+The schema is made and upgraded by sqlite-utils migrations, one process at a time (a brief
+flock on `<file>-schema.lock`: two processes opening a new file at once would otherwise race
+to create it, and one would fail with `database is locked`); the file runs in WAL mode, so
 readers (another process, `assist models`) never block the writer. Every write that must
 be whole (a demo, a model version and the pointer to it) is one transaction: a crash leaves
 the old state or the new one, never half of one.
@@ -17,9 +22,12 @@ The path: `--db`, else $ASSIST_DB, else $XDG_DATA_HOME/assist/assist.db (by defa
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import math
 import os
+import socket
+import time
 import zlib
 from pathlib import Path
 
@@ -57,6 +65,11 @@ migrations = Migrations("assist")
 
 class StoreError(ValueError):
     """A request the store refuses: an unknown user, model or version, or a bad demo."""
+
+
+class StoreLocked(StoreError):
+    """Another writer holds the store: one writer per file, so two learners cannot
+    interleave versions."""
 
 
 def default_path() -> Path:
@@ -143,6 +156,57 @@ def m004_session_records(db: Database) -> None:
         db["sessions"].add_column(name, kind)
 
 
+@migrations()
+def m005_demo_ids(db: Database) -> None:
+    """Demos delivered exactly once: each has the id its sender gave it, stored once (NULL
+    for the demos stored before ids; a unique index allows many NULLs)."""
+    db["demos"].add_column("demo_id", str)
+    db["demos"].create_index(["demo_id"], unique=True)
+
+
+def _sidecar(path: Path, kind: str) -> int:
+    """A lock file next to the store (a descriptor of it, not inherited by children)."""
+    return os.open(f"{path}-{kind}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+
+
+def _take_writer_lock(path: Path) -> int:
+    """The store's writer lock, with our pid and host in it; StoreLocked naming the holder
+    if another process (or another Store here) has it."""
+    fd = _sidecar(path, "writer")
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        holder = _holder(fd)
+        os.close(fd)
+        raise StoreLocked(f"{path} is already written by {holder}") from None
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, f"pid {os.getpid()} on host {socket.gethostname()}".encode(), 0)
+    return fd
+
+
+def _holder(fd: int, tries: int = 25) -> str:
+    """Who holds the writer lock, as it wrote it (it writes just after taking the lock, so
+    an empty file is read again for up to half a second)."""
+    for _ in range(tries):
+        text = os.pread(fd, 200, 0).decode(errors="replace").strip()
+        if text:
+            return text
+        time.sleep(0.02)
+    return "another process (it has not written its pid)"
+
+
+@contextlib.contextmanager
+def _schema_lock(path: Path):
+    """One process at a time makes or upgrades the schema (a blocking flock, held for
+    milliseconds)."""
+    fd = _sidecar(path, "schema")
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)
+
+
 def _encode(demo: dict) -> tuple[dict, bytes]:
     """The demo's columns as one zlib blob of float64s, with each column's shape."""
     shapes, chunks = {}, []
@@ -153,6 +217,11 @@ def _encode(demo: dict) -> tuple[dict, bytes]:
         shapes[name] = list(values.shape)
         chunks.append(values.tobytes())
     return shapes, zlib.compress(b"".join(chunks), 1)  # level 6: 2.5x the time, 2% smaller
+
+
+def _model_texts(params: dict, metrics: dict) -> tuple[str, str]:
+    """A model's params and metrics as stored: strict JSON (NaN refused with ValueError)."""
+    return json.dumps(params, allow_nan=False), json.dumps(metrics, allow_nan=False)
 
 
 def _decode(shapes: dict, data: bytes) -> dict:
@@ -168,22 +237,43 @@ def _decode(shapes: dict, data: bytes) -> dict:
 
 
 class Store:
-    """One SQLite file of every user's records. Open one per thread or process."""
+    """One SQLite file of every user's records. Open one per thread or process; `writer`:
+    hold the file's writer lock until close (StoreLocked if another writer has it)."""
 
-    def __init__(self, path: str | Path | None = None):
+    def __init__(self, path: str | Path | None = None, writer: bool = False):
         self.path = Path(path) if path is not None else default_path()
-        if str(self.path) != ":memory:":
-            self.path.parent.mkdir(parents=True, exist_ok=True)
         memory = str(self.path) == ":memory:"
-        self.db = Database(None if memory else self.path, memory=memory)
-        self.db.execute("PRAGMA journal_mode=WAL")
-        self.db.execute("PRAGMA synchronous=NORMAL")
-        self.db.execute("PRAGMA busy_timeout=5000")
-        self.db.execute("PRAGMA foreign_keys=ON")
-        migrations.apply(self.db)
+        self._writer_lock: int | None = None
+        if not memory:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            if writer:
+                self._writer_lock = _take_writer_lock(self.path)
+        try:
+            with contextlib.nullcontext() if memory else _schema_lock(self.path):
+                self.db = Database(None if memory else self.path, memory=memory)
+                try:
+                    self.db.execute("PRAGMA journal_mode=WAL")
+                    self.db.execute("PRAGMA synchronous=NORMAL")
+                    self.db.execute("PRAGMA busy_timeout=5000")
+                    self.db.execute("PRAGMA foreign_keys=ON")
+                    migrations.apply(self.db)
+                except BaseException:
+                    self.db.close()
+                    raise
+        except BaseException:
+            self._release()
+            raise
 
     def close(self) -> None:
         self.db.close()
+        self._release()
+
+    def _release(self) -> None:
+        """Give up the writer lock, its holder's line cleared (a stale pid would mislead)."""
+        if self._writer_lock is not None:
+            os.ftruncate(self._writer_lock, 0)
+            os.close(self._writer_lock)
+            self._writer_lock = None
 
     @contextlib.contextmanager
     def _transaction(self):
@@ -246,8 +336,18 @@ class Store:
 
     # --- demonstrations --------------------------------------------------------------------
 
-    def add_demo(self, demo: dict, weight: float = 1.0, reason: str = "") -> int:
-        """Store a validated demo message body; returns its id."""
+    def add_demo(
+        self,
+        demo: dict,
+        weight: float = 1.0,
+        reason: str = "",
+        model: tuple[str, dict, dict] | None = None,
+    ) -> tuple[int, int | None]:
+        """Store a validated demo message body and, with `model` (kind, params, metrics),
+        the model version learned from it, in one transaction: a crash leaves both or
+        neither (a demo stored without its version would be a duplicate when re-sent, and
+        the version never made). A demo whose `demo_id` is stored already writes nothing.
+        Returns (the demo's row id, the new version or None)."""
         if demo["ticks"] < 1:
             raise StoreError("an empty demo (no ticks) is not stored")
         for name in DEMO_COLUMNS:
@@ -256,9 +356,19 @@ class Store:
                     f"demo column {name!r} has {len(demo[name])} rows, not {demo['ticks']}"
                 )
         shapes, data = _encode(demo)
+        if model is not None:  # a NaN in it is refused before anything is written
+            kind, params, metrics = model
+            texts = (kind, *_model_texts(params, metrics))
         with self._transaction() as conn:
+            if demo.get("demo_id") is not None:
+                stored = conn.execute(
+                    "SELECT id FROM demos WHERE demo_id = ?", [demo["demo_id"]]
+                ).fetchone()
+                if stored:
+                    return stored[0], None
             self._ensure_user(conn, demo["user"])
             row = {
+                "demo_id": demo.get("demo_id"),
                 "user": demo["user"],
                 "session": demo["session"],
                 "episode": demo["episode"],
@@ -277,7 +387,14 @@ class Store:
                 "scene": json.dumps(demo.get("scene")),
                 "model_version": demo.get("model_version"),
             }
-            return self._insert(conn, "demos", row, "INSERT OR REPLACE")
+            row_id = self._insert(conn, "demos", row, "INSERT OR REPLACE")
+            version = None if model is None else self._new_version(conn, demo["user"], *texts)
+        return row_id, version
+
+    def has_demo(self, demo_id: str) -> bool:
+        """Whether a demo of this id is stored (a re-sent demo is not learned from again)."""
+        query = "SELECT 1 FROM demos WHERE demo_id = ?"
+        return self.db.execute(query, [demo_id]).fetchone() is not None
 
     def demo(self, demo_id: int) -> dict:
         rows = list(self.db["demos"].rows_where("id = ?", [demo_id]))
@@ -297,6 +414,7 @@ class Store:
             k: row[k]
             for k in (
                 "id",
+                "demo_id",
                 "user",
                 "session",
                 "episode",
@@ -321,31 +439,32 @@ class Store:
 
     def save_model(self, user: str, kind: str, params: dict, metrics: dict) -> int:
         """A new version of a user's model, made current, in one transaction."""
-        text_params, text_metrics = (
-            json.dumps(params, allow_nan=False),
-            json.dumps(metrics, allow_nan=False),
-        )
+        texts = _model_texts(params, metrics)
         with self._transaction() as conn:
-            self._ensure_user(conn, user)
-            latest = conn.execute(
-                "SELECT MAX(version) FROM models WHERE user = ? AND kind = ?", [user, kind]
-            ).fetchone()[0]
-            version = (latest or 0) + 1
-            row = {
-                "user": user,
-                "kind": kind,
-                "version": version,
-                "params": text_params,
-                "metrics": text_metrics,
-                "created_at": timestamp(),
-            }
-            self._insert(conn, "models", row)
-            self._insert(
-                conn,
-                "current_models",
-                {"user": user, "kind": kind, "version": version},
-                "INSERT OR REPLACE",
-            )
+            return self._new_version(conn, user, kind, *texts)
+
+    def _new_version(self, conn, user: str, kind: str, params: str, metrics: str) -> int:
+        """Inside a transaction: the user's next version of `kind`, made current."""
+        self._ensure_user(conn, user)
+        latest = conn.execute(
+            "SELECT MAX(version) FROM models WHERE user = ? AND kind = ?", [user, kind]
+        ).fetchone()[0]
+        version = (latest or 0) + 1
+        row = {
+            "user": user,
+            "kind": kind,
+            "version": version,
+            "params": params,
+            "metrics": metrics,
+            "created_at": timestamp(),
+        }
+        self._insert(conn, "models", row)
+        self._insert(
+            conn,
+            "current_models",
+            {"user": user, "kind": kind, "version": version},
+            "INSERT OR REPLACE",
+        )
         return version
 
     def model(self, user: str, kind: str, version: int | None = None) -> dict:

@@ -7,6 +7,13 @@ A service that exits on its own is restarted (after half a second), which is how
 service killed mid-session comes back; one that dies within START_WINDOW_S of starting
 MAX_START_FAILURES times in a row is given up (`failed` says why, with the last line it
 wrote). Each child's stderr is relayed line by line (to the log, or this process's stderr).
+
+Stopping (`stop()`, Ctrl-C on `assist up`): SIGINT to each service, SIGKILL to any still
+there after STOP_GRACE_S (counted in `sigkills`; none in the normal case, where every
+service is gone in well under a second). Each child runs in a process group of its own, so
+a terminal's Ctrl-C reaches only the supervisor, which signals each child once; a service
+(install_stop_signals) takes its first SIGINT or SIGTERM as "stop" and ignores a repeat
+that comes while it is closing.
 """
 
 from __future__ import annotations
@@ -14,9 +21,12 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import logging
+import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from dataclasses import dataclass, field
@@ -28,6 +38,7 @@ from services.registry import SERVICE_NAMES
 log = logging.getLogger("assist.supervisor")
 ROOT = Path(__file__).resolve().parents[1]
 STOP_GRACE_S = 1.5
+REPEAT_IGNORED_S = 1.0  # a second stop signal sooner than this after the first is ignored
 RESTART_DELAY_S = 0.5
 START_WINDOW_S = 10.0  # a service that exits sooner than this after starting died at start
 MAX_START_FAILURES = 3
@@ -61,7 +72,9 @@ class Supervisor:
     log_path: Path | None = None
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     restarts: int = 0
+    sigkills: int = 0  # services that needed the SIGKILL fallback at stop
     failed: str | None = None  # why a service was given up
+    scratch: Path | None = None  # a folder of this run's own, removed at stop
 
     def __post_init__(self) -> None:
         self._stopping = threading.Event()
@@ -74,9 +87,15 @@ class Supervisor:
 
     @classmethod
     def on_free_ports(cls, services: tuple[str, ...] = SERVICE_NAMES, **options) -> Supervisor:
-        """Peers on free loopback ports: for a run of its own (a test, a benchmark, a demo)."""
+        """Peers on free loopback ports: for a run of its own (a test, a benchmark, a demo),
+        whose assist service has an outbox of its own (removed at stop), unless told one."""
         endpoints = port_endpoints(free_port_base(len(services)), services=services)
-        return cls(endpoints=endpoints, services=services, **options)
+        extra = {name: list(flags) for name, flags in options.pop("extra", {}).items()}
+        scratch = None
+        if "assist" in services and "--outbox" not in extra.get("assist", []):
+            scratch = Path(tempfile.mkdtemp(prefix="assist-run-"))
+            extra.setdefault("assist", []).extend(["--outbox", str(scratch / "outbox.db")])
+        return cls(endpoints=endpoints, services=services, extra=extra, scratch=scratch, **options)
 
     def command(self, name: str) -> list[str]:
         cmd = [sys.executable, "-m", "cli"]
@@ -99,6 +118,7 @@ class Supervisor:
             stdout=self._log or None,
             stderr=subprocess.PIPE,
             preexec_fn=die_with_parent,
+            process_group=0,  # a terminal's Ctrl-C reaches the supervisor, not its children
             cwd=ROOT,
         )
         self.procs[name], self._spawned[name] = proc, time.monotonic()
@@ -168,8 +188,10 @@ class Supervisor:
 
     def _may_restart(self, name: str, proc: subprocess.Popen) -> bool:
         """Count a death at start; False (and `failed` says why) once the service has died
-        at start too often in a row."""
-        early = time.monotonic() - self._spawned[name] < START_WINDOW_S
+        at start too often in a row. A SIGKILL is no failure of the service's own: someone
+        killed it (an operator, a fault benchmark, the OOM killer), and it comes back."""
+        killed = proc.returncode == -signal.SIGKILL
+        early = time.monotonic() - self._spawned[name] < START_WINDOW_S and not killed
         failures = self._start_failures[name] = (self._start_failures.get(name, 0) + 1) * early
         if failures < MAX_START_FAILURES:
             return True
@@ -197,10 +219,13 @@ class Supervisor:
                 proc.wait(timeout=max(0.0, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 log.warning("service=%s pid=%d did not stop in time: killed", name, proc.pid)
+                self.sigkills += 1
                 proc.kill()
                 proc.wait()
         if self._log is not None:
             self._log.close()
+        if self.scratch is not None:
+            shutil.rmtree(self.scratch, ignore_errors=True)
 
     def __enter__(self):
         self.start()
@@ -299,10 +324,24 @@ def running_at(endpoints: list[str]) -> str:
     return f"{', '.join(endpoints)} in use: {running} already run there"
 
 
-def install_stop_signals() -> None:
-    """SIGTERM ends a service as Ctrl-C does, through its finally blocks."""
+def install_stop_signals(stop: threading.Event | None = None) -> None:
+    """SIGINT and SIGTERM stop the program as Ctrl-C does: the first one sets `stop`, or,
+    without one, raises KeyboardInterrupt (through the program's finally blocks). A repeat
+    within REPEAT_IGNORED_S of the first is ignored, so that a stop in progress is not cut
+    short (a terminal signals a whole process group, and a supervisor signals its children
+    again); a later one exits at once (status 1), for a stop that hangs."""
+    first: list[float] = []
 
-    def _raise(signum, frame):
-        raise KeyboardInterrupt
+    def _stop(signum, frame):
+        if not first:
+            first.append(time.monotonic())
+            if stop is None:
+                raise KeyboardInterrupt
+            # not stop.set() here: the main thread may hold the event's lock (in wait())
+            threading.Thread(target=stop.set, name="stop-signal", daemon=True).start()
+        elif time.monotonic() - first[0] >= REPEAT_IGNORED_S:
+            os.write(2, b"assist: stopping did not end, exiting at once\n")
+            os._exit(1)
 
-    signal.signal(signal.SIGTERM, _raise)
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)

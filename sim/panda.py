@@ -29,6 +29,13 @@ GRASP_LINK_NAME = "panda_grasptarget"  # the point between the fingertips
 SPHERE_SPACING = 0.06
 REST_POSTURE = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])  # a comfortable posture
 NEIGHBOURS = 3  # spheres on links this close in the chain may touch
+# The arm's limits from Franka's datasheet ("Robot and interface specifications", Franka
+# Control Interface documentation): the joints' positions (rad) are tighter than the URDF's
+# on every joint, their velocities (rad/s) the same; the hand's speed is capped lower still,
+# by the robot service (sim/world.py MAX_HAND_SPEED).
+DATASHEET_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+DATASHEET_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+DATASHEET_VELOCITY = np.array([2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100])
 
 
 def _transform(xyz: str, rpy: str) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 from learners.geometry import rotation_error
 from learners.goals import Grasp, grasped_goal
 from learners.scene import TABLE, Box, Scene, SceneObject
-from sim.panda import REST_POSTURE
+from sim.panda import DATASHEET_LOWER, DATASHEET_UPPER, DATASHEET_VELOCITY, REST_POSTURE
 from sim.quiet import quiet_c_output
 from sim.scenes import OBJECT_COUNTS, make_scene
 
@@ -33,6 +33,13 @@ FINGER_OPEN = 0.04
 DAMPING = 0.05
 POSTURE_GAIN = 0.5
 LIMIT_MARGIN = 0.02
+MAX_HAND_SPEED = 0.5  # m/s: the grasp point never moves faster, whatever the command
+# Rates are planned to this share of the hand's cap: the motors may run 5% over their
+# rates, and joints that lag behind their targets fall out of step (measured: up to 9% over
+# the planned speed under sign-flipping extreme twists; bench faults checks it at the hand)
+HAND_SPEED_MARGIN = 0.85
+VELOCITY_MARGIN = 0.99  # of each joint's limit, for the solver's rounding
+MOTOR_OVERRUN, MOTOR_SLACK = 1.05, 0.002  # a motor's cap: its rate x 1.05 + 0.002 rad/s
 LEASH = 0.05
 COLLISION_MARGIN = 0.003
 
@@ -84,9 +91,10 @@ class World:
         self.bullet.setTimeStep(self.physics_dt)
         self.table = self._add_box(TABLE, TABLE.color)
         infos = [self.bullet.getJointInfo(self.robot, j) for j in ARM_JOINTS]
-        self.lower = np.array([i[8] for i in infos])
-        self.upper = np.array([i[9] for i in infos])
-        self.max_velocity = np.array([i[11] for i in infos])
+        # the tighter of the URDF's limits and the datasheet's (sim/panda.py)
+        self.lower = np.maximum([i[8] for i in infos], DATASHEET_LOWER)
+        self.upper = np.minimum([i[9] for i in infos], DATASHEET_UPPER)
+        self.max_velocity = np.minimum([i[11] for i in infos], DATASHEET_VELOCITY)
         self.finger_speed = self.bullet.getJointInfo(self.robot, FINGER_JOINTS[0])[11]
         self.obstacle_ids = [self._add_box(b, b.color) for b in scene.obstacles]
         self.object_ids = [self._add_box(o.box, o.box.color) for o in scene.objects]
@@ -229,13 +237,24 @@ class World:
     def _set_motors(self, targets: np.ndarray, velocities: np.ndarray) -> None:
         """The arm's joint targets for the next physics steps."""
         self.commanded, self.motor_velocities = targets, velocities
-        self.bullet.setJointMotorControlArray(
-            self.robot,
-            list(ARM_JOINTS),
-            pybullet.POSITION_CONTROL,
-            targetPositions=targets.tolist(),
-            targetVelocities=velocities.tolist(),
+        # PyBullet enforces no URDF velocity; each motor's cap is set with its target, no
+        # faster than its own rate (a position motor left at its joint's limit
+        # runs at that limit to the next target and waits there: the hand then outruns its
+        # cap); a little over, so the joints keep up, and never over the joint's limit
+        caps = np.minimum(
+            self.max_velocity * VELOCITY_MARGIN, np.abs(velocities) * MOTOR_OVERRUN + MOTOR_SLACK
         )
+        for joint, target, velocity, cap in zip(
+            ARM_JOINTS, targets.tolist(), velocities.tolist(), caps.tolist(), strict=True
+        ):
+            self.bullet.setJointMotorControl2(
+                self.robot,
+                joint,
+                pybullet.POSITION_CONTROL,
+                targetPosition=target,
+                targetVelocity=velocity,
+                maxVelocity=cap,
+            )
 
     def _set_fingers(self) -> None:
         self.bullet.setJointMotorControlArray(
@@ -284,16 +303,20 @@ class World:
         states = self.bullet.getJointStates(self.robot, list(ARM_JOINTS))
         return np.array([s[0] for s in states])
 
-    def joint_velocities_for(
-        self, twist: np.ndarray, joints: np.ndarray, posture_gain: float = POSTURE_GAIN
-    ) -> np.ndarray:
-        """Damped least-squares joint rates for a grasp-point twist, posture in the null space."""
+    def _jacobian(self, joints: np.ndarray) -> np.ndarray:
+        """The grasp point's 6x7 Jacobian at `joints` (linear rows first)."""
         positions = [*joints.tolist(), self.finger_target, self.finger_target]
         zeros = [0.0] * 9
         linear, angular = self.bullet.calculateJacobian(
             self.robot, GRASP_LINK_INDEX, [0.0, 0.0, 0.0], positions, zeros, zeros
         )
-        jac = np.vstack([np.array(linear)[:, :7], np.array(angular)[:, :7]])
+        return np.vstack([np.array(linear)[:, :7], np.array(angular)[:, :7]])
+
+    def joint_velocities_for(
+        self, twist: np.ndarray, joints: np.ndarray, posture_gain: float = POSTURE_GAIN
+    ) -> np.ndarray:
+        """Damped least-squares joint rates for a grasp-point twist, posture in the null space."""
+        jac = self._jacobian(joints)
         damped = jac.T @ np.linalg.inv(jac @ jac.T + DAMPING**2 * np.eye(6))
         rates = damped @ twist
         if posture_gain > 0:
@@ -312,15 +335,20 @@ class World:
             self.step_physics()
         return rates
 
-    def control(self, twist: np.ndarray, close_gripper: bool) -> np.ndarray:
-        """Set the motor targets for the next control period from a grasp-point twist, within
-        the joint velocity and position limits; returns the joint rates that will be applied."""
+    def control(
+        self, twist: np.ndarray, close_gripper: bool, dt: float | None = None
+    ) -> np.ndarray:
+        """Set the motor targets from a grasp-point twist for the next `dt` seconds (the
+        control period by default; the time since the last command, where commands come in
+        bursts, so that a burst moves the arm no faster), within the joint velocity and
+        position limits and the hand's speed cap; returns the joint rates to be applied."""
         twist = np.asarray(twist, dtype=float)
         if twist.shape != (6,) or not np.all(np.isfinite(twist)):
             raise ValueError(f"twist must be 6 finite numbers, got {twist.tolist()}")
+        dt = self.control_dt if dt is None else dt
         self._release_leash()
         rates = self.joint_velocities_for(twist, self.commanded)
-        return self._drive(self.commanded + rates * self.control_dt, close_gripper)
+        return self._drive(self.commanded + rates * dt, close_gripper, dt)
 
     def control_joints(self, target: np.ndarray, close_gripper: bool) -> np.ndarray:
         """Move toward joint positions (which must lie within the limits) at no more than the
@@ -331,7 +359,7 @@ class World:
         if np.any(target < self.lower) or np.any(target > self.upper):
             raise ValueError(f"joint target outside the limits {self.lower} .. {self.upper}")
         self._release_leash()
-        return self._drive(target, close_gripper)
+        return self._drive(target, close_gripper, self.control_dt)
 
     def hold(self) -> None:
         """Stop where the arm is (the deadman): targets at the measured joints, at rest."""
@@ -359,19 +387,23 @@ class World:
         if np.max(np.abs(drift)) > LEASH:
             self.commanded = measured + np.clip(drift, -LEASH, LEASH)
 
-    def _drive(self, target: np.ndarray, close_gripper: bool) -> np.ndarray:
-        rates = (target - self.commanded) / self.control_dt
+    def _drive(self, target: np.ndarray, close_gripper: bool, dt: float) -> np.ndarray:
+        """Move the joint targets toward `target` over `dt`: no joint faster than its limit,
+        the hand no faster than MAX_HAND_SPEED, every joint inside its position limits."""
+        rates = (target - self.commanded) / dt
         over = np.max(np.abs(rates) / self.max_velocity)
+        hand = float(np.linalg.norm(self._jacobian(self.commanded)[:3] @ rates))
+        over = max(over, hand / (MAX_HAND_SPEED * HAND_SPEED_MARGIN))
         if over > 1.0:
             rates = rates / over
         target = np.clip(
-            self.commanded + rates * self.control_dt,
+            self.commanded + rates * dt,
             self.lower + LIMIT_MARGIN,
             self.upper - LIMIT_MARGIN,
         )
-        rates = (target - self.commanded) / self.control_dt
+        rates = (target - self.commanded) / dt
         goal = 0.0 if close_gripper else FINGER_OPEN
-        step = self.finger_speed * self.control_dt
+        step = self.finger_speed * dt
         self.finger_target += float(np.clip(goal - self.finger_target, -step, step))
         self._set_motors(target, rates)
         self._set_fingers()

@@ -134,7 +134,7 @@ def test_every_key_is_built_and_parsed_in_one_place():
     assert keys.sender_of("assist/v1/alice/s1/input") == ("alice", "s1")
     assert keys.sender_of("assist/v1/al ice/s1/input") == (None, None)
     assert keys.sender_of("elsewhere/alice/s1/input") == (None, None)
-    assert keys.robot_sender(keys.robot_key("alice", "s1", "open")) == ("alice", "s1")
+    assert keys.control_sender(keys.robot_key("alice", "s1", "open")) == ("alice", "s1")
     for bad in ("assist/v1/@alive/robot", "assist/v1/alive/robot/x"):
         with pytest.raises(ProtocolError):
             keys.parse_alive_key(bad)

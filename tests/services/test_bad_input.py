@@ -54,11 +54,11 @@ def test_malformed_payloads_get_their_code_from_every_service(zsession):
         for payload, _ in BAD:
             zsession.put(client.keys["command"], payload)
         assert codes_from(errors, "robot", 3) == [c for _, c in BAD]
-        demo_key = keys.session_key("tess", client.session, "demo")
-        for payload, _ in BAD:
-            zsession.put(demo_key, payload)
-        assert codes_from(errors, "goal-learner", 3) == [c for _, c in BAD]
-        for key in (keys.start_key("tess"), keys.robot_key("tess", client.session, "reset")):
+        for key in (
+            keys.start_key("tess"),
+            keys.robot_key("tess", client.session, "reset"),
+            keys.learner_demo_key("tess", client.session),
+        ):
             for payload, code in BAD:
                 with pytest.raises(ProtocolError) as info:
                     query(zsession, key, payload, SESSION_STARTED, timeout=10)

@@ -1,20 +1,35 @@
-"""The goal-learner service: demos in, model versions out, bad demos refused."""
+"""The goal-learner service: demos in (acknowledged once stored, each id once), model
+versions out, bad demos refused, one learner per store, and a dead worker's learner gone."""
 
 from __future__ import annotations
 
+import os
+import socket
+import sqlite3
+import subprocess
+import sys
+import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
+import zenoh
 
 from clients.session import SessionClient, query_model
 from clients.simulated import SimulatedSession
 from learners.features import N_FEATURES
-from protocols.messages import ERROR, SessionOptions
+from protocols import keys
+from protocols.messages import DEMO_ACK, SessionOptions
 from protocols.schema import ProtocolError, dumps
+from services import goal_learner
+from services.bus import alive_services, query, zenoh_config
+from services.store import Store
+from services.supervisor import free_port_base
 from sim.episode import EpisodeSpec
 from sim.users import sample_user
-from tests.services.conftest import Inbox
+
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def wait_for_model(zsession, user: str, version: int, timeout: float = 30.0) -> dict:
@@ -63,10 +78,12 @@ def test_a_user_with_nothing_stored_is_unknown(zsession):
         client.close()
 
 
-def _bad_demo(**change) -> dict:
+def _demo(**change) -> dict:
+    """A demo the learner takes (it reached its one goal, the user leading), as changed."""
     ticks = 5
     demo = {
         "schema": "assist.demo/1",
+        "demo_id": "mike-s1-0",
         "user": "mike",
         "session": "s1",
         "episode": 0,
@@ -115,6 +132,13 @@ def _bad_demo(**change) -> dict:
     return demo
 
 
+def deliver(zsession, demo: dict, payload: bytes | None = None) -> dict:
+    """A demo delivered as the assist service delivers it (on its user's and session's
+    key; `payload`: other bytes instead): its ack, or the refusal raised."""
+    key = keys.learner_demo_key(demo["user"], demo["session"])
+    return query(zsession, key, payload or dumps(demo), DEMO_ACK, timeout=10.0)
+
+
 @pytest.mark.parametrize(
     "change, code",
     [
@@ -132,31 +156,100 @@ def _bad_demo(**change) -> dict:
             },
             "out_of_range",
         ),
-        ({"user": "someone-else"}, "wrong_schema"),
         ({"goals": ["a", "b"]}, "wrong_schema"),
+        ({"demo_id": None}, "wrong_schema"),
     ],
 )
 def test_bad_demos_are_refused_and_change_no_model(zsession, change, code):
-    errors = Inbox(zsession, "assist/v1/mike/s1/error")
-    try:
-        zsession.put("assist/v1/mike/s1/demo", dumps(_bad_demo(**change)))
-        error = errors.wait(lambda p: (e := ERROR.parse(p))["service"] == "goal-learner" and e)
-        assert error is not None and error["code"] == code, error
-    finally:
-        errors.close()
+    with pytest.raises(ProtocolError) as info:
+        deliver(zsession, _demo(**change))
+    assert info.value.code == code, info.value
     with pytest.raises(ProtocolError):
         query_model(zsession, "mike")
 
 
+def test_a_demo_delivered_for_another_user_is_refused(zsession):
+    with pytest.raises(ProtocolError) as info:
+        deliver(zsession, _demo(), dumps(_demo(user="someone-else")))
+    assert info.value.code == "wrong_schema"
+
+
 def test_a_nan_in_a_demo_is_refused(zsession):
-    errors = Inbox(zsession, "assist/v1/mike/s1/error")
+    payload = dumps(_demo()).replace(b'"alpha":[0,0,0,0,0]', b'"alpha":[NaN,0,0,0,0]')
+    with pytest.raises(ProtocolError) as info:
+        deliver(zsession, _demo(), payload)
+    assert info.value.code == "not_finite"
+
+
+def test_a_demo_is_acked_once_stored_and_a_resent_one_is_a_duplicate(zsession):
+    demo = _demo(user="nora", demo_id="nora-s1-0-a81f")
+    ack = deliver(zsession, demo)
+    assert ack["demo_id"] == "nora-s1-0-a81f" and not ack["duplicate"] and ack["version"] == 1
+    with Store(os.environ["ASSIST_DB"]) as store:  # the services' store, read once acked
+        assert store.has_demo("nora-s1-0-a81f")
+        assert [m["version"] for m in store.history("nora")] == [1]
+    again = deliver(zsession, demo)
+    assert again == {**ack, "duplicate": True, "version": None}
+    with Store(os.environ["ASSIST_DB"]) as store:
+        assert len(store.demos("nora")) == 1
+        assert [m["version"] for m in store.history("nora")] == [1]
+    assert query_model(zsession, "nora")["metrics"]["demos"] == 1
+
+
+def test_a_second_learner_on_the_same_store_refuses_to_start_and_says_why(services):
+    """The services' learner holds $ASSIST_DB; another one there exits 1 naming it."""
+    endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
+    result = subprocess.run(
+        [sys.executable, "-m", "cli", "serve", "goal-learner", "-l", endpoint],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=60,
+    )
+    holder = services.procs["goal-learner"].pid
+    assert result.returncode == 1
+    assert (
+        result.stderr.strip()
+        .splitlines()[-1]
+        .endswith(
+            f"refused to start: {os.environ['ASSIST_DB']} is already written by pid {holder} "
+            f"on host {socket.gethostname()}"
+        )
+    )
+
+
+def test_a_learner_whose_worker_dies_withdraws_its_token_and_exits_1(tmp_path, monkeypatch):
+    def broken(*args, **kwargs):
+        raise sqlite3.OperationalError("disk I/O error")
+
+    monkeypatch.setattr(Store, "add_demo", broken)
+    endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
+    stop, exits = threading.Event(), []
+
+    def run() -> None:
+        try:
+            goal_learner.serve(zenoh_config(listen=[endpoint]), stop, db=str(tmp_path / "l.db"))
+        except SystemExit as exc:
+            exits.append(exc.code)
+
+    server = threading.Thread(target=run)
+    server.start()
     try:
-        payload = dumps(_bad_demo()).replace(b'"alpha":[0,0,0,0,0]', b'"alpha":[NaN,0,0,0,0]')
-        zsession.put("assist/v1/mike/s1/demo", payload)
-        error = errors.wait(lambda p: (e := ERROR.parse(p))["service"] == "goal-learner" and e)
-        assert error is not None and error["code"] == "not_finite"
+        with zenoh.open(zenoh_config(connect=[endpoint])) as zs:
+            deadline = time.monotonic() + 30
+            while "goal-learner" not in alive_services(zs, timeout=0.5):
+                assert time.monotonic() < deadline and server.is_alive(), exits
+            with pytest.raises(ProtocolError) as info:
+                deliver(zs, _demo(user="olaf"))
+            assert info.value.code == "unavailable"  # no reply at all: to be sent again
+            server.join(timeout=10)
+            assert exits == [1]
+            assert "goal-learner" not in alive_services(zs, timeout=0.5)
     finally:
-        errors.close()
+        stop.set()
+        server.join(timeout=10)
+    with Store(tmp_path / "l.db") as store:
+        assert store.users() == []
 
 
 def test_sessions_refuse_the_reserved_name(zsession):

@@ -1,5 +1,6 @@
 """Processes coming and going: `assist up` and Ctrl-C, a robot service killed and back,
-and everything as clients of a router."""
+and everything as clients of a router. Each set of services started here has a store of its
+own (`--db`): the session-wide services' goal-learner holds $ASSIST_DB's writer lock."""
 
 from __future__ import annotations
 
@@ -71,8 +72,13 @@ def start_up(*extra: str) -> tuple[subprocess.Popen, dict[str, int], list[str]]:
     return proc, pids, endpoints
 
 
-def test_assist_up_runs_a_session_and_ctrl_c_leaves_no_process():
-    proc, pids, endpoints = start_up()
+def own_store(folder: Path) -> dict[str, list[str]]:
+    """A goal-learner's flags for a store of its own in `folder`."""
+    return {"goal-learner": ["--db", str(folder / "assist.db")]}
+
+
+def test_assist_up_runs_a_session_and_ctrl_c_leaves_no_process(tmp_path):
+    proc, pids, endpoints = start_up("--db", str(tmp_path / "assist.db"))
     try:
         assert set(pids) == set(SERVICE_NAMES)
         with zenoh.open(zenoh_config(connect=endpoints)) as zs:
@@ -96,7 +102,9 @@ def test_assist_up_runs_a_session_and_ctrl_c_leaves_no_process():
 
 
 def test_a_robot_killed_mid_session_is_noticed_and_the_session_resumes(tmp_path):
-    supervisor = Supervisor.on_free_ports(log_path=tmp_path / "services.log")
+    supervisor = Supervisor.on_free_ports(
+        extra=own_store(tmp_path), log_path=tmp_path / "services.log"
+    )
     supervisor.start()
     try:
         supervisor.wait_ready()
@@ -157,10 +165,12 @@ def test_a_robot_killed_mid_session_is_noticed_and_the_session_resumes(tmp_path)
 
 
 @pytest.mark.slow
-def test_services_as_clients_of_a_router_end_to_end():
+def test_services_as_clients_of_a_router_end_to_end(tmp_path):
     with (
         local_router() as router,
-        Supervisor(endpoints={}, mode="client", connect=[router]) as supervisor,
+        Supervisor(
+            endpoints={}, mode="client", connect=[router], extra=own_store(tmp_path)
+        ) as supervisor,
     ):
         supervisor.wait_ready()
         with zenoh.open(zenoh_config(connect=[router], mode="client")) as zs:
@@ -174,7 +184,7 @@ def test_services_as_clients_of_a_router_end_to_end():
             assert result.ticks > 50
 
 
-def test_assist_up_refuses_ports_already_in_use_and_says_by_what():
+def test_assist_up_refuses_ports_already_in_use_and_says_by_what(tmp_path):
     import socket
 
     with socket.socket() as squatter:  # not an assist service
@@ -192,7 +202,7 @@ def test_assist_up_refuses_ports_already_in_use_and_says_by_what():
     assert f"tcp/127.0.0.1:{port} in use by a program that is not an assist service" in (
         result.stderr
     )
-    with Supervisor.on_free_ports() as running:  # a first `assist up`
+    with Supervisor.on_free_ports(extra=own_store(tmp_path)) as running:  # a first `assist up`
         running.wait_ready()
         endpoints = [running.endpoints[name] for name in SERVICE_NAMES]
         result = subprocess.run(
@@ -210,7 +220,8 @@ def test_assist_up_refuses_ports_already_in_use_and_says_by_what():
 
 def test_a_service_that_dies_at_start_is_given_up_with_its_reason(tmp_path):
     broken = Supervisor.on_free_ports(
-        extra={"robot": ["--no-such-flag"]}, log_path=tmp_path / "services.log"
+        extra={"robot": ["--no-such-flag"], **own_store(tmp_path)},
+        log_path=tmp_path / "services.log",
     )
     broken.start()
     try:

@@ -1,4 +1,7 @@
 import json
+import os
+import signal
+import socket
 import sqlite3
 import subprocess
 import sys
@@ -7,13 +10,14 @@ import numpy as np
 import pytest
 from sqlite_utils import Database
 
-from services.store import Store, StoreError, migrations
+from services.store import Store, StoreError, StoreLocked, migrations
 
 
 def make_demo(rng, ticks=50, goals=3, user="alice", episode=0) -> dict:
     posterior = rng.random((ticks, goals))
     posterior /= posterior.sum(axis=1, keepdims=True)
     return {
+        "demo_id": f"{user}-s1-{episode}",
         "user": user,
         "session": "s1",
         "episode": episode,
@@ -50,6 +54,7 @@ def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
         "m002_demo_weight",
         "m003_demo_scene",
         "m004_session_records",
+        "m005_demo_ids",
     ]
 
 
@@ -74,14 +79,15 @@ def test_migrating_from_the_previous_schema_keeps_the_data(tmp_path):
     with Store(path) as store:
         (row,) = store.db["demos"].rows
         assert row["user"] == "bob" and row["weight"] == 1.0 and row["weight_reason"] == ""
-        assert row["scene"] is None
+        assert row["scene"] is None and row["demo_id"] is None
         assert store.users() == ["bob"]
 
 
 def test_a_demo_stored_and_read_back_is_identical(store, rng):
     demo = make_demo(rng)
-    demo_id = store.add_demo(demo, weight=0.5, reason="fought the command")
-    back = store.demo(demo_id)
+    row_id, version = store.add_demo(demo, weight=0.5, reason="fought the command")
+    assert version is None
+    back = store.demo(row_id)
     for key, value in demo.items():
         assert back[key] == value, key
     assert back["weight"] == 0.5 and back["weight_reason"] == "fought the command"
@@ -219,3 +225,100 @@ def test_killing_a_writer_mid_update_leaves_the_store_whole(tmp_path):
             versions = [m["version"] for m in store.history("kim")]
             assert versions == list(range(1, len(versions) + 1))
             last = model["version"]
+
+
+OPENER = """
+import sys
+from services.store import Store
+for line in sys.stdin:
+    try:
+        Store(line.strip()).close()
+        print("ok", flush=True)
+    except Exception as exc:
+        print(type(exc).__name__, exc, flush=True)
+"""
+
+
+def test_two_processes_opening_a_new_store_at_once_both_succeed(tmp_path):
+    """20 times: two processes, each told the same new file's name at the same instant."""
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", OPENER], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
+        )
+        for _ in range(2)
+    ]
+    try:
+        for n in range(20):
+            path = tmp_path / f"new-{n}.db"
+            for proc in procs:
+                proc.stdin.write(f"{path}\n")
+            for proc in procs:
+                proc.stdin.flush()
+            assert [proc.stdout.readline().strip() for proc in procs] == ["ok", "ok"], n
+            with Store(path) as store:
+                assert migrations.pending(store.db) == [] and migrations.applied(store.db)
+    finally:
+        for proc in procs:
+            proc.stdin.close()
+            proc.wait(timeout=30)
+
+
+HOLDER = """
+import sys
+from services.store import Store
+store = Store(sys.argv[1], writer=True)
+print("holding", flush=True)
+sys.stdin.read()
+"""
+
+
+def test_one_writer_per_store_and_the_second_is_told_who_holds_it(tmp_path):
+    path = tmp_path / "one.db"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", HOLDER, str(path)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        assert holder.stdout.readline().strip() == "holding"
+        with pytest.raises(StoreLocked) as info:
+            Store(path, writer=True)
+        assert str(info.value) == (
+            f"{path} is already written by pid {holder.pid} on host {socket.gethostname()}"
+        )
+        with Store(path) as reader:  # readers are not writers
+            assert reader.users() == []
+    finally:
+        holder.send_signal(signal.SIGKILL)  # a dead holder's lock goes with it
+        holder.wait()
+    first = Store(path, writer=True)
+    with pytest.raises(StoreLocked, match=f"by pid {os.getpid()} on host"):
+        Store(path, writer=True)  # another Store of this process is another writer too
+    first.close()
+    Store(path, writer=True).close()
+
+
+def test_a_demo_id_is_stored_once_with_the_one_version_it_made(store, rng):
+    demo = make_demo(rng, user="gus")
+    model = ("goal-weights", {"w": [0.4, 0.6]}, {"demos": 1})
+    row_id, version = store.add_demo(demo, weight=1.0, model=model)
+    assert version == 1 and store.has_demo("gus-s1-0") and not store.has_demo("gus-s1-1")
+    again = dict(demo, outcome="ended")  # re-sent: the same id, whatever the body says
+    assert store.add_demo(again, weight=1.0, model=model) == (row_id, None)
+    assert [m["version"] for m in store.history("gus")] == [1]
+    assert [(d["demo_id"], d["outcome"]) for d in store.demos("gus")] == [("gus-s1-0", "closed")]
+
+
+def test_a_demo_and_its_version_are_stored_together_or_not_at_all(store, rng, monkeypatch):
+    bad = ("goal-weights", {"w": [float("nan")]}, {})
+    with pytest.raises(ValueError):
+        store.add_demo(make_demo(rng, user="hal"), model=bad)
+
+    def crash(*args):
+        raise sqlite3.OperationalError("disk I/O error")
+
+    monkeypatch.setattr(store, "_new_version", crash)
+    with pytest.raises(sqlite3.OperationalError):
+        store.add_demo(make_demo(rng, user="hal"), model=("goal-weights", {"w": [1.0]}, {}))
+    assert not store.has_demo("hal-s1-0") and store.db["demos"].count == 0
