@@ -335,13 +335,13 @@ class RobotService(ServiceNode):
 
     def _apply(self, robot: RobotSession, command: dict) -> None:
         world = robot.world
-        if command["joints"] is not None:
-            world.control_joints(command["joints"], command["close"])
-        elif robot.clock == "sim":
-            world.control(command["twist"], command["close"])
-        else:  # a command covers the physics time since the last, at most a control period
+        dt = None  # the simulated clock: a control period per command
+        if robot.clock == "real":  # a command covers the physics time since the last one
             since = world.physics_time - robot.applied_at
             dt = min(max(since, world.physics_dt), world.control_dt)
+        if command["joints"] is not None:
+            world.control_joints(command["joints"], command["close"], dt)
+        else:
             world.control(command["twist"], command["close"], dt)
         robot.applied_at = world.physics_time
         robot.holding = False

@@ -164,6 +164,14 @@ def m005_demo_ids(db: Database) -> None:
     db["demos"].create_index(["demo_id"], unique=True)
 
 
+@migrations()
+def m006_every_demo_kept(db: Database) -> None:
+    """A session name used again (after its session ended) made its episodes' demos replace
+    the earlier ones: the demo id, not the episode, is what is stored once now."""
+    db.execute("DROP INDEX IF EXISTS idx_demos_user_session_episode")
+    db["demos"].create_index(["user", "session", "episode"])
+
+
 def _sidecar(path: Path, kind: str) -> int:
     """A lock file next to the store (a descriptor of it, not inherited by children)."""
     return os.open(f"{path}-{kind}.lock", os.O_RDWR | os.O_CREAT, 0o644)
@@ -387,7 +395,7 @@ class Store:
                 "scene": json.dumps(demo.get("scene")),
                 "model_version": demo.get("model_version"),
             }
-            row_id = self._insert(conn, "demos", row, "INSERT OR REPLACE")
+            row_id = self._insert(conn, "demos", row)
             version = None if model is None else self._new_version(conn, demo["user"], *texts)
         return row_id, version
 

@@ -39,6 +39,12 @@ MAX_HAND_SPEED = 0.5  # m/s: the grasp point never moves faster, whatever the co
 # the planned speed under sign-flipping extreme twists; bench faults checks it at the hand)
 HAND_SPEED_MARGIN = 0.85
 VELOCITY_MARGIN = 0.99  # of each joint's limit, for the solver's rounding
+# What the caps cannot hold: commands that drive the arm into the table. The motors keep
+# PyBullet's default torque, and the contact then flings a joint past its limit for a few
+# physics steps (measured: 0-3 windows in 3,600 of extreme input, up to 1.6x). Motors at the
+# datasheet's 87 Nm near the table hold the limits, but stall the grasps of low objects
+# (wall tasks completed: 10 of 16, against 14), so they are not used; a collision-aware
+# command filter would be the fix.
 MOTOR_OVERRUN, MOTOR_SLACK = 1.05, 0.002  # a motor's cap: its rate x 1.05 + 0.002 rad/s
 LEASH = 0.05
 COLLISION_MARGIN = 0.003
@@ -350,16 +356,19 @@ class World:
         rates = self.joint_velocities_for(twist, self.commanded)
         return self._drive(self.commanded + rates * dt, close_gripper, dt)
 
-    def control_joints(self, target: np.ndarray, close_gripper: bool) -> np.ndarray:
-        """Move toward joint positions (which must lie within the limits) at no more than the
-        joints' maximum velocities; returns the joint rates that will be applied."""
+    def control_joints(
+        self, target: np.ndarray, close_gripper: bool, dt: float | None = None
+    ) -> np.ndarray:
+        """Move toward joint positions (which must lie within the limits) for the next `dt`
+        seconds (as `control`), at no more than the joints' maximum velocities and the
+        hand's cap; returns the joint rates that will be applied."""
         target = np.asarray(target, dtype=float)
         if target.shape != (7,) or not np.all(np.isfinite(target)):
             raise ValueError(f"joint target must be 7 finite numbers, got {target.tolist()}")
         if np.any(target < self.lower) or np.any(target > self.upper):
             raise ValueError(f"joint target outside the limits {self.lower} .. {self.upper}")
         self._release_leash()
-        return self._drive(target, close_gripper, self.control_dt)
+        return self._drive(target, close_gripper, self.control_dt if dt is None else dt)
 
     def hold(self) -> None:
         """Stop where the arm is (the deadman): targets at the measured joints, at rest."""

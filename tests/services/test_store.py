@@ -55,6 +55,7 @@ def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
         "m003_demo_scene",
         "m004_session_records",
         "m005_demo_ids",
+        "m006_every_demo_kept",
     ]
 
 
@@ -308,6 +309,14 @@ def test_a_demo_id_is_stored_once_with_the_one_version_it_made(store, rng):
     assert store.add_demo(again, weight=1.0, model=model) == (row_id, None)
     assert [m["version"] for m in store.history("gus")] == [1]
     assert [(d["demo_id"], d["outcome"]) for d in store.demos("gus")] == [("gus-s1-0", "closed")]
+
+
+def test_a_session_name_used_again_keeps_the_earlier_sessions_demos(store, rng):
+    first = make_demo(rng, user="hal")
+    again = dict(make_demo(rng, user="hal"), demo_id="hal-s1-0-again")  # same episode key
+    store.add_demo(first)
+    store.add_demo(again)
+    assert [d["demo_id"] for d in store.demos("hal")] == ["hal-s1-0", "hal-s1-0-again"]
 
 
 def test_a_demo_and_its_version_are_stored_together_or_not_at_all(store, rng, monkeypatch):
