@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from protocols import keys
 from protocols.messages import STATS
-from services.bus import query
+from services.bus import alive_services, query
 
 
 def percentiles(samples, *qs: float) -> list[float]:
@@ -19,3 +21,21 @@ def robot_stats(zsession, user: str, session: str) -> dict:
     """The robot's own record of one session: commands received, and for each accepted
     command the ms from the input's stamp to acceptance and to the physics step applying it."""
     return query(zsession, keys.robot_key(user, session, "stats"), b"", STATS)
+
+
+def service_stats(zsession, service: str) -> dict:
+    """A service's stats reply: its counters and its own figures."""
+    return query(zsession, keys.stats_key(service), b"", STATS, timeout=5.0)
+
+
+def wait_restarted(zsession, supervisor, name: str, old_pid: int, timeout: float = 60.0):
+    """Until a killed service runs again in a new process and its liveliness token is back."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        proc = supervisor.procs.get(name)
+        if proc is not None and proc.pid != old_pid and proc.poll() is None:
+            instances = alive_services(zsession, timeout=0.3).get(name, [])
+            if any(i.endswith(f"-{proc.pid}") for i in instances):
+                return
+        time.sleep(0.05)
+    raise RuntimeError(f"{name} did not come back within {timeout:.0f} s")

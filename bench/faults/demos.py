@@ -28,30 +28,18 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
+from bench.common import service_stats, wait_restarted
 from clients.session import wait_for_services
 from clients.simulated import simulate_users
 from protocols import keys
-from protocols.messages import STATS, SessionOptions
+from protocols.messages import SessionOptions
 from protocols.schema import ProtocolError, loads
-from services.bus import alive_services, query, zenoh_config
+from services.bus import zenoh_config
 from services.supervisor import Supervisor
 
 USERS = 2
 EPISODES = 3
 DRAIN_S = 120.0  # the outbox must empty within this long once the kills are over
-
-
-def _alive_again(zsession, supervisor: Supervisor, name: str, old_pid: int | None) -> None:
-    """Until the service runs in a new process and its token is back."""
-    deadline = time.monotonic() + 60.0
-    while time.monotonic() < deadline:
-        proc = supervisor.procs.get(name)
-        if proc is not None and proc.pid != old_pid and proc.poll() is None:
-            instances = alive_services(zsession, timeout=0.3).get(name, [])
-            if any(i.endswith(f"-{proc.pid}") for i in instances):
-                return
-        time.sleep(0.05)
-    raise RuntimeError(f"{name} did not come back within 60 s")
 
 
 def _stream(zsession, stop: threading.Event, seed: int, broken: list[int]) -> None:
@@ -69,7 +57,7 @@ def _stream(zsession, stop: threading.Event, seed: int, broken: list[int]) -> No
 
 
 def _outbox(zsession) -> dict:
-    return query(zsession, keys.stats_key("assist"), b"", STATS, timeout=5.0)["outbox"]
+    return service_stats(zsession, "assist")["outbox"]
 
 
 def demo_faults(learner_kills: int, assist_kills: int, seed: int, progress=None) -> dict:
@@ -103,7 +91,7 @@ def demo_faults(learner_kills: int, assist_kills: int, seed: int, progress=None)
                     pid = supervisor.procs[name].pid
                     with contextlib.suppress(ProcessLookupError):
                         os.kill(pid, signal.SIGKILL)
-                    _alive_again(zsession, supervisor, name, pid)
+                    wait_restarted(zsession, supervisor, name, pid)
                     if progress:
                         progress(done, len(victims))
             finally:

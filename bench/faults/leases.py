@@ -18,9 +18,7 @@ import time
 
 import zenoh
 
-from protocols import keys
-from protocols.messages import STATS
-from services.bus import alive_services, query
+from bench.common import service_stats, wait_restarted
 from services.supervisor import ROOT, Supervisor, die_with_parent
 
 GRACE_S = 3.0
@@ -39,10 +37,6 @@ with zenoh.open(zenoh_config(connect=endpoints)) as z:
         client.send(UserInput(np.array([0.01, 0.0, 0.0]), np.zeros(3)))
         time.sleep(0.01)
 """
-
-
-def _stats(zsession, service: str) -> dict:
-    return query(zsession, keys.stats_key(service), b"", STATS, timeout=5.0)
 
 
 def _client(endpoints: list[str], user: str) -> tuple[subprocess.Popen, str]:
@@ -68,18 +62,6 @@ def _kill(proc: subprocess.Popen) -> None:
     proc.wait()
 
 
-def _assist_back(zsession, supervisor: Supervisor, old_pid: int) -> None:
-    deadline = time.monotonic() + 60.0
-    while time.monotonic() < deadline:
-        proc = supervisor.procs["assist"]
-        if proc.pid != old_pid and any(
-            i.endswith(f"-{proc.pid}") for i in alive_services(zsession, 0.3).get("assist", [])
-        ):
-            return
-        time.sleep(0.05)
-    raise RuntimeError("the assist service did not come back within 60 s")
-
-
 def lease_faults(
     zsession: zenoh.Session, supervisor: Supervisor, clients: int, assist_kills: int, seed: int
 ) -> dict:
@@ -93,12 +75,12 @@ def lease_faults(
         proc, name = _client(endpoints, f"lease-{seed}-a{i}")
         assist = supervisor.procs["assist"].pid
         os.kill(assist, signal.SIGKILL)
-        _assist_back(zsession, supervisor, assist)
+        wait_restarted(zsession, supervisor, "assist", assist)
         _kill(proc)
         orphaned.append(name)
     time.sleep(GRACE_S)
-    in_assist = set(_stats(zsession, "assist")["sessions"])
-    in_robot = set(_stats(zsession, "robot")["sessions"])
+    in_assist = set(service_stats(zsession, "assist")["sessions"])
+    in_robot = set(service_stats(zsession, "robot")["sessions"])
     every = gone_clients + orphaned
     return {
         "leaked_sessions": sum(name in in_assist for name in every),

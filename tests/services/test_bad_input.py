@@ -178,3 +178,62 @@ def test_untrusted_names_are_logged_escaped(zsession, services):
     assert "eve\\nFORGED LINE\\x1b[31m" in log
     assert not any(line.startswith("FORGED") for line in log.splitlines())
     assert "\x1b" not in log
+
+
+def test_the_order_fields_and_the_learner_key_refuse_what_is_out_of_bounds(zsession):
+    """seq and after at and past their bounds; a demo delivered on another user's key, or
+    with a NaN: each its documented code, and the store keeps nothing of them."""
+    demos: list[bytes] = []
+    client = SessionClient.start(
+        zsession, "wes", SessionOptions(seed=1), subscriptions={"demo": demos.append}
+    )
+    errors = Inbox(zsession, client.keys["error"])
+    try:
+        bounds = ((-1, "out_of_range"), (1.5, "wrong_schema"), ("3", "wrong_schema"))
+        for seq, _ in bounds:
+            body = {"schema": "assist.input/1", "linear": [0, 0, 0], "seq": seq}
+            zsession.put(client.keys["input"], dumps(body))
+        assert codes_from(errors, "assist", 3) == [code for _, code in bounds]
+        for _ in range(20):  # seq 0 first: at the bound, taken
+            client.send(forward())
+            time.sleep(0.01)
+        with pytest.raises(ProtocolError) as info:
+            query(
+                zsession,
+                client.keys["episode"],
+                dumps({"schema": "assist.episode.start/1", "after": -1}),
+                SESSION_STARTED,
+            )
+        assert info.value.code == "out_of_range"
+        client.send(UserInput.still(close=True))
+        client.next_episode()
+        deadline = time.monotonic() + 10
+        while not demos and time.monotonic() < deadline:
+            time.sleep(0.05)
+        demo = DEMO.parse(demos[0])
+
+        def stored() -> list[str]:
+            with Store(os.environ["ASSIST_DB"]) as store:
+                users = store.users()
+                return [d["demo_id"] for d in store.demos("wes")] if "wes" in users else []
+
+        while demo["demo_id"] not in stored() and time.monotonic() < deadline:
+            time.sleep(0.05)  # delivered by the assist service, acknowledged
+        assert stored() == [demo["demo_id"]]
+        others = keys.learner_demo_key("not-wes", client.session)  # the body says wes
+        nan = demos[0].replace(b'"alpha":[', b'"alpha":[NaN,', 1)
+        for key, payload, code in (
+            (others, demos[0], "wrong_schema"),
+            (keys.learner_demo_key("wes", client.session), nan, "not_finite"),
+            (keys.learner_demo_key("wes", client.session), b"{}", "wrong_schema"),
+        ):
+            with pytest.raises(ProtocolError) as info:
+                query(zsession, key, payload, SESSION_STARTED, timeout=10)
+            assert info.value.code == code, (key, info.value)
+        assert stored() == [demo["demo_id"]]  # nothing of them stored
+        with Store(os.environ["ASSIST_DB"]) as store:
+            assert "not-wes" not in store.users()
+    finally:
+        errors.close()
+        client.end()
+        client.close()

@@ -9,17 +9,13 @@ import time
 import numpy as np
 import zenoh
 
+from bench.common import service_stats
 from bench.faults.leases import lease_faults
 from clients.session import SessionClient, wait_for_services
-from protocols import keys
-from protocols.messages import DEMO, INPUT, STATS, SessionOptions
+from protocols.messages import DEMO, INPUT, SessionOptions
 from protocols.teleop import UserInput
-from services.bus import query, zenoh_config
+from services.bus import zenoh_config
 from services.supervisor import Supervisor
-
-
-def _stats(zsession, service: str) -> dict:
-    return query(zsession, keys.stats_key(service), b"", STATS, timeout=5.0)
 
 
 def _wait(condition, timeout: float = 15.0) -> bool:
@@ -71,11 +67,13 @@ def test_an_input_sent_before_the_episode_switch_is_dropped_not_refused(zsession
         for _ in range(5):
             client.send(UserInput(np.array([0.01, 0.0, 0.0]), np.zeros(3)))
         client.next_episode()  # after = 4
-        before = _stats(zsession, "assist")["counters"].get("stale_inputs", 0)
+        before = service_stats(zsession, "assist")["counters"].get("stale_inputs", 0)
         late = INPUT.dump(linear=[0.01, 0.0, 0.0], seq=3)  # as if overtaken on the way
         zsession.put(client.keys["input"], late)
         assert _wait(
-            lambda: _stats(zsession, "assist")["counters"].get("stale_inputs", 0) == before + 1
+            lambda: (
+                service_stats(zsession, "assist")["counters"].get("stale_inputs", 0) == before + 1
+            )
         )
         assert errors == []
         client.end()
@@ -93,10 +91,10 @@ def test_a_client_that_closes_without_ending_ends_its_session(zsession):
     client = SessionClient.start(zsession, "closer", SessionOptions(clock="real"))
     name = f"{client.user}/{client.session}"
     client.send(UserInput(np.array([0.01, 0.0, 0.0]), np.zeros(3)))
-    assert name in _stats(zsession, "assist")["sessions"]
+    assert name in service_stats(zsession, "assist")["sessions"]
     client.close()  # its lease goes
-    assert _wait(lambda: name not in _stats(zsession, "assist")["sessions"])
-    assert _wait(lambda: name not in _stats(zsession, "robot")["sessions"])
+    assert _wait(lambda: name not in service_stats(zsession, "assist")["sessions"])
+    assert _wait(lambda: name not in service_stats(zsession, "robot")["sessions"])
 
 
 def test_the_episode_an_assist_service_dies_in_reaches_the_store_cut_short(tmp_path):
