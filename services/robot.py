@@ -321,6 +321,7 @@ class RobotService(ServiceNode):
             "session": robot.session,
             "commands": robot.commands,
             "stale": robot.stale,
+            "guarded_steps": robot.world.guarded_steps,
             "accepted_ms": list(robot.accepted_ms),
             "applied_ms": list(robot.applied_ms),
         }

@@ -39,12 +39,13 @@ MAX_HAND_SPEED = 0.5  # m/s: the grasp point never moves faster, whatever the co
 # the planned speed under sign-flipping extreme twists; bench faults checks it at the hand)
 HAND_SPEED_MARGIN = 0.85
 VELOCITY_MARGIN = 0.99  # of each joint's limit, for the solver's rounding
-# What the caps cannot hold: commands that drive the arm into the table. The motors keep
-# PyBullet's default torque, and the contact then flings a joint past its limit for a few
-# physics steps (measured: 0-3 windows in 3,600 of extreme input, up to 1.6x). Motors at the
-# datasheet's 87 Nm near the table hold the limits, but stall the grasps of low objects
-# (wall tasks completed: 10 of 16, against 14), so they are not used; a collision-aware
-# command filter would be the fix.
+# What the caps cannot hold, the joint guard does (`World.step_physics`): commands that
+# drive the arm into the table, whose contact flings a joint past its limit for a few
+# physics steps (measured before the guard: 0-19 windows in 3,600 of extreme input, up to
+# 2.1x), and joints that lag their targets at abrupt reversals and carry the hand past its
+# cap (up to 1.4x). The guard holds the hand a little under the cap: scaling a step's joint
+# motion scales the hand's only to first order.
+GUARD_MARGIN = 0.99
 MOTOR_OVERRUN, MOTOR_SLACK = 1.05, 0.002  # a motor's cap: its rate x 1.05 + 0.002 rad/s
 LEASH = 0.05
 COLLISION_MARGIN = 0.003
@@ -101,11 +102,16 @@ class World:
         self.lower = np.maximum([i[8] for i in infos], DATASHEET_LOWER)
         self.upper = np.minimum([i[9] for i in infos], DATASHEET_UPPER)
         self.max_velocity = np.minimum([i[11] for i in infos], DATASHEET_VELOCITY)
+        # the joint guard's limits, as reciprocals (it runs every physics step)
+        self._per_velocity_cap = (1.0 / self.max_velocity).tolist()
+        self._per_step_cap = (1.0 / (self.max_velocity * self.physics_dt)).tolist()
+        self._per_hand_cap = 1.0 / (MAX_HAND_SPEED * GUARD_MARGIN * self.physics_dt)
         self.finger_speed = self.bullet.getJointInfo(self.robot, FINGER_JOINTS[0])[11]
         self.obstacle_ids = [self._add_box(b, b.color) for b in scene.obstacles]
         self.object_ids = [self._add_box(o.box, o.box.color) for o in scene.objects]
         self.unreachable_ids = [self._add_box(b, b.color) for b in scene.unreachable]
         self.finger_target = FINGER_OPEN
+        self.guarded_steps = 0  # physics steps the joint guard scaled back (for stats)
         self.start_joints: np.ndarray | None = None
         self.start_joints = self._solve_ik(scene.start_position, scene.start_orientation)
         self.scene = scene if filtered else scene.with_objects(self._reachable_objects(scene))
@@ -147,6 +153,15 @@ class World:
             self.bullet.resetJointState(self.robot, j, float(q))
         for j in FINGER_JOINTS:
             self.bullet.resetJointState(self.robot, j, fingers)
+        self._sync_guard()
+
+    def _sync_guard(self) -> None:
+        """Where the joint guard (`step_physics`) measures the next step's motion from."""
+        self._positions = self.joint_positions().tolist()
+        self._hand = self._grasp_point()
+
+    def _grasp_point(self) -> tuple[float, float, float]:
+        return self.bullet.getLinkState(self.robot, GRASP_LINK_INDEX, computeForwardKinematics=1)[4]
 
     def show(self, joints: np.ndarray, aperture: float) -> None:
         """Put the arm in a posture, as a viewer shows what another world does (no physics,
@@ -284,6 +299,7 @@ class World:
     def restore_state(self, state: WorldState) -> None:
         """Back to a snapshot of this world: what runs next runs as it did from there."""
         self.bullet.restoreState(state.bullet_state)
+        self._sync_guard()
         self.finger_target = state.finger_target
         self.time, self._physics_time = state.time, state.physics_time
         self._set_motors(state.commanded.copy(), state.motor_velocities.copy())
@@ -375,8 +391,29 @@ class World:
         self._set_motors(self.joint_positions(), np.zeros(len(ARM_JOINTS)))
 
     def step_physics(self) -> None:
+        """One physics step, then the joint guard: where a contact (or a joint lagging its
+        target) moved the arm faster than a joint's limit or the hand's cap in this step,
+        the step's joint motion is scaled back onto the limits, positions and velocities,
+        before anything reads them."""
         self.bullet.stepSimulation()
         self._physics_time += self.physics_dt
+        states = self.bullet.getJointStates(self.robot, ARM_JOINTS)
+        hand = self._grasp_point()
+        # plain floats: seven joints every physics step are cheaper without numpy
+        moved = [s[0] - p for s, p in zip(states, self._positions, strict=True)]
+        over = max(
+            max(abs(m) * c for m, c in zip(moved, self._per_step_cap, strict=True)),
+            max(abs(s[1]) * c for s, c in zip(states, self._per_velocity_cap, strict=True)),
+            math.dist(hand, self._hand) * self._per_hand_cap,
+        )
+        positions = [s[0] for s in states]
+        if over > 1.0:
+            positions = [p + m / over for p, m in zip(self._positions, moved, strict=True)]
+            for joint, position, state in zip(ARM_JOINTS, positions, states, strict=True):
+                self.bullet.resetJointState(self.robot, joint, position, state[1] / over)
+            self.guarded_steps += 1
+            hand = self._grasp_point()
+        self._positions, self._hand = positions, hand
 
     @property
     def physics_time(self) -> float:

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from learners.goals import SUCCESS_DISTANCE
-from sim.world import World, open_world
+from sim.world import MAX_HAND_SPEED, World, open_world
 
 
 @pytest.fixture(scope="module")
@@ -34,33 +34,35 @@ def test_joint_velocity_and_position_limits_are_enforced(world):
     assert np.all(np.abs(velocities) <= world.max_velocity * 1.5)
 
 
-def test_the_physics_holds_the_joint_limits_under_bursts_of_extreme_twists(world):
-    """Measured on the physics state, as the robot service publishes it (every 4 steps),
-    away from the table: twists past the caps whose signs flip every 0.1 s, each command
-    for one physics step or for a whole control period, and direct joint targets. (The
-    hand's cap is planned, not held, here: joints that lag their targets fall out of step
-    and carry the hand past it, up to 1.4x at these reversals; docs/services.md.)"""
+def test_the_physics_holds_the_joint_and_hand_limits_under_any_input(world):
+    """Measured on the physics state, as the robot service publishes it (every 4 steps):
+    twists past the caps whose signs flip every 0.1 s, each command for one physics step or
+    for a whole control period, and direct joint targets across the range, which drive the
+    hand into the table and the objects too. The joint guard holds what the motors' caps
+    cannot: contacts, and joints lagging their targets after reversals."""
     world.reset()
     rng = np.random.default_rng(3)
     q, hand = world.joint_positions(), world.hand().position
-    ratios = []
-    for turn in range(40):
+    ratios, speeds = [], []
+    for turn in range(60):
         twist = rng.choice([-1.0, 1.0], size=6) * np.array([0.3, 0.3, 0.3, 2.0, 2.0, 2.0])
-        twist[2] = abs(twist[2]) if hand[2] < 0.35 else twist[2]  # keep clear of the table
-        target = world.start_joints + rng.uniform(-0.4, 0.4, size=7)
+        target = rng.uniform(world.lower + 0.05, world.upper - 0.05)
         for step in range(24):
             if turn % 3 == 2:
-                world.control_joints(np.clip(target, world.lower, world.upper), False)
+                world.control_joints(target, False)
             else:
                 dt = world.physics_dt if turn % 3 else world.control_dt
                 world.control(twist, False, dt)
             world.step_physics()
             if step % 4 == 3:
-                new_q, hand = world.joint_positions(), world.hand().position
+                new_q, new_hand = world.joint_positions(), world.hand().position
                 window = 4 * world.physics_dt
                 ratios.append(np.max(np.abs(new_q - q) / window / world.max_velocity))
-                q = new_q
+                speeds.append(np.linalg.norm(new_hand - hand) / window)
+                q, hand = new_q, new_hand
     assert max(ratios) <= 1.0
+    assert max(speeds) <= MAX_HAND_SPEED
+    assert world.guarded_steps > 0  # the input did reach what only the guard holds
     assert np.all(q >= world.lower) and np.all(q <= world.upper)
 
 
