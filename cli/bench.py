@@ -22,6 +22,8 @@ BENCHES = {
     "learning": "held-out prediction of simulated users after 0-10 demos, against the default "
     "and the true weights",
     "trajopt": "CHOMP against RRT-Connect on wall scenes: success, times, repeatability",
+    "legibility": "learning how simulated observers read the robot's motion (active against "
+    "random queries) and the legible motion made for them",
     "faults": "joint limits, deadman, demos, order, leases and stopping under kills and "
     "extreme input",
 }

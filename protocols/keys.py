@@ -12,8 +12,11 @@ the project uses is built and parsed here, and nowhere else.
     <user>/<session>/episode         queryable  start the next episode  (assist)
     <user>/<session>/end             queryable  end the session         (assist)
     <user>/<session>/scene           queryable  goals, grasps, obstacles (robot)
+    <user>/<session>/guessing        queryable  start a guessing session (legibility)
+    <user>/<session>/guess           queryable  answer a snippet, get the next (legibility)
     <user>/model/current|history     queryable  the user's learned model (goal-learner)
     <user>/model/updated             put        a new model version      (goal-learner)
+    <user>/model/observer/current|history  queryable  how the user reads motion (legibility)
     @robot/<user>/<session>/<verb>   queryable  open|reset|close|stats  (robot, for assist)
     @learner/<user>/<session>/demo   queryable  deliver a demo; ack once stored (goal-learner)
     @lease/<user>/<session>          liveliness a session's client is alive  (client)
@@ -44,6 +47,8 @@ SESSION_TOPICS = (
     "episode",
     "end",
     "scene",
+    "guessing",
+    "guess",
 )
 ROBOT_VERBS = ("open", "reset", "close", "stats")
 MODEL_QUERIES = ("current", "history")
@@ -129,6 +134,23 @@ def model_key(user: str, what: str) -> str:
 
 
 EVERY_MODEL_QUERY = f"{PREFIX}/*/model/*"
+EVERY_OBSERVER_MODEL_QUERY = f"{PREFIX}/*/model/observer/*"
+
+
+def observer_model_key(user: str, what: str) -> str:
+    """The legibility service's model of how a user reads the robot's motion."""
+    if what not in MODEL_QUERIES:
+        raise ValueError(f"unknown model key {what!r}")
+    return f"{PREFIX}/{user}/model/observer/{what}"
+
+
+def parse_observer_model_key(key: str) -> tuple[str, str]:
+    parts = _chunks(key)
+    if len(parts) != 6 or parts[3:5] != ["model", "observer"] or parts[5] not in MODEL_QUERIES:
+        raise ProtocolError(
+            "bad_key", f"{key!r} is not {PREFIX}/<user>/model/observer/current|history"
+        )
+    return check_name("user", parts[2]), parts[5]
 
 
 def parse_model_key(key: str) -> tuple[str, str]:

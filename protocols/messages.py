@@ -16,13 +16,14 @@ MAX_ANGULAR = 3.0  # rad/s per component
 CLOCKS = ("real", "sim")
 # The kinds of scene a session may ask for (the `difficulty` field): easy and hard are the
 # study's tasks; wall, scenes for learning how a user moves.
-SCENE_KINDS = ("easy", "hard", "wall")
+SCENE_KINDS = ("easy", "hard", "wall", "legibility")
 OUTCOMES = ("closed", "restarted", "ended", "cut_short")  # cut_short: its service died
 SESSION_OUTCOMES = ("running", "ended")
 STATUSES = ("assisting", "holding", "over")
 POLICIES = ("straight", "optimised")  # the robot's P: straight line, or CHOMP's trajectory
 GOAL_WEIGHTS = "goal-weights"  # the goal-learner's model: a user's cost weights
-MODEL_KINDS = (GOAL_WEIGHTS,)
+OBSERVER = "observer"  # the legibility service's model: how a user reads the robot's motion
+MODEL_KINDS = (GOAL_WEIGHTS, OBSERVER)
 
 
 def timestamp() -> str:
@@ -350,4 +351,66 @@ MODEL = Schema(
 )
 MODEL_HISTORY = Schema(
     "assist.model.history", 1, {"user": Field("str"), "models": Field("list", item=Field("any"))}
+)
+
+
+# --- the legibility service: guessing sessions -------------------------------------------
+GUESS_MODES = ("active", "random")  # how the next snippet is chosen
+MAX_GUESS_QUERIES = 200
+
+GUESSING_START = Schema(
+    "assist.guessing.start",
+    1,
+    {
+        "seed": Field("int", required=False, default=0, low=0),  # the legibility scene's
+        "queries": Field("int", required=False, default=30, low=1, high=MAX_GUESS_QUERIES),
+        "mode": Field("str", required=False, default="active", choices=GUESS_MODES),
+        # end early once the belief's cue weights are this sure (their largest posterior
+        # standard deviation at or below it; 0: never)
+        "sure": Field("number", required=False, default=0.0, low=0.0, high=1.0),
+    },
+)
+SNIPPET = Schema(
+    "snippet",
+    0,
+    {
+        "query": Field("int", low=0),  # answer it by this id
+        "times": Field("list", item=Field("number", low=0.0)),
+        "joints": Field("list", item=Field("vector", length=7)),
+        "positions": Field("list", item=Field("vector", length=3)),
+        "approach": Field("list", item=Field("vector", length=3)),
+        "aperture": Field("list", item=Field("number", low=0.0)),
+        "stop_s": Field("number", low=0.0),  # the motion is shown up to here
+    },
+)
+GUESSING_STARTED = Schema(
+    "assist.guessing.started",
+    1,
+    {
+        "scene": Field("object", item=SCENE),
+        "model_version": Field("int", required=False, low=1),  # the one resumed from
+        "queries": Field("int", low=1),
+        "snippet": Field("object", item=SNIPPET),
+    },
+)
+GUESS = Schema(
+    "assist.guess",
+    1,
+    {
+        "query": Field("int", low=0),
+        "goal": Field("int", required=False, low=0),  # an index into the scene's objects
+        "not_sure": Field("bool", required=False, default=False),
+        "confidence": Field("number", required=False, default=1.0, low=0.0, high=1.0),
+    },
+)
+GUESS_REPLY = Schema(
+    "assist.guess.reply",
+    1,
+    {
+        "model_version": Field("int", low=1),
+        "answered": Field("int", low=1),
+        "weights": Field("vector", length=3),  # the belief's mean cue weights now
+        "done": Field("bool"),
+        "snippet": Field("object", item=SNIPPET, required=False),  # the next, unless done
+    },
 )

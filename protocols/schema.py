@@ -23,6 +23,7 @@ ERROR_CODES = (
     "unavailable",  # a service the request needs is not alive
     "episode_over",  # input after the episode ended; start another episode first
     "out_of_order",  # a simulated-clock command for a tick the robot is not at
+    "unknown_query",  # a guess for a snippet not shown, or answered already
     "internal",  # the service failed; the message was dropped and nothing stored changed
 )
 

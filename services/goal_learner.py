@@ -44,12 +44,11 @@ from protocols.messages import (
     DEMO_ACK,
     GOAL_WEIGHTS,
     MODEL,
-    MODEL_HISTORY,
     SESSION_RECORD,
 )
 from protocols.schema import ProtocolError
 from services.node import ServiceNode, shown
-from services.store import Store, StoreError
+from services.store import Store, StoreError, model_reply
 
 log = logging.getLogger("assist.goal_learner")
 KIND = GOAL_WEIGHTS
@@ -279,15 +278,7 @@ class GoalLearnerService(ServiceNode):
 
     def _model_reply(self, key: str, payload: bytes) -> bytes:
         user, what = keys.parse_model_key(key)
-        store = self._store()
-        if user not in store.users():
-            raise ProtocolError("unknown_user", f"nothing is stored for user {user!r}")
-        try:
-            if what == "current":
-                return MODEL.dump(**store.model(user, KIND))
-            return MODEL_HISTORY.dump(user=user, models=store.history(user, KIND))
-        except StoreError as exc:
-            raise ProtocolError("unknown_user", str(exc)) from None
+        return model_reply(self._store(), user, KIND, what)
 
     def stats(self) -> dict:
         out = super().stats()

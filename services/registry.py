@@ -75,6 +75,14 @@ SERVICES: tuple[ServiceSpec, ...] = (
         flags=(DB_FLAG,),
         for_sessions=False,
     ),
+    ServiceSpec(
+        "legibility",
+        "services.legibility",
+        7454,
+        "guessing sessions: how each user reads the robot's motion, and their observer models",
+        flags=(DB_FLAG,),
+        for_sessions=False,
+    ),
 )
 SERVICE_NAMES = tuple(s.name for s in SERVICES)
 SESSION_SERVICES = tuple(s.name for s in SERVICES if s.for_sessions)

@@ -1,8 +1,10 @@
-"""Per-user persistence: sessions, demonstrations and model versions in one SQLite file.
-The goal-learner service is its one writer; `assist models` and the benchmarks read it.
+"""Per-user persistence: sessions, demonstrations, guesses and model versions in one SQLite
+file. It has one writer per role: the goal-learner (sessions, demos, goal models) and the
+legibility service (guesses, observer models); `assist models` and the benchmarks read it.
 `Store(path, writer=True)` holds an exclusive lock on `<file>-writer.lock` for its lifetime
-(a flock, released when the process dies), with the holder's pid and host in it: a second
-writer is refused (`StoreLocked`) and told who holds the file. Readers take no such lock.
+(`role="legibility"`: `<file>-writer-legibility.lock`; a flock, released when the process
+dies), with the holder's pid and host in it: a second writer of a role is refused
+(`StoreLocked`) and told who holds the file. Readers take no such lock.
 
 The schema is made and upgraded by sqlite-utils migrations, one process at a time (a brief
 flock on `<file>-schema.lock`: two processes opening a new file at once would otherwise race
@@ -35,7 +37,8 @@ import numpy as np
 from sqlite_utils import Database
 from sqlite_utils.migrations import Migrations
 
-from protocols.messages import timestamp
+from protocols.messages import MODEL, MODEL_HISTORY, OBSERVER, timestamp
+from protocols.schema import ProtocolError
 
 DB_ENV = "ASSIST_DB"
 DEMO_COLUMNS = (
@@ -172,15 +175,47 @@ def m006_every_demo_kept(db: Database) -> None:
     db["demos"].create_index(["user", "session", "episode"])
 
 
+@migrations()
+def m007_guesses(db: Database) -> None:
+    """The legibility learner's guesses: what was shown (the query, the cues at its stop,
+    which the user's observer model is rebuilt from), the answer, and the model version it
+    made."""
+    db["guesses"].create(
+        {
+            "id": int,
+            "user": str,
+            "session": str,
+            "query_index": int,
+            "query": str,
+            "features": str,
+            "answer": int,
+            "confidence": float,
+            "pressed_at": float,
+            "model_version": int,
+            "created_at": str,
+        },
+        pk="id",
+        foreign_keys=[("user", "users", "name")],
+    )
+    db["guesses"].create_index(["user", "session", "query_index"], unique=True)
+
+
 def _sidecar(path: Path, kind: str) -> int:
     """A lock file next to the store (a descriptor of it, not inherited by children)."""
     return os.open(f"{path}-{kind}.lock", os.O_RDWR | os.O_CREAT, 0o644)
 
 
-def _take_writer_lock(path: Path) -> int:
-    """The store's writer lock, with our pid and host in it; StoreLocked naming the holder
-    if another process (or another Store here) has it."""
-    fd = _sidecar(path, "writer")
+WRITER_ROLES = ("goal-learner", "legibility")  # one writer of each per store
+
+
+def _take_writer_lock(path: Path, role: str) -> int:
+    """The store's writer lock for a role, with our pid and host in it; StoreLocked naming
+    the holder if another process (or another Store here) has it. The roles write tables
+    of their own (the goal-learner demos and goal models, the legibility service guesses
+    and observer models); SQLite serialises their transactions."""
+    if role not in WRITER_ROLES:
+        raise ValueError(f"unknown writer role {role!r}; choose one of {WRITER_ROLES}")
+    fd = _sidecar(path, "writer" if role == WRITER_ROLES[0] else f"writer-{role}")
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
@@ -246,16 +281,19 @@ def _decode(shapes: dict, data: bytes) -> dict:
 
 class Store:
     """One SQLite file of every user's records. Open one per thread or process; `writer`:
-    hold the file's writer lock until close (StoreLocked if another writer has it)."""
+    hold the file's writer lock for `role` until close (StoreLocked if another writer of
+    that role has it)."""
 
-    def __init__(self, path: str | Path | None = None, writer: bool = False):
+    def __init__(
+        self, path: str | Path | None = None, writer: bool = False, role: str = "goal-learner"
+    ):
         self.path = Path(path) if path is not None else default_path()
         memory = str(self.path) == ":memory:"
         self._writer_lock: int | None = None
         if not memory:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             if writer:
-                self._writer_lock = _take_writer_lock(self.path)
+                self._writer_lock = _take_writer_lock(self.path, role)
         try:
             with contextlib.nullcontext() if memory else _schema_lock(self.path):
                 self.db = Database(None if memory else self.path, memory=memory)
@@ -532,6 +570,43 @@ class Store:
             )
         return {**model, "current": True}
 
+    # --- guesses ---------------------------------------------------------------------------
+
+    def add_guess(self, guess: dict, params: dict, metrics: dict) -> int:
+        """A guess and the observer model version it made, in one transaction; returns the
+        version. `guess`: user, session, query_index, query (dict), features (G x 3),
+        answer (a goal index, or the number of goals for "not sure"), confidence and
+        pressed_at (None for a guess at the robot's stop)."""
+        features = np.asarray(guess["features"], dtype=float)
+        if not np.all(np.isfinite(features)) or not math.isfinite(guess["confidence"]):
+            raise StoreError("a guess's features and confidence must be finite")
+        texts = _model_texts(params, metrics)
+        with self._transaction() as conn:
+            version = self._new_version(conn, guess["user"], OBSERVER, *texts)
+            row = {
+                "user": guess["user"],
+                "session": guess["session"],
+                "query_index": int(guess["query_index"]),
+                "query": json.dumps(guess["query"], allow_nan=False),
+                "features": json.dumps(features.tolist()),
+                "answer": int(guess["answer"]),
+                "confidence": float(guess["confidence"]),
+                "pressed_at": guess.get("pressed_at"),
+                "model_version": version,
+                "created_at": timestamp(),
+            }
+            self._insert(conn, "guesses", row)
+        return version
+
+    def guesses(self, user: str) -> list[dict]:
+        """A user's guesses in the order they came."""
+        self._known(user)
+        rows = self.db["guesses"].rows_where("user = ?", [user], order_by="id")
+        return [
+            {**r, "query": json.loads(r["query"]), "features": json.loads(r["features"])}
+            for r in rows
+        ]
+
     def export(self, user: str) -> dict:
         """Everything stored for a user, as JSON-ready data."""
         return {
@@ -539,4 +614,17 @@ class Store:
             "sessions": self.sessions(user),
             "models": self.history(user),
             "demos": self.demos(user),
+            "guesses": self.guesses(user),
         }
+
+
+def model_reply(store: Store, user: str, kind: str, what: str) -> bytes:
+    """The reply of `<user>/model/current|history` (and `.../observer/...`): the user's
+    current version of `kind` (assist.model/1) or all of them (assist.model.history/1);
+    `unknown_user` for a user with none."""
+    try:
+        if what == "current":
+            return MODEL.dump(**store.model(user, kind))
+        return MODEL_HISTORY.dump(user=user, models=store.history(user, kind))
+    except StoreError as exc:
+        raise ProtocolError("unknown_user", str(exc)) from None

@@ -13,6 +13,11 @@ and one more kind, for learning how a user moves:
     wall  3-5 objects as in easy (>= 15 cm apart), behind a wall taller than the start,
           so that the straight way to most of them is blocked and people choose: over the
           wall, around its ends, or one axis at a time (`assist bench learning`).
+and one for learning how a user reads the robot's motion:
+    legibility  3-5 objects in a row across the robot's front, 12-15 cm apart (so at least
+          one goal lies between two others, where the path alone cannot be made legible),
+          each with one narrow side of its own width (2.4-6 cm) to grasp from above, so
+          the gripper's opening can tell them apart; no obstacle (`assist bench legibility`).
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ from protocols.messages import SCENE_KINDS
 STUDY_DIFFICULTIES = ("easy", "hard")  # the study's tasks; SCENE_KINDS adds wall
 # how many objects a scene of each kind holds, fewest and most: no scene of a kind can
 # offer more goals than its most
-OBJECT_COUNTS = {"easy": (3, 6), "hard": (4, 7), "wall": (3, 5)}
+OBJECT_COUNTS = {"easy": (3, 6), "hard": (4, 7), "wall": (3, 5), "legibility": (3, 5)}
 MAX_GRIPPER_SPAN = 0.065
 TOP_GRASP_DEPTH = 0.025
 MIN_GRASP_HEIGHT = 0.045
@@ -149,6 +154,21 @@ def _wall_scene(seed: int, rng: np.random.Generator, n_objects: int | None) -> S
     return Scene(seed, "wall", _easy_objects(rng, xy), (wall,), start)
 
 
+def _legibility_scene(seed: int, rng: np.random.Generator, n_objects: int | None) -> Scene:
+    n = _object_count("legibility", rng, n_objects)
+    gaps = rng.uniform(0.12, 0.15, size=n - 1)
+    y = np.concatenate([[0.0], np.cumsum(gaps)])
+    y -= y.mean()
+    x = 0.58 + rng.uniform(-0.03, 0.03, size=n)
+    widths = rng.permutation(np.linspace(0.024, 0.06, n)) + rng.uniform(-0.003, 0.003, size=n)
+    objects = []
+    for i in range(n):
+        half = np.array([widths[i] / 2, 0.04, rng.uniform(0.04, 0.07)])  # 8 cm: no grasp
+        box = Box(f"object{i}", np.array([x[i], y[i], half[2]]), half, 0.0, PALETTE[i])
+        objects.append(SceneObject(box, top_grasps(box)))
+    return Scene(seed, "legibility", tuple(objects), (), np.array([0.30, 0.0, 0.38]))
+
+
 def make_scene(seed: int, difficulty: str, n_objects: int | None = None) -> Scene:
     """A new tabletop for a session; the same seed and difficulty give the same scene."""
     if difficulty not in SCENE_KINDS:
@@ -156,6 +176,8 @@ def make_scene(seed: int, difficulty: str, n_objects: int | None = None) -> Scen
     rng = np.random.default_rng([seed, SCENE_KINDS.index(difficulty)])
     if difficulty == "wall":
         return _wall_scene(seed, rng, n_objects)
+    if difficulty == "legibility":
+        return _legibility_scene(seed, rng, n_objects)
     easy = difficulty == "easy"
     n = _object_count(difficulty, rng, n_objects)
     if easy:

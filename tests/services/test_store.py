@@ -48,7 +48,8 @@ def store(tmp_path):
 
 def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
     assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    assert {"users", "sessions", "demos", "models", "current_models"} <= set(store.db.table_names())
+    tables = {"users", "sessions", "demos", "models", "current_models", "guesses"}
+    assert tables <= set(store.db.table_names())
     assert [m.name for m in migrations.applied(store.db)] == [
         "m001_initial",
         "m002_demo_weight",
@@ -56,6 +57,7 @@ def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
         "m004_session_records",
         "m005_demo_ids",
         "m006_every_demo_kept",
+        "m007_guesses",
     ]
 
 
@@ -331,3 +333,45 @@ def test_a_demo_and_its_version_are_stored_together_or_not_at_all(store, rng, mo
     with pytest.raises(sqlite3.OperationalError):
         store.add_demo(make_demo(rng, user="hal"), model=("goal-weights", {"w": [1.0]}, {}))
     assert not store.has_demo("hal-s1-0") and store.db["demos"].count == 0
+
+
+def test_each_writer_role_has_its_own_lock(tmp_path):
+    path = tmp_path / "roles.db"
+    goals = Store(path, writer=True)
+    observers = Store(path, writer=True, role="legibility")  # another role: allowed
+    with pytest.raises(StoreLocked):
+        Store(path, writer=True, role="legibility")
+    with pytest.raises(ValueError, match="unknown writer role"):
+        Store(path, writer=True, role="anyone")
+    observers.close()
+    goals.close()
+
+
+def _guess(index: int, **changes) -> dict:
+    guess = {
+        "user": "gail",
+        "session": "g1",
+        "query_index": index,
+        "query": {"goal": 1, "stop": 0.35},
+        "features": [[0.0, 0.1, -0.2], [0.3, 0.0, 0.0]],
+        "answer": 1,
+        "confidence": 0.8,
+        "pressed_at": None,
+    }
+    return {**guess, **changes}
+
+
+def test_a_guess_and_the_observer_version_it_made_are_stored_together(store):
+    version = store.add_guess(_guess(4), {"weights": [0.5, 0.3, 0.2], "guesses": 1}, {})
+    assert version == 1
+    assert store.model("gail", "observer")["params"]["guesses"] == 1
+    (stored,) = store.guesses("gail")
+    assert stored["query"] == {"goal": 1, "stop": 0.35}
+    assert stored["features"] == _guess(4)["features"] and stored["model_version"] == 1
+    with pytest.raises(sqlite3.IntegrityError):  # one answer per query of a session
+        store.add_guess(_guess(4), {"guesses": 2}, {})
+    for bad in (_guess(5, confidence=float("nan")), _guess(6, features=[[float("inf")] * 3])):
+        with pytest.raises(StoreError, match="finite"):
+            store.add_guess(bad, {"guesses": 2}, {})
+    assert len(store.guesses("gail")) == 1 and len(store.history("gail", "observer")) == 1
+    assert store.export("gail")["guesses"][0]["query_index"] == 4

@@ -1,0 +1,381 @@
+"""The legibility service: guessing sessions that learn how a user reads the robot's motion.
+
+    assist serve legibility --db ~/.local/share/assist/assist.db
+
+A client starts a guessing session on `<user>/<session>/guessing` (assist.guessing.start/1:
+the legibility scene's seed, how many queries, active or random choice, an early stop once
+the belief is sure) and gets the scene and the first snippet (assist.guessing.started/1).
+A snippet is a motion of the arm up to its stop: the joints at every sample (what the robot
+plays), the hand's positions, approach axes and openings those joints give, and their times.
+The client answers on `<user>/<session>/guess` (assist.guess/1: a goal index or not sure,
+and a confidence); the service updates the user's belief (learners/observer_belief.py),
+stores the guess with the observer model version it made (in one transaction), chooses
+the next snippet by mutual information (learners/queries.py) and replies with it
+(assist.guess.reply/1), or with `done` after the last query or once the belief is sure.
+
+A user's belief is rebuilt at each session's start from their stored guesses, replayed up
+to the current observer model version (so a rollback with `assist models rollback --kind
+observer` takes effect at the next session), and the session goes on from there.
+`<user>/model/observer/current|history` answer from the store.
+
+The scene is drawn from its seed (sim/scenes.py, pure geometry: legibility scenes keep every
+object reachable); each scene's query pool is built once per process (learners/legible.py
+`pool_paths`, a few seconds), and each snippet is played by the arm's model
+(learners/legible.py `track`). The robot service does not play snippets yet; a client
+replays them from the joints.
+
+The service holds the store's writer lock of the role `legibility` (one legibility service
+per store file; the goal-learner writes the same file under its own).
+"""
+
+from __future__ import annotations
+
+import functools
+import logging
+import queue
+import threading
+import time
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+import zenoh
+
+from learners.geometry import quat_to_matrix
+from learners.legible import end_rotation, hand_rotations, pool_paths, reach, track
+from learners.observer import Layout, layout_of
+from learners.observer_belief import PARTICLES, ObserverBelief
+from learners.queries import Query, QuerySession, build_pool
+from learners.scene import Scene
+from learners.sdf import geometry_field
+from protocols import keys
+from protocols.messages import (
+    GUESS,
+    GUESS_REPLY,
+    GUESSING_START,
+    GUESSING_STARTED,
+    OBSERVER,
+)
+from protocols.schema import ProtocolError
+from services.node import ServiceNode
+from services.store import Store, StoreError, model_reply
+
+log = logging.getLogger("assist.legibility")
+IDLE_S = 600.0  # a guessing session no answer came for in this long is dropped
+
+
+@dataclass(frozen=True)
+class ScenePool:
+    scene: Scene
+    layout: Layout
+    pool: list[Query]
+    start_joints: np.ndarray
+    fields: list
+    played: dict = field(default_factory=dict)  # a motion's JointMotion, by id(snippet)
+
+    def play(self, query: Query):
+        """The query's motion as the arm plays it (each motion tracked once: its stops and
+        cue variants share it)."""
+        key = id(query.snippet)
+        if key not in self.played:
+            rotations = hand_rotations(
+                query.snippet,
+                quat_to_matrix(self.scene.start_orientation),
+                end_rotation(self.scene, query.goal),
+            )
+            self.played[key] = track(
+                _robot(), self.start_joints, query.snippet, rotations, self.fields[query.goal]
+            )
+        return self.played[key]
+
+
+@functools.cache
+def scene_pool(seed: int) -> ScenePool:
+    """A legibility scene, its query pool and the arm's start joints, made once."""
+    from sim.panda import REST_POSTURE, panda_model
+    from sim.scenes import make_scene
+
+    scene = make_scene(seed, "legibility")
+    layout = layout_of(scene)
+    fields = [geometry_field(scene, leave_out=g) for g in range(len(scene.objects))]
+    start = reach(
+        panda_model(),
+        REST_POSTURE,
+        scene.start_position,
+        quat_to_matrix(scene.start_orientation),
+        iterations=300,
+    )
+    return ScenePool(scene, layout, build_pool(layout, pool_paths(layout, fields)), start, fields)
+
+
+def user_seed(user: str) -> int:
+    """A user's belief draws its particles from this seed: the same user, the same belief."""
+    return zlib.crc32(user.encode())
+
+
+def spread(belief: ObserverBelief) -> float:
+    """The largest posterior standard deviation of the cue weights."""
+    w = belief.weights
+    mean = w @ belief.particles.weights
+    return float(np.sqrt(np.max(w @ (belief.particles.weights - mean) ** 2)))
+
+
+@dataclass
+class Guessing:
+    """One guessing session."""
+
+    user: str
+    session: str
+    pool: ScenePool
+    queries: QuerySession
+    limit: int
+    sure: float
+    version: int | None  # the observer model version the belief is at
+    shown: int | None = None
+    active_at: float = field(default_factory=time.monotonic)
+
+
+class LegibilityService(ServiceNode):
+    """Answers `<user>/<session>/guessing` and `guess` (on one worker thread, which owns the
+    store's writing connection, in the order they came) and the observer model queries."""
+
+    def __init__(self, config: zenoh.Config, db: str | None = None):
+        self.db = db
+        self.sessions: dict[tuple[str, str], Guessing] = {}
+        self.select_ms: list[float] = []
+        self.dead = threading.Event()
+        self._inbox: queue.Queue = queue.Queue()
+        self._reader = threading.local()
+        opened: queue.Queue[BaseException | None] = queue.Queue()
+        self._worker = threading.Thread(target=self._work, args=(opened,), daemon=True)
+        self._worker.start()
+        if (failure := opened.get()) is not None:
+            raise failure
+        try:
+            super().__init__("legibility", config)
+        except BaseException:
+            self._inbox.put(None)
+            raise
+        self._starts = self.zenoh.declare_queryable(keys.every_session("guessing"), self._inbox.put)
+        self._guesses = self.zenoh.declare_queryable(keys.every_session("guess"), self._inbox.put)
+        self._models = self.zenoh.declare_queryable(
+            keys.EVERY_OBSERVER_MODEL_QUERY, self.query_guard(self._model_reply)
+        )
+        self.announce()
+
+    def _work(self, opened: queue.Queue) -> None:
+        try:
+            store = Store(self.db, writer=True, role="legibility")
+        except BaseException as exc:
+            opened.put(exc)
+            return
+        opened.put(None)
+        try:
+            while (item := self._inbox.get()) is not None:
+                self.answer(item, lambda key, payload: self._handle(store, key, payload))
+        except BaseException:
+            log.exception("service=legibility instance=%s worker died", self.instance)
+            self.dead.set()
+        finally:
+            store.close()
+
+    def _handle(self, store: Store, key: str, payload: bytes) -> bytes:
+        user, session, topic = keys.parse_session_key(key)
+        now = time.monotonic()
+        for name, idle in list(self.sessions.items()):
+            if now - idle.active_at > IDLE_S:  # its client is gone: what it answered is kept
+                del self.sessions[name]
+                log.info("user=%s session=%s guessing dropped: idle", *name)
+        if (user, session) in self.sessions:
+            self.sessions[(user, session)].active_at = now
+        if topic == "guessing":
+            return self._start(store, user, session, payload)
+        return self._guess(store, user, session, payload)
+
+    # --- sessions --------------------------------------------------------------------------
+
+    def _belief(self, store: Store, user: str) -> tuple[ObserverBelief, int | None]:
+        """The user's belief from their stored guesses: those of the current version and of
+        its ancestors (each version names the one it grew from), replayed in order."""
+        belief = ObserverBelief.from_prior(user_seed(user))
+        if user not in store.users():
+            return belief, None
+        try:
+            current = store.model(user, OBSERVER)["version"]
+        except StoreError:
+            return belief, None
+        parents = {m["version"]: m["params"]["parent"] for m in store.history(user, OBSERVER)}
+        lineage, version = set(), current
+        while version is not None:
+            lineage.add(version)
+            version = parents[version]
+        for guess in store.guesses(user):
+            if guess["model_version"] in lineage:
+                belief.update([(np.array(guess["features"]), guess["answer"])])
+        return belief, current
+
+    def _start(self, store: Store, user: str, session: str, payload: bytes) -> bytes:
+        request = GUESSING_START.parse(payload)
+        if (user, session) in self.sessions:
+            raise ProtocolError("wrong_schema", f"guessing session {session!r} is running")
+        pool = scene_pool(request["seed"])
+        belief, version = self._belief(store, user)
+        queries = QuerySession(
+            pool.pool, belief, request["mode"] == "active", user_seed(user) + request["seed"]
+        )
+        running = Guessing(
+            user,
+            session,
+            pool,
+            queries,
+            min(request["queries"], len(pool.pool)),
+            request["sure"],
+            version,
+        )
+        self.sessions[(user, session)] = running
+        snippet = self._next(running)
+        log.info(
+            "user=%s session=%s guessing started seed=%d queries=%d version=%s",
+            user,
+            session,
+            request["seed"],
+            running.limit,
+            version,
+        )
+        body = {"scene": pool.scene.to_dict(), "queries": running.limit, "snippet": snippet}
+        if version is not None:
+            body["model_version"] = version
+        return GUESSING_STARTED.dump(**body)
+
+    def _next(self, running: Guessing) -> dict:
+        started = time.perf_counter()
+        index = running.queries.next_query()
+        self.select_ms.append((time.perf_counter() - started) * 1e3)
+        running.shown = index
+        return self._snippet(running, index)
+
+    def _snippet(self, running: Guessing, index: int) -> dict:
+        """The query's motion as the arm plays it, up to its stop."""
+        query = running.pool.pool[index]
+        played = running.pool.play(query)
+        shown = slice(0, query.stop_index + 1)
+        return {
+            "query": index,
+            "times": played.snippet.times[shown].tolist(),
+            "joints": played.joints[shown].tolist(),
+            "positions": played.snippet.positions[shown].tolist(),
+            "approach": played.snippet.approach[shown].tolist(),
+            "aperture": played.snippet.aperture[shown].tolist(),
+            "stop_s": float(played.snippet.times[query.stop_index]),
+        }
+
+    def _guess(self, store: Store, user: str, session: str, payload: bytes) -> bytes:
+        guess = GUESS.parse(payload)
+        running = self.sessions.get((user, session))
+        if running is None:
+            raise ProtocolError("unknown_session", f"no guessing session {user}/{session}")
+        if guess["query"] != running.shown:
+            what = "answered already" if guess["query"] in running.queries.asked else "not shown"
+            raise ProtocolError("unknown_query", f"query {guess['query']} was {what}")
+        goals = len(running.pool.scene.objects)
+        if guess["not_sure"] == (guess["goal"] is not None):
+            raise ProtocolError("wrong_schema", "a guess names a goal or is not_sure, one of them")
+        if not guess["not_sure"] and guess["goal"] >= goals:
+            raise ProtocolError(
+                "out_of_range", f"goal {guess['goal']} is not one of the scene's {goals} goals"
+            )
+        answer = goals if guess["not_sure"] else guess["goal"]
+        index = running.shown
+        query = running.pool.pool[index]
+        belief = running.queries.belief
+        running.queries.record(index, answer)
+        mean = belief.mean()
+        params = {
+            "weights": mean.weights.tolist(),
+            "beta": float(mean.beta),
+            "threshold": float(mean.threshold),
+            "parent": running.version,  # the belief is the parent's and this guess
+            "seed": user_seed(user),
+            "particles": PARTICLES,
+        }
+        metrics = {"session": session, "answered": len(running.queries.asked)}
+        version = store.add_guess(
+            {
+                "user": user,
+                "session": session,
+                "query_index": index,
+                "query": {**query.describe(), "scene_seed": running.pool.scene.seed},
+                "features": query.features,
+                "answer": answer,
+                "confidence": guess["confidence"],
+                "pressed_at": None,
+            },
+            params,
+            metrics,
+        )
+        running.version = version
+        self.count("guesses")
+        done = len(running.queries.asked) >= running.limit or spread(belief) <= running.sure
+        body = {
+            "model_version": version,
+            "answered": len(running.queries.asked),
+            "weights": mean.weights.tolist(),
+            "done": done,
+        }
+        if done:
+            del self.sessions[(user, session)]
+            log.info("user=%s session=%s guessing done version=%d", user, session, version)
+        else:
+            body["snippet"] = self._next(running)
+        return GUESS_REPLY.dump(**body)
+
+    # --- model queries, from the store (a reading connection per thread) -------------------
+
+    def _model_reply(self, key: str, payload: bytes) -> bytes:
+        user, what = keys.parse_observer_model_key(key)
+        store = getattr(self._reader, "store", None)
+        if store is None:
+            store = self._reader.store = Store(self.db)
+        return model_reply(store, user, OBSERVER, what)
+
+    def stats(self) -> dict:
+        out = super().stats()
+        out["sessions"] = [f"{u}/{s}" for u, s in list(self.sessions)]
+        out["select_ms_p50"] = float(np.median(self.select_ms)) if self.select_ms else None
+        return out
+
+    def close(self) -> None:
+        from services.node import CLOSE_WAIT_S
+
+        try:
+            self._starts.undeclare()
+            self._guesses.undeclare()
+            self._models.undeclare()
+            self._inbox.put(None)
+            self._worker.join(timeout=CLOSE_WAIT_S)
+        finally:
+            super().close()
+
+
+@functools.cache
+def _robot():
+    from sim.panda import panda_model
+
+    return panda_model()
+
+
+def serve(config: zenoh.Config, stop: threading.Event | None = None, db: str | None = None) -> None:
+    """Until `stop` (or Ctrl-C); SystemExit(1) when the store cannot be had or the worker
+    died, so a supervisor starts it again."""
+    stop = stop or threading.Event()
+    try:
+        service = LegibilityService(config, db)
+    except (StoreError, OSError) as exc:
+        log.error("service=legibility refused to start: %s", exc)
+        raise SystemExit(1) from None
+    with service:
+        log.info("service=legibility instance=%s up db=%s", service.instance, db)
+        while not service.dead.is_set() and not stop.wait(0.05):
+            pass
+    if service.dead.is_set():
+        raise SystemExit(1)

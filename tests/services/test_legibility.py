@@ -1,0 +1,99 @@
+"""The legibility service end to end over Zenoh: a simulated observer's guessing session
+stored as observer model versions, the next session resuming from them, and every bad
+answer refused with its code and nothing stored."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from clients.guesser import GuessingClient, run_simulated_guesser
+from protocols import keys
+from protocols.messages import GUESS, GUESS_REPLY, MODEL, MODEL_HISTORY
+from protocols.schema import ProtocolError
+from services.bus import query
+from sim.observers import draw_observers
+
+
+def _history(zsession, user: str) -> list[dict]:
+    return query(zsession, keys.observer_model_key(user, "history"), b"", MODEL_HISTORY)["models"]
+
+
+def test_a_guessing_session_is_stored_and_the_next_one_resumes_from_it(zsession):
+    observer = draw_observers(1, seed=3)[0]
+    rng = np.random.default_rng(0)
+    first = run_simulated_guesser(GuessingClient(zsession, "gwen", "g1"), observer, 0, 6, rng)
+    assert first["started"]["model_version"] is None  # a new user starts from the prior
+    snippet = first["started"]["snippet"]
+    assert len(snippet["joints"][0]) == 7 and snippet["times"][-1] == snippet["stop_s"]
+    assert first["last"]["done"] and first["last"]["answered"] == 6
+    assert len(first["roundtrip_ms"]) == 6
+    current = query(zsession, keys.observer_model_key("gwen", "current"), b"", MODEL)
+    assert current["kind"] == "observer" and current["version"] == 6 and current["current"]
+    assert math.isclose(sum(current["params"]["weights"]), 1.0)
+    second = GuessingClient(zsession, "gwen", "g2").start(seed=0, queries=2)
+    assert second["model_version"] == 6
+    reply = GuessingClient(zsession, "gwen", "g2").guess(second["snippet"]["query"], goal=0)
+    assert reply["model_version"] == 7 and not reply["done"]
+    parents = {m["version"]: m["params"]["parent"] for m in _history(zsession, "gwen")}
+    assert parents[7] == 6 and parents[1] is None
+
+
+def test_bad_answers_are_refused_with_their_codes_and_nothing_is_stored(zsession):
+    client = GuessingClient(zsession, "gabe", "g1")
+    started = client.start(seed=0, queries=5)
+    shown = started["snippet"]["query"]
+    goals = len(started["scene"]["objects"])
+    key = keys.session_key("gabe", "g1", "guess")
+    cases = [
+        ({"query": shown + 1, "goal": 0}, "unknown_query"),  # not the one shown
+        ({"query": shown, "goal": goals}, "out_of_range"),
+        ({"query": shown, "goal": 0, "not_sure": True}, "wrong_schema"),
+        ({"query": shown}, "wrong_schema"),
+    ]
+    for body, code in cases:
+        with pytest.raises(ProtocolError) as info:
+            query(zsession, key, GUESS.dump(**body), GUESS_REPLY)
+        assert info.value.code == code, body
+    with pytest.raises(ProtocolError) as info:  # NaN on the wire
+        query(zsession, key, b'{"schema": "assist.guess/1", "query": 0, "confidence": NaN}', GUESS)
+    assert info.value.code in ("not_finite", "malformed_json")
+    with pytest.raises(ProtocolError) as info:  # the same session name under another user
+        query(
+            zsession,
+            keys.session_key("gina", "g1", "guess"),
+            GUESS.dump(query=shown, goal=0),
+            GUESS_REPLY,
+        )
+    assert info.value.code == "unknown_session"
+    with pytest.raises(ProtocolError) as info:
+        query(zsession, keys.observer_model_key("gabe", "current"), b"", MODEL)
+    assert info.value.code == "unknown_user"  # nothing was stored for gabe
+    reply = client.guess(shown, not_sure=True)
+    assert reply["model_version"] == 1
+    with pytest.raises(ProtocolError) as info:
+        client.guess(shown, goal=0)
+    assert info.value.code == "unknown_query" and "answered already" in info.value.message
+    assert len(_history(zsession, "gabe")) == 1
+
+
+def test_bad_starts_are_refused_with_their_codes(zsession):
+    from protocols.messages import GUESSING_START, GUESSING_STARTED
+
+    key = keys.session_key("gus", "g1", "guessing")
+    for body, code in (
+        (b'{"schema": "assist.guessing.start/1", "queries": 0}', "out_of_range"),
+        (b'{"schema": "assist.guessing.start/1", "mode": "psychic"}', "out_of_range"),
+        (b'{"schema": "assist.guessing.start/1", "seed": -1}', "out_of_range"),
+        (b'{"schema": "assist.guessing.start/1", "sure": NaN}', "not_finite"),
+        (b'{"schema": "assist.guess/1", "query": 0}', "wrong_schema"),
+        (b"[1, 2", "malformed_json"),
+    ):
+        with pytest.raises(ProtocolError) as info:
+            query(zsession, key, body, GUESSING_STARTED)
+        assert info.value.code in (code, "malformed_json"), body
+    GuessingClient(zsession, "gus", "g1").start(seed=0, queries=2)
+    with pytest.raises(ProtocolError, match="is running"):
+        query(zsession, key, GUESSING_START.dump(seed=0), GUESSING_STARTED)
