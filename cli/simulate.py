@@ -3,6 +3,7 @@
 assist simulate --users 4 --difficulty hard --arbitration aggressive
 assist simulate --policy optimised --difficulty wall --clock real --db /tmp/sim.db
 assist simulate --use-running -e tcp/127.0.0.1:7451 -e tcp/127.0.0.1:7452
+assist simulate --guessers 4 --queries 30      # simulated observers guess instead
 """
 
 from __future__ import annotations
@@ -27,7 +28,9 @@ DESCRIPTION = (
     "loopback ports, whose goal-learner keeps their demos and models in a store of its own "
     "(a temporary one unless --db gives a file), never your store; --use-running sends them "
     "to the services already running instead. The simulated clock (default) runs faster "
-    "than real time; --clock real runs as a person would, at 100 Hz."
+    "than real time; --clock real runs as a person would, at 100 Hz. --guessers N runs N "
+    "simulated observers instead (sim/observers.py), each a guessing session of the "
+    "legibility service: they answer its snippets, and it learns how each reads motion."
 )
 
 
@@ -52,6 +55,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=number(0.0, strict=True),
         default=10.0,
         help="seconds to wait for running services (10)",
+    )
+    parser.add_argument(
+        "--guessers",
+        type=integer(0, 64),
+        default=0,
+        help="simulated observers guessing the robot's goal instead of users steering (0)",
+    )
+    parser.add_argument(
+        "--queries", type=integer(1, 200), default=30, help="snippets per guesser (30)"
     )
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
     add_zenoh_flags(parser)
@@ -109,6 +121,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"assist simulate: its services did not start: {error}", file=sys.stderr)
             return 2
         print(f"assist simulate: the users go to {where}", file=sys.stderr)
+        if args.guessers:
+            try:
+                return _guessers(zsession, args)
+            except ProtocolError as error:  # e.g. no legibility service among the running
+                print(f"assist simulate: {error}", file=sys.stderr)
+                return 2
         results = [
             r
             for _, r in simulate_users(
@@ -135,4 +153,49 @@ def run(args: argparse.Namespace) -> int:
             f"{summary['episodes']} episodes: success {summary['success_rate']:.0%}, "
             f"mean time {summary['time_s']:.2f} s, prediction right {summary['frac_correct']:.0%}"
         )
+    return 0
+
+
+def _guessers(zsession, args: argparse.Namespace) -> int:
+    """Simulated observers, one guessing session each, at once (a thread each)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import numpy as np
+
+    from clients.guesser import GuessingClient, run_simulated_guesser
+    from sim.observers import draw_observers
+
+    observers = draw_observers(args.guessers, args.seed)
+
+    def one(index: int) -> dict:
+        observer = observers[index]
+        client = GuessingClient(zsession, f"observer-{args.seed}-{index}")
+        rng = np.random.default_rng([args.seed, index])
+        session = run_simulated_guesser(client, observer, args.seed, args.queries, rng)
+        learned = np.array(session["last"]["weights"])
+        cosine = float(learned @ observer.weights / np.linalg.norm(learned))
+        cosine /= float(np.linalg.norm(observer.weights))
+        row = {
+            "user": client.user,
+            "answered": session["last"]["answered"],
+            "model_version": session["last"]["model_version"],
+            "alignment": cosine,
+            "roundtrip_ms_p50": float(np.median(session["roundtrip_ms"])),
+            "observer": observer.describe(),
+        }
+        if not args.json:
+            print(
+                f"{row['user']:<24} {row['answered']:3d} guesses  v{row['model_version']:<4d} "
+                f"alignment {cosine:.3f}  guess -> next {row['roundtrip_ms_p50']:.0f} ms p50",
+                flush=True,
+            )
+        return row
+
+    with ThreadPoolExecutor(max_workers=args.guessers) as pool:
+        rows = list(pool.map(one, range(args.guessers)))
+    if args.json:
+        print(json.dumps({"guessers": rows}))
+    else:
+        mean = sum(r["alignment"] for r in rows) / len(rows)
+        print(f"{len(rows)} guessers: mean alignment {mean:.3f} with their true cue weights")
     return 0

@@ -77,6 +77,14 @@ class Supervisor:
     scratch: Path | None = None  # a folder of this run's own, removed at stop
 
     def __post_init__(self) -> None:
+        given = self.extra.get("goal-learner", [])
+        if "--db" in given and "--db" not in self.extra.get("legibility", []):
+            # the store's two writers (one per role) write the same file
+            db = given[given.index("--db") + 1]
+            self.extra = {
+                **self.extra,
+                "legibility": [*self.extra.get("legibility", []), "--db", db],
+            }
         self._stopping = threading.Event()
         self._log = open(self.log_path, "ab") if self.log_path else None  # noqa: SIM115
         self._monitor: threading.Thread | None = None

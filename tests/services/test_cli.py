@@ -31,7 +31,9 @@ def run(*args, timeout=300):
         ["models", "export"],
         ["serve", "robot"],
         ["serve", "goal-learner"],
+        ["serve", "legibility"],
         ["bench", "tick"],
+        ["bench", "legibility"],
         ["bench", "learning"],
         ["bench", "trajopt"],
     ],
@@ -198,3 +200,12 @@ def test_bench_tick_prints_its_figures():
     figures = json.loads(result.stdout)
     assert {"p50_us", "p99_us", "length_ratio"} <= figures.keys()
     assert figures["p50_us"] > 0 and figures["length_ratio"] > 0
+
+
+def test_simulated_guessers_run_through_services_of_their_own(tmp_path):
+    result = run(
+        "simulate", "--guessers", "2", "--queries", "3", "--json", "--db", str(tmp_path / "g.db")
+    )
+    assert result.returncode == 0, result.stderr
+    rows = json.loads(result.stdout)["guessers"]
+    assert [r["answered"] for r in rows] == [3, 3] and all(r["model_version"] == 3 for r in rows)

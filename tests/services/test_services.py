@@ -247,7 +247,7 @@ def test_status_and_simulate_commands_against_running_services(services):
     )
     assert status.returncode == 0, status.stderr
     report = json.loads(status.stdout)
-    assert set(report) == {"robot", "assist", "goal-learner"}
+    assert set(report) == {"robot", "assist", "goal-learner", "legibility"}
     assert report["assist"]["stats"]["service"] == "assist"
     users = ["--users", "2", "--episodes", "1", "--difficulty", "wall", "--policy", "optimised"]
     simulate = subprocess.run(
@@ -262,23 +262,29 @@ def test_status_and_simulate_commands_against_running_services(services):
 
 
 def test_the_protocol_docs_worked_example_runs(services, tmp_path):
-    """docs/protocol.md's example, stock zenoh only, against the running services."""
+    """docs/protocol.md's examples (a session, a guessing session), stock zenoh only,
+    against the running services."""
     import re
     import subprocess
     import sys
     from pathlib import Path
 
     doc = (Path(__file__).resolve().parents[2] / "docs" / "protocol.md").read_text()
-    (code,) = re.findall(r"```python\n(.*?)```", doc, flags=re.S)
-    robot, assist = services.client_endpoints()[:2]
-    code = code.replace("tcp/127.0.0.1:7451", robot).replace("tcp/127.0.0.1:7452", assist)
-    script = tmp_path / "example.py"
-    script.write_text(code)
-    result = subprocess.run(
-        [sys.executable, str(script)], capture_output=True, text=True, timeout=120
-    )
-    assert result.returncode == 0, result.stderr
-    assert "demo outcome closed" in result.stdout, result.stdout
+    session, guessing = re.findall(r"```python\n(.*?)```", doc, flags=re.S)
+    robot, assist, _, legibility = services.client_endpoints()
+    session = session.replace("tcp/127.0.0.1:7451", robot).replace("tcp/127.0.0.1:7452", assist)
+    guessing = guessing.replace("tcp/127.0.0.1:7454", legibility)
+    for name, code, expected in (
+        ("session", session, "demo outcome closed"),
+        ("guessing", guessing, "version 5 weights"),
+    ):
+        script = tmp_path / f"{name}.py"
+        script.write_text(code)
+        result = subprocess.run(
+            [sys.executable, str(script)], capture_output=True, text=True, timeout=120
+        )
+        assert result.returncode == 0, result.stderr
+        assert expected in result.stdout, result.stdout
 
 
 def test_the_optimised_p_through_the_services_is_the_in_process_one(zsession):
