@@ -25,7 +25,7 @@ two others). Each scene's query pool (learners/queries.py) is built once from it
                       P(the observer's answer is right) at 40% of the motion, the trust
                       region's C/C*, and clearance of the grasp point from every box but the
                       goal (the 5 mm margin of issue 5). Each motion is then played by the
-                      arm (learners/legible.py `track`: the joints that follow the hand's
+                      arm (learners/playback.py: the joints that follow the hand's
                       path and rotation) and scored on what the joints give; the arm's
                       collision spheres must keep the same margin.
 
@@ -51,17 +51,10 @@ from cli.args import integer
 from cli.progress import progress_bar
 from learners.chomp import ChompSettings
 from learners.geometry import quat_to_matrix
-from learners.legible import (
-    POSITION_ONLY,
-    end_rotation,
-    generate,
-    hand_rotations,
-    pool_paths,
-    predictable,
-    track,
-)
+from learners.legible import POSITION_ONLY, generate, pool_paths, predictable
 from learners.observer import Layout, Theta, answer_probabilities, layout_of
 from learners.observer_belief import PARTICLES, ObserverBelief
+from learners.playback import end_rotation, hand_rotations, track
 from learners.queries import QuerySession, build_pool, mutual_information
 from learners.sdf import geometry_field
 from sim.observers import SimulatedObserver, draw_observers

@@ -21,7 +21,7 @@ observer` takes effect at the next session), and the session goes on from there.
 The scene is drawn from its seed (sim/scenes.py, pure geometry: legibility scenes keep every
 object reachable); each scene's query pool is built once per process (learners/legible.py
 `pool_paths`, a few seconds), and each snippet is played by the arm's model
-(learners/legible.py `track`). The robot service does not play snippets yet; a client
+(learners/playback.py). The robot service does not play snippets yet; a client
 replays them from the joints.
 
 The service holds the store's writer lock of the role `legibility` (one legibility service
@@ -42,9 +42,9 @@ import numpy as np
 import zenoh
 
 from learners.geometry import quat_to_matrix
-from learners.legible import end_rotation, hand_rotations, pool_paths, reach, track
 from learners.observer import Layout, layout_of
 from learners.observer_belief import PARTICLES, ObserverBelief
+from learners.playback import end_rotation, hand_rotations, reach, track
 from learners.queries import Query, QuerySession, build_pool
 from learners.scene import Scene
 from learners.sdf import geometry_field
@@ -92,6 +92,7 @@ class ScenePool:
 @functools.cache
 def scene_pool(seed: int) -> ScenePool:
     """A legibility scene, its query pool and the arm's start joints, made once."""
+    from learners.legible import pool_paths  # torch: loaded with the first session
     from sim.panda import REST_POSTURE, panda_model
     from sim.scenes import make_scene
 

@@ -72,6 +72,7 @@ class Supervisor:
     log_path: Path | None = None
     procs: dict[str, subprocess.Popen] = field(default_factory=dict)
     restarts: int = 0
+    restarted: dict[str, int] = field(default_factory=dict)  # restarts, by service
     sigkills: int = 0  # services that needed the SIGKILL fallback at stop
     failed: str | None = None  # why a service was given up
     scratch: Path | None = None  # a folder of this run's own, removed at stop
@@ -192,6 +193,7 @@ class Supervisor:
                     if self._stopping.wait(RESTART_DELAY_S):
                         return
                     self.restarts += 1
+                    self.restarted[name] = self.restarted.get(name, 0) + 1
                     self.spawn(name)
 
     def _may_restart(self, name: str, proc: subprocess.Popen) -> bool:

@@ -105,7 +105,7 @@ def test_torch_kinematics_match_the_numpy_chain_and_its_jacobian():
 
 def test_the_arm_plays_a_legible_motion_closely_and_clear_of_the_scene(motions):
     from learners.geometry import quat_to_matrix
-    from learners.legible import hand_rotations, track
+    from learners.playback import hand_rotations, track
     from sim.panda import panda_model
     from sim.world import open_world
 

@@ -234,7 +234,7 @@ def test_a_service_that_dies_at_start_is_given_up_with_its_reason(tmp_path):
     message = str(info.value)
     assert "robot exited with 2 at start 3 times in a row" in message
     assert "unrecognized arguments: --no-such-flag" in message
-    assert broken.restarts == 2
+    assert broken.restarted["robot"] == 2
 
 
 def test_simulated_users_get_a_store_of_their_own(tmp_path):
