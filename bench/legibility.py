@@ -22,7 +22,9 @@ two others). Each scene's query pool (learners/queries.py) is built once from it
     generation        for observers whose cue weights sum to at least half: each goal's
                       predictable motion, position-only legible motion and motion made
                       legible for the learned model (after the active run), scored by
-                      P(the observer's answer is right) at 40% of the motion, the trust
+                      P(the observer's answer is right) at 40% of the motion, from when
+                      it is right for good (its likeliest answer; a fraction of the motion),
+                      the trust
                       region's C/C*, and clearance of the grasp point from every box but the
                       goal (the 5 mm margin of issue 5). Each motion is then played by the
                       arm (learners/playback.py: the joints that follow the hand's
@@ -52,7 +54,7 @@ from cli.progress import progress_bar
 from learners.chomp import ChompSettings
 from learners.geometry import quat_to_matrix
 from learners.legible import POSITION_ONLY, generate, pool_paths, predictable
-from learners.observer import Layout, Theta, answer_probabilities, layout_of
+from learners.observer import Layout, Theta, answer_probabilities, layout_of, time_to_correct
 from learners.observer_belief import PARTICLES, ObserverBelief
 from learners.playback import end_rotation, hand_rotations, track
 from learners.queries import QuerySession, build_pool, mutual_information
@@ -196,6 +198,20 @@ def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Thet
         rows.append(
             {
                 "p_correct_at_0_4": {n: float(c[at]) for n, c in curves.items()},
+                "time_to_correct": {
+                    n: time_to_correct(
+                        motions[n].times,
+                        np.array(
+                            [
+                                observer.answer_distribution(f)
+                                for f in observer.features(layout, motions[n])
+                            ]
+                        ),
+                        goal,
+                    )
+                    / motions[n].times[-1]
+                    for n in curves
+                },
                 "curves": {n: c.tolist() for n, c in curves.items()},
                 "cost_ratio": max(learned_motion.cost_ratio, position_motion.cost_ratio),
                 "collision_free": min(learned_motion.clearance, position_motion.clearance)
@@ -282,6 +298,9 @@ def summarize(rows: list[dict], config: LegibilityConfig, select_ms: float, serv
             motions=len(generated),
             p_correct_at_0_4={
                 n: float(np.mean([m["p_correct_at_0_4"][n] for m in generated])) for n in kinds
+            },
+            time_to_correct={
+                n: float(np.mean([m["time_to_correct"][n] for m in generated])) for n in kinds
             },
             max_cost_ratio=float(max(m["cost_ratio"] for m in generated)),
             collision_free_rate=float(np.mean([m["collision_free"] for m in generated])),
@@ -451,6 +470,8 @@ def report(figures: dict) -> list[str]:
         lines += [
             f"P(correct) at 40%: predictable {g['predictable']:.3f}, position-only "
             f"{g['position_only']:.3f}, learned {g['learned']:.3f}",
+            "right for good from (fraction of the motion): "
+            + ", ".join(f"{n} {v:.2f}" for n, v in generation["time_to_correct"].items()),
             f"max C/C* {generation['max_cost_ratio']:.3f}, collision-free "
             f"{generation['collision_free_rate']:.3f} (grasp point), "
             f"{generation['arm_collision_free_rate']:.3f} (arm); played within 1 cm: "

@@ -154,11 +154,6 @@ def answer_probabilities(features: np.ndarray, theta: Theta) -> np.ndarray:
     return (1.0 - LAPSE) * p + LAPSE / p.shape[-1]
 
 
-def goal_probabilities(layout: Layout, snippet: Snippet, theta: Theta) -> np.ndarray:
-    """P(answer) at every sample of the snippet under one theta: (K, G + 1)."""
-    return answer_probabilities(cue_features(layout, snippet), theta)[0]
-
-
 def legibility(times: np.ndarray, p_true: np.ndarray) -> float:
     """Eq. 9 of HRI 2013: the mean of P(true goal) over the motion weighted by f(t) = T - t
     (early moments count most), by the trapezoid rule."""

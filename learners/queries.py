@@ -229,7 +229,6 @@ class QuerySession:
         self.active = active
         self.rng = np.random.default_rng([seed, 7])
         self.asked: list[int] = []
-        self.answers: list[int] = []
 
     def next_query(self) -> int:
         return choose_query(self.belief, self.features, set(self.asked), self.active, self.rng)
@@ -240,4 +239,3 @@ class QuerySession:
             raise ValueError(f"query {index} was answered already")
         self.belief.update([(self.features[index], answer)])
         self.asked.append(index)
-        self.answers.append(answer)

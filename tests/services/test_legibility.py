@@ -97,3 +97,25 @@ def test_bad_starts_are_refused_with_their_codes(zsession):
     GuessingClient(zsession, "gus", "g1").start(seed=0, queries=2)
     with pytest.raises(ProtocolError, match="is running"):
         query(zsession, key, GUESSING_START.dump(seed=0), GUESSING_STARTED)
+
+
+def test_values_at_and_past_their_bounds(zsession):
+    from protocols.messages import GUESSING_STARTED
+
+    at = GuessingClient(zsession, "gill", "edge").start(seed=0, queries=200, sure=1.0)
+    assert at["queries"] == 200  # at the bound: taken
+    with pytest.raises(ProtocolError) as info:
+        query(
+            zsession,
+            keys.session_key("gill", "past", "guessing"),
+            b'{"schema": "assist.guessing.start/1", "queries": 201}',
+            GUESSING_STARTED,
+        )
+    assert info.value.code == "out_of_range"
+    client = GuessingClient(zsession, "gill", "edge")
+    shown = at["snippet"]["query"]
+    with pytest.raises(ProtocolError) as info:
+        client.guess(shown, goal=0, confidence=1.5)
+    assert info.value.code == "out_of_range"
+    reply = client.guess(shown, goal=len(at["scene"]["objects"]) - 1, confidence=0.0)
+    assert reply["done"]  # sure=1.0: any belief is sure enough, so one guess ends it
