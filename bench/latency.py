@@ -31,12 +31,13 @@ from cli.args import integer
 from clients.session import SessionClient, wait_for_services
 from learners.goals import PREGRASP_DISTANCE
 from protocols import keys
-from protocols.messages import POLICIES, STATE, STATS, SessionOptions
+from protocols.messages import STATE, STATS, SessionOptions
 from protocols.pacing import CycleTimer
 from protocols.teleop import UserInput
 from services.bus import query, zenoh_config
 from services.registry import SESSION_SERVICES
 from services.supervisor import Supervisor, die_with_parent, free_port_base, local_router
+from sim.study import COMPARED_POLICIES
 
 RATE_HZ = 100.0
 WARMUP = 100
@@ -183,7 +184,7 @@ def run(inputs: int = 3000, verbose: bool = False) -> dict:
         services.wait_ready()
         peers = zenoh_config(connect=services.client_endpoints())
         peer = measure_session(peers, inputs, "bench")
-        for policy in POLICIES:
+        for policy in COMPARED_POLICIES:
             result = measure_session(peers, inputs, f"bench-{policy}", policy)
             for key, value in result.items():
                 figures[f"wall_{policy}.{key}"] = value

@@ -17,7 +17,8 @@ cold plan of ~120 ms cannot hold up the 100 Hz inputs, and P uses the newest pla
 
 from __future__ import annotations
 
-from typing import Protocol
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -64,17 +65,22 @@ def solve(
         return None
 
 
+# A plan maker: (scene, goal, start, the last plan to that goal or None) -> a plan, or None
+# where none can be made. A P's `start` is its own: the arm's joints for CHOMP's plans.
+Solver = Callable[[Scene, int, np.ndarray, Any], Any]
+
+
 class PlanSource(Protocol):
-    """Where OptimisedP's plans come from."""
+    """Where a planning P's plans come from (OptimisedP's, learners/legible_p.py's)."""
 
     made: int  # plans made, cold or warm
     failures: int  # plans asked for that could not be made
 
-    def request(self, goal: int, joints: np.ndarray) -> None:
-        """A plan to `goal` from `joints` is due (warm from the last one to that goal)."""
+    def request(self, goal: int, start: np.ndarray) -> None:
+        """A plan to `goal` from `start` is due (warm from the last one to that goal)."""
 
-    def latest(self, goal: int) -> Plan | None:
-        """The newest plan to `goal` there is."""
+    def latest(self, goal: int) -> Any:
+        """The newest plan to `goal` there is (None: none yet, or none possible)."""
 
     def reset(self) -> None:
         """A new episode: the old plans are of no use."""
@@ -85,20 +91,20 @@ class PlanSource(Protocol):
 class InlinePlans:
     """Each plan made at once, on the caller's thread."""
 
-    def __init__(self, scene: Scene, model: RobotModel):
-        self.scene, self.model = scene, model
-        self.plans: dict[int, Plan | None] = {}
+    def __init__(self, scene: Scene, solver: Solver):
+        self.scene, self.solver = scene, solver
+        self.plans: dict[int, Any] = {}
         self.made = self.failures = 0
 
-    def request(self, goal: int, joints: np.ndarray) -> None:
-        plan = solve(self.scene, self.model, goal, joints, self.plans.get(goal))
+    def request(self, goal: int, start: np.ndarray) -> None:
+        plan = self.solver(self.scene, goal, start, self.plans.get(goal))
         self.plans[goal] = plan
         if plan is None:
             self.failures += 1
         else:
             self.made += 1
 
-    def latest(self, goal: int) -> Plan | None:
+    def latest(self, goal: int) -> Any:
         return self.plans.get(goal)
 
     def reset(self) -> None:
@@ -121,11 +127,14 @@ class OptimisedP:
         self.goals = scene.goal_set()
         self.model = model
         self.limits = limits or TwistLimits()
-        self.plans = plans if plans is not None else InlinePlans(scene, model)
+        self.plans = plans if plans is not None else InlinePlans(scene, self._solve)
         self.calls = 0
         self._planned_at: dict[int, int] = {}
         self._path_of: Plan | None = None
         self._path: tuple[np.ndarray, np.ndarray] = (np.zeros((0, 3)), np.zeros(0))
+
+    def _solve(self, scene: Scene, goal: int, joints: np.ndarray, previous: Plan | None):
+        return solve(scene, self.model, goal, joints, previous)
 
     def reset(self) -> None:
         self.plans.reset()

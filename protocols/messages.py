@@ -20,7 +20,8 @@ SCENE_KINDS = ("easy", "hard", "wall", "legibility")
 OUTCOMES = ("closed", "restarted", "ended", "cut_short")  # cut_short: its service died
 SESSION_OUTCOMES = ("running", "ended")
 STATUSES = ("assisting", "holding", "over")
-POLICIES = ("straight", "optimised")  # the robot's P: straight line, or CHOMP's trajectory
+# the robot's P: the straight line, CHOMP's trajectory, or motion this user reads early (legible)
+POLICIES = ("straight", "optimised", "legible")
 GOAL_WEIGHTS = "goal-weights"  # the goal-learner's model: a user's cost weights
 OBSERVER = "observer"  # the legibility service's model: how a user reads the robot's motion
 MODEL_KINDS = (GOAL_WEIGHTS, OBSERVER)
@@ -225,7 +226,9 @@ SESSION_STARTED = Schema(
         "arbitration": Field("str"),
         "clock": Field("str", choices=CLOCKS),
         "model_version": Field("int", nullable=True),
+        # the P the session has: a legible one asked for with no observer model is optimised
         "policy": Field("str", choices=POLICIES),
+        "observer_version": Field("int", required=False, nullable=True),  # a legible P's
     },
 )
 

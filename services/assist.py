@@ -40,6 +40,7 @@ from learners.arbitration import Arbitration, arbitration_from_spec
 from learners.assistance import Assistant, Recording
 from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
 from learners.goal_learning import predictor_for
+from learners.observer import Theta
 from learners.scene import Scene
 from protocols import keys
 from protocols.messages import (
@@ -70,7 +71,7 @@ from services.node import CLOSE_WAIT_S, ServiceNode, drain, shown
 from services.outbox import JOURNAL_TICKS, Outbox, journal_bytes
 from services.outbox import default_path as default_outbox
 from services.planner import BackgroundPlans, PlannerProcess
-from sim.policies import p_policy
+from sim.policies import p_policy, policy_in_use
 
 log = logging.getLogger("assist.assist")
 CONTROL_HZ = 100.0
@@ -111,6 +112,8 @@ class AssistSession:
     model_version: int | None
     arbitration_spec: str
     started_at: str
+    policy: str  # the P it has: the one asked for, or the optimised P for want of a model
+    observer_version: int | None  # the observer model a legible P was made for
     episode: int = 0
     over: bool = False
     robot_lost: bool = False
@@ -228,7 +231,7 @@ class AssistService(ServiceNode):
             options.difficulty,
             shown(options.arbitration),
             options.clock,
-            options.policy,
+            live.policy,
         )
         return SESSION_STARTED.dump(
             user=user,
@@ -241,7 +244,8 @@ class AssistService(ServiceNode):
             arbitration=options.arbitration,
             clock=options.clock,
             model_version=live.model_version,
-            policy=options.policy,
+            policy=live.policy,
+            observer_version=live.observer_version,
         )
 
     def _new_session(
@@ -249,13 +253,16 @@ class AssistService(ServiceNode):
     ) -> AssistSession:
         scene = Scene.from_dict(opened["scene"])
         weights, version = self._user_weights(user)
+        observer, observer_version = None, None
+        if options.policy == "legible":
+            observer, observer_version = self._user_observer(user)
         planning = None
         if options.clock == "real":  # plans in the planner process, off the input path
-            planning = lambda s: BackgroundPlans(s, self.planner.executor())  # noqa: E731
+            planning = lambda s, solver: BackgroundPlans(s, self.planner.executor(), solver)  # noqa: E731
         assistant = Assistant(
             predictor_for(scene, weights, learned=version is not None),
             arbitration,
-            p_policy(options.policy, scene, planning),
+            p_policy(options.policy, scene, planning, observer),
         )
         live = AssistSession(
             user,
@@ -275,6 +282,8 @@ class AssistService(ServiceNode):
             version,
             options.arbitration,
             timestamp(),
+            policy_in_use(options.policy, observer),
+            observer_version,
         )
         live.recording = Recording(len(scene.objects))
         return live
@@ -296,6 +305,32 @@ class AssistService(ServiceNode):
             )
             return DEFAULT_WEIGHTS, None
         return np.asarray(model["params"]["weights"], dtype=float), model["version"]
+
+    def _user_observer(self, user: str) -> tuple[Theta | None, int | None]:
+        """The user's current observer model from the legibility service, or none (no
+        service alive, no guesses yet, or no answer in time): the legible P needs one."""
+        key = keys.observer_model_key(user, "current")
+        try:
+            model = query(self.zenoh, key, b"", MODEL, MODEL_TIMEOUT_S)
+            params = model["params"]
+            theta = Theta(
+                np.asarray(params["weights"], dtype=float),
+                np.asarray(params["beta"], dtype=float),
+                np.asarray(params["threshold"], dtype=float),
+            )
+        except ProtocolError as error:
+            if error.code != "unknown_user":
+                log.warning("user=%s no observer model: %s", user, error)
+            return None, None
+        except (KeyError, TypeError, ValueError) as error:
+            log.warning("user=%s observer model v%s unusable: %s", user, model["version"], error)
+            return None, None
+        if theta.weights.shape != (3,) or not all(
+            np.all(np.isfinite(a)) for a in (theta.weights, theta.beta, theta.threshold)
+        ):
+            log.warning("user=%s observer model v%s unusable", user, model["version"])
+            return None, None
+        return theta, model["version"]
 
     def _state_subscriber(self, user: str, name: str, clock: str):
         """Simulated clock: a callback, since a held-back input waits for its state. Real
@@ -452,7 +487,7 @@ class AssistService(ServiceNode):
                 seed=options.seed,
                 difficulty=options.difficulty,
                 arbitration=options.arbitration,
-                policy=options.policy,
+                policy=live.policy,
                 clock=options.clock,
                 scene=live.scene_message,
                 started_at=live.started_at,

@@ -15,12 +15,12 @@ import multiprocessing
 import os
 import threading
 from concurrent.futures import Executor, ProcessPoolExecutor
+from typing import Any
 
 import numpy as np
 
-from learners.chomp import Plan
+from learners.optimised import Solver
 from learners.scene import Scene
-from sim.policies import plan_for_panda
 
 log = logging.getLogger("assist.planner")
 PLANNER_NICE = 10  # the planner process yields the CPU to the services' own work
@@ -59,28 +59,29 @@ class PlannerProcess:
 
 
 class BackgroundPlans:
-    """One session's plans, made by an executor: the newest request wins; a plan made for an
-    episode that has since been reset is dropped."""
+    """One session's plans, made by an executor running `solver` (a picklable
+    learners/optimised.py Solver): the newest request wins; a plan made for an episode that
+    has since been reset is dropped."""
 
-    def __init__(self, scene: Scene, executor: Executor):
-        self.scene, self.executor = scene, executor
-        self.plans: dict[int, Plan | None] = {}
+    def __init__(self, scene: Scene, executor: Executor, solver: Solver):
+        self.scene, self.executor, self.solver = scene, executor, solver
+        self.plans: dict[int, Any] = {}
         self.made = self.failures = 0
         self._lock = threading.Condition()
         self._generation = 0
-        self._wanted: tuple[int, int, np.ndarray] | None = None  # generation, goal, joints
+        self._wanted: tuple[int, int, np.ndarray] | None = None  # generation, goal, start
         self._thread: threading.Thread | None = None
         self._closed = False
 
-    def request(self, goal: int, joints: np.ndarray) -> None:
+    def request(self, goal: int, start: np.ndarray) -> None:
         with self._lock:
-            self._wanted = (self._generation, goal, joints.copy())
+            self._wanted = (self._generation, goal, start.copy())
             if self._thread is None:
                 self._thread = threading.Thread(target=self._serve, name="planner", daemon=True)
                 self._thread.start()
             self._lock.notify_all()
 
-    def latest(self, goal: int) -> Plan | None:
+    def latest(self, goal: int) -> Any:
         with self._lock:
             return self.plans.get(goal)
 
@@ -103,11 +104,11 @@ class BackgroundPlans:
                 self._lock.wait_for(lambda: self._closed or self._wanted is not None)
                 if self._closed:
                     return
-                generation, goal, joints = self._wanted
+                generation, goal, start = self._wanted
                 self._wanted = None
                 previous = self.plans.get(goal)
             try:
-                plan = self.executor.submit(plan_for_panda, self.scene, goal, joints, previous)
+                plan = self.executor.submit(self.solver, self.scene, goal, start, previous)
                 plan = plan.result()
             except Exception:  # the planner's process died: P stays the straight line
                 log.exception("the planner failed")

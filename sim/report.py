@@ -18,8 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from protocols.messages import POLICIES
 from sim.episode import Trace
+from sim.study import COMPARED_POLICIES
 
 RIGHT, WRONG = "#2ca02c", "#d62728"
 TARGETS_DOC = "docs/demo.md, section Targets"
@@ -102,7 +102,7 @@ def format_p_comparison(comparison: dict) -> str:
         if not isinstance(cell, dict):
             continue
         ratio, median = cell["time_ratio_optimised/straight"], cell["time_ratio_median"]
-        for mode in POLICIES:
+        for mode in COMPARED_POLICIES:
             c = cell[mode]
             time_s = f"{c['time_s_mean']:>7.2f}" if c["time_s_mean"] is not None else f"{'-':>7}"
             paired = ""

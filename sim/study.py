@@ -27,7 +27,6 @@ import numpy as np
 from learners.arbitration import arbitration_from_spec
 from learners.assistance import Assistant
 from learners.prediction import GoalPredictor
-from protocols.messages import POLICIES
 from sim.episode import EpisodeResult, EpisodeSpec, Trace, result_of, run_episode
 from sim.policies import p_policy
 from sim.scenes import STUDY_DIFFICULTIES
@@ -36,6 +35,9 @@ from sim.users import STRATEGIES, sample_user
 CONDITIONS = ("right", "wrong")
 TRACE_CELL = ("easy", "axis", "right", "none")  # the episode whose trace fig. 3 plots
 P_DIFFICULTIES = ("hard", "wall")  # tasks with an obstacle in the way, for the P comparison
+# the Ps compared there: the legible one is made for a user's observer model, and simulated
+# teleoperators read no motion (it is measured by `assist bench legibility`)
+COMPARED_POLICIES = ("straight", "optimised")
 
 
 @dataclass(frozen=True)
@@ -371,7 +373,7 @@ def policy_plans(scenes: int, seed: int = 0) -> list[SessionPlan]:
         lambda difficulty, scene: p_scene_seed(seed, difficulty, scene),
         lambda d, scene, s: (seed, scene, s, 7, P_DIFFICULTIES.index(d)),
         (("right", "aggressive"),),
-        policies=POLICIES,
+        policies=COMPARED_POLICIES,
         with_decoy=False,
     )
 
@@ -436,7 +438,7 @@ def summarize_policies(records: list[EpisodeRecord], scenes: int) -> dict:
         if not mine:
             continue
         cell: dict = {}
-        for policy in POLICIES:
+        for policy in COMPARED_POLICIES:
             these = [r.result for r in mine if r.policy == policy]
             done = [r.time_s for r in these if r.success]
             cell[policy] = {
@@ -451,13 +453,13 @@ def summarize_policies(records: list[EpisodeRecord], scenes: int) -> dict:
             {
                 "scene": scene,
                 "strategy": strategy,
-                **{f"{p}_s": pair[p].time_s for p in POLICIES},
-                **{f"{p}_success": pair[p].success for p in POLICIES},
+                **{f"{p}_s": pair[p].time_s for p in COMPARED_POLICIES},
+                **{f"{p}_success": pair[p].success for p in COMPARED_POLICIES},
             }
             for (scene, strategy), pair in sorted(
                 by_user.items(), key=lambda item: (item[0][0], STRATEGIES.index(item[0][1]))
             )
-            if len(pair) == len(POLICIES)
+            if len(pair) == len(COMPARED_POLICIES)
         ]
         ratios = [
             pair["optimised"].time_s / pair["straight"].time_s

@@ -119,3 +119,55 @@ def test_values_at_and_past_their_bounds(zsession):
     assert info.value.code == "out_of_range"
     reply = client.guess(shown, goal=len(at["scene"]["objects"]) - 1, confidence=0.0)
     assert reply["done"]  # sure=1.0: any belief is sure enough, so one guess ends it
+
+
+def test_a_legible_session_gets_the_p_made_for_the_users_observer_model(zsession):
+    """`policy: "legible"` through the services: the P made for the user's stored observer
+    model, on the simulated clock the in-process episode tick for tick; a user with no
+    observer model gets the optimised P, and is told so."""
+    from clients.simulated import SimulatedSession
+    from learners.legible_p import LegibleP
+    from learners.observer import Theta
+    from protocols.messages import SessionOptions
+    from sim.episode import EpisodeSpec
+    from sim.users import sample_user
+    from sim.world import open_world
+    from tests.helpers import episode
+
+    observer = draw_observers(1, seed=5)[0]
+    run_simulated_guesser(
+        GuessingClient(zsession, "lea", "g1"), observer, 0, 3, np.random.default_rng(1)
+    )
+    model = query(zsession, keys.observer_model_key("lea", "current"), b"", MODEL)
+    legible = SessionOptions(
+        seed=1, difficulty="legibility", arbitration="aggressive", clock="sim", policy="legible"
+    )
+    session = SimulatedSession(zsession, "lea", legible)
+    assert session.client.started["policy"] == "legible"
+    assert session.client.started["observer_version"] == model["version"] == 3
+    params = sample_user("direct", np.random.default_rng(4))
+    spec = EpisodeSpec(params, 1, "aggressive", 3, keep_trace=True)
+    served = session.run([spec])[0]
+    theta = Theta(*(np.asarray(model["params"][k]) for k in ("weights", "beta", "threshold")))
+    world = open_world(1, "legibility")
+    try:
+        local = episode(
+            world,
+            params,
+            1,
+            "aggressive",
+            3,
+            keep_trace=True,
+            p_policy=LegibleP(world.scene, theta),
+        )
+        straight = episode(world, params, 1, "aggressive", 3, keep_trace=True)
+    finally:
+        world.close()
+    assert served.success and local.success
+    assert served.ticks == local.ticks != straight.ticks
+    assert np.abs(served.trace.position - local.trace.position).max() < 1e-9
+    assert not session.errors
+    nobody = SimulatedSession(zsession, "noel", legible)
+    assert nobody.client.started["policy"] == "optimised"
+    assert nobody.client.started["observer_version"] is None
+    nobody.client.close()

@@ -157,11 +157,14 @@ def test_background_planning_answers_at_once_then_follows_the_same_plan(wall_wor
     from learners.optimised import OptimisedP
     from learners.policy import closest_grasp, straight_line_p
     from services.planner import BackgroundPlans
+    from sim.policies import plan_for_panda
 
     scene, hand, joints = wall_world.scene, wall_world.hand(), wall_world.start_joints
     inline = OptimisedP(scene, panda_model())
     pool = ThreadPoolExecutor(1)
-    background = OptimisedP(scene, panda_model(), plans=BackgroundPlans(scene, pool))
+    background = OptimisedP(
+        scene, panda_model(), plans=BackgroundPlans(scene, pool, plan_for_panda)
+    )
     try:
         grasp = closest_grasp(scene.goal_set(), 0, hand.position, hand.orientation)
         straight = straight_line_p(hand.position, hand.orientation, grasp)

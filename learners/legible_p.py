@@ -1,0 +1,128 @@
+"""The robot's P along motion this user reads early: the legible motion for their observer
+model (learners/legible.py), in place of the optimiser's plan (learners/optimised.py),
+behind the same interface.
+
+Once a goal is predicted, its legible motion is made from where the grasp point is then
+(the observer reads the motion from there on), once per goal and episode. P heads a few
+samples ahead of the nearest one on its path, as the optimised P does on its plan, and
+tilts the hand's approach axis as the motion does at that sample (the turn about the
+vertical is the straight-line P's, toward the user's grasp). From NEAR_END of path left,
+inside the goal's approach, or while there is no motion (none made yet, or none that keeps
+its clearance), P is the straight line.
+
+What it does not carry: the motion's gripper opening (a command is a twist; the fingers
+stay open until the user closes them), and the arm's clearance (the motion keeps the grasp
+point clear of the boxes; the optimised P is the one that plans the arm around obstacles).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+
+from learners.geometry import quat_from_rotvec, quat_multiply
+from learners.observer import DOWN, Layout, Snippet, Theta, layout_of
+from learners.optimised import InlinePlans, PlanSource
+from learners.policy import (
+    TwistLimits,
+    approach_target,
+    closest_grasp,
+    straight_line_p,
+    twist_toward,
+)
+from learners.scene import Scene
+from learners.sdf import geometry_field
+
+LOOKAHEAD = 3  # samples ahead of the nearest (of learners/legible.py SAMPLES = 41)
+NEAR_END = 0.12  # m of the motion's path left: from here in, P is the straight line
+
+
+def legible_motion(
+    theta: Theta, scene: Scene, goal: int, start: np.ndarray, previous: Snippet | None
+) -> Snippet | None:
+    """The most legible motion for observer `theta` from grasp point `start` to `goal`;
+    None where it cannot keep its clearance. (A solver for a PlanSource: `previous` is not
+    needed, a motion is made once per goal and episode.)"""
+    from learners.legible import CLEARANCE, generate  # torch: only a legible session loads it
+
+    seen = layout_of(scene)
+    layout = Layout(np.asarray(start, dtype=float), seen.goals, seen.widths)
+    motion = generate(layout, goal, theta, geometry_field(scene, leave_out=goal))
+    return motion.snippet if motion.clearance >= CLEARANCE - 1e-3 else None
+
+
+def tilted(orientation: np.ndarray, approach: np.ndarray) -> np.ndarray:
+    """`orientation` with its approach axis tilted from straight down to `approach`."""
+    axis = np.cross(DOWN, approach)
+    sine = float(np.linalg.norm(axis))
+    if sine < 1e-9:
+        return orientation
+    angle = float(np.arctan2(sine, float(DOWN @ approach)))
+    return quat_multiply(quat_from_rotvec(axis * (angle / sine)), orientation)
+
+
+class LegibleP:
+    """P along the legible motion to the predicted goal (module docstring)."""
+
+    def __init__(
+        self,
+        scene: Scene,
+        theta: Theta,
+        limits: TwistLimits | None = None,
+        motions: PlanSource | None = None,
+    ):
+        self.goals = scene.goal_set()
+        self.limits = limits or TwistLimits()
+        self.motions = motions or InlinePlans(scene, functools.partial(legible_motion, theta))
+        self._asked: set[int] = set()
+        self._path_of: Snippet | None = None
+        self._remaining = np.zeros(0)
+
+    def reset(self) -> None:
+        self.motions.reset()
+        self._asked.clear()
+
+    def close(self) -> None:
+        self.motions.close()
+
+    def counters(self) -> dict[str, int]:
+        return {"motions": self.motions.made, "motion_failures": self.motions.failures}
+
+    def __call__(
+        self, goal: int, position: np.ndarray, orientation: np.ndarray, joints: np.ndarray | None
+    ) -> np.ndarray:
+        grasp = closest_grasp(self.goals, goal, position, orientation)
+        straight = straight_line_p(position, orientation, grasp, self.limits)
+        if approach_target(position, grasp) is grasp.position:
+            return straight
+        if goal not in self._asked:  # from where the hand is when the goal is first predicted
+            self._asked.add(goal)
+            self.motions.request(goal, np.asarray(position, dtype=float))
+        motion = self.motions.latest(goal)
+        if motion is None:
+            return straight
+        remaining = self._path_left(motion)
+        nearest = int(np.argmin(np.linalg.norm(motion.positions - position, axis=1)))
+        if remaining[nearest] < NEAR_END:
+            return straight
+        ahead = min(nearest + LOOKAHEAD, len(motion.times) - 1)
+        offset = motion.positions[ahead] - position
+        distance = float(np.linalg.norm(offset))
+        twist = straight.copy()
+        if distance > 1e-9:
+            to_go = remaining[nearest] + float(np.linalg.norm(motion.positions[nearest] - position))
+            speed = min(self.limits.linear_speed, self.limits.linear_gain * to_go)
+            twist[:3] = offset * (speed / distance)
+        # Toward the user's grasp, its approach axis tilted as the motion's is up ahead.
+        target = tilted(grasp.orientation, motion.approach[ahead])
+        twist[3:] = twist_toward(position, orientation, position, target, self.limits)[3:]
+        return twist
+
+    def _path_left(self, motion: Snippet) -> np.ndarray:
+        """The path length left from each of the motion's samples."""
+        if self._path_of is not motion:
+            steps = np.linalg.norm(np.diff(motion.positions, axis=0), axis=1)
+            self._remaining = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
+            self._path_of = motion
+        return self._remaining
