@@ -65,6 +65,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--queries", type=integer(1, 200), default=30, help="snippets per guesser (30)"
     )
+    parser.add_argument(
+        "--press",
+        action="store_true",
+        help="guessers watch whole motions and press when sure (default: the robot stops them)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
     add_zenoh_flags(parser)
 
@@ -171,7 +176,9 @@ def _guessers(zsession, args: argparse.Namespace) -> int:
         observer = observers[index]
         client = GuessingClient(zsession, f"observer-{args.seed}-{index}")
         rng = np.random.default_rng([args.seed, index])
-        session = run_simulated_guesser(client, observer, args.seed, args.queries, rng)
+        session = run_simulated_guesser(
+            client, observer, args.seed, args.queries, rng, press=args.press
+        )
         learned = np.array(session["last"]["weights"])
         cosine = float(learned @ observer.weights / np.linalg.norm(learned))
         cosine /= float(np.linalg.norm(observer.weights))

@@ -4,6 +4,9 @@ the next; and a simulated observer (sim/observers.py) answering as such a client
     client = GuessingClient(zsession, "alice")
     started = client.start(seed=0, queries=30)
     reply = client.guess(started["snippet"]["query"], goal=1)    # or not_sure=True
+
+A "press when sure" session (`start(press=True)`) shows whole motions, and each answer says
+when the user stopped the motion: `guess(query, goal=1, pressed_at=0.8)`.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import numpy as np
 import zenoh
 
 from learners.observer import Layout, Snippet, layout_of
+from learners.queries import checkpoints
 from learners.scene import Scene
 from protocols import keys
 from protocols.messages import GUESS, GUESS_REPLY, GUESSING_START, GUESSING_STARTED
@@ -32,22 +36,36 @@ class GuessingClient:
         self.user = keys.check_name("user", user)
         self.session = keys.check_name("session", name or secrets.token_hex(4))
 
-    def start(self, seed: int = 0, queries: int = 30, mode: str = "active", sure: float = 0.0):
+    def start(
+        self,
+        seed: int = 0,
+        queries: int = 30,
+        mode: str = "active",
+        sure: float = 0.0,
+        press: bool = False,
+    ):
         """The scene, the model version resumed from, and the first snippet."""
         return query(
             self.zenoh,
             keys.session_key(self.user, self.session, "guessing"),
-            GUESSING_START.dump(seed=seed, queries=queries, mode=mode, sure=sure),
+            GUESSING_START.dump(seed=seed, queries=queries, mode=mode, sure=sure, press=press),
             GUESSING_STARTED,
             timeout=START_TIMEOUT_S,
         )
 
     def guess(
-        self, query_id: int, goal: int | None = None, not_sure: bool = False, confidence=1.0
+        self,
+        query_id: int,
+        goal: int | None = None,
+        not_sure: bool = False,
+        confidence: float = 1.0,
+        pressed_at: float | None = None,
     ) -> dict:
         body = {"query": query_id, "confidence": confidence, "not_sure": not_sure}
         if goal is not None:
             body["goal"] = goal
+        if pressed_at is not None:
+            body["pressed_at"] = pressed_at
         return query(
             self.zenoh,
             keys.session_key(self.user, self.session, "guess"),
@@ -68,13 +86,21 @@ def snippet_of(message: dict) -> Snippet:
 
 def simulated_answer(
     observer: SimulatedObserver, layout: Layout, snippet: dict, rng: np.random.Generator
-) -> tuple[int | None, bool]:
-    """What a simulated observer answers to a snippet, seen up to its stop: (goal, not sure)."""
+) -> tuple[int | None, bool, float | None]:
+    """What a simulated observer answers to a snippet: (goal, not sure, pressed at). Seen
+    up to its stop; or, press when sure, watched to each checkpoint in turn (as the model
+    reads a press, learners/queries.py) and stopped at the first one it is sure at."""
     seen = snippet_of(snippet)
-    features = observer.features(layout, seen)[-1]
-    answer = observer.answer(features, rng)
+    features = observer.features(layout, seen)
     goals = len(layout.goals)
-    return (None, True) if answer == goals else (answer, False)
+    if not snippet.get("press"):
+        answer = observer.answer(features[-1], rng)
+        return (None, True, None) if answer == goals else (answer, False, None)
+    for k in checkpoints(len(seen.times)):
+        answer = observer.answer(features[k], rng)
+        if answer != goals:
+            return answer, False, float(seen.times[k])
+    return None, True, float(seen.times[-1])
 
 
 def run_simulated_guesser(
@@ -83,16 +109,17 @@ def run_simulated_guesser(
     seed: int,
     queries: int,
     rng: np.random.Generator,
+    press: bool = False,
 ) -> dict:
     """A whole guessing session answered by a simulated observer; the round trip from each
     guess to the next snippet (ms), and the last reply."""
-    started = client.start(seed=seed, queries=queries)
+    started = client.start(seed=seed, queries=queries, press=press)
     layout = layout_of(Scene.from_dict(started["scene"]))
     snippet, reply, roundtrips = started["snippet"], None, []
     while True:
-        goal, not_sure = simulated_answer(observer, layout, snippet, rng)
+        goal, not_sure, pressed_at = simulated_answer(observer, layout, snippet, rng)
         sent = time.perf_counter()
-        reply = client.guess(snippet["query"], goal=goal, not_sure=not_sure)
+        reply = client.guess(snippet["query"], goal=goal, not_sure=not_sure, pressed_at=pressed_at)
         roundtrips.append((time.perf_counter() - sent) * 1e3)
         if reply["done"]:
             return {"started": started, "last": reply, "roundtrip_ms": roundtrips}

@@ -30,6 +30,17 @@ SHRINK = 0.15  # Liu-West h: the kernel's share of the cloud's spread
 Observation = tuple[np.ndarray, int]  # (features (G, 3), answer index; G is "not sure")
 
 
+def answer_observations(features: np.ndarray, answer: int) -> list[Observation]:
+    """An answer's observations: features (G, 3) of the stop it was given at; or (n, G, 3)
+    for "press when sure", the checkpoints before the press (each one "not sure") and the
+    press, the answer given there."""
+    features = np.asarray(features, dtype=float)
+    if features.ndim == 2:
+        return [(features, answer)]
+    goals = features.shape[1]
+    return [(f, goals) for f in features[:-1]] + [(features[-1], answer)]
+
+
 def prior(count: int, rng: np.random.Generator) -> Theta:
     """Cue weights uniform on the simplex, beta log-uniform, the threshold uniform."""
     weights = rng.dirichlet(np.ones(len(CUES)), size=count)

@@ -25,12 +25,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from learners.observer import DOWN, LAPSE, OPEN, SHARPNESS, Layout, Snippet, cue_features
-from learners.observer_belief import ObserverBelief
+from learners.observer_belief import ObserverBelief, answer_observations
 
 PATHS = ("predictable", "legible_small", "legible_large")
 ORIENTATIONS = ("neutral", "goal", "distractor")
 APERTURES = ("neutral", "goal", "distractor")
 STOPS = (0.2, 0.35, 0.5, 0.65)
+# "press when sure": the whole motion is shown, and the user stops it once sure. Its
+# checkpoints are the STOPS (and the end): a press there says "not sure" at every one before.
+# Press queries are chosen by the information of an answer at PRESS_STOP (that of the
+# compound answer is not computed), one per motion.
+PRESS_STOP = 0.5
 TILT = math.radians(40.0)
 CUE_RISE = 0.3  # of the motion: a cue is fully shown by then
 
@@ -152,6 +157,22 @@ def build_pool(
     return pool
 
 
+def checkpoints(count: int) -> list[int]:
+    """The samples of a motion of `count` where a press-when-sure answer is read."""
+    return sorted({round(stop * (count - 1)) for stop in STOPS} | {count - 1})
+
+
+def press_features(layout: Layout, query: Query, pressed_at: float) -> np.ndarray:
+    """The evidence of a press at `pressed_at` (s into the motion): the cues at each
+    checkpoint before the sample the user had seen then, and at that sample: (n, G, 3)."""
+    times = query.snippet.times
+    pressed = int(np.searchsorted(times, pressed_at + 1e-9, side="right")) - 1
+    pressed = min(max(pressed, 0), len(times) - 1)
+    features = cue_features(layout, query.snippet)
+    seen = [k for k in checkpoints(len(times)) if k < pressed] + [pressed]
+    return features[seen]
+
+
 def mutual_information(belief: ObserverBelief, features: np.ndarray) -> np.ndarray:
     """I(answer; theta) under the belief for each candidate's stop features (N, G, 3), in
     nats: H(E_theta p(a)) - E_theta H(p(a | theta)), the answer model of learners/observer.py.
@@ -221,7 +242,12 @@ class QuerySession:
     benchmark and the legibility service both run it."""
 
     def __init__(
-        self, pool: list[Query], belief: ObserverBelief, active: bool = True, seed: int = 0
+        self,
+        pool: list[Query],
+        belief: ObserverBelief,
+        active: bool = True,
+        seed: int = 0,
+        press: bool = False,
     ):
         self.pool = pool
         self.features = np.array([q.features for q in pool])
@@ -229,13 +255,23 @@ class QuerySession:
         self.active = active
         self.rng = np.random.default_rng([seed, 7])
         self.asked: list[int] = []
+        # press when sure: one query per motion, the others never chosen
+        self._never = {i for i, q in enumerate(pool) if q.stop != PRESS_STOP} if press else set()
 
     def next_query(self) -> int:
-        return choose_query(self.belief, self.features, set(self.asked), self.active, self.rng)
+        asked = set(self.asked) | self._never
+        return choose_query(self.belief, self.features, asked, self.active, self.rng)
 
-    def record(self, index: int, answer: int) -> None:
-        """A categorical guess at the query's stop (goal index, or G for "not sure")."""
+    @property
+    def available(self) -> int:
+        """How many queries can be asked in all."""
+        return len(self.pool) - len(self._never)
+
+    def record(self, index: int, answer: int, features: np.ndarray | None = None) -> None:
+        """A guess (goal index, or G for "not sure") at the query's stop; or, given the
+        press's `features` (press_features), a press-when-sure answer."""
         if index in self.asked:
             raise ValueError(f"query {index} was answered already")
-        self.belief.update([(self.features[index], answer)])
+        seen = self.features[index] if features is None else features
+        self.belief.update(answer_observations(seen, answer))
         self.asked.append(index)

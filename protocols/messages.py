@@ -371,6 +371,9 @@ GUESSING_START = Schema(
         # end early once the belief's cue weights are this sure (their largest posterior
         # standard deviation at or below it; 0: never)
         "sure": Field("number", required=False, default=0.0, low=0.0, high=1.0),
+        # "press when sure": each snippet is the whole motion; the user stops it once sure
+        # and answers with the time (pressed_at), or not sure at its end
+        "press": Field("bool", required=False, default=False),
     },
 )
 SNIPPET = Schema(
@@ -384,6 +387,7 @@ SNIPPET = Schema(
         "approach": Field("list", item=Field("vector", length=3)),
         "aperture": Field("list", item=Field("number", low=0.0)),
         "stop_s": Field("number", low=0.0),  # the motion is shown up to here
+        "press": Field("bool", required=False, default=False),  # answer with pressed_at
     },
 )
 GUESSING_STARTED = Schema(
@@ -404,6 +408,9 @@ GUESS = Schema(
         "goal": Field("int", required=False, low=0),  # an index into the scene's objects
         "not_sure": Field("bool", required=False, default=False),
         "confidence": Field("number", required=False, default=1.0, low=0.0, high=1.0),
+        # a press-when-sure snippet's answer: when the user stopped it (s into the motion,
+        # at most its stop_s); given for those snippets only
+        "pressed_at": Field("number", required=False, low=0.0),
     },
 )
 GUESS_REPLY = Schema(

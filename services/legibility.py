@@ -43,9 +43,9 @@ import zenoh
 
 from learners.geometry import quat_to_matrix
 from learners.observer import Layout, layout_of
-from learners.observer_belief import PARTICLES, ObserverBelief
+from learners.observer_belief import PARTICLES, ObserverBelief, answer_observations
 from learners.playback import end_rotation, hand_rotations, reach, track
-from learners.queries import Query, QuerySession, build_pool
+from learners.queries import Query, QuerySession, build_pool, press_features
 from learners.scene import Scene
 from learners.sdf import geometry_field
 from protocols import keys
@@ -132,6 +132,7 @@ class Guessing:
     limit: int
     sure: float
     version: int | None  # the observer model version the belief is at
+    press: bool = False  # press when sure: whole motions, answered with the time
     shown: int | None = None
     active_at: float = field(default_factory=time.monotonic)
 
@@ -212,7 +213,7 @@ class LegibilityService(ServiceNode):
             version = parents[version]
         for guess in store.guesses(user):
             if guess["model_version"] in lineage:
-                belief.update([(np.array(guess["features"]), guess["answer"])])
+                belief.update(answer_observations(guess["features"], guess["answer"]))
         return belief, current
 
     def _start(self, store: Store, user: str, session: str, payload: bytes) -> bytes:
@@ -222,25 +223,31 @@ class LegibilityService(ServiceNode):
         pool = scene_pool(request["seed"])
         belief, version = self._belief(store, user)
         queries = QuerySession(
-            pool.pool, belief, request["mode"] == "active", user_seed(user) + request["seed"]
+            pool.pool,
+            belief,
+            request["mode"] == "active",
+            user_seed(user) + request["seed"],
+            press=request["press"],
         )
         running = Guessing(
             user,
             session,
             pool,
             queries,
-            min(request["queries"], len(pool.pool)),
+            min(request["queries"], queries.available),
             request["sure"],
             version,
+            request["press"],
         )
         self.sessions[(user, session)] = running
         snippet = self._next(running)
         log.info(
-            "user=%s session=%s guessing started seed=%d queries=%d version=%s",
+            "user=%s session=%s guessing started seed=%d queries=%d press=%s version=%s",
             user,
             session,
             request["seed"],
             running.limit,
+            running.press,
             version,
         )
         body = {"scene": pool.scene.to_dict(), "queries": running.limit, "snippet": snippet}
@@ -256,10 +263,11 @@ class LegibilityService(ServiceNode):
         return self._snippet(running, index)
 
     def _snippet(self, running: Guessing, index: int) -> dict:
-        """The query's motion as the arm plays it, up to its stop."""
+        """The query's motion as the arm plays it, up to its stop (press when sure: all of it)."""
         query = running.pool.pool[index]
         played = running.pool.play(query)
-        shown = slice(0, query.stop_index + 1)
+        stop = len(played.snippet.times) - 1 if running.press else query.stop_index
+        shown = slice(0, stop + 1)
         return {
             "query": index,
             "times": played.snippet.times[shown].tolist(),
@@ -267,7 +275,8 @@ class LegibilityService(ServiceNode):
             "positions": played.snippet.positions[shown].tolist(),
             "approach": played.snippet.approach[shown].tolist(),
             "aperture": played.snippet.aperture[shown].tolist(),
-            "stop_s": float(played.snippet.times[query.stop_index]),
+            "stop_s": float(played.snippet.times[stop]),
+            "press": running.press,
         }
 
     def _guess(self, store: Store, user: str, session: str, payload: bytes) -> bytes:
@@ -288,8 +297,9 @@ class LegibilityService(ServiceNode):
         answer = goals if guess["not_sure"] else guess["goal"]
         index = running.shown
         query = running.pool.pool[index]
+        features = self._evidence(running, query, guess.get("pressed_at"))
         belief = running.queries.belief
-        running.queries.record(index, answer)
+        running.queries.record(index, answer, features)
         mean = belief.mean()
         params = {
             "weights": mean.weights.tolist(),
@@ -306,10 +316,10 @@ class LegibilityService(ServiceNode):
                 "session": session,
                 "query_index": index,
                 "query": {**query.describe(), "scene_seed": running.pool.scene.seed},
-                "features": query.features,
+                "features": features,
                 "answer": answer,
                 "confidence": guess["confidence"],
-                "pressed_at": None,
+                "pressed_at": guess.get("pressed_at"),
             },
             params,
             metrics,
@@ -329,6 +339,23 @@ class LegibilityService(ServiceNode):
         else:
             body["snippet"] = self._next(running)
         return GUESS_REPLY.dump(**body)
+
+    @staticmethod
+    def _evidence(running: Guessing, query: Query, pressed_at: float | None) -> np.ndarray:
+        """What the answer is evidence of: the cues at the query's stop; or, pressed when
+        sure, at the checkpoints before the press and at it (learners/queries.py)."""
+        if running.press != (pressed_at is not None):
+            needs = "needs pressed_at" if running.press else "takes no pressed_at"
+            raise ProtocolError("wrong_schema", f"an answer in this session {needs}")
+        if pressed_at is None:
+            return query.features
+        duration = float(query.snippet.times[-1])
+        if pressed_at > duration + 1e-9:
+            raise ProtocolError(
+                "out_of_range",
+                f"pressed_at {pressed_at:.3f} s is past the motion's {duration:.3f} s",
+            )
+        return press_features(running.pool.layout, query, pressed_at)
 
     # --- model queries, from the store (a reading connection per thread) -------------------
 

@@ -574,7 +574,8 @@ class Store:
 
     def add_guess(self, guess: dict, params: dict, metrics: dict) -> int:
         """A guess and the observer model version it made, in one transaction; returns the
-        version. `guess`: user, session, query_index, query (dict), features (G x 3),
+        version. `guess`: user, session, query_index, query (dict), features (G x 3 at the
+        stop; n x G x 3 for a press when sure: the checkpoints before it, then the press),
         answer (a goal index, or the number of goals for "not sure"), confidence and
         pressed_at (None for a guess at the robot's stop)."""
         features = np.asarray(guess["features"], dtype=float)

@@ -16,12 +16,15 @@ from learners.observer import (
     legibility,
     time_to_correct,
 )
-from learners.observer_belief import ObserverBelief
+from learners.observer_belief import ObserverBelief, answer_observations
 from learners.queries import (
+    PRESS_STOP,
     QuerySession,
     build_pool,
+    checkpoints,
     choose_query,
     mutual_information,
+    press_features,
     snippet_for,
 )
 
@@ -191,3 +194,37 @@ def test_snippet_schedules_start_neutral_and_end_on_a_top_grasp():
     assert snippet.aperture[0] == OPEN
     assert snippet.aperture[-1] == pytest.approx(LAYOUT.preshapes[1])
     np.testing.assert_allclose(np.linalg.norm(snippet.approach, axis=1), 1.0)
+
+
+def test_a_press_when_sure_is_not_sure_at_each_checkpoint_before_it_then_the_guess():
+    pool = _pool()
+    query = next(q for q in pool if q.stop == PRESS_STOP)
+    times = query.snippet.times  # 21 samples over 3 s
+    assert checkpoints(len(times)) == [4, 7, 10, 13, 20]
+    features = cue_features(LAYOUT, query.snippet)
+    at_checkpoint = press_features(LAYOUT, query, float(times[10]))
+    np.testing.assert_array_equal(at_checkpoint, features[[4, 7, 10]])
+    between = press_features(LAYOUT, query, float(times[11]) + 0.01)  # seen up to sample 11
+    np.testing.assert_array_equal(between, features[[4, 7, 10, 11]])
+    np.testing.assert_array_equal(press_features(LAYOUT, query, 0.0), features[[0]])
+    observations = answer_observations(at_checkpoint, 2)
+    assert [a for _, a in observations] == [3, 3, 2]  # not sure, not sure, goal 2
+    belief = ObserverBelief.from_prior(seed=0, count=100)
+    expected = np.zeros(100)
+    for k, answer in ((4, 3), (7, 3), (10, 2)):
+        expected += np.log(answer_probabilities(features[k], belief.particles)[:, answer])
+    np.testing.assert_allclose(belief.likelihood(observations), expected)
+    ((single, answer),) = answer_observations(features[10], 1)  # a guess at a stop
+    np.testing.assert_array_equal(single, features[10])
+    assert answer == 1
+
+
+def test_a_press_session_asks_one_query_per_motion():
+    pool = _pool()
+    session = QuerySession(pool, ObserverBelief.from_prior(seed=0, count=200), press=True)
+    assert session.available == len(pool) // 4
+    for _ in range(5):
+        index = session.next_query()
+        assert pool[index].stop == PRESS_STOP
+        session.record(index, 3, press_features(LAYOUT, pool[index], 1.0))
+    assert len(session.asked) == 5

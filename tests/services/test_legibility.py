@@ -121,6 +121,55 @@ def test_values_at_and_past_their_bounds(zsession):
     assert reply["done"]  # sure=1.0: any belief is sure enough, so one guess ends it
 
 
+def test_press_when_sure_answers_with_the_time_and_is_stored_so(zsession):
+    """A press-when-sure session shows whole motions; each answer says when the user
+    stopped it, and is stored as not sure at the checkpoints before and the guess there."""
+    import os
+
+    from services.store import Store
+
+    observer = draw_observers(1, seed=4)[0]
+    client = GuessingClient(zsession, "pia", "p1")
+    run = run_simulated_guesser(client, observer, 0, 4, np.random.default_rng(2), press=True)
+    snippet = run["started"]["snippet"]
+    assert snippet["press"] and snippet["stop_s"] == snippet["times"][-1]
+    assert snippet["stop_s"] > 2.0  # the whole motion, not a stop of it
+    assert run["last"]["done"] and run["last"]["answered"] == 4
+    with Store(os.environ["ASSIST_DB"]) as store:
+        guesses = store.guesses("pia")
+    assert len(guesses) == 4 and all(g["pressed_at"] is not None for g in guesses)
+    assert all(np.asarray(g["features"]).ndim == 3 for g in guesses)
+    assert all(g["query"]["stop"] == 0.5 for g in guesses)  # one query per motion
+    second = GuessingClient(zsession, "pia", "p2").start(seed=0, queries=3, press=True)
+    assert second["model_version"] == 4  # resumed from the press answers
+    bad = GuessingClient(zsession, "pia", "p2")
+    shown, end = second["snippet"]["query"], second["snippet"]["stop_s"]
+    for kwargs, code in (
+        ({"goal": 0}, "wrong_schema"),  # no pressed_at
+        ({"goal": 0, "pressed_at": end + 0.1}, "out_of_range"),  # past the motion
+        ({"goal": 0, "pressed_at": -0.1}, "out_of_range"),
+    ):
+        with pytest.raises(ProtocolError) as info:
+            bad.guess(shown, **kwargs)
+        assert info.value.code == code, kwargs
+    with pytest.raises(ProtocolError) as info:
+        query(
+            zsession,
+            keys.session_key("pia", "p2", "guess"),
+            b'{"schema": "assist.guess/1", "query": %d, "goal": 0, "pressed_at": NaN}' % shown,
+            GUESS_REPLY,
+        )
+    assert info.value.code in ("not_finite", "malformed_json")
+    assert bad.guess(shown, goal=1, pressed_at=end)["model_version"] == 5  # at the end: taken
+    stops = GuessingClient(zsession, "pia", "s1")
+    started = stops.start(seed=0, queries=2)
+    assert not started["snippet"]["press"]
+    with pytest.raises(ProtocolError) as info:  # a time for a snippet that stops by itself
+        stops.guess(started["snippet"]["query"], goal=0, pressed_at=0.5)
+    assert info.value.code == "wrong_schema"
+    assert len(_history(zsession, "pia")) == 5
+
+
 def test_a_legible_session_gets_the_p_made_for_the_users_observer_model(zsession):
     """`policy: "legible"` through the services: the P made for the user's stored observer
     model, on the simulated clock the in-process episode tick for tick; a user with no
