@@ -70,6 +70,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="guessers watch whole motions and press when sure (default: the robot stops them)",
     )
+    parser.add_argument(
+        "--play",
+        action="store_true",
+        help="the robot plays each guesser's snippets, for `assist view` (default: not)",
+    )
     parser.add_argument("--json", action="store_true", help="print one JSON summary")
     add_zenoh_flags(parser)
 
@@ -177,7 +182,7 @@ def _guessers(zsession, args: argparse.Namespace) -> int:
         client = GuessingClient(zsession, f"observer-{args.seed}-{index}")
         rng = np.random.default_rng([args.seed, index])
         session = run_simulated_guesser(
-            client, observer, args.seed, args.queries, rng, press=args.press
+            client, observer, args.seed, args.queries, rng, press=args.press, play=args.play
         )
         learned = np.array(session["last"]["weights"])
         cosine = float(learned @ observer.weights / np.linalg.norm(learned))

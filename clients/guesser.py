@@ -43,12 +43,17 @@ class GuessingClient:
         mode: str = "active",
         sure: float = 0.0,
         press: bool = False,
+        play: bool = True,
     ):
-        """The scene, the model version resumed from, and the first snippet."""
+        """The scene, the model version resumed from, and the first snippet; `play`: the
+        robot plays each snippet in a world of this session (its `state`), for a viewer."""
+        body = GUESSING_START.dump(
+            seed=seed, queries=queries, mode=mode, sure=sure, press=press, play=play
+        )
         return query(
             self.zenoh,
             keys.session_key(self.user, self.session, "guessing"),
-            GUESSING_START.dump(seed=seed, queries=queries, mode=mode, sure=sure, press=press),
+            body,
             GUESSING_STARTED,
             timeout=START_TIMEOUT_S,
         )
@@ -110,10 +115,12 @@ def run_simulated_guesser(
     queries: int,
     rng: np.random.Generator,
     press: bool = False,
+    play: bool = False,
 ) -> dict:
-    """A whole guessing session answered by a simulated observer; the round trip from each
-    guess to the next snippet (ms), and the last reply."""
-    started = client.start(seed=seed, queries=queries, press=press)
+    """A whole guessing session answered by a simulated observer (from the snippet
+    messages: the robot plays them only with `play`, for someone watching); the round trip
+    from each guess to the next snippet (ms), and the last reply."""
+    started = client.start(seed=seed, queries=queries, press=press, play=play)
     layout = layout_of(Scene.from_dict(started["scene"]))
     snippet, reply, roundtrips = started["snippet"], None, []
     while True:

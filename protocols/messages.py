@@ -80,6 +80,8 @@ COMMAND = Schema(
         ),
         "joints": Field("vector", length=7, required=False, nullable=True),
         "close": Field("bool", required=False, default=False),
+        # with joints: the gripper's opening to move to (m), in place of open or closed
+        "aperture": Field("number", required=False, nullable=True, low=0.0, high=0.08),
         "sent_ns": _stamp,
     },
 )
@@ -323,7 +325,7 @@ ROBOT_OPEN = Schema(
         "min_goals": Field("int", low=1, high=8),
         "episode": Field("int", required=False, default=0, low=0),
         "resume": Field("object", item=STATE_BODY, required=False, nullable=True),
-        # the assist instance whose session it is: its liveliness gone, the world is freed
+        # the service instance whose session it is: its liveliness gone, the world is freed
         "owner": Field("str", required=False, nullable=True),
     },
 )
@@ -374,6 +376,8 @@ GUESSING_START = Schema(
         # "press when sure": each snippet is the whole motion; the user stops it once sure
         # and answers with the time (pressed_at), or not sure at its end
         "press": Field("bool", required=False, default=False),
+        # the robot service plays each snippet in a world of this session, for a viewer
+        "play": Field("bool", required=False, default=True),
     },
 )
 SNIPPET = Schema(

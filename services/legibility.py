@@ -58,6 +58,7 @@ from protocols.messages import (
 )
 from protocols.schema import ProtocolError
 from services.node import ServiceNode
+from services.snippet_player import SnippetPlayer
 from services.store import Store, StoreError, model_reply
 
 log = logging.getLogger("assist.legibility")
@@ -133,6 +134,7 @@ class Guessing:
     sure: float
     version: int | None  # the observer model version the belief is at
     press: bool = False  # press when sure: whole motions, answered with the time
+    player: SnippetPlayer | None = None  # the robot playing the snippets, if asked
     shown: int | None = None
     active_at: float = field(default_factory=time.monotonic)
 
@@ -186,7 +188,7 @@ class LegibilityService(ServiceNode):
         now = time.monotonic()
         for name, idle in list(self.sessions.items()):
             if now - idle.active_at > IDLE_S:  # its client is gone: what it answered is kept
-                del self.sessions[name]
+                self._end(idle)
                 log.info("user=%s session=%s guessing dropped: idle", *name)
         if (user, session) in self.sessions:
             self.sessions[(user, session)].active_at = now
@@ -239,6 +241,10 @@ class LegibilityService(ServiceNode):
             version,
             request["press"],
         )
+        if request["play"]:
+            running.player = SnippetPlayer(
+                self.zenoh, user, session, request["seed"], self.instance
+            )
         self.sessions[(user, session)] = running
         snippet = self._next(running)
         log.info(
@@ -255,12 +261,21 @@ class LegibilityService(ServiceNode):
             body["model_version"] = version
         return GUESSING_STARTED.dump(**body)
 
+    def _end(self, running: Guessing) -> None:
+        """A session over: forgotten, and its world on the robot closed (off this thread)."""
+        self.sessions.pop((running.user, running.session), None)
+        if running.player is not None:
+            threading.Thread(target=running.player.close, name="close-world", daemon=True).start()
+
     def _next(self, running: Guessing) -> dict:
         started = time.perf_counter()
         index = running.queries.next_query()
         self.select_ms.append((time.perf_counter() - started) * 1e3)
         running.shown = index
-        return self._snippet(running, index)
+        snippet = self._snippet(running, index)
+        if running.player is not None:
+            running.player.play(snippet)
+        return snippet
 
     def _snippet(self, running: Guessing, index: int) -> dict:
         """The query's motion as the arm plays it, up to its stop (press when sure: all of it)."""
@@ -334,7 +349,7 @@ class LegibilityService(ServiceNode):
             "done": done,
         }
         if done:
-            del self.sessions[(user, session)]
+            self._end(running)
             log.info("user=%s session=%s guessing done version=%d", user, session, version)
         else:
             body["snippet"] = self._next(running)
@@ -381,6 +396,9 @@ class LegibilityService(ServiceNode):
             self._models.undeclare()
             self._inbox.put(None)
             self._worker.join(timeout=CLOSE_WAIT_S)
+            for running in list(self.sessions.values()):
+                if running.player is not None:
+                    running.player.stop()
         finally:
             super().close()
 

@@ -11,7 +11,8 @@ hand's speed are held to their limits (sim/world.py) whatever arrives. Simulated
 sessions do not advance on their own: each command for tick k runs one 10 ms control
 period at once and publishes the state of tick k + 1, so simulated users may run faster
 than real time. State is published at 60 Hz (real clock) or once per tick (simulated
-clock). A world whose assist service's liveliness goes is freed. Zenoh callbacks validate;
+clock). A world whose owner's liveliness goes (the assist or legibility service that
+opened it) is freed. Zenoh callbacks validate;
 PyBullet is touched by the physics thread, by one opener thread building new worlds, and (for a
 simulated-clock session, under its lock) by the thread that received its command.
 """
@@ -63,7 +64,7 @@ class RobotSession:
     clock: str
     publisher: zenoh.Publisher
     scene: dict
-    owner: str | None = None  # the assist instance whose session it is
+    owner: str | None = None  # the service instance whose session it is
     episode: int = 0
     tick: int = 0
     holding: bool = True
@@ -134,7 +135,7 @@ class RobotService(ServiceNode):
             keys.every_session("scene", users), self.query_guard(self._scene_of)
         )
         self._owners = self.zenoh.liveliness().declare_subscriber(
-            keys.every_alive("assist"), self._on_assist_alive, history=True
+            keys.every_alive(), self._on_owner_alive, history=True
         )
         self.announce()
 
@@ -152,6 +153,8 @@ class RobotService(ServiceNode):
             return
         if command["twist"] is None and command["joints"] is None:
             raise ProtocolError("wrong_schema", "a command needs `twist` or `joints`")
+        if command["aperture"] is not None and command["joints"] is None:
+            raise ProtocolError("wrong_schema", "`aperture` goes with `joints`, not a twist")
         if command["joints"] is not None:
             joints = np.array(command["joints"])
             world = robot.world
@@ -215,8 +218,9 @@ class RobotService(ServiceNode):
         user, session, _ = keys.parse_session_key(key)
         return SCENE_REPLY.dump(scene=self._robot_session(user, session).scene)
 
-    def _on_assist_alive(self, sample: zenoh.Sample) -> None:
-        """An assist service gone: free the worlds of its sessions (nobody will close them)."""
+    def _on_owner_alive(self, sample: zenoh.Sample) -> None:
+        """A service gone (the assist service, the legibility service): free the worlds of
+        its sessions (nobody will close them)."""
         if sample.kind != zenoh.SampleKind.DELETE:
             return
         try:
@@ -226,13 +230,13 @@ class RobotService(ServiceNode):
         self._queue(lambda: self._free_worlds_of(instance))
 
     def _free_worlds_of(self, owner: str) -> None:
-        """Close every world an assist instance opened (on the physics thread)."""
+        """Close every world a service instance opened (on the physics thread)."""
         for robot in [r for r in self.sessions.values() if r.owner == owner]:
             with robot.lock:
                 self._drop(robot)
             self.count("freed")
             log.info(
-                "user=%s session=%s freed: its assist service %s is gone",
+                "user=%s session=%s freed: its service %s is gone",
                 robot.user,
                 robot.session,
                 shown(owner),
@@ -283,8 +287,17 @@ class RobotService(ServiceNode):
             robot.tick, robot.episode = resume["tick"], resume["episode"]
 
         def install() -> None:
-            old = self.sessions.pop((user, session), None)
+            old = self.sessions.get((user, session))
+            if old is not None and old.owner != robot.owner:  # not its own to replace
+                world.close()
+                publisher.undeclare()
+                error = ProtocolError(
+                    "out_of_range", f"session {user}/{session} is open for another service"
+                )
+                self.answer(query, _raise(error))
+                return
             if old is not None:
+                del self.sessions[(user, session)]
                 old.world.close()
                 old.publisher.undeclare()
             self.sessions[(user, session)] = robot
@@ -341,7 +354,7 @@ class RobotService(ServiceNode):
             since = world.physics_time - robot.applied_at
             dt = min(max(since, world.physics_dt), world.control_dt)
         if command["joints"] is not None:
-            world.control_joints(command["joints"], command["close"], dt)
+            world.control_joints(command["joints"], command["close"], dt, command["aperture"])
         else:
             world.control(command["twist"], command["close"], dt)
         robot.applied_at = world.physics_time

@@ -373,18 +373,24 @@ class World:
         return self._drive(self.commanded + rates * dt, close_gripper, dt)
 
     def control_joints(
-        self, target: np.ndarray, close_gripper: bool, dt: float | None = None
+        self,
+        target: np.ndarray,
+        close_gripper: bool,
+        dt: float | None = None,
+        aperture: float | None = None,
     ) -> np.ndarray:
         """Move toward joint positions (which must lie within the limits) for the next `dt`
         seconds (as `control`), at no more than the joints' maximum velocities and the
-        hand's cap; returns the joint rates that will be applied."""
+        hand's cap, the fingers toward `aperture` (m between them) if given, else open or
+        closed; returns the joint rates that will be applied."""
         target = np.asarray(target, dtype=float)
         if target.shape != (7,) or not np.all(np.isfinite(target)):
             raise ValueError(f"joint target must be 7 finite numbers, got {target.tolist()}")
         if np.any(target < self.lower) or np.any(target > self.upper):
             raise ValueError(f"joint target outside the limits {self.lower} .. {self.upper}")
         self._release_leash()
-        return self._drive(target, close_gripper, self.control_dt if dt is None else dt)
+        fingers = None if aperture is None else float(np.clip(aperture / 2, 0.0, FINGER_OPEN))
+        return self._drive(target, close_gripper, self.control_dt if dt is None else dt, fingers)
 
     def hold(self) -> None:
         """Stop where the arm is (the deadman): targets at the measured joints, at rest."""
@@ -433,9 +439,12 @@ class World:
         if np.max(np.abs(drift)) > LEASH:
             self.commanded = measured + np.clip(drift, -LEASH, LEASH)
 
-    def _drive(self, target: np.ndarray, close_gripper: bool, dt: float) -> np.ndarray:
+    def _drive(
+        self, target: np.ndarray, close_gripper: bool, dt: float, fingers: float | None = None
+    ) -> np.ndarray:
         """Move the joint targets toward `target` over `dt`: no joint faster than its limit,
-        the hand no faster than MAX_HAND_SPEED, every joint inside its position limits."""
+        the hand no faster than MAX_HAND_SPEED, every joint inside its position limits; the
+        fingers toward `fingers` (each one's opening), else open or closed."""
         rates = (target - self.commanded) / dt
         over = np.max(np.abs(rates) / self.max_velocity)
         hand = float(np.linalg.norm(self._jacobian(self.commanded)[:3] @ rates))
@@ -448,7 +457,7 @@ class World:
             self.upper - LIMIT_MARGIN,
         )
         rates = (target - self.commanded) / dt
-        goal = 0.0 if close_gripper else FINGER_OPEN
+        goal = fingers if fingers is not None else 0.0 if close_gripper else FINGER_OPEN
         step = self.finger_speed * dt
         self.finger_target += float(np.clip(goal - self.finger_target, -step, step))
         self._set_motors(target, rates)

@@ -33,7 +33,7 @@ def test_a_guessing_session_is_stored_and_the_next_one_resumes_from_it(zsession)
     current = query(zsession, keys.observer_model_key("gwen", "current"), b"", MODEL)
     assert current["kind"] == "observer" and current["version"] == 6 and current["current"]
     assert math.isclose(sum(current["params"]["weights"]), 1.0)
-    second = GuessingClient(zsession, "gwen", "g2").start(seed=0, queries=2)
+    second = GuessingClient(zsession, "gwen", "g2").start(seed=0, queries=2, play=False)
     assert second["model_version"] == 6
     reply = GuessingClient(zsession, "gwen", "g2").guess(second["snippet"]["query"], goal=0)
     assert reply["model_version"] == 7 and not reply["done"]
@@ -43,7 +43,7 @@ def test_a_guessing_session_is_stored_and_the_next_one_resumes_from_it(zsession)
 
 def test_bad_answers_are_refused_with_their_codes_and_nothing_is_stored(zsession):
     client = GuessingClient(zsession, "gabe", "g1")
-    started = client.start(seed=0, queries=5)
+    started = client.start(seed=0, queries=5, play=False)
     shown = started["snippet"]["query"]
     goals = len(started["scene"]["objects"])
     key = keys.session_key("gabe", "g1", "guess")
@@ -94,7 +94,7 @@ def test_bad_starts_are_refused_with_their_codes(zsession):
         with pytest.raises(ProtocolError) as info:
             query(zsession, key, body, GUESSING_STARTED)
         assert info.value.code in (code, "malformed_json"), body
-    GuessingClient(zsession, "gus", "g1").start(seed=0, queries=2)
+    GuessingClient(zsession, "gus", "g1").start(seed=0, queries=2, play=False)
     with pytest.raises(ProtocolError, match="is running"):
         query(zsession, key, GUESSING_START.dump(seed=0), GUESSING_STARTED)
 
@@ -102,7 +102,7 @@ def test_bad_starts_are_refused_with_their_codes(zsession):
 def test_values_at_and_past_their_bounds(zsession):
     from protocols.messages import GUESSING_STARTED
 
-    at = GuessingClient(zsession, "gill", "edge").start(seed=0, queries=200, sure=1.0)
+    at = GuessingClient(zsession, "gill", "edge").start(seed=0, queries=200, sure=1.0, play=False)
     assert at["queries"] == 200  # at the bound: taken
     with pytest.raises(ProtocolError) as info:
         query(
@@ -140,7 +140,7 @@ def test_press_when_sure_answers_with_the_time_and_is_stored_so(zsession):
     assert len(guesses) == 4 and all(g["pressed_at"] is not None for g in guesses)
     assert all(np.asarray(g["features"]).ndim == 3 for g in guesses)
     assert all(g["query"]["stop"] == 0.5 for g in guesses)  # one query per motion
-    second = GuessingClient(zsession, "pia", "p2").start(seed=0, queries=3, press=True)
+    second = GuessingClient(zsession, "pia", "p2").start(seed=0, queries=3, press=True, play=False)
     assert second["model_version"] == 4  # resumed from the press answers
     bad = GuessingClient(zsession, "pia", "p2")
     shown, end = second["snippet"]["query"], second["snippet"]["stop_s"]
@@ -162,7 +162,7 @@ def test_press_when_sure_answers_with_the_time_and_is_stored_so(zsession):
     assert info.value.code in ("not_finite", "malformed_json")
     assert bad.guess(shown, goal=1, pressed_at=end)["model_version"] == 5  # at the end: taken
     stops = GuessingClient(zsession, "pia", "s1")
-    started = stops.start(seed=0, queries=2)
+    started = stops.start(seed=0, queries=2, play=False)
     assert not started["snippet"]["press"]
     with pytest.raises(ProtocolError) as info:  # a time for a snippet that stops by itself
         stops.guess(started["snippet"]["query"], goal=0, pressed_at=0.5)
@@ -220,3 +220,44 @@ def test_a_legible_session_gets_the_p_made_for_the_users_observer_model(zsession
     assert nobody.client.started["policy"] == "optimised"
     assert nobody.client.started["observer_version"] is None
     nobody.client.close()
+
+
+def test_the_robot_plays_each_snippet_for_a_viewer_and_closes_the_world_after(zsession):
+    """`play`: the robot opens a world of the guessing session and plays each snippet in
+    it, so the session's state stream shows the arm following the snippet's joints; the
+    world is closed when the session is done."""
+    import time
+
+    from protocols.messages import SCENE_REPLY, STATE
+    from tests.services.conftest import Inbox
+
+    client = GuessingClient(zsession, "pablo", "watch")
+    states = Inbox(zsession, keys.session_key("pablo", "watch", "state"))
+    started = client.start(seed=0, queries=2, play=True)
+    snippet = started["snippet"]
+    end = np.array(snippet["joints"][-1])
+    start = np.array(snippet["joints"][0])
+    assert np.abs(end - start).max() > 0.1  # the snippet moves the arm
+
+    def near_the_end(payload: bytes):
+        state = STATE.parse(payload)
+        return state if np.abs(np.array(state["joints"]) - end).max() < 0.05 else None
+
+    # the world opens (a second or more), then the motion plays in its time
+    reached = states.wait(near_the_end, timeout=30.0 + snippet["stop_s"])
+    assert reached["clock"] == "real"
+    scene = query(zsession, keys.session_key("pablo", "watch", "scene"), b"", SCENE_REPLY)
+    assert scene["scene"] == started["scene"]  # the world a viewer draws is the one guessed in
+    reply = client.guess(snippet["query"], goal=0)
+    reply = client.guess(reply["snippet"]["query"], goal=0)
+    assert reply["done"]
+    deadline = time.monotonic() + 20.0
+    while time.monotonic() < deadline:  # the world is closed once the session is done
+        try:
+            query(zsession, keys.session_key("pablo", "watch", "scene"), b"", SCENE_REPLY)
+        except ProtocolError as error:
+            assert error.code == "unknown_session"
+            break
+        time.sleep(0.2)
+    else:
+        raise AssertionError("the guessing session's world is still open")

@@ -185,6 +185,20 @@ def test_every_class_of_bad_input_is_refused_and_the_sender_told(zsession):
         )
         error = errors.wait(lambda p: (e := ERROR.parse(p))["service"] == "robot" and e)
         assert error["code"] == "out_of_range" and "limits" in error["message"]
+        for extra, code in (
+            ({"twist": [0.0] * 6, "aperture": 0.04}, "wrong_schema"),  # fingers with joints only
+            ({"joints": limits.tolist(), "aperture": 0.09}, "out_of_range"),  # wider than open
+        ):
+            command = {"schema": "assist.command/1", "episode": 0, "tick": 0, **extra}
+            zsession.put(client.keys["command"], dumps(command))
+            error = errors.wait(
+                lambda p, code=code: (
+                    (e := ERROR.parse(p))["service"] == "robot"
+                    and e["code"] == code
+                    and "aperture" in e["message"]
+                )
+            )
+            assert error, extra
         with pytest.raises(ProtocolError) as info:
             query(zsession, keys.start_key("heidi"), b"[", SESSION_STARTED)
         assert info.value.code == "malformed_json"

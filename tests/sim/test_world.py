@@ -24,6 +24,18 @@ def test_twist_moves_the_hand_that_way(world):
     assert abs(moved[1]) < 0.005 and abs(moved[2]) < 0.005
 
 
+def test_joint_commands_take_the_fingers_to_an_opening(world):
+    world.reset()
+    assert world.hand().aperture == pytest.approx(0.08, abs=0.002)
+    for _ in range(100):  # a second: the fingers close at their own speed
+        world.control_joints(world.start_joints, False, aperture=0.03)
+        world.time += world.control_dt
+        while world.physics_time + 1e-9 < world.time:
+            world.step_physics()
+    assert world.hand().aperture == pytest.approx(0.03, abs=0.003)
+    np.testing.assert_allclose(world.joint_positions(), world.start_joints, atol=1e-3)
+
+
 def test_joint_velocity_and_position_limits_are_enforced(world):
     world.reset()
     for _ in range(200):
