@@ -7,6 +7,7 @@ assist up                     # every service on loopback peers, until Ctrl-C
 assist status                 # which services are alive, and their counters
 assist simulate --users 2     # simulated users as Zenoh clients of running services
 assist drive --user alice     # teleoperate from the keyboard, with live belief bars
+assist guess --user alice     # guess the robot's goal: it learns how you read motion
 assist view alice SESSION     # watch a running session in a PyBullet window
 assist router                 # a Zenoh router (for services and clients in client mode)
 assist serve robot            # one service in the foreground (assist up runs them all)
@@ -20,9 +21,9 @@ import argparse
 import logging
 import sys
 
-from cli import bench, demo, drive, models, router, serve, simulate, status, up, view
+from cli import bench, demo, drive, guess, models, router, serve, simulate, status, up, view
 
-COMMANDS = (demo, up, serve, status, simulate, drive, view, router, models, bench)
+COMMANDS = (demo, up, serve, status, simulate, drive, guess, view, router, models, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

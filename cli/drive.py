@@ -8,11 +8,11 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
-import subprocess
 import sys
 
 from cli.args import number
 from cli.session_flags import add_session_flags, session_options
+from cli.view import viewer_process
 from services.bus import add_zenoh_flags
 
 NAME = "drive"
@@ -83,23 +83,9 @@ def run(args: argparse.Namespace) -> int:
 
 @contextlib.contextmanager
 def _viewer(args: argparse.Namespace, user: str, session: str):
-    """`assist view` on this session in a process of its own (with --gui), for as long
-    as the drive lasts."""
+    """`assist view` on this session (with --gui), for as long as the drive lasts."""
     if not args.gui:
         yield
         return
-    from services.bus import flags_from_args
-
-    flags = flags_from_args(args) + [a for e in args.connect for a in ("-e", e)]
-    if args.mode:
-        flags += ["-m", args.mode]
-    viewer = subprocess.Popen(
-        [sys.executable, "-m", "cli", "view", user, session, *flags],
-        stdout=subprocess.DEVNULL,  # the terminal is the driver's screen
-        stderr=subprocess.DEVNULL,
-    )
-    try:
+    with viewer_process(args, user, session):
         yield
-    finally:
-        viewer.terminate()
-        viewer.wait(timeout=5)

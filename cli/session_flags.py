@@ -27,8 +27,10 @@ def add_session_flags(parser: argparse.ArgumentParser, clock: bool = True) -> No
         "--policy",
         choices=POLICIES,
         default=defaults.policy,
-        help="the robot's P: the straight line to the predicted goal, or the next step along "
-        f"the trajectory optimiser's path to it (default {defaults.policy})",
+        help="the robot's P: the straight line to the predicted goal, the next step along "
+        "the trajectory optimiser's path to it, or along motion this user reads early (made "
+        "for their observer model from `assist guess`; without one, the optimiser's) "
+        f"(default {defaults.policy})",
     )
     parser.add_argument(
         "--seed", type=integer(0), default=defaults.seed, help="seed of the scene (default 0)"

@@ -32,6 +32,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_zenoh_flags(parser)
 
 
+@contextlib.contextmanager
+def viewer_process(args: argparse.Namespace, user: str, session: str):
+    """`assist view` on a session in a process of its own, with the caller's Zenoh flags,
+    for as long as the `with` lasts (`assist drive --gui`, `assist guess --gui`)."""
+    import subprocess
+
+    from services.bus import flags_from_args
+
+    flags = flags_from_args(args) + [a for e in args.connect for a in ("-e", e)]
+    if args.mode:
+        flags += ["-m", args.mode]
+    viewer = subprocess.Popen(
+        [sys.executable, "-m", "cli", "view", user, session, *flags],
+        stdout=subprocess.DEVNULL,  # the terminal is the caller's screen
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        yield
+    finally:
+        viewer.terminate()
+        viewer.wait(timeout=5)
+
+
 def run(args: argparse.Namespace) -> int:
     if not os.environ.get("DISPLAY"):
         print("assist view: needs a display (DISPLAY is not set)", file=sys.stderr)

@@ -41,6 +41,7 @@ class Viewer:
             CAMERA["distance"], CAMERA["yaw"], CAMERA["pitch"], CAMERA["target"]
         )
         self.labels: dict[int, int] = {}
+        self._label({"posterior": [None] * len(self.scene.objects), "predicted": -1})
         self.states = zsession.declare_subscriber(
             keys.session_key(user, session, "state"), zenoh.handlers.RingChannel(1)
         )
@@ -67,13 +68,15 @@ class Viewer:
                 return
 
     def _label(self, belief: dict) -> None:
-        """Each goal's probability above its object, the predicted one in red."""
+        """Each goal's number (what `assist guess` asks for) and probability above its
+        object, the predicted one in red."""
         bullet = self.world.bullet
         for k, (obj, p) in enumerate(zip(self.scene.objects, belief["posterior"], strict=False)):
             top = obj.box.center + np.array([0.0, 0.0, obj.box.half_extents[2] + 0.04])
             color = (0.8, 0.1, 0.1) if k == belief["predicted"] else (0.1, 0.1, 0.1)
+            text = f"{k + 1} {obj.name}" + ("" if p is None else f" {p:.2f}")
             self.labels[k] = bullet.addUserDebugText(
-                f"{obj.name} {p:.2f}",
+                text,
                 top.tolist(),
                 textColorRGB=color,
                 textSize=1.2,

@@ -29,6 +29,7 @@ from services.bus import query
 log = logging.getLogger("assist.legibility")
 CONTROL_HZ = 100.0
 OPEN_TIMEOUT_S = 20.0  # the robot checks every grasp of a new scene
+OPEN_RETRY_S = 0.5
 RESET_TIMEOUT_S = 5.0
 
 
@@ -103,11 +104,23 @@ class SnippetPlayer:
                 )
 
     def _open(self) -> None:
+        """Open the session's world, asking again while no robot answers (one starting,
+        or not yet known to this process's Zenoh session) until OPEN_TIMEOUT_S."""
         request = ROBOT_OPEN.dump(
             seed=self.seed, difficulty="legibility", clock="real", min_goals=1, owner=self.owner
         )
-        query(self.zenoh, self._key("open"), request, ROBOT_OPENED, OPEN_TIMEOUT_S)
-        self._opened = True
+        deadline = time.monotonic() + OPEN_TIMEOUT_S
+        while True:
+            try:
+                query(self.zenoh, self._key("open"), request, ROBOT_OPENED, OPEN_TIMEOUT_S)
+                self._opened = True
+                return
+            except ProtocolError as error:
+                with self._cond:
+                    closed = self._closed
+                if error.code != "unavailable" or closed or time.monotonic() > deadline:
+                    raise
+            time.sleep(OPEN_RETRY_S)
 
     def _play(self, episode: int, snippet: dict) -> None:
         """Back to the start, then the snippet's joints in its time (until a newer one)."""

@@ -146,3 +146,54 @@ def children_of(pid: int) -> list[str]:
         except (OSError, IndexError, ValueError):
             continue
     return out
+
+
+def test_guess_gui_shows_the_robot_playing_the_snippets(services, zsession, display, tmp_path):
+    """A guessing session's world on the robot, in the viewer (no belief there: the objects
+    are numbered as `assist guess` asks for them); `assist guess --gui` opens that viewer
+    and closes it when the person quits."""
+    from clients.guesser import GuessingClient
+
+    client = GuessingClient(zsession, "gwyn", "look")
+    started = client.start(seed=0, queries=3, play=True)
+    shot = tmp_path / "guess.png"
+    command = ["view", "gwyn", "look", "--screenshot", str(shot), "--once"]
+    deadline = time.monotonic() + 60
+    while True:  # the robot builds the world first
+        result = subprocess.run(
+            [sys.executable, "-m", "cli", *command, *flags(services)],
+            env={**os.environ, "DISPLAY": display},
+            capture_output=True,
+            text=True,
+            timeout=120,
+            cwd=ROOT,
+        )
+        if result.returncode == 0 or time.monotonic() > deadline:
+            break
+        time.sleep(0.5)
+    assert result.returncode == 0, result.stderr[-2000:]
+    import matplotlib.pyplot as plt
+
+    image = plt.imread(shot)[..., :3]
+    brightness = image.sum(axis=2)
+    chroma = image / (brightness[..., None] + 1e-9)
+    for color in started_colors(started["scene"]):
+        rgb = np.array(color[:3])
+        near = (np.abs(chroma - rgb / rgb.sum()).max(axis=2) < 0.04) & (brightness > 0.2)
+        assert near.sum() > 300, color
+    guess = subprocess.Popen(
+        [sys.executable, "-m", "cli", "guess", "--user", "gwyn", "--gui", *flags(services)],
+        env={**os.environ, "DISPLAY": display},
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        cwd=ROOT,
+    )
+    viewers: list[str] = []
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and not viewers and guess.poll() is None:
+        viewers = [c for c in children_of(guess.pid) if " view gwyn " in c]
+        time.sleep(0.2)
+    out, err = guess.communicate(b"q\n", timeout=60)
+    assert viewers, (out + err).decode(errors="replace")[-1500:]
+    assert guess.returncode == 0 and b"Stopped" in out

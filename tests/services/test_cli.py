@@ -25,6 +25,7 @@ def run(*args, timeout=300):
         ["status"],
         ["simulate"],
         ["drive"],
+        ["guess"],
         ["models"],
         ["models", "list"],
         ["models", "show"],
@@ -95,6 +96,13 @@ def test_gui_without_a_display_is_a_clear_error(tmp_path, monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     result = run("demo", "--gui", "--out", str(tmp_path))
     assert result.returncode == 2 and "needs a display" in result.stderr
+
+
+def test_guess_gui_without_a_display_names_the_alternatives(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    result = run("guess", "--user", "alice", "--gui")
+    assert result.returncode == 2 and "needs a display" in result.stderr
+    assert "assist view" in result.stderr
 
 
 def test_demo_quick_in_process_prints_one_json_object(tmp_path):

@@ -5,6 +5,8 @@ answer refused with its code and nothing stored."""
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -261,3 +263,42 @@ def test_the_robot_plays_each_snippet_for_a_viewer_and_closes_the_world_after(zs
         time.sleep(0.2)
     else:
         raise AssertionError("the guessing session's world is still open")
+
+
+def _assist_guess(services, *args: str, answers: str) -> subprocess.CompletedProcess:
+    endpoints = [a for e in services.client_endpoints() for a in ("-e", e)]
+    return subprocess.run(
+        [sys.executable, "-m", "cli", "guess", *args, *endpoints],
+        input=answers,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+
+
+def test_assist_guess_takes_a_persons_answers_from_the_terminal(services, zsession):
+    """A person at a terminal: a bad answer asked again, a goal, not sure, then q: two
+    answers stored, and the command says so."""
+    result = _assist_guess(services, "--user", "terry", "--queries", "5", answers="x\n2\nn\nq\n")
+    assert result.returncode == 0, result.stderr
+    assert "type 1-" in result.stdout and "Stopped" in result.stdout
+    assert "assist view terry" in result.stdout  # where to watch the robot play them
+    assert len(_history(zsession, "terry")) == 2
+
+
+def test_assist_guess_press_when_sure(services, zsession):
+    """--press: Enter while the motion plays, then the goal; pressed early, so the time
+    stored is short of the motion's end."""
+    import os
+
+    from services.store import Store
+
+    result = _assist_guess(
+        services, "--user", "tess", "--queries", "2", "--press", answers="\n1\n\n3\n"
+    )
+    assert result.returncode == 0, result.stderr
+    assert "Done: 2 answers" in result.stdout
+    with Store(os.environ["ASSIST_DB"]) as store:
+        guesses = store.guesses("tess")
+    assert [g["answer"] for g in guesses] == [0, 2]
+    assert all(0.0 <= g["pressed_at"] < 1.0 for g in guesses)  # at once, not at the end
