@@ -20,9 +20,10 @@ observer` takes effect at the next session), and the session goes on from there.
 
 The scene is drawn from its seed (sim/scenes.py, pure geometry: legibility scenes keep every
 object reachable); each scene's query pool is built once per process (learners/legible.py
-`pool_paths`, a few seconds), and each snippet is played by the arm's model
-(learners/playback.py). The robot service does not play snippets yet; a client
-replays them from the joints.
+`pool_paths`, then every motion played by the arm's model, learners/playback.py: ~7 s),
+and a query's cues are read from the motion as the arm plays it (where the arm cannot turn
+the hand as far as the motion asks, that is what the user sees). Unless a session says
+`play: false`, the robot service plays each snippet too (services/snippet_player.py).
 
 The service holds the store's writer lock of the role `legibility` (one legibility service
 per store file; the goal-learner writes the same file under its own).
@@ -30,6 +31,7 @@ per store file; the goal-learner writes the same file under its own).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import logging
 import queue
@@ -42,9 +44,9 @@ import numpy as np
 import zenoh
 
 from learners.geometry import quat_to_matrix
-from learners.observer import Layout, layout_of
+from learners.observer import Layout, cue_features, layout_of
 from learners.observer_belief import PARTICLES, ObserverBelief, answer_observations
-from learners.playback import end_rotation, hand_rotations, reach, track
+from learners.playback import JointMotion, end_rotation, hand_rotations, reach, track
 from learners.queries import Query, QuerySession, build_pool, press_features
 from learners.scene import Scene
 from learners.sdf import geometry_field
@@ -67,47 +69,55 @@ IDLE_S = 600.0  # a guessing session no answer came for in this long is dropped
 
 @dataclass(frozen=True)
 class ScenePool:
+    """A legibility scene and its query pool as the arm plays it: each query's snippet is
+    the hand motion the arm's joints give (learners/playback.py), and its cues are read
+    from that, so the belief learns from what the user was shown."""
+
     scene: Scene
     layout: Layout
     pool: list[Query]
     start_joints: np.ndarray
-    fields: list
-    played: dict = field(default_factory=dict)  # a motion's JointMotion, by id(snippet)
+    played: dict  # each motion's JointMotion, by id(query.snippet)
 
     def play(self, query: Query):
-        """The query's motion as the arm plays it (each motion tracked once: its stops and
-        cue variants share it)."""
-        key = id(query.snippet)
-        if key not in self.played:
-            rotations = hand_rotations(
-                query.snippet,
-                quat_to_matrix(self.scene.start_orientation),
-                end_rotation(self.scene, query.goal),
-            )
-            self.played[key] = track(
-                _robot(), self.start_joints, query.snippet, rotations, self.fields[query.goal]
-            )
-        return self.played[key]
+        """The query's motion as the arm plays it."""
+        return self.played[id(query.snippet)]
 
 
 @functools.cache
 def scene_pool(seed: int) -> ScenePool:
-    """A legibility scene, its query pool and the arm's start joints, made once."""
+    """A legibility scene, its query pool played by the arm, and the arm's start joints,
+    made once per process (~10 s: the pool's paths, then each of its motions tracked)."""
     from learners.legible import pool_paths  # torch: loaded with the first session
-    from sim.panda import REST_POSTURE, panda_model
+    from sim.panda import REST_POSTURE
     from sim.scenes import make_scene
 
     scene = make_scene(seed, "legibility")
     layout = layout_of(scene)
     fields = [geometry_field(scene, leave_out=g) for g in range(len(scene.objects))]
     start = reach(
-        panda_model(),
+        _robot(),
         REST_POSTURE,
         scene.start_position,
         quat_to_matrix(scene.start_orientation),
         iterations=300,
     )
-    return ScenePool(scene, layout, build_pool(layout, pool_paths(layout, fields)), start, fields)
+    made: dict[int, JointMotion] = {}  # by id of the motion as made (stops share it)
+    pool, played = [], {}
+    for query in build_pool(layout, pool_paths(layout, fields)):
+        key = id(query.snippet)
+        if key not in made:
+            rotations = hand_rotations(
+                query.snippet,
+                quat_to_matrix(scene.start_orientation),
+                end_rotation(scene, query.goal),
+            )
+            made[key] = track(_robot(), start, query.snippet, rotations, fields[query.goal])
+            played[id(made[key].snippet)] = made[key]
+        shown = made[key].snippet
+        features = cue_features(layout, shown)[query.stop_index]
+        pool.append(dataclasses.replace(query, snippet=shown, features=features))
+    return ScenePool(scene, layout, pool, start, played)
 
 
 def user_seed(user: str) -> int:

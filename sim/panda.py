@@ -67,7 +67,9 @@ def _urdf() -> ET.Element:
 
 @functools.cache
 def panda_chain() -> Chain:
-    """Base (panda_link0) to the grasp point: 7 revolute joints and the fixed ones after."""
+    """Base (panda_link0) to the grasp point: 7 revolute joints and the fixed ones after,
+    each within the URDF's limits narrowed to the datasheet's (as the world's joints are:
+    what the arm's model plans and plays, the robot then takes)."""
     joints = {j.find("child").get("link"): j for j in _urdf().findall("joint")}
     order, link = [], GRASP_LINK_NAME
     while link in joints:
@@ -80,15 +82,15 @@ def panda_chain() -> Chain:
         child = element.find("child").get("link")
         if element.get("type") == "revolute":
             axis = np.array([float(v) for v in element.find("axis").get("xyz").split()])
-            limit = element.find("limit")
+            limit, index = element.find("limit"), sum(j.axis is not None for j in chain)
             chain.append(
                 Joint(
                     element.get("name"),
                     child,
                     transform,
                     axis / np.linalg.norm(axis),
-                    float(limit.get("lower")),
-                    float(limit.get("upper")),
+                    max(float(limit.get("lower")), float(DATASHEET_LOWER[index])),
+                    min(float(limit.get("upper")), float(DATASHEET_UPPER[index])),
                 )
             )
         else:
