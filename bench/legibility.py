@@ -54,6 +54,7 @@ from cli.progress import progress_bar
 from learners.chomp import ChompSettings
 from learners.geometry import quat_to_matrix
 from learners.legible import POSITION_ONLY, generate, pool_paths, predictable
+from learners.legible_joints import on_joints
 from learners.observer import Layout, Theta, answer_probabilities, layout_of, time_to_correct
 from learners.observer_belief import PARTICLES, ObserverBelief
 from learners.playback import end_rotation, hand_rotations, track
@@ -171,8 +172,10 @@ def _observer_job(args) -> dict:
 
 
 def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Theta) -> dict:
-    """Each goal's three motions, as the arm plays them (`track`): scored on the hand's
-    motion the joints give, their clearance on the arm's collision spheres."""
+    """Each goal's three motions, as the arm plays them: tracked (`track`), and the two
+    legible ones then optimised on the joints (learners/legible_joints.py); scored on the
+    hand motion the joints give, their clearance on the arm's collision spheres, and the
+    trust region on the motion made and on the one played."""
     settings = ChompSettings()
     scene, start_joints = _scene(scene_seed)
     robot = panda_model()
@@ -182,7 +185,7 @@ def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Thet
         learned_motion = generate(layout, goal, learned, fields[goal])
         position_motion = generate(layout, goal, POSITION_ONLY, fields[goal], cues=False)
         end = end_rotation(scene, goal)
-        played = {
+        tracked = {
             name: track(
                 robot, start_joints, snippet, hand_rotations(snippet, start, end), fields[goal]
             )
@@ -192,6 +195,12 @@ def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Thet
                 ("learned", learned_motion.snippet),
             )
         }
+        # the legible ones then optimised on the joints, for the model each was made for
+        on_arm = {
+            name: on_joints(robot, layout, goal, theta, fields[goal], tracked[name])
+            for name, theta in (("position_only", POSITION_ONLY), ("learned", learned))
+        }
+        played = {"predictable": tracked["predictable"], **on_arm}
         motions = {name: p.snippet for name, p in played.items()}
         curves = {n: _p_correct_curve(observer, layout, s, goal) for n, s in motions.items()}
         at = round(STOP_FOR_GENERATION * (len(learned_motion.snippet.times) - 1))
@@ -213,11 +222,16 @@ def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Thet
                     for n in curves
                 },
                 "curves": {n: c.tolist() for n, c in curves.items()},
-                "cost_ratio": max(learned_motion.cost_ratio, position_motion.cost_ratio),
+                "cost_ratio": max(
+                    learned_motion.cost_ratio,
+                    position_motion.cost_ratio,
+                    *(m.cost_ratio for m in on_arm.values()),
+                ),
+                "joint_gain": on_arm["learned"].legibility - on_arm["learned"].started_from,
                 "collision_free": min(learned_motion.clearance, position_motion.clearance)
                 >= settings.margin,
                 "arm_collision_free": min(p.clearance for p in played.values()) >= settings.margin,
-                "tracking_error": max(p.tracking_error for p in played.values()),
+                "tracking_error": max(p.tracking_error for p in tracked.values()),
             }
         )
     return {"motions": rows}
@@ -303,6 +317,7 @@ def summarize(rows: list[dict], config: LegibilityConfig, select_ms: float, serv
                 n: float(np.mean([m["time_to_correct"][n] for m in generated])) for n in kinds
             },
             max_cost_ratio=float(max(m["cost_ratio"] for m in generated)),
+            joint_gain_mean=float(np.mean([m["joint_gain"] for m in generated])),
             collision_free_rate=float(np.mean([m["collision_free"] for m in generated])),
             arm_collision_free_rate=float(np.mean([m["arm_collision_free"] for m in generated])),
             tracking_error_max_m=float(max(m["tracking_error"] for m in generated)),

@@ -26,8 +26,10 @@ from learners.observer import DOWN, Layout, Snippet, Theta, layout_of
 from learners.optimised import InlinePlans, PlanSource
 from learners.policy import (
     TwistLimits,
+    along_path,
     approach_target,
     closest_grasp,
+    path_left,
     straight_line_p,
     twist_toward,
 )
@@ -102,27 +104,18 @@ class LegibleP:
         motion = self.motions.latest(goal)
         if motion is None:
             return straight
-        remaining = self._path_left(motion)
-        nearest = int(np.argmin(np.linalg.norm(motion.positions - position, axis=1)))
+        if self._path_of is not motion:
+            self._path_of, self._remaining = motion, path_left(motion.positions)
+        remaining = self._remaining
+        linear, nearest, ahead = along_path(
+            position, motion.positions, remaining, LOOKAHEAD, self.limits
+        )
         if remaining[nearest] < NEAR_END:
             return straight
-        ahead = min(nearest + LOOKAHEAD, len(motion.times) - 1)
-        offset = motion.positions[ahead] - position
-        distance = float(np.linalg.norm(offset))
         twist = straight.copy()
-        if distance > 1e-9:
-            to_go = remaining[nearest] + float(np.linalg.norm(motion.positions[nearest] - position))
-            speed = min(self.limits.linear_speed, self.limits.linear_gain * to_go)
-            twist[:3] = offset * (speed / distance)
+        if linear is not None:
+            twist[:3] = linear
         # Toward the user's grasp, its approach axis tilted as the motion's is up ahead.
         target = tilted(grasp.orientation, motion.approach[ahead])
         twist[3:] = twist_toward(position, orientation, position, target, self.limits)[3:]
         return twist
-
-    def _path_left(self, motion: Snippet) -> np.ndarray:
-        """The path length left from each of the motion's samples."""
-        if self._path_of is not motion:
-            steps = np.linalg.norm(np.diff(motion.positions, axis=0), axis=1)
-            self._remaining = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
-            self._path_of = motion
-        return self._remaining

@@ -23,7 +23,14 @@ from typing import Any, Protocol
 import numpy as np
 
 from learners.chomp import Chomp, GraspSet, Plan, PlanningError, RobotModel
-from learners.policy import TwistLimits, approach_target, closest_grasp, straight_line_p
+from learners.policy import (
+    TwistLimits,
+    along_path,
+    approach_target,
+    closest_grasp,
+    path_left,
+    straight_line_p,
+)
 from learners.scene import Scene
 from learners.sdf import BoxField, geometry_field
 
@@ -161,18 +168,10 @@ class OptimisedP:
         if plan is None:
             return straight
         hand_path, remaining = self._hand_path(plan)
-        # Where the hand is along the plan, in the hand's own space: the arm's posture
-        # drifts from the plan's (the user's input, the controller's posture pull), and a
-        # joint-space nearest waypoint then lags behind the hand.
-        nearest = int(np.argmin(np.linalg.norm(hand_path - position, axis=1)))
-        offset = hand_path[min(nearest + LOOKAHEAD, len(hand_path) - 1)] - position
-        distance = float(np.linalg.norm(offset))
+        linear, _, _ = along_path(position, hand_path, remaining, LOOKAHEAD, self.limits)
         twist = straight.copy()
-        if distance > 1e-9:
-            # Heading from the plan; speed as the straight line's would be for the way left.
-            to_go = remaining[nearest] + float(np.linalg.norm(hand_path[nearest] - position))
-            speed = min(self.limits.linear_speed, self.limits.linear_gain * to_go)
-            twist[:3] = offset * (speed / distance)
+        if linear is not None:
+            twist[:3] = linear
         # The turn is the straight-line P's, toward the grasp the user is turning to (the
         # plan may end on another grasp of the goal set, and the two would fight at the end).
         return twist
@@ -189,7 +188,5 @@ class OptimisedP:
         if self._path_of is not plan:
             frames, _, _ = self.model.chain.frames(plan.trajectory)
             hand = frames[:, self.model.tool_link, :3, 3]
-            steps = np.linalg.norm(np.diff(hand, axis=0), axis=1)
-            remaining = np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
-            self._path_of, self._path = plan, (hand, remaining)
+            self._path_of, self._path = plan, (hand, path_left(hand))
         return self._path

@@ -79,3 +79,31 @@ def straight_line_p(
     """P: the twist toward `grasp` by way of its pregrasp."""
     target = approach_target(position, grasp)
     return twist_toward(position, orientation, target, grasp.orientation, limits)
+
+
+def path_left(points: np.ndarray) -> np.ndarray:
+    """The path length left from each of a path's points to its end."""
+    steps = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    return np.concatenate([np.cumsum(steps[::-1])[::-1], [0.0]])
+
+
+def along_path(
+    position: np.ndarray,
+    points: np.ndarray,
+    remaining: np.ndarray,
+    lookahead: int,
+    limits: TwistLimits,
+) -> tuple[np.ndarray | None, int, int]:
+    """The linear velocity toward the point `lookahead` ahead of the path's point nearest
+    the hand, at the speed the straight line would have for the way left (None where the
+    hand is at that point); and the nearest point's index and the one it heads for.
+    Nearest in the hand's own space: a planning P's arm drifts from its plan's posture."""
+    nearest = int(np.argmin(np.linalg.norm(points - position, axis=1)))
+    ahead = min(nearest + lookahead, len(points) - 1)
+    offset = points[ahead] - position
+    distance = float(np.linalg.norm(offset))
+    if distance <= 1e-9:
+        return None, nearest, ahead
+    to_go = remaining[nearest] + float(np.linalg.norm(points[nearest] - position))
+    speed = min(limits.linear_speed, limits.linear_gain * to_go)
+    return offset * (speed / distance), nearest, ahead

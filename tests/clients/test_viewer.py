@@ -91,16 +91,7 @@ def test_the_viewer_shows_the_arm_and_the_objects_of_a_live_session(
     finally:
         client.end()
         client.close()
-    import matplotlib.pyplot as plt
-
-    image = plt.imread(shot)[..., :3]
-    assert image.shape == (640, 960, 3)
-    brightness = image.sum(axis=2)
-    chroma = image / (brightness[..., None] + 1e-9)  # colour without the shading
-    for color in started_colors(client.started["scene"]):  # every object, in its colour
-        rgb = np.array(color[:3])
-        near = (np.abs(chroma - rgb / rgb.sum()).max(axis=2) < 0.04) & (brightness > 0.2)
-        assert near.sum() > 300, color
+    image = assert_objects_shown(shot, client.started["scene"])
     gray = (np.abs(image - image.mean(axis=2, keepdims=True)).max(axis=2) < 0.03) & (
         image.mean(axis=2) > 0.6
     )
@@ -109,8 +100,19 @@ def test_the_viewer_shows_the_arm_and_the_objects_of_a_live_session(
         shutil.copy(shot, ROOT / "docs" / "img" / "drive_gui.png")
 
 
-def started_colors(scene: dict) -> list[list[float]]:
-    return [o["box"]["color"] for o in scene["objects"]]
+def assert_objects_shown(shot: Path, scene: dict) -> np.ndarray:
+    """Every object of the scene in the screenshot, in its colour; the image."""
+    import matplotlib.pyplot as plt
+
+    image = plt.imread(shot)[..., :3]
+    assert image.shape == (640, 960, 3)
+    brightness = image.sum(axis=2)
+    chroma = image / (brightness[..., None] + 1e-9)  # colour without the shading
+    for box in (o["box"] for o in scene["objects"]):
+        rgb = np.array(box["color"][:3])
+        near = (np.abs(chroma - rgb / rgb.sum()).max(axis=2) < 0.04) & (brightness > 0.2)
+        assert near.sum() > 300, box["color"]
+    return image
 
 
 def test_drive_gui_opens_the_viewer_on_its_own_session(services, display):
@@ -172,15 +174,7 @@ def test_guess_gui_shows_the_robot_playing_the_snippets(services, zsession, disp
             break
         time.sleep(0.5)
     assert result.returncode == 0, result.stderr[-2000:]
-    import matplotlib.pyplot as plt
-
-    image = plt.imread(shot)[..., :3]
-    brightness = image.sum(axis=2)
-    chroma = image / (brightness[..., None] + 1e-9)
-    for color in started_colors(started["scene"]):
-        rgb = np.array(color[:3])
-        near = (np.abs(chroma - rgb / rgb.sum()).max(axis=2) < 0.04) & (brightness > 0.2)
-        assert near.sum() > 300, color
+    assert_objects_shown(shot, started["scene"])
     guess = subprocess.Popen(
         [sys.executable, "-m", "cli", "guess", "--user", "gwyn", "--gui", *flags(services)],
         env={**os.environ, "DISPLAY": display},

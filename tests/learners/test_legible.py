@@ -122,3 +122,61 @@ def test_the_arm_plays_a_legible_motion_closely_and_clear_of_the_scene(motions):
     assert played.tracking_error < 0.005
     assert played.clearance >= 0.005
     np.testing.assert_allclose(played.snippet.approach, motion.snippet.approach, atol=0.02)
+
+
+def test_legibility_on_the_joints_keeps_the_trust_region_the_ends_and_the_limits(motions):
+    """The joint stage: from a motion the arm plays as made, never less legible and still
+    in the trust region; from one pushed out of it (the arm's joints perturbed mid-motion),
+    back inside; the ends held, every joint in its limits, the arm clear, deterministic."""
+    from learners.geometry import quat_to_matrix
+    from learners.legible_joints import on_joints
+    from learners.playback import JointMotion, hand_rotations, track
+    from sim.panda import panda_model
+    from sim.world import open_world
+
+    goal, field, motion = motions
+    world = open_world(SCENE.seed, "legibility", 3)
+    start_joints = world.start_joints.copy()
+    world.close()
+    robot = panda_model()
+    start = quat_to_matrix(SCENE.start_orientation)
+    end = quat_to_matrix(SCENE.objects[goal].grasps[0].orientation)
+    tracked = track(
+        robot, start_joints, motion.snippet, hand_rotations(motion.snippet, start, end), field
+    )
+    result = on_joints(robot, LAYOUT, goal, CUE_READER, field, tracked)
+    assert result.legibility >= result.started_from - 1e-12
+    assert result.cost_ratio <= 1.0 + EPSILON + 1e-9
+    again = on_joints(robot, LAYOUT, goal, CUE_READER, field, tracked)
+    np.testing.assert_array_equal(again.joints, result.joints)
+
+    bump = np.sin(np.linspace(0.0, np.pi, len(tracked.joints)))[:, None] * np.array(
+        [0.0, 0.25, 0.0, -0.25, 0.0, 0.3, 0.0]
+    )
+    joints = np.clip(tracked.joints + bump, robot.chain.lower, robot.chain.upper)
+    frames, _, _ = robot.chain.frames(joints)
+    hand = frames[:, robot.tool_link]
+    pushed = JointMotion(
+        joints,
+        type(tracked.snippet)(
+            tracked.snippet.times, hand[:, :3, 3], hand[:, :3, 2], tracked.snippet.aperture
+        ),
+        0.0,
+        0.0,
+    )
+    shown = pushed.snippet
+    tilt = shown.approach[:, :2] / -shown.approach[:, 2:]
+    cost = legible._cost(*(torch.as_tensor(v) for v in (shown.positions, tilt, shown.aperture)))
+    c_star = float(np.sum((LAYOUT.goals[goal] - LAYOUT.start) ** 2))
+    assert float(cost) / c_star > 1.0 + EPSILON  # pushed out of the trust region
+    restored = on_joints(robot, LAYOUT, goal, CUE_READER, field, pushed)
+    assert restored.cost_ratio <= 1.0 + EPSILON + 1e-9
+    np.testing.assert_array_equal(restored.joints[[0, -1]], joints[[0, -1]])
+    assert np.all(restored.joints >= robot.chain.lower) and np.all(
+        restored.joints <= robot.chain.upper
+    )
+    assert restored.clearance >= 0.005
+    frames, _, _ = robot.chain.frames(restored.joints)
+    np.testing.assert_allclose(
+        frames[:, robot.tool_link, :3, 3], restored.snippet.positions, atol=1e-12
+    )
