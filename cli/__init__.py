@@ -12,6 +12,7 @@ assist view alice SESSION     # watch a running session in a PyBullet window
 assist router                 # a Zenoh router (for services and clients in client mode)
 assist serve robot            # one service in the foreground (assist up runs them all)
 assist models list            # every user's current model in the store
+assist feedback --user alice  # a user's feedback after each episode: table and PNG
 assist bench tick --json      # one assistance tick: p50/p99 and length ratio
 """
 
@@ -21,9 +22,22 @@ import argparse
 import logging
 import sys
 
-from cli import bench, demo, drive, guess, models, router, serve, simulate, status, up, view
+from cli import (
+    bench,
+    demo,
+    drive,
+    feedback,
+    guess,
+    models,
+    router,
+    serve,
+    simulate,
+    status,
+    up,
+    view,
+)
 
-COMMANDS = (demo, up, serve, status, simulate, drive, guess, view, router, models, bench)
+COMMANDS = (demo, up, serve, status, simulate, drive, guess, view, router, models, feedback, bench)
 
 
 def build_parser() -> argparse.ArgumentParser:

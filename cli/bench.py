@@ -24,6 +24,8 @@ BENCHES = {
     "trajopt": "CHOMP against RRT-Connect on wall scenes: success, times, repeatability",
     "legibility": "learning how simulated observers read the robot's motion (active against "
     "random queries) and the legible motion made for them",
+    "training": "simulated users learning to move clearly, with the robot's feedback and "
+    "without it",
     "faults": "joint limits, deadman, demos, order, leases and stopping under kills and "
     "extreme input",
 }

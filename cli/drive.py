@@ -19,7 +19,8 @@ NAME = "drive"
 HELP = "teleoperate from the keyboard, with live belief bars"
 DESCRIPTION = (
     "Start a session for USER on the running services and steer the arm from the keyboard, "
-    "watching the robot's belief over the goals and where each goal is from the hand. Keys "
+    "watching the goal the robot predicts (--bars: its belief in every goal) and where each "
+    "goal is from the hand; after each episode, feedback on how clear the motion was. Keys "
     "toggle a motion on their axis (press again to stop; x stops all): w/s a/d r/f move, "
     "j/l i/k u/o turn, space closes the gripper, n next episode, q quit. A terminal reports "
     "presses, not releases, and repeats only the last key held, so toggles are how two axes "
@@ -33,6 +34,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_session_flags(parser, clock=False)
     parser.add_argument(
         "--gui", action="store_true", help="also watch the scene in a PyBullet window"
+    )
+    parser.add_argument(
+        "--bars",
+        action="store_true",
+        help="show the robot's belief in every goal as bars (default: the goal it predicts "
+        "and its confidence)",
     )
     parser.add_argument(
         "--timeout",
@@ -68,11 +75,12 @@ def run(args: argparse.Namespace) -> int:
         relay = {  # the screen is made once the session is, but listens from the start
             "error": lambda p: screens and screens[0].on_error(p),
             "demo": lambda p: screens and screens[0].on_demo(p),
+            "feedback": lambda p: screens and screens[0].on_feedback(p),
         }
         runner = SessionRunner(
             zsession, args.user, session_options(args, clock="real"), relay, show_belief=True
         )
-        screens.append(Screen(runner))
+        screens.append(Screen(runner, bars=args.bars))
         try:
             with _viewer(args, runner.client.user, runner.client.session):
                 drive(runner, screens[0])

@@ -9,10 +9,13 @@ w then a move diagonally. A held key's repeats are one press.)
     w/s  forward/back (x)     a/d  left/right (y)     r/f  up/down (z)
     j/l  turn (yaw)           i/k  tilt (pitch)       u/o  roll
     x  stop    space  close the gripper (ends the episode)    n  next episode    q  quit
-Each goal's line shows the robot's belief in it as a bar (the predicted one marked, with
-the confidence and alpha: how much the robot leads), and where its nearest grasp is from
-the hand, in cm. `assist drive --gui` also opens a window on the scene. The real clock
-only: a person drives in real time.
+The screen shows the goal the robot predicts and its confidence (and alpha: how much the
+robot leads), and where each goal's nearest grasp is from the hand, in cm; `--bars` shows the
+robot's belief in every goal as a bar instead (the sparse view is the default: a study found
+the full distribution did not consistently help people). After each episode that ended at
+a goal, the feedback (docs/protocol.md, feedback): when the robot knew the goal, P(goal)
+over the motion as a strip, what misled it, and a tip. `assist drive --gui` also opens a
+window on the scene. The real clock only: a person drives in real time.
 
 The person is a Teleoperator (protocols/teleop.py) like any simulated user: the session
 runner (clients/runner.py) asks `KeyboardUser.act` for each tick's input.
@@ -27,7 +30,7 @@ import time
 import numpy as np
 
 from clients.runner import SessionRunner
-from protocols.messages import DEMO, ERROR
+from protocols.messages import DEMO, ERROR, FEEDBACK
 from protocols.pacing import CycleTimer
 from protocols.teleop import Observation, UserInput
 
@@ -53,6 +56,31 @@ KEYS = {
 
 
 SPEEDS = np.array([LINEAR_SPEED] * 3 + [ANGULAR_SPEED] * 3)
+SPARKS = " ▁▂▃▄▅▆▇█"
+
+
+def sparkline(values: list[float], marker_at: float | None = None) -> str:
+    """Values in [0, 1] as one line of block characters; `marker_at` (a fraction of the
+    line) is shown as a bar."""
+    line = [SPARKS[min(len(SPARKS) - 1, round(v * (len(SPARKS) - 1)))] for v in values]
+    if marker_at is not None and line:
+        line[min(len(line) - 1, int(marker_at * len(line)))] = "|"
+    return "".join(line)
+
+
+def feedback_lines(report: dict) -> list[str]:
+    """An episode's feedback as the screen shows it between episodes."""
+    live = report["live"]
+    best = report["best_settled_at"]
+    record = f"your best so far {best:.0%}" if best is not None else "your first scored episode"
+    lines = [
+        f"the robot knew it was the {report['goal_name']} {live['settled_at']:.0%} into the "
+        f"motion ({record})",
+        f"P({report['goal_name']}) [{sparkline(report['strip']['p_true'], live['settled_at'])}]",
+    ]
+    if report["attribution"] is not None:
+        lines.append(report["attribution"]["text"])
+    return [*lines, f"tip: {report['tip']}"]
 
 
 def toggle(axes: np.ndarray, key: str) -> None:
@@ -134,11 +162,13 @@ class Screen:
     """What the terminal shows: the session, the belief bars, the hand, the last outcome
     and error. Fed by the session's subscriptions."""
 
-    def __init__(self, runner: SessionRunner):
+    def __init__(self, runner: SessionRunner, bars: bool = False):
         self.runner = runner
+        self.bars = bars
         self.names = [o["box"]["name"] for o in runner.client.started["scene"]["objects"]]
         self.error = ""
         self.outcome = ""
+        self.feedback: list[str] = []
         self.lock = threading.Lock()
 
     def on_error(self, payload: bytes) -> None:
@@ -156,35 +186,51 @@ class Screen:
                 f"{demo['ticks'] * demo['dt']:.1f} s - press n for the next one"
             )
 
+    def on_feedback(self, payload: bytes) -> None:
+        report = FEEDBACK.parse(payload)
+        if report["episode"] == self.runner.episode:
+            with self.lock:
+                self.feedback = feedback_lines(report)
+
     def lines(self, width: int) -> list[str]:
         runner = self.runner
         state, belief = runner.state, runner.belief
         with self.lock:
-            error, outcome = self.error, self.outcome
+            error, outcome, feedback = self.error, self.outcome, self.feedback
         client = runner.client
         lines = [f"user {client.user}  session {client.session}  episode {runner.episode}", ""]
         hand = np.array(state["position"])
         offsets = [self._nearest(k, hand) - hand for k in range(len(self.names))]
         if belief is not None:
-            lines += belief_bars(
-                belief["posterior"], self.names, belief["predicted"], width, offsets
-            )
+            if self.bars:
+                lines += belief_bars(
+                    belief["posterior"], self.names, belief["predicted"], width, offsets
+                )
+            else:
+                lines.append(f"the robot thinks: {self.names[belief['predicted']]}")
+                lines += self._where_lines(offsets)
             lines.append("")
             lines.append(
                 f"confidence {belief['confidence']:.2f}  alpha {belief['alpha']:.2f}  "
                 f"{belief['status']}"
             )
-        else:
+        elif self.bars:
             uniform = [1.0 / len(self.names)] * len(self.names)
             lines += belief_bars(uniform, self.names, -1, width, offsets)
             lines.append("(move to see the robot's belief)")
+        else:
+            lines += self._where_lines(offsets)
+            lines.append("(move to see what the robot predicts)")
         x, y, z = state["position"]
         lines.append(
             f"hand at ({x:+.3f}, {y:+.3f}, {z:+.3f}) m  "
             f"{'holding' if state['holding'] else 'moving'}"
         )
         keys = "w/s a/d r/f move  j/l i/k u/o turn (each toggles)  x stop  space close  n next  q"
-        return [*lines, "", outcome, error, "", keys]
+        return [*lines, "", outcome, *feedback, error, "", keys]
+
+    def _where_lines(self, offsets: list[np.ndarray]) -> list[str]:
+        return [f"  {name:<16} {where(o)}" for name, o in zip(self.names, offsets, strict=True)]
 
     def _nearest(self, goal: int, hand: np.ndarray) -> np.ndarray:
         grasps = self.runner.client.started["scene"]["objects"][goal]["grasps"]
@@ -230,3 +276,4 @@ def _loop(window, runner: SessionRunner, screen: Screen) -> None:
             runner.next_episode()
             person.next_asked = False
             screen.outcome = screen.error = ""
+            screen.feedback = []

@@ -14,6 +14,8 @@ the project uses is built and parsed here, and nowhere else.
     <user>/<session>/scene           queryable  goals, grasps, obstacles (robot)
     <user>/<session>/guessing        queryable  start a guessing session (legibility)
     <user>/<session>/guess           queryable  answer a snippet, get the next (legibility)
+    <user>/<session>/feedback        put        an episode's feedback    (goal-learner -> user)
+    <user>/feedback/history          queryable  a user's feedback so far (goal-learner)
     <user>/model/current|history     queryable  the user's learned model (goal-learner)
     <user>/model/updated             put        a new model version      (goal-learner)
     <user>/model/observer/current|history  queryable  how the user reads motion (legibility)
@@ -49,10 +51,11 @@ SESSION_TOPICS = (
     "scene",
     "guessing",
     "guess",
+    "feedback",
 )
 ROBOT_VERBS = ("open", "reset", "close", "stats")
 MODEL_QUERIES = ("current", "history")
-RESERVED_SESSIONS = ("model",)  # <user>/model/** is the learner's
+RESERVED_SESSIONS = ("model", "feedback")  # <user>/model/**, <user>/feedback/**: the learner's
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 ALIVE = f"{PREFIX}/@alive"
 START_ALL = f"{PREFIX}/*/@start"
@@ -158,6 +161,21 @@ def parse_model_key(key: str) -> tuple[str, str]:
     if len(parts) != 5 or parts[3] != "model" or parts[4] not in MODEL_QUERIES:
         raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/<user>/model/current|history")
     return check_name("user", parts[2]), parts[4]
+
+
+def feedback_history_key(user: str) -> str:
+    """Every feedback report of a user's, oldest first (the goal-learner answers)."""
+    return f"{PREFIX}/{user}/feedback/history"
+
+
+EVERY_FEEDBACK_HISTORY = f"{PREFIX}/*/feedback/history"
+
+
+def parse_feedback_history_key(key: str) -> str:
+    parts = _chunks(key)
+    if len(parts) != 5 or "/".join(parts[:2]) != PREFIX or parts[3:] != ["feedback", "history"]:
+        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/<user>/feedback/history")
+    return check_name("user", parts[2])
 
 
 # --- the robot's control keys -----------------------------------------------------------------

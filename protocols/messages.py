@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 
+from learners.coaching import TIP_KINDS  # an episode's dominant failure mode
+from learners.transparency import MOTIONS  # what moved, in an attribution
 from protocols.schema import Field, Schema
 
 MAX_LINEAR = 1.0  # m/s per component: beyond this a twist is refused, not clamped
@@ -427,4 +429,57 @@ GUESS_REPLY = Schema(
         "done": Field("bool"),
         "snippet": Field("object", item=SNIPPET, required=False),  # the next, unless done
     },
+)
+
+
+# --- feedback to the user after each episode (the goal-learner) --------------------------
+_fraction = Field("number", low=0.0, high=1.0)
+TRANSPARENCY = Schema(
+    "transparency",
+    0,
+    {"settled_at": _fraction, "legibility": _fraction, "confidently_wrong": _fraction},
+)
+ATTRIBUTION = Schema(
+    "attribution",
+    0,
+    {
+        "peak_s": Field("number", low=0.0),  # s into the episode: the peak of confusion
+        "wrong_goal": Field("int", low=0),
+        "wrong_name": Field("str"),
+        "motion": Field("str", choices=MOTIONS),
+        "start_s": Field("number", low=0.0),
+        "end_s": Field("number", low=0.0),
+        "log_odds": Field("number"),  # toward the wrong goal, over the span
+        "text": Field("str"),
+    },
+)
+FEEDBACK = Schema(
+    "assist.feedback",
+    1,
+    {
+        "user": Field("str"),
+        "session": Field("str"),
+        "episode": Field("int", low=0),
+        "demo_id": Field("str"),
+        "goal": Field("int", low=0),  # the object the user took: the episode's true goal
+        "goal_name": Field("str"),
+        "duration_s": Field("number", low=0.0),
+        # P(true goal) under the live predictor at evenly spaced times (s from the start)
+        "strip": Field("any"),
+        "live": Field("object", item=TRANSPARENCY),  # under the predictor that assisted
+        "reference": Field("object", item=TRANSPARENCY),  # under the default weights
+        "attribution": Field("object", item=ATTRIBUTION, nullable=True),
+        # the user's earlier episodes: best t_c (reference) and its trend per episode
+        "best_settled_at": Field("number", nullable=True),
+        "trend": Field("number", nullable=True),
+        "episodes_scored": Field("int", low=1),
+        "tip_kind": Field("str", choices=TIP_KINDS),
+        "tip": Field("str"),
+        "created_at": Field("str"),
+    },
+)
+FEEDBACK_HISTORY = Schema(
+    "assist.feedback.history",
+    1,
+    {"user": Field("str"), "reports": Field("list", item=Field("object", item=FEEDBACK))},
 )

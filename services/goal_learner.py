@@ -1,5 +1,6 @@
-"""The goal-learner service: each finished demonstration updates that user's cost weights;
-and the store's one writer (demos, model versions, session records).
+"""The goal-learner service: each finished demonstration updates that user's cost weights
+and is scored for the user's feedback; and the store's one writer (demos, model versions,
+feedback, session records).
 
     assist serve goal-learner --db ~/.local/share/assist/assist.db
 
@@ -15,6 +16,14 @@ session, in any process, starts from the last stored model. A user's learner is 
 from their stored demos the first time they are seen, so a restarted service goes on where
 it was. On `<user>/<session>/record`: the session's record (assist.session.record/1), kept
 in the store's sessions table.
+
+Feedback lives here because every demo comes here and the user's record (their best and
+trend) is in the store this service writes: for a demo that ended at a goal, the feedback
+(learners/coaching.py: the episode's transparency under the predictor that assisted and
+under the default one, what misled the prediction, a tip) is stored with the demo in its
+transaction and published on `<user>/<session>/feedback` before the ack (so before the next
+episode, which waits for the ack's model); `<user>/feedback/history` answers a user's
+reports from the store.
 
 The service takes the store's writer lock before it announces itself; with another learner
 on the file it refuses to start and says which (exit 1). If its worker dies (the store
@@ -34,17 +43,27 @@ import time
 import numpy as np
 import zenoh
 
-from learners.features import FEATURE_NAMES
-from learners.goal_learning import add_demo, demo_weight, learned_weights, new_learner
+from learners.coaching import episode_feedback
+from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
+from learners.goal_learning import (
+    add_demo,
+    demo_weight,
+    learned_weights,
+    new_learner,
+    predictor_for,
+)
 from learners.maxmargin import MaxMarginLearner
 from learners.scene import Scene
 from protocols import keys
 from protocols.messages import (
     DEMO,
     DEMO_ACK,
+    FEEDBACK,
+    FEEDBACK_HISTORY,
     GOAL_WEIGHTS,
     MODEL,
     SESSION_RECORD,
+    timestamp,
 )
 from protocols.schema import ProtocolError
 from services.node import ServiceNode, shown
@@ -133,6 +152,9 @@ class GoalLearnerService(ServiceNode):
         self._demos = self.zenoh.declare_queryable(keys.EVERY_LEARNER_DEMO, self._inbox.put)
         self._models = self.zenoh.declare_queryable(
             keys.EVERY_MODEL_QUERY, self.query_guard(self._model_reply)
+        )
+        self._feedback_history = self.zenoh.declare_queryable(
+            keys.EVERY_FEEDBACK_HISTORY, self.query_guard(self._feedback_reply)
         )
         self.announce()
 
@@ -226,11 +248,19 @@ class GoalLearnerService(ServiceNode):
                     "update_ms": elapsed_ms,
                 }
                 model = (KIND, params, metrics)
-            _, version = store.add_demo(demo, weight=weight, reason=reason, model=model)
+            feedback = self._feedback(store, demo)
+            _, version = store.add_demo(
+                demo, weight=weight, reason=reason, model=model, feedback=feedback
+            )
         except BaseException:
             self.learners.pop(user, None)  # it may hold a demo the store has not: rebuild it
             raise
         self.count("demos")
+        if feedback is not None:
+            self.zenoh.put(
+                keys.session_key(user, demo["session"], "feedback"), FEEDBACK.dump(**feedback)
+            )
+            self.count("feedback")
         if version is None:
             log.info(
                 "user=%s session=%s episode=%d not learned from: %s",
@@ -254,6 +284,46 @@ class GoalLearnerService(ServiceNode):
             np.round(weights, 3).tolist(),
         )
         return version
+
+    def _feedback(self, store: Store, demo: dict) -> dict | None:
+        """The episode's feedback (learners/coaching.py), for an episode that ended at a
+        goal (the one taken is its true goal); None otherwise, or if it cannot be made (a
+        fault here must not cost the demo: it is logged and counted)."""
+        if demo["at_goal"] is None:
+            return None
+        user = demo["user"]
+        try:
+            scene = Scene.from_dict(demo["scene"])
+            weights, learned = DEFAULT_WEIGHTS, False
+            if demo["model_version"] is not None:
+                with contextlib.suppress(StoreError):
+                    model = store.model(user, KIND, demo["model_version"])
+                    weights, learned = np.asarray(model["params"]["weights"]), True
+            history = [r["reference"]["settled_at"] for r in store.feedback(user)]
+            body = episode_feedback(
+                demo,
+                demo["at_goal"],
+                predictor_for(scene, weights, learned),
+                predictor_for(scene, DEFAULT_WEIGHTS, learned=False),
+                history,
+            )
+            ids = {
+                "user": user,
+                "session": demo["session"],
+                "episode": demo["episode"],
+                "demo_id": demo["demo_id"],
+                "created_at": timestamp(),
+            }
+            return FEEDBACK.parse(FEEDBACK.dump(**body, **ids))  # as a client will read it
+        except (ValueError, KeyError, IndexError):
+            log.exception(
+                "user=%s session=%s episode=%d no feedback made",
+                user,
+                demo["session"],
+                demo["episode"],
+            )
+            self.count("feedback.failed")
+            return None
 
     def _learner(self, store: Store, user: str) -> MaxMarginLearner:
         """The user's learner, rebuilt from their stored demos the first time."""
@@ -280,6 +350,13 @@ class GoalLearnerService(ServiceNode):
         user, what = keys.parse_model_key(key)
         return model_reply(self._store(), user, KIND, what)
 
+    def _feedback_reply(self, key: str, payload: bytes) -> bytes:
+        user = keys.parse_feedback_history_key(key)
+        store = self._store()
+        if user not in store.users():
+            raise ProtocolError("unknown_user", f"no user {user!r} in the store")
+        return FEEDBACK_HISTORY.dump(user=user, reports=store.feedback(user))
+
     def stats(self) -> dict:
         out = super().stats()
         out["users"] = sorted(self.learners)
@@ -298,6 +375,7 @@ class GoalLearnerService(ServiceNode):
             self._records.undeclare()
             self._demos.undeclare()
             self._models.undeclare()
+            self._feedback_history.undeclare()
             self._stopping.set()
             self._inbox.put(None)
             self._worker.join(timeout=CLOSE_WAIT_S)

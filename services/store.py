@@ -200,6 +200,30 @@ def m007_guesses(db: Database) -> None:
     db["guesses"].create_index(["user", "session", "query_index"], unique=True)
 
 
+@migrations()
+def m008_feedback(db: Database) -> None:
+    """The feedback each episode got (assist.feedback/1): stored with its demo, in the same
+    transaction; its scores as columns, for a user's record."""
+    db["feedback"].create(
+        {
+            "id": int,
+            "user": str,
+            "session": str,
+            "episode": int,
+            "demo": int,
+            "demo_id": str,
+            "settled_at": float,
+            "reference_settled_at": float,
+            "tip_kind": str,
+            "body": str,
+            "created_at": str,
+        },
+        pk="id",
+        foreign_keys=[("user", "users", "name"), ("demo", "demos", "id")],
+    )
+    db["feedback"].create_index(["user", "id"])
+
+
 def _sidecar(path: Path, kind: str) -> int:
     """A lock file next to the store (a descriptor of it, not inherited by children)."""
     return os.open(f"{path}-{kind}.lock", os.O_RDWR | os.O_CREAT, 0o644)
@@ -388,12 +412,14 @@ class Store:
         weight: float = 1.0,
         reason: str = "",
         model: tuple[str, dict, dict] | None = None,
+        feedback: dict | None = None,
     ) -> tuple[int, int | None]:
         """Store a validated demo message body and, with `model` (kind, params, metrics),
-        the model version learned from it, in one transaction: a crash leaves both or
-        neither (a demo stored without its version would be a duplicate when re-sent, and
-        the version never made). A demo whose `demo_id` is stored already writes nothing.
-        Returns (the demo's row id, the new version or None)."""
+        the model version learned from it, and with `feedback` (an assist.feedback/1 body)
+        the feedback the episode got, in one transaction: a crash leaves all or none (a
+        demo stored without its version would be a duplicate when re-sent, and the version
+        never made). A demo whose `demo_id` is stored already writes nothing. Returns (the
+        demo's row id, the new version or None)."""
         if demo["ticks"] < 1:
             raise StoreError("an empty demo (no ticks) is not stored")
         for name in DEMO_COLUMNS:
@@ -405,6 +431,7 @@ class Store:
         if model is not None:  # a NaN in it is refused before anything is written
             kind, params, metrics = model
             texts = (kind, *_model_texts(params, metrics))
+        feedback_text = None if feedback is None else json.dumps(feedback, allow_nan=False)
         with self._transaction() as conn:
             if demo.get("demo_id") is not None:
                 stored = conn.execute(
@@ -435,6 +462,23 @@ class Store:
             }
             row_id = self._insert(conn, "demos", row)
             version = None if model is None else self._new_version(conn, demo["user"], *texts)
+            if feedback is not None:
+                self._insert(
+                    conn,
+                    "feedback",
+                    {
+                        "user": demo["user"],
+                        "session": demo["session"],
+                        "episode": demo["episode"],
+                        "demo": row_id,
+                        "demo_id": demo.get("demo_id"),
+                        "settled_at": feedback["live"]["settled_at"],
+                        "reference_settled_at": feedback["reference"]["settled_at"],
+                        "tip_kind": feedback["tip_kind"],
+                        "body": feedback_text,
+                        "created_at": feedback["created_at"],
+                    },
+                )
         return row_id, version
 
     def has_demo(self, demo_id: str) -> bool:
@@ -570,6 +614,14 @@ class Store:
             )
         return {**model, "current": True}
 
+    def feedback(self, user: str) -> list[dict]:
+        """A user's feedback reports (assist.feedback/1 bodies), oldest first; none for a
+        user the store does not know."""
+        if user not in self.users():
+            return []
+        rows = self.db["feedback"].rows_where("user = ?", [user], order_by="id")
+        return [json.loads(r["body"]) for r in rows]
+
     # --- guesses ---------------------------------------------------------------------------
 
     def add_guess(self, guess: dict, params: dict, metrics: dict) -> int:
@@ -616,6 +668,7 @@ class Store:
             "models": self.history(user),
             "demos": self.demos(user),
             "guesses": self.guesses(user),
+            "feedback": self.feedback(user),
         }
 
 

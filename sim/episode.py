@@ -20,6 +20,7 @@ import numpy as np
 
 from learners.assistance import Assistant, Recording
 from learners.scene import Scene
+from learners.transparency import settled_fraction
 from protocols.pacing import CycleTimer
 from protocols.teleop import Observation, Teleoperator, UserInput
 from sim.users import SimulatedUser, UserParams
@@ -69,17 +70,6 @@ class EpisodeResult:
     ticks: int
     closed: bool = True  # the user closed the gripper (False: the time ran out)
     trace: Trace | None = None
-
-
-def settled_fraction(correct: np.ndarray) -> float:
-    """Fraction of the motion after which the prediction is right and stays right
-    (0 if it was never wrong, 1 if it is wrong at the end)."""
-    if len(correct) == 0:
-        return 1.0
-    wrong = np.flatnonzero(~correct)
-    if len(wrong) == 0:
-        return 0.0
-    return float(wrong[-1] + 1) / len(correct)
 
 
 def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:

@@ -82,3 +82,64 @@ def test_belief_bars_mark_the_prediction_scale_with_probability_and_say_where():
     lines = belief_bars([0.7, 0.2, 0.1], ["mug", "box", "can"], 0, 100, offsets)
     assert lines[0].endswith("fwd 12 left 5 down 20") and lines[1].endswith("right 30")
     assert where(np.zeros(3)).endswith("here")
+
+
+def _screen(bars: bool):
+    """A Screen on a stand-in runner: a session's started reply, state and belief."""
+    from types import SimpleNamespace
+
+    from clients.keyboard import Screen
+
+    objects = [
+        {"box": {"name": name}, "grasps": [{"position": [0.5, y, 0.1]}]}
+        for name, y in (("mug", 0.2), ("box", -0.2))
+    ]
+    client = SimpleNamespace(user="ann", session="s1", started={"scene": {"objects": objects}})
+    state = {"position": [0.3, 0.0, 0.3], "holding": False}
+    belief = {
+        "posterior": [0.8, 0.2],
+        "predicted": 0,
+        "confidence": 0.8,
+        "alpha": 0.3,
+        "status": "assisting",
+    }
+    runner = SimpleNamespace(client=client, state=state, belief=belief, episode=2)
+    return Screen(runner, bars=bars)
+
+
+def test_the_screen_shows_the_prediction_by_default_and_bars_on_request():
+    sparse, full = _screen(False).lines(100), _screen(True).lines(100)
+    assert "the robot thinks: mug" in sparse and not any("#" in line for line in sparse)
+    assert "confidence 0.80  alpha 0.30  assisting" in sparse
+    assert any(line.startswith(">") and "#" in line for line in full)
+
+
+def test_the_screen_shows_an_episodes_feedback():
+    from protocols.messages import FEEDBACK
+
+    screen = _screen(False)
+    report = {
+        "user": "ann",
+        "session": "s1",
+        "episode": 2,
+        "demo_id": "d",
+        "goal": 1,
+        "goal_name": "box",
+        "duration_s": 4.0,
+        "strip": {"times": [0.0, 2.0, 4.0], "p_true": [0.1, 0.5, 1.0]},
+        "live": {"settled_at": 0.5, "legibility": 0.4, "confidently_wrong": 0.2},
+        "reference": {"settled_at": 0.5, "legibility": 0.4, "confidently_wrong": 0.2},
+        "attribution": None,
+        "best_settled_at": 0.3,
+        "trend": None,
+        "episodes_scored": 4,
+        "tip_kind": "late",
+        "tip": "move toward the box on a diagonal",
+        "created_at": "now",
+    }
+    screen.on_feedback(FEEDBACK.dump(**report))
+    shown = "\n".join(screen.lines(100))
+    assert "the robot knew it was the box 50% into the motion (your best so far 30%)" in shown
+    assert "[▁|█]" in shown and "tip: move toward the box on a diagonal" in shown
+    screen.on_feedback(FEEDBACK.dump(**{**report, "episode": 1, "tip": "stale"}))
+    assert "stale" not in "\n".join(screen.lines(100))  # a late report of an earlier episode

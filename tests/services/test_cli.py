@@ -30,6 +30,7 @@ def run(*args, timeout=300):
         ["models", "list"],
         ["models", "show"],
         ["models", "export"],
+        ["feedback"],
         ["serve", "robot"],
         ["serve", "goal-learner"],
         ["serve", "legibility"],
@@ -217,3 +218,24 @@ def test_simulated_guessers_run_through_services_of_their_own(tmp_path):
     assert result.returncode == 0, result.stderr
     rows = json.loads(result.stdout)["guessers"]
     assert [r["answered"] for r in rows] == [3, 3] and all(r["model_version"] == 3 for r in rows)
+
+
+def test_feedback_prints_a_users_history_and_plots_it(tmp_path, rng):
+    from services.store import Store
+    from tests.services.test_store import feedback_of, make_demo
+
+    db = tmp_path / "assist.db"
+    with Store(db) as store:
+        for episode, settled_at in enumerate((0.8, 0.5, 0.2)):
+            demo = make_demo(rng, user="fred", episode=episode)
+            store.add_demo(demo, feedback=feedback_of(demo, settled_at))
+    png = tmp_path / "fred.png"
+    result = run("feedback", "--user", "fred", "--db", str(db), "--plot", str(png))
+    assert result.returncode == 0, result.stderr
+    rows = [line.split() for line in result.stdout.splitlines()[1:4]]
+    assert [row[4] for row in rows] == ["0.80", "0.50", "0.20"]
+    assert "latest:" in result.stdout and png.stat().st_size > 10_000
+    as_json = run("feedback", "--user", "fred", "--db", str(db), "--json", "--no-plot")
+    assert [r["live"]["settled_at"] for r in json.loads(as_json.stdout)] == [0.8, 0.5, 0.2]
+    unknown = run("feedback", "--user", "nobody", "--db", str(db), "--no-plot")
+    assert unknown.returncode == 1 and "no user 'nobody'" in unknown.stderr

@@ -48,7 +48,7 @@ def store(tmp_path):
 
 def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
     assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
-    tables = {"users", "sessions", "demos", "models", "current_models", "guesses"}
+    tables = {"users", "sessions", "demos", "models", "current_models", "guesses", "feedback"}
     assert tables <= set(store.db.table_names())
     assert [m.name for m in migrations.applied(store.db)] == [
         "m001_initial",
@@ -58,6 +58,7 @@ def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
         "m005_demo_ids",
         "m006_every_demo_kept",
         "m007_guesses",
+        "m008_feedback",
     ]
 
 
@@ -375,3 +376,35 @@ def test_a_guess_and_the_observer_version_it_made_are_stored_together(store):
             store.add_guess(bad, {"guesses": 2}, {})
     assert len(store.guesses("gail")) == 1 and len(store.history("gail", "observer")) == 1
     assert store.export("gail")["guesses"][0]["query_index"] == 4
+
+
+def feedback_of(demo: dict, settled_at: float = 0.4) -> dict:
+    """A feedback body for a stored demo, as the goal-learner makes one."""
+    from learners.coaching import report
+    from learners.transparency import Scores
+
+    posterior = np.asarray(demo["posterior"])
+    scores = Scores(settled_at, 0.5, 0.1)
+    body = report(
+        1, tuple(demo["goals"]), np.asarray(demo["time"]), posterior, scores, scores, None, []
+    )
+    ids = ("user", "session", "episode", "demo_id")
+    return {**body, **{k: demo[k] for k in ids}, "created_at": "2026-12-17T00:00:00+00:00"}
+
+
+def test_feedback_is_stored_with_its_demo_or_not_at_all(store, rng):
+    demo = make_demo(rng)
+    feedback = feedback_of(demo)
+    row_id, _ = store.add_demo(demo, feedback=feedback)
+    assert store.feedback("alice") == [feedback]
+    (row,) = store.db["feedback"].rows
+    assert row["demo"] == row_id and row["demo_id"] == demo["demo_id"]
+    assert row["settled_at"] == 0.4 and row["tip_kind"] == feedback["tip_kind"]
+    assert store.export("alice")["feedback"] == [feedback]
+    second = make_demo(rng, episode=1)
+    bad = feedback_of(second)
+    bad["live"]["legibility"] = float("nan")
+    with pytest.raises(ValueError):
+        store.add_demo(second, feedback=bad)
+    assert len(store.demos("alice")) == 1 and len(store.feedback("alice")) == 1
+    assert store.feedback("nobody") == []

@@ -3,7 +3,7 @@ import pytest
 
 from learners.scene import Box
 from protocols.teleop import Observation
-from sim.episode import run_episode, settled_fraction
+from sim.episode import run_episode
 from sim.scenes import make_scene
 from sim.users import (
     STRATEGIES,
@@ -51,12 +51,6 @@ def test_segment_box_intersection():
     assert segment_hits_box(np.array([0.2, 0, 0.1]), np.array([0.6, 0, 0.1]), wall, 0.0)
     assert not segment_hits_box(np.array([0.2, 0, 0.4]), np.array([0.6, 0, 0.4]), wall, 0.0)
     assert not segment_hits_box(np.array([0.2, 0.3, 0.1]), np.array([0.6, 0.3, 0.1]), wall, 0.05)
-
-
-def test_settled_fraction():
-    assert settled_fraction(np.array([True, True])) == 0.0
-    assert settled_fraction(np.array([False, True, True, True])) == 0.25
-    assert settled_fraction(np.array([True, False])) == 1.0
 
 
 EXPECTED_ROUTES = {

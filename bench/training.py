@@ -1,0 +1,341 @@
+"""`assist bench training`: does the robot's feedback teach users to move clearly, faster than
+the outcome alone?
+
+Simulated learning users (sim/learning_users.py: one axis at a time or a detour, an
+adaptability from stubborn to quick), each in a scene of their own (easy, 3-6 objects),
+assisted (timid, straight-line P, default weights: the robot does not learn here, so t_c
+under the live predictor is the reference t_c and only the user changes). Every user plays:
+
+    pre-test   PRETEST episodes (goals drawn), no learning: their starting t_c, t_c0
+    training   EPISODES episodes (goals drawn), learning after each one, in one of two arms:
+               with feedback (the report of learners/coaching.py, as the goal-learner sends
+               it) or without (only the episode's time)
+    post-test  the pre-test's goals again (new noise), no learning
+
+in both arms, with the same goals and seeds (a paired design: the arms differ only in what the
+user learns from). t_c is learners/transparency.py's: the fraction of the motion before the
+prediction was right for good.
+
+episodes_to_halve_tc: the first training episode after which the mean t_c of the last three is
+at most t_c0 / 2 (EPISODES + 1 if never: censored, counted), for users whose t_c0 is at least
+MIN_TC0 (a user read early from the start has nothing to halve). The ratio of the medians,
+without over with, with a bootstrap 95% interval over users. Stubborn users (adaptability 0):
+the change of mean t_c from pre- to post-test, per arm. final_time_s: the post-test's mean
+completion time of the learning users, per arm.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from cli.args import integer
+from cli.progress import progress_bar
+from learners.arbitration import ARBITRATION_MODES
+from learners.assistance import Assistant, StraightLineP
+from learners.coaching import episode_feedback
+from learners.features import DEFAULT_WEIGHTS
+from learners.goal_learning import predictor_for
+from sim.episode import run_episode
+from sim.learning_users import STARTS, sample_learning_user
+from sim.world import open_world
+
+ARMS = ("with", "without")
+MIN_TC0 = 0.15
+WINDOW = 3
+BOOTSTRAP = 2000
+
+
+@dataclass(frozen=True)
+class TrainingConfig:
+    users: int = 30  # learning users (half start axis-by-axis, half with a detour)
+    stubborn: int = 6
+    episodes: int = 12
+    pretest: int = 4
+    seed: int = 0
+    workers: int = 2
+    max_time: float = 30.0
+    arbitration: str = "timid"
+
+
+@dataclass(frozen=True)
+class UserJob:
+    index: int
+    start: str
+    adaptability: float
+    config: TrainingConfig
+
+
+def jobs(config: TrainingConfig) -> list[UserJob]:
+    """The users: learning ones with adaptability uniform in [0.25, 1], then stubborn ones."""
+    rng = np.random.default_rng([config.seed, 1])
+    out = [
+        UserJob(i, STARTS[i % 2], float(rng.uniform(0.25, 1.0)), config)
+        for i in range(config.users)
+    ]
+    out += [UserJob(config.users + i, STARTS[i % 2], 0.0, config) for i in range(config.stubborn)]
+    return out
+
+
+def _straight_distance(scene, goal: int) -> float:
+    grasps = scene.goal_set().goals[goal].grasps
+    return float(min(np.linalg.norm(g.position - scene.start_position) for g in grasps))
+
+
+def run_user(job: UserJob) -> dict:
+    """One user's pre-test, and training and post-test in both arms."""
+    config = job.config
+    seeds = np.random.SeedSequence([config.seed, 2, job.index])
+    scene_seed, user_seed, plan_seed = (int(s) for s in seeds.generate_state(3))
+    world = open_world(scene_seed % 2**31, "easy")
+    scene, dt = world.scene, world.control_dt
+    goals = scene.goal_set()
+    predictor = predictor_for(scene, DEFAULT_WEIGHTS, learned=False)
+    plan = np.random.default_rng(plan_seed)
+    pretest_goals = [int(g) for g in plan.integers(len(scene.objects), size=config.pretest)]
+    training_goals = [int(g) for g in plan.integers(len(scene.objects), size=config.episodes)]
+    noise_seeds = [int(s) for s in plan.integers(2**31, size=2 * config.pretest + config.episodes)]
+    arbitration = ARBITRATION_MODES[config.arbitration]
+
+    def play(user, goal: int, noise_seed: int, trial: bool) -> tuple[dict, dict]:
+        person = user.episode(scene, goal, noise_seed, dt, trial)
+        assistant = Assistant(
+            predictor_for(scene, DEFAULT_WEIGHTS, False), arbitration, StraightLineP(goals)
+        )
+        demo = run_episode(world, assistant, person, config.max_time)
+        report = episode_feedback(demo, goal, predictor, predictor, [])
+        return demo, report
+
+    def block(user, goals_, seeds_) -> tuple[list[float], list[float]]:
+        tc, times = [], []
+        for goal, noise_seed in zip(goals_, seeds_, strict=True):
+            demo, report = play(user, goal, noise_seed, trial=False)
+            tc.append(report["reference"]["settled_at"])
+            times.append(demo["ticks"] * dt)
+        return tc, times
+
+    try:
+        pretest = block(
+            sample_learning_user(job.start, job.adaptability, np.random.default_rng(user_seed)),
+            pretest_goals,
+            noise_seeds[: config.pretest],
+        )
+        arms = {}
+        for arm in ARMS:
+            user = sample_learning_user(
+                job.start, job.adaptability, np.random.default_rng(user_seed)
+            )
+            tc, times, styles = [], [], []
+            train_seeds = noise_seeds[config.pretest : config.pretest + config.episodes]
+            for goal, noise_seed in zip(training_goals, train_seeds, strict=True):
+                demo, report = play(user, goal, noise_seed, trial=arm == "without")
+                tc.append(report["reference"]["settled_at"])
+                times.append(demo["ticks"] * dt)
+                if arm == "with":
+                    user.learn_from_feedback(report)
+                else:
+                    user.learn_from_outcome(times[-1], _straight_distance(scene, goal))
+                styles.append(user.style)
+            post = block(user, pretest_goals, noise_seeds[config.pretest + config.episodes :])
+            arms[arm] = {
+                "tc": tc,
+                "times": times,
+                "styles": styles,
+                "post_tc": post[0],
+                "post_times": post[1],
+            }
+    finally:
+        world.close()
+    return {
+        "index": job.index,
+        "start": job.start,
+        "adaptability": job.adaptability,
+        "tc0": float(np.mean(pretest[0])),
+        "pre_times": pretest[1],
+        "arms": arms,
+    }
+
+
+def episodes_to_halve(tc: list[float], tc0: float) -> int:
+    """The first episode (1-based) after which the mean of the last WINDOW t_c is at most
+    tc0 / 2; len(tc) + 1 if none is."""
+    for k in range(WINDOW, len(tc) + 1):
+        if np.mean(tc[k - WINDOW : k]) <= tc0 / 2:
+            return k
+    return len(tc) + 1
+
+
+def _ratio_ci(without: np.ndarray, with_: np.ndarray, seed: int) -> float:
+    """The 2.5th percentile of the ratio of medians, users resampled in pairs."""
+    rng = np.random.default_rng(seed)
+    n = len(without)
+    picks = rng.integers(n, size=(BOOTSTRAP, n))
+    ratios = np.median(without[picks], axis=1) / np.median(with_[picks], axis=1)
+    return float(np.percentile(ratios, 2.5))
+
+
+def summarize(results: list[dict], config: TrainingConfig) -> dict:
+    learning = [r for r in results if r["adaptability"] > 0]
+    stubborn = [r for r in results if r["adaptability"] == 0]
+    measured = [r for r in learning if r["tc0"] >= MIN_TC0]
+    halve = {
+        arm: np.array([episodes_to_halve(r["arms"][arm]["tc"], r["tc0"]) for r in measured])
+        for arm in ARMS
+    }
+    medians = {arm: float(np.median(halve[arm])) if len(measured) else None for arm in ARMS}
+    ratio = medians["without"] / medians["with"] if len(measured) and medians["with"] else None
+
+    def change(rows, arm):
+        return (
+            float(np.mean([np.mean(r["arms"][arm]["post_tc"]) - r["tc0"] for r in rows]))
+            if rows
+            else None
+        )
+
+    def curve(rows, arm):
+        return [
+            float(np.median([r["arms"][arm]["tc"][k] for r in rows]))
+            for k in range(config.episodes)
+        ]
+
+    return {
+        "episodes_to_halve_tc": {arm: medians[arm] for arm in ARMS},
+        "ratio": ratio,
+        "ratio_ci_low": _ratio_ci(halve["without"], halve["with"], config.seed)
+        if len(measured)
+        else None,
+        "censored": {arm: int(np.sum(halve[arm] > config.episodes)) for arm in ARMS},
+        "users_measured": len(measured),
+        "tc0_median": float(np.median([r["tc0"] for r in learning])) if learning else None,
+        "post_tc": {
+            arm: float(np.mean([np.mean(r["arms"][arm]["post_tc"]) for r in learning]))
+            for arm in ARMS
+        },
+        "stubborn": {
+            "users": len(stubborn),
+            "tc_change": {arm: change(stubborn, arm) for arm in ARMS},
+        },
+        "final_time_s": {
+            arm: float(np.mean([np.mean(r["arms"][arm]["post_times"]) for r in learning]))
+            for arm in ARMS
+        },
+        "pre_time_s": float(np.mean([np.mean(r["pre_times"]) for r in learning])),
+        "curves": {
+            "tc": {arm: curve(measured, arm) for arm in ARMS},
+            "style": {
+                arm: [
+                    float(np.median([r["arms"][arm]["styles"][k] for r in measured]))
+                    for k in range(config.episodes)
+                ]
+                for arm in ARMS
+            },
+            "stubborn_tc": {arm: curve(stubborn, arm) for arm in ARMS},
+        },
+        "config": {
+            "users": config.users,
+            "stubborn": config.stubborn,
+            "episodes": config.episodes,
+            "pretest": config.pretest,
+            "seed": config.seed,
+            "arbitration": config.arbitration,
+        },
+    }
+
+
+def run(config: TrainingConfig, progress=None) -> tuple[dict, list[dict]]:
+    results = []
+    with ProcessPoolExecutor(max_workers=config.workers) as pool:
+        for result in pool.map(run_user, jobs(config)):
+            results.append(result)
+            if progress is not None:
+                progress.update(1)
+    return summarize(results, config), results
+
+
+def plot(figures: dict, path: str) -> None:
+    """Median t_c over the training episodes, with and without feedback (and the stubborn
+    users), and the median style."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curves = figures["curves"]
+    episodes = range(1, len(curves["tc"]["with"]) + 1)
+    fig, (tc, style) = plt.subplots(1, 2, figsize=(11, 4))
+    for arm, mark in (("with", "o-"), ("without", "s--")):
+        tc.plot(episodes, curves["tc"][arm], mark, label=f"{arm} feedback")
+        tc.plot(episodes, curves["stubborn_tc"][arm], ":", color="0.5", lw=1)
+        style.plot(episodes, curves["style"][arm], mark, label=f"{arm} feedback")
+    tc.axhline(figures["tc0_median"] / 2, color="k", lw=0.8, ls="-.", label="half the start")
+    tc.plot([], [], ":", color="0.5", label="stubborn users")
+    tc.set(xlabel="training episode", ylabel="median t_c (lower is clearer)", ylim=(0, 1))
+    tc.legend(fontsize=8)
+    style.set(xlabel="training episode", ylabel="median style (1: the habit, 0: direct)")
+    style.set_ylim(0, 1.05)
+    style.legend(fontsize=8)
+    fig.suptitle("Users learning to move clearly: the robot's feedback against the outcome alone")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    defaults = TrainingConfig()
+    parser.add_argument(
+        "--users", type=integer(2), default=defaults.users, help="learning users (30)"
+    )
+    parser.add_argument(
+        "--stubborn", type=integer(0), default=defaults.stubborn, help="stubborn users (6)"
+    )
+    parser.add_argument(
+        "--episodes", type=integer(WINDOW), default=defaults.episodes, help="training episodes (12)"
+    )
+    parser.add_argument("--seed", type=integer(0), default=defaults.seed, help="seed (0)")
+    parser.add_argument(
+        "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
+    )
+    parser.add_argument(
+        "--plot", default="training.png", help="PNG of the curves (training.png); '' for none"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def main(options: argparse.Namespace) -> dict:
+    config = TrainingConfig(
+        users=options.users,
+        stubborn=options.stubborn,
+        episodes=options.episodes,
+        seed=options.seed,
+        workers=options.workers,
+    )
+    total = config.users + config.stubborn
+    print(
+        f"assist bench training: {config.users} learning and {config.stubborn} stubborn users, "
+        f"{config.episodes} training episodes per arm",
+        file=sys.stderr,
+    )
+    with progress_bar(total, options.no_progress, "user", "training") as bar:
+        figures, _ = run(config, progress=bar)
+    if options.plot:
+        plot(figures, options.plot)
+        figures["plot"] = options.plot
+    return figures
+
+
+def report(figures: dict) -> list[str]:
+    halve = figures["episodes_to_halve_tc"]
+    return [
+        f"episodes to halve t_c (median): with {halve['with']}, without {halve['without']} "
+        f"(censored {figures['censored']['with']} / {figures['censored']['without']} of "
+        f"{figures['users_measured']})",
+        f"ratio {figures['ratio']}  95% low {figures['ratio_ci_low']}",
+        f"stubborn t_c change: {figures['stubborn']['tc_change']}",
+        f"post-test t_c: {figures['post_tc']}  (start median {figures['tc0_median']:.3f})",
+        f"post-test time s: {figures['final_time_s']}  (pre-test {figures['pre_time_s']:.2f})",
+        *([f"plot: {figures['plot']}"] if "plot" in figures else []),
+    ]

@@ -1,0 +1,71 @@
+import itertools
+
+import numpy as np
+import pytest
+
+from learners.adaptive import (
+    TrackRecord,
+    adaptive_arbitration,
+    aggressiveness,
+    task_difficulty,
+)
+from learners.arbitration import ARBITRATION_MODES
+from sim.scenes import make_scene
+
+
+def test_a_scene_with_a_wall_in_the_way_is_harder_than_an_open_one():
+    for seed in range(3):
+        easy, wall = (
+            task_difficulty(make_scene(seed, "easy")),
+            task_difficulty(make_scene(seed, "wall")),
+        )
+        assert easy.blocked == 0.0 and wall.blocked > 0.5
+        assert 0.0 <= easy.value < wall.value <= 1.0
+
+
+def record(right: float, settled_at: float, wrong: float, episodes: int = 10) -> TrackRecord:
+    r = TrackRecord()
+    for _ in range(episodes):
+        r = r.updated(right, settled_at, wrong)
+    return r
+
+
+def test_aggressiveness_is_monotone_in_difficulty_and_the_record():
+    grid = np.linspace(0.0, 1.0, 6)
+    for right, settled, wrong in itertools.product(grid, grid, grid):
+        base = record(right, settled, wrong)
+        values = [aggressiveness(d, base) for d in grid]
+        assert all(a <= b for a, b in itertools.pairwise(values))  # harder: bolder
+        d = 0.5
+        assert aggressiveness(d, record(min(1, right + 0.2), settled, wrong)) >= aggressiveness(
+            d, base
+        )
+        assert aggressiveness(d, record(right, min(1, settled + 0.2), wrong)) <= aggressiveness(
+            d, base
+        )
+        assert aggressiveness(d, record(right, settled, min(1, wrong + 0.2))) <= aggressiveness(
+            d, base
+        )
+
+
+def test_the_choice_runs_from_timid_to_aggressive_and_says_what_it_chose():
+    easy_and_wrong = adaptive_arbitration(0.0, record(0.2, 0.9, 0.5))
+    timid = ARBITRATION_MODES["timid"]
+    assert (easy_and_wrong.low, easy_and_wrong.high, easy_and_wrong.alpha_max) == pytest.approx(
+        (timid.low, timid.high, timid.alpha_max)
+    )
+    hard_and_right = adaptive_arbitration(1.0, record(1.0, 0.0, 0.0))
+    bold = ARBITRATION_MODES["aggressive"]
+    assert hard_and_right.alpha_max == pytest.approx(bold.alpha_max)
+    assert hard_and_right.name == "adaptive:0.300:0.700:0.900"
+
+
+def test_the_record_starts_neutral_moves_with_each_episode_and_refuses_nonsense():
+    fresh = TrackRecord()
+    once = fresh.updated(1.0, 0.0, 0.0)
+    assert once.episodes == 1 and fresh.right < once.right < 1.0  # the prior still counts
+    assert record(1.0, 0.0, 0.0, episodes=30).right == pytest.approx(1.0, abs=1e-3)
+    with pytest.raises(ValueError):
+        fresh.updated(float("nan"), 0.0, 0.0)
+    with pytest.raises(ValueError):
+        fresh.updated(0.5, 1.5, 0.0)

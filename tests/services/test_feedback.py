@@ -1,0 +1,67 @@
+"""The feedback each episode gets, through the services: published, stored, answered."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from clients.simulated import SimulatedSession
+from protocols import keys
+from protocols.messages import FEEDBACK, FEEDBACK_HISTORY, TIP_KINDS, SessionOptions
+from protocols.schema import ProtocolError
+from services.bus import query
+from sim.episode import EpisodeSpec
+from sim.users import sample_user
+from tests.services.conftest import Inbox
+
+
+def test_each_episode_gets_its_feedback_published_and_stored(zsession):
+    inbox = Inbox(zsession, keys.every_session("feedback", users="fay"))
+    try:
+        session = SimulatedSession(zsession, "fay", SessionOptions(seed=3, clock="sim"))
+        params = sample_user("direct", np.random.default_rng(1))
+        # straight for goal 0; then for goal 2 by way of goal 1 (a decoy first)
+        specs = [EpisodeSpec(params, 0, "timid", 21), EpisodeSpec(params, 2, "timid", 22, decoy=1)]
+        results = session.run(specs)
+        assert all(r.success for r in results)
+
+        def report_of(episode: int):
+            def read(payload: bytes):
+                body = FEEDBACK.parse(payload)
+                return body if body["episode"] == episode else None
+
+            return read
+
+        first, second = (inbox.wait(report_of(e)) for e in (0, 1))
+    finally:
+        inbox.close()
+    assert first is not None and second is not None
+    for report, demo in ((first, session.demos[0]), (second, session.demos[1])):
+        assert report["user"] == "fay" and report["demo_id"] == demo["demo_id"]
+        assert report["goal"] == demo["at_goal"]
+        assert report["tip_kind"] in TIP_KINDS and report["tip"]
+        assert len(report["strip"]["times"]) == len(report["strip"]["p_true"]) == 50
+    # no model learned before the first demo: the belief the robot had is the reference's,
+    # replayed on the user's input (the second episode had the model learned from the first)
+    assert session.demos[0]["model_version"] is None
+    assert first["live"] == pytest.approx(first["reference"])
+    assert first["episodes_scored"] == 1 and first["best_settled_at"] is None
+    assert second["episodes_scored"] == 2
+    assert second["best_settled_at"] == pytest.approx(first["reference"]["settled_at"])
+    # the detour by the decoy misleads the robot, toward the decoy
+    assert second["live"]["settled_at"] > first["live"]["settled_at"]
+    assert second["attribution"] is not None and second["attribution"]["wrong_goal"] == 1
+    assert second["tip_kind"] != "clear"
+
+    history = query(zsession, keys.feedback_history_key("fay"), b"", FEEDBACK_HISTORY)
+    assert [r["demo_id"] for r in history["reports"]] == [first["demo_id"], second["demo_id"]]
+    assert history["reports"][1] == second
+
+
+def test_feedback_keys_refuse_what_is_not_theirs(zsession):
+    with pytest.raises(ProtocolError) as unknown:
+        query(zsession, keys.feedback_history_key("nobody-here"), b"", FEEDBACK_HISTORY)
+    assert unknown.value.code == "unknown_user"
+    with pytest.raises(ProtocolError) as reserved:  # the history's key is no session's
+        SimulatedSession(zsession, "fay", SessionOptions(session="feedback", clock="sim"))
+    assert reserved.value.code == "bad_key"
