@@ -42,11 +42,11 @@ def number(low: float, high: float | None = None, strict: bool = False):
 
 
 def arbitration(text: str) -> str:
-    """An arbitration spec the services accept: a named mode or a ramp."""
-    from learners.arbitration import arbitration_from_spec
+    """An arbitration spec the services accept: a named mode, a ramp, or adaptive."""
+    from learners.arbitration import check_spec
 
     try:
-        arbitration_from_spec(text)
+        check_spec(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
     return text
@@ -56,4 +56,7 @@ def arbitration_help(default: str) -> str:
     from learners.arbitration import ARBITRATION_MODES
 
     modes = ", ".join(ARBITRATION_MODES)
-    return f"{modes}, or ramp:LOW:HIGH:ALPHA_MAX[:top|margin] (default {default})"
+    return (
+        f"{modes}, adaptive (chosen each episode from the task's difficulty and the robot's "
+        f"record with you), or ramp:LOW:HIGH:ALPHA_MAX[:top|margin] (default {default})"
+    )

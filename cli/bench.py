@@ -26,6 +26,8 @@ BENCHES = {
     "random queries) and the legible motion made for them",
     "training": "simulated users learning to move clearly, with the robot's feedback and "
     "without it",
+    "arbitration": "fixed timid and aggressive against adaptive arbitration in learning "
+    "sessions of easy and hard tasks, some starting wrong",
     "faults": "joint limits, deadman, demos, order, leases and stopping under kills and "
     "extreme input",
 }

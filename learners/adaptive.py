@@ -23,10 +23,19 @@ ticks a wrong goal was on top with P >= 0.7), starting from a neutral prior wort
 episodes, so one episode does not swing it.
 
 Trust in the predictor = right x (1 - settled_at / 2) x (1 - min(1, confidently_wrong /
-WRONG_SCALE)), in [0, 1]. Aggressiveness = clip(difficulty x trust / TARGET), so it grows with
-the difficulty and with the record, and falls where tasks are easy or predictions have been
-wrong (monotone in each: tested). It picks a member of the arbitration family between timid
-(a = 0) and aggressive (a = 1), its three numbers interpolated.
+WRONG_SCALE)), in [0, 1]. Aggressiveness
+
+    a = A_MAX x clip(trust / FULL_TRUST, 0, 1) x (EASE + (1 - EASE) x difficulty)
+
+grows with the record and with the difficulty, and falls where tasks are easy or predictions
+have been wrong (monotone in each: tested). It picks a member of the arbitration family: a = 0
+is timid, a = 1 aggressive, and past 1 the line through them goes on (the ramp lower and
+alpha higher, alpha_max at most ALPHA_CAP so the user can always push back): with a good
+record the robot may lead more than the fixed aggressive mode does. The constants were set on
+a calibration run (`assist bench arbitration --users 8 --seed 1`), not on the seed the
+benchmark reports: there, with simulated users whose own speed is below P's, more assistance
+was faster in every cell, wrong starts included, and the fixed modes' difference was the
+demos aggressive assistance spoils for learning.
 """
 
 from __future__ import annotations
@@ -49,7 +58,10 @@ RECORD_RATE = 0.3
 PRIOR_WEIGHT = 3.0
 PRIOR = {"right": 0.6, "settled_at": 0.4, "confidently_wrong": 0.1}
 WRONG_SCALE = 0.3
-TARGET = 0.35  # difficulty x trust at which the robot is as aggressive as it gets
+A_MAX = 1.5
+FULL_TRUST = 0.5  # a record this good or better earns the most aggressive member
+EASE = 0.75  # what the easiest task keeps of it
+ALPHA_CAP = 0.95
 
 
 @dataclass(frozen=True)
@@ -131,8 +143,9 @@ class TrackRecord:
 
 
 def aggressiveness(difficulty: float, record: TrackRecord) -> float:
-    """In [0, 1]: 0 timid, 1 aggressive."""
-    return float(np.clip(difficulty * record.trust / TARGET, 0.0, 1.0))
+    """In [0, A_MAX]: 0 timid, 1 aggressive, more: bolder still."""
+    earned = float(np.clip(record.trust / FULL_TRUST, 0.0, 1.0))
+    return A_MAX * earned * (EASE + (1.0 - EASE) * float(np.clip(difficulty, 0.0, 1.0)))
 
 
 def adaptive_arbitration(difficulty: float, record: TrackRecord) -> Arbitration:
@@ -140,7 +153,16 @@ def adaptive_arbitration(difficulty: float, record: TrackRecord) -> Arbitration:
     its name says what was chosen (`adaptive:LOW:HIGH:ALPHA_MAX`), so a demo records it."""
     a = aggressiveness(difficulty, record)
     timid, bold = ARBITRATION_MODES["timid"], ARBITRATION_MODES["aggressive"]
-    low = timid.low + a * (bold.low - timid.low)
+    low = max(0.0, timid.low + a * (bold.low - timid.low))
     high = timid.high + a * (bold.high - timid.high)
-    alpha_max = timid.alpha_max + a * (bold.alpha_max - timid.alpha_max)
+    alpha_max = min(ALPHA_CAP, timid.alpha_max + a * (bold.alpha_max - timid.alpha_max))
     return Arbitration(f"adaptive:{low:.3f}:{high:.3f}:{alpha_max:.3f}", low, high, alpha_max)
+
+
+def record_of(scores: list[dict]) -> TrackRecord:
+    """A user's record from their episodes' scores under the live predictor, oldest first
+    (the `live` objects of their feedback reports)."""
+    record = TrackRecord()
+    for s in scores:
+        record = record.updated(s["right"], s["settled_at"], s["confidently_wrong"])
+    return record

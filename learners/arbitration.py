@@ -58,6 +58,17 @@ ARBITRATION_MODES: dict[str, Arbitration] = {
 }
 
 
+# A session option, not a member: the assist service picks a member for each episode from the
+# task's difficulty and the predictor's record with the user (learners/adaptive.py)
+ADAPTIVE = "adaptive"
+
+
+def check_spec(spec: str) -> None:
+    """ValueError unless `spec` is one a session may ask for: a member's, or adaptive."""
+    if spec != ADAPTIVE:
+        arbitration_from_spec(spec)
+
+
 def arbitration_from_spec(spec: str) -> Arbitration:
     """A named mode, or `ramp:LOW:HIGH:ALPHA_MAX[:top|margin]` for any other member."""
     if spec in ARBITRATION_MODES:
@@ -65,8 +76,8 @@ def arbitration_from_spec(spec: str) -> Arbitration:
     parts = spec.split(":")
     if parts[0] != "ramp" or len(parts) not in (4, 5):
         raise ValueError(
-            f"unknown arbitration {spec!r}: use one of {sorted(ARBITRATION_MODES)} "
-            "or ramp:LOW:HIGH:ALPHA_MAX[:top|margin]"
+            f"unknown arbitration {spec!r}: use one of {sorted(ARBITRATION_MODES)}, "
+            f"{ADAPTIVE} (sessions), or ramp:LOW:HIGH:ALPHA_MAX[:top|margin]"
         )
     try:
         low, high, alpha_max = (float(p) for p in parts[1:4])

@@ -32,7 +32,6 @@ STRIP_POINTS = 50
 SURE_WRONG = 0.15
 LATE = 0.3
 TREND_EPISODES = 5
-TIP_KINDS = ("never", "sure_wrong", "late", "clear")
 
 
 def strip(times: np.ndarray, p_true: np.ndarray, points: int = STRIP_POINTS) -> dict:

@@ -11,6 +11,7 @@ never the blended command, or the robot's help would count as the user's clarity
     legibility          eq. 9 of Dragan, Lee & Srinivasa (HRI 2013) on the user's motion:
                         sum P(true goal | t) f(t) / sum f(t), f(t) = T - t
     confidently_wrong   the fraction of ticks at which a wrong goal was on top with P >= 0.7
+    right               the fraction of ticks at which the true goal was on top
 
 An episode is scored twice: under the belief the live predictor had (it learns this user's
 weights), and under a frozen reference predictor replayed on the same input (default
@@ -33,9 +34,9 @@ import numpy as np
 
 from learners.geometry import integrate_angular_velocity
 from learners.prediction import GoalPredictor
+from protocols.messages import MOTIONS  # what moved, in the attribution
 
 CONFIDENT = 0.7
-MOTIONS = ("x", "y", "z", "turn")  # what moved, in the attribution
 
 
 @dataclass(frozen=True)
@@ -45,6 +46,7 @@ class Scores:
     settled_at: float
     legibility: float
     confidently_wrong: float
+    right: float
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -86,7 +88,7 @@ def time_weighted_legibility(p_true: np.ndarray) -> float:
 
 
 def scores(posterior: np.ndarray, goal: int) -> Scores:
-    """The three scores of a belief (ticks, goals) for an episode toward `goal`."""
+    """The scores of a belief (ticks, goals) for an episode toward `goal`."""
     posterior = np.asarray(posterior, dtype=float)
     if posterior.ndim != 2 or not 0 <= goal < posterior.shape[1]:
         raise ValueError(f"need a (ticks, goals) belief and a goal among them, got {goal}")
@@ -96,6 +98,7 @@ def scores(posterior: np.ndarray, goal: int) -> Scores:
         settled_fraction(top == goal),
         time_weighted_legibility(posterior[:, goal]),
         float(wrong_and_sure.mean()) if len(posterior) else 0.0,
+        float(np.mean(top == goal)) if len(posterior) else 0.0,
     )
 
 

@@ -16,6 +16,7 @@ the project uses is built and parsed here, and nowhere else.
     <user>/<session>/guess           queryable  answer a snippet, get the next (legibility)
     <user>/<session>/feedback        put        an episode's feedback    (goal-learner -> user)
     <user>/feedback/history          queryable  a user's feedback so far (goal-learner)
+    <user>/feedback/record           queryable  the predictor's record with the user (goal-learner)
     <user>/model/current|history     queryable  the user's learned model (goal-learner)
     <user>/model/updated             put        a new model version      (goal-learner)
     <user>/model/observer/current|history  queryable  how the user reads motion (legibility)
@@ -163,19 +164,30 @@ def parse_model_key(key: str) -> tuple[str, str]:
     return check_name("user", parts[2]), parts[4]
 
 
-def feedback_history_key(user: str) -> str:
-    """Every feedback report of a user's, oldest first (the goal-learner answers)."""
-    return f"{PREFIX}/{user}/feedback/history"
+FEEDBACK_QUERIES = ("history", "record")
 
 
-EVERY_FEEDBACK_HISTORY = f"{PREFIX}/*/feedback/history"
+def feedback_key(user: str, what: str) -> str:
+    """A user's feedback reports, oldest first (`history`), or the predictor's track record
+    with them (`record`); the goal-learner answers."""
+    if what not in FEEDBACK_QUERIES:
+        raise ValueError(f"unknown feedback key {what!r}")
+    return f"{PREFIX}/{user}/feedback/{what}"
 
 
-def parse_feedback_history_key(key: str) -> str:
+EVERY_FEEDBACK_QUERY = f"{PREFIX}/*/feedback/*"
+
+
+def parse_feedback_key(key: str) -> tuple[str, str]:
     parts = _chunks(key)
-    if len(parts) != 5 or "/".join(parts[:2]) != PREFIX or parts[3:] != ["feedback", "history"]:
-        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/<user>/feedback/history")
-    return check_name("user", parts[2])
+    if (
+        len(parts) != 5
+        or "/".join(parts[:2]) != PREFIX
+        or parts[3] != "feedback"
+        or parts[4] not in FEEDBACK_QUERIES
+    ):
+        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/<user>/feedback/history|record")
+    return check_name("user", parts[2]), parts[4]
 
 
 # --- the robot's control keys -----------------------------------------------------------------

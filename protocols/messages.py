@@ -9,8 +9,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 
-from learners.coaching import TIP_KINDS  # an episode's dominant failure mode
-from learners.transparency import MOTIONS  # what moved, in an attribution
 from protocols.schema import Field, Schema
 
 MAX_LINEAR = 1.0  # m/s per component: beyond this a twist is refused, not clamped
@@ -433,11 +431,18 @@ GUESS_REPLY = Schema(
 
 
 # --- feedback to the user after each episode (the goal-learner) --------------------------
+MOTIONS = ("x", "y", "z", "turn")  # what moved, in an attribution (learners/transparency.py)
+TIP_KINDS = ("never", "sure_wrong", "late", "clear")  # an episode's dominant failure mode
 _fraction = Field("number", low=0.0, high=1.0)
 TRANSPARENCY = Schema(
     "transparency",
     0,
-    {"settled_at": _fraction, "legibility": _fraction, "confidently_wrong": _fraction},
+    {
+        "settled_at": _fraction,
+        "legibility": _fraction,
+        "confidently_wrong": _fraction,
+        "right": _fraction,
+    },
 )
 ATTRIBUTION = Schema(
     "attribution",
@@ -482,4 +487,18 @@ FEEDBACK_HISTORY = Schema(
     "assist.feedback.history",
     1,
     {"user": Field("str"), "reports": Field("list", item=Field("object", item=FEEDBACK))},
+)
+# How the predictor has done for a user (learners/adaptive.py), what `adaptive` arbitration
+# reads: the reply of <user>/feedback/record
+RECORD = Schema(
+    "assist.record",
+    1,
+    {
+        "user": Field("str"),
+        "episodes": Field("int", low=0),
+        "right": _fraction,
+        "settled_at": _fraction,
+        "confidently_wrong": _fraction,
+        "trust": _fraction,
+    },
 )

@@ -36,7 +36,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from learners.arbitration import Arbitration, arbitration_from_spec
+from learners.adaptive import TrackRecord, adaptive_arbitration, task_difficulty
+from learners.arbitration import ADAPTIVE, Arbitration, arbitration_from_spec, check_spec
 from learners.assistance import Assistant, Recording
 from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
 from learners.goal_learning import predictor_for
@@ -52,6 +53,7 @@ from protocols.messages import (
     EPISODE_STARTED,
     INPUT,
     MODEL,
+    RECORD,
     ROBOT_OPEN,
     ROBOT_OPENED,
     ROBOT_RESET,
@@ -88,11 +90,13 @@ RETRIED_CODES = ("unavailable", "internal")  # a learner refusing so may take it
 LEARN_WAIT_S = 5.0  # the next episode waits this long at most for the last demo's model
 
 
-def arbitration_of(spec: str) -> Arbitration:
+def checked_arbitration(spec: str) -> str:
+    """A spec a session may ask for (a member of the family, or adaptive), else out_of_range."""
     try:
-        return arbitration_from_spec(spec)
+        check_spec(spec)
     except ValueError as exc:
         raise ProtocolError("out_of_range", str(exc)) from None
+    return spec
 
 
 @dataclass
@@ -114,6 +118,7 @@ class AssistSession:
     started_at: str
     policy: str  # the P it has: the one asked for, or the optimised P for want of a model
     observer_version: int | None  # the observer model a legible P was made for
+    difficulty: float  # the scene's prior on task difficulty (learners/adaptive.py)
     episode: int = 0
     over: bool = False
     robot_lost: bool = False
@@ -206,7 +211,7 @@ class AssistService(ServiceNode):
     def _start(self, key: str, payload: bytes) -> bytes:
         user = keys.parse_start_key(key)
         options = SessionOptions.parse(payload)
-        arbitration = arbitration_of(options.arbitration)
+        checked_arbitration(options.arbitration)
         name = keys.check_name("session", options.session or secrets.token_hex(4))
         if (user, name) in self.sessions:
             raise ProtocolError("out_of_range", f"session {user}/{name} is already running")
@@ -214,7 +219,7 @@ class AssistService(ServiceNode):
         state_sub = self._state_subscriber(user, name, options.clock)
         try:
             opened = self._open_on_robot(user, name, options)
-            live = self._new_session(user, name, options, arbitration, opened, state_sub)
+            live = self._new_session(user, name, options, opened, state_sub)
         except BaseException:
             state_sub.undeclare()
             raise
@@ -229,7 +234,7 @@ class AssistService(ServiceNode):
             name,
             options.seed,
             options.difficulty,
-            shown(options.arbitration),
+            shown(live.assistant.arbitration.name),
             options.clock,
             live.policy,
         )
@@ -241,7 +246,7 @@ class AssistService(ServiceNode):
             scene=opened["scene"],
             state=opened["state"],
             control_hz=CONTROL_HZ,
-            arbitration=options.arbitration,
+            arbitration=live.assistant.arbitration.name,
             clock=options.clock,
             model_version=live.model_version,
             policy=live.policy,
@@ -249,9 +254,11 @@ class AssistService(ServiceNode):
         )
 
     def _new_session(
-        self, user, name, options: SessionOptions, arbitration, opened: dict, state_sub
+        self, user, name, options: SessionOptions, opened: dict, state_sub
     ) -> AssistSession:
         scene = Scene.from_dict(opened["scene"])
+        difficulty = task_difficulty(scene).value
+        arbitration = self._arbitration(user, options.arbitration, difficulty)
         weights, version = self._user_weights(user)
         observer, observer_version = None, None
         if options.policy == "legible":
@@ -284,9 +291,33 @@ class AssistService(ServiceNode):
             timestamp(),
             policy_in_use(options.policy, observer),
             observer_version,
+            difficulty,
         )
         live.recording = Recording(len(scene.objects))
         return live
+
+    def _arbitration(self, user: str, spec: str, difficulty: float) -> Arbitration:
+        """The episode's arbitration: the member `spec` names, or for adaptive the one the
+        task's difficulty and the predictor's record with the user call for."""
+        if spec != ADAPTIVE:
+            return arbitration_from_spec(spec)
+        return adaptive_arbitration(difficulty, self._user_record(user))
+
+    def _user_record(self, user: str) -> TrackRecord:
+        """How the predictor has done for the user, from the goal-learner; the neutral prior
+        without a live learner or an answer in time."""
+        if not self.learners:
+            return TrackRecord()
+        try:
+            reply = query(
+                self.zenoh, keys.feedback_key(user, "record"), b"", RECORD, MODEL_TIMEOUT_S
+            )
+        except ProtocolError as error:
+            log.warning("user=%s no track record: %s", user, error)
+            return TrackRecord()
+        return TrackRecord(
+            reply["episodes"], reply["right"], reply["settled_at"], reply["confidently_wrong"]
+        )
 
     def _user_weights(self, user: str) -> tuple[np.ndarray, int | None]:
         """The user's current learned weights from the goal-learner service, or the
@@ -394,8 +425,7 @@ class AssistService(ServiceNode):
     def _next_episode(self, key: str, payload: bytes) -> bytes:
         live = self._live(key)
         request = EPISODE_START.parse(payload)
-        spec = request["arbitration"] or live.arbitration_spec
-        arbitration = arbitration_of(spec)
+        spec = checked_arbitration(request["arbitration"] or live.arbitration_spec)
         with live.lock:
             self._in_order(live, request["after"])
             self._finish(live, "restarted")
@@ -410,6 +440,7 @@ class AssistService(ServiceNode):
             ROBOT_STATE,
         )
         weights, version = self._user_weights(live.user)
+        arbitration = self._arbitration(live.user, spec, live.difficulty)  # the record now
         with live.lock:
             live.episode += 1
             live.arbitration_spec, live.assistant.arbitration = spec, arbitration
@@ -426,11 +457,11 @@ class AssistService(ServiceNode):
             live.user,
             live.session,
             live.episode,
-            shown(spec),
+            shown(arbitration.name),
         )
         return EPISODE_STARTED.dump(
             episode=live.episode,
-            arbitration=spec,
+            arbitration=arbitration.name,
             state=reply["state"],
             model_version=live.model_version,
         )
@@ -921,7 +952,7 @@ def _demo_header(live: AssistSession, outcome: str, at_goal: int | None, ticks: 
         "at_goal": at_goal,
         "ticks": ticks,
         "dt": 1.0 / CONTROL_HZ,
-        "arbitration": live.arbitration_spec,
+        "arbitration": live.assistant.arbitration.name,  # adaptive: the member chosen
         "clock": live.clock,
         "goals": list(live.assistant.goals.names),
         "scene": live.scene_message,

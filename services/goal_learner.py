@@ -23,7 +23,8 @@ trend) is in the store this service writes: for a demo that ended at a goal, the
 under the default one, what misled the prediction, a tip) is stored with the demo in its
 transaction and published on `<user>/<session>/feedback` before the ack (so before the next
 episode, which waits for the ack's model); `<user>/feedback/history` answers a user's
-reports from the store.
+reports from the store, `<user>/feedback/record` the predictor's track record with the user
+(learners/adaptive.py, from the same reports), which `adaptive` arbitration reads.
 
 The service takes the store's writer lock before it announces itself; with another learner
 on the file it refuses to start and says which (exit 1). If its worker dies (the store
@@ -34,6 +35,7 @@ starts it again; the demo it was on is left unanswered, to be re-sent.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import logging
 import queue
 import sqlite3
@@ -43,6 +45,7 @@ import time
 import numpy as np
 import zenoh
 
+from learners.adaptive import record_of
 from learners.coaching import episode_feedback
 from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
 from learners.goal_learning import (
@@ -62,6 +65,7 @@ from protocols.messages import (
     FEEDBACK_HISTORY,
     GOAL_WEIGHTS,
     MODEL,
+    RECORD,
     SESSION_RECORD,
     timestamp,
 )
@@ -153,8 +157,8 @@ class GoalLearnerService(ServiceNode):
         self._models = self.zenoh.declare_queryable(
             keys.EVERY_MODEL_QUERY, self.query_guard(self._model_reply)
         )
-        self._feedback_history = self.zenoh.declare_queryable(
-            keys.EVERY_FEEDBACK_HISTORY, self.query_guard(self._feedback_reply)
+        self._feedback_queries = self.zenoh.declare_queryable(
+            keys.EVERY_FEEDBACK_QUERY, self.query_guard(self._feedback_reply)
         )
         self.announce()
 
@@ -351,8 +355,13 @@ class GoalLearnerService(ServiceNode):
         return model_reply(self._store(), user, KIND, what)
 
     def _feedback_reply(self, key: str, payload: bytes) -> bytes:
-        user = keys.parse_feedback_history_key(key)
+        """A user's reports (`history`; unknown_user for one the store does not know), or
+        the predictor's record with them (`record`: a new user's is the neutral prior)."""
+        user, what = keys.parse_feedback_key(key)
         store = self._store()
+        if what == "record":
+            record = record_of([r["live"] for r in store.feedback(user)])
+            return RECORD.dump(user=user, **dataclasses.asdict(record), trust=record.trust)
         if user not in store.users():
             raise ProtocolError("unknown_user", f"no user {user!r} in the store")
         return FEEDBACK_HISTORY.dump(user=user, reports=store.feedback(user))
@@ -375,7 +384,7 @@ class GoalLearnerService(ServiceNode):
             self._records.undeclare()
             self._demos.undeclare()
             self._models.undeclare()
-            self._feedback_history.undeclare()
+            self._feedback_queries.undeclare()
             self._stopping.set()
             self._inbox.put(None)
             self._worker.join(timeout=CLOSE_WAIT_S)

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from learners.adaptive import (
+    ALPHA_CAP,
     TrackRecord,
     adaptive_arbitration,
     aggressiveness,
@@ -48,7 +49,7 @@ def test_aggressiveness_is_monotone_in_difficulty_and_the_record():
         )
 
 
-def test_the_choice_runs_from_timid_to_aggressive_and_says_what_it_chose():
+def test_the_choice_runs_from_timid_past_aggressive_and_says_what_it_chose():
     easy_and_wrong = adaptive_arbitration(0.0, record(0.2, 0.9, 0.5))
     timid = ARBITRATION_MODES["timid"]
     assert (easy_and_wrong.low, easy_and_wrong.high, easy_and_wrong.alpha_max) == pytest.approx(
@@ -56,8 +57,9 @@ def test_the_choice_runs_from_timid_to_aggressive_and_says_what_it_chose():
     )
     hard_and_right = adaptive_arbitration(1.0, record(1.0, 0.0, 0.0))
     bold = ARBITRATION_MODES["aggressive"]
-    assert hard_and_right.alpha_max == pytest.approx(bold.alpha_max)
-    assert hard_and_right.name == "adaptive:0.300:0.700:0.900"
+    assert hard_and_right.low < bold.low and hard_and_right.high < bold.high
+    assert bold.alpha_max < hard_and_right.alpha_max == ALPHA_CAP < 1.0  # the user can push back
+    assert hard_and_right.name == "adaptive:0.150:0.550:0.950"
 
 
 def test_the_record_starts_neutral_moves_with_each_episode_and_refuses_nonsense():

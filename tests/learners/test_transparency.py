@@ -60,6 +60,7 @@ def test_scores_of_a_belief_by_hand():
     expected = (0.1 * weights[:3].sum() + 0.4 * weights[3] + 0.6 * weights[4:].sum()) / 55
     assert s.legibility == pytest.approx(expected)
     assert s.confidently_wrong == pytest.approx(0.3)
+    assert s.right == pytest.approx(0.6)
     assert settled_fraction(np.array([True, True])) == 0.0
     assert settled_fraction(np.array([False, True, True, True])) == 0.25
     assert settled_fraction(np.array([True, False])) == 1.0

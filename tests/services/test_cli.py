@@ -38,6 +38,8 @@ def run(*args, timeout=300):
         ["bench", "legibility"],
         ["bench", "learning"],
         ["bench", "trajopt"],
+        ["bench", "training"],
+        ["bench", "arbitration"],
     ],
 )
 def test_every_command_has_help(command):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import pytest
 
@@ -53,15 +55,48 @@ def test_each_episode_gets_its_feedback_published_and_stored(zsession):
     assert second["attribution"] is not None and second["attribution"]["wrong_goal"] == 1
     assert second["tip_kind"] != "clear"
 
-    history = query(zsession, keys.feedback_history_key("fay"), b"", FEEDBACK_HISTORY)
+    history = query(zsession, keys.feedback_key("fay", "history"), b"", FEEDBACK_HISTORY)
     assert [r["demo_id"] for r in history["reports"]] == [first["demo_id"], second["demo_id"]]
     assert history["reports"][1] == second
 
 
 def test_feedback_keys_refuse_what_is_not_theirs(zsession):
     with pytest.raises(ProtocolError) as unknown:
-        query(zsession, keys.feedback_history_key("nobody-here"), b"", FEEDBACK_HISTORY)
+        query(zsession, keys.feedback_key("nobody-here", "history"), b"", FEEDBACK_HISTORY)
     assert unknown.value.code == "unknown_user"
+    with pytest.raises(ProtocolError) as other:  # a query the learner has no answer for
+        query(zsession, f"{keys.PREFIX}/fay/feedback/everything", b"", FEEDBACK_HISTORY)
+    assert other.value.code == "bad_key"
     with pytest.raises(ProtocolError) as reserved:  # the history's key is no session's
         SimulatedSession(zsession, "fay", SessionOptions(session="feedback", clock="sim"))
     assert reserved.value.code == "bad_key"
+
+
+def test_adaptive_arbitration_chooses_from_the_scene_and_the_users_record(zsession):
+    from learners.adaptive import TrackRecord, adaptive_arbitration, record_of, task_difficulty
+    from learners.scene import Scene
+    from protocols.messages import RECORD
+
+    fresh = query(zsession, keys.feedback_key("ada", "record"), b"", RECORD)
+    assert fresh["episodes"] == 0 and fresh["trust"] == pytest.approx(TrackRecord().trust)
+    options = SessionOptions(seed=4, clock="sim", arbitration="adaptive")
+    session = SimulatedSession(zsession, "ada", options)
+    started = session.runner.client.started
+    difficulty = task_difficulty(Scene.from_dict(started["scene"])).value
+    assert started["arbitration"] == adaptive_arbitration(difficulty, TrackRecord()).name
+    params = sample_user("direct", np.random.default_rng(2))
+    session.run([EpisodeSpec(params, 0, "adaptive", 31), EpisodeSpec(params, 1, "adaptive", 32)])
+    first, second = session.demos[0], session.demos[1]
+    assert first["arbitration"] == started["arbitration"]  # each demo says what was chosen
+    history = query(zsession, keys.feedback_key("ada", "history"), b"", FEEDBACK_HISTORY)
+    after_one = record_of([history["reports"][0]["live"]])
+    assert second["arbitration"] == adaptive_arbitration(difficulty, after_one).name
+    deadline = time.monotonic() + 10.0  # the last demo is delivered after the session ends
+    while (record := query(zsession, keys.feedback_key("ada", "record"), b"", RECORD))[
+        "episodes"
+    ] < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert record["episodes"] == 2
+    with pytest.raises(ProtocolError) as bad:
+        SimulatedSession(zsession, "ada", SessionOptions(clock="sim", arbitration="adaptive:1"))
+    assert bad.value.code == "out_of_range"

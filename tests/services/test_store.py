@@ -384,7 +384,7 @@ def feedback_of(demo: dict, settled_at: float = 0.4) -> dict:
     from learners.transparency import Scores
 
     posterior = np.asarray(demo["posterior"])
-    scores = Scores(settled_at, 0.5, 0.1)
+    scores = Scores(settled_at, 0.5, 0.1, 0.7)
     body = report(
         1, tuple(demo["goals"]), np.asarray(demo["time"]), posterior, scores, scores, None, []
     )

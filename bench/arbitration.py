@@ -1,0 +1,320 @@
+"""`assist bench arbitration`: arbitrating while the robot learns, fixed timid and aggressive
+against adaptive (learners/adaptive.py), with the same users and seeds.
+
+Each simulated user (sim.users.WeightedUser: routes from hidden cost weights, the four
+strategies in turn) has one learning session per mode: EPISODES episodes, easy and hard
+tasks in turn (a new scene each), a fraction WRONG_STARTS of them starting with the robot sure
+of a wrong goal (prior 0.9 on it: the user must fight it), cost learning on as in the
+goal-learner (the rejection rule, one max-margin re-solve per demo kept; the predictor of a
+user with a model goes along routes under the learned weights). Adaptive reads, before each
+episode, the scene's difficulty prior and the predictor's track record with the user so far
+(updated after each episode from its scores under the live predictor, as the goal-learner's
+`<user>/feedback/record` is).
+
+Per cell (difficulty x right|wrong x mode): mean completion time (a time-out counts as
+MAX_TIME), success rate, mean alpha over the ticks, demos rejected. After the session, the
+learned model's held-out accuracy (as in `assist bench learning`: the fraction of ticks the
+argmax is the goal, on unassisted episodes of the same user in scenes the session never had).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench.learning import accuracy
+from cli.args import integer
+from cli.progress import progress_bar
+from learners.adaptive import TrackRecord, adaptive_arbitration, task_difficulty
+from learners.arbitration import ARBITRATION_MODES
+from learners.assistance import Assistant, StraightLineP
+from learners.features import DEFAULT_WEIGHTS
+from learners.goal_learning import add_demo, demo_weight, learned_weights, new_learner
+from learners.prediction import GoalPredictor
+from learners.transparency import scores
+from sim.episode import run_episode
+from sim.users import STRATEGIES, WeightedUser, sample_true_weights, sample_user
+from sim.world import open_world
+
+MODES = ("timid", "aggressive", "adaptive")
+KINDS = ("easy", "hard")
+CONDITIONS = ("right", "wrong")
+WRONG_PRIOR = 0.9
+MAX_TIME = 40.0
+
+
+@dataclass(frozen=True)
+class ArbitrationConfig:
+    users: int = 12
+    episodes: int = 20
+    wrong_starts: float = 0.3
+    held_out: int = 4
+    seed: int = 0
+    workers: int = 2
+
+
+@dataclass(frozen=True)
+class Task:
+    kind: str
+    scene_seed: int
+    goal_draw: float  # which goal, as a fraction of the scene's goals
+    wrong: bool
+    wrong_draw: float
+    noise_seed: int
+
+
+def _tasks(rng: np.random.Generator, n: int, wrong_starts: float) -> list[Task]:
+    wrong = set(rng.choice(n, size=round(wrong_starts * n), replace=False).tolist())
+    return [
+        Task(
+            KINDS[k % 2],
+            int(rng.integers(2**31)),
+            float(rng.random()),
+            k in wrong,
+            float(rng.random()),
+            int(rng.integers(2**31)),
+        )
+        for k in range(n)
+    ]
+
+
+def _predictor(scene, weights, learned: bool, prior=None) -> GoalPredictor:
+    obstacles = scene.obstacles if learned else None
+    return GoalPredictor(scene.goal_set(), weights, prior=prior, obstacles=obstacles)
+
+
+def run_user(job: tuple[int, ArbitrationConfig]) -> dict:
+    """One user's three sessions (one per mode) and the held-out scores of what each learned."""
+    index, config = job
+    strategy = STRATEGIES[index % len(STRATEGIES)]
+    rng = np.random.default_rng([config.seed, index])
+    params = sample_user(strategy, rng)
+    true_weights = sample_true_weights(strategy, rng)
+    tasks = _tasks(rng, config.episodes, config.wrong_starts)
+    held_out = _tasks(rng, config.held_out, 0.0)
+    sessions = {mode: _session(params, true_weights, tasks, mode) for mode in MODES}
+    held = [_held_out_episode(params, true_weights, task) for task in held_out]
+    for session in sessions.values():
+        session["accuracy"] = float(np.mean([accuracy(d, s, session["weights"]) for s, d in held]))
+        session["weights"] = session["weights"].tolist()
+    return {"strategy": strategy, "sessions": sessions}
+
+
+def _goal_of(draw: float, n: int) -> int:
+    return min(n - 1, int(draw * n))
+
+
+def _session(params, true_weights, tasks: list[Task], mode: str) -> dict:
+    learner, weights, learned = new_learner(), DEFAULT_WEIGHTS.copy(), False
+    record = TrackRecord()
+    rows = []
+    for task in tasks:
+        world = open_world(task.scene_seed, task.kind)
+        try:
+            scene = world.scene
+            n = len(scene.objects)
+            goal = _goal_of(task.goal_draw, n)
+            prior = None
+            if task.wrong:
+                others = [g for g in range(n) if g != goal]
+                wrong = others[_goal_of(task.wrong_draw, len(others))]
+                prior = np.full(n, (1 - WRONG_PRIOR) / (n - 1))
+                prior[wrong] = WRONG_PRIOR
+            if mode == "adaptive":
+                arbitration = adaptive_arbitration(task_difficulty(scene).value, record)
+            else:
+                arbitration = ARBITRATION_MODES[mode]
+            goals = scene.goal_set()
+            assistant = Assistant(
+                _predictor(scene, weights, learned, prior), arbitration, StraightLineP(goals)
+            )
+            rng = np.random.default_rng(task.noise_seed)
+            user = WeightedUser(params, scene, goal, rng, true_weights, world.control_dt)
+            demo = run_episode(world, assistant, user, MAX_TIME)
+        finally:
+            world.close()
+        success = demo["outcome"] == "closed" and demo["at_goal"] == goal
+        weight, _ = demo_weight(demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"])
+        if weight > 0:
+            taken = scene.goal_set().goals[demo["at_goal"]]
+            add_demo(learner, taken, scene.obstacles, demo["position"], demo["orientation"], weight)
+            learner.fit()
+            weights, learned = learned_weights(learner), True
+        if demo["at_goal"] is not None and demo["ticks"]:
+            s = scores(demo["posterior"], demo["at_goal"])
+            record = record.updated(s.right, s.settled_at, s.confidently_wrong)
+        rows.append(
+            {
+                "kind": task.kind,
+                "condition": "wrong" if task.wrong else "right",
+                "time_s": demo["ticks"] * demo["dt"] if success else MAX_TIME,
+                "success": success,
+                "alpha": float(np.mean(demo["alpha"])) if demo["ticks"] else 0.0,
+                "rejected": weight == 0,
+                "arbitration": arbitration.name,
+            }
+        )
+    return {"episodes": rows, "weights": weights}
+
+
+def _held_out_episode(params, true_weights, task: Task):
+    """An unassisted episode of the user in a scene of its own: (scene, demo with its goal)."""
+    world = open_world(task.scene_seed, task.kind)
+    try:
+        scene = world.scene
+        goal = _goal_of(task.goal_draw, len(scene.objects))
+        goals = scene.goal_set()
+        assistant = Assistant(GoalPredictor(goals), ARBITRATION_MODES["none"], StraightLineP(goals))
+        rng = np.random.default_rng(task.noise_seed)
+        user = WeightedUser(params, scene, goal, rng, true_weights, world.control_dt)
+        demo = run_episode(world, assistant, user, MAX_TIME)
+    finally:
+        world.close()
+    demo["goal"] = goal
+    return scene, demo
+
+
+def _mean(rows: list[dict], key: str) -> float | None:
+    return float(np.mean([e[key] for e in rows])) if rows else None
+
+
+def summarize(results: list[dict], config: ArbitrationConfig) -> dict:
+    cells: dict = {}
+    for kind in KINDS:
+        for condition in CONDITIONS:
+            for mode in MODES:
+                rows = [
+                    e
+                    for r in results
+                    for e in r["sessions"][mode]["episodes"]
+                    if e["kind"] == kind and e["condition"] == condition
+                ]
+                cells.setdefault(kind, {}).setdefault(condition, {})[mode] = {
+                    "time_s": _mean(rows, "time_s"),
+                    "success_rate": _mean(rows, "success"),
+                    "alpha_mean": _mean(rows, "alpha"),
+                    "rejected": int(sum(e["rejected"] for e in rows)),
+                    "episodes": len(rows),
+                }
+    total = {
+        mode: float(sum(e["time_s"] for r in results for e in r["sessions"][mode]["episodes"]))
+        for mode in MODES
+    }
+    within = {
+        f"{kind}.{condition}": cell["adaptive"]["time_s"]
+        <= 1.05 * min(cell[m]["time_s"] for m in ("timid", "aggressive"))
+        for kind in KINDS
+        for condition in CONDITIONS
+        if (cell := cells[kind][condition])["adaptive"]["episodes"]
+    }
+    return {
+        "cells": cells,
+        "total_time_s": total,
+        "learned_accuracy": {
+            mode: float(np.mean([r["sessions"][mode]["accuracy"] for r in results]))
+            for mode in MODES
+        },
+        "adaptive_within_5pct_of_best": within,
+        "adaptive_below_both": total["adaptive"] < min(total["timid"], total["aggressive"]),
+        "config": {
+            "users": config.users,
+            "episodes": config.episodes,
+            "wrong_starts": config.wrong_starts,
+            "held_out": config.held_out,
+            "seed": config.seed,
+        },
+    }
+
+
+def run(config: ArbitrationConfig, progress=None) -> tuple[dict, list[dict]]:
+    results = []
+    with ProcessPoolExecutor(max_workers=config.workers) as pool:
+        for result in pool.map(run_user, [(i, config) for i in range(config.users)]):
+            results.append(result)
+            if progress is not None:
+                progress.update(1)
+    return summarize(results, config), results
+
+
+def plot(figures: dict, path: str) -> None:
+    """Completion time per cell and mode."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 4))
+    labels = [f"{k}\n{c}" for k in KINDS for c in CONDITIONS]
+    x = np.arange(len(labels))
+    for i, mode in enumerate(MODES):
+        times = [figures["cells"][k][c][mode]["time_s"] for k in KINDS for c in CONDITIONS]
+        ax.bar(x + (i - 1) * 0.27, times, 0.27, label=mode)
+    ax.set_xticks(x, labels)
+    ax.set_ylabel("mean completion time, s (time-outs at 40)")
+    ax.set_title("Arbitrating while the robot learns")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    defaults = ArbitrationConfig()
+    parser.add_argument("--users", type=integer(1), default=defaults.users, help="users (12)")
+    parser.add_argument(
+        "--episodes", type=integer(2), default=defaults.episodes, help="episodes per session (20)"
+    )
+    parser.add_argument("--seed", type=integer(0), default=defaults.seed, help="seed (0)")
+    parser.add_argument(
+        "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
+    )
+    parser.add_argument(
+        "--plot", default="arbitration.png", help="PNG of the cells (arbitration.png); '' for none"
+    )
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def main(options: argparse.Namespace) -> dict:
+    config = ArbitrationConfig(
+        users=options.users, episodes=options.episodes, seed=options.seed, workers=options.workers
+    )
+    print(
+        f"assist bench arbitration: {config.users} users, a session of {config.episodes} "
+        f"episodes per mode ({', '.join(MODES)})",
+        file=sys.stderr,
+    )
+    with progress_bar(config.users, options.no_progress, "user", "arbitration") as bar:
+        figures, _ = run(config, progress=bar)
+    if options.plot:
+        plot(figures, options.plot)
+        figures["plot"] = options.plot
+    return figures
+
+
+def _cell(cell: dict) -> str:
+    """Time, success rate, mean alpha and demos rejected, in 22 characters."""
+    return (
+        f"{cell['time_s']:>7.2f}s {cell['success_rate']:>4.2f} "
+        f"a{cell['alpha_mean']:.2f} r{cell['rejected']:<2}"
+    )
+
+
+def report(figures: dict) -> list[str]:
+    lines = [f"{'cell':<12} " + " ".join(f"{m:>22}" for m in MODES)]
+    for kind in KINDS:
+        for condition in CONDITIONS:
+            row = figures["cells"][kind][condition]
+            lines.append(f"{kind + '/' + condition:<12} " + " ".join(_cell(row[m]) for m in MODES))
+    lines.append(f"total time s: {figures['total_time_s']}")
+    lines.append(f"learned accuracy: {figures['learned_accuracy']}")
+    lines.append(
+        f"adaptive within 5% of the best per cell: {figures['adaptive_within_5pct_of_best']}"
+    )
+    lines.append(f"adaptive below both over the session: {figures['adaptive_below_both']}")
+    if "plot" in figures:
+        lines.append(f"plot: {figures['plot']}")
+    return lines
