@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bench.common import add_run_flags
 from bench.learning import accuracy
 from cli.args import integer
 from cli.progress import progress_bar
@@ -268,14 +269,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--episodes", type=integer(2), default=defaults.episodes, help="episodes per session (20)"
     )
-    parser.add_argument("--seed", type=integer(0), default=defaults.seed, help="seed (0)")
-    parser.add_argument(
-        "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
-    )
-    parser.add_argument(
-        "--plot", default="arbitration.png", help="PNG of the cells (arbitration.png); '' for none"
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_run_flags(parser, defaults.seed, defaults.workers, "arbitration.png", "the cells")
 
 
 def main(options: argparse.Namespace) -> dict:

@@ -11,6 +11,19 @@ from protocols.messages import STATS
 from services.bus import alive_services, query
 
 
+def add_run_flags(parser, seed: int, workers: int, plot: str, what: str) -> None:
+    """The flags of a benchmark of simulated users: its seed, its processes, its PNG (of
+    `what`) and its progress bar."""
+    from cli.args import integer
+
+    parser.add_argument("--seed", type=integer(0), default=seed, help=f"seed ({seed})")
+    parser.add_argument(
+        "--workers", type=integer(1), default=workers, help=f"processes ({workers})"
+    )
+    parser.add_argument("--plot", default=plot, help=f"PNG of {what} ({plot}); '' for none")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
 def percentiles(samples, *qs: float) -> list[float]:
     if len(samples) == 0:
         return [float("nan")] * len(qs)

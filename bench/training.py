@@ -33,6 +33,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bench.common import add_run_flags
 from cli.args import integer
 from cli.progress import progress_bar
 from learners.arbitration import ARBITRATION_MODES
@@ -295,14 +296,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--episodes", type=integer(WINDOW), default=defaults.episodes, help="training episodes (12)"
     )
-    parser.add_argument("--seed", type=integer(0), default=defaults.seed, help="seed (0)")
-    parser.add_argument(
-        "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
-    )
-    parser.add_argument(
-        "--plot", default="training.png", help="PNG of the curves (training.png); '' for none"
-    )
-    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_run_flags(parser, defaults.seed, defaults.workers, "training.png", "the curves")
 
 
 def main(options: argparse.Namespace) -> dict:
