@@ -138,6 +138,8 @@ class Recording:
         "user_twist": 6,
         "command_twist": 6,
         "alpha": 1,
+        "joints": 7,
+        "aperture": 1,
     }
 
     def __init__(self, goals: int):
@@ -145,8 +147,11 @@ class Recording:
         self.columns = {name: array("d") for name in self.widths}
         self.ticks = 0
 
-    def add(self, time: float, position, orientation, user_twist, step: AssistStep) -> None:
-        """One tick: what the user saw of the hand, what they asked for, what was sent."""
+    def add(
+        self, time: float, position, orientation, user_twist, step: AssistStep, joints, aperture
+    ) -> None:
+        """One tick: what the user saw of the hand (and the arm's joints and the fingers'
+        opening then), what they asked for, what was sent."""
         columns = self.columns
         columns["time"].append(time)
         columns["position"].extend(position)
@@ -155,6 +160,8 @@ class Recording:
         columns["command_twist"].extend(step.twist)
         columns["posterior"].extend(step.posterior)
         columns["alpha"].append(step.alpha)
+        columns["joints"].extend(joints)
+        columns["aperture"].append(aperture)
         self.ticks += 1
 
     def arrays(self) -> dict[str, np.ndarray]:

@@ -280,6 +280,10 @@ DEMO = Schema(
         "command_twist": Field("list", item=Field("vector", length=6)),
         "posterior": Field("list", item=Field("vector")),
         "alpha": Field("vector"),
+        # the arm's joints and the fingers' opening at each input (demos recorded before
+        # they were kept lack them)
+        "joints": Field("list", item=Field("vector", length=7), required=False, nullable=True),
+        "aperture": Field("vector", required=False, nullable=True),
     },
 )
 

@@ -613,7 +613,8 @@ class AssistService(ServiceNode):
             dt, live.last_input = min(max(dt, 0.0), MAX_REAL_DT), now
         position, orientation = np.array(state["position"]), np.array(state["orientation"])
         user_twist = np.array(message["linear"] + message["angular"])
-        step = live.assistant.step(position, orientation, user_twist, dt, np.array(state["joints"]))
+        joints = np.array(state["joints"])
+        step = live.assistant.step(position, orientation, user_twist, dt, joints)
         self._command(live, step.twist, close=False, sent_ns=message["sent_ns"])
         live.belief_pub.put(
             BELIEF.dump(
@@ -626,7 +627,9 @@ class AssistService(ServiceNode):
                 status="assisting",
             )
         )
-        live.recording.add(state["time"], position, orientation, user_twist, step)
+        live.recording.add(
+            state["time"], position, orientation, user_twist, step, joints, state["aperture"]
+        )
         if live.recording.ticks - live.journalled >= JOURNAL_TICKS:
             self._journal_rows(live)
 

@@ -50,6 +50,7 @@ DEMO_COLUMNS = (
     "posterior",
     "alpha",
 )
+OPTIONAL_DEMO_COLUMNS = ("joints", "aperture")  # demos recorded before they were kept lack them
 SESSION_COLUMNS = (
     "user",
     "session",
@@ -274,10 +275,15 @@ def _schema_lock(path: Path):
         os.close(fd)
 
 
+def _columns_of(demo: dict) -> tuple[str, ...]:
+    """The columns a demo has: every required one, and the optional ones it carries."""
+    return DEMO_COLUMNS + tuple(n for n in OPTIONAL_DEMO_COLUMNS if demo.get(n) is not None)
+
+
 def _encode(demo: dict) -> tuple[dict, bytes]:
     """The demo's columns as one zlib blob of float64s, with each column's shape."""
     shapes, chunks = {}, []
-    for name in DEMO_COLUMNS:
+    for name in _columns_of(demo):
         values = np.asarray(demo[name], dtype="<f8")
         if values.size and not np.all(np.isfinite(values)):
             raise StoreError(f"demo column {name!r} has NaN or infinite values")
@@ -294,7 +300,10 @@ def _model_texts(params: dict, metrics: dict) -> tuple[str, str]:
 def _decode(shapes: dict, data: bytes) -> dict:
     raw = zlib.decompress(data)
     out, offset = {}, 0
-    for name in DEMO_COLUMNS:
+    for name in (*DEMO_COLUMNS, *OPTIONAL_DEMO_COLUMNS):
+        if name not in shapes:  # a demo stored before the column was kept
+            out[name] = None
+            continue
         shape = shapes[name]
         count = math.prod(shape)
         values = np.frombuffer(raw, dtype="<f8", count=count, offset=offset).reshape(shape)
@@ -422,7 +431,7 @@ class Store:
         demo's row id, the new version or None)."""
         if demo["ticks"] < 1:
             raise StoreError("an empty demo (no ticks) is not stored")
-        for name in DEMO_COLUMNS:
+        for name in _columns_of(demo):
             if len(demo[name]) != demo["ticks"]:
                 raise StoreError(
                     f"demo column {name!r} has {len(demo[name])} rows, not {demo['ticks']}"

@@ -126,10 +126,11 @@ def run_episode(
             outcome = "closed"
             break
         user_twist = command.twist
-        step = assistant.step(
-            hand.position, hand.orientation, user_twist, dt, world.joint_positions()
+        joints = world.joint_positions()
+        step = assistant.step(hand.position, hand.orientation, user_twist, dt, joints)
+        recording.add(
+            world.time, hand.position, hand.orientation, user_twist, step, joints, hand.aperture
         )
-        recording.add(world.time, hand.position, hand.orientation, user_twist, step)
         world.apply(step.twist, close_gripper=False)
     hand = world.hand()
     at_goal = assistant.goal_at(hand.position, hand.orientation) if outcome == "closed" else None

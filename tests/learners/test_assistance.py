@@ -88,8 +88,10 @@ def test_the_recording_keeps_every_tick_as_columns_and_as_the_wire_s_rows():
     position, user = np.array([0.3, 0.0, 0.3]), np.array([0.05, 0.1, 0.0, 0.0, 0.0, 0.1])
     for k in range(5):
         step = assistant.step(position, HAND, user, 0.01)
-        recording.add(0.01 * k, position, HAND, user, step)
+        recording.add(0.01 * k, position, HAND, user, step, np.full(7, 0.1 * k), 0.04)
     arrays, rows = recording.arrays(), recording.message()
+    assert arrays["joints"].shape == (5, 7) and arrays["joints"][3, 0] == pytest.approx(0.3)
+    assert rows["aperture"] == [0.04] * 5
     assert recording.ticks == 5
     assert arrays["posterior"].shape == (5, 2) and arrays["time"].shape == (5,)
     assert rows["position"][4] == position.tolist() and len(rows["alpha"]) == 5

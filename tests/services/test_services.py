@@ -362,5 +362,14 @@ def test_a_session_through_the_services_is_the_in_process_episode_tick_for_tick(
         world.close()
     assert served["ticks"] == local["ticks"] > 50
     assert (served["outcome"], served["at_goal"]) == (local["outcome"], local["at_goal"])
-    for column in ("position", "user_twist", "command_twist", "posterior", "alpha"):
+    columns = (
+        "position",
+        "user_twist",
+        "command_twist",
+        "posterior",
+        "alpha",
+        "joints",
+        "aperture",
+    )
+    for column in columns:
         np.testing.assert_allclose(np.array(served[column]), local[column], atol=1e-9)

@@ -408,3 +408,18 @@ def test_feedback_is_stored_with_its_demo_or_not_at_all(store, rng):
         store.add_demo(second, feedback=bad)
     assert len(store.demos("alice")) == 1 and len(store.feedback("alice")) == 1
     assert store.feedback("nobody") == []
+
+
+def test_a_demos_joints_and_opening_are_kept_and_older_demos_read_without_them(store, rng):
+    demo = make_demo(rng)
+    demo["joints"] = rng.normal(size=(50, 7)).tolist()
+    demo["aperture"] = rng.random(50).tolist()
+    row_id, _ = store.add_demo(demo)
+    back = store.demo(row_id)
+    assert back["joints"] == demo["joints"] and back["aperture"] == demo["aperture"]
+    older = make_demo(rng, episode=1)  # as recorded before the columns were kept
+    assert store.demo(store.add_demo(older)[0])["joints"] is None
+    short = make_demo(rng, episode=2)
+    short["joints"] = demo["joints"][:-1]
+    with pytest.raises(StoreError, match="rows"):
+        store.add_demo(short)
