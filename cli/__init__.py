@@ -13,6 +13,7 @@ assist router                 # a Zenoh router (for services and clients in clie
 assist serve robot            # one service in the foreground (assist up runs them all)
 assist models list            # every user's current model in the store
 assist feedback --user alice  # a user's feedback after each episode: table and PNG
+assist export --out dataset   # the stored episodes as a LeRobot v3 dataset (or --format csv)
 assist bench tick --json      # one assistance tick: p50/p99 and length ratio
 """
 
@@ -26,6 +27,7 @@ from cli import (
     bench,
     demo,
     drive,
+    export,
     feedback,
     guess,
     models,
@@ -37,7 +39,21 @@ from cli import (
     view,
 )
 
-COMMANDS = (demo, up, serve, status, simulate, drive, guess, view, router, models, feedback, bench)
+COMMANDS = (
+    demo,
+    up,
+    serve,
+    status,
+    simulate,
+    drive,
+    guess,
+    view,
+    router,
+    models,
+    feedback,
+    export,
+    bench,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

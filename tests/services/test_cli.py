@@ -31,6 +31,7 @@ def run(*args, timeout=300):
         ["models", "show"],
         ["models", "export"],
         ["feedback"],
+        ["export"],
         ["serve", "robot"],
         ["serve", "goal-learner"],
         ["serve", "legibility"],
