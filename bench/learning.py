@@ -39,6 +39,7 @@ from learners.assistance import Assistant, StraightLineP
 from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
 from learners.goal_learning import add_demo, demo_weight, learned_weights, new_learner
 from learners.prediction import DEFAULT_BETA, GoalPredictor
+from learners.selection import Selection, score_demo
 from protocols.messages import GOAL_WEIGHTS, SCENE_KINDS
 from services.store import Store
 from sim.episode import run_episode
@@ -136,17 +137,23 @@ def _wire_demo(demo: dict, scene, user: str, episode: int) -> dict:
     return out
 
 
-def _learn(job, demos, store: Store | None, reject: bool, timings: dict) -> list[np.ndarray]:
-    """Weights after each demo (index 0: before any), learning as the service does."""
+def _learn(
+    job, demos, store: Store | None, reject: bool, timings: dict
+) -> tuple[list[np.ndarray], list[str]]:
+    """Weights after each demo (index 0: before any), learning as the service does, and the
+    predictor served after each (learners/selection.py: by each demo's prequential score)."""
     learner = new_learner()
+    selection = Selection()
     user = f"{job.strategy}-{job.index}-{'reject' if reject else 'all'}"
-    out = [DEFAULT_WEIGHTS.copy()]
+    out, served = [DEFAULT_WEIGHTS.copy()], [selection.served]
     for k, (scene, demo) in enumerate(demos):
         weight, reason = demo_weight(
             demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"]
         )
         if not reject and demo["at_goal"] is not None:
             weight, reason = 1.0, ""
+        if weight > 0:  # scored before it is learned from, as the goal-learner does
+            selection.add(score_demo(demo, scene, learned_weights(learner)))
         started = time.perf_counter()
         if weight > 0:
             goal = scene.goal_set().goals[demo["at_goal"]]
@@ -169,7 +176,8 @@ def _learn(job, demos, store: Store | None, reject: bool, timings: dict) -> list
             )
             timings["model_write_ms"].append((time.perf_counter() - started) * 1e3)
         out.append(weights)
-    return out
+        served.append(selection.served)
+    return out, served
 
 
 def run_user(job: UserJob) -> dict:
@@ -199,15 +207,25 @@ def run_user(job: UserJob) -> dict:
     }
     with tempfile.TemporaryDirectory() as folder, Store(os.path.join(folder, "b.db")) as store:
         if job.corrupted:
-            kept = _learn(job, demos, store, True, timings)[-1]
-            taken = _learn(job, demos, None, False, {k: [] for k in timings})[-1]
+            kept = _learn(job, demos, store, True, timings)[0][-1]
+            taken = _learn(job, demos, None, False, {k: [] for k in timings})[0][-1]
             out["with_rejection"] = score(kept)
             out["without_rejection"] = score(taken)
             out["bent"] = sorted(bent)
             out["kept"] = timings["kept"]
         else:
-            curve = _learn(job, demos, store, True, timings)
+            curve, served = _learn(job, demos, store, True, timings)
             out["after"] = {str(k): score(curve[k]) for k in CHECKPOINTS if k <= config.demos}
+            held = {  # what each candidate predicts on the held-out episodes after k demos
+                "default_straight": out["default_straight"],
+                "default_routes": out["default"],
+            }
+            out["selected"] = {
+                str(k): held[served[k]] if served[k] in held else out["after"][str(k)]
+                for k in CHECKPOINTS
+                if k <= config.demos
+            }
+            out["served"] = served
             out["learned_weights"] = curve[-1].tolist()
             out["oracle_beta"] = {
                 str(f): score(true_weights, f * DEFAULT_BETA) for f in BETA_FACTORS
@@ -239,6 +257,12 @@ def summarize(results: list[dict]) -> dict:
             "default_straight": _mean(rows, lambda r: r["default_straight"]),
             "oracle": _mean(rows, lambda r: r["oracle"]),
             "after": {k: _mean(rows, lambda r, k=k: r["after"][k]) for k in rows[0]["after"]},
+            # the accuracy of what is served after k demos (learners/selection.py)
+            "selected": {
+                "after": {
+                    k: _mean(rows, lambda r, k=k: r["selected"][k]) for k in rows[0]["selected"]
+                }
+            },
             "reached": _mean(rows, lambda r: r["reached"]),
             "oracle_beta_x": {
                 f: _mean(rows, lambda r, f=f: r["oracle_beta"][f]) for f in rows[0]["oracle_beta"]
@@ -312,6 +336,8 @@ def plot(figures: dict, path: str) -> None:
     for ax, (name, row) in zip(np.atleast_1d(axes), strategies.items(), strict=True):
         demos = [int(k) for k in row["after"]]
         ax.plot(demos, list(row["after"].values()), "o-", label="learned")
+        served = row["selected"]["after"]
+        ax.plot([int(k) for k in served], list(served.values()), "s--", label="served")
         ax.axhline(row["oracle"], color="tab:green", ls="--", label="oracle (true weights)")
         ax.axhline(row["default"], color="tab:red", ls=":", label="default (path length)")
         ax.axhline(
@@ -392,6 +418,8 @@ def report(figures: dict) -> list[str]:
     for name, row in figures["strategies"].items():
         after = " ".join(f"{v:>8.3f}" for v in row["after"].values())
         lines.append(f"{name:<8} {row['default']:>8.3f} {row['oracle']:>8.3f} {after}")
+        served = " ".join(f"{v:>8.3f}" for v in row["selected"]["after"].values())
+        lines.append(f"{'  served':<8} {'':>8} {'':>8} {served}")
     for key in ("update_ms_p50", "store_write_ms_p50", "demo_write_ms_p50"):
         lines.append(f"{key:<24} {figures[key]}")
     if "corrupted" in figures:

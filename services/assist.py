@@ -43,6 +43,7 @@ from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
 from learners.goal_learning import predictor_for
 from learners.observer import Theta
 from learners.scene import Scene
+from learners.selection import served_weights
 from protocols import keys
 from protocols.messages import (
     BELIEF,
@@ -259,7 +260,7 @@ class AssistService(ServiceNode):
         scene = Scene.from_dict(opened["scene"])
         difficulty = task_difficulty(scene).value
         arbitration = self._arbitration(user, options.arbitration, difficulty)
-        weights, version = self._user_weights(user)
+        weights, version, routes = self._user_weights(user)
         observer, observer_version = None, None
         if options.policy == "legible":
             observer, observer_version = self._user_observer(user)
@@ -267,7 +268,7 @@ class AssistService(ServiceNode):
         if options.clock == "real":  # plans in the planner process, off the input path
             planning = lambda s, solver: BackgroundPlans(s, self.planner.executor(), solver)  # noqa: E731
         assistant = Assistant(
-            predictor_for(scene, weights, learned=version is not None),
+            predictor_for(scene, weights, learned=routes),
             arbitration,
             p_policy(options.policy, scene, planning, observer),
         )
@@ -319,23 +320,29 @@ class AssistService(ServiceNode):
             reply["episodes"], reply["right"], reply["settled_at"], reply["confidently_wrong"]
         )
 
-    def _user_weights(self, user: str) -> tuple[np.ndarray, int | None]:
-        """The user's current learned weights from the goal-learner service, or the
-        default ones (no learner alive, nothing learned yet, or no answer in time)."""
+    def _user_weights(self, user: str) -> tuple[np.ndarray, int | None, bool]:
+        """What the user's current model version serves (learners/selection.py): (weights,
+        version, whether along routes); the default weights along straight lines when no
+        learner is alive, nothing is learned yet, or no answer comes in time."""
         if not self.learners:
-            return DEFAULT_WEIGHTS, None
+            return DEFAULT_WEIGHTS, None, False
         try:
             model = query(self.zenoh, keys.model_key(user, "current"), b"", MODEL, MODEL_TIMEOUT_S)
         except ProtocolError as error:
             if error.code != "unknown_user":
                 log.warning("user=%s no learned weights: %s", user, error)
-            return DEFAULT_WEIGHTS, None
+            return DEFAULT_WEIGHTS, None, False
         if model["params"].get("features") != list(FEATURE_NAMES):  # learned on other features
             log.warning(
                 "user=%s model v%s has other features: default weights", user, model["version"]
             )
-            return DEFAULT_WEIGHTS, None
-        return np.asarray(model["params"]["weights"], dtype=float), model["version"]
+            return DEFAULT_WEIGHTS, None, False
+        try:
+            weights, routes = served_weights(model["params"])
+        except (KeyError, ValueError) as error:
+            log.warning("user=%s model v%s unusable: %s", user, model["version"], error)
+            return DEFAULT_WEIGHTS, None, False
+        return weights, model["version"], routes
 
     def _user_observer(self, user: str) -> tuple[Theta | None, int | None]:
         """The user's current observer model from the legibility service, or none (no
@@ -439,14 +446,13 @@ class AssistService(ServiceNode):
             ROBOT_RESET.dump(episode=live.episode + 1),
             ROBOT_STATE,
         )
-        weights, version = self._user_weights(live.user)
+        weights, version, routes = self._user_weights(live.user)
         arbitration = self._arbitration(live.user, spec, live.difficulty)  # the record now
         with live.lock:
             live.episode += 1
             live.arbitration_spec, live.assistant.arbitration = spec, arbitration
             if version != live.model_version:  # learned from the last demo: use it now
-                learned = version is not None
-                live.assistant.predictor = predictor_for(live.scene, weights, learned)
+                live.assistant.predictor = predictor_for(live.scene, weights, routes)
                 live.model_version = version
             live.state, live.pending, live.last_input = reply["state"], None, None
             live.assistant.reset()

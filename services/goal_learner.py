@@ -57,6 +57,7 @@ from learners.goal_learning import (
 )
 from learners.maxmargin import MaxMarginLearner
 from learners.scene import Scene
+from learners.selection import Selection, score_demo, served_weights
 from protocols import keys
 from protocols.messages import (
     DEMO,
@@ -135,6 +136,7 @@ class GoalLearnerService(ServiceNode):
     def __init__(self, config: zenoh.Config, db: str | None = None):
         self.db = db
         self.learners: dict[str, MaxMarginLearner] = {}
+        self.selections: dict[str, Selection] = {}  # which predictor each user is served
         self.update_ms: list[float] = []
         self.dead = threading.Event()
         self._stopping = threading.Event()
@@ -241,15 +243,24 @@ class GoalLearnerService(ServiceNode):
         try:
             learner = self._learner(store, user)
             if weight > 0:
+                selection = self.selections[user]
+                # scored before it is learned from (prequential): which predictor to serve
+                scene = Scene.from_dict(demo["scene"])
+                selection.add(score_demo(demo, scene, learned_weights(learner)))
                 _add(learner, demo, weight)
                 learner.fit()
                 weights = learned_weights(learner)
                 elapsed_ms = (time.perf_counter() - started) * 1e3
-                params = {"weights": weights.tolist(), "features": list(FEATURE_NAMES)}
+                params = {
+                    "weights": weights.tolist(),
+                    "features": list(FEATURE_NAMES),
+                    "served": selection.served,
+                }
                 metrics = {
                     "demos": learner.demos_seen,
                     "objective": learner.objective,
                     "update_ms": elapsed_ms,
+                    "selection": selection.as_dict(),
                 }
                 model = (KIND, params, metrics)
             feedback = self._feedback(store, demo)
@@ -258,6 +269,7 @@ class GoalLearnerService(ServiceNode):
             )
         except BaseException:
             self.learners.pop(user, None)  # it may hold a demo the store has not: rebuild it
+            self.selections.pop(user, None)
             raise
         self.count("demos")
         if feedback is not None:
@@ -302,7 +314,7 @@ class GoalLearnerService(ServiceNode):
             if demo["model_version"] is not None:
                 with contextlib.suppress(StoreError):
                     model = store.model(user, KIND, demo["model_version"])
-                    weights, learned = np.asarray(model["params"]["weights"]), True
+                    weights, learned = served_weights(model["params"])
             history = [r["reference"]["settled_at"] for r in store.feedback(user)]
             body = episode_feedback(
                 demo,
@@ -334,12 +346,17 @@ class GoalLearnerService(ServiceNode):
         learner = self.learners.get(user)
         if learner is None:
             learner = self.learners[user] = new_learner()
+            self.selections[user] = Selection()
             if user in store.users():
                 for demo in store.demos(user):
                     if demo["weight"] > 0 and demo["scene"]:
                         _add(learner, demo, demo["weight"])
                 if learner.demos_seen:
                     learner.fit()
+                versions = store.history(user, KIND)
+                if versions:  # the evidence as the last version kept it
+                    last = versions[-1]["metrics"].get("selection")
+                    self.selections[user] = Selection.from_dict(last)
         return learner
 
     # --- model queries, from the store (a reading connection per thread) -------------------

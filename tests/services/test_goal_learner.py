@@ -58,6 +58,10 @@ def test_demos_become_model_versions_and_the_next_session_starts_from_them(zsess
     weights = np.array(model["params"]["weights"])
     assert weights.shape == (N_FEATURES,) and np.all(weights >= 0) and model["current"]
     assert model["metrics"]["demos"] == learned
+    # which predictor it serves, and the evidence for it: each demo scored before learning
+    selection = model["metrics"]["selection"]
+    assert model["params"]["served"] == selection["served"] == "default_straight"  # 2 demos
+    assert all(len(selection["scores"][c]) == learned for c in selection["scores"])
     client = SessionClient.start(zsession, "lena", SessionOptions(seed=2))
     try:
         assert client.started["model_version"] == model["version"]
@@ -256,3 +260,28 @@ def test_sessions_refuse_the_reserved_name(zsession):
     with pytest.raises(ProtocolError) as info:
         SessionClient.start(zsession, "olga", SessionOptions(session="model"))
     assert info.value.code == "bad_key"
+
+
+def test_a_restarted_learner_serves_what_the_evidence_had_chosen(tmp_path):
+    from types import SimpleNamespace
+
+    from learners.selection import Selection
+
+    chosen = Selection()
+    for value in (0.9, 0.85, 0.95):
+        chosen.add({"learned": value, "default_routes": 0.5, "default_straight": 0.5})
+    assert chosen.served == "learned"
+    with Store(tmp_path / "assist.db") as store:
+        store.save_model("rita", goal_learner.KIND, {"weights": [1.0] * N_FEATURES}, {})
+        store.save_model(
+            "rita",
+            goal_learner.KIND,
+            {"weights": [1.0] * N_FEATURES},
+            {"selection": chosen.as_dict()},
+        )
+        service = SimpleNamespace(learners={}, selections={})  # the state a restart rebuilds
+        goal_learner.GoalLearnerService._learner(service, store, "rita")
+        assert service.selections["rita"].served == "learned"
+        assert service.selections["rita"].scores == chosen.scores
+        goal_learner.GoalLearnerService._learner(service, store, "newcomer")
+        assert service.selections["newcomer"].served == "default_straight"
