@@ -315,7 +315,7 @@ class GoalLearnerService(ServiceNode):
                 with contextlib.suppress(StoreError):
                     model = store.model(user, KIND, demo["model_version"])
                     weights, learned = served_weights(model["params"])
-            history = [r["reference"]["settled_at"] for r in store.feedback(user)]
+            history = store.reference_settled(user)
             body = episode_feedback(
                 demo,
                 demo["at_goal"],

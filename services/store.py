@@ -631,6 +631,14 @@ class Store:
         rows = self.db["feedback"].rows_where("user = ?", [user], order_by="id")
         return [json.loads(r["body"]) for r in rows]
 
+    def reference_settled(self, user: str) -> list[float]:
+        """A user's t_c under the reference predictor, episode by episode, oldest first: their
+        record for the next report, read from its column (not the reports' bodies)."""
+        rows = self.db.execute(
+            "SELECT reference_settled_at FROM feedback WHERE user = ? ORDER BY id", [user]
+        ).fetchall()
+        return [r[0] for r in rows]
+
     # --- guesses ---------------------------------------------------------------------------
 
     def add_guess(self, guess: dict, params: dict, metrics: dict) -> int:

@@ -401,6 +401,7 @@ def test_feedback_is_stored_with_its_demo_or_not_at_all(store, rng):
     assert row["demo"] == row_id and row["demo_id"] == demo["demo_id"]
     assert row["settled_at"] == 0.4 and row["tip_kind"] == feedback["tip_kind"]
     assert store.export("alice")["feedback"] == [feedback]
+    assert store.reference_settled("alice") == [feedback["reference"]["settled_at"]]
     second = make_demo(rng, episode=1)
     bad = feedback_of(second)
     bad["live"]["legibility"] = float("nan")
