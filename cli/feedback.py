@@ -59,6 +59,7 @@ def plot(reports: list[dict], user: str, path: Path) -> None:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
 
     figure, (history, strip) = plt.subplots(1, 2, figsize=(11, 4))
     episodes = range(1, len(reports) + 1)
@@ -70,6 +71,7 @@ def plot(reports: list[dict], user: str, path: Path) -> None:
         label="reference (default weights)",
     )
     history.set(xlabel="episode", ylabel="t_c (lower is clearer)", ylim=(-0.02, 1.02))
+    history.xaxis.set_major_locator(MaxNLocator(integer=True))
     history.set_title(f"{user}: when the robot knew the goal")
     history.legend()
     latest = reports[-1]
@@ -103,6 +105,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"{args.user}: no feedback yet (it comes with episodes that end at a goal)")
     else:
         print("\n".join(table(reports)))
+    sys.stdout.flush()  # the table before the note on stderr
     if reports and not args.no_plot:
         path = args.plot or Path(f"{args.user}-feedback.png")
         plot(reports, args.user, path)
