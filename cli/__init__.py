@@ -6,7 +6,7 @@ assist demo --quick --json    # a small run, one JSON object on stdout
 assist up                     # every service on loopback peers, until Ctrl-C
 assist status                 # which services are alive, and their counters
 assist simulate --users 2     # simulated users as Zenoh clients of running services
-assist drive --user alice     # teleoperate from the keyboard, with live belief bars
+assist drive --user alice     # teleoperate from the keyboard: the prediction, feedback
 assist guess --user alice     # guess the robot's goal: it learns how you read motion
 assist view alice SESSION     # watch a running session in a PyBullet window
 assist router                 # a Zenoh router (for services and clients in client mode)

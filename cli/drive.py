@@ -16,7 +16,7 @@ from cli.view import viewer_process
 from services.bus import add_zenoh_flags
 
 NAME = "drive"
-HELP = "teleoperate from the keyboard, with live belief bars"
+HELP = "teleoperate from the keyboard, seeing what the robot predicts (and feedback)"
 DESCRIPTION = (
     "Start a session for USER on the running services and steer the arm from the keyboard, "
     "watching the goal the robot predicts (--bars: its belief in every goal) and where each "
