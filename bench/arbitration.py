@@ -20,13 +20,13 @@ argmax is the goal, on unassisted episodes of the same user in scenes the sessio
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
-from bench.common import add_run_flags
+from bench.common import add_run_flags, run_jobs
 from bench.learning import accuracy
 from cli.args import integer
 from cli.progress import progress_bar
@@ -221,23 +221,13 @@ def summarize(results: list[dict], config: ArbitrationConfig) -> dict:
         },
         "adaptive_within_5pct_of_best": within,
         "adaptive_below_both": total["adaptive"] < min(total["timid"], total["aggressive"]),
-        "config": {
-            "users": config.users,
-            "episodes": config.episodes,
-            "wrong_starts": config.wrong_starts,
-            "held_out": config.held_out,
-            "seed": config.seed,
-        },
+        "config": {k: v for k, v in dataclasses.asdict(config).items() if k != "workers"},
     }
 
 
 def run(config: ArbitrationConfig, progress=None) -> tuple[dict, list[dict]]:
-    results = []
-    with ProcessPoolExecutor(max_workers=config.workers) as pool:
-        for result in pool.map(run_user, [(i, config) for i in range(config.users)]):
-            results.append(result)
-            if progress is not None:
-                progress.update(1)
+    jobs = [(i, config) for i in range(config.users)]
+    results = run_jobs(run_user, jobs, config.workers, progress)
     return summarize(results, config), results
 
 

@@ -24,6 +24,20 @@ def add_run_flags(parser, seed: int, workers: int, plot: str, what: str) -> None
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def run_jobs(function, jobs: list, workers: int, progress=None) -> list:
+    """`function` on each job in a pool of `workers` processes, results in the jobs' order;
+    `progress` (a bar) counts each one done."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    results = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for result in pool.map(function, jobs):
+            results.append(result)
+            if progress is not None:
+                progress.update(1)
+    return results
+
+
 def percentiles(samples, *qs: float) -> list[float]:
     if len(samples) == 0:
         return [float("nan")] * len(qs)

@@ -27,13 +27,13 @@ completion time of the learning users, per arm.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
-from bench.common import add_run_flags
+from bench.common import add_run_flags, run_jobs
 from cli.args import integer
 from cli.progress import progress_bar
 from learners.arbitration import ARBITRATION_MODES
@@ -236,24 +236,12 @@ def summarize(results: list[dict], config: TrainingConfig) -> dict:
             },
             "stubborn_tc": {arm: curve(stubborn, arm) for arm in ARMS},
         },
-        "config": {
-            "users": config.users,
-            "stubborn": config.stubborn,
-            "episodes": config.episodes,
-            "pretest": config.pretest,
-            "seed": config.seed,
-            "arbitration": config.arbitration,
-        },
+        "config": {k: v for k, v in dataclasses.asdict(config).items() if k != "workers"},
     }
 
 
 def run(config: TrainingConfig, progress=None) -> tuple[dict, list[dict]]:
-    results = []
-    with ProcessPoolExecutor(max_workers=config.workers) as pool:
-        for result in pool.map(run_user, jobs(config)):
-            results.append(result)
-            if progress is not None:
-                progress.update(1)
+    results = run_jobs(run_user, jobs(config), config.workers, progress)
     return summarize(results, config), results
 
 

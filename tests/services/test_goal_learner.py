@@ -162,6 +162,10 @@ def deliver(zsession, demo: dict, payload: bytes | None = None) -> dict:
         ),
         ({"goals": ["a", "b"]}, "wrong_schema"),
         ({"demo_id": None}, "wrong_schema"),
+        # the arm's columns: a joint too many, a row too few, an opening that is no number
+        ({"joints": [[0.0] * 8] * 5, "aperture": [0.04] * 5}, "wrong_schema"),
+        ({"joints": [[0.0] * 7] * 4, "aperture": [0.04] * 5}, "out_of_range"),
+        ({"joints": [[0.0] * 7] * 5, "aperture": ["wide"] * 5}, "wrong_schema"),
     ],
 )
 def test_bad_demos_are_refused_and_change_no_model(zsession, change, code):
