@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+
+from learners.features import DEFAULT_WEIGHTS
+from learners.prediction import GoalPredictor
+from learners.replay import EpisodeReplay
+from sim.scenes import make_scene
+
+DT = 1 / 30
+
+
+def wandering_demo(scene, rng: np.random.Generator, ticks: int = 150) -> dict:
+    """A hand that heads for a goal over the wall, pauses, turns and jitters: every branch
+    of the predictor's update (idle, turning, inside an approach, capped) gets exercised."""
+    goal = scene.goal_set().goals[0].grasps[0]
+    here, quat = scene.start_position.copy(), scene.start_orientation.copy()
+    positions, orientations, twists = [], [], []
+    for t in range(ticks):
+        target = goal.pregrasp if t < ticks // 2 else goal.position
+        linear = np.clip((target - here) * 2.0, -0.25, 0.25) + rng.normal(0, 0.02, 3)
+        if 40 <= t < 50:
+            linear = np.zeros(3)  # idle
+        angular = rng.normal(0, 0.3, 3) if t % 7 == 0 else np.zeros(3)
+        positions.append(here.copy())
+        orientations.append(quat.copy())
+        twists.append(np.concatenate([linear, angular]))
+        here = here + linear * DT
+    return {
+        "position": np.array(positions),
+        "orientation": np.array(orientations),
+        "user_twist": np.array(twists),
+        "dt": DT,
+    }
+
+
+def live_beliefs(scene, demo, weights, routes: bool) -> np.ndarray:
+    obstacles = scene.obstacles if routes else None
+    predictor = GoalPredictor(scene.goal_set(), weights, obstacles=obstacles)
+    out = []
+    for p, q, u in zip(demo["position"], demo["orientation"], demo["user_twist"], strict=True):
+        out.append(predictor.update(p, q, u[:3], u[3:], DT).copy())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("routes", [True, False])
+def test_a_replay_is_the_live_predictor_tick_for_tick_under_every_weight_vector(routes):
+    rng = np.random.default_rng(3)
+    scene = make_scene(11, "wall")
+    demo = wandering_demo(scene, rng)
+    weights = np.stack([DEFAULT_WEIGHTS, rng.uniform(0, 1, 7), [0.2, 0.5, 0, 0.3, 1.0, 0.4, 0.8]])
+    replayed = EpisodeReplay(scene, demo, routes=routes).posteriors(weights)
+    assert replayed.shape == (3, len(demo["position"]), len(scene.objects))
+    for v, w in enumerate(weights):
+        np.testing.assert_allclose(replayed[v], live_beliefs(scene, demo, w, routes), atol=1e-9)
+
+
+def test_bad_weights_and_an_empty_episode_are_refused():
+    scene = make_scene(11, "wall")
+    demo = wandering_demo(scene, np.random.default_rng(0), ticks=5)
+    with pytest.raises(ValueError, match="weights"):
+        EpisodeReplay(scene, demo).posteriors(np.array([[-1.0, 0, 0, 0, 0, 0, 0]]))
+    empty = {**demo, "user_twist": np.zeros((0, 6))}
+    with pytest.raises(ValueError, match="ticks"):
+        EpisodeReplay(scene, empty)
+
+
+def test_a_strided_replay_is_the_predictor_fed_each_block_of_input_at_once():
+    rng = np.random.default_rng(5)
+    scene = make_scene(4, "wall")
+    demo = wandering_demo(scene, rng, ticks=61)
+    w = rng.uniform(0, 1, 7)
+    replay = EpisodeReplay(scene, demo, stride=4)
+    replayed = replay.posteriors(w[None])[0]
+    predictor = GoalPredictor(scene.goal_set(), w, obstacles=scene.obstacles)
+    expected = []
+    for start in range(0, 61, 4):
+        block = demo["user_twist"][start : start + 4]
+        moved = block.sum(axis=0) / len(block)
+        expected.append(
+            predictor.update(
+                demo["position"][start],
+                demo["orientation"][start],
+                moved[:3],
+                moved[3:],
+                DT * len(block),
+            ).copy()
+        )
+    np.testing.assert_allclose(replayed, np.array(expected), atol=1e-9)
+    assert replay.weights_per_step.tolist() == [4.0] * 15 + [1.0]
