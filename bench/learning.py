@@ -94,7 +94,7 @@ def accuracy(
     return right / max(1, demo["ticks"])
 
 
-def _episode(job: UserJob, kind: int, k: int, params, weights, assist_wrong: bool):
+def record_episode(job: UserJob, kind: int, k: int, params, weights, assist_wrong: bool):
     """One recorded episode of the user: (scene, demo)."""
     rng = np.random.default_rng(_episode_seed(job, kind, k))
     world = open_world(int(rng.integers(2**31)), job.config.scenes)
@@ -118,7 +118,7 @@ def _episode(job: UserJob, kind: int, k: int, params, weights, assist_wrong: boo
     return scene, demo
 
 
-def _wire_demo(demo: dict, scene, user: str, episode: int) -> dict:
+def wire_demo(demo: dict, scene, user: str, episode: int) -> dict:
     """The demo as the store keeps one from the wire."""
     out = {k: demo[k] for k in ("outcome", "at_goal", "ticks", "dt", "arbitration")}
     out.update({k: demo[k].tolist() for k in ("time", "position", "orientation")})
@@ -134,6 +134,9 @@ def _wire_demo(demo: dict, scene, user: str, episode: int) -> dict:
         model_version=None,
         alpha=demo["alpha"].tolist(),
     )
+    for name in ("joints", "aperture"):
+        if demo.get(name) is not None:
+            out[name] = np.asarray(demo[name]).tolist()
     return out
 
 
@@ -165,7 +168,7 @@ def _learn(
         weights = learned_weights(learner)
         if store is not None:
             started = time.perf_counter()
-            store.add_demo(_wire_demo(demo, scene, user, k), weight=weight, reason=reason)
+            store.add_demo(wire_demo(demo, scene, user, k), weight=weight, reason=reason)
             timings["demo_write_ms"].append((time.perf_counter() - started) * 1e3)
             started = time.perf_counter()
             store.save_model(
@@ -186,10 +189,14 @@ def run_user(job: UserJob) -> dict:
     rng = np.random.default_rng(_episode_seed(job, 0, 0))
     params = sample_user(job.strategy, rng)
     true_weights = sample_true_weights(job.strategy, rng)
-    held_out = [_episode(job, 1, k, params, true_weights, False) for k in range(config.held_out)]
+    held_out = [
+        record_episode(job, 1, k, params, true_weights, False) for k in range(config.held_out)
+    ]
     n_bent = round(config.corrupted_fraction * config.demos) if job.corrupted else 0
     bent = set(rng.choice(config.demos, size=n_bent, replace=False).tolist())
-    demos = [_episode(job, 2, k, params, true_weights, k in bent) for k in range(config.demos)]
+    demos = [
+        record_episode(job, 2, k, params, true_weights, k in bent) for k in range(config.demos)
+    ]
     timings = {k: [] for k in ("update_ms", "demo_write_ms", "model_write_ms", "kept")}
 
     def score(weights: np.ndarray, beta: float = DEFAULT_BETA, routes: bool = True) -> float:

@@ -28,6 +28,8 @@ BENCHES = {
     "without it",
     "arbitration": "fixed timid and aggressive against adaptive arbitration in learning "
     "sessions of easy and hard tasks, some starting wrong",
+    "eval": "offline evaluation of a store of simulated users' demos and model versions, "
+    "timed, and its LeRobot export",
     "faults": "joint limits, deadman, demos, order, leases and stopping under kills and "
     "extreme input",
 }

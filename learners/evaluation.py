@@ -9,6 +9,13 @@ goal is known, and a paired bootstrap for comparing two predictors on the same e
     brier              the mean over ticks of sum_g (P(g) - [g = true])^2
     calibration_error  expected calibration error of the top goal's probability: |accuracy -
                        confidence| in BINS confidence bins, weighted by their ticks
+
+Observer models predict a guess (one of the goals, or "not sure"): `guess_scores` gives the
+log-loss and whether the most probable answer was the one given.
+
+Which version to make current (`recommend`): the newest version whose per-episode gain in
+mean log P over the default weights has a bootstrap interval above zero, on at least
+MIN_EPISODES episodes it had not seen; none if no version has earned that.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ from learners.transparency import settled_fraction
 
 BINS = 10
 BOOTSTRAP = 2000
+MIN_EPISODES = 5
 FLOOR = 1e-12  # a probability of 0 counts as this in the log
 
 
@@ -59,21 +67,65 @@ def brier(posterior: np.ndarray, goal: int) -> float:
     return float(np.mean(np.sum((posterior - truth) ** 2, axis=1)))
 
 
+def calibration_bins(confidence: np.ndarray, right: np.ndarray, bins: int = BINS) -> np.ndarray:
+    """Per confidence bin: (count, sum of confidence, count right), (bins, 3); bins of many
+    episodes add up, so the pooled calibration error needs no episode kept."""
+    confidence = np.asarray(confidence, dtype=float)
+    which = np.minimum((confidence * bins).astype(int), bins - 1)
+    out = np.zeros((bins, 3))
+    np.add.at(out[:, 0], which, 1.0)
+    np.add.at(out[:, 1], which, confidence)
+    np.add.at(out[:, 2], which, np.asarray(right, dtype=float))
+    return out
+
+
+def error_of_bins(totals: np.ndarray) -> float:
+    """Expected calibration error from summed `calibration_bins`."""
+    count = totals[:, 0]
+    used = count > 0
+    if not used.any():
+        return float("nan")
+    gap = np.abs(totals[used, 2] - totals[used, 1]) / count[used]
+    return float(np.sum(count[used] / count.sum() * gap))
+
+
+def belief_bins(posterior: np.ndarray, goal: int, bins: int = BINS) -> np.ndarray:
+    posterior = _checked(posterior, goal)
+    return calibration_bins(posterior.max(axis=1), posterior.argmax(axis=1) == goal, bins)
+
+
 def calibration_error(posteriors: list[np.ndarray], goals: list[int], bins: int = BINS) -> float:
     """Expected calibration error of the top goal's probability over many episodes' ticks."""
-    confidence, right = [], []
-    for posterior, goal in zip(posteriors, goals, strict=True):
-        posterior = _checked(posterior, goal)
-        confidence.append(posterior.max(axis=1))
-        right.append(posterior.argmax(axis=1) == goal)
-    conf, hit = np.concatenate(confidence), np.concatenate(right)
-    which = np.minimum((conf * bins).astype(int), bins - 1)
-    error = 0.0
-    for b in range(bins):
-        inside = which == b
-        if np.any(inside):
-            error += inside.mean() * abs(hit[inside].mean() - conf[inside].mean())
-    return float(error)
+    totals = sum(
+        (belief_bins(p, g, bins) for p, g in zip(posteriors, goals, strict=True)),
+        np.zeros((bins, 3)),
+    )
+    return error_of_bins(totals)
+
+
+def episode_scores(posterior: np.ndarray, goal: int) -> dict:
+    """Every per-episode figure of a belief (T, G) whose true goal is `goal`."""
+    posterior = _checked(posterior, goal)
+    return {
+        "mean_log_p": mean_log_p(posterior, goal),
+        "accuracy": float(np.mean(posterior.argmax(axis=1) == goal)),
+        "accuracy_by_seen": accuracy_by_seen(posterior, goal),
+        "settled_at": settled_at(posterior, goal),
+        "brier": brier(posterior, goal),
+    }
+
+
+def guess_scores(predictive: np.ndarray, answer: int) -> dict:
+    """A guess's log-loss under a predicted answer distribution, and whether the most
+    probable answer was the one given."""
+    predictive = np.asarray(predictive, dtype=float)
+    if predictive.ndim != 1 or not 0 <= answer < len(predictive):
+        raise ValueError(f"need an answer distribution and an answer in it, got {answer}")
+    return {
+        "log_loss": float(-np.log(max(predictive[answer], FLOOR))),
+        "right": bool(int(np.argmax(predictive)) == answer),
+        "confidence": float(predictive.max()),
+    }
 
 
 def paired_bootstrap(
@@ -89,3 +141,11 @@ def paired_bootstrap(
     means = differences[picks].mean(axis=1)
     low, high = np.percentile(means, [2.5, 97.5])
     return float(differences.mean()), float(low), float(high)
+
+
+def recommend(gains: dict[int, tuple[int, float, float]]) -> int | None:
+    """The version to make current from each version's (episodes, mean gain, interval low)
+    over the default weights: the newest whose interval is above zero on at least
+    MIN_EPISODES unseen episodes; None if none has earned it."""
+    earned = [v for v, (n, _, low) in gains.items() if n >= MIN_EPISODES and low > 0.0]
+    return max(earned) if earned else None

@@ -15,6 +15,7 @@ and the guess at the press.
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Sequence
 
 import numpy as np
@@ -28,6 +29,12 @@ RESAMPLE_BELOW = 0.5  # of the particles: the effective sample size that trigger
 SHRINK = 0.15  # Liu-West h: the kernel's share of the cloud's spread
 
 Observation = tuple[np.ndarray, int]  # (features (G, 3), answer index; G is "not sure")
+
+
+def user_seed(user: str) -> int:
+    """A user's belief draws its particles from this seed: the same user, the same belief
+    (the legibility service's, and offline evaluation's replay of it)."""
+    return zlib.crc32(user.encode())
 
 
 def answer_observations(features: np.ndarray, answer: int) -> list[Observation]:

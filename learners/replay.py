@@ -40,9 +40,9 @@ _REFERENCE = {
 
 class EpisodeReplay:
     """An episode's user input, ready to be replayed under any weights, along the scene's
-    clear routes (`routes`) or straight lines to the grasps."""
+    clear routes or straight lines to the grasps (the route geometry made on first use)."""
 
-    def __init__(self, scene: Scene, demo: dict, routes: bool = True, stride: int = 1):
+    def __init__(self, scene: Scene, demo: dict, stride: int = 1):
         position = np.asarray(demo["position"], dtype=float)
         orientation = np.asarray(demo["orientation"], dtype=float)
         twist = np.asarray(demo["user_twist"], dtype=float)
@@ -62,50 +62,49 @@ class EpisodeReplay:
         self.goals = scene.goal_set()
         self.steps, self.dt = len(twist), dt
         moved = twist[:, :3] * dt[:, None]
-        after = position + moved
+        self._poses = (position, position + moved)  # now, and after the step's input
         self._moved_sq = np.einsum("tk,tk->t", moved, moved)
         self._angular_sq = np.einsum("tk,tk->t", twist[:, 3:], twist[:, 3:])
         self._orientation = orientation
         self._angular = twist[:, 3:]
-        self._turned: np.ndarray | None = None  # orientation after each tick's turn, on demand
+        self._turned: np.ndarray | None = None  # orientation after each step's turn, on demand
+        self._obstacles = tuple(scene.obstacles)
         goals = self.goals
         self._approaches = np.array([gr.approach for g in goals.goals for gr in g.grasps])
-        pregrasps = goals.positions - PREGRASP_DISTANCE * self._approaches
-        self._routes = routes
-        obstacles = tuple(scene.obstacles) if routes else ()
-        # features (2, T, n_or_unique, S, F) of the pose now and after the input
-        if routes:
-            ends = np.hstack([pregrasps, goals.positions]).round(9)
-            _, first, place = np.unique(ends, axis=0, return_index=True, return_inverse=True)
-            self._place = place.reshape(-1)
-            points = [
-                route_points(p, pregrasps[first], goals.positions[first], obstacles)
-                for p in (position, after)
-            ]
-            self._features = np.stack([polyline_features(p) for p in points])
-            if obstacles:
-                feasible = route_feasible(points[0], obstacles)  # decided at the pose now
-                self._open = feasible | ~feasible.any(-1, keepdims=True)
-            else:
-                self._open = None
-            offset = np.stack([p[:, None, :] - pregrasps[None] for p in (position, after)])
-            depth = np.einsum("ptnk,nk->ptn", offset, self._approaches)
-            across = np.linalg.norm(offset - depth[..., None] * self._approaches, axis=-1)
-            self._inside = (
-                (depth > 0) & (depth < PREGRASP_DISTANCE + 0.02) & (across < APPROACH_RADIUS)
-            )
-        else:
-            self._place = None
-            self._open = None
-            self._inside = None
+        self._pregrasps = goals.positions - PREGRASP_DISTANCE * self._approaches
         hands = np.stack(
             [
-                np.broadcast_to(p[:, None, :], (self.steps, len(pregrasps), 3))
-                for p in (position, after)
+                np.broadcast_to(p[:, None, :], (self.steps, len(goals.positions), 3))
+                for p in self._poses
             ]
         )
         ends = np.broadcast_to(goals.positions, hands.shape)
         self._straight = polyline_features(np.stack([hands, ends], -2))  # (2, T, n, F)
+        self._route_geometry: tuple | None = None
+
+    def _routes(self) -> tuple:
+        """Route features (2, T, unique grasps, S, F), which routes are open (decided at the
+        pose now, as the predictor does), the map to grasps, and which poses are inside an
+        approach (straight in)."""
+        if self._route_geometry is None:
+            goals, pregrasps = self.goals, self._pregrasps
+            ends = np.hstack([pregrasps, goals.positions]).round(9)
+            _, first, place = np.unique(ends, axis=0, return_index=True, return_inverse=True)
+            points = [
+                route_points(p, pregrasps[first], goals.positions[first], self._obstacles)
+                for p in self._poses
+            ]
+            features = np.stack([polyline_features(p) for p in points])
+            open_ = None
+            if self._obstacles:
+                feasible = route_feasible(points[0], self._obstacles)
+                open_ = feasible | ~feasible.any(-1, keepdims=True)
+            offset = np.stack([p[:, None, :] - pregrasps[None] for p in self._poses])
+            depth = np.einsum("ptnk,nk->ptn", offset, self._approaches)
+            across = np.linalg.norm(offset - depth[..., None] * self._approaches, axis=-1)
+            inside = (depth > 0) & (depth < PREGRASP_DISTANCE + 0.02) & (across < APPROACH_RADIUS)
+            self._route_geometry = (features, open_, place.reshape(-1), inside)
+        return self._route_geometry
 
     def _rotation_angles(self) -> np.ndarray:
         """(2, T, n): the hand's angle to each grasp now and after the tick's turn."""
@@ -119,18 +118,19 @@ class EpisodeReplay:
         quats = self.goals.quats
         return np.stack([_rotations(q, quats) for q in (self._orientation, self._turned)])
 
-    def costs(self, weights: np.ndarray) -> np.ndarray:
+    def costs(self, weights: np.ndarray, routes: bool = True) -> np.ndarray:
         """Cost-to-go (V, 2, T, n) under each of V weight vectors, to each grasp."""
         w = np.stack([validate_weights(v) for v in np.atleast_2d(weights)])  # (V, F)
         plain = w.copy()
         plain[:, ROTATION] = 0.0
-        if self._routes:
-            route = np.einsum("ptusf,vf->vptus", self._features, plain)
-            if self._open is not None:
-                route = np.where(self._open[None, None], route, np.inf)
-            cost = route.min(-1)[..., self._place]
+        if routes:
+            features, open_, place, inside = self._routes()
+            route = np.einsum("ptusf,vf->vptus", features, plain)
+            if open_ is not None:
+                route = np.where(open_[None, None], route, np.inf)
+            cost = route.min(-1)[..., place]
             straight = np.einsum("ptnf,vf->vptn", self._straight, plain)
-            cost = np.where(self._inside[None], straight, cost)
+            cost = np.where(inside[None], straight, cost)
         else:
             cost = np.einsum("ptnf,vf->vptn", self._straight, plain)
         if np.any(w[:, ROTATION] > 0):
@@ -138,12 +138,16 @@ class EpisodeReplay:
         return cost
 
     def posteriors(
-        self, weights: np.ndarray, beta: float = DEFAULT_BETA, prior: np.ndarray | None = None
+        self,
+        weights: np.ndarray,
+        routes: bool = True,
+        beta: float = DEFAULT_BETA,
+        prior: np.ndarray | None = None,
     ) -> np.ndarray:
         """The belief (V, steps, G) after each step, under each of V weight vectors: what a
-        GoalPredictor with those weights (and its other defaults) would have said, fed the
-        same steps."""
-        to_go = self.goals.per_goal_min(self.costs(weights))  # (V, 2, T, G)
+        GoalPredictor with those weights (and its other defaults; `routes`: obstacles the
+        scene's, else None) would have said, fed the same steps."""
+        to_go = self.goals.per_goal_min(self.costs(weights, routes))  # (V, 2, T, G)
         evidence = -beta * (to_go[:, 1] - to_go[:, 0])  # (V, T, G)
         return belief_recursion(evidence, self._idle(), self.dt, prior)
 
@@ -159,46 +163,46 @@ def belief_recursion(
 ) -> np.ndarray:
     """The predictor's per-step update (forget toward the prior, faster when idle; add the
     evidence; normalise; cap the top goal) for V predictors at once: evidence (V, T, G) of
-    log-weights, idle and dt (T,). Returns the posteriors (V, T, G)."""
-    n_versions, ticks, n = evidence.shape
-    log_prior = np.log(np.full(n, 1.0 / n) if prior is None else prior / np.sum(prior))
+    log-weights, idle and dt (T,). Returns the posteriors (V, T, G).
+
+    In plain floats, one predictor at a time: over a handful of goals, numpy's cost per call
+    is most of the work, and this loop runs once per step of every replay."""
+    n_versions, _, n = evidence.shape
+    log_prior = np.log(np.full(n, 1.0 / n) if prior is None else prior / np.sum(prior)).tolist()
     cap = max(_REFERENCE["cap"], 1.0 / n)
     log_cap = math.log(cap)
     log_rest = math.log1p(-cap) if cap < 1.0 else -math.inf
     rates = _REFERENCE["forget_rate"] + np.where(idle, _REFERENCE["idle_rate"], 0.0)
-    keeps = np.exp(-rates * dt).tolist()
-    log_post = np.broadcast_to(log_prior, (n_versions, n)).copy()
+    keeps = [math.exp(-r * d) for r, d in zip(rates.tolist(), np.asarray(dt).tolist(), strict=True)]
+    share_of = {keep: [(1.0 - keep) * q for q in log_prior] for keep in set(keeps)}
     out = np.empty_like(evidence)
-    rows = np.arange(n_versions)
-    for t in range(ticks):
-        keep = keeps[t]
-        log_post = (log_post + evidence[:, t]) * keep + (1.0 - keep) * log_prior
-        top_value = log_post.max(axis=1, keepdims=True)
-        log_post = log_post - (
-            top_value + np.log(np.exp(log_post - top_value).sum(axis=1, keepdims=True))
-        )
+    for v in range(n_versions):
+        out[v] = _one_recursion(evidence[v].tolist(), keeps, share_of, log_prior, log_cap, log_rest)
+    return np.exp(out)
+
+
+def _one_recursion(evidence, keeps, share_of, log_prior, log_cap: float, log_rest: float):
+    """One predictor's log beliefs after each step (GoalPredictor.update and _capped)."""
+    exp, log = math.exp, math.log
+    n = len(log_prior)
+    post = list(log_prior)
+    out = []
+    for e, keep in zip(evidence, keeps, strict=True):
+        share = share_of[keep]
+        post = [(p + x) * keep + s for p, x, s in zip(post, e, share, strict=True)]
+        top = max(post)
+        z = top + log(sum(exp(p - top) for p in post))
+        post = [p - z for p in post]
         if n > 1:
-            log_post = _capped(log_post, rows, log_cap, log_rest)
-        out[:, t] = np.exp(log_post)
+            k = post.index(max(post))
+            if post[k] > log_cap:
+                others = post[:k] + post[k + 1 :]
+                most = max(others)
+                if most == -math.inf:  # the others underflowed: share the rest evenly
+                    post = [log_rest - log(n - 1)] * n
+                else:
+                    mass = most + log(sum(exp(p - most) for p in others))
+                    post = [p + (log_rest - mass) for p in post]
+                post[k] = log_cap
+        out.append(post)
     return out
-
-
-def _capped(log_post: np.ndarray, rows: np.ndarray, log_cap: float, log_rest: float):
-    """GoalPredictor._capped, for each row."""
-    top = log_post.argmax(axis=1)
-    over = log_post[rows, top] > log_cap
-    if not over.any():
-        return log_post
-    others = log_post.copy()
-    others[rows, top] = -np.inf
-    most = others.max(axis=1)
-    with np.errstate(invalid="ignore"):
-        mass = most + np.log(np.exp(others - most[:, None]).sum(axis=1))
-    n_others = log_post.shape[1] - 1
-    capped = np.where(
-        np.isfinite(most)[:, None],
-        log_post + (log_rest - mass)[:, None],
-        np.full_like(log_post, log_rest - math.log(n_others)),
-    )
-    capped[rows, top] = log_cap
-    return np.where(over[:, None], capped, log_post)

@@ -356,6 +356,8 @@ MODEL = Schema(
         "metrics": Field("any"),
         "created_at": Field("str"),
         "current": Field("bool"),
+        # the store's row id of the demo a goal model version was learned from
+        "learned_from": Field("int", nullable=True, required=False),
     },
 )
 MODEL_HISTORY = Schema(

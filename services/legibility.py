@@ -37,7 +37,6 @@ import logging
 import queue
 import threading
 import time
-import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,7 +44,7 @@ import zenoh
 
 from learners.geometry import quat_to_matrix
 from learners.observer import Layout, cue_features, layout_of
-from learners.observer_belief import PARTICLES, ObserverBelief, answer_observations
+from learners.observer_belief import PARTICLES, ObserverBelief, answer_observations, user_seed
 from learners.playback import JointMotion, end_rotation, hand_rotations, reach, track
 from learners.queries import Query, QuerySession, build_pool, press_features
 from learners.scene import Scene
@@ -118,11 +117,6 @@ def scene_pool(seed: int) -> ScenePool:
         features = cue_features(layout, shown)[query.stop_index]
         pool.append(dataclasses.replace(query, snippet=shown, features=features))
     return ScenePool(scene, layout, pool, start, played)
-
-
-def user_seed(user: str) -> int:
-    """A user's belief draws its particles from this seed: the same user, the same belief."""
-    return zlib.crc32(user.encode())
 
 
 def spread(belief: ObserverBelief) -> float:

@@ -37,7 +37,7 @@ import numpy as np
 from sqlite_utils import Database
 from sqlite_utils.migrations import Migrations
 
-from protocols.messages import MODEL, MODEL_HISTORY, OBSERVER, timestamp
+from protocols.messages import GOAL_WEIGHTS, MODEL, MODEL_HISTORY, OBSERVER, timestamp
 from protocols.schema import ProtocolError
 
 DB_ENV = "ASSIST_DB"
@@ -225,6 +225,21 @@ def m008_feedback(db: Database) -> None:
     db["feedback"].create_index(["user", "id"])
 
 
+@migrations()
+def m009_version_links(db: Database) -> None:
+    """Each goal model version links to the demo it was learned from, so a version can be
+    scored on the demos it had not seen (`assist eval`). Versions stored before the link
+    are given the user's newest demo stored by the time the version was made."""
+    db["models"].add_column("demo", int)
+    db.execute(
+        """UPDATE models SET demo = (
+               SELECT MAX(d.id) FROM demos d
+               WHERE d.user = models.user AND d.created_at <= models.created_at)
+           WHERE kind = ?""",
+        [GOAL_WEIGHTS],
+    )
+
+
 def _sidecar(path: Path, kind: str) -> int:
     """A lock file next to the store (a descriptor of it, not inherited by children)."""
     return os.open(f"{path}-{kind}.lock", os.O_RDWR | os.O_CREAT, 0o644)
@@ -297,7 +312,9 @@ def _model_texts(params: dict, metrics: dict) -> tuple[str, str]:
     return json.dumps(params, allow_nan=False), json.dumps(metrics, allow_nan=False)
 
 
-def _decode(shapes: dict, data: bytes) -> dict:
+def _decode(shapes: dict, data: bytes, arrays: bool = False) -> dict:
+    """The columns of a stored demo: lists (as on the wire), or with `arrays` read-only
+    numpy arrays (no copy: what offline evaluation reads by the hundred)."""
     raw = zlib.decompress(data)
     out, offset = {}, 0
     for name in (*DEMO_COLUMNS, *OPTIONAL_DEMO_COLUMNS):
@@ -308,7 +325,7 @@ def _decode(shapes: dict, data: bytes) -> dict:
         count = math.prod(shape)
         values = np.frombuffer(raw, dtype="<f8", count=count, offset=offset).reshape(shape)
         offset += 8 * count
-        out[name] = values.tolist()
+        out[name] = values if arrays else values.tolist()
     return out
 
 
@@ -470,7 +487,11 @@ class Store:
                 "model_version": demo.get("model_version"),
             }
             row_id = self._insert(conn, "demos", row)
-            version = None if model is None else self._new_version(conn, demo["user"], *texts)
+            version = (
+                None
+                if model is None
+                else self._new_version(conn, demo["user"], *texts, learned_from=row_id)
+            )
             if feedback is not None:
                 self._insert(
                     conn,
@@ -501,14 +522,14 @@ class Store:
             raise StoreError(f"no demo {demo_id}")
         return self._demo_of(rows[0])
 
-    def demos(self, user: str) -> list[dict]:
+    def demos(self, user: str, arrays: bool = False) -> list[dict]:
+        """A user's demos in the order they were stored (`arrays`: columns as numpy arrays)."""
         self._known(user)
-        return [
-            self._demo_of(r) for r in self.db["demos"].rows_where("user = ?", [user], order_by="id")
-        ]
+        rows = self.db["demos"].rows_where("user = ?", [user], order_by="id")
+        return [self._demo_of(r, arrays) for r in rows]
 
     @staticmethod
-    def _demo_of(row: dict) -> dict:
+    def _demo_of(row: dict, arrays: bool = False) -> dict:
         out = {
             k: row[k]
             for k in (
@@ -531,19 +552,31 @@ class Store:
         out["goals"] = json.loads(row["goals"])
         out["scene"] = json.loads(row["scene"]) if row.get("scene") else None
         out["model_version"] = row.get("model_version")
-        out.update(_decode(json.loads(row["shapes"]), row["data"]))
+        out.update(_decode(json.loads(row["shapes"]), row["data"], arrays))
         return out
 
     # --- model versions --------------------------------------------------------------------
 
-    def save_model(self, user: str, kind: str, params: dict, metrics: dict) -> int:
-        """A new version of a user's model, made current, in one transaction."""
+    def save_model(
+        self, user: str, kind: str, params: dict, metrics: dict, learned_from: int | None = None
+    ) -> int:
+        """A new version of a user's model, made current, in one transaction (`learned_from`:
+        the row id of the newest demo it learned from)."""
         texts = _model_texts(params, metrics)
         with self._transaction() as conn:
-            return self._new_version(conn, user, kind, *texts)
+            return self._new_version(conn, user, kind, *texts, learned_from=learned_from)
 
-    def _new_version(self, conn, user: str, kind: str, params: str, metrics: str) -> int:
-        """Inside a transaction: the user's next version of `kind`, made current."""
+    def _new_version(
+        self,
+        conn,
+        user: str,
+        kind: str,
+        params: str,
+        metrics: str,
+        learned_from: int | None = None,
+    ) -> int:
+        """Inside a transaction: the user's next version of `kind`, made current;
+        `learned_from`: the demo it was learned from."""
         self._ensure_user(conn, user)
         latest = conn.execute(
             "SELECT MAX(version) FROM models WHERE user = ? AND kind = ?", [user, kind]
@@ -556,6 +589,7 @@ class Store:
             "params": params,
             "metrics": metrics,
             "created_at": timestamp(),
+            "demo": learned_from,
         }
         self._insert(conn, "models", row)
         self._insert(
@@ -597,6 +631,7 @@ class Store:
             "metrics": json.loads(row["metrics"]),
             "created_at": row["created_at"],
             "current": row["version"] == current,
+            "learned_from": row.get("demo"),
         }
 
     def history(self, user: str, kind: str | None = None) -> list[dict]:

@@ -4,11 +4,17 @@ import numpy as np
 import pytest
 
 from learners.evaluation import (
+    MIN_EPISODES,
     accuracy_by_seen,
+    belief_bins,
     brier,
     calibration_error,
+    episode_scores,
+    error_of_bins,
+    guess_scores,
     mean_log_p,
     paired_bootstrap,
+    recommend,
     settled_at,
 )
 
@@ -50,3 +56,31 @@ def test_the_paired_bootstrap_brackets_the_mean_and_is_repeatable():
     assert nothing[1] < 0.0 < nothing[2]
     with pytest.raises(ValueError):
         paired_bootstrap(np.array([]))
+
+
+def test_calibration_bins_of_many_episodes_pool_like_their_ticks():
+    a = np.array([[0.95, 0.05], [0.05, 0.95]])
+    b = np.array([[0.75, 0.25]] * 3 + [[0.25, 0.75]])
+    pooled = belief_bins(a, 0) + belief_bins(b, 0)
+    assert error_of_bins(pooled) == pytest.approx(calibration_error([a, b], [0, 0]))
+    # 6 ticks: 0.95 bin (2 ticks, 1 right: gap 0.45), 0.75 bin (4 ticks, 3 right: gap 0)
+    assert error_of_bins(pooled) == pytest.approx(2 / 6 * 0.45)
+    assert math.isnan(error_of_bins(np.zeros((10, 3))))
+
+
+def test_an_episode_row_and_a_guess_by_hand():
+    row = episode_scores(BELIEF, 0)
+    assert row["accuracy"] == 0.5 and row["settled_at"] == pytest.approx(0.5)
+    assert row["mean_log_p"] == pytest.approx(mean_log_p(BELIEF, 0))
+    assert len(row["accuracy_by_seen"]) == 10
+    guess = guess_scores(np.array([0.5, 0.3, 0.2]), 1)
+    assert guess == {"log_loss": pytest.approx(-math.log(0.3)), "right": False, "confidence": 0.5}
+    with pytest.raises(ValueError):
+        guess_scores(np.array([0.5, 0.5]), 2)
+
+
+def test_the_newest_version_that_earned_it_is_recommended():
+    assert recommend({}) is None
+    assert recommend({1: (20, 0.3, 0.1), 2: (15, 0.4, 0.2), 3: (3, 0.9, 0.5)}) == 2  # 3: too few
+    assert recommend({1: (20, 0.3, -0.1)}) is None
+    assert recommend({1: (MIN_EPISODES, 0.3, 0.01)}) == 1

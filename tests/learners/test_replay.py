@@ -48,7 +48,7 @@ def test_a_replay_is_the_live_predictor_tick_for_tick_under_every_weight_vector(
     scene = make_scene(11, "wall")
     demo = wandering_demo(scene, rng)
     weights = np.stack([DEFAULT_WEIGHTS, rng.uniform(0, 1, 7), [0.2, 0.5, 0, 0.3, 1.0, 0.4, 0.8]])
-    replayed = EpisodeReplay(scene, demo, routes=routes).posteriors(weights)
+    replayed = EpisodeReplay(scene, demo).posteriors(weights, routes)
     assert replayed.shape == (3, len(demo["position"]), len(scene.objects))
     for v, w in enumerate(weights):
         np.testing.assert_allclose(replayed[v], live_beliefs(scene, demo, w, routes), atol=1e-9)

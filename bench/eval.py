@@ -1,0 +1,241 @@
+"""`assist bench eval`: offline evaluation of a store, and its export, timed and checked.
+
+A store is made the way the goal-learner makes one: for each strategy (direct, axis, over,
+around), simulated users whose routes come from hidden cost weights (sim.users.WeightedUser,
+as in `assist bench learning`) give DEMOS demonstrations in wall scenes, in PyBullet; the
+learner takes each one it keeps (the rejection rule, one max-margin re-fit), and every
+DEMOS / VERSIONS demos its weights are stored as a model version linked to the demo they
+were learned from. Then, timed:
+
+    eval_s       `assist eval` of every user (services/evaluate.py: prequential, every
+                 baseline, goal models), in this process
+    deterministic  a second evaluation gives the same eval.json, byte for byte
+    export       the store written as a LeRobot v3 dataset and read back (pyarrow)
+
+Per strategy: loglik_gain, the per-demo mean log P(true goal) of the newest version before
+each demo minus the default weights' (both along the scene's clear routes), with its
+bootstrap 95% interval's low end; accuracy.learned and .default on the same demos.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bench.common import add_run_flags, run_jobs
+from bench.learning import LearningConfig, UserJob, record_episode, wire_demo
+from cli.args import integer
+from cli.progress import progress_bar
+from learners.evaluation import paired_bootstrap
+from learners.features import FEATURE_NAMES
+from learners.goal_learning import add_demo, demo_weight, learned_weights, new_learner
+from protocols.messages import GOAL_WEIGHTS
+from services.evaluate import LEARNED, EvalOptions, evaluate
+from services.export import export_lerobot
+from services.store import Store
+from sim.users import STRATEGIES, sample_true_weights, sample_user
+
+EPISODE_KIND = 3  # bench.learning's seeds: 1 held out, 2 demos; these users' demos are 3
+
+
+@dataclass(frozen=True)
+class EvalBenchConfig:
+    users: int = 1  # per strategy
+    demos: int = 100  # per user
+    versions: int = 10  # per user
+    seed: int = 0
+    workers: int = 2
+    max_time: float = 30.0
+    scenes: str = "wall"
+
+
+def user_record(job: tuple[str, int, EvalBenchConfig]) -> dict:
+    """One simulated user's demos (as the store keeps them from the wire), the weight the
+    rejection rule gave each, and the weights of each version with the demo it follows."""
+    strategy, index, config = job
+    learning = LearningConfig(seed=config.seed, max_time=config.max_time, scenes=config.scenes)
+    user_job = UserJob(strategy, index, False, learning)
+    rng = np.random.default_rng([config.seed, STRATEGIES.index(strategy), index])
+    params = sample_user(strategy, rng)
+    true_weights = sample_true_weights(strategy, rng)
+    user = f"{strategy}-{index}"
+    every = max(1, config.demos // config.versions)
+    learner, demos, versions = new_learner(), [], []
+    for k in range(config.demos):
+        scene, demo = record_episode(user_job, EPISODE_KIND, k, params, true_weights, False)
+        weight, reason = demo_weight(
+            demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"]
+        )
+        if weight > 0:
+            goal = scene.goal_set().goals[demo["at_goal"]]
+            add_demo(learner, goal, scene.obstacles, demo["position"], demo["orientation"], weight)
+            learner.fit()
+        demos.append((wire_demo(demo, scene, user, k), weight, reason))
+        if (k + 1) % every == 0 and len(versions) < config.versions:
+            versions.append((k, learned_weights(learner).tolist(), learner.demos_seen))
+    return {
+        "user": user,
+        "strategy": strategy,
+        "true_weights": true_weights.tolist(),
+        "demos": demos,
+        "versions": versions,
+    }
+
+
+def write_store(path: str, records: list[dict]) -> int:
+    """The users' demos and versions into a store, in the order the learner made them;
+    returns the ticks stored."""
+    ticks = 0
+    with Store(path, writer=True) as store:
+        for record in records:
+            after = {k: (w, n) for k, w, n in record["versions"]}
+            for k, (demo, weight, reason) in enumerate(record["demos"]):
+                row, _ = store.add_demo(demo, weight=weight, reason=reason)
+                ticks += demo["ticks"]
+                if k in after:
+                    weights, seen = after[k]
+                    store.save_model(
+                        record["user"],
+                        GOAL_WEIGHTS,
+                        {"weights": weights, "features": list(FEATURE_NAMES), "served": "learned"},
+                        {"demos": seen},
+                        learned_from=row,
+                    )
+    return ticks
+
+
+def strategy_figures(body: dict, records: list[dict]) -> dict:
+    out = {}
+    for strategy in STRATEGIES:
+        users = [r["user"] for r in records if r["strategy"] == strategy]
+        rows = [
+            row
+            for u in users
+            for row in body["users"][u]["episodes"]
+            if not row["rejected"] and LEARNED in row["scores"]
+        ]
+        if not rows:
+            continue
+        gain = np.array(
+            [
+                r["scores"][LEARNED]["mean_log_p"] - r["scores"]["default"]["mean_log_p"]
+                for r in rows
+            ]
+        )
+        mean, low, _ = paired_bootstrap(gain, seed=0)
+        out[strategy] = {
+            "demos": len(rows),
+            "loglik_gain": round(mean, 4),
+            "loglik_gain_ci_low": round(low, 4),
+            "accuracy": {
+                "learned": round(
+                    float(np.mean([r["scores"][LEARNED]["accuracy"] for r in rows])), 4
+                ),
+                "default": round(
+                    float(np.mean([r["scores"]["default"]["accuracy"] for r in rows])), 4
+                ),
+            },
+        }
+    return out
+
+
+def run(config: EvalBenchConfig, folder: str, progress=None) -> dict:
+    jobs = [(s, i, config) for s in STRATEGIES for i in range(config.users)]
+    records = run_jobs(user_record, jobs, config.workers, progress)
+    path = os.path.join(folder, "bench.db")
+    store_ticks = write_store(path, records)
+    with Store(path) as store:
+        started = time.perf_counter()
+        body = evaluate(store, None, EvalOptions())
+        eval_s = time.perf_counter() - started
+        again = evaluate(store, None, EvalOptions())
+        versions = sum(len(store.history(u, GOAL_WEIGHTS)) for u in store.users())
+        demos = sum(len(r["demos"]) for r in records)
+        started = time.perf_counter()
+        exported = export_lerobot(store, Path(folder) / "dataset")
+    import pyarrow.parquet as pq
+
+    data = pq.read_table(os.path.join(folder, "dataset", "data", "chunk-000", "file-000.parquet"))
+    episodes = pq.read_table(
+        os.path.join(folder, "dataset", "meta", "episodes", "chunk-000", "file-000.parquet")
+    )
+    export_s = time.perf_counter() - started
+    text = json.dumps(body, allow_nan=False)
+    return {
+        "eval_s": round(eval_s, 3),
+        "versions": versions,
+        "demos": demos,
+        "strategies": strategy_figures(body, records),
+        "export": {
+            "episodes": episodes.num_rows,
+            "frames": data.num_rows,
+            "store_ticks": store_ticks,
+            "seconds": round(export_s, 3),
+            "written": exported.episodes,
+        },
+        "deterministic": text == json.dumps(again, allow_nan=False),
+        "config": asdict(config),
+    }
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    defaults = EvalBenchConfig()
+    parser.add_argument(
+        "--users", type=integer(1), default=defaults.users, help="users per strategy (1)"
+    )
+    parser.add_argument(
+        "--demos", type=integer(2), default=defaults.demos, help="demos per user (100)"
+    )
+    parser.add_argument(
+        "--versions", type=integer(1), default=defaults.versions, help="versions per user (10)"
+    )
+    parser.add_argument("--keep", help="keep the store here (a .db path) for `assist eval`")
+    add_run_flags(parser, defaults.seed, defaults.workers, "", "nothing")
+
+
+def main(options: argparse.Namespace) -> dict:
+    config = EvalBenchConfig(
+        users=options.users,
+        demos=options.demos,
+        versions=options.versions,
+        seed=options.seed,
+        workers=options.workers,
+    )
+    users = config.users * len(STRATEGIES)
+    with tempfile.TemporaryDirectory() as folder:
+        with progress_bar(users, options.json or options.no_progress, "user", "eval") as bar:
+            figures = run(config, folder, bar)
+        if options.keep:
+            import shutil
+
+            shutil.copyfile(os.path.join(folder, "bench.db"), options.keep)
+            figures["store"] = options.keep
+    return figures
+
+
+def report(figures: dict) -> list[str]:
+    lines = [
+        f"eval of {figures['versions']} versions x {figures['demos']} demos: "
+        f"{figures['eval_s']:.2f} s (deterministic: {figures['deterministic']})",
+        f"{'strategy':<8} {'demos':>6} {'gain':>8} {'ci low':>8} {'acc learned':>12} "
+        f"{'acc default':>12}",
+    ]
+    for name, row in figures["strategies"].items():
+        lines.append(
+            f"{name:<8} {row['demos']:>6} {row['loglik_gain']:>8.3f} "
+            f"{row['loglik_gain_ci_low']:>8.3f} {row['accuracy']['learned']:>12.3f} "
+            f"{row['accuracy']['default']:>12.3f}"
+        )
+    e = figures["export"]
+    lines.append(
+        f"export: {e['episodes']} episodes, {e['frames']} frames (store {e['store_ticks']} "
+        f"ticks) in {e['seconds']:.2f} s"
+    )
+    return lines

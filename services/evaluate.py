@@ -1,0 +1,527 @@
+"""Offline evaluation of stored models (`assist eval`): read the SQLite store, replay what
+each user did through each model version and baseline, and score it. No Zenoh, no services.
+
+Goal models: each demo's *user* input (not the blended command: the robot's share is no
+evidence of the user's goal) is replayed through the predictor of every version that had not
+seen it, and of each baseline, and scored against the goal the user reached
+(learners/evaluation.py). Which versions score which demos is the split:
+
+    prequential    a version scores the demos stored after the demo it was learned from
+                   (the default); `learned` scores each demo with the newest version before it
+    holdout:F      the last fraction F of the demos are held out; the versions learned
+                   before the first of them score them all (later ones saw some)
+
+Baselines: `default` (the default weights along the scene's clear routes: what learning is
+measured against), `straight` (the default weights along straight lines: what a new user is
+served), `uniform` (1/G throughout) and `nearest` (each tick, P(g) proportional to exp(-beta x
+the straight distance to g's nearest grasp): position alone, no evidence of progress).
+Demos the rejection rule dropped (weight 0) are scored and reported apart: the robot bent
+them. Demos that reached no goal have no truth to score against and are counted.
+
+Observer models: each guess is scored under every version made before it (and the prior and
+a uniform answer): the log-loss of what the user answered (a press when sure: every
+checkpoint's "not sure" and the press), and whether the most probable answer was theirs.
+
+The result is one JSON-ready dict whose numbers are rounded and whose order is fixed, so the
+same store gives the same bytes (bootstrap seeds derive from the seed and the names
+compared, not from the order of the work).
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from learners.evaluation import (
+    BINS,
+    belief_bins,
+    calibration_bins,
+    episode_scores,
+    error_of_bins,
+    guess_scores,
+    paired_bootstrap,
+    recommend,
+)
+from learners.features import DEFAULT_WEIGHTS, StraightLineCost
+from learners.observer_belief import ObserverBelief, answer_observations, user_seed
+from learners.prediction import DEFAULT_BETA
+from learners.replay import EpisodeReplay
+from learners.scene import Scene
+from learners.selection import STRIDE
+from protocols.messages import GOAL_WEIGHTS, OBSERVER
+from services.store import Store, StoreError
+
+SCHEMA = "assist.eval/1"
+KINDS = ("goal", "observer")
+GOAL_BASELINES = ("default", "straight", "uniform", "nearest")
+OBSERVER_BASELINES = ("prior", "uniform")
+LEARNED = "learned"  # per demo, the newest version before it
+DIGITS = 6
+
+
+class EvalError(ValueError):
+    """A request `assist eval` cannot answer: an unknown user or version, a bad split."""
+
+
+@dataclass(frozen=True)
+class EvalOptions:
+    kind: str = "goal"
+    versions: tuple[int | str, ...] | None = None  # None: every version; "latest" allowed
+    split: str = "prequential"
+    baselines: tuple[str, ...] | None = None  # None: every baseline of the kind
+    seed: int = 0
+    stride: int = STRIDE
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise EvalError(f"unknown kind {self.kind!r}: one of {', '.join(KINDS)}")
+        known = GOAL_BASELINES if self.kind == "goal" else OBSERVER_BASELINES
+        for name in self.baselines or ():
+            if name not in known:
+                raise EvalError(
+                    f"unknown baseline {name!r} for {self.kind} models: one of {', '.join(known)}"
+                )
+        split_of(self.split)
+
+    @property
+    def baseline_names(self) -> tuple[str, ...]:
+        if self.baselines is not None:
+            return self.baselines
+        return GOAL_BASELINES if self.kind == "goal" else OBSERVER_BASELINES
+
+
+def split_of(text: str) -> tuple[str, float | None]:
+    """("prequential", None) or ("holdout", F) from `prequential` / `holdout:F`."""
+    if text == "prequential":
+        return "prequential", None
+    name, _, fraction = text.partition(":")
+    try:
+        value = float(fraction)
+    except ValueError:
+        value = math.nan
+    if name != "holdout" or not 0.0 < value < 1.0:
+        raise EvalError(f"split must be prequential or holdout:F with 0 < F < 1, got {text!r}")
+    return "holdout", value
+
+
+def versions_of(text: str) -> tuple[int | str, ...]:
+    """`0,3,latest` -> (0, 3, "latest")."""
+    out: list[int | str] = []
+    for item in text.split(","):
+        item = item.strip()
+        if item == "latest":
+            out.append(item)
+        elif item.isdigit():
+            out.append(int(item))
+        else:
+            raise EvalError(f"a version is a number or latest, got {item!r}")
+    return tuple(out)
+
+
+def _round(value):
+    """Numbers rounded (NaN as None), recursively: stable bytes and valid JSON."""
+    if isinstance(value, dict):
+        return {k: _round(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_round(v) for v in value]
+    if isinstance(value, bool | int | str) or value is None:
+        return value
+    value = float(value)
+    return None if not math.isfinite(value) else round(value, DIGITS)
+
+
+def _seed(seed: int, *names: str) -> int:
+    return seed + zlib.crc32("/".join(names).encode())
+
+
+def _chosen(user: str, kind: str, models: list[dict], wanted) -> list[dict]:
+    """The versions asked for (0: the default weights, which is the `default` baseline)."""
+    if wanted is None:
+        return models
+    by_number = {m["version"]: m for m in models}
+    out = []
+    for item in wanted:
+        if item == 0:
+            continue
+        if item == "latest":
+            if not models:
+                raise EvalError(f"user {user!r} has no {kind} model versions")
+            item = models[-1]["version"]
+        if item not in by_number:
+            have = f"{min(by_number)}-{max(by_number)}" if by_number else "none"
+            raise EvalError(f"user {user!r} has no {kind} model version {item} (versions: {have})")
+        if by_number[item] not in out:
+            out.append(by_number[item])
+    return sorted(out, key=lambda m: m["version"])
+
+
+def _aggregate(rows: list[dict], bins: dict[str, np.ndarray], name: str) -> dict:
+    scored = [r["scores"][name] for r in rows if name in r["scores"]]
+    if not scored:
+        return {"episodes": 0}
+    by_seen = np.array([s["accuracy_by_seen"] for s in scored], dtype=float)
+    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as quiet:
+        quiet.filter(RuntimeWarning)
+        seen = np.nanmean(by_seen, axis=0)
+    return {
+        "episodes": len(scored),
+        "mean_log_p": float(np.mean([s["mean_log_p"] for s in scored])),
+        "accuracy": float(np.mean([s["accuracy"] for s in scored])),
+        "accuracy_by_seen": seen.tolist(),
+        "settled_at": float(np.mean([s["settled_at"] for s in scored])),
+        "brier": float(np.mean([s["brier"] for s in scored])),
+        "calibration_error": error_of_bins(bins[name]) if name in bins else None,
+    }
+
+
+def _compare(rows: list[dict], a: str, b: str, metric: str, seed: int) -> dict:
+    """a minus b on the episodes both scored: mean and 95% bootstrap interval."""
+    pairs = [r["scores"] for r in rows if a in r["scores"] and b in r["scores"]]
+    out = {"a": a, "b": b, "metric": metric, "episodes": len(pairs)}
+    if not pairs:
+        return {**out, "mean": None, "low": None, "high": None}
+    diff = np.array([p[a][metric] - p[b][metric] for p in pairs])
+    mean, low, high = paired_bootstrap(diff, _seed(seed, a, b, metric))
+    return {**out, "mean": mean, "low": low, "high": high}
+
+
+# --- goal models -----------------------------------------------------------------------------
+
+
+def _goal_predictors(demo: dict, routed: dict[str, np.ndarray], baselines, stride: int):
+    """Each predictor's belief (ticks, G) on a demo's user input: `routed`, weights to replay
+    along the scene's clear routes by name; and the baselines."""
+    scene = Scene.from_dict(demo["scene"])
+    replay = EpisodeReplay(scene, demo, stride=stride)
+    counts = replay.weights_per_step.astype(int)
+    routed = {"default": DEFAULT_WEIGHTS, **routed} if "default" in baselines else routed
+    beliefs: dict[str, np.ndarray] = {}
+    if routed:
+        replayed = replay.posteriors(np.stack(list(routed.values())))
+        for name, belief in zip(routed, replayed, strict=True):
+            beliefs[name] = np.repeat(belief, counts, axis=0)
+    if "straight" in baselines:
+        straight = replay.posteriors(DEFAULT_WEIGHTS[None], routes=False)[0]
+        beliefs["straight"] = np.repeat(straight, counts, axis=0)
+    goals = scene.goal_set()
+    if "uniform" in baselines:
+        beliefs["uniform"] = np.full((int(counts.sum()), len(goals.goals)), 1.0 / len(goals.goals))
+    if "nearest" in baselines:
+        cost = StraightLineCost(DEFAULT_WEIGHTS, goals.positions, goals.quats)
+        to_go = goals.per_goal_min(
+            cost.costs(np.asarray(demo["position"]), np.asarray(demo["orientation"]))
+        )
+        p = np.exp(-DEFAULT_BETA * (to_go - to_go.min(axis=1, keepdims=True)))
+        beliefs["nearest"] = p / p.sum(axis=1, keepdims=True)
+    return beliefs
+
+
+def _seen_by(model: dict, demo: dict) -> bool:
+    """Whether a version had this demo to learn from (by the link, else by the clock)."""
+    if model.get("learned_from") is not None:
+        return demo["id"] <= model["learned_from"]
+    return demo["created_at"] <= model["created_at"]
+
+
+def _score_demo(task) -> tuple[dict, dict]:
+    """One demo's scores and calibration bins under each predictor (in a worker process)."""
+    demo, goal, routed, learned, baselines, stride = task
+    weights = {k: np.asarray(v, dtype=float) for k, v in routed.items()}
+    beliefs = _goal_predictors(demo, weights, baselines, stride)
+    if learned is not None:
+        beliefs[LEARNED] = beliefs[learned]
+    scores = {name: episode_scores(b, goal) for name, b in beliefs.items()}
+    return scores, {name: belief_bins(b, goal) for name, b in beliefs.items()}
+
+
+def _map(function, tasks: list, workers: int, progress=None):
+    """`function` over tasks in order, in `workers` processes (1: here), counting each."""
+    if workers <= 1 or len(tasks) < 2:
+        for task in tasks:
+            yield function(task)
+            if progress is not None:
+                progress(1)
+        return
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for result in pool.map(function, tasks, chunksize=2):
+            yield result
+            if progress is not None:
+                progress(1)
+
+
+def evaluate_goal(
+    store: Store, user: str, options: EvalOptions, progress=None, workers: int = 1
+) -> dict:
+    models = store.history(user, GOAL_WEIGHTS)
+    chosen = _chosen(user, "goal", models, options.versions)
+    baselines = options.baseline_names
+    split, fraction = split_of(options.split)
+    demos = store.demos(user, arrays=True)
+    skipped = {"no_goal": 0, "no_scene": 0}
+    usable = []
+    for demo in demos:
+        if demo["at_goal"] is None:
+            skipped["no_goal"] += 1
+        elif not demo["scene"]:
+            skipped["no_scene"] += 1
+        else:
+            usable.append(demo)
+    held = usable
+    if split == "holdout":
+        first = len(usable) - max(1, round(fraction * len(usable))) if usable else 0
+        held = usable[first:]
+        if held:
+            chosen = [m for m in chosen if not _seen_by(m, held[0])]
+    tasks, newest_of = [], []
+    for demo in held:
+        eligible = [m for m in chosen if not _seen_by(m, demo)]
+        anchor = held[0] if split == "holdout" else demo  # what "before" means
+        earlier = [m for m in models if not _seen_by(m, anchor)]
+        newest = earlier[-1] if earlier else None
+        routed = {f"v{m['version']}": m["params"]["weights"] for m in eligible}
+        if newest is not None and f"v{newest['version']}" not in routed:
+            routed[f"v{newest['version']}"] = newest["params"]["weights"]
+        replayed = {k: demo[k] for k in ("position", "orientation", "user_twist", "dt", "scene")}
+        learned = None if newest is None else f"v{newest['version']}"
+        tasks.append((replayed, demo["at_goal"], routed, learned, baselines, options.stride))
+        newest_of.append(newest)
+    rows, bins, rejected_bins = [], {}, {}
+    for demo, newest, (scores, demo_bins) in zip(
+        held, newest_of, _map(_score_demo, tasks, workers, progress), strict=True
+    ):
+        rejected = float(demo["weight"]) <= 0.0
+        target = rejected_bins if rejected else bins
+        for name, counts in demo_bins.items():
+            target[name] = target.get(name, np.zeros((BINS, 3))) + counts
+        shown = [m for m in chosen if f"v{m['version']}" in scores]
+        rows.append(
+            {
+                "demo": demo["id"],
+                "demo_id": demo["demo_id"],
+                "session": demo["session"],
+                "episode": demo["episode"],
+                "goal": demo["at_goal"],
+                "ticks": demo["ticks"],
+                "weight": demo["weight"],
+                "rejected": rejected,
+                "reason": demo["weight_reason"],
+                "arbitration": demo["arbitration"],
+                "predicted_by": demo["model_version"],
+                "learned_version": None if newest is None else newest["version"],
+                "scores": {
+                    k: scores[k]
+                    for k in (*baselines, *(f"v{m['version']}" for m in shown), LEARNED)
+                    if k in scores
+                },
+            }
+        )
+    kept = [r for r in rows if not r["rejected"]]
+    dropped = [r for r in rows if r["rejected"]]
+    names = [*baselines, *(f"v{m['version']}" for m in chosen), LEARNED]
+    aggregates = {n: _aggregate(kept, bins, n) for n in names}
+    comparisons = []
+    for a in (*(f"v{m['version']}" for m in chosen), LEARNED):
+        for b in baselines:
+            comparisons.append(_compare(kept, a, b, "mean_log_p", options.seed))
+    gains = {}
+    if "default" in baselines:
+        for m in chosen:
+            c = _compare(kept, f"v{m['version']}", "default", "mean_log_p", options.seed)
+            if c["episodes"]:
+                gains[m["version"]] = (c["episodes"], c["mean"], c["low"])
+    current = next((m["version"] for m in models if m["current"]), None)
+    pick = recommend(gains)
+    return {
+        "kind": "goal",
+        "versions": [m["version"] for m in chosen],
+        "current": current,
+        "served": {m["version"]: m["params"].get("served", "learned") for m in chosen},
+        "demos": {
+            "stored": len(demos),
+            "scored": len(kept),
+            "rejected": len(dropped),
+            **skipped,
+        },
+        "aggregates": aggregates,
+        "rejected": {n: _aggregate(dropped, rejected_bins, n) for n in names},
+        "comparisons": comparisons,
+        "recommendation": {
+            "version": pick,
+            "current": current,
+            "reason": _reason(pick, current, "default weights"),
+        },
+        "episodes": rows,
+    }
+
+
+def _reason(pick: int | None, current: int | None, baseline: str) -> str:
+    if pick is None:
+        return f"no version beats the {baseline} with an interval above zero on enough unseen data"
+    if pick == current:
+        return f"version {pick} is current and the newest that beats the {baseline}"
+    return f"version {pick} is the newest that beats the {baseline} on data it had not seen"
+
+
+# --- observer models -------------------------------------------------------------------------
+
+
+def evaluate_observer(
+    store: Store, user: str, options: EvalOptions, progress=None, workers: int = 1
+) -> dict:
+    """Observer versions on the guesses they had not seen (`workers` unused: the replay of
+    a belief is sequential)."""
+    models = store.history(user, OBSERVER)
+    chosen = _chosen(user, "observer", models, options.versions)
+    guesses = store.guesses(user)
+    parents = {m["version"]: m["params"].get("parent") for m in models}
+    split, fraction = split_of(options.split)
+    held = guesses
+    made_at = {g["model_version"]: i for i, g in enumerate(guesses)}  # the guess that made it
+    if split == "holdout" and guesses:
+        first = len(guesses) - max(1, round(fraction * len(guesses)))
+        held = guesses[first:]
+        chosen = [m for m in chosen if made_at.get(m["version"], -1) < first]
+    beliefs = {}
+    for m in chosen:  # each version's belief: its lineage's guesses replayed in order
+        lineage, v = set(), m["version"]
+        while v is not None:
+            lineage.add(v)
+            v = parents.get(v)
+        belief = ObserverBelief.from_prior(user_seed(user))
+        for g in guesses:
+            if g["model_version"] in lineage:
+                belief.update(answer_observations(g["features"], g["answer"]))
+        beliefs[f"v{m['version']}"] = belief
+    prior = ObserverBelief.from_prior(user_seed(user))
+    rows, bins = [], {}
+    offset = len(guesses) - len(held)
+    for index, guess in enumerate(held, start=offset):
+        observations = answer_observations(guess["features"], guess["answer"])
+        answers = len(observations[-1][0]) + 1
+        predictors = {}
+        if "prior" in options.baseline_names:
+            predictors["prior"] = prior
+        for m in chosen:
+            if made_at.get(m["version"], -1) < index:
+                predictors[f"v{m['version']}"] = beliefs[f"v{m['version']}"]
+        scores = {}
+        for name, belief in predictors.items():
+            per = [guess_scores(belief.predictive(f), a) for f, a in observations]
+            scores[name] = {**per[-1], "log_loss": float(sum(p["log_loss"] for p in per))}
+        if "uniform" in options.baseline_names:
+            per = [guess_scores(np.full(answers, 1.0 / answers), a) for _, a in observations]
+            scores["uniform"] = {**per[-1], "log_loss": float(sum(p["log_loss"] for p in per))}
+        for name, s in scores.items():
+            bins[name] = bins.get(name, np.zeros((BINS, 3))) + calibration_bins(
+                np.array([s["confidence"]]), np.array([s["right"]])
+            )
+        rows.append(
+            {
+                "guess": guess["id"],
+                "session": guess["session"],
+                "query_index": guess["query_index"],
+                "answer": guess["answer"],
+                "stop": guess["query"].get("stop"),
+                "pressed_at": guess["pressed_at"],
+                "made_version": guess["model_version"],
+                "scores": scores,
+            }
+        )
+        if progress is not None:
+            progress(1)
+    names = [*options.baseline_names, *(f"v{m['version']}" for m in chosen)]
+    aggregates = {}
+    for name in names:
+        scored = [r for r in rows if name in r["scores"]]
+        if not scored:
+            aggregates[name] = {"guesses": 0}
+            continue
+        stops = np.array([r["stop"] if r["stop"] is not None else np.nan for r in scored])
+        right = np.array([r["scores"][name]["right"] for r in scored], dtype=float)
+        which = np.minimum((np.nan_to_num(stops, nan=-1) * BINS).astype(int), BINS - 1)
+        by_stop = [
+            float(right[(which == b) & np.isfinite(stops)].mean())
+            if np.any((which == b) & np.isfinite(stops))
+            else None
+            for b in range(BINS)
+        ]
+        aggregates[name] = {
+            "guesses": len(scored),
+            "log_loss": float(np.mean([r["scores"][name]["log_loss"] for r in scored])),
+            "accuracy": float(right.mean()),
+            "accuracy_by_stop": by_stop,
+            "calibration_error": error_of_bins(bins[name]),
+        }
+    comparisons = [
+        _compare(rows, b, f"v{m['version']}", "log_loss", options.seed)  # loss: b - a is a gain
+        for m in chosen
+        for b in options.baseline_names
+    ]
+    gains = {}
+    if "prior" in options.baseline_names:
+        for m in chosen:
+            c = _compare(rows, "prior", f"v{m['version']}", "log_loss", options.seed)
+            if c["episodes"]:
+                gains[m["version"]] = (c["episodes"], c["mean"], c["low"])
+    current = next((m["version"] for m in models if m["current"]), None)
+    pick = recommend(gains)
+    return {
+        "kind": "observer",
+        "versions": [m["version"] for m in chosen],
+        "current": current,
+        "guesses": {"stored": len(guesses), "scored": len(rows)},
+        "aggregates": aggregates,
+        "comparisons": comparisons,
+        "recommendation": {
+            "version": pick,
+            "current": current,
+            "reason": _reason(pick, current, "prior"),
+        },
+        "episodes": rows,
+    }
+
+
+def evaluate(
+    store: Store,
+    users: list[str] | None,
+    options: EvalOptions,
+    progress=None,
+    workers: int = 1,
+) -> dict:
+    """Every user's evaluation (or those named), as one JSON-ready, rounded dict; `workers`
+    processes replay the demos (the result does not depend on how many); `progress(n)` is
+    called as demos (or guesses) are done."""
+    known = store.users()
+    if users is None:
+        users = known
+    for user in users:
+        if user not in known:
+            raise EvalError(f"no user {user!r} in the store")
+    run = evaluate_goal if options.kind == "goal" else evaluate_observer
+    body = {
+        "schema": SCHEMA,
+        "kind": options.kind,
+        "split": options.split,
+        "baselines": list(options.baseline_names),
+        "seed": options.seed,
+        "stride": options.stride,
+        "users": {},
+    }
+    for user in users:
+        try:
+            body["users"][user] = run(store, user, options, progress, workers)
+        except StoreError as exc:
+            raise EvalError(str(exc)) from None
+    return _round(body)
+
+
+def work_of(store: Store, users: list[str] | None, kind: str) -> int:
+    """How many demos (or guesses) an evaluation will replay: for its progress bar."""
+    table = "demos" if kind == "goal" else "guesses"
+    users = store.users() if users is None else users
+    return sum(store.db[table].count_where("user = ?", [u]) for u in users)
