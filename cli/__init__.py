@@ -13,6 +13,7 @@ assist router                 # a Zenoh router (for services and clients in clie
 assist serve robot            # one service in the foreground (assist up runs them all)
 assist models list            # every user's current model in the store
 assist feedback --user alice  # a user's feedback after each episode: table and PNG
+assist eval --user alice       # each stored model version scored on what it had not seen
 assist export --out dataset   # the stored episodes as a LeRobot v3 dataset (or --format csv)
 assist bench tick --json      # one assistance tick: p50/p99 and length ratio
 """
@@ -27,6 +28,7 @@ from cli import (
     bench,
     demo,
     drive,
+    eval,
     export,
     feedback,
     guess,
@@ -51,6 +53,7 @@ COMMANDS = (
     router,
     models,
     feedback,
+    eval,
     export,
     bench,
 )

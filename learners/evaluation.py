@@ -13,9 +13,9 @@ goal is known, and a paired bootstrap for comparing two predictors on the same e
 Observer models predict a guess (one of the goals, or "not sure"): `guess_scores` gives the
 log-loss and whether the most probable answer was the one given.
 
-Which version to make current (`recommend`): the newest version whose per-episode gain in
-mean log P over the default weights has a bootstrap interval above zero, on at least
-MIN_EPISODES episodes it had not seen; none if no version has earned that.
+Which version to make current (`recommend`): one whose per-episode gain in mean log P over
+the default weights has a bootstrap interval above zero on at least MIN_EPISODES episodes it
+had not seen (the current one if it has, or is too new to judge and newer than those).
 """
 
 from __future__ import annotations
@@ -143,9 +143,32 @@ def paired_bootstrap(
     return float(differences.mean()), float(low), float(high)
 
 
-def recommend(gains: dict[int, tuple[int, float, float]]) -> int | None:
-    """The version to make current from each version's (episodes, mean gain, interval low)
-    over the default weights: the newest whose interval is above zero on at least
-    MIN_EPISODES unseen episodes; None if none has earned it."""
-    earned = [v for v, (n, _, low) in gains.items() if n >= MIN_EPISODES and low > 0.0]
-    return max(earned) if earned else None
+def recommend(
+    gains: dict[int, tuple[int, float, float]], current: int | None
+) -> tuple[int | None, str]:
+    """The version to make current, and why, from each version's (unseen episodes, mean
+    gain over the default weights, the gain's interval low) and the current version.
+
+    A version has earned its place when its interval is above zero on at least MIN_EPISODES
+    episodes it had not seen. The current version stays if it earned it, or if it is too new
+    to judge and newer than every version that earned it (it learned from more). Otherwise the
+    newest version that earned it; None when no version has."""
+    judged = {v for v, (n, _, _) in gains.items() if n >= MIN_EPISODES}
+    earned = sorted(v for v in judged if gains[v][2] > 0.0)
+    if current in judged:
+        if current in earned:
+            return current, f"v{current} is current and beats the default weights"
+        if earned:
+            return earned[-1], (
+                f"v{earned[-1]} is the newest version that beats the default weights; "
+                f"the current v{current} does not"
+            )
+        return None, "no version beats the default weights on the episodes it had not seen"
+    if not earned:
+        return None, "no version beats the default weights on enough episodes it had not seen"
+    if current is not None and current > earned[-1]:
+        return current, (
+            f"v{current} is current, too new to judge, and learned from more than "
+            f"v{earned[-1]}, the newest that beats the default weights"
+        )
+    return earned[-1], f"v{earned[-1]} is the newest version that beats the default weights"

@@ -30,6 +30,7 @@ compared, not from the order of the work).
 from __future__ import annotations
 
 import math
+import warnings
 import zlib
 from dataclasses import dataclass
 
@@ -163,8 +164,8 @@ def _aggregate(rows: list[dict], bins: dict[str, np.ndarray], name: str) -> dict
     if not scored:
         return {"episodes": 0}
     by_seen = np.array([s["accuracy_by_seen"] for s in scored], dtype=float)
-    with np.errstate(invalid="ignore"), np.testing.suppress_warnings() as quiet:
-        quiet.filter(RuntimeWarning)
+    with warnings.catch_warnings():  # a bin no episode reached is NaN, and says so
+        warnings.simplefilter("ignore", RuntimeWarning)
         seen = np.nanmean(by_seen, axis=0)
     return {
         "episodes": len(scored),
@@ -335,7 +336,7 @@ def evaluate_goal(
             if c["episodes"]:
                 gains[m["version"]] = (c["episodes"], c["mean"], c["low"])
     current = next((m["version"] for m in models if m["current"]), None)
-    pick = recommend(gains)
+    pick, reason = recommend(gains, current)
     return {
         "kind": "goal",
         "versions": [m["version"] for m in chosen],
@@ -350,21 +351,9 @@ def evaluate_goal(
         "aggregates": aggregates,
         "rejected": {n: _aggregate(dropped, rejected_bins, n) for n in names},
         "comparisons": comparisons,
-        "recommendation": {
-            "version": pick,
-            "current": current,
-            "reason": _reason(pick, current, "default weights"),
-        },
+        "recommendation": {"version": pick, "current": current, "reason": reason},
         "episodes": rows,
     }
-
-
-def _reason(pick: int | None, current: int | None, baseline: str) -> str:
-    if pick is None:
-        return f"no version beats the {baseline} with an interval above zero on enough unseen data"
-    if pick == current:
-        return f"version {pick} is current and the newest that beats the {baseline}"
-    return f"version {pick} is the newest that beats the {baseline} on data it had not seen"
 
 
 # --- observer models -------------------------------------------------------------------------
@@ -469,7 +458,7 @@ def evaluate_observer(
             if c["episodes"]:
                 gains[m["version"]] = (c["episodes"], c["mean"], c["low"])
     current = next((m["version"] for m in models if m["current"]), None)
-    pick = recommend(gains)
+    pick, reason = recommend(gains, current)
     return {
         "kind": "observer",
         "versions": [m["version"] for m in chosen],
@@ -480,7 +469,7 @@ def evaluate_observer(
         "recommendation": {
             "version": pick,
             "current": current,
-            "reason": _reason(pick, current, "prior"),
+            "reason": reason.replace("the default weights", "the prior"),
         },
         "episodes": rows,
     }

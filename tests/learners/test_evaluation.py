@@ -79,8 +79,17 @@ def test_an_episode_row_and_a_guess_by_hand():
         guess_scores(np.array([0.5, 0.5]), 2)
 
 
-def test_the_newest_version_that_earned_it_is_recommended():
-    assert recommend({}) is None
-    assert recommend({1: (20, 0.3, 0.1), 2: (15, 0.4, 0.2), 3: (3, 0.9, 0.5)}) == 2  # 3: too few
-    assert recommend({1: (20, 0.3, -0.1)}) is None
-    assert recommend({1: (MIN_EPISODES, 0.3, 0.01)}) == 1
+def test_the_recommendation_keeps_what_earned_it_and_never_the_unproven():
+    n = MIN_EPISODES
+    assert recommend({}, None) == (None, recommend({}, None)[1])
+    gains = {1: (20, 0.3, 0.1), 2: (15, 0.4, 0.2), 3: (3, 0.9, 0.5)}  # 3: too few to judge
+    assert recommend(gains, 4)[0] == 4  # too new to judge, and it learned from v2 on
+    assert recommend(gains, 3)[0] == 3
+    assert recommend(gains, 2)[0] == 2  # current, and it earned it
+    assert recommend(gains, 1)[0] == 1
+    failing = {1: (20, 0.3, 0.1), 2: (n, -0.2, -0.4)}
+    version, why = recommend(failing, 2)
+    assert version == 1 and "v2 does not" in why  # the current one was judged and failed
+    assert recommend({1: (20, 0.3, -0.1)}, 1)[0] is None
+    assert recommend({1: (20, 0.3, -0.1)}, None)[0] is None
+    assert recommend({1: (n, 0.3, 0.01)}, None)[0] == 1

@@ -59,6 +59,7 @@ def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
         "m006_every_demo_kept",
         "m007_guesses",
         "m008_feedback",
+        "m009_version_links",
     ]
 
 
@@ -327,7 +328,7 @@ def test_a_demo_and_its_version_are_stored_together_or_not_at_all(store, rng, mo
     with pytest.raises(ValueError):
         store.add_demo(make_demo(rng, user="hal"), model=bad)
 
-    def crash(*args):
+    def crash(*args, **kwargs):
         raise sqlite3.OperationalError("disk I/O error")
 
     monkeypatch.setattr(store, "_new_version", crash)

@@ -1,0 +1,260 @@
+"""assist eval on small stores made by hand: which version scores which demo, the figures
+against a direct replay, rejected demos apart, observer guesses, --apply, an old store, and
+the errors."""
+
+import json
+
+import numpy as np
+import pytest
+from sqlite_utils import Database
+
+from cli import main
+from learners.evaluation import MIN_EPISODES, mean_log_p
+from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
+from learners.observer_belief import ObserverBelief, answer_observations, user_seed
+from learners.prediction import GoalPredictor
+from learners.scene import Scene
+from protocols.messages import GOAL_WEIGHTS
+from services.eval_report import eval_text
+from services.evaluate import LEARNED, EvalError, EvalOptions, evaluate
+from services.store import Store, migrations
+from sim.scenes import make_scene
+
+DT = 0.01
+AXIS = [0.1, 1.0, 1.0, 1.0, 0.0, 0.0, 2.0]  # one axis at a time: what these demos do
+SEEDS = (3, 4, 5, 6, 10, 12, 14, 16)  # easy scenes whose axis reach the axis weights read
+
+
+def axis_demo(user: str, k: int, weight: float = 1.0) -> dict:
+    """A reach along x, then y, then z to a goal's pregrasp, then straight in: an axis user."""
+    rng = np.random.default_rng(k)
+    scene = make_scene(SEEDS[k % len(SEEDS)], "easy", 3)
+    goal = k % len(scene.objects)
+    grasp = scene.goal_set().goals[goal].grasps[0]
+    here, corner, corners = scene.start_position.copy(), scene.start_position.copy(), []
+    for axis in range(3):
+        corner = corner.copy()
+        corner[axis] = grasp.pregrasp[axis]
+        corners.append(corner)
+    positions, twists = [], []
+    for corner in [*corners, grasp.position]:
+        leg = corner - here
+        steps = max(1, round(float(np.linalg.norm(leg)) / (0.2 * DT)))
+        velocity = leg / (steps * DT)
+        for _ in range(steps):
+            positions.append(here.copy())
+            twists.append(np.concatenate([velocity + rng.normal(0, 0.01, 3), np.zeros(3)]))
+            here = here + velocity * DT
+    ticks = len(positions)
+    goals = len(scene.objects)
+    return {
+        "demo_id": f"{user}-{k}",
+        "user": user,
+        "session": "s",
+        "episode": k,
+        "outcome": "closed",
+        "at_goal": goal,
+        "ticks": ticks,
+        "dt": DT,
+        "arbitration": "timid",
+        "clock": "sim",
+        "goals": [o.name for o in scene.objects],
+        "scene": scene.to_dict(),
+        "model_version": None,
+        "time": (np.arange(ticks) * DT).tolist(),
+        "position": positions,
+        "orientation": np.tile(scene.start_orientation, (ticks, 1)).tolist(),
+        "user_twist": twists,
+        "command_twist": twists,
+        "posterior": np.full((ticks, goals), 1 / goals).tolist(),
+        "alpha": np.zeros(ticks).tolist(),
+        "_weight": weight,
+    }
+
+
+def store_of(path, demos: int, versions: dict[int, list[float]], user: str = "ann", rejected=()):
+    """`demos` axis demos; after demo k (0-based) the version of weights versions[k]."""
+    with Store(path) as store:
+        for k in range(demos):
+            demo = axis_demo(user, k)
+            demo.pop("_weight")
+            weight = 0.0 if k in rejected else 1.0
+            row, _ = store.add_demo(demo, weight=weight, reason="bent" if weight == 0 else "")
+            if k in versions:
+                params = {"weights": versions[k], "features": list(FEATURE_NAMES)}
+                store.save_model(user, GOAL_WEIGHTS, params, {"demos": k + 1}, learned_from=row)
+    return path
+
+
+def test_prequential_a_version_scores_only_the_demos_after_the_one_it_learned_from(tmp_path):
+    path = store_of(tmp_path / "a.db", 6, {1: AXIS, 3: DEFAULT_WEIGHTS.tolist()})
+    with Store(path) as store:
+        body = evaluate(store, None, EvalOptions(stride=1))
+    rows = body["users"]["ann"]["episodes"]
+    assert [sorted(k for k in r["scores"] if k.startswith("v")) for r in rows] == [
+        [],
+        [],
+        ["v1"],
+        ["v1"],
+        ["v1", "v2"],
+        ["v1", "v2"],
+    ]
+    assert [r["learned_version"] for r in rows] == [None, None, 1, 1, 2, 2]
+    assert all(set(r["scores"]) >= {"default", "straight", "uniform", "nearest"} for r in rows)
+    assert [LEARNED in r["scores"] for r in rows] == [False, False, True, True, True, True]
+    # the default's figures are the live predictor's on the user's input, tick for tick
+    with Store(path) as store:
+        demo = store.demos("ann")[2]
+    scene = Scene.from_dict(demo["scene"])
+    predictor = GoalPredictor(scene.goal_set(), DEFAULT_WEIGHTS, obstacles=scene.obstacles)
+    belief = np.array(
+        [
+            predictor.update(p, q, np.array(u[:3]), np.array(u[3:]), DT).copy()
+            for p, q, u in zip(
+                demo["position"], demo["orientation"], demo["user_twist"], strict=True
+            )
+        ]
+    )
+    assert rows[2]["scores"]["default"]["mean_log_p"] == pytest.approx(
+        mean_log_p(belief, demo["at_goal"]), abs=1e-6
+    )
+    uniform = rows[2]["scores"]["uniform"]
+    assert uniform["mean_log_p"] == pytest.approx(np.log(1 / 3), abs=1e-6)
+    aggregates = body["users"]["ann"]["aggregates"]
+    assert aggregates["default"]["episodes"] == 6 and aggregates["v2"]["episodes"] == 2
+    assert len(aggregates["v1"]["accuracy_by_seen"]) == 10
+
+
+def test_holdout_scores_the_last_demos_with_the_versions_made_before_them(tmp_path):
+    path = store_of(tmp_path / "h.db", 10, {1: AXIS, 8: AXIS})
+    with Store(path) as store:
+        body = evaluate(store, ["ann"], EvalOptions(split="holdout:0.2"))
+    result = body["users"]["ann"]
+    assert result["versions"] == [1]  # v2 learned from a held-out demo
+    assert [r["demo"] for r in result["episodes"]] == [9, 10]
+    assert all("v1" in r["scores"] for r in result["episodes"])
+
+
+def test_rejected_demos_are_scored_apart_and_the_evaluation_is_the_same_bytes(tmp_path):
+    path = store_of(tmp_path / "r.db", 8, {0: AXIS}, rejected=(2, 5))
+    with Store(path) as store:
+        one = evaluate(store, None, EvalOptions(), workers=1)
+        two = evaluate(store, None, EvalOptions(), workers=2)
+    result = one["users"]["ann"]
+    assert result["demos"]["rejected"] == 2 and result["demos"]["scored"] == 6
+    assert result["rejected"]["default"]["episodes"] == 2
+    assert result["aggregates"]["default"]["episodes"] == 6
+    assert eval_text(one) == eval_text(two)
+    json.loads(eval_text(one))  # valid JSON: no NaN
+
+
+def test_a_user_with_no_demos_and_one_version_evaluates_to_nothing_to_recommend(tmp_path):
+    with Store(tmp_path / "e.db") as store:
+        store.save_model("bo", GOAL_WEIGHTS, {"weights": AXIS}, {})
+        body = evaluate(store, None, EvalOptions())
+    result = body["users"]["bo"]
+    assert result["versions"] == [1] and result["episodes"] == []
+    assert result["aggregates"]["v1"] == {"episodes": 0}
+    assert result["recommendation"]["version"] is None
+
+
+def test_unknown_users_versions_baselines_and_splits_are_refused(tmp_path):
+    path = store_of(tmp_path / "u.db", 2, {0: AXIS})
+    with Store(path) as store:
+        with pytest.raises(EvalError, match="no user"):
+            evaluate(store, ["nobody"], EvalOptions())
+        with pytest.raises(EvalError, match="version 7"):
+            evaluate(store, None, EvalOptions(versions=(7,)))
+    for bad in ({"split": "holdout:1.5"}, {"split": "random"}, {"baselines": ("oracle",)}):
+        with pytest.raises(EvalError):
+            EvalOptions(**bad)
+
+
+def test_observer_versions_score_the_guesses_after_them(tmp_path):
+    rng = np.random.default_rng(2)
+    with Store(tmp_path / "o.db") as store:
+        parent = None
+        for index in range(5):
+            features = rng.uniform(0, 1, (3, 3))
+            guess = {
+                "user": "cy",
+                "session": "g",
+                "query_index": index,
+                "query": {"goal": 0, "stop": 0.2 * index + 0.1},
+                "features": features.tolist(),
+                "answer": int(features[:, 0].argmax()),
+                "confidence": 0.8,
+                "pressed_at": None,
+            }
+            parent = store.add_guess(guess, {"parent": parent}, {})
+        body = evaluate(store, None, EvalOptions(kind="observer"))
+        guesses = store.guesses("cy")
+    rows = body["users"]["cy"]["episodes"]
+    assert [sorted(k for k in r["scores"] if k.startswith("v")) for r in rows][:3] == [
+        [],
+        ["v1"],
+        ["v1", "v2"],
+    ]
+    belief = ObserverBelief.from_prior(user_seed("cy"))
+    belief.update(answer_observations(guesses[0]["features"], guesses[0]["answer"]))
+    expected = -np.log(belief.predictive(np.array(guesses[1]["features"]))[guesses[1]["answer"]])
+    assert rows[1]["scores"]["v1"]["log_loss"] == pytest.approx(expected, abs=1e-5)
+    assert rows[0]["scores"]["uniform"]["log_loss"] == pytest.approx(np.log(4), abs=1e-6)
+    assert body["users"]["cy"]["aggregates"]["prior"]["guesses"] == 5
+
+
+def test_an_old_store_upgrades_and_its_versions_link_to_the_demo_before_them(tmp_path):
+    path = tmp_path / "old.db"
+    store_of(path, 3, {})
+    db = Database(path)
+    db.execute("DELETE FROM _sqlite_migrations WHERE name = 'm009_version_links'")
+    db.execute("ALTER TABLE models DROP COLUMN demo")
+    created = db.execute("SELECT created_at FROM demos ORDER BY id").fetchall()
+    for version, (at,) in enumerate(created[:2], start=1):  # made right after demos 1 and 2
+        db["models"].insert(
+            {
+                "user": "ann",
+                "kind": GOAL_WEIGHTS,
+                "version": version,
+                "params": json.dumps({"weights": AXIS}),
+                "metrics": "{}",
+                "created_at": at,
+            }
+        )
+    db.close()
+    with Store(path) as store:
+        assert "m009_version_links" in [m.name for m in migrations.applied(store.db)]
+        assert [m["learned_from"] for m in store.history("ann", GOAL_WEIGHTS)] == [1, 2]
+
+
+def test_the_command_writes_its_files_applies_its_recommendation_and_refuses_nonsense(
+    tmp_path, capsys
+):
+    # v1 reads these axis reaches; v2 (the default weights again) is current and does not
+    path = store_of(tmp_path / "c.db", MIN_EPISODES + 3, {0: AXIS, 1: DEFAULT_WEIGHTS.tolist()})
+    out = tmp_path / "eval"
+    args = ["eval", "--db", str(path), "--out", str(out), "--no-progress", "--workers", "1"]
+    assert main([*args, "--apply"]) == 0
+    printed = capsys.readouterr().out
+    assert (
+        "recommended: v1 (current: v2)" in printed and "goal-weights v1 is current now" in printed
+    )
+    with Store(path) as store:
+        assert store.model("ann", GOAL_WEIGHTS)["version"] == 1
+    names = {p.name for p in out.iterdir()}
+    assert {"eval.json", "curves.csv", "report.html", "accuracy-ann.png", "loglik-ann.png"} <= names
+    first = (out / "eval.json").read_bytes()
+    assert main([*args, "--user", "ann"]) == 0
+    second = json.loads((out / "eval.json").read_text())
+    assert second["users"]["ann"]["recommendation"]["current"] == 1
+    assert first != (out / "eval.json").read_bytes()  # the current version changed, nothing else
+    capsys.readouterr()
+    for bad, message in (
+        (["--db", str(tmp_path / "none.db")], "no store"),
+        (["--user", "nobody"], "no user"),
+        (["--versions", "9"], "version 9"),
+        (["--split", "holdout:2"], "split"),
+        (["--baselines", "oracle"], "baseline"),
+    ):
+        assert main([*args, *bad]) == 1
+        assert message in capsys.readouterr().err
