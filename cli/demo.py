@@ -1,7 +1,8 @@
-"""assist demo: the simulated study of assistance, the two P compared, and the services
-shown giving the same episodes.
+"""assist demo: the simulated study of assistance, the two P compared, the services shown
+giving the same episodes, and simulated users teaching the goal-learner (its store kept).
 
     assist demo                       # in process, a segment again through the services
+    assist eval --db out/demo/latest/assist.db   # then: its model versions scored
     assist demo --quick --json        # one scene per difficulty, one JSON object on stdout
     assist demo --full                # all of it through the services
 """
@@ -31,7 +32,9 @@ DESCRIPTION = (
     "By default the study runs in worker processes, and a segment of it runs again with each "
     "simulated user a Zenoh client of robot and assist services started for the run (never "
     "your running ones), which must give the same episodes; --full runs all of it through "
-    "the services. Prints a table (or --json); writes PNG plots and demo.json into a folder "
+    "the services. Then simulated users (--learners) teach a goal-learner of the run's own in "
+    "wall scenes, and its store (demos, feedback, model versions) is kept as assist.db for "
+    "`assist eval`. Prints a table (or --json); writes PNG plots and demo.json into a folder "
     "of the run's own under --out, which OUT/latest points at."
 )
 
@@ -78,6 +81,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--sessions", type=integer(1), default=8, help="sessions at once through the services (8)"
     )
     parser.add_argument(
+        "--learners",
+        type=integer(0, 16),
+        default=4,
+        help="simulated users who then teach the goal-learner in wall scenes, one per "
+        "strategy in turn, leaving the run's store (assist.db) for `assist eval` (4; 0: none)",
+    )
+    parser.add_argument(
+        "--learning-episodes",
+        type=integer(1),
+        help="episodes per such user (default 8; 5 with --quick)",
+    )
+    parser.add_argument(
         "--out", default="out/demo", help="where each run gets its folder (default out/demo)"
     )
     parser.add_argument("--name", help="the run's folder under --out (default: a timestamp)")
@@ -116,7 +131,7 @@ def _run_folder(args: argparse.Namespace) -> Path:
     folder.mkdir(parents=True, exist_ok=True)
     from sim.report import FIGURES
 
-    for old in ("demo.json", "services.log", *FIGURES.values()):  # nothing of a last run
+    for old in ("demo.json", "services.log", "learning.log", *FIGURES.values()):  # a last run's
         (folder / old).unlink(missing_ok=True)
     latest = base / "latest"
     if latest.is_symlink() or not latest.exists():
@@ -144,7 +159,10 @@ def run(args: argparse.Namespace) -> int:
         result, p_records = _study(args, config, runner, p_scenes)
         if args.check and not (args.in_process or args.gui):
             check = _check(args, config, p_scenes, result.records + p_records, out)
-    _report(args, result, p_records, p_scenes, check, out, started)
+    learning = None
+    if args.learners and not (args.in_process or args.gui):
+        learning = _learning(args, out)
+    _report(args, result, p_records, p_scenes, check, out, started, learning)
     return 1 if check is not None and check["different"] else 0
 
 
@@ -198,7 +216,59 @@ def _services(args: argparse.Namespace, out: Path):
         supervisor.stop()
 
 
-def _report(args, result, p_records, p_scenes, check, out: Path, started: float) -> None:
+def _learning(args: argparse.Namespace, out: Path) -> dict:
+    """Simulated users teaching the goal-learner through every service, its store kept in
+    the run's folder: what `assist eval` reads afterwards."""
+    import zenoh
+
+    from clients.simulated import simulate_users
+    from protocols.messages import GOAL_WEIGHTS, SessionOptions
+    from services.bus import zenoh_config
+    from services.store import Store
+    from services.supervisor import Supervisor
+
+    db = out / "assist.db"
+    for stale in (db, Path(f"{db}-wal"), Path(f"{db}-shm")):  # a rerun under the same --name
+        stale.unlink(missing_ok=True)
+    episodes = args.learning_episodes or (5 if args.quick else 8)
+    options = SessionOptions(difficulty="wall", arbitration="timid", clock="sim")
+    supervisor = Supervisor.on_free_ports(
+        extra={"goal-learner": ["--db", str(db)]},
+        log_path=out / "learning.log",
+        verbose=args.verbose,
+    )
+    total = args.learners * episodes
+    with (
+        supervisor,
+        progress_bar(total, args.no_progress, "episode", "teaching the goal-learner") as bar,
+    ):
+        supervisor.wait_ready()
+        with zenoh.open(zenoh_config(connect=supervisor.client_endpoints())) as zsession:
+            results = simulate_users(
+                zsession,
+                args.learners,
+                episodes,
+                options,
+                args.seed,
+                on_episode=lambda *_: bar.update(1),
+            )
+    with Store(db) as store:
+        users = store.users()
+        versions = sum(len(store.history(u, GOAL_WEIGHTS)) for u in users)
+        demos = sum(len(store.demos(u)) for u in users)
+    return {
+        "store": str(db),
+        "users": len(users),
+        "episodes": len(results),
+        "success_rate": sum(r.success for _, r in results) / max(1, len(results)),
+        "demos": demos,
+        "versions": versions,
+    }
+
+
+def _report(
+    args, result, p_records, p_scenes, check, out: Path, started: float, learning: dict | None
+) -> None:
     from sim.report import format_check, format_p_comparison, format_table, plots
     from sim.study import summarize, summarize_policies
 
@@ -207,6 +277,8 @@ def _report(args, result, p_records, p_scenes, check, out: Path, started: float)
         summary["p_comparison"] = summarize_policies(p_records, p_scenes)
     if check is not None:
         summary["services_check"] = check
+    if learning is not None:
+        summary["learning"] = learning
     summary["out"] = str(out)
     summary["elapsed_s"] = time.perf_counter() - started
     summary["plots"] = plots(summary, result, out)
@@ -219,5 +291,11 @@ def _report(args, result, p_records, p_scenes, check, out: Path, started: float)
         print(format_p_comparison(summary["p_comparison"]))
     if check is not None:
         print(format_check(check))
+    if learning is not None:
+        print(
+            f"\nthe goal-learner learned from {learning['users']} simulated users "
+            f"({learning['demos']} demos, {learning['versions']} model versions); its store: "
+            f"{learning['store']}\n  score its versions: assist eval --db {learning['store']}"
+        )
     print(f"\nplots: {', '.join(summary['plots'].values())}")
     print(f"figures: {out / 'demo.json'}  ({summary['elapsed_s']:.0f} s)")

@@ -4,7 +4,7 @@ goal is known, and a paired bootstrap for comparing two predictors on the same e
 
     mean_log_p         the mean over ticks of log P(true goal): the log-likelihood per tick
     accuracy_by_seen   top-1 accuracy in BINS bins of the fraction of the motion seen (the
-                       abstract's fig. 3, aggregated)
+                       abstract's fig. 3, aggregated); a tie at the top earns its share
     settled_at         t_c (learners/transparency.py)
     brier              the mean over ticks of sum_g (P(g) - [g = true])^2
     calibration_error  expected calibration error of the top goal's probability: |accuracy -
@@ -37,6 +37,14 @@ def _checked(posterior: np.ndarray, goal: int) -> np.ndarray:
     return posterior
 
 
+def top_credit(posterior: np.ndarray, goal: int) -> np.ndarray:
+    """Per tick, the credit for top-1: 1 when the goal alone is on top, 1/k when it ties with
+    k - 1 others (a uniform belief earns chance, not the first goal's share), else 0."""
+    top = posterior.max(axis=1, keepdims=True)
+    tied = posterior >= top
+    return tied[:, goal] / tied.sum(axis=1)
+
+
 def mean_log_p(posterior: np.ndarray, goal: int) -> float:
     posterior = _checked(posterior, goal)
     return float(np.mean(np.log(np.maximum(posterior[:, goal], FLOOR))))
@@ -49,15 +57,16 @@ def accuracy_by_seen(posterior: np.ndarray, goal: int, bins: int = BINS) -> list
     ticks = len(posterior)
     seen = (np.arange(ticks) + 1) / ticks
     which = np.minimum((seen * bins - 1e-9).astype(int), bins - 1)
-    right = posterior.argmax(axis=1) == goal
+    right = top_credit(posterior, goal)
     return [
         float(right[which == b].mean()) if np.any(which == b) else float("nan") for b in range(bins)
     ]
 
 
 def settled_at(posterior: np.ndarray, goal: int) -> float:
+    """t_c, the goal counted right only when it alone is on top."""
     posterior = _checked(posterior, goal)
-    return settled_fraction(posterior.argmax(axis=1) == goal)
+    return settled_fraction(top_credit(posterior, goal) == 1.0)
 
 
 def brier(posterior: np.ndarray, goal: int) -> float:
@@ -91,7 +100,7 @@ def error_of_bins(totals: np.ndarray) -> float:
 
 def belief_bins(posterior: np.ndarray, goal: int, bins: int = BINS) -> np.ndarray:
     posterior = _checked(posterior, goal)
-    return calibration_bins(posterior.max(axis=1), posterior.argmax(axis=1) == goal, bins)
+    return calibration_bins(posterior.max(axis=1), top_credit(posterior, goal), bins)
 
 
 def calibration_error(posteriors: list[np.ndarray], goals: list[int], bins: int = BINS) -> float:
@@ -108,7 +117,7 @@ def episode_scores(posterior: np.ndarray, goal: int) -> dict:
     posterior = _checked(posterior, goal)
     return {
         "mean_log_p": mean_log_p(posterior, goal),
-        "accuracy": float(np.mean(posterior.argmax(axis=1) == goal)),
+        "accuracy": float(np.mean(top_credit(posterior, goal))),
         "accuracy_by_seen": accuracy_by_seen(posterior, goal),
         "settled_at": settled_at(posterior, goal),
         "brier": brier(posterior, goal),

@@ -93,3 +93,10 @@ def test_the_recommendation_keeps_what_earned_it_and_never_the_unproven():
     assert recommend({1: (20, 0.3, -0.1)}, 1)[0] is None
     assert recommend({1: (20, 0.3, -0.1)}, None)[0] is None
     assert recommend({1: (n, 0.3, 0.01)}, None)[0] == 1
+
+
+def test_a_tie_at_the_top_earns_chance_and_is_never_settled():
+    uniform = np.full((6, 3), 1 / 3)
+    row = episode_scores(uniform, 0)
+    assert row["accuracy"] == pytest.approx(1 / 3) and row["settled_at"] == 1.0
+    assert accuracy_by_seen(uniform, 2, bins=2) == pytest.approx([1 / 3, 1 / 3])
