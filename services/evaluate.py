@@ -305,6 +305,7 @@ def evaluate_goal(
                 "demo": demo["id"],
                 "demo_id": demo["demo_id"],
                 "session": demo["session"],
+                "session_started_at": demo["session_started_at"],
                 "episode": demo["episode"],
                 "goal": demo["at_goal"],
                 "ticks": demo["ticks"],

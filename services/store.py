@@ -226,10 +226,14 @@ def m008_feedback(db: Database) -> None:
 
 
 @migrations()
-def m009_version_links(db: Database) -> None:
-    """Each goal model version links to the demo it was learned from, so a version can be
-    scored on the demos it had not seen (`assist eval`). Versions stored before the link
-    are given the user's newest demo stored by the time the version was made."""
+def m009_record_links(db: Database) -> None:
+    """Records that link to each other, for offline evaluation (`assist eval`):
+    - each goal model version to the demo it was learned from (`models.demo`; versions
+      stored before it get the user's newest demo stored by the time they were made);
+    - each session record is one session even when its name is used again (the key gains
+      `started_at`: a reused name replaced the earlier session's record);
+    - each demo to its session's record (`demos.session_started_at`; older demos get the
+      newest record of their session name started before them)."""
     db["models"].add_column("demo", int)
     db.execute(
         """UPDATE models SET demo = (
@@ -237,6 +241,14 @@ def m009_version_links(db: Database) -> None:
                WHERE d.user = models.user AND d.created_at <= models.created_at)
            WHERE kind = ?""",
         [GOAL_WEIGHTS],
+    )
+    db["sessions"].transform(pk=("user", "session", "started_at"))
+    db["demos"].add_column("session_started_at", str)
+    db.execute(
+        """UPDATE demos SET session_started_at = (
+               SELECT MAX(s.started_at) FROM sessions s
+               WHERE s.user = demos.user AND s.session = demos.session
+                 AND s.started_at <= demos.created_at)"""
     )
 
 
@@ -466,8 +478,13 @@ class Store:
                 if stored:
                     return stored[0], None
             self._ensure_user(conn, demo["user"])
+            session_started_at = conn.execute(  # the record of the session it was made in
+                "SELECT MAX(started_at) FROM sessions WHERE user = ? AND session = ?",
+                [demo["user"], demo["session"]],
+            ).fetchone()[0]
             row = {
                 "demo_id": demo.get("demo_id"),
+                "session_started_at": session_started_at,
                 "user": demo["user"],
                 "session": demo["session"],
                 "episode": demo["episode"],
@@ -549,6 +566,7 @@ class Store:
                 "created_at",
             )
         }
+        out["session_started_at"] = row.get("session_started_at")
         out["goals"] = json.loads(row["goals"])
         out["scene"] = json.loads(row["scene"]) if row.get("scene") else None
         out["model_version"] = row.get("model_version")

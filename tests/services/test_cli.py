@@ -133,7 +133,16 @@ def test_demo_end_to_end_through_the_services(tmp_path):
     """The main job, small, all of it through services started for the run: the table,
     demo.json in the run's folder, and the plots."""
     result = run(
-        "demo", "--full", "--quick", "--modes", "none", "--no-progress", "--out", str(tmp_path)
+        "demo",
+        "--full",
+        "--quick",
+        "--modes",
+        "none",
+        "--learners",
+        "0",
+        "--no-progress",
+        "--out",
+        str(tmp_path),
     )
     assert result.returncode == 0, result.stderr
     assert "difficulty" in result.stdout and "target" in result.stdout
@@ -157,7 +166,8 @@ def test_demo_end_to_end_through_the_services(tmp_path):
 
 def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_path):
     """In process (the P comparison too), then a segment again through the services, the
-    optimised P among it; each run its own folder."""
+    optimised P among it, then simulated users teaching a goal-learner, whose store `assist
+    eval` reads next; each run its own folder."""
     first = run(
         "demo",
         "--quick",
@@ -167,6 +177,10 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
         "1",
         "--check",
         "1",
+        "--learners",
+        "2",
+        "--learning-episodes",
+        "3",
         "--no-progress",
         "--out",
         str(tmp_path),
@@ -181,6 +195,15 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
     for difficulty in ("hard", "wall"):  # one scene, every strategy, each P
         for policy in ("straight", "optimised"):
             assert summary["p_comparison"][difficulty][policy]["episodes"] == 4
+    learning = summary["learning"]
+    assert learning["users"] == 2 and learning["episodes"] == 6 and learning["demos"] >= 1
+    store = tmp_path / "first" / "assist.db"
+    assert learning["store"] == str(store) and f"assist eval --db {store}" in first.stdout
+    scored = run("eval", "--db", str(store), "--out", str(tmp_path / "eval"), "--no-progress")
+    assert scored.returncode == 0, scored.stderr
+    body = json.loads((tmp_path / "eval" / "eval.json").read_text())
+    assert len(body["users"]) == 2
+    assert sum(u["demos"]["stored"] for u in body["users"].values()) == learning["demos"]
     second = run(
         "demo",
         "--quick",
@@ -197,10 +220,13 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
     assert second.returncode == 0, second.stderr
     assert "services_check" not in json.loads(second.stdout)
     assert (tmp_path / "latest").resolve() == (tmp_path / "second").resolve()
-    assert sorted(p.name for p in (tmp_path / "first").iterdir()) == [
+    files = (tmp_path / "first").iterdir()
+    assert sorted(p.name for p in files if not p.name.endswith(".lock")) == [
+        "assist.db",
         "demo.json",
         "fig2_time.png",
         "fig3_prediction.png",
+        "learning.log",
         "p_comparison.png",
         "services.log",
     ]

@@ -17,7 +17,7 @@ from learners.scene import Scene
 from protocols.messages import GOAL_WEIGHTS
 from services.eval_report import eval_text
 from services.evaluate import LEARNED, EvalError, EvalOptions, evaluate
-from services.store import Store, migrations
+from services.store import Store, _encode, migrations
 from sim.scenes import make_scene
 
 DT = 0.01
@@ -203,14 +203,22 @@ def test_observer_versions_score_the_guesses_after_them(tmp_path):
     assert body["users"]["cy"]["aggregates"]["prior"]["guesses"] == 5
 
 
-def test_an_old_store_upgrades_and_its_versions_link_to_the_demo_before_them(tmp_path):
+def test_an_old_store_upgrades_and_its_records_link_to_each_other(tmp_path):
     path = tmp_path / "old.db"
-    store_of(path, 3, {})
     db = Database(path)
-    db.execute("DELETE FROM _sqlite_migrations WHERE name = 'm009_version_links'")
-    db.execute("ALTER TABLE models DROP COLUMN demo")
-    created = db.execute("SELECT created_at FROM demos ORDER BY id").fetchall()
-    for version, (at,) in enumerate(created[:2], start=1):  # made right after demos 1 and 2
+    migrations.apply(db, stop_before="m009_record_links")  # the schema before the links
+    db["users"].insert({"name": "ann", "created_at": "t0"})
+    db["sessions"].insert({"user": "ann", "session": "s", "started_at": "t1", "seed": 0})
+    for k in range(3):
+        demo = axis_demo("ann", k)
+        demo.pop("_weight")
+        shapes, data = _encode(demo)
+        row = {key: demo[key] for key in ("demo_id", "user", "session", "episode", "outcome")}
+        row.update(at_goal=demo["at_goal"], ticks=demo["ticks"], dt=DT, arbitration="timid")
+        row.update(clock="sim", goals=json.dumps(demo["goals"]), shapes=json.dumps(shapes))
+        row.update(data=data, created_at=f"t{2 + 2 * k}", scene=json.dumps(demo["scene"]))
+        db["demos"].insert(row)
+    for version in (1, 2):  # made right after demos 1 and 2 (t3, t5)
         db["models"].insert(
             {
                 "user": "ann",
@@ -218,13 +226,18 @@ def test_an_old_store_upgrades_and_its_versions_link_to_the_demo_before_them(tmp
                 "version": version,
                 "params": json.dumps({"weights": AXIS}),
                 "metrics": "{}",
-                "created_at": at,
+                "created_at": f"t{1 + 2 * version}",
             }
         )
     db.close()
     with Store(path) as store:
-        assert "m009_version_links" in [m.name for m in migrations.applied(store.db)]
+        assert "m009_record_links" in [m.name for m in migrations.applied(store.db)]
         assert [m["learned_from"] for m in store.history("ann", GOAL_WEIGHTS)] == [1, 2]
+        assert [d["session_started_at"] for d in store.demos("ann")] == ["t1"] * 3
+        assert store.db["sessions"].pks == ["user", "session", "started_at"]
+        body = evaluate(store, None, EvalOptions())
+    rows = body["users"]["ann"]["episodes"]
+    assert [r["learned_version"] for r in rows] == [None, 1, 2]
 
 
 def test_the_command_writes_its_files_applies_its_recommendation_and_refuses_nonsense(

@@ -59,7 +59,7 @@ def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
         "m006_every_demo_kept",
         "m007_guesses",
         "m008_feedback",
-        "m009_version_links",
+        "m009_record_links",
     ]
 
 
@@ -315,12 +315,39 @@ def test_a_demo_id_is_stored_once_with_the_one_version_it_made(store, rng):
     assert [(d["demo_id"], d["outcome"]) for d in store.demos("gus")] == [("gus-s1-0", "closed")]
 
 
-def test_a_session_name_used_again_keeps_the_earlier_sessions_demos(store, rng):
+def test_a_session_name_used_again_keeps_both_sessions_and_their_demos(store, rng):
+    def record(started_at: str, outcome: str | None = None) -> dict:
+        return {
+            "user": "hal",
+            "session": "s1",
+            "seed": 0,
+            "difficulty": "easy",
+            "arbitration": "timid",
+            "policy": "straight",
+            "clock": "sim",
+            "started_at": started_at,
+            "ended_at": None if outcome is None else started_at,
+            "outcome": outcome,
+            "episodes": 1,
+            "scene": {"seed": 0},
+        }
+
+    store.record_session(record("2026-01-01T00:00:00"))
+    store.record_session(record("2026-01-01T00:00:00", "ended"))  # its end completes it
     first = make_demo(rng, user="hal")
     again = dict(make_demo(rng, user="hal"), demo_id="hal-s1-0-again")  # same episode key
     store.add_demo(first)
+    store.record_session(record("2026-01-02T00:00:00"))  # the name again, a new session
     store.add_demo(again)
     assert [d["demo_id"] for d in store.demos("hal")] == ["hal-s1-0", "hal-s1-0-again"]
+    assert [(s["started_at"], s["outcome"]) for s in store.sessions("hal")] == [
+        ("2026-01-01T00:00:00", "ended"),
+        ("2026-01-02T00:00:00", None),
+    ]
+    assert [d["session_started_at"] for d in store.demos("hal")] == [
+        "2026-01-01T00:00:00",
+        "2026-01-02T00:00:00",
+    ]
 
 
 def test_a_demo_and_its_version_are_stored_together_or_not_at_all(store, rng, monkeypatch):
