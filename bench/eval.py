@@ -9,8 +9,10 @@ were learned from. Then, timed:
 
     eval_s       `assist eval` of every user (services/evaluate.py: prequential, every
                  baseline, goal models), in this process
-    deterministic  a second evaluation gives the same eval.json, byte for byte
-    export       the store written as a LeRobot v3 dataset and read back (pyarrow)
+    deterministic  a second evaluation (in one process: the first used `workers`) gives the
+                 same eval.json, byte for byte
+    export       one user's DEMOS episodes written as a LeRobot v3 dataset and read back
+                 (pyarrow); its frames against the ticks the store holds for them
 
 Per strategy: loglik_gain, the per-demo mean log P(true goal) of the newest version before
 each demo minus the default weights' (both along the scene's clear routes), with its
@@ -20,7 +22,6 @@ bootstrap 95% interval's low end; accuracy.learned and .default on the same demo
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import tempfile
 import time
@@ -37,6 +38,7 @@ from learners.evaluation import paired_bootstrap
 from learners.features import FEATURE_NAMES
 from learners.goal_learning import add_demo, demo_weight, learned_weights, new_learner
 from protocols.messages import GOAL_WEIGHTS
+from services.eval_report import eval_text
 from services.evaluate import LEARNED, EvalOptions, evaluate
 from services.export import export_lerobot
 from services.store import Store
@@ -89,16 +91,13 @@ def user_record(job: tuple[str, int, EvalBenchConfig]) -> dict:
     }
 
 
-def write_store(path: str, records: list[dict]) -> int:
-    """The users' demos and versions into a store, in the order the learner made them;
-    returns the ticks stored."""
-    ticks = 0
+def write_store(path: str, records: list[dict]) -> None:
+    """The users' demos and versions into a store, in the order the learner made them."""
     with Store(path, writer=True) as store:
         for record in records:
             after = {k: (w, n) for k, w, n in record["versions"]}
             for k, (demo, weight, reason) in enumerate(record["demos"]):
                 row, _ = store.add_demo(demo, weight=weight, reason=reason)
-                ticks += demo["ticks"]
                 if k in after:
                     weights, seen = after[k]
                     store.save_model(
@@ -108,7 +107,6 @@ def write_store(path: str, records: list[dict]) -> int:
                         {"demos": seen},
                         learned_from=row,
                     )
-    return ticks
 
 
 def strategy_figures(body: dict, records: list[dict]) -> dict:
@@ -150,16 +148,17 @@ def run(config: EvalBenchConfig, folder: str, progress=None) -> dict:
     jobs = [(s, i, config) for s in STRATEGIES for i in range(config.users)]
     records = run_jobs(user_record, jobs, config.workers, progress)
     path = os.path.join(folder, "bench.db")
-    store_ticks = write_store(path, records)
+    write_store(path, records)
     with Store(path) as store:
         started = time.perf_counter()
-        body = evaluate(store, None, EvalOptions())
+        body = evaluate(store, None, EvalOptions(), workers=config.workers)
         eval_s = time.perf_counter() - started
-        again = evaluate(store, None, EvalOptions())
+        again = evaluate(store, None, EvalOptions(), workers=1)
         versions = sum(len(store.history(u, GOAL_WEIGHTS)) for u in store.users())
         demos = sum(len(r["demos"]) for r in records)
+        exported_user = records[0]["user"]  # one user's DEMOS episodes
         started = time.perf_counter()
-        exported = export_lerobot(store, Path(folder) / "dataset")
+        exported = export_lerobot(store, Path(folder) / "dataset", exported_user)
     import pyarrow.parquet as pq
 
     data = pq.read_table(os.path.join(folder, "dataset", "data", "chunk-000", "file-000.parquet"))
@@ -167,7 +166,7 @@ def run(config: EvalBenchConfig, folder: str, progress=None) -> dict:
         os.path.join(folder, "dataset", "meta", "episodes", "chunk-000", "file-000.parquet")
     )
     export_s = time.perf_counter() - started
-    text = json.dumps(body, allow_nan=False)
+    text = eval_text(body)
     return {
         "eval_s": round(eval_s, 3),
         "versions": versions,
@@ -176,11 +175,11 @@ def run(config: EvalBenchConfig, folder: str, progress=None) -> dict:
         "export": {
             "episodes": episodes.num_rows,
             "frames": data.num_rows,
-            "store_ticks": store_ticks,
+            "store_ticks": sum(d["ticks"] for d, _, _ in records[0]["demos"]),
             "seconds": round(export_s, 3),
             "written": exported.episodes,
         },
-        "deterministic": text == json.dumps(again, allow_nan=False),
+        "deterministic": text == eval_text(again),
         "config": asdict(config),
     }
 

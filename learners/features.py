@@ -55,6 +55,19 @@ def _mean_lowness(z0: np.ndarray, z1: np.ndarray) -> np.ndarray:
     return np.where(flat, np.maximum(0.0, 1.0 - mid / CLEARANCE_HEIGHT), sloped)
 
 
+def segments_lowness(z: np.ndarray) -> np.ndarray:
+    """_mean_lowness of every segment of polylines whose points have heights z (..., K):
+    (..., K - 1), the antiderivative taken once per point rather than twice per segment."""
+    h = CLEARANCE_HEIGHT
+    low = np.minimum(z, h)
+    antiderivative = low - low * low / (2.0 * h)
+    dz = z[..., 1:] - z[..., :-1]
+    flat = np.abs(dz) < 1e-9
+    sloped = (antiderivative[..., 1:] - antiderivative[..., :-1]) / np.where(flat, 1.0, dz)
+    mid = 0.5 * (z[..., :-1] + z[..., 1:])
+    return np.where(flat, np.maximum(0.0, 1.0 - mid / h), sloped)
+
+
 def trajectory_features(positions: np.ndarray, orientations: np.ndarray) -> np.ndarray:
     """Features of a whole trajectory (T, 3) / (T, 4): the sum of its segments' features."""
     positions = np.asarray(positions, dtype=float)

@@ -13,11 +13,11 @@ from __future__ import annotations
 
 import inspect
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from learners.features import validate_weights
-from learners.geometry import integrate_angular_velocity
 from learners.goals import PREGRASP_DISTANCE
 from learners.prediction import DEFAULT_BETA, GoalPredictor
 from learners.routes import (
@@ -109,47 +109,44 @@ class EpisodeReplay:
     def _rotation_angles(self) -> np.ndarray:
         """(2, T, n): the hand's angle to each grasp now and after the tick's turn."""
         if self._turned is None:
-            self._turned = np.array(
-                [
-                    integrate_angular_velocity(q, w, dt)
-                    for q, w, dt in zip(self._orientation, self._angular, self.dt, strict=True)
-                ]
-            )
+            self._turned = turned(self._orientation, self._angular, self.dt)
         quats = self.goals.quats
         return np.stack([_rotations(q, quats) for q in (self._orientation, self._turned)])
 
     def costs(self, weights: np.ndarray, routes: bool = True) -> np.ndarray:
-        """Cost-to-go (V, 2, T, n) under each of V weight vectors, to each grasp."""
+        """Cost-to-go (V, 2, T, n) under each of V weight vectors, to each grasp (the route
+        costs one matrix product for all weights)."""
         w = np.stack([validate_weights(v) for v in np.atleast_2d(weights)])  # (V, F)
         plain = w.copy()
         plain[:, ROTATION] = 0.0
+        straight = self._straight @ plain.T  # (2, T, n, V)
         if routes:
             features, open_, place, inside = self._routes()
-            route = np.einsum("ptusf,vf->vptus", features, plain)
+            route = features @ plain.T  # (2, T, U, S, V)
             if open_ is not None:
-                route = np.where(open_[None, None], route, np.inf)
-            cost = route.min(-1)[..., place]
-            straight = np.einsum("ptnf,vf->vptn", self._straight, plain)
-            cost = np.where(inside[None], straight, cost)
+                route = np.where(open_[None, ..., None], route, np.inf)
+            cost = np.where(inside[..., None], straight, route.min(axis=3)[:, :, place])
         else:
-            cost = np.einsum("ptnf,vf->vptn", self._straight, plain)
+            cost = straight
         if np.any(w[:, ROTATION] > 0):
-            cost = cost + w[:, ROTATION, None, None, None] * self._rotation_angles()[None]
-        return cost
+            cost = cost + self._rotation_angles()[..., None] * w[:, ROTATION]
+        return np.moveaxis(cost, -1, 0)
+
+    def evidence(
+        self, weights: np.ndarray, routes: bool = True, beta: float = DEFAULT_BETA
+    ) -> Evidence:
+        """What the belief's recursion is fed under each of V weight vectors (`routes`: the
+        predictor's obstacles the scene's, else None)."""
+        to_go = self.goals.per_goal_min(self.costs(weights, routes))  # (V, 2, T, G)
+        return Evidence(-beta * (to_go[:, 1] - to_go[:, 0]), self._idle(), self.dt)
 
     def posteriors(
-        self,
-        weights: np.ndarray,
-        routes: bool = True,
-        beta: float = DEFAULT_BETA,
-        prior: np.ndarray | None = None,
+        self, weights: np.ndarray, routes: bool = True, beta: float = DEFAULT_BETA
     ) -> np.ndarray:
         """The belief (V, steps, G) after each step, under each of V weight vectors: what a
-        GoalPredictor with those weights (and its other defaults; `routes`: obstacles the
-        scene's, else None) would have said, fed the same steps."""
-        to_go = self.goals.per_goal_min(self.costs(weights, routes))  # (V, 2, T, G)
-        evidence = -beta * (to_go[:, 1] - to_go[:, 0])  # (V, T, G)
-        return belief_recursion(evidence, self._idle(), self.dt, prior)
+        GoalPredictor with those weights (and its other defaults) would have said, fed the
+        same steps."""
+        return beliefs([self.evidence(weights, routes, beta)])[0]
 
     def _idle(self) -> np.ndarray:
         idle = _REFERENCE["idle_speed"] * np.asarray(self.dt)
@@ -158,51 +155,104 @@ class EpisodeReplay:
         )
 
 
-def belief_recursion(
-    evidence: np.ndarray, idle: np.ndarray, dt: np.ndarray, prior: np.ndarray | None = None
-) -> np.ndarray:
-    """The predictor's per-step update (forget toward the prior, faster when idle; add the
-    evidence; normalise; cap the top goal) for V predictors at once: evidence (V, T, G) of
-    log-weights, idle and dt (T,). Returns the posteriors (V, T, G).
+@dataclass(frozen=True)
+class Evidence:
+    """One replay's input to the belief's recursion: per predictor, step and goal, the
+    change of log-weight (V, T, G); which steps were idle, and their lengths (T,)."""
 
-    In plain floats, one predictor at a time: over a handful of goals, numpy's cost per call
-    is most of the work, and this loop runs once per step of every replay."""
-    n_versions, _, n = evidence.shape
-    log_prior = np.log(np.full(n, 1.0 / n) if prior is None else prior / np.sum(prior)).tolist()
-    cap = max(_REFERENCE["cap"], 1.0 / n)
-    log_cap = math.log(cap)
-    log_rest = math.log1p(-cap) if cap < 1.0 else -math.inf
-    rates = _REFERENCE["forget_rate"] + np.where(idle, _REFERENCE["idle_rate"], 0.0)
-    keeps = [math.exp(-r * d) for r, d in zip(rates.tolist(), np.asarray(dt).tolist(), strict=True)]
-    share_of = {keep: [(1.0 - keep) * q for q in log_prior] for keep in set(keeps)}
-    out = np.empty_like(evidence)
-    for v in range(n_versions):
-        out[v] = _one_recursion(evidence[v].tolist(), keeps, share_of, log_prior, log_cap, log_rest)
-    return np.exp(out)
+    log_odds: np.ndarray
+    idle: np.ndarray
+    dt: np.ndarray
 
 
-def _one_recursion(evidence, keeps, share_of, log_prior, log_cap: float, log_rest: float):
-    """One predictor's log beliefs after each step (GoalPredictor.update and _capped)."""
-    exp, log = math.exp, math.log
-    n = len(log_prior)
-    post = list(log_prior)
-    out = []
-    for e, keep in zip(evidence, keeps, strict=True):
-        share = share_of[keep]
-        post = [(p + x) * keep + s for p, x, s in zip(post, e, share, strict=True)]
-        top = max(post)
-        z = top + log(sum(exp(p - top) for p in post))
-        post = [p - z for p in post]
-        if n > 1:
-            k = post.index(max(post))
-            if post[k] > log_cap:
-                others = post[:k] + post[k + 1 :]
-                most = max(others)
-                if most == -math.inf:  # the others underflowed: share the rest evenly
-                    post = [log_rest - log(n - 1)] * n
-                else:
-                    mass = most + log(sum(exp(p - most) for p in others))
-                    post = [p + (log_rest - mass) for p in post]
-                post[k] = log_cap
-        out.append(post)
-    return out
+def beliefs(replays: list[Evidence]) -> list[np.ndarray]:
+    """The predictor's update, step by step (forget toward a uniform prior, faster when
+    idle; add the evidence; normalise; cap the top goal), for every predictor of many
+    replays at once: the posteriors (V, T, G) of each.
+
+    The replays are stacked as rows, shorter ones and fewer goals padded (a padded goal has
+    log-weight -inf throughout, so it never takes probability): one numpy step for all of
+    them, where a step per replay would cost numpy's per-call overhead each time."""
+    if not replays:
+        return []
+    rows = sum(len(r.log_odds) for r in replays)
+    steps = max(r.log_odds.shape[1] for r in replays)
+    width = max(r.log_odds.shape[2] for r in replays)
+    evidence = np.zeros((steps, rows, width))
+    log_prior = np.full((rows, width), -np.inf)
+    keeps = np.ones((steps, rows, 1))
+    log_cap, log_rest, others = np.zeros(rows), np.zeros(rows), np.ones(rows)
+    start = 0
+    for r in replays:
+        v, t, g = r.log_odds.shape
+        here = slice(start, start + v)
+        evidence[:t, here, :g] = np.moveaxis(r.log_odds, 1, 0)
+        log_prior[here, :g] = math.log(1.0 / g)
+        rate = _REFERENCE["forget_rate"] + np.where(r.idle, _REFERENCE["idle_rate"], 0.0)
+        keeps[:t, here, 0] = np.exp(-rate * np.asarray(r.dt))[:, None]
+        cap = max(_REFERENCE["cap"], 1.0 / g)
+        log_cap[here] = math.log(cap)
+        log_rest[here] = math.log1p(-cap) if cap < 1.0 else -math.inf
+        others[here] = max(1, g - 1)
+        start += v
+    share_of_prior = np.where(np.isfinite(log_prior), log_prior, 0.0)
+    log_post = log_prior.copy()
+    out = np.empty((steps, rows, width))
+    index = np.arange(rows)
+    for t in range(steps):
+        keep = keeps[t]
+        log_post = (log_post + evidence[t]) * keep + (1.0 - keep) * share_of_prior
+        top = log_post.max(axis=1, keepdims=True)
+        log_post = log_post - (top + np.log(np.exp(log_post - top).sum(axis=1, keepdims=True)))
+        log_post = _capped(log_post, index, log_cap, log_rest, others, log_prior)
+        out[t] = log_post
+    out = np.exp(np.moveaxis(out, 0, 1))
+    result, start = [], 0
+    for r in replays:
+        v, t, g = r.log_odds.shape
+        result.append(out[start : start + v, :t, :g])
+        start += v
+    return result
+
+
+def _capped(log_post, index, log_cap, log_rest, others, log_prior) -> np.ndarray:
+    """GoalPredictor._capped, row by row: no goal above the cap, the rest shared among the
+    others as they were (evenly where they underflowed)."""
+    top = log_post.argmax(axis=1)
+    over = log_post[index, top] > log_cap
+    if not over.any():
+        return log_post
+    rest = log_post.copy()
+    rest[index, top] = -np.inf
+    most = rest.max(axis=1)
+    finite = np.isfinite(most)
+    safe = np.where(finite, most, 0.0)
+    mass = safe + np.log(np.exp(rest - safe[:, None]).sum(axis=1))
+    even = np.where(np.isfinite(log_prior), (log_rest - np.log(others))[:, None], -np.inf)
+    capped = np.where(finite[:, None], log_post + (log_rest - mass)[:, None], even)
+    capped[index, top] = log_cap
+    return np.where(over[:, None], capped, log_post)
+
+
+def turned(quats: np.ndarray, angular: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """geometry.integrate_angular_velocity for many steps at once: each orientation (T, 4)
+    after turning at its angular velocity (T, 3) for its dt (T,)."""
+    rotvec = angular * np.asarray(dt)[:, None]
+    angle = np.sqrt(np.einsum("tk,tk->t", rotvec, rotvec))
+    small = angle < 1e-12
+    safe = np.where(small, 1.0, angle)
+    scale = np.where(small, 0.5, np.sin(0.5 * safe) / safe)
+    w = np.where(small, 1.0, np.cos(0.5 * safe))
+    turn = np.column_stack([rotvec * scale[:, None], w])
+    turn[small] /= np.sqrt(1.0 + 0.25 * angle[small] ** 2)[:, None]
+    ax, ay, az, aw = turn.T
+    bx, by, bz, bw = quats.T
+    out = np.column_stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ]
+    )
+    return out / np.linalg.norm(out, axis=1, keepdims=True)

@@ -29,7 +29,7 @@ import itertools
 
 import numpy as np
 
-from learners.features import N_FEATURES, _mean_lowness, validate_weights
+from learners.features import N_FEATURES, segments_lowness, validate_weights
 from learners.goals import PREGRASP_DISTANCE, GoalSet
 from learners.scene import Box
 
@@ -118,17 +118,27 @@ def route_points(
 
 def polyline_features(points: np.ndarray) -> np.ndarray:
     """Features (..., N_FEATURES) of polylines (..., K, 3), rotation left at 0 (added per
-    grasp: it does not depend on the route)."""
-    d = np.diff(points, axis=-2)
+    grasp: it does not depend on the route). Sums over the few segments and coordinates add
+    slices in order: numpy's reduction over a short axis costs more than the additions, and
+    this runs every tick of a route predictor."""
+    d = points[..., 1:, :] - points[..., :-1, :]
     along = np.abs(d)
+    x, y, z = along[..., 0], along[..., 1], along[..., 2]
     lengths = np.sqrt(np.einsum("...k,...k->...", d, d))
-    low = lengths * _mean_lowness(points[..., :-1, 2], points[..., 1:, 2])
+    low = lengths * segments_lowness(np.ascontiguousarray(points[..., 2]))
     f = np.zeros((*points.shape[:-2], N_FEATURES))
-    f[..., 0] = lengths.sum(-1)
-    f[..., 1:4] = along.sum(-2)
-    f[..., 4] = low.sum(-1)
-    f[..., 6] = np.maximum(0.0, along.sum(-1) - lengths).sum(-1)
+    for index, per_segment in enumerate((lengths, x, y, z, low)):
+        f[..., index] = _segment_sum(per_segment)
+    f[..., 6] = _segment_sum(np.maximum(0.0, x + y + z - lengths))
     return f
+
+
+def _segment_sum(values: np.ndarray) -> np.ndarray:
+    """The sum over the last (short) axis, slice by slice."""
+    out = values[..., 0].copy()
+    for k in range(1, values.shape[-1]):
+        out += values[..., k]
+    return out
 
 
 def segments_hit(a: np.ndarray, b: np.ndarray, box: Box, inflate: float) -> np.ndarray:
@@ -142,8 +152,9 @@ def segments_hit(a: np.ndarray, b: np.ndarray, box: Box, inflate: float) -> np.n
     inside = (a >= low) & (a <= high)
     near = np.where(still, np.where(inside, -np.inf, np.inf), np.minimum(t_low, t_high))
     far = np.where(still, np.where(inside, np.inf, -np.inf), np.maximum(t_low, t_high))
-    enter = np.maximum(near.max(-1), 0.0)
-    leave = np.minimum(far.min(-1), 1.0)
+    # over the three axes by slices: a reduction over a short axis costs more than this
+    enter = np.maximum(np.maximum(near[..., 0], near[..., 1]), np.maximum(near[..., 2], 0.0))
+    leave = np.minimum(np.minimum(far[..., 0], far[..., 1]), np.minimum(far[..., 2], 1.0))
     return enter <= leave
 
 
@@ -153,9 +164,9 @@ def route_feasible(points: np.ndarray, obstacles: tuple[Box, ...]) -> np.ndarray
     ok = np.ones(points.shape[:-2], dtype=bool)
     for box in obstacles:
         ok &= ~segments_hit(points[..., 0, :], points[..., 1, :], box, FIRST_LEG_CLEARANCE)
-        ok &= ~np.any(
-            segments_hit(points[..., 1:-2, :], points[..., 2:-1, :], box, CLEARANCE), axis=-1
-        )
+        middle = segments_hit(points[..., 1:-2, :], points[..., 2:-1, :], box, CLEARANCE)
+        for k in range(middle.shape[-1]):
+            ok &= ~middle[..., k]
     return ok
 
 

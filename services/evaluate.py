@@ -29,6 +29,7 @@ compared, not from the order of the work).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import warnings
 import zlib
@@ -49,7 +50,7 @@ from learners.evaluation import (
 from learners.features import DEFAULT_WEIGHTS, StraightLineCost
 from learners.observer_belief import ObserverBelief, answer_observations, user_seed
 from learners.prediction import DEFAULT_BETA
-from learners.replay import EpisodeReplay
+from learners.replay import EpisodeReplay, beliefs
 from learners.scene import Scene
 from learners.selection import STRIDE
 from protocols.messages import GOAL_WEIGHTS, OBSERVER
@@ -60,6 +61,7 @@ KINDS = ("goal", "observer")
 GOAL_BASELINES = ("default", "straight", "uniform", "nearest")
 OBSERVER_BASELINES = ("prior", "uniform")
 LEARNED = "learned"  # per demo, the newest version before it
+CHUNK = 8  # demos a worker replays together (their belief recursions batched)
 DIGITS = 6
 
 
@@ -192,32 +194,68 @@ def _compare(rows: list[dict], a: str, b: str, metric: str, seed: int) -> dict:
 # --- goal models -----------------------------------------------------------------------------
 
 
-def _goal_predictors(demo: dict, routed: dict[str, np.ndarray], baselines, stride: int):
-    """Each predictor's belief (ticks, G) on a demo's user input: `routed`, weights to replay
-    along the scene's clear routes by name; and the baselines."""
-    scene = Scene.from_dict(demo["scene"])
-    replay = EpisodeReplay(scene, demo, stride=stride)
-    counts = replay.weights_per_step.astype(int)
-    routed = {"default": DEFAULT_WEIGHTS, **routed} if "default" in baselines else routed
-    beliefs: dict[str, np.ndarray] = {}
-    if routed:
-        replayed = replay.posteriors(np.stack(list(routed.values())))
-        for name, belief in zip(routed, replayed, strict=True):
-            beliefs[name] = np.repeat(belief, counts, axis=0)
-    if "straight" in baselines:
-        straight = replay.posteriors(DEFAULT_WEIGHTS[None], routes=False)[0]
-        beliefs["straight"] = np.repeat(straight, counts, axis=0)
-    goals = scene.goal_set()
-    if "uniform" in baselines:
-        beliefs["uniform"] = np.full((int(counts.sum()), len(goals.goals)), 1.0 / len(goals.goals))
-    if "nearest" in baselines:
-        cost = StraightLineCost(DEFAULT_WEIGHTS, goals.positions, goals.quats)
-        to_go = goals.per_goal_min(
-            cost.costs(np.asarray(demo["position"]), np.asarray(demo["orientation"]))
-        )
-        p = np.exp(-DEFAULT_BETA * (to_go - to_go.min(axis=1, keepdims=True)))
-        beliefs["nearest"] = p / p.sum(axis=1, keepdims=True)
-    return beliefs
+_READERS: dict[str, Store] = {}  # per process: the stores replays read from
+
+
+def _read_demo(where, row_id: int) -> dict:
+    """A demo's trajectories as arrays, read where it is replayed (a worker process opens the
+    store's file once): the main process does not decode and send every demo. `where`: the
+    file, or (in this process) the store itself."""
+    if isinstance(where, Store):
+        return where.demo(row_id, arrays=True)
+    key = str(where)
+    if key not in _READERS:
+        _READERS[key] = Store(where)
+    return _READERS[key].demo(row_id, arrays=True)
+
+
+def _close_readers() -> None:
+    while _READERS:
+        _READERS.popitem()[1].close()
+
+
+def _goal_beliefs(tasks: list) -> list[dict[str, np.ndarray]]:
+    """Each predictor's belief (ticks, G) on each demo's user input: per task, the weights
+    to replay along the scene's clear routes by name, and the baselines. The recursions of
+    all the demos' route and straight predictors run together (learners/replay.py)."""
+    replays, evidence, plans, demos = [], [], [], []
+    for source, _, routed, _, baselines, stride in tasks:
+        demo = _read_demo(*source)
+        demos.append(demo)
+        scene = Scene.from_dict(demo["scene"])
+        replay = EpisodeReplay(scene, demo, stride=stride)
+        named = {"default": DEFAULT_WEIGHTS, **routed} if "default" in baselines else routed
+        plan = {}
+        if named:
+            plan["routes"] = (len(evidence), list(named))
+            evidence.append(replay.evidence(np.stack([np.asarray(w) for w in named.values()])))
+        if "straight" in baselines:
+            plan["straight"] = (len(evidence), ["straight"])
+            evidence.append(replay.evidence(DEFAULT_WEIGHTS[None], routes=False))
+        replays.append((scene, replay))
+        plans.append(plan)
+    believed = beliefs(evidence)
+    out = []
+    for (_, _, _, _, baselines, _), demo, (scene, replay), plan in zip(
+        tasks, demos, replays, plans, strict=True
+    ):
+        counts = replay.weights_per_step.astype(int)
+        per = {}
+        for where, names in plan.values():
+            for name, belief in zip(names, believed[where], strict=True):
+                per[name] = np.repeat(belief, counts, axis=0)
+        goals = scene.goal_set()
+        if "uniform" in baselines:
+            per["uniform"] = np.full((int(counts.sum()), len(goals.goals)), 1.0 / len(goals.goals))
+        if "nearest" in baselines:
+            cost = StraightLineCost(DEFAULT_WEIGHTS, goals.positions, goals.quats)
+            to_go = goals.per_goal_min(
+                cost.costs(np.asarray(demo["position"]), np.asarray(demo["orientation"]))
+            )
+            p = np.exp(-DEFAULT_BETA * (to_go - to_go.min(axis=1, keepdims=True)))
+            per["nearest"] = p / p.sum(axis=1, keepdims=True)
+        out.append(per)
+    return out
 
 
 def _seen_by(model: dict, demo: dict) -> bool:
@@ -227,42 +265,36 @@ def _seen_by(model: dict, demo: dict) -> bool:
     return demo["created_at"] <= model["created_at"]
 
 
-def _score_demo(task) -> tuple[dict, dict]:
-    """One demo's scores and calibration bins under each predictor (in a worker process)."""
-    demo, goal, routed, learned, baselines, stride = task
-    weights = {k: np.asarray(v, dtype=float) for k, v in routed.items()}
-    beliefs = _goal_predictors(demo, weights, baselines, stride)
-    if learned is not None:
-        beliefs[LEARNED] = beliefs[learned]
-    scores = {name: episode_scores(b, goal) for name, b in beliefs.items()}
-    return scores, {name: belief_bins(b, goal) for name, b in beliefs.items()}
+def _score_chunk(tasks: list) -> list[tuple[dict, dict]]:
+    """Some demos' scores and calibration bins under each predictor (in a worker process)."""
+    out = []
+    for task, per in zip(tasks, _goal_beliefs(tasks), strict=True):
+        goal, learned = task[1], task[3]
+        if learned is not None:
+            per[LEARNED] = per[learned]
+        scores = {name: episode_scores(b, goal) for name, b in per.items()}
+        out.append((scores, {name: belief_bins(b, goal) for name, b in per.items()}))
+    return out
 
 
-def _map(function, tasks: list, workers: int, progress=None):
-    """`function` over tasks in order, in `workers` processes (1: here), counting each."""
-    if workers <= 1 or len(tasks) < 2:
-        for task in tasks:
-            yield function(task)
-            if progress is not None:
-                progress(1)
-        return
-    from concurrent.futures import ProcessPoolExecutor
-
-    with ProcessPoolExecutor(max_workers=workers) as pool:
-        for result in pool.map(function, tasks, chunksize=2):
-            yield result
-            if progress is not None:
-                progress(1)
+def _map(function, chunks: list[list], pool, progress=None):
+    """`function` over chunks of tasks in order, in `pool` (None: here), counting each task
+    done."""
+    results = map(function, chunks) if pool is None else pool.map(function, chunks)
+    for chunk, result in zip(chunks, results, strict=True):
+        yield result
+        if progress is not None:
+            progress(len(chunk))
 
 
-def evaluate_goal(
-    store: Store, user: str, options: EvalOptions, progress=None, workers: int = 1
-) -> dict:
+def evaluate_goal(store: Store, user: str, options: EvalOptions, progress=None, pool=None) -> dict:
+    """Goal versions and baselines on the demos they had not seen (`pool`: processes to
+    replay them in)."""
     models = store.history(user, GOAL_WEIGHTS)
     chosen = _chosen(user, "goal", models, options.versions)
     baselines = options.baseline_names
     split, fraction = split_of(options.split)
-    demos = store.demos(user, arrays=True)
+    demos = store.demos(user, columns=False)  # the trajectories are read where replayed
     skipped = {"no_goal": 0, "no_scene": 0}
     usable = []
     for demo in demos:
@@ -287,14 +319,16 @@ def evaluate_goal(
         routed = {f"v{m['version']}": m["params"]["weights"] for m in eligible}
         if newest is not None and f"v{newest['version']}" not in routed:
             routed[f"v{newest['version']}"] = newest["params"]["weights"]
-        replayed = {k: demo[k] for k in ("position", "orientation", "user_twist", "dt", "scene")}
+        replayed = (
+            (store.path, demo["id"]) if str(store.path) != ":memory:" else (store, demo["id"])
+        )
         learned = None if newest is None else f"v{newest['version']}"
         tasks.append((replayed, demo["at_goal"], routed, learned, baselines, options.stride))
         newest_of.append(newest)
+    chunks = [tasks[k : k + CHUNK] for k in range(0, len(tasks), CHUNK)]
+    scored = (pair for chunk in _map(_score_chunk, chunks, pool, progress) for pair in chunk)
     rows, bins, rejected_bins = [], {}, {}
-    for demo, newest, (scores, demo_bins) in zip(
-        held, newest_of, _map(_score_demo, tasks, workers, progress), strict=True
-    ):
+    for demo, newest, (scores, demo_bins) in zip(held, newest_of, scored, strict=True):
         rejected = float(demo["weight"]) <= 0.0
         target = rejected_bins if rejected else bins
         for name, counts in demo_bins.items():
@@ -361,10 +395,10 @@ def evaluate_goal(
 
 
 def evaluate_observer(
-    store: Store, user: str, options: EvalOptions, progress=None, workers: int = 1
+    store: Store, user: str, options: EvalOptions, progress=None, pool=None
 ) -> dict:
-    """Observer versions on the guesses they had not seen (`workers` unused: the replay of
-    a belief is sequential)."""
+    """Observer versions on the guesses they had not seen (`pool` unused: the replay of a
+    belief is sequential)."""
     models = store.history(user, OBSERVER)
     chosen = _chosen(user, "observer", models, options.versions)
     guesses = store.guesses(user)
@@ -502,11 +536,18 @@ def evaluate(
         "stride": options.stride,
         "users": {},
     }
-    for user in users:
-        try:
-            body["users"][user] = run(store, user, options, progress, workers)
-        except StoreError as exc:
-            raise EvalError(str(exc)) from None
+    with contextlib.ExitStack() as stack:
+        pool = None
+        if workers > 1 and options.kind == "goal" and str(store.path) != ":memory:":
+            from concurrent.futures import ProcessPoolExecutor
+
+            pool = stack.enter_context(ProcessPoolExecutor(max_workers=workers))
+        stack.callback(_close_readers)
+        for user in users:
+            try:
+                body["users"][user] = run(store, user, options, progress, pool)
+            except StoreError as exc:
+                raise EvalError(str(exc)) from None
     return _round(body)
 
 

@@ -533,20 +533,21 @@ class Store:
         query = "SELECT 1 FROM demos WHERE demo_id = ?"
         return self.db.execute(query, [demo_id]).fetchone() is not None
 
-    def demo(self, demo_id: int) -> dict:
+    def demo(self, demo_id: int, arrays: bool = False) -> dict:
         rows = list(self.db["demos"].rows_where("id = ?", [demo_id]))
         if not rows:
             raise StoreError(f"no demo {demo_id}")
-        return self._demo_of(rows[0])
+        return self._demo_of(rows[0], arrays)
 
-    def demos(self, user: str, arrays: bool = False) -> list[dict]:
-        """A user's demos in the order they were stored (`arrays`: columns as numpy arrays)."""
+    def demos(self, user: str, arrays: bool = False, columns: bool = True) -> list[dict]:
+        """A user's demos in the order they were stored (`arrays`: columns as numpy arrays;
+        `columns` False: without the trajectories, only what describes each demo)."""
         self._known(user)
         rows = self.db["demos"].rows_where("user = ?", [user], order_by="id")
-        return [self._demo_of(r, arrays) for r in rows]
+        return [self._demo_of(r, arrays, columns) for r in rows]
 
     @staticmethod
-    def _demo_of(row: dict, arrays: bool = False) -> dict:
+    def _demo_of(row: dict, arrays: bool = False, columns: bool = True) -> dict:
         out = {
             k: row[k]
             for k in (
@@ -570,7 +571,8 @@ class Store:
         out["goals"] = json.loads(row["goals"])
         out["scene"] = json.loads(row["scene"]) if row.get("scene") else None
         out["model_version"] = row.get("model_version")
-        out.update(_decode(json.loads(row["shapes"]), row["data"], arrays))
+        if columns:
+            out.update(_decode(json.loads(row["shapes"]), row["data"], arrays))
         return out
 
     # --- model versions --------------------------------------------------------------------

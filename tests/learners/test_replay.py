@@ -2,8 +2,9 @@ import numpy as np
 import pytest
 
 from learners.features import DEFAULT_WEIGHTS
+from learners.geometry import integrate_angular_velocity
 from learners.prediction import GoalPredictor
-from learners.replay import EpisodeReplay
+from learners.replay import EpisodeReplay, beliefs, turned
 from sim.scenes import make_scene
 
 DT = 1 / 30
@@ -87,3 +88,29 @@ def test_a_strided_replay_is_the_predictor_fed_each_block_of_input_at_once():
         )
     np.testing.assert_allclose(replayed, np.array(expected), atol=1e-9)
     assert replay.weights_per_step.tolist() == [4.0] * 15 + [1.0]
+
+
+def test_replays_of_different_lengths_and_goal_counts_batch_as_they_run_alone():
+    rng = np.random.default_rng(8)
+    items = []
+    for seed, kind, ticks in ((11, "wall", 90), (2, "easy", 40), (5, "hard", 130)):
+        scene = make_scene(seed, kind)
+        demo = wandering_demo(scene, rng, ticks=ticks)
+        items.append(EpisodeReplay(scene, demo).evidence(rng.uniform(0, 1, (2, 7))))
+    assert len({e.log_odds.shape[2] for e in items}) > 1  # different goal counts
+    together = beliefs(items)
+    for item, batched in zip(items, together, strict=True):
+        np.testing.assert_allclose(batched, beliefs([item])[0], atol=1e-12)
+        assert batched.shape == item.log_odds.shape
+        np.testing.assert_allclose(batched.sum(axis=2), 1.0)
+
+
+def test_turning_many_steps_at_once_is_turning_each():
+    rng = np.random.default_rng(4)
+    quats = rng.normal(size=(50, 4))
+    quats /= np.linalg.norm(quats, axis=1, keepdims=True)
+    angular = rng.normal(0, 1.0, (50, 3))
+    angular[::7] = 0.0  # no turn: the small-angle branch
+    dt = np.full(50, DT)
+    expected = [integrate_angular_velocity(q, w, DT) for q, w in zip(quats, angular, strict=True)]
+    np.testing.assert_allclose(turned(quats, angular, dt), np.array(expected), atol=1e-14)
