@@ -61,6 +61,7 @@ class LearningConfig:
     workers: int = 2
     max_time: float = 30.0
     scenes: str = "wall"
+    keep: str | None = None  # a folder to keep each user's store in (for `assist eval`)
 
 
 @dataclass(frozen=True)
@@ -168,14 +169,19 @@ def _learn(
         weights = learned_weights(learner)
         if store is not None:
             started = time.perf_counter()
-            store.add_demo(wire_demo(demo, scene, user, k), weight=weight, reason=reason)
+            row, _ = store.add_demo(wire_demo(demo, scene, user, k), weight=weight, reason=reason)
             timings["demo_write_ms"].append((time.perf_counter() - started) * 1e3)
             started = time.perf_counter()
             store.save_model(
                 user,
                 GOAL_WEIGHTS,
-                {"weights": weights.tolist(), "features": list(FEATURE_NAMES)},
-                {"demos": learner.demos_seen},
+                {
+                    "weights": weights.tolist(),
+                    "features": list(FEATURE_NAMES),
+                    "served": selection.served,
+                },
+                {"demos": learner.demos_seen, "selection": selection.as_dict()},
+                learned_from=row,
             )
             timings["model_write_ms"].append((time.perf_counter() - started) * 1e3)
         out.append(weights)
@@ -212,7 +218,11 @@ def run_user(job: UserJob) -> dict:
         "default_straight": score(DEFAULT_WEIGHTS, routes=False),
         "oracle": score(true_weights),
     }
-    with tempfile.TemporaryDirectory() as folder, Store(os.path.join(folder, "b.db")) as store:
+    name = f"{job.strategy}-{job.index}-{'corrupted' if job.corrupted else 'clean'}.db"
+    with (
+        tempfile.TemporaryDirectory() as folder,
+        Store(os.path.join(config.keep or folder, name)) as store,
+    ):
         if job.corrupted:
             kept = _learn(job, demos, store, True, timings)[0][-1]
             taken = _learn(job, demos, None, False, {k: [] for k in timings})[0][-1]
@@ -390,6 +400,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="learning.png",
         help="PNG of the learning curves (learning.png); '' for none",
     )
+    parser.add_argument(
+        "--keep",
+        help="keep each user's store in this folder (STRATEGY-I-clean.db, ...) for `assist "
+        "eval` (default: temporary)",
+    )
 
 
 def main(options: argparse.Namespace) -> dict:
@@ -400,11 +415,15 @@ def main(options: argparse.Namespace) -> dict:
         seed=options.seed,
         workers=options.workers,
         scenes=options.scenes,
+        keep=options.keep,
     )
+    if config.keep:
+        os.makedirs(config.keep, exist_ok=True)
     users = 2 * len(STRATEGIES) * config.users
+    where = f"kept in {config.keep}" if config.keep else "removed after (--keep DIR keeps them)"
     print(
-        "assist bench learning: each simulated user's demos and models go to a temporary "
-        "store of its own, removed after",
+        "assist bench learning: each simulated user's demos and models go to a store of its "
+        f"own, {where}",
         file=sys.stderr,
     )
     with progress_bar(users, options.json, "user", "learning") as bar:

@@ -54,16 +54,18 @@ def table(body: dict) -> list[str]:
         if goal:
             lines.append(
                 f"  {'predictor':<10} {'demos':>5} {'log P':>8} {'acc':>6} {'t_c':>6} "
-                f"{'brier':>6} {'ECE':>6}  {'log P gain over default [95%]':<32}"
+                f"{'brier':>6} {'ECE':>6}  {'log P gain over default [95%]':<32} served"
             )
             for name, a in result["aggregates"].items():
                 if not a["episodes"]:
                     continue
                 gain = "" if name == "default" else _gain(result["comparisons"], name, "default")
+                served = result["served"].get(name[1:], "") if name.startswith("v") else ""
                 lines.append(
                     f"  {name:<10} {a['episodes']:>5} {_fmt(a['mean_log_p']):>8} "
                     f"{_fmt(a['accuracy']):>6} {_fmt(a['settled_at']):>6} "
-                    f"{_fmt(a['brier']):>6} {_fmt(a['calibration_error']):>6}  {gain}"
+                    f"{_fmt(a['brier']):>6} {_fmt(a['calibration_error']):>6}  {gain:<32} "
+                    f"{served}".rstrip()
                 )
         else:
             lines.append(

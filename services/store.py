@@ -29,6 +29,7 @@ import json
 import math
 import os
 import socket
+import sqlite3
 import time
 import zlib
 from pathlib import Path
@@ -365,6 +366,9 @@ class Store:
                     self.db.execute("PRAGMA busy_timeout=5000")
                     self.db.execute("PRAGMA foreign_keys=ON")
                     migrations.apply(self.db)
+                except sqlite3.DatabaseError as exc:  # not a store, or one we cannot upgrade
+                    self.db.close()
+                    raise StoreError(f"cannot open {self.path} as a store: {exc}") from None
                 except BaseException:
                     self.db.close()
                     raise

@@ -78,8 +78,20 @@ def test_the_command_prints_the_figures_the_issue_names(tmp_path):
     png = tmp_path / "learning.png"
     command = [sys.executable, "-m", "cli", "bench", "learning", "--json"]
     command += ["--users", "1", "--demos", "1", "--held-out", "1", "--plot", str(png)]
+    command += ["--keep", str(tmp_path / "stores")]
     result = subprocess.run(command, capture_output=True, text=True, timeout=600)
     assert result.returncode == 0, result.stderr
+    kept = tmp_path / "stores" / "axis-0-clean.db"
+    scored = subprocess.run(
+        [sys.executable, "-m", "cli", "eval", "--db", str(kept), "--out", str(tmp_path / "e")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert scored.returncode == 0, scored.stderr
+    body = json.loads((tmp_path / "e" / "eval.json").read_text())
+    (user,) = body["users"].values()
+    assert user["demos"]["stored"] == 1 and user["versions"] == [1]
     figures = json.loads(result.stdout)
     assert set(figures["strategies"]) == {"direct", "axis", "over", "around"}
     for row in figures["strategies"].values():

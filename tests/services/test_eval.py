@@ -262,8 +262,10 @@ def test_the_command_writes_its_files_applies_its_recommendation_and_refuses_non
     assert second["users"]["ann"]["recommendation"]["current"] == 1
     assert first != (out / "eval.json").read_bytes()  # the current version changed, nothing else
     capsys.readouterr()
+    (tmp_path / "notes.txt").write_text("not a store")
     for bad, message in (
         (["--db", str(tmp_path / "none.db")], "no store"),
+        (["--db", str(tmp_path / "notes.txt")], "cannot open"),
         (["--user", "nobody"], "no user"),
         (["--versions", "9"], "version 9"),
         (["--split", "holdout:2"], "split"),
