@@ -287,9 +287,15 @@ def _map(function, chunks: list[list], pool, progress=None):
             progress(len(chunk))
 
 
-def evaluate_goal(store: Store, user: str, options: EvalOptions, progress=None, pool=None) -> dict:
-    """Goal versions and baselines on the demos they had not seen (`pool`: processes to
-    replay them in)."""
+def score_tasks(tasks: list, pool=None, progress=None) -> list[tuple[dict, dict]]:
+    """Every task's scores and bins, in order: chunks replayed together, in `pool`."""
+    chunks = [tasks[k : k + CHUNK] for k in range(0, len(tasks), CHUNK)]
+    return [pair for chunk in _map(_score_chunk, chunks, pool, progress) for pair in chunk]
+
+
+def goal_plan(store: Store, user: str, options: EvalOptions) -> dict:
+    """What a user's goal evaluation replays (`tasks`: one per demo scored) and what its
+    result is assembled from."""
     models = store.history(user, GOAL_WEIGHTS)
     chosen = _chosen(user, "goal", models, options.versions)
     baselines = options.baseline_names
@@ -325,8 +331,22 @@ def evaluate_goal(store: Store, user: str, options: EvalOptions, progress=None, 
         learned = None if newest is None else f"v{newest['version']}"
         tasks.append((replayed, demo["at_goal"], routed, learned, baselines, options.stride))
         newest_of.append(newest)
-    chunks = [tasks[k : k + CHUNK] for k in range(0, len(tasks), CHUNK)]
-    scored = (pair for chunk in _map(_score_chunk, chunks, pool, progress) for pair in chunk)
+    return {
+        "models": models,
+        "chosen": chosen,
+        "demos": demos,
+        "skipped": skipped,
+        "held": held,
+        "newest_of": newest_of,
+        "tasks": tasks,
+    }
+
+
+def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
+    """A user's goal evaluation from its plan and its tasks' scores."""
+    models, chosen, held = plan["models"], plan["chosen"], plan["held"]
+    demos, skipped, newest_of = plan["demos"], plan["skipped"], plan["newest_of"]
+    baselines = options.baseline_names
     rows, bins, rejected_bins = [], {}, {}
     for demo, newest, (scores, demo_bins) in zip(held, newest_of, scored, strict=True):
         rejected = float(demo["weight"]) <= 0.0
@@ -394,11 +414,9 @@ def evaluate_goal(store: Store, user: str, options: EvalOptions, progress=None, 
 # --- observer models -------------------------------------------------------------------------
 
 
-def evaluate_observer(
-    store: Store, user: str, options: EvalOptions, progress=None, pool=None
-) -> dict:
-    """Observer versions on the guesses they had not seen (`pool` unused: the replay of a
-    belief is sequential)."""
+def evaluate_observer(store: Store, user: str, options: EvalOptions, progress=None) -> dict:
+    """Observer versions on the guesses they had not seen (in this process: a belief's
+    replay is sequential, and cheap)."""
     models = store.history(user, OBSERVER)
     chosen = _chosen(user, "observer", models, options.versions)
     guesses = store.guesses(user)
@@ -526,7 +544,6 @@ def evaluate(
     for user in users:
         if user not in known:
             raise EvalError(f"no user {user!r} in the store")
-    run = evaluate_goal if options.kind == "goal" else evaluate_observer
     body = {
         "schema": SCHEMA,
         "kind": options.kind,
@@ -543,11 +560,20 @@ def evaluate(
 
             pool = stack.enter_context(ProcessPoolExecutor(max_workers=workers))
         stack.callback(_close_readers)
-        for user in users:
-            try:
-                body["users"][user] = run(store, user, options, progress, pool)
-            except StoreError as exc:
-                raise EvalError(str(exc)) from None
+        try:
+            if options.kind == "goal":  # every user's demos in one stream of work
+                plans = {user: goal_plan(store, user, options) for user in users}
+                scored = score_tasks(
+                    [t for p in plans.values() for t in p["tasks"]], pool, progress
+                )
+                for user, plan in plans.items():
+                    mine, scored = scored[: len(plan["tasks"])], scored[len(plan["tasks"]) :]
+                    body["users"][user] = goal_result(plan, options, mine)
+            else:
+                for user in users:
+                    body["users"][user] = evaluate_observer(store, user, options, progress)
+        except StoreError as exc:
+            raise EvalError(str(exc)) from None
     return _round(body)
 
 
