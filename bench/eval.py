@@ -14,6 +14,10 @@ were learned from. Then, timed:
     export       one user's DEMOS episodes written as a LeRobot v3 dataset and read back
                  (pyarrow); its frames against the ticks the store holds for them
 
+baseline: what the same evaluation would take with the live GoalPredictor fed every tick, one
+per (demo, predictor), timed on a few demos here and now and scaled to all of them; and
+eval_s's speedup over it (a ratio: this host's speed varies from day to day).
+
 Per strategy: loglik_gain, the per-demo mean log P(true goal) of the newest version before
 each demo minus the default weights' (both along the scene's clear routes), with its
 bootstrap 95% interval's low end; accuracy.learned and .default on the same demos.
@@ -35,8 +39,10 @@ from bench.learning import LearningConfig, UserJob, record_episode, wire_demo
 from cli.args import integer
 from cli.progress import progress_bar
 from learners.evaluation import paired_bootstrap
-from learners.features import FEATURE_NAMES
+from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
 from learners.goal_learning import add_demo, demo_weight, learned_weights, new_learner
+from learners.prediction import GoalPredictor
+from learners.scene import Scene
 from protocols.messages import GOAL_WEIGHTS
 from services.eval_report import eval_text
 from services.evaluate import LEARNED, EvalOptions, evaluate
@@ -144,6 +150,49 @@ def strategy_figures(body: dict, records: list[dict]) -> dict:
     return out
 
 
+REPLAYED = ("default", "straight")  # with the versions: the predictors a naive replay runs
+
+
+def naive_seconds(store: Store, body: dict, sample: int = 1) -> tuple[float, int]:
+    """The baseline, side by side: what the same evaluation would take with a GoalPredictor
+    per (demo, predictor) fed every tick (the live predictor, as the services run it), from
+    timing it on `sample` demos; and the (demo, predictor) pairs it would replay."""
+    user, result = list(body["users"].items())[-1]
+    weights = {
+        f"v{m['version']}": m["params"]["weights"] for m in store.history(user, GOAL_WEIGHTS)
+    }
+    weights.update(default=DEFAULT_WEIGHTS.tolist(), straight=DEFAULT_WEIGHTS.tolist())
+    ticks, started = 0, time.perf_counter()
+    for row in result["episodes"][-sample:]:
+        demo = store.demo(row["demo"], arrays=True)
+        scene = Scene.from_dict(demo["scene"])
+        for name in row["scores"]:
+            if name not in weights:
+                continue
+            obstacles = None if name == "straight" else scene.obstacles
+            predictor = GoalPredictor(
+                scene.goal_set(), np.array(weights[name]), obstacles=obstacles
+            )
+            twist = demo["user_twist"]
+            for t in range(demo["ticks"]):
+                predictor.update(
+                    demo["position"][t],
+                    demo["orientation"][t],
+                    twist[t, :3],
+                    twist[t, 3:],
+                    demo["dt"],
+                )
+            ticks += demo["ticks"]
+    per_tick = (time.perf_counter() - started) / max(1, ticks)
+    pairs, total = 0, 0
+    for result in body["users"].values():
+        for row in result["episodes"]:
+            replayed = [n for n in row["scores"] if n in REPLAYED or n.startswith("v")]
+            pairs += len(replayed)
+            total += len(replayed) * row["ticks"]
+    return per_tick * total, pairs
+
+
 def run(config: EvalBenchConfig, folder: str, progress=None) -> dict:
     jobs = [(s, i, config) for s in STRATEGIES for i in range(config.users)]
     records = run_jobs(user_record, jobs, config.workers, progress)
@@ -155,6 +204,7 @@ def run(config: EvalBenchConfig, folder: str, progress=None) -> dict:
         eval_s = time.perf_counter() - started
         again = evaluate(store, None, EvalOptions(), workers=1)
         versions = sum(len(store.history(u, GOAL_WEIGHTS)) for u in store.users())
+        naive_s, pairs = naive_seconds(store, body)
         demos = sum(len(r["demos"]) for r in records)
         exported_user = records[0]["user"]  # one user's DEMOS episodes
         started = time.perf_counter()
@@ -180,6 +230,11 @@ def run(config: EvalBenchConfig, folder: str, progress=None) -> dict:
             "written": exported.episodes,
         },
         "deterministic": text == eval_text(again),
+        "baseline": {
+            "naive_s_estimate": round(naive_s, 1),
+            "predictor_replays": pairs,
+            "speedup": round(naive_s / eval_s, 1),
+        },
         "config": asdict(config),
     }
 
@@ -232,6 +287,11 @@ def report(figures: dict) -> list[str]:
             f"{row['loglik_gain_ci_low']:>8.3f} {row['accuracy']['learned']:>12.3f} "
             f"{row['accuracy']['default']:>12.3f}"
         )
+    b = figures["baseline"]
+    lines.append(
+        f"the live predictor fed every tick, one per (demo, predictor) ({b['predictor_replays']}): "
+        f"about {b['naive_s_estimate']:.0f} s, {b['speedup']:.0f}x eval_s"
+    )
     e = figures["export"]
     lines.append(
         f"export: {e['episodes']} episodes, {e['frames']} frames (store {e['store_ticks']} "
