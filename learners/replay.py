@@ -90,14 +90,12 @@ class EpisodeReplay:
             goals, pregrasps = self.goals, self._pregrasps
             ends = np.hstack([pregrasps, goals.positions]).round(9)
             _, first, place = np.unique(ends, axis=0, return_index=True, return_inverse=True)
-            points = [
-                route_points(p, pregrasps[first], goals.positions[first], self._obstacles)
-                for p in self._poses
-            ]
-            features = np.stack([polyline_features(p) for p in points])
+            hands = np.concatenate(self._poses)  # now and after, in one call each
+            points = route_points(hands, pregrasps[first], goals.positions[first], self._obstacles)
+            features = polyline_features(points).reshape(2, self.steps, *points.shape[1:3], -1)
             open_ = None
             if self._obstacles:
-                feasible = route_feasible(points[0], self._obstacles)
+                feasible = route_feasible(points[: self.steps], self._obstacles)
                 open_ = feasible | ~feasible.any(-1, keepdims=True)
             offset = np.stack([p[:, None, :] - pregrasps[None] for p in self._poses])
             depth = np.einsum("ptnk,nk->ptn", offset, self._approaches)

@@ -146,12 +146,12 @@ def segments_hit(a: np.ndarray, b: np.ndarray, box: Box, inflate: float) -> np.n
     low = box.center - box.half_extents - inflate
     high = box.center + box.half_extents + inflate
     d = b - a
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t_low, t_high = (low - a) / d, (high - a) / d
-    still = np.abs(d) < 1e-12
-    inside = (a >= low) & (a <= high)
-    near = np.where(still, np.where(inside, -np.inf, np.inf), np.minimum(t_low, t_high))
-    far = np.where(still, np.where(inside, np.inf, -np.inf), np.maximum(t_low, t_high))
+    # along an axis the segment does not move on, a step of 1e-300 puts both slab times far
+    # out on the side of the box the segment is on: inside the slab, (-huge, +huge); outside,
+    # both on one side, a miss
+    inverse = 1.0 / np.where(np.abs(d) < 1e-12, 1e-300, d)
+    t_low, t_high = (low - a) * inverse, (high - a) * inverse
+    near, far = np.minimum(t_low, t_high), np.maximum(t_low, t_high)
     # over the three axes by slices: a reduction over a short axis costs more than this
     enter = np.maximum(np.maximum(near[..., 0], near[..., 1]), np.maximum(near[..., 2], 0.0))
     leave = np.minimum(np.minimum(far[..., 0], far[..., 1]), np.minimum(far[..., 2], 1.0))
