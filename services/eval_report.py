@@ -60,7 +60,7 @@ def table(body: dict) -> list[str]:
                 if not a["episodes"]:
                     continue
                 gain = "" if name == "default" else _gain(result["comparisons"], name, "default")
-                served = result["served"].get(name[1:], "") if name.startswith("v") else ""
+                served = result["served"].get(name, "")
                 lines.append(
                     f"  {name:<10} {a['episodes']:>5} {_fmt(a['mean_log_p']):>8} "
                     f"{_fmt(a['accuracy']):>6} {_fmt(a['settled_at']):>6} "
@@ -99,6 +99,27 @@ def _curves(body: dict) -> list[list]:
     return rows
 
 
+BASELINE_LOOKS = {
+    "default": {"color": "black", "ls": "--"},
+    "straight": {"color": "0.45", "ls": "-."},
+    "uniform": {"color": "0.7", "ls": ":"},
+    "nearest": {"color": "0.6", "ls": "--"},
+    "prior": {"color": "black", "ls": "--"},
+}
+
+
+def _look(name: str, versions: list[str]) -> dict:
+    """Baselines in greys, versions from light to dark in order, `learned` in red."""
+    if name == "learned":
+        return {"color": "tab:red", "lw": 2.5}
+    if name in versions:
+        from matplotlib import colormaps
+
+        share = (versions.index(name) + 1) / (len(versions) + 1)
+        return {"color": colormaps["viridis"](1.0 - share), "lw": 1.3}
+    return {**BASELINE_LOOKS.get(name, {"color": "0.5"}), "lw": 1.5}
+
+
 def _plot(body: dict, user: str, result: dict, out: Path) -> list[str]:
     """Accuracy against the fraction seen (the stop) per predictor, and each version's gain
     over the baseline with its interval."""
@@ -110,15 +131,18 @@ def _plot(body: dict, user: str, result: dict, out: Path) -> list[str]:
     goal = body["kind"] == "goal"
     key, baseline = ("accuracy_by_seen", "default") if goal else ("accuracy_by_stop", "prior")
     names = []
+    versions = [n for n in result["aggregates"] if n.startswith("v")]
     fig, ax = plt.subplots(figsize=(6, 4))
     centers = [(b + 0.5) / BINS for b in range(BINS)]
     for name, a in result["aggregates"].items():
         values = a.get(key)
         if not values:
             continue
-        style = "--" if not name.startswith("v") and name != "learned" else "-"
         ax.plot(
-            centers, [float("nan") if v is None else v for v in values], style, label=name, lw=1.5
+            centers,
+            [float("nan") if v is None else v for v in values],
+            label=name,
+            **_look(name, versions),
         )
     ax.set_xlabel("fraction of the motion seen" if goal else "stop (fraction of the motion)")
     ax.set_ylabel("top-1 accuracy")

@@ -396,7 +396,7 @@ def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
         "kind": "goal",
         "versions": [m["version"] for m in chosen],
         "current": current,
-        "served": {m["version"]: m["params"].get("served", "learned") for m in chosen},
+        "served": {f"v{m['version']}": m["params"].get("served", "learned") for m in chosen},
         "demos": {
             "stored": len(demos),
             "scored": len(kept),
