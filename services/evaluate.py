@@ -384,18 +384,12 @@ def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
     for a in (*(f"v{m['version']}" for m in chosen), LEARNED):
         for b in baselines:
             comparisons.append(_compare(kept, a, b, "mean_log_p", options.seed))
-    gains = {}
-    if "default" in baselines:
-        for m in chosen:
-            c = _compare(kept, f"v{m['version']}", "default", "mean_log_p", options.seed)
-            if c["episodes"]:
-                gains[m["version"]] = (c["episodes"], c["mean"], c["low"])
-    current = next((m["version"] for m in models if m["current"]), None)
-    pick, reason = recommend(gains, current)
+    pairs = {m["version"]: (f"v{m['version']}", "default") for m in chosen}
+    recommendation = _recommendation(models, comparisons, pairs, "the default weights")
     return {
         "kind": "goal",
         "versions": [m["version"] for m in chosen],
-        "current": current,
+        "current": recommendation["current"],
         "served": {f"v{m['version']}": m["params"].get("served", "learned") for m in chosen},
         "demos": {
             "stored": len(demos),
@@ -406,8 +400,26 @@ def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
         "aggregates": aggregates,
         "rejected": {n: _aggregate(dropped, rejected_bins, n) for n in names},
         "comparisons": comparisons,
-        "recommendation": {"version": pick, "current": current, "reason": reason},
+        "recommendation": recommendation,
         "episodes": rows,
+    }
+
+
+def _recommendation(models: list[dict], comparisons: list[dict], pairs: dict, against: str):
+    """The version to make current from each version's comparison with the baseline
+    (`pairs`: version -> the comparison's (a, b), a - b being its gain)."""
+    found = {(c["a"], c["b"]): c for c in comparisons}
+    gains = {
+        version: (found[pair]["episodes"], found[pair]["mean"], found[pair]["low"])
+        for version, pair in pairs.items()
+        if pair in found and found[pair]["episodes"]
+    }
+    current = next((m["version"] for m in models if m["current"]), None)
+    pick, reason = recommend(gains, current)
+    return {
+        "version": pick,
+        "current": current,
+        "reason": reason.replace("the default weights", against),
     }
 
 
@@ -504,26 +516,16 @@ def evaluate_observer(store: Store, user: str, options: EvalOptions, progress=No
         for m in chosen
         for b in options.baseline_names
     ]
-    gains = {}
-    if "prior" in options.baseline_names:
-        for m in chosen:
-            c = _compare(rows, "prior", f"v{m['version']}", "log_loss", options.seed)
-            if c["episodes"]:
-                gains[m["version"]] = (c["episodes"], c["mean"], c["low"])
-    current = next((m["version"] for m in models if m["current"]), None)
-    pick, reason = recommend(gains, current)
+    pairs = {m["version"]: ("prior", f"v{m['version']}") for m in chosen}  # loss: prior - v
+    recommendation = _recommendation(models, comparisons, pairs, "the prior")
     return {
         "kind": "observer",
         "versions": [m["version"] for m in chosen],
-        "current": current,
+        "current": recommendation["current"],
         "guesses": {"stored": len(guesses), "scored": len(rows)},
         "aggregates": aggregates,
         "comparisons": comparisons,
-        "recommendation": {
-            "version": pick,
-            "current": current,
-            "reason": reason.replace("the default weights", "the prior"),
-        },
+        "recommendation": recommendation,
         "episodes": rows,
     }
 
