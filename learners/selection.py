@@ -8,14 +8,20 @@ Three candidates for a user's goal predictor:
     default_straight  the default weights along straight lines (what a new user gets)
 
 Each demo the user gives is scored, before it is learned from (prequentially), under every
-candidate as it stands then: the fraction of its ticks at which the predictor, replayed on the
-user's own input, had the goal the user took on top. The served candidate changes only on
-evidence: to the candidate whose mean paired gain over the served one, on the last WINDOW
-scored demos (at least MIN_PAIRS), has a one-sided 95% lower bound above zero (the highest
-such mean, if several). Demos the rejection rule dropped are not scored: the robot bent them.
+candidate as it stands then: the mean over its ticks of log P(the goal the user took), the
+predictor replayed on the user's own input. The served candidate changes only on evidence:
+to the candidate whose mean paired gain over the served one, on the last WINDOW scored demos
+(at least MIN_PAIRS), has a one-sided 95% lower bound above zero (the highest such mean, if
+several). Demos the rejection rule dropped are not scored: the robot bent them.
 
-The replay steps STRIDE ticks at a time (the user's input summed over them), a fourth of the
-cost of a route predictor's full replay; the candidates are compared on the same replay.
+Why the log-likelihood and not the fraction of ticks right: it is a proper score, and it is
+graded where the fraction is not: a predictor sure of the wrong goal loses more than one
+unsure of the right one gains, so candidates that differ differ on every demo, and the
+interval parts after fewer demos (`assist bench learning`: with the fraction, 5 demos did not
+tell direct users that routes beat straight lines; with log P they do, docs/science.md).
+
+The replay (learners/replay.py) steps STRIDE ticks at a time (the user's input summed over
+them), a fourth of the cost of a full replay; the candidates share its route geometry.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from learners.features import DEFAULT_WEIGHTS
-from learners.prediction import GoalPredictor
+from learners.replay import EpisodeReplay
 from learners.scene import Scene
 
 CANDIDATES = ("learned", "default_routes", "default_straight")
@@ -35,15 +41,8 @@ WINDOW = 10
 MIN_PAIRS = 3
 Z_ONE_SIDED_95 = 1.645
 STRIDE = 4
-
-
-def candidate_predictor(name: str, scene: Scene, learned: np.ndarray) -> GoalPredictor:
-    """The predictor a candidate names, for a scene, given the user's learned weights."""
-    if name not in CANDIDATES:
-        raise ValueError(f"unknown candidate {name!r}; one of {CANDIDATES}")
-    weights = learned if name == "learned" else DEFAULT_WEIGHTS
-    obstacles = None if name == "default_straight" else scene.obstacles
-    return GoalPredictor(scene.goal_set(), weights, obstacles=obstacles)
+SCORE = "mean_log_p"  # what a demo's score is (selections kept before it held accuracies)
+FLOOR = 1e-12  # a probability of 0 counts as this in the log
 
 
 def served_weights(params: dict) -> tuple[np.ndarray, bool]:
@@ -58,25 +57,6 @@ def served_weights(params: dict) -> tuple[np.ndarray, bool]:
     return DEFAULT_WEIGHTS.copy(), served == "default_routes"
 
 
-def demo_accuracy(predictor: GoalPredictor, demo: dict, stride: int = STRIDE) -> float:
-    """The fraction of a demo's ticks the predictor, replayed on the user's input `stride`
-    ticks at a time, had the demo's goal (`at_goal`) on top."""
-    position = np.asarray(demo["position"], dtype=float)
-    orientation = np.asarray(demo["orientation"], dtype=float)
-    twist = np.asarray(demo["user_twist"], dtype=float)
-    ticks, dt, goal = len(twist), float(demo["dt"]), demo["at_goal"]
-    predictor.reset()
-    right = 0
-    for start in range(0, ticks, stride):
-        block = twist[start : start + stride]
-        moved = block.sum(axis=0) / len(block)
-        posterior = predictor.update(
-            position[start], orientation[start], moved[:3], moved[3:], dt * len(block)
-        )
-        right += len(block) * (int(np.argmax(posterior)) == goal)
-    return right / max(1, ticks)
-
-
 @dataclass
 class Selection:
     """Which candidate a user is served, and the recent evidence for each."""
@@ -89,8 +69,8 @@ class Selection:
         then switch if the evidence says so."""
         for name in CANDIDATES:
             value = float(demo_scores[name])
-            if not (math.isfinite(value) and 0.0 <= value <= 1.0):
-                raise ValueError(f"a score must be in [0, 1], got {name}={value}")
+            if not (math.isfinite(value) and value <= 0.0):
+                raise ValueError(f"a score is a mean log-probability (<= 0), got {name}={value}")
             self.scores[name] = [*self.scores[name], value][-WINDOW:]
         best, best_mean = None, 0.0
         for name, (mean, low) in self.gains().items():
@@ -121,20 +101,41 @@ class Selection:
             name: {"mean": mean, "low": None if math.isinf(low) else low}
             for name, (mean, low) in self.gains().items()
         }
-        return {"served": self.served, "scores": self.scores, "gain_over_served": gains}
+        return {
+            "served": self.served,
+            "score": SCORE,
+            "scores": self.scores,
+            "gain_over_served": gains,
+        }
 
     @classmethod
     def from_dict(cls, body: dict | None) -> Selection:
+        """A user's selection as a model version kept it. One kept before the score was the
+        log-likelihood (accuracies) keeps its choice and starts its evidence afresh: the two
+        scores do not mix."""
         if not body:
             return cls()
-        scores = {c: [float(v) for v in body["scores"].get(c, [])] for c in CANDIDATES}
         if body["served"] not in CANDIDATES:
             raise ValueError(f"unknown served candidate {body['served']!r}")
+        if body.get("score") != SCORE:
+            return cls(body["served"])
+        scores = {c: [float(v) for v in body["scores"].get(c, [])] for c in CANDIDATES}
         return cls(body["served"], scores)
 
 
 def score_demo(demo: dict, scene: Scene, learned: np.ndarray) -> dict[str, float]:
-    """A demo's score under each candidate, the learned weights as they were before it."""
+    """A demo's score under each candidate, the learned weights as they were before it: the
+    mean over its ticks of log P(the goal the user took), replayed STRIDE ticks at a time."""
+    replay = EpisodeReplay(scene, demo, stride=STRIDE)
+    routed = replay.posteriors(np.stack([np.asarray(learned, dtype=float), DEFAULT_WEIGHTS]))
+    straight = replay.posteriors(DEFAULT_WEIGHTS[None], routes=False)[0]
+    ticks, goal = replay.weights_per_step, demo["at_goal"]
+
+    def mean_log_p(belief: np.ndarray) -> float:
+        return float(ticks @ np.log(np.maximum(belief[:, goal], FLOOR)) / ticks.sum())
+
     return {
-        name: demo_accuracy(candidate_predictor(name, scene, learned), demo) for name in CANDIDATES
+        "learned": mean_log_p(routed[0]),
+        "default_routes": mean_log_p(routed[1]),
+        "default_straight": mean_log_p(straight),
     }

@@ -7,16 +7,18 @@ from learners.selection import (
     CANDIDATES,
     MIN_PAIRS,
     START,
+    STRIDE,
     WINDOW,
     Selection,
-    demo_accuracy,
+    score_demo,
     served_weights,
 )
-from learners.transparency import replay
-from tests.learners.test_transparency import GOALS, demo_through
+from sim.scenes import make_scene
+from tests.learners.test_replay import DT, wandering_demo
 
 
-def scores(learned: float, routes: float = 0.5, straight: float = 0.5) -> dict[str, float]:
+def scores(learned: float, routes: float = -0.7, straight: float = -0.7) -> dict[str, float]:
+    """A demo's mean log P(goal) under each candidate."""
     return {"learned": learned, "default_routes": routes, "default_straight": straight}
 
 
@@ -24,45 +26,49 @@ def test_a_new_user_is_served_the_default_and_one_good_demo_is_not_evidence_enou
     selection = Selection()
     assert selection.served == START == "default_straight"
     for _ in range(MIN_PAIRS - 1):
-        selection.add(scores(0.9))
+        selection.add(scores(-0.1))
     assert selection.served == START  # too few pairs for an interval
-    selection.add(scores(0.85))
+    selection.add(scores(-0.15))
     assert selection.served == "learned"  # consistently better: the lower bound is above 0
 
 
 def test_a_noisy_gain_does_not_switch_and_a_worse_candidate_never_does():
     selection = Selection()
-    for learned in (0.9, 0.1, 0.95, 0.05, 0.9, 0.1):  # better on average, not reliably
+    for learned in (-0.1, -1.3, -0.05, -1.35, -0.1, -1.3):  # better on average, not reliably
         selection.add(scores(learned))
     assert selection.served == START
     worse = Selection()
     for _ in range(WINDOW + 3):
-        worse.add(scores(0.3))
+        worse.add(scores(-1.0))
     assert worse.served == START and len(worse.scores["learned"]) == WINDOW
 
 
 def test_the_choice_switches_back_when_the_evidence_turns():
     selection = Selection()
     for _ in range(4):
-        selection.add(scores(0.9))
+        selection.add(scores(-0.1))
     assert selection.served == "learned"
     for _ in range(WINDOW):
-        selection.add(scores(0.4, straight=0.8))  # the learned weights went wrong
+        selection.add(scores(-0.9, straight=-0.2))  # the learned weights went wrong
     assert selection.served == "default_straight"
 
 
 def test_the_evidence_is_kept_and_read_back_and_nonsense_is_refused():
     selection = Selection()
-    for value in (0.7, 0.8, 0.9):
+    for value in (-0.3, -0.2, -0.1):
         selection.add(scores(value))
     body = selection.as_dict()
     again = Selection.from_dict(body)
     assert again.served == selection.served and again.scores == selection.scores
     assert set(body["gain_over_served"]) == set(CANDIDATES) - {selection.served}
-    with pytest.raises(ValueError):
-        selection.add(scores(float("nan")))
+    for bad in (float("nan"), 0.5):  # not a log-probability
+        with pytest.raises(ValueError):
+            selection.add(scores(bad))
     with pytest.raises(ValueError):
         Selection.from_dict({"served": "oracle", "scores": {}})
+    # kept before the score was the log-likelihood: the choice stays, the accuracies go
+    old = Selection.from_dict({"served": "learned", "scores": {"learned": [0.9, 0.8]}})
+    assert old.served == "learned" and old.scores == {c: [] for c in CANDIDATES}
 
 
 def test_a_model_version_says_what_to_predict_with():
@@ -75,10 +81,28 @@ def test_a_model_version_says_what_to_predict_with():
     assert served_weights({"weights": learned, "served": "default_routes"})[1]
 
 
-def test_a_demos_accuracy_is_the_replays_and_its_stride_changes_it_little():
-    target = GOALS.positions[0]
-    demo = {**demo_through(np.array([0.3, 0.3, 0.1]), target), "at_goal": 0}
-    predictor = GoalPredictor(GOALS)
-    full = float(np.mean(replay(predictor, demo).argmax(axis=1) == 0))
-    assert demo_accuracy(predictor, demo, stride=1) == pytest.approx(full)
-    assert demo_accuracy(predictor, demo) == pytest.approx(full, abs=0.03)
+def test_a_demos_scores_are_each_candidates_mean_log_p_fed_the_replays_blocks():
+    scene = make_scene(11, "wall")
+    demo = {**wandering_demo(scene, np.random.default_rng(1), ticks=90), "at_goal": 0}
+    learned = np.array([0.3, 0.6, 0.1, 0.4, 0.8, 0.2, 0.5])
+    got = score_demo(demo, scene, learned)
+    for name, weights, obstacles in (
+        ("learned", learned, scene.obstacles),
+        ("default_routes", DEFAULT_WEIGHTS, scene.obstacles),
+        ("default_straight", DEFAULT_WEIGHTS, None),
+    ):
+        predictor = GoalPredictor(scene.goal_set(), weights, obstacles=obstacles)
+        logs, ticks = [], []
+        for start in range(0, 90, STRIDE):
+            block = demo["user_twist"][start : start + STRIDE]
+            moved = block.mean(axis=0)
+            p = predictor.update(
+                demo["position"][start],
+                demo["orientation"][start],
+                moved[:3],
+                moved[3:],
+                DT * len(block),
+            )
+            logs.append(np.log(p[0]))
+            ticks.append(len(block))
+        assert got[name] == pytest.approx(np.average(logs, weights=ticks), abs=1e-9)

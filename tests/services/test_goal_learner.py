@@ -272,8 +272,8 @@ def test_a_restarted_learner_serves_what_the_evidence_had_chosen(tmp_path):
     from learners.selection import Selection
 
     chosen = Selection()
-    for value in (0.9, 0.85, 0.95):
-        chosen.add({"learned": value, "default_routes": 0.5, "default_straight": 0.5})
+    for value in (-0.1, -0.15, -0.05):  # mean log P(goal) per demo
+        chosen.add({"learned": value, "default_routes": -0.7, "default_straight": -0.7})
     assert chosen.served == "learned"
     with Store(tmp_path / "assist.db") as store:
         store.save_model("rita", goal_learner.KIND, {"weights": [1.0] * N_FEATURES}, {})
