@@ -18,12 +18,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from learners.features import validate_weights
-from learners.goals import PREGRASP_DISTANCE
 from learners.prediction import DEFAULT_BETA, GoalPredictor
 from learners.routes import (
-    APPROACH_RADIUS,
     ROTATION,
     _rotations,
+    in_approach,
+    open_routes,
     polyline_features,
     route_feasible,
     route_points,
@@ -70,8 +70,9 @@ class EpisodeReplay:
         self._turned: np.ndarray | None = None  # orientation after each step's turn, on demand
         self._obstacles = tuple(scene.obstacles)
         goals = self.goals
-        self._approaches = np.array([gr.approach for g in goals.goals for gr in g.grasps])
-        self._pregrasps = goals.positions - PREGRASP_DISTANCE * self._approaches
+        grasps = [gr for g in goals.goals for gr in g.grasps]
+        self._approaches = np.array([gr.approach for gr in grasps])
+        self._pregrasps = np.array([gr.pregrasp for gr in grasps])
         hands = np.stack(
             [
                 np.broadcast_to(p[:, None, :], (self.steps, len(goals.positions), 3))
@@ -94,13 +95,9 @@ class EpisodeReplay:
             points = route_points(hands, pregrasps[first], goals.positions[first], self._obstacles)
             features = polyline_features(points).reshape(2, self.steps, *points.shape[1:3], -1)
             open_ = None
-            if self._obstacles:
-                feasible = route_feasible(points[: self.steps], self._obstacles)
-                open_ = feasible | ~feasible.any(-1, keepdims=True)
-            offset = np.stack([p[:, None, :] - pregrasps[None] for p in self._poses])
-            depth = np.einsum("ptnk,nk->ptn", offset, self._approaches)
-            across = np.linalg.norm(offset - depth[..., None] * self._approaches, axis=-1)
-            inside = (depth > 0) & (depth < PREGRASP_DISTANCE + 0.02) & (across < APPROACH_RADIUS)
+            if self._obstacles:  # decided at the pose now, as the predictor does
+                open_ = open_routes(route_feasible(points[: self.steps], self._obstacles))
+            inside = np.stack([in_approach(p, pregrasps, self._approaches) for p in self._poses])
             self._route_geometry = (features, open_, place.reshape(-1), inside)
         return self._route_geometry
 

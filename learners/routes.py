@@ -170,6 +170,21 @@ def route_feasible(points: np.ndarray, obstacles: tuple[Box, ...]) -> np.ndarray
     return ok
 
 
+def open_routes(feasible: np.ndarray) -> np.ndarray:
+    """The routes (..., S) the cost-to-go may take: the clear ones; where none is clear (a
+    hand inside an obstacle's margin), all of them, the cheapest anyway."""
+    return feasible | ~feasible.any(-1, keepdims=True)
+
+
+def in_approach(positions: np.ndarray, pregrasps: np.ndarray, approaches: np.ndarray):
+    """Which hands (m, 3) are in which grasps' approach (n): past the pregrasp, near the
+    line in, where the way to the grasp is straight in. (m, n)."""
+    offset = positions[:, None, :] - pregrasps[None, :, :]
+    depth = np.einsum("mnk,nk->mn", offset, approaches)
+    across = np.linalg.norm(offset - depth[..., None] * approaches[None], axis=-1)
+    return (depth > 0) & (depth < PREGRASP_DISTANCE + 0.02) & (across < APPROACH_RADIUS)
+
+
 def _rotations(quats: np.ndarray, grasp_quats: np.ndarray) -> np.ndarray:
     dots = np.abs(quats @ grasp_quats.T)
     return 2.0 * np.arccos(np.minimum(1.0, dots))
@@ -220,17 +235,15 @@ class RouteCost:
         if self.obstacles:
             feasible = route_feasible(points[:1], self.obstacles)
             # where no shape is clear (a hand inside an obstacle's margin), the cheapest
-            open_ = feasible | ~feasible.any(-1, keepdims=True)
+            open_ = open_routes(feasible)
             route_costs = np.where(open_, route_costs, np.inf)
         cost = route_costs.min(-1)[:, self._place]
         # in a grasp's approach (past the pregrasp, near the line in): straight in
-        offset = positions[:, None, :] - self.pregrasps[None, :, :]
-        depth = np.einsum("mnk,nk->mn", offset, self.approaches)
-        across = np.linalg.norm(offset - depth[..., None] * self.approaches[None], axis=-1)
-        inside = (depth > 0) & (depth < PREGRASP_DISTANCE + 0.02) & (across < APPROACH_RADIUS)
+        inside = in_approach(positions, self.pregrasps, self.approaches)
         if inside.any():
-            ends = np.broadcast_to(self.grasp_positions[None], offset.shape)
-            hands = np.broadcast_to(positions[:, None, :], offset.shape)
+            shape = (*inside.shape, 3)
+            ends = np.broadcast_to(self.grasp_positions[None], shape)
+            hands = np.broadcast_to(positions[:, None, :], shape)
             straight = polyline_features(np.stack([hands, ends], -2))
             cost = np.where(inside, straight @ self._route_weights, cost)
         if self.weights[ROTATION] > 0:

@@ -30,6 +30,7 @@ compared, not from the order of the work).
 from __future__ import annotations
 
 import contextlib
+import itertools
 import math
 import warnings
 import zlib
@@ -454,6 +455,8 @@ def evaluate_observer(store: Store, user: str, options: EvalOptions, progress=No
     prior = ObserverBelief.from_prior(user_seed(user))
     rows, bins = [], {}
     offset = len(guesses) - len(held)
+    if progress is not None and offset:  # the guesses before those held out: not scored, done
+        progress(offset)
     for index, guess in enumerate(held, start=offset):
         observations = answer_observations(guess["features"], guess["answer"])
         answers = len(observations[-1][0]) + 1
@@ -565,11 +568,12 @@ def evaluate(
         try:
             if options.kind == "goal":  # every user's demos in one stream of work
                 plans = {user: goal_plan(store, user, options) for user in users}
-                scored = score_tasks(
-                    [t for p in plans.values() for t in p["tasks"]], pool, progress
-                )
+                if progress is not None:  # the demos nothing replays count as done
+                    progress(sum(len(p["demos"]) - len(p["tasks"]) for p in plans.values()))
+                tasks = [t for p in plans.values() for t in p["tasks"]]
+                scored = iter(score_tasks(tasks, pool, progress))
                 for user, plan in plans.items():
-                    mine, scored = scored[: len(plan["tasks"])], scored[len(plan["tasks"]) :]
+                    mine = list(itertools.islice(scored, len(plan["tasks"])))
                     body["users"][user] = goal_result(plan, options, mine)
             else:
                 for user in users:

@@ -16,7 +16,7 @@ from learners.prediction import GoalPredictor
 from learners.scene import Scene
 from protocols.messages import GOAL_WEIGHTS
 from services.eval_report import eval_text
-from services.evaluate import LEARNED, EvalError, EvalOptions, evaluate
+from services.evaluate import LEARNED, EvalError, EvalOptions, evaluate, work_of
 from services.store import Store, _encode, migrations
 from sim.scenes import make_scene
 
@@ -127,8 +127,10 @@ def test_prequential_a_version_scores_only_the_demos_after_the_one_it_learned_fr
 
 def test_holdout_scores_the_last_demos_with_the_versions_made_before_them(tmp_path):
     path = store_of(tmp_path / "h.db", 10, {1: AXIS, 8: AXIS})
+    done = []
     with Store(path) as store:
-        body = evaluate(store, ["ann"], EvalOptions(split="holdout:0.2"))
+        body = evaluate(store, ["ann"], EvalOptions(split="holdout:0.2"), done.append)
+        assert sum(done) == work_of(store, ["ann"], "goal") == 10  # the bar ends full
     result = body["users"]["ann"]
     assert result["versions"] == [1]  # v2 learned from a held-out demo
     assert [r["demo"] for r in result["episodes"]] == [9, 10]
