@@ -108,7 +108,7 @@ def run_user(job: UserJob) -> dict:
             predictor_for(scene, DEFAULT_WEIGHTS, False), arbitration, StraightLineP(goals)
         )
         demo = run_episode(world, assistant, person, config.max_time)
-        report = episode_feedback(demo, goal, predictor, predictor, [])
+        report = episode_feedback(demo, goal, predictor, predictor, [], scene.obstacles)
         return demo, report
 
     def block(user, goals_, seeds_) -> tuple[list[float], list[float]]:

@@ -6,10 +6,19 @@ failure mode of the episode, in this order:
 
     never       the prediction was not right at the end of the motion
     sure_wrong  a wrong goal was on top with P >= 0.7 for at least SURE_WRONG of the ticks
-                (a reach that headed for another object first)
-    late        the prediction settled after LATE of the motion (a reach that looked like
-                another object's for a while: one axis at a time, a detour)
+                more than in the expected reach (a reach that headed for another object first)
+    late        the prediction settled at least LATE of the motion later than in the expected
+                reach (a reach that looked like another object's for a while: one axis at a
+                time, a detour)
     clear       none of these
+
+each judged against the reach the predictor expects for the goal (learners/transparency.py,
+`expected_reach`: the steepest way down its cost-to-go, at the user's pace and with the
+user's turns): what is late is late by more than the scene makes any reach, so that a user is
+not told to change where no motion would be read sooner (two objects the same way from the
+start), nor told all is clear where a straighter reach would have been read at once. LATE is
+half the threshold first used on its own (0.3 of the motion): a direct reach with these users'
+noise settles within about 0.1 of its noise-free reading, so 0.15 is past noise.
 
 and says what to change from the attribution's motion: a leg along one axis that fitted the
 other object as well ("on a diagonal"), a turn of the hand made early ("turn near the
@@ -26,11 +35,18 @@ from __future__ import annotations
 import numpy as np
 
 from learners.prediction import GoalPredictor
-from learners.transparency import Attribution, Scores, attribution, replay, scores
+from learners.transparency import (
+    Attribution,
+    Scores,
+    attribution,
+    expected_reach,
+    replay,
+    scores,
+)
 
 STRIP_POINTS = 50
 SURE_WRONG = 0.15
-LATE = 0.3
+LATE = 0.15
 TREND_EPISODES = 5
 
 
@@ -71,27 +87,41 @@ def _what_to_change(found: Attribution | None, goal: str, names: tuple[str, ...]
 
 
 def tip(
-    live: Scores, found: Attribution | None, goal: int, names: tuple[str, ...]
+    live: Scores,
+    expected: Scores | None,
+    found: Attribution | None,
+    goal: int,
+    names: tuple[str, ...],
 ) -> tuple[str, str]:
-    """The dominant failure mode of an episode (module docstring) and what to say."""
+    """The dominant failure mode of an episode (module docstring) and what to say;
+    `expected` the expected reach's scores (None: it had no ticks, the hand began at the
+    goal, and the thresholds stand alone)."""
     target = names[goal]
-    if live.settled_at >= 1.0:
+    base = expected or Scores(0.0, 1.0, 0.0, 1.0)
+    if live.settled_at >= 1.0 and base.settled_at < 1.0:
         return "never", (
             f"The robot did not see it was the {target} before you took it: "
             + _what_to_change(found, target, names)
             + "."
         )
-    if live.confidently_wrong >= SURE_WRONG and found is not None:
+    if live.confidently_wrong - base.confidently_wrong >= SURE_WRONG and found is not None:
         wrong = names[found.wrong_goal]
         return "sure_wrong", (
             f"For {live.confidently_wrong:.0%} of the motion the robot was sure you wanted the "
             f"{wrong}: " + _what_to_change(found, target, names) + "."
         )
-    if live.settled_at >= LATE:
+    if live.settled_at - base.settled_at >= LATE:
         return "late", (
-            f"The robot knew it was the {target} only {live.settled_at:.0%} into the motion: "
+            f"The robot knew it was the {target} only {live.settled_at:.0%} into the motion "
+            f"(a direct reach: {base.settled_at:.0%}): "
             + _what_to_change(found, target, names)
             + "."
+        )
+    if base.settled_at >= LATE:
+        return "clear", (
+            f"Clear: the robot knew it was the {target} {live.settled_at:.0%} into the motion; "
+            f"even a direct reach is read only {base.settled_at:.0%} in, as other objects lie "
+            "the same way."
         )
     return "clear", (
         f"Clear: the robot knew it was the {target} {live.settled_at:.0%} into the motion."
@@ -115,12 +145,13 @@ def report(
     live_posterior: np.ndarray,
     live: Scores,
     reference: Scores,
+    expected: Scores | None,
     found: Attribution | None,
     history: list[float],
 ) -> dict:
     """An episode's feedback (the body of assist.feedback/1 less its ids): `history` is the
     user's earlier episodes' t_c under the reference predictor, oldest first."""
-    kind, text = tip(live, found, goal, names)
+    kind, text = tip(live, expected, found, goal, names)
     return {
         "goal": goal,
         "goal_name": names[goal],
@@ -128,6 +159,7 @@ def report(
         "strip": strip(times, np.asarray(live_posterior)[:, goal]),
         "live": live.as_dict(),
         "reference": reference.as_dict(),
+        "expected": None if expected is None else expected.as_dict(),
         "attribution": None
         if found is None
         else {
@@ -149,11 +181,13 @@ def episode_feedback(
     live: GoalPredictor,
     reference: GoalPredictor,
     history: list[float],
+    obstacles: tuple = (),
 ) -> dict:
     """The feedback on a recorded episode toward `goal` (the demo's columns time, position,
     orientation, user_twist and posterior, as lists or arrays; dt): scored on the belief the
     live predictor had (its recorded posterior) and on the reference predictor's replay; the
-    attribution under the live one, `live` being a predictor like the one that assisted."""
+    attribution and the expected reach (around `obstacles`, the scene's) under the live one,
+    `live` being a predictor like the one that assisted."""
     columns = {
         name: np.asarray(demo[name], dtype=float)
         for name in ("time", "position", "orientation", "user_twist", "posterior")
@@ -162,6 +196,8 @@ def episode_feedback(
     posterior = columns["posterior"].reshape(len(columns["time"]), -1)
     names = live.goals.names
     found = attribution(live, episode, posterior, goal)
+    reach = expected_reach(live, episode, goal, obstacles)
+    expected = scores(replay(live, reach), goal) if len(reach["time"]) else None
     return report(
         goal,
         names,
@@ -169,6 +205,7 @@ def episode_feedback(
         posterior,
         scores(posterior, goal),
         scores(replay(reference, episode), goal),
+        expected,
         found,
         history,
     )

@@ -24,6 +24,14 @@ Each tick's evidence is split by what moved: the user's input along x, y and z a
 hand's turn alone (each change of the costs-to-go on its own, a first-order split). For each
 of those four, the span of ticks whose evidence toward the wrong goal sums highest (a maximum
 subarray), and the one of the four with the most is what misled the predictor.
+
+What a clear motion would have scored: `expected_reach` walks from the episode's start along
+the cheapest clear route to the true goal under the predictor's weights (learners/routes.py:
+by way of the grasp's pregrasp, around the scene's obstacles; a straight line to the
+pregrasp under the default weights), at the user's own speed tick by tick and with the
+user's own turns of the hand, until it arrives. Its scores are how early the robot could
+have known: where two objects lie the same way from the start, even that reach is read late,
+and a late reading there is the scene's, not the user's.
 """
 
 from __future__ import annotations
@@ -34,6 +42,7 @@ import numpy as np
 
 from learners.geometry import integrate_angular_velocity
 from learners.prediction import GoalPredictor
+from learners.routes import RouteCost
 from protocols.messages import MOTIONS  # what moved, in the attribution
 
 CONFIDENT = 0.7
@@ -113,6 +122,38 @@ def replay(predictor: GoalPredictor, demo: dict) -> np.ndarray:
     ):
         out[t] = predictor.update(position, orientation, twist[:3], twist[3:], demo["dt"])
     return out
+
+
+def expected_reach(predictor: GoalPredictor, demo: dict, goal: int, obstacles: tuple = ()) -> dict:
+    """The episode as the reach the predictor's weights expect for `goal` (module
+    docstring): columns time, position, orientation, user_twist as arrays, and dt, as many
+    ticks as the user's or fewer (it stops on arrival)."""
+    dt = float(demo["dt"])
+    twists = np.asarray(demo["user_twist"], dtype=float)
+    goals = predictor.goals
+    first = int(goals.starts[goal])
+    start = np.array(demo["position"][0], dtype=float)
+    orientation = np.array(demo["orientation"][0], dtype=float)
+    routes = RouteCost(predictor.cost.weights, goals, tuple(obstacles))
+    indices = range(first, first + len(goals.goals[goal].grasps))
+    _, _, points = routes.best_route(start, orientation, indices)
+    legs = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    along = np.concatenate([[0.0], np.cumsum(legs)])
+    walked = np.concatenate([[0.0], np.cumsum(np.linalg.norm(twists[:, :3], axis=1) * dt)])
+    ticks = min(int(np.searchsorted(walked, along[-1])), len(twists))  # before arrival
+    walked = np.minimum(walked[: ticks + 1], along[-1])
+    path = np.column_stack([np.interp(walked, along, points[:, k]) for k in range(3)])
+    orientations = [orientation]
+    for twist in twists[: ticks - 1]:
+        orientations.append(integrate_angular_velocity(orientations[-1], twist[3:], dt))
+    linear = np.diff(path, axis=0) / dt
+    return {
+        "time": np.asarray(demo["time"], dtype=float)[:ticks],
+        "position": path[:ticks],
+        "orientation": np.array(orientations[:ticks]).reshape(ticks, 4),
+        "user_twist": np.hstack([linear, twists[:ticks, 3:]]).reshape(ticks, 6),
+        "dt": dt,
+    }
 
 
 def evidence_by_motion(predictor: GoalPredictor, demo: dict) -> np.ndarray:

@@ -479,6 +479,9 @@ FEEDBACK = Schema(
         "strip": Field("any"),
         "live": Field("object", item=TRANSPARENCY),  # under the predictor that assisted
         "reference": Field("object", item=TRANSPARENCY),  # under the default weights
+        # the live predictor's scores of the reach it expects for the goal (absent in reports
+        # stored before it was added; null where the hand began at the goal)
+        "expected": Field("object", item=TRANSPARENCY, nullable=True, required=False),
         "attribution": Field("object", item=ATTRIBUTION, nullable=True),
         # the user's earlier episodes: best t_c (reference) and its trend per episode
         "best_settled_at": Field("number", nullable=True),

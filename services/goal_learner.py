@@ -322,6 +322,7 @@ class GoalLearnerService(ServiceNode):
                 predictor_for(scene, weights, learned),
                 predictor_for(scene, DEFAULT_WEIGHTS, learned=False),
                 history,
+                scene.obstacles,
             )
             ids = {
                 "user": user,

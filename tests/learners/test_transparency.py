@@ -1,11 +1,14 @@
 import numpy as np
 import pytest
 
+from learners.coaching import LATE, tip
 from learners.geometry import hand_orientation
 from learners.goals import Goal, GoalSet, Grasp
 from learners.prediction import GoalPredictor
 from learners.transparency import (
+    Scores,
     attribution,
+    expected_reach,
     replay,
     scores,
     settled_fraction,
@@ -96,3 +99,37 @@ def test_the_attribution_names_the_motion_and_the_span_that_misled():
     # a straight reach never puts another goal ahead: nothing to attribute
     straight = demo_through(GOALS.positions[0])
     assert attribution(predictor, straight, replay(predictor, straight), 0) is None
+
+
+def test_the_expected_reach_goes_by_the_pregrasp_to_the_goal_at_the_users_pace():
+    predictor = GoalPredictor(GOALS)
+    demo = demo_through(np.array([0.3, 0.3, 0.1]), GOALS.positions[0])  # the long way
+    reach = expected_reach(predictor, demo, 0)
+    target = GOALS.positions[0]
+    pregrasp = GOALS.goals[0].grasps[0].pregrasp
+    speeds = np.linalg.norm(reach["user_twist"][:, :3], axis=1)
+    # the user's pace on every tick but the one that cuts the pregrasp's corner and the last
+    assert np.sum(~np.isclose(speeds, 0.1, atol=1e-6)) <= 2 and speeds.max() <= 0.1 + 1e-9
+    # a straight line to the pregrasp, then straight in (the route's two legs)
+    heading = (pregrasp - START) / np.linalg.norm(pregrasp - START)
+    first_leg = reach["user_twist"][: int(0.9 * np.linalg.norm(pregrasp - START) / (0.1 * DT))]
+    assert np.allclose(first_leg[:, :3] / 0.1, heading, atol=1e-6)
+    end = reach["position"][-1] + reach["user_twist"][-1, :3] * DT
+    assert np.linalg.norm(end - target) < 1e-9
+    # fewer ticks than the user's detour: about 0.46 m at 0.1 m/s against 0.6 m
+    assert len(reach["time"]) < len(demo["time"]) and reach["dt"] == DT
+    assert scores(replay(predictor, reach), 0).settled_at < 0.1
+
+
+def test_a_late_reading_is_blamed_on_the_user_only_where_a_direct_reach_is_read_sooner():
+    names = GOALS.names
+    clear_scene = Scores(0.0, 0.9, 0.0, 1.0)  # a direct reach is read at once
+    same_way = Scores(0.6, 0.4, 0.0, 0.4)  # two objects lie the same way: read late anyway
+    user = Scores(0.2 + LATE, 0.5, 0.0, 0.5)
+    assert tip(user, clear_scene, None, 0, names)[0] == "late"
+    kind, text = tip(user, same_way, None, 0, names)
+    assert kind == "clear" and "direct reach" in text
+    # a little later than the direct reach is noise, not a habit
+    assert tip(Scores(0.1, 0.8, 0.0, 0.9), clear_scene, None, 0, names)[0] == "clear"
+    # the hand began at the goal (no expected reach): the thresholds alone
+    assert tip(user, None, None, 0, names)[0] == "late"

@@ -414,7 +414,15 @@ def feedback_of(demo: dict, settled_at: float = 0.4) -> dict:
     posterior = np.asarray(demo["posterior"])
     scores = Scores(settled_at, 0.5, 0.1, 0.7)
     body = report(
-        1, tuple(demo["goals"]), np.asarray(demo["time"]), posterior, scores, scores, None, []
+        1,
+        tuple(demo["goals"]),
+        np.asarray(demo["time"]),
+        posterior,
+        scores,
+        scores,
+        scores,
+        None,
+        [],
     )
     ids = ("user", "session", "episode", "demo_id")
     return {**body, **{k: demo[k] for k in ids}, "created_at": "2026-12-17T00:00:00+00:00"}
