@@ -31,11 +31,20 @@ grows with the record and with the difficulty, and falls where tasks are easy or
 have been wrong (monotone in each: tested). It picks a member of the arbitration family: a = 0
 is timid, a = 1 aggressive, and past 1 the line through them goes on (the ramp lower and
 alpha higher, alpha_max at most ALPHA_CAP so the user can always push back): with a good
-record the robot may lead more than the fixed aggressive mode does. The constants were set on
-a calibration run (`assist bench arbitration --users 8 --seed 1`), not on the seed the
-benchmark reports: there, with simulated users whose own speed is below P's, more assistance
-was faster in every cell, wrong starts included, and the fixed modes' difference was the
-demos aggressive assistance spoils for learning.
+record the robot may lead more than the fixed aggressive mode does. Within the episode the
+member chosen yields (learners/arbitration.py, `Arbitration.yielded`): while the user's input
+points against P, alpha shrinks with the angle between them, to 0 for an input straight
+against P. The record and the scene are known before the episode; whether this episode
+started with the robot sure of the wrong goal shows only in it, as the user pushing back.
+
+The constants were set on a calibration run (`assist bench arbitration --users 8 --seed 1`),
+not on the seed the benchmark reports: there, with simulated users whose own speed is below
+P's, more assistance was faster in every cell, wrong starts included, and the fixed modes'
+difference was the demos aggressive assistance spoils for learning. The yield has no
+constant of its own to tune (90 degrees is where the user's input stops helping P's; 1 cm/s,
+twice the speed the predictor counts as idle, is not a push); it was added after
+the reported run had shown the record alone could not tell a wrong start, and checked on the
+calibration seed before that run was made again.
 """
 
 from __future__ import annotations
@@ -62,6 +71,7 @@ A_MAX = 1.5
 FULL_TRUST = 0.5  # a record this good or better earns the most aggressive member
 EASE = 0.75  # what the easiest task keeps of it
 ALPHA_CAP = 0.95
+YIELDS = True  # within the episode, give way while the user pushes against P
 
 
 @dataclass(frozen=True)
@@ -156,7 +166,8 @@ def adaptive_arbitration(difficulty: float, record: TrackRecord) -> Arbitration:
     low = max(0.0, timid.low + a * (bold.low - timid.low))
     high = timid.high + a * (bold.high - timid.high)
     alpha_max = min(ALPHA_CAP, timid.alpha_max + a * (bold.alpha_max - timid.alpha_max))
-    return Arbitration(f"adaptive:{low:.3f}:{high:.3f}:{alpha_max:.3f}", low, high, alpha_max)
+    name = f"adaptive:{low:.3f}:{high:.3f}:{alpha_max:.3f}"
+    return Arbitration(name, low, high, alpha_max, yields=YIELDS)
 
 
 def record_of(scores: list[dict]) -> TrackRecord:

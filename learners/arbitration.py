@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 CONFIDENCE_MEASURES = ("top", "margin")
+YIELD_SPEED = 0.01  # m/s
 
 
 @dataclass(frozen=True)
@@ -26,6 +27,7 @@ class Arbitration:
     high: float
     alpha_max: float
     confidence: str = "top"
+    yields: bool = False  # give way while the user pushes against P (`yielded`)
 
     def __post_init__(self) -> None:
         if not (0.0 <= self.alpha_max <= 1.0):
@@ -49,6 +51,22 @@ class Arbitration:
             raise ValueError(f"confidence must be finite, got {confidence}")
         ramp = (confidence - self.low) / (self.high - self.low)
         return self.alpha_max * min(1.0, max(0.0, ramp))
+
+    def yielded(self, alpha: float, user_linear: np.ndarray, p_linear: np.ndarray) -> float:
+        """alpha as a member that yields blends it: in full while the user's input and P's
+        (their linear parts) are at most 90 degrees apart, falling to 0 as the user pushes
+        straight against P (cos -1), the belief's confidence notwithstanding. A belief sure
+        of the wrong goal turns only as the user's input argues it out; meanwhile a robot
+        that holds its course carries the hand the wrong way. An input slower than
+        YIELD_SPEED is not read as pushing back. Members that do not yield keep alpha."""
+        if not self.yields:
+            return alpha
+        user_speed = float(np.linalg.norm(user_linear))
+        p_speed = float(np.linalg.norm(p_linear))
+        if user_speed < YIELD_SPEED or p_speed == 0.0:
+            return alpha
+        agreement = float(np.dot(user_linear, p_linear)) / (user_speed * p_speed)
+        return alpha * min(1.0, max(0.0, 1.0 + agreement))
 
 
 ARBITRATION_MODES: dict[str, Arbitration] = {

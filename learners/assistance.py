@@ -115,6 +115,7 @@ class Assistant:
         twist = user_twist
         if alpha > 0.0:
             p = self.p_policy(predicted, position, orientation, joints)
+            alpha = self.arbitration.yielded(alpha, user_twist[:3], p[:3])
             twist = blend(user_twist, p, alpha)
         return AssistStep(twist, posterior, predicted, confidence, alpha)
 

@@ -48,3 +48,22 @@ def test_specs_and_bad_input():
         blend(np.array([math.nan] * 6), np.zeros(6), 0.5)
     with pytest.raises(ValueError, match="alpha"):
         blend(np.zeros(6), np.zeros(6), 1.5)
+
+
+def test_a_yielding_member_gives_way_only_while_the_user_pushes_against_p():
+    bold = ARBITRATION_MODES["aggressive"]
+    yielding = Arbitration("y", bold.low, bold.high, bold.alpha_max, yields=True)
+    p = np.array([0.1, 0.0, 0.0])
+    alpha = bold.alpha(0.95)
+    assert yielding.yielded(alpha, np.array([0.05, 0.05, 0.0]), p) == alpha  # 45 degrees
+    assert yielding.yielded(alpha, np.array([0.0, 0.05, 0.0]), p) == pytest.approx(alpha)
+    against = [
+        yielding.yielded(alpha, 0.05 * np.array([math.cos(a), math.sin(a), 0.0]), p)
+        for a in np.linspace(math.pi / 2, math.pi, 10)
+    ]
+    assert all(b <= a + 1e-12 for a, b in itertools.pairwise(against))
+    assert against[-1] == pytest.approx(0.0, abs=1e-12)
+    # a hand at rest, or no P, is not pushing back; the fixed modes never yield
+    assert yielding.yielded(alpha, np.array([-0.005, 0.0, 0.0]), p) == alpha
+    assert yielding.yielded(alpha, -p, np.zeros(3)) == alpha
+    assert bold.yielded(alpha, -p, p) == alpha
