@@ -210,6 +210,8 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
         "--in-process",
         "--modes",
         "none",
+        "--learners",
+        "0",
         "--json",
         "--no-progress",
         "--out",
