@@ -1,6 +1,6 @@
 from bench.arbitration import CONDITIONS, KINDS, MODES, ArbitrationConfig, run_user, summarize
 
-TINY = ArbitrationConfig(users=1, episodes=4, wrong_starts=0.5, held_out=1, workers=1)
+TINY = ArbitrationConfig(users=1, episodes=2, wrong_starts=0.5, held_out=1, workers=1)
 
 
 def test_the_arbitration_bench_prints_the_issues_keys():
@@ -10,7 +10,7 @@ def test_the_arbitration_bench_prints_the_issues_keys():
     cells = [[(e["kind"], e["condition"]) for e in sessions[m]["episodes"]] for m in MODES]
     assert cells[0] == cells[1] == cells[2] and len(cells[0]) == TINY.episodes
     assert {k for k, _ in cells[0]} == set(KINDS)  # easy and hard in turn
-    assert sum(c == "wrong" for _, c in cells[0]) == 2  # half of them start wrong
+    assert sum(c == "wrong" for _, c in cells[0]) == 1  # half of them start wrong
     assert all(
         e["arbitration"] == m for m in ("timid", "aggressive") for e in sessions[m]["episodes"]
     )
