@@ -15,6 +15,9 @@ Per cell (difficulty x right|wrong x mode): mean completion time (a time-out cou
 MAX_TIME), success rate, mean alpha over the ticks, demos rejected. After the session, the
 learned model's held-out accuracy (as in `assist bench learning`: the fraction of ticks the
 argmax is the goal, on unassisted episodes of the same user in scenes the session never had).
+`total_time_ratio.<timid|aggressive>`: adaptive's total time over that fixed mode's, with a
+95% interval from resampling users (their sessions in pairs): whether a difference between
+totals is more than which users were drawn.
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ KINDS = ("easy", "hard")
 CONDITIONS = ("right", "wrong")
 WRONG_PRIOR = 0.9
 MAX_TIME = 40.0
+BOOTSTRAP = 2000
 
 
 @dataclass(frozen=True)
@@ -183,6 +187,24 @@ def _mean(rows: list[dict], key: str) -> float | None:
     return float(np.mean([e[key] for e in rows])) if rows else None
 
 
+def _total_ratio(results: list[dict], fixed: str, seed: int) -> dict:
+    """Adaptive's total time over a fixed mode's, and its 95% interval over users resampled."""
+    per_user = np.array(
+        [
+            [
+                sum(e["time_s"] for e in r["sessions"][mode]["episodes"])
+                for mode in ("adaptive", fixed)
+            ]
+            for r in results
+        ]
+    )
+    picks = np.random.default_rng(seed).integers(len(results), size=(BOOTSTRAP, len(results)))
+    sums = per_user[picks].sum(axis=1)
+    low, high = np.percentile(sums[:, 0] / sums[:, 1], [2.5, 97.5])
+    ratio = per_user[:, 0].sum() / per_user[:, 1].sum()
+    return {"ratio": float(ratio), "ci95": [float(low), float(high)]}
+
+
 def summarize(results: list[dict], config: ArbitrationConfig) -> dict:
     cells: dict = {}
     for kind in KINDS:
@@ -218,6 +240,9 @@ def summarize(results: list[dict], config: ArbitrationConfig) -> dict:
         "learned_accuracy": {
             mode: float(np.mean([r["sessions"][mode]["accuracy"] for r in results]))
             for mode in MODES
+        },
+        "total_time_ratio": {
+            fixed: _total_ratio(results, fixed, config.seed) for fixed in ("timid", "aggressive")
         },
         "adaptive_within_5pct_of_best": within,
         "adaptive_below_both": total["adaptive"] < min(total["timid"], total["aggressive"]),
@@ -294,6 +319,9 @@ def report(figures: dict) -> list[str]:
             row = figures["cells"][kind][condition]
             lines.append(f"{kind + '/' + condition:<12} " + " ".join(_cell(row[m]) for m in MODES))
     lines.append(f"total time s: {figures['total_time_s']}")
+    for fixed, r in figures["total_time_ratio"].items():
+        low, high = r["ci95"]
+        lines.append(f"adaptive / {fixed} total: {r['ratio']:.3f} (95% {low:.3f} to {high:.3f})")
     lines.append(f"learned accuracy: {figures['learned_accuracy']}")
     lines.append(
         f"adaptive within 5% of the best per cell: {figures['adaptive_within_5pct_of_best']}"

@@ -22,3 +22,8 @@ def test_the_arbitration_bench_prints_the_issues_keys():
                 cell = figures["cells"][kind][condition][mode]
                 assert {"time_s", "success_rate", "alpha_mean", "rejected"} <= set(cell)
     assert set(figures["total_time_s"]) == set(figures["learned_accuracy"]) == set(MODES)
+    for fixed in ("timid", "aggressive"):  # one user: the interval is the ratio itself
+        ratio = figures["total_time_ratio"][fixed]
+        modes = ("adaptive", fixed)
+        totals = [sum(e["time_s"] for e in sessions[m]["episodes"]) for m in modes]
+        assert ratio["ratio"] == totals[0] / totals[1] == ratio["ci95"][0] == ratio["ci95"][1]
