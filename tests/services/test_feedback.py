@@ -54,6 +54,9 @@ def test_each_episode_gets_its_feedback_published_and_stored(zsession):
     assert second["live"]["settled_at"] > first["live"]["settled_at"]
     assert second["attribution"] is not None and second["attribution"]["wrong_goal"] == 1
     assert second["tip_kind"] != "clear"
+    # judged against the reach the robot expects for the goal, which is read before the detour
+    assert set(second["expected"]) == set(second["live"])
+    assert second["expected"]["settled_at"] < second["live"]["settled_at"]
 
     history = query(zsession, keys.feedback_key("fay", "history"), b"", FEEDBACK_HISTORY)
     assert [r["demo_id"] for r in history["reports"]] == [first["demo_id"], second["demo_id"]]
