@@ -35,8 +35,9 @@ from protocols.messages import STATE, STATS, SessionOptions
 from protocols.pacing import CycleTimer
 from protocols.teleop import UserInput
 from services.bus import query, zenoh_config
+from services.ports import reserve_ports
 from services.registry import SESSION_SERVICES
-from services.supervisor import Supervisor, die_with_parent, free_port_base, local_router
+from services.supervisor import Supervisor, die_with_parent, local_router
 from sim.study import COMPARED_POLICIES
 
 RATE_HZ = 100.0
@@ -140,7 +141,11 @@ def echo(endpoint: str) -> None:
 
 
 def zenoh_rtt(samples: int) -> float:
-    endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
+    with reserve_ports(1) as lease:
+        return _rtt_at(lease.endpoints()[0], samples)
+
+
+def _rtt_at(endpoint: str, samples: int) -> float:
     proc = subprocess.Popen(
         [sys.executable, "-m", "bench.latency", "--echo", endpoint],
         stdin=subprocess.PIPE,

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from services.bus import DEFAULT_ENDPOINTS, alive_services, zenoh_config
+from services.ports import PortLease, loopback_endpoint, reserve_ports
 from services.registry import SERVICE_NAMES
 
 log = logging.getLogger("assist.supervisor")
@@ -47,12 +48,6 @@ MAX_START_FAILURES = 3
 def die_with_parent() -> None:
     libc = ctypes.CDLL("libc.so.6", use_errno=True)
     libc.prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-
-
-def port_endpoints(
-    base: int, host: str = "127.0.0.1", services: tuple[str, ...] = SERVICE_NAMES
-) -> dict[str, str]:
-    return {name: f"tcp/{host}:{base + i}" for i, name in enumerate(services)}
 
 
 @dataclass
@@ -76,6 +71,7 @@ class Supervisor:
     sigkills: int = 0  # services that needed the SIGKILL fallback at stop
     failed: str | None = None  # why a service was given up
     scratch: Path | None = None  # a folder of this run's own, removed at stop
+    ports: PortLease | None = None  # the ports of a run of its own, held until stop
 
     def __post_init__(self) -> None:
         given = self.extra.get("goal-learner", [])
@@ -98,13 +94,21 @@ class Supervisor:
     def on_free_ports(cls, services: tuple[str, ...] = SERVICE_NAMES, **options) -> Supervisor:
         """Peers on free loopback ports: for a run of its own (a test, a benchmark, a demo),
         whose assist service has an outbox of its own (removed at stop), unless told one."""
-        endpoints = port_endpoints(free_port_base(len(services)), services=services)
+        ports = reserve_ports(len(services))
+        endpoints = dict(zip(services, ports.endpoints(), strict=True))
         extra = {name: list(flags) for name, flags in options.pop("extra", {}).items()}
         scratch = None
         if "assist" in services and "--outbox" not in extra.get("assist", []):
             scratch = Path(tempfile.mkdtemp(prefix="assist-run-"))
             extra.setdefault("assist", []).extend(["--outbox", str(scratch / "outbox.db")])
-        return cls(endpoints=endpoints, services=services, extra=extra, scratch=scratch, **options)
+        return cls(
+            endpoints=endpoints,
+            services=services,
+            extra=extra,
+            scratch=scratch,
+            ports=ports,
+            **options,
+        )
 
     def command(self, name: str) -> list[str]:
         cmd = [sys.executable, "-m", "cli"]
@@ -236,6 +240,8 @@ class Supervisor:
             self._log.close()
         if self.scratch is not None:
             shutil.rmtree(self.scratch, ignore_errors=True)
+        if self.ports is not None:
+            self.ports.release()
 
     def __enter__(self):
         self.start()
@@ -247,9 +253,15 @@ class Supervisor:
 
 @contextlib.contextmanager
 def local_router(endpoint: str | None = None):
-    """`assist router` on a loopback endpoint (free when not given) for the length of a
-    with-block; yields the endpoint once the router listens (a client may connect then)."""
-    endpoint = endpoint or f"tcp/127.0.0.1:{free_port_base(1)}"
+    """`assist router` on a loopback endpoint (one reserved for it when not given) for the
+    length of a with-block; yields the endpoint once the router listens (a client may
+    connect then)."""
+    with contextlib.ExitStack() as held:
+        endpoint = endpoint or held.enter_context(loopback_endpoint())
+        yield from _router_at(endpoint)
+
+
+def _router_at(endpoint: str):
     router = subprocess.Popen(
         [sys.executable, "-m", "cli", "router", "-l", endpoint],
         stdout=subprocess.PIPE,
@@ -266,31 +278,6 @@ def local_router(endpoint: str | None = None):
         if router.poll() is None:
             router.send_signal(signal.SIGINT)
         router.wait(timeout=5)
-
-
-def free_port_base(count: int = len(SERVICE_NAMES)) -> int:
-    """A base port with `count` consecutive free loopback ports."""
-    import socket
-
-    for _ in range(50):
-        with socket.socket() as probe:
-            probe.bind(("127.0.0.1", 0))
-            base = probe.getsockname()[1]
-        if base + count >= 65535:
-            continue
-        try:
-            sockets = []
-            for port in range(base, base + count):
-                s = socket.socket()
-                sockets.append(s)
-                s.bind(("127.0.0.1", port))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in sockets:
-                s.close()
-    raise RuntimeError("no free loopback ports")
 
 
 def endpoint_in_use(endpoint: str) -> bool:

@@ -72,13 +72,13 @@ def test_bad_arguments_give_clear_errors(tmp_path):
 
 
 def test_clients_without_services_say_so():
-    from services.supervisor import free_port_base
+    from services.ports import loopback_endpoint
 
-    nowhere = f"tcp/127.0.0.1:{free_port_base(1)}"
-    result = run("status", "-e", nowhere, "--timeout", "0.3")
-    assert result.returncode == 1 and "no service is alive" in result.stdout
-    result = run("simulate", "--use-running", "-e", nowhere, "--timeout", "0.5")
-    assert result.returncode == 2 and "services not alive" in result.stderr
+    with loopback_endpoint() as nowhere:
+        result = run("status", "-e", nowhere, "--timeout", "0.3")
+        assert result.returncode == 1 and "no service is alive" in result.stdout
+        result = run("simulate", "--use-running", "-e", nowhere, "--timeout", "0.5")
+        assert result.returncode == 2 and "services not alive" in result.stderr
     result = run("status", "--cfg", "nonsense")
     assert result.returncode == 2 and "KEY:VALUE" in result.stderr
     result = run("status", "-c", "/nonexistent.json5")

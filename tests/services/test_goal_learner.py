@@ -24,8 +24,8 @@ from protocols.messages import DEMO_ACK, SessionOptions
 from protocols.schema import ProtocolError, dumps
 from services import goal_learner
 from services.bus import alive_services, query, zenoh_config
+from services.ports import loopback_endpoint, reserve_ports
 from services.store import Store
-from services.supervisor import free_port_base
 from sim.episode import EpisodeSpec
 from sim.users import sample_user
 
@@ -206,14 +206,14 @@ def test_a_demo_is_acked_once_stored_and_a_resent_one_is_a_duplicate(zsession):
 
 def test_a_second_learner_on_the_same_store_refuses_to_start_and_says_why(services):
     """The services' learner holds $ASSIST_DB; another one there exits 1 naming it."""
-    endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
-    result = subprocess.run(
-        [sys.executable, "-m", "cli", "serve", "goal-learner", "-l", endpoint],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        timeout=60,
-    )
+    with loopback_endpoint() as endpoint:
+        result = subprocess.run(
+            [sys.executable, "-m", "cli", "serve", "goal-learner", "-l", endpoint],
+            capture_output=True,
+            text=True,
+            cwd=ROOT,
+            timeout=60,
+        )
     holder = services.procs["goal-learner"].pid
     assert result.returncode == 1
     assert (
@@ -231,7 +231,8 @@ def test_a_learner_whose_worker_dies_withdraws_its_token_and_exits_1(tmp_path, m
         raise sqlite3.OperationalError("disk I/O error")
 
     monkeypatch.setattr(Store, "add_demo", broken)
-    endpoint = f"tcp/127.0.0.1:{free_port_base(1)}"
+    lease = reserve_ports(1)
+    (endpoint,) = lease.endpoints()
     stop, exits = threading.Event(), []
 
     def run() -> None:
@@ -256,6 +257,7 @@ def test_a_learner_whose_worker_dies_withdraws_its_token_and_exits_1(tmp_path, m
     finally:
         stop.set()
         server.join(timeout=10)
+        lease.release()
     with Store(tmp_path / "l.db") as store:
         assert store.users() == []
 

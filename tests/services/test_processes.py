@@ -22,8 +22,9 @@ from clients.simulated import SimulatedSession
 from protocols.messages import BELIEF, ERROR, STATE, SessionOptions
 from protocols.teleop import UserInput
 from services.bus import zenoh_config
+from services.ports import PortLease, reserve_ports
 from services.registry import SERVICE_NAMES
-from services.supervisor import Supervisor, free_port_base, local_router
+from services.supervisor import Supervisor, local_router
 from sim.episode import EpisodeSpec
 from sim.users import sample_user
 from tests.services.conftest import Inbox
@@ -39,10 +40,10 @@ def alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-def start_up(*extra: str) -> tuple[subprocess.Popen, dict[str, int], list[str]]:
-    """`assist up` in its own process group, as a terminal runs it; (process, pids, endpoints)."""
-    base = free_port_base()
-    endpoints = [f"tcp/127.0.0.1:{base}", f"tcp/127.0.0.1:{base + 1}"]
+def start_up(ports: PortLease, *extra: str) -> tuple[subprocess.Popen, dict[str, int], list[str]]:
+    """`assist up` in its own process group, as a terminal runs it, listening on two of the
+    held `ports`; (process, pids, endpoints)."""
+    endpoints = ports.endpoints()[:2]
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -78,7 +79,8 @@ def own_store(folder: Path) -> dict[str, list[str]]:
 
 
 def test_assist_up_runs_a_session_and_ctrl_c_leaves_no_process(tmp_path):
-    proc, pids, endpoints = start_up("--db", str(tmp_path / "assist.db"))
+    ports = reserve_ports(2)
+    proc, pids, endpoints = start_up(ports, "--db", str(tmp_path / "assist.db"))
     try:
         assert set(pids) == set(SERVICE_NAMES)
         with zenoh.open(zenoh_config(connect=endpoints)) as zs:
@@ -99,6 +101,7 @@ def test_assist_up_runs_a_session_and_ctrl_c_leaves_no_process(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+        ports.release()
 
 
 def test_a_robot_killed_mid_session_is_noticed_and_the_session_resumes(tmp_path):
