@@ -62,11 +62,12 @@ def run(args: argparse.Namespace) -> int:
     from protocols.messages import GOAL_WEIGHTS, OBSERVER
     from services.eval_report import table, write
     from services.evaluate import EvalError, EvalOptions, evaluate, versions_of, work_of
-    from services.store import Store, StoreError, default_path
+    from services.store import Store, StoreError, existing_path
 
-    path = Path(args.db) if args.db else default_path()
-    if not path.exists():
-        print(f"assist eval: no store at {path}", file=sys.stderr)
+    try:
+        path = existing_path(args.db)
+    except StoreError as exc:
+        print(f"assist eval: {exc}", file=sys.stderr)
         return 1
     try:
         options = EvalOptions(

@@ -29,11 +29,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from services.export import export_csv, export_lerobot
-    from services.store import Store, StoreError, default_path
+    from services.store import Store, StoreError, existing_path
 
-    path = Path(args.db) if args.db else default_path()
-    if not path.exists():
-        print(f"assist export: no store at {path}", file=sys.stderr)
+    try:
+        path = existing_path(args.db)
+    except StoreError as exc:
+        print(f"assist export: {exc}", file=sys.stderr)
         return 1
     if args.out.exists() and any(args.out.iterdir()):
         print(f"assist export: {args.out} is not empty", file=sys.stderr)

@@ -88,10 +88,10 @@ def plot(reports: list[dict], user: str, path: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from services.store import Store, StoreError
+    from services.store import Store, StoreError, existing_path
 
     try:
-        with Store(args.db) as store:
+        with Store(existing_path(args.db)) as store:
             if args.user not in store.users():
                 print(f"assist feedback: no user {args.user!r} in {store.path}", file=sys.stderr)
                 return 1

@@ -4,7 +4,8 @@ legibility service (guesses, observer models); `assist models` and the benchmark
 `Store(path, writer=True)` holds an exclusive lock on `<file>-writer.lock` for its lifetime
 (`role="legibility"`: `<file>-writer-legibility.lock`; a flock, released when the process
 dies), with the holder's pid and host in it: a second writer of a role is refused
-(`StoreLocked`) and told who holds the file. Readers take no such lock.
+(`StoreLocked`) and told who holds the file. Readers take no such lock. A lock file is
+there only while it is held: its holder removes it before letting go.
 
 The schema is made and upgraded by sqlite-utils migrations, one process at a time (a brief
 flock on `<file>-schema.lock`: two processes opening a new file at once would otherwise race
@@ -82,6 +83,26 @@ def default_path() -> Path:
         return Path(os.environ[DB_ENV])
     base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
     return Path(base) / "assist" / "assist.db"
+
+
+def existing_path(given: str | Path | None) -> Path:
+    """The store a command that only reads (or manages) it opens: it must be there already,
+    so that a mistyped path is an error, not a new empty store. StoreError names the path
+    and what chose it (--db, $ASSIST_DB, or the default)."""
+    path = Path(given) if given is not None else default_path()
+    if path.is_file():
+        return path
+    if given is not None:
+        origin = "given by --db"
+    elif os.environ.get(DB_ENV):
+        origin = f"from ${DB_ENV}"
+    else:
+        origin = f"the default store; choose one with --db or ${DB_ENV}"
+    what = "is a folder, not a store" if path.is_dir() else "does not exist"
+    raise StoreError(
+        f"{path} {what} ({origin}); stores are made by `assist up`, `assist demo` and "
+        "`assist simulate`"
+    )
 
 
 @migrations()
@@ -253,9 +274,35 @@ def m009_record_links(db: Database) -> None:
     )
 
 
-def _sidecar(path: Path, kind: str) -> int:
-    """A lock file next to the store (a descriptor of it, not inherited by children)."""
-    return os.open(f"{path}-{kind}.lock", os.O_RDWR | os.O_CREAT, 0o644)
+def _lock_name(path: Path, kind: str) -> str:
+    return f"{path}-{kind}.lock"
+
+
+def _locked_sidecar(path: Path, kind: str, blocking: bool) -> int:
+    """A lock file next to the store, flocked (a descriptor of it, not inherited by
+    children); BlockingIOError if another holds it and not `blocking`. The file exists only
+    while held (`_drop_sidecar` removes it), so a holder that finds the name unlinked or
+    made anew after it waited tries again on the file now there."""
+    name = _lock_name(path, kind)
+    while True:
+        fd = os.open(name, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+            if os.fstat(fd).st_ino == os.stat(name).st_ino:
+                return fd
+        except FileNotFoundError:
+            pass  # removed by its last holder between our flock and the check
+        except BaseException:
+            os.close(fd)
+            raise
+        os.close(fd)
+
+
+def _drop_sidecar(path: Path, kind: str, fd: int) -> None:
+    """Remove the lock file while still holding it, then let go."""
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(_lock_name(path, kind))
+    os.close(fd)
 
 
 WRITER_ROLES = ("goal-learner", "legibility")  # one writer of each per store
@@ -268,25 +315,27 @@ def _take_writer_lock(path: Path, role: str) -> int:
     and observer models); SQLite serialises their transactions."""
     if role not in WRITER_ROLES:
         raise ValueError(f"unknown writer role {role!r}; choose one of {WRITER_ROLES}")
-    fd = _sidecar(path, "writer" if role == WRITER_ROLES[0] else f"writer-{role}")
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fd = _locked_sidecar(path, _writer_kind(role), blocking=False)
     except BlockingIOError:
-        holder = _holder(fd)
-        os.close(fd)
-        raise StoreLocked(f"{path} is already written by {holder}") from None
+        raise StoreLocked(f"{path} is already written by {_holder(path, role)}") from None
     os.ftruncate(fd, 0)
     os.pwrite(fd, f"pid {os.getpid()} on host {socket.gethostname()}".encode(), 0)
     return fd
 
 
-def _holder(fd: int, tries: int = 25) -> str:
+def _writer_kind(role: str) -> str:
+    return "writer" if role == WRITER_ROLES[0] else f"writer-{role}"
+
+
+def _holder(path: Path, role: str, tries: int = 25) -> str:
     """Who holds the writer lock, as it wrote it (it writes just after taking the lock, so
     an empty file is read again for up to half a second)."""
     for _ in range(tries):
-        text = os.pread(fd, 200, 0).decode(errors="replace").strip()
-        if text:
-            return text
+        with contextlib.suppress(FileNotFoundError):
+            text = Path(_lock_name(path, _writer_kind(role))).read_text(errors="replace")
+            if text.strip():
+                return text.strip()
         time.sleep(0.02)
     return "another process (it has not written its pid)"
 
@@ -295,12 +344,11 @@ def _holder(fd: int, tries: int = 25) -> str:
 def _schema_lock(path: Path):
     """One process at a time makes or upgrades the schema (a blocking flock, held for
     milliseconds)."""
-    fd = _sidecar(path, "schema")
+    fd = _locked_sidecar(path, "schema", blocking=True)
     try:
-        fcntl.flock(fd, fcntl.LOCK_EX)
         yield
     finally:
-        os.close(fd)
+        _drop_sidecar(path, "schema", fd)
 
 
 def _columns_of(demo: dict) -> tuple[str, ...]:
@@ -353,6 +401,7 @@ class Store:
         self.path = Path(path) if path is not None else default_path()
         memory = str(self.path) == ":memory:"
         self._writer_lock: int | None = None
+        self._role = role
         if not memory:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             if writer:
@@ -381,10 +430,9 @@ class Store:
         self._release()
 
     def _release(self) -> None:
-        """Give up the writer lock, its holder's line cleared (a stale pid would mislead)."""
+        """Give up the writer lock, its file removed (a stale pid would mislead)."""
         if self._writer_lock is not None:
-            os.ftruncate(self._writer_lock, 0)
-            os.close(self._writer_lock)
+            _drop_sidecar(self.path, _writer_kind(self._role), self._writer_lock)
             self._writer_lock = None
 
     @contextlib.contextmanager

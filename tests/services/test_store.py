@@ -182,13 +182,64 @@ def test_the_models_command(tmp_path, rng):
 
     listing = run("list", "--json")
     assert listing.returncode == 0 and json.loads(listing.stdout)[0]["version"] == 2
-    assert "v1" in run("history", "erin").stdout
-    assert run("rollback", "erin", "1").returncode == 0
-    assert json.loads(run("show", "erin").stdout)["version"] == 1
-    export = json.loads(run("export", "erin").stdout)
+    table = run("list").stdout.splitlines()
+    assert table[0].split()[:4] == ["user", "kind", "version", "made"]
+    assert table[1].split()[:3] == ["erin", "goal-weights", "v2"] and "{" not in table[1]
+    history = run("history", "--user", "erin").stdout
+    assert "  erin" in history and "* erin" in history and "{" not in history
+    assert run("rollback", "--user", "erin", "--version", "1").returncode == 0
+    assert json.loads(run("show", "--user", "erin").stdout)["version"] == 1
+    export = json.loads(run("export", "--user", "erin").stdout)
     assert len(export["models"]) == 2 and len(export["demos"]) == 1
-    missing = run("show", "nobody")
+    missing = run("show", "--user", "nobody")
     assert missing.returncode == 1 and "unknown user 'nobody'" in missing.stderr
+
+
+def test_reading_commands_never_create_a_store(tmp_path, monkeypatch):
+    """A mistyped --db (or $ASSIST_DB) is a one-line error naming the path and what chose
+    it, exit 1, and leaves no file behind."""
+    typo = tmp_path / "nope.db"
+    commands = (
+        ["models", "list"],
+        ["models", "history", "--user", "x"],
+        ["feedback", "--user", "x", "--no-plot"],
+        ["eval"],
+        ["export", "--out", str(tmp_path / "out")],
+    )
+    for command in commands:
+        result = subprocess.run(
+            [sys.executable, "-m", "cli", *command, "--db", str(typo)],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert result.returncode == 1, command
+        assert result.stderr.strip().splitlines() == [
+            f"assist {command[0]}: {typo} does not exist (given by --db); stores are made by "
+            "`assist up`, `assist demo` and `assist simulate`"
+        ], command
+        assert not list(tmp_path.iterdir()), command
+    env = {**os.environ, "ASSIST_DB": str(typo)}
+    result = subprocess.run(
+        [sys.executable, "-m", "cli", "models", "list"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+    )
+    assert result.returncode == 1 and "(from $ASSIST_DB)" in result.stderr
+    assert not typo.exists()
+
+
+def test_lock_files_are_there_only_while_held(tmp_path):
+    path = tmp_path / "locks.db"
+    with Store(path, writer=True):
+        assert [p.name for p in tmp_path.glob("*.lock")] == ["locks.db-writer.lock"]
+        with pytest.raises(StoreLocked, match="is already written by pid"):
+            Store(path, writer=True)
+    with Store(path, writer=True, role="legibility"), Store(path):
+        pass
+    assert not list(tmp_path.glob("*.lock"))
 
 
 WRITER = """
