@@ -25,8 +25,9 @@ DESCRIPTION = (
     "answer updates and stores your observer model, which a `--policy legible` session's "
     "assistance is then made for. Watch the motions with --gui (a PyBullet window that "
     "follows the robot; it needs a display) or, from another machine, with `assist view "
-    "USER SESSION`. --press shows whole motions: press Enter as soon as you are sure, then "
-    "type the object."
+    "USER SESSION`; without --gui each motion is also sketched in the terminal, seen from "
+    "above. --press shows whole motions: press Enter as soon as you are sure, then type the "
+    "object (the terminal then draws the scene alone, not to give the motion away)."
 )
 
 
@@ -53,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
         print(
             "assist guess: --gui needs a display (DISPLAY is not set). Without --gui the "
             "robot still plays each motion: watch it with `assist view USER SESSION` where "
-            "there is a display, or answer from the terminal's list of objects.",
+            "there is a display, or answer from the terminal's sketch of each motion.",
             file=sys.stderr,
         )
         return 2
@@ -95,7 +96,9 @@ def run(args: argparse.Namespace) -> int:
             say(line)
         try:
             with _viewer(args, client.user, client.session, clock, START_TIMEOUT_S):
-                last = guess_session(client, started, Lines(sys.stdin.fileno()), say, clock)
+                last = guess_session(
+                    client, started, Lines(sys.stdin.fileno()), say, clock, draw=not args.gui
+                )
         except Quit:
             last = None
         finally:

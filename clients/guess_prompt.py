@@ -1,7 +1,7 @@
 """A person guessing at a terminal (`assist guess`): each snippet plays on the robot (and in
-the viewer's window with --gui), and the person types the goal's number, or n for not
-sure; in a press-when-sure session they press Enter once they are sure, while the motion
-plays, then type the goal.
+the viewer's window with --gui; without one, it is sketched in the terminal), and the person
+types the goal's number, or n for not sure; in a press-when-sure session they press Enter
+once they are sure, while the motion plays, then type the goal.
 
 Lines, not raw keys: the same loop runs at a terminal and from a pipe (the tests feed it).
 """
@@ -17,12 +17,22 @@ from collections.abc import Callable
 import zenoh
 
 from clients.guesser import GuessingClient
+from clients.sketch import label, sketch
 from protocols import keys
 from protocols.messages import STATE
 from protocols.schema import ProtocolError
 
 NOT_SURE = "n"
 QUIT = "q"
+PRESSED = (
+    "The motion plays on the robot only: drawn here whole, it would",
+    "give its end away before you press.",
+)
+WATCH = (
+    "To watch the motion itself where there is a display:",
+    "  assist view {user} {session}",
+    "(or assist guess --gui); in a browser, assist ui (coming).",
+)
 
 
 class Quit(Exception):
@@ -36,8 +46,22 @@ def describe_scene(scene: dict) -> list[str]:
         box = obj["box"]
         x, y, _ = box["center"]
         width = 2 * min(box["half_extents"][:2]) * 100
-        lines.append(f"  {k + 1}  {box['name']:<12} at x {x:+.2f} y {y:+.2f} m, {width:.1f} cm")
+        lines.append(f"  {label(k)}  {box['name']:<12} at x {x:+.2f} y {y:+.2f} m, {width:.1f} cm")
     return lines
+
+
+def motion_lines(scene: dict, snippet: dict, user: str, session: str) -> list[str]:
+    """What the terminal shows of a snippet where no window shows the robot: its motion
+    sketched; or, for a motion the person stops while it plays (press when sure: drawn
+    whole, it would give its end away) or one with no path, what can be drawn and where to
+    watch it."""
+    if snippet["press"]:
+        lines = [*sketch(scene), *PRESSED]
+    else:
+        lines = sketch(scene, snippet)
+        if len(snippet["positions"]) > 1:
+            return lines
+    return lines + [line.format(user=user, session=session) for line in WATCH]
 
 
 def parse_answer(text: str, goals: int) -> int | None:
@@ -110,9 +134,11 @@ def guess_session(
     source: Lines,
     say: Callable[[str], None],
     clock: MotionClock | None = None,
+    draw: bool = False,
 ) -> dict | None:
     """Answer every snippet of a started session from `source`; the last reply (None when
-    the person quit)."""
+    the person quit). `draw`: no window shows the robot, so each motion is sketched here
+    (press when sure: the scene, once)."""
     goals = len(started["scene"]["objects"])
     snippet, reply = started["snippet"], None
     while True:
@@ -122,6 +148,9 @@ def guess_session(
         total = started["queries"]
         done = reply["answered"] if reply else 0
         say(f"\nMotion {done + 1} of {total} ({snippet['stop_s']:.1f} s).")
+        if draw and (reply is None or not snippet["press"]):
+            for line in motion_lines(started["scene"], snippet, client.user, client.session):
+                say(line)
         if snippet["press"]:
             say("Press Enter as soon as you are sure where it is going.")
             pressed = source.readline(timeout=snippet["stop_s"] + 0.5) is not None
