@@ -40,6 +40,7 @@ from cli import (
     up,
     view,
 )
+from cli.parser import Parser
 
 COMMANDS = (
     demo,
@@ -60,7 +61,7 @@ COMMANDS = (
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="assist",
         description="Assistive teleoperation with interactive learning (policy blending, "
         "goal prediction, simulated users in PyBullet).",

@@ -12,6 +12,8 @@ import importlib
 import json
 import sys
 
+from cli.parser import Parser
+
 NAME = "bench"
 HELP = "run a benchmark and print its figures"
 # name -> what it measures; bench/<name>.py declares its own flags and runs it
@@ -49,9 +51,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def _parser(name: str, module) -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog=f"assist bench {name}", description=module.__doc__.split("\n\n")[0]
-    )
+    parser = Parser(prog=f"assist bench {name}", description=module.__doc__.split("\n\n")[0])
     module.add_arguments(parser)
     parser.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     return parser

@@ -49,6 +49,27 @@ def test_every_command_has_help(command):
     assert "usage: assist" in result.stdout and len(result.stdout.splitlines()) > 3
 
 
+@pytest.mark.parametrize(
+    ("command", "usage", "said"),
+    [
+        (["demo", "--quik"], "usage: assist demo ", "--quik (did you mean --quick?)"),
+        (["models", "list", "--jsn"], "usage: assist models list ", "did you mean --json?"),
+        (["bench", "tick", "--tiks", "3"], "usage: assist bench tick ", "did you mean --ticks?"),
+        (["dmeo"], "usage: assist ", "did you mean 'demo'?"),
+        (["eval", "--kind", "obsrver"], "usage: assist eval ", "did you mean 'observer'?"),
+        (
+            ["feedback", "--user", "a", "b"],
+            "usage: assist feedback ",
+            "unrecognized arguments: alice",
+        ),
+    ],
+)
+def test_a_wrong_flag_gets_its_commands_usage_and_the_closest_flag(command, usage, said):
+    result = run(*command)
+    assert result.returncode == 2
+    assert result.stderr.startswith(usage) and said in result.stderr, result.stderr
+
+
 def test_every_subcommand_is_described():
     parser = build_parser()
     sub = next(a for a in parser._actions if a.dest == "command")
