@@ -60,7 +60,7 @@ def test_every_command_has_help(command):
         (
             ["feedback", "--user", "a", "b"],
             "usage: assist feedback ",
-            "unrecognized arguments: alice",
+            "unrecognized arguments: b",
         ),
     ],
 )
