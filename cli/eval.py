@@ -2,6 +2,7 @@
 
 assist eval --db assist.db --user alice
 assist eval --db assist.db --versions 0,3,latest --split holdout:0.2 --out eval
+                                       # each run in eval/<timestamp>; eval/latest: the newest
 assist eval --db assist.db --kind observer --user alice
 assist eval --db assist.db --user alice --apply      # make the recommended version current
 """
@@ -21,9 +22,11 @@ DESCRIPTION = (
     "each demo's user input replayed through every version that had not seen it and each "
     "baseline (mean log P(true goal), accuracy against the fraction of the motion seen, t_c, "
     "Brier, calibration), compared with paired bootstrap intervals, and the version to make "
-    "current. Observer models: the log-loss and accuracy of later guesses. Writes eval.json, "
-    "curves.csv, PNGs and report.html into --out (docs/eval.md says what each holds). The "
-    "file: --db, else $ASSIST_DB, else ~/.local/share/assist/assist.db."
+    "current. Observer models: the log-loss and accuracy of later guesses. Each run writes "
+    "eval.json, curves.csv, PNGs and report.html into a folder of its own, OUT/<timestamp>, "
+    "and points OUT/latest at it once complete (docs/eval.md says what each holds). Nothing "
+    "to score (no guesses, no demo that reached a goal) is one line and exit 1. The file: "
+    "--db, else $ASSIST_DB, else ~/.local/share/assist/assist.db."
 )
 
 
@@ -46,7 +49,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=_names,
         help="goal: default,straight,uniform,nearest; observer: prior,uniform (all)",
     )
-    parser.add_argument("--out", type=Path, default=Path("eval"), help="output folder (eval)")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=Path("eval"),
+        help="base folder: each run in OUT/<timestamp>, OUT/latest the newest (eval)",
+    )
     parser.add_argument("--seed", type=integer(0), default=0, help="bootstrap seed (0)")
     parser.add_argument(
         "--workers", type=integer(1), default=2, help="processes replaying demos (2)"
@@ -57,10 +65,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _nothing(kind: str, path: Path, user: str | None) -> str:
+    """The line for a store (a user) with nothing to score."""
+    what = "observer guesses" if kind == "observer" else "demos to score"
+    return f"no {what}{'' if user is None else f' of {user!r}'} in {path}"
+
+
 def run(args: argparse.Namespace) -> int:
+    from datetime import datetime
+
     from cli.progress import progress_bar
     from protocols.messages import GOAL_WEIGHTS, OBSERVER
-    from services.eval_report import table, write
+    from services.eval_report import LATEST, project_commit, scored, table, write_run
     from services.evaluate import EvalError, EvalOptions, evaluate, versions_of, work_of
     from services.store import Store, StoreError, existing_path
 
@@ -82,12 +98,26 @@ def run(args: argparse.Namespace) -> int:
             if args.user is not None and args.user not in store.users():
                 raise EvalError(f"no user {args.user!r} in {path}")
             total = work_of(store, users, args.kind)
-            with progress_bar(total, args.no_progress, "demo", "eval") as bar:
-                body = evaluate(store, users, options, bar.update, args.workers)
-            lines = table(body)
-            print("\n".join(lines) if lines else f"no users in {path}")
-            written = write(body, args.out, lines)
-            print(f"wrote {', '.join(str(p) for p in written[:2])}, ... ({len(written)} files)")
+            body = None
+            if total:
+                with progress_bar(total, args.no_progress, "demo", "eval") as bar:
+                    body = evaluate(store, users, options, bar.update, args.workers)
+            if body is None or not any(scored(body, r) for r in body["users"].values()):
+                print(f"assist eval: {_nothing(args.kind, path, args.user)}", file=sys.stderr)
+                return 1
+            print("\n".join(table(body)))
+            context = {
+                "store": str(path.resolve()),
+                "date": datetime.now().astimezone().isoformat(timespec="seconds"),
+                "commit": project_commit(),
+            }
+            folder = write_run(body, args.out, context)
+            pngs = len(list(folder.glob("*.png")))
+            linked = (args.out / LATEST).resolve() == folder.resolve()
+            print(
+                f"wrote {folder} (eval.json, curves.csv, report.html, {pngs} PNGs)"
+                + (f"; {args.out / LATEST} points at it" if linked else "")
+            )
             if args.apply:
                 kind = GOAL_WEIGHTS if args.kind == "goal" else OBSERVER
                 for user, result in body["users"].items():

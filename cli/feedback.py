@@ -79,9 +79,10 @@ def plot(reports: list[dict], user: str, path: Path) -> None:
     strip.plot(times, p_true)
     if times:
         strip.axvline(latest["live"]["settled_at"] * times[-1], color="k", ls=":", label="t_c")
-    strip.set(xlabel="s", ylabel=f"P({latest['goal_name']})", ylim=(0, 1))
+    strip.set(xlabel="time in the episode (s)", ylabel=f"P({latest['goal_name']})", ylim=(0, 1))
     strip.set_title(f"latest episode ({latest['tip_kind']})")
-    strip.legend()
+    if strip.get_legend_handles_labels()[0]:  # an empty strip has no t_c to name
+        strip.legend()
     figure.tight_layout()
     figure.savefig(path, dpi=100)
     plt.close(figure)

@@ -15,6 +15,10 @@ Baselines: `default` (the default weights along the scene's clear routes: what l
 measured against), `straight` (the default weights along straight lines: what a new user is
 served), `uniform` (1/G throughout) and `nearest` (each tick, P(g) proportional to exp(-beta x
 the straight distance to g's nearest grasp): position alone, no evidence of progress).
+`served` is, per demo, what the user actually got: the predictor the version live during it
+served (learners/selection.py: its learned weights, the default weights along routes, or
+along straight lines; straight lines before any version). A gain over `default` that the
+served predictor already had is no gain to the user, so each version is compared with both.
 Demos the rejection rule dropped (weight 0) are scored and reported apart: the robot bent
 them. Demos that reached no goal have no truth to score against and are counted.
 
@@ -35,6 +39,7 @@ import math
 import warnings
 import zlib
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -53,7 +58,7 @@ from learners.observer_belief import ObserverBelief, answer_observations, user_s
 from learners.prediction import DEFAULT_BETA
 from learners.replay import EpisodeReplay, beliefs
 from learners.scene import Scene
-from learners.selection import STRIDE
+from learners.selection import START, STRIDE
 from protocols.messages import GOAL_WEIGHTS, OBSERVER
 from services.store import Store, StoreError
 
@@ -62,6 +67,9 @@ KINDS = ("goal", "observer")
 GOAL_BASELINES = ("default", "straight", "uniform", "nearest")
 OBSERVER_BASELINES = ("prior", "uniform")
 LEARNED = "learned"  # per demo, the newest version before it
+SERVED = "served"  # per demo, the predictor the user was served
+SERVED_AS = {"default_routes": "default", "default_straight": "straight"}  # candidate -> name
+MIN_INTERVAL = 3  # fewer paired episodes than this: a mean, but no bootstrap interval
 CHUNK = 8  # demos a worker replays together (their belief recursions batched)
 DIGITS = 6
 
@@ -182,17 +190,34 @@ def _aggregate(rows: list[dict], bins: dict[str, np.ndarray], name: str) -> dict
 
 
 def _compare(rows: list[dict], a: str, b: str, metric: str, seed: int) -> dict:
-    """a minus b on the episodes both scored: mean and 95% bootstrap interval."""
+    """a minus b on the episodes both scored: mean and 95% bootstrap interval (no interval
+    under MIN_INTERVAL episodes: resampling one or two says nothing of the spread)."""
     pairs = [r["scores"] for r in rows if a in r["scores"] and b in r["scores"]]
     out = {"a": a, "b": b, "metric": metric, "episodes": len(pairs)}
     if not pairs:
         return {**out, "mean": None, "low": None, "high": None}
     diff = np.array([p[a][metric] - p[b][metric] for p in pairs])
+    if len(pairs) < MIN_INTERVAL:
+        return {**out, "mean": float(diff.mean()), "low": None, "high": None}
     mean, low, high = paired_bootstrap(diff, _seed(seed, a, b, metric))
     return {**out, "mean": mean, "low": low, "high": high}
 
 
 # --- goal models -----------------------------------------------------------------------------
+
+
+class GoalTask(NamedTuple):
+    """One demo to replay: where to read it, its true goal, the versions' weights to replay
+    along routes by name, which of them is `learned` and which predictor is `served` (None:
+    not known), the baselines, the stride."""
+
+    source: tuple
+    goal: int
+    routed: dict[str, list[float]]
+    learned: str | None
+    served: str | None
+    baselines: tuple[str, ...]
+    stride: int
 
 
 _READERS: dict[str, Store] = {}  # per process: the stores replays read from
@@ -220,26 +245,26 @@ def _goal_beliefs(tasks: list) -> list[dict[str, np.ndarray]]:
     to replay along the scene's clear routes by name, and the baselines. The recursions of
     all the demos' route and straight predictors run together (learners/replay.py)."""
     replays, evidence, plans, demos = [], [], [], []
-    for source, _, routed, _, baselines, stride in tasks:
-        demo = _read_demo(*source)
+    for task in tasks:
+        demo = _read_demo(*task.source)
         demos.append(demo)
         scene = Scene.from_dict(demo["scene"])
-        replay = EpisodeReplay(scene, demo, stride=stride)
-        named = {"default": DEFAULT_WEIGHTS, **routed} if "default" in baselines else routed
+        replay = EpisodeReplay(scene, demo, stride=task.stride)
+        wanted = {*task.baselines, task.served}  # the served predictor may be no baseline
+        named = {"default": DEFAULT_WEIGHTS, **task.routed} if "default" in wanted else task.routed
         plan = {}
         if named:
             plan["routes"] = (len(evidence), list(named))
             evidence.append(replay.evidence(np.stack([np.asarray(w) for w in named.values()])))
-        if "straight" in baselines:
+        if "straight" in wanted:
             plan["straight"] = (len(evidence), ["straight"])
             evidence.append(replay.evidence(DEFAULT_WEIGHTS[None], routes=False))
         replays.append((scene, replay))
         plans.append(plan)
     believed = beliefs(evidence)
     out = []
-    for (_, _, _, _, baselines, _), demo, (scene, replay), plan in zip(
-        tasks, demos, replays, plans, strict=True
-    ):
+    for task, demo, (scene, replay), plan in zip(tasks, demos, replays, plans, strict=True):
+        baselines = task.baselines
         counts = replay.weights_per_step.astype(int)
         per = {}
         for where, names in plan.values():
@@ -270,11 +295,12 @@ def _score_chunk(tasks: list) -> list[tuple[dict, dict]]:
     """Some demos' scores and calibration bins under each predictor (in a worker process)."""
     out = []
     for task, per in zip(tasks, _goal_beliefs(tasks), strict=True):
-        goal, learned = task[1], task[3]
-        if learned is not None:
-            per[LEARNED] = per[learned]
-        scores = {name: episode_scores(b, goal) for name, b in per.items()}
-        out.append((scores, {name: belief_bins(b, goal) for name, b in per.items()}))
+        scores = {name: episode_scores(b, task.goal) for name, b in per.items()}
+        bins = {name: belief_bins(b, task.goal) for name, b in per.items()}
+        for alias, name in ((LEARNED, task.learned), (SERVED, task.served)):
+            if name is not None:  # another name for a predictor scored already
+                scores[alias], bins[alias] = scores[name], bins[name]
+        out.append((scores, bins))
     return out
 
 
@@ -292,6 +318,21 @@ def score_tasks(tasks: list, pool=None, progress=None) -> list[tuple[dict, dict]
     """Every task's scores and bins, in order: chunks replayed together, in `pool`."""
     chunks = [tasks[k : k + CHUNK] for k in range(0, len(tasks), CHUNK)]
     return [pair for chunk in _map(_score_chunk, chunks, pool, progress) for pair in chunk]
+
+
+def _served(models: dict[int, dict], live: int | None) -> tuple[str | None, dict]:
+    """The predictor a demo's user was served, by the version live during it (none: what a
+    new user gets): its name here (None for a version the store no longer has), and the
+    weights to replay for it along routes, by that name."""
+    if live is None:
+        return SERVED_AS[START], {}
+    model = models.get(live)
+    if model is None:
+        return None, {}
+    candidate = model["params"].get("served", "learned")
+    if candidate in SERVED_AS:
+        return SERVED_AS[candidate], {}
+    return f"v{live}", {f"v{live}": model["params"]["weights"]}
 
 
 def goal_plan(store: Store, user: str, options: EvalOptions) -> dict:
@@ -317,7 +358,8 @@ def goal_plan(store: Store, user: str, options: EvalOptions) -> dict:
         held = usable[first:]
         if held:
             chosen = [m for m in chosen if not _seen_by(m, held[0])]
-    tasks, newest_of = [], []
+    tasks, newest_of, served_of = [], [], []
+    by_version = {m["version"]: m for m in models}
     for demo in held:
         eligible = [m for m in chosen if not _seen_by(m, demo)]
         anchor = held[0] if split == "holdout" else demo  # what "before" means
@@ -330,8 +372,13 @@ def goal_plan(store: Store, user: str, options: EvalOptions) -> dict:
             (store.path, demo["id"]) if str(store.path) != ":memory:" else (store, demo["id"])
         )
         learned = None if newest is None else f"v{newest['version']}"
-        tasks.append((replayed, demo["at_goal"], routed, learned, baselines, options.stride))
+        served, weights = _served(by_version, demo["model_version"])
+        routed = {**routed, **weights}
+        tasks.append(
+            GoalTask(replayed, demo["at_goal"], routed, learned, served, baselines, options.stride)
+        )
         newest_of.append(newest)
+        served_of.append(served)
     return {
         "models": models,
         "chosen": chosen,
@@ -339,6 +386,7 @@ def goal_plan(store: Store, user: str, options: EvalOptions) -> dict:
         "skipped": skipped,
         "held": held,
         "newest_of": newest_of,
+        "served_of": served_of,
         "tasks": tasks,
     }
 
@@ -349,7 +397,9 @@ def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
     demos, skipped, newest_of = plan["demos"], plan["skipped"], plan["newest_of"]
     baselines = options.baseline_names
     rows, bins, rejected_bins = [], {}, {}
-    for demo, newest, (scores, demo_bins) in zip(held, newest_of, scored, strict=True):
+    for demo, newest, served, (scores, demo_bins) in zip(
+        held, newest_of, plan["served_of"], scored, strict=True
+    ):
         rejected = float(demo["weight"]) <= 0.0
         target = rejected_bins if rejected else bins
         for name, counts in demo_bins.items():
@@ -370,21 +420,23 @@ def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
                 "arbitration": demo["arbitration"],
                 "predicted_by": demo["model_version"],
                 "learned_version": None if newest is None else newest["version"],
+                "served": served,
                 "scores": {
                     k: scores[k]
-                    for k in (*baselines, *(f"v{m['version']}" for m in shown), LEARNED)
+                    for k in (*baselines, *(f"v{m['version']}" for m in shown), LEARNED, SERVED)
                     if k in scores
                 },
             }
         )
     kept = [r for r in rows if not r["rejected"]]
     dropped = [r for r in rows if r["rejected"]]
-    names = [*baselines, *(f"v{m['version']}" for m in chosen), LEARNED]
+    names = [*baselines, *(f"v{m['version']}" for m in chosen), LEARNED, SERVED]
     aggregates = {n: _aggregate(kept, bins, n) for n in names}
     comparisons = []
-    for a in (*(f"v{m['version']}" for m in chosen), LEARNED):
-        for b in baselines:
-            comparisons.append(_compare(kept, a, b, "mean_log_p", options.seed))
+    for a in (*(f"v{m['version']}" for m in chosen), LEARNED, SERVED):
+        for b in (*baselines, SERVED):
+            if a != b:
+                comparisons.append(_compare(kept, a, b, "mean_log_p", options.seed))
     pairs = {m["version"]: (f"v{m['version']}", "default") for m in chosen}
     recommendation = _recommendation(models, comparisons, pairs, "the default weights")
     return {
@@ -563,7 +615,11 @@ def evaluate(
         if workers > 1 and options.kind == "goal" and str(store.path) != ":memory:":
             from concurrent.futures import ProcessPoolExecutor
 
-            pool = stack.enter_context(ProcessPoolExecutor(max_workers=workers))
+            from sim.workers import quiet_on_interrupt
+
+            pool = stack.enter_context(
+                ProcessPoolExecutor(max_workers=workers, initializer=quiet_on_interrupt)
+            )
         stack.callback(_close_readers)
         try:
             if options.kind == "goal":  # every user's demos in one stream of work

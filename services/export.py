@@ -5,8 +5,10 @@ LeRobot v3 (written with pyarrow; the `lerobot` package does not install on this
     meta/info.json                           codebase_version v3.0, fps, features, totals,
                                              chunks, the data path template, splits
     meta/tasks.parquet                       one row per task string (the index), task_index
-    meta/episodes/chunk-000/file-000.parquet one row per episode: where its frames are, and
-                                             who, which session, which demo it was
+    meta/episodes/chunk-000/file-000.parquet one row per episode: where its frames are,
+                                             who, which session, which demo it was, what
+                                             each belief index means (`goal_names`) and
+                                             its statistics (`stats/<feature>/<stat>`)
     meta/stats.json                          min, max, mean, std, count of every feature
     data/chunk-000/file-000.parquet          one row per frame (one per assisted tick)
 
@@ -17,6 +19,12 @@ its object order, zero-padded to MAX_GOALS), `alpha`, and the required `timestam
 the episode's first tick), `frame_index`, `episode_index`, `index`, `task_index`. The task
 string names the object the user took ("pick up object2"). Demos recorded before the arm's
 joints were kept are left out, and counted.
+
+Scenes are drawn anew per session, so belief index i is a different object from episode to
+episode: each episode's `goal_names` lists the objects its indices refer to (the padding
+has none), and info.json's `belief` names are those objects only where every episode agrees
+(else `goal<i>`). Per-episode statistics are LeRobot v3's: min, max, mean, std and count of
+every feature over the episode's frames, as meta/stats.json has them over all frames.
 """
 
 from __future__ import annotations
@@ -130,6 +138,7 @@ def export_lerobot(store: Store, out: Path, user: str | None = None) -> Exported
             "outcome",
             "arbitration",
             "model_version",
+            "goal_names",
         )
     }
     index = 0
@@ -143,6 +152,9 @@ def export_lerobot(store: Store, out: Path, user: str | None = None) -> Exported
         columns["episode_index"].append(np.full(ticks, episode_index, dtype=np.int64))
         columns["index"].append(np.arange(index, index + ticks, dtype=np.int64))
         columns["task_index"].append(np.full(ticks, task_index[task_of(demo)], dtype=np.int64))
+        for name in (*VECTORS, "timestamp", *INDICES):
+            for stat, value in _feature_stats(columns[name][-1]).items():
+                episodes.setdefault(f"stats/{name}/{stat}", []).append(value)
         for name, value in (
             ("episode_index", episode_index),
             ("tasks", [task_of(demo)]),
@@ -160,6 +172,7 @@ def export_lerobot(store: Store, out: Path, user: str | None = None) -> Exported
             ("outcome", demo["outcome"]),
             ("arbitration", demo["arbitration"]),
             ("model_version", demo.get("model_version")),
+            ("goal_names", list(demo["goals"][:MAX_GOALS])),
         ):
             episodes[name].append(value)
         index += ticks
@@ -180,15 +193,26 @@ def export_lerobot(store: Store, out: Path, user: str | None = None) -> Exported
         pa.table({"task_index": pa.array(range(len(tasks)), pa.int64()), "task": tasks}),
         out / "meta" / "tasks.parquet",
     )
-    _write_json(out / "meta" / "info.json", _info(len(demos), index, len(tasks)))
+    names = {**VECTORS, "belief": belief_names(episodes["goal_names"])}
+    _write_json(out / "meta" / "info.json", _info(len(demos), index, len(tasks), names))
     _write_json(out / "meta" / "stats.json", _stats(arrays))
     return Exported(len(demos), index, left_out)
 
 
-def _info(episodes: int, frames: int, tasks: int) -> dict:
+def belief_names(goal_names: list[list[str]]) -> tuple[str, ...]:
+    """The name of each belief index for the whole dataset: the object where every episode
+    has the same one there, else `goal<i>`."""
+    out = []
+    for k, fallback in enumerate(VECTORS["belief"]):
+        here = {names[k] if k < len(names) else None for names in goal_names}
+        out.append(here.pop() if len(here) == 1 and None not in here else fallback)
+    return tuple(out)
+
+
+def _info(episodes: int, frames: int, tasks: int, names: dict[str, tuple[str, ...]]) -> dict:
     features = {
-        name: {"dtype": "float32", "shape": [len(names)], "names": list(names)}
-        for name, names in VECTORS.items()
+        name: {"dtype": "float32", "shape": [len(names[name])], "names": list(names[name])}
+        for name in VECTORS
     }
     features["timestamp"] = {"dtype": "float32", "shape": [1], "names": None}
     features.update({name: {"dtype": "int64", "shape": [1], "names": None} for name in INDICES})
@@ -209,23 +233,26 @@ def _info(episodes: int, frames: int, tasks: int) -> dict:
     }
 
 
+def _feature_stats(values: np.ndarray) -> dict[str, list]:
+    """min, max, mean, std (per dimension) and count of a feature's frames (rows)."""
+    values = np.asarray(values, dtype=float)
+    values = values.reshape(len(values), -1)
+    return {
+        "min": values.min(axis=0).tolist(),
+        "max": values.max(axis=0).tolist(),
+        "mean": values.mean(axis=0).tolist(),
+        "std": values.std(axis=0).tolist(),
+        "count": [len(values)],
+    }
+
+
 def _stats(arrays: dict) -> dict:
     out = {}
     for name, array in arrays.items():
         values = np.asarray(array.flatten() if name in VECTORS else array, dtype=float)
-        if name in VECTORS:
-            values = values.reshape(-1, len(VECTORS[name]))
-        else:
-            values = values.reshape(-1, 1)
-        if len(values) == 0:
-            continue
-        out[name] = {
-            "min": values.min(axis=0).tolist(),
-            "max": values.max(axis=0).tolist(),
-            "mean": values.mean(axis=0).tolist(),
-            "std": values.std(axis=0).tolist(),
-            "count": [len(values)],
-        }
+        values = values.reshape(-1, len(VECTORS[name]) if name in VECTORS else 1)
+        if len(values):
+            out[name] = _feature_stats(values)
     return out
 
 

@@ -5,6 +5,9 @@ fig3: P(true goal) along one trajectory, right and wrong time-points marked (the
       the same way.
 fig2: completion time by arbitration mode, difficulty and condition, with 95% intervals,
       n and time-outs (the abstract's fig. 2).
+p_comparison: each user's time with the optimised P against the straight-line P's; the
+      paired ratio's mean (with a bootstrap interval) and median, which one long episode
+      can pull apart, and the pairs where either failed drawn apart, counted.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from sim.episode import Trace
-from sim.study import COMPARED_POLICIES
+from sim.study import COMPARED_POLICIES, MIN_INTERVAL, StudyResult, paired_ratios
 
 RIGHT, WRONG = "#2ca02c", "#d62728"
 TARGETS_DOC = "docs/demo.md, section Targets"
@@ -45,12 +48,33 @@ def plots(summary: dict, result, out: Path) -> dict[str, str]:
     }
     if result.trace is not None:
         path = out / FIGURES["fig3_prediction"]
-        written["fig3_prediction"] = plot_prediction_trace(result.trace, path)
+        written["fig3_prediction"] = plot_prediction_trace(result.trace, path, trace_title(result))
     if "p_comparison" in summary:
         written["p_comparison"] = plot_p_comparison(
             summary["p_comparison"], out / FIGURES["p_comparison"]
         )
     return {name: str(path) for name, path in written.items()}
+
+
+def trace_title(result: StudyResult) -> str:
+    """Which episode fig. 3 shows, in words: its task, user, condition and arbitration."""
+    r = next(r for r in result.records if r.result.trace is result.trace)
+    return (
+        f"{r.difficulty} task, {r.strategy} user, {r.condition} prediction, "
+        f"arbitration {r.mode}, {r.policy} P"
+    )
+
+
+def _ratio_text(stats: dict) -> str:
+    """`mean 1.162 [0.95, 1.40], median 0.963 (n=14)`, no interval under MIN_INTERVAL."""
+    if stats["mean_ratio"] is None:
+        return "no pair both completed"
+    ci = stats["ratio_ci"]
+    interval = f" [{ci[0]:.3f}, {ci[1]:.3f}]" if ci else f" (n<{MIN_INTERVAL}: no interval)"
+    return (
+        f"mean {stats['mean_ratio']:.3f}{interval}, median {stats['median_ratio']:.3f} "
+        f"(n={stats['ratio_n']})"
+    )
 
 
 def format_table(summary: dict) -> str:
@@ -95,26 +119,29 @@ def format_p_comparison(comparison: dict) -> str:
         "",
         f"P on tasks with an obstacle ({comparison['scenes']} scenes each, aggressive "
         "assistance, every strategy):",
-        f"  {'difficulty':<10} {'P':<10} {'n':>3} {'success':>8} {'time_s':>7} "
-        f"{'paired':>7} {'median':>7}",
+        f"  {'difficulty':<10} {'P':<10} {'n':>3} {'success':>8} {'time_s':>7}",
     ]
+    ratios = []
     for difficulty, cell in comparison.items():
         if not isinstance(cell, dict):
             continue
-        ratio, median = cell["time_ratio_optimised/straight"], cell["time_ratio_median"]
         for mode in COMPARED_POLICIES:
             c = cell[mode]
             time_s = f"{c['time_s_mean']:>7.2f}" if c["time_s_mean"] is not None else f"{'-':>7}"
-            paired = ""
-            if mode == "optimised" and ratio is not None:
-                paired = f"{ratio:>7.3f} {median:>7.3f}"
             lines.append(
                 f"  {difficulty:<10} {mode:<10} {c['episodes']:>3} {c['success_rate']:>8.2f} "
-                f"{time_s} {paired}"
+                f"{time_s}"
             )
-    lines.append(
-        "  paired, median: time ratio optimised / straight over the episodes both completed"
-    )
+        stats = paired_ratios(cell["pairs"])
+        text = f"  {difficulty:<10} {_ratio_text(stats)}"
+        if stats["failed_pairs"]:
+            text += f"; {stats['failed_pairs']} pairs with a failure left out"
+        ratios.append(text)
+    lines += [
+        "  time ratio optimised / straight per user, over the pairs both completed "
+        "[95% interval of the mean]:",
+        *ratios,
+    ]
     return "\n".join(lines)
 
 
@@ -154,8 +181,9 @@ def _footprint(box) -> np.ndarray:
     return np.array([box.center[:2] + a * hx * u[:2] + b * hy * v[:2] for a, b in signs])
 
 
-def plot_prediction_trace(trace: Trace, path: Path) -> Path:
-    fig, (top, belief) = plt.subplots(1, 2, figsize=(11, 4.6))
+def plot_prediction_trace(trace: Trace, path: Path, cell: str) -> Path:
+    """fig. 3 of the episode `cell` names; the whole figure saved (no label cut off)."""
+    fig, (top, belief) = plt.subplots(1, 2, figsize=(11, 4.8))
     colors = np.where(trace.correct, RIGHT, WRONG)
     _boxes(top, trace)
     top.plot(trace.position[:, 1], trace.position[:, 0], color="0.7", lw=1, zorder=1)
@@ -165,6 +193,7 @@ def plot_prediction_trace(trace: Trace, path: Path) -> Path:
     top.set_title("the hand's path from above, among the objects")
     top.invert_xaxis()
     top.set_aspect("equal", adjustable="datalim")
+    top.margins(0.12)  # room for the names above the objects at the edge
     top.autoscale_view()
     top.legend(loc="lower right", fontsize=8)
     belief.plot(trace.time, trace.p_true, color="0.3", lw=1)
@@ -173,8 +202,9 @@ def plot_prediction_trace(trace: Trace, path: Path) -> Path:
     belief.set_xlabel("time (s)")
     belief.set_ylabel("P(true goal | user input so far)")
     belief.set_title("goal prediction: green right (argmax = goal), red wrong")
+    fig.suptitle(f"fig. 3: {cell}")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -219,38 +249,72 @@ def plot_completion_times(summary: dict, path: Path) -> Path:
 
 def plot_p_comparison(comparison: dict, path: Path) -> Path:
     """Each user's completion time with the optimised P against the straight-line P's, one
-    panel per kind of task: below the diagonal the optimised P was faster; a cross is an
-    episode that failed (40 s)."""
+    panel per kind of task: below the diagonal the optimised P was faster. The mean paired
+    ratio is a line through the origin, its bootstrap interval a shaded wedge, the median a
+    dotted line; a pair where either failed has no time to place, so it is drawn in a band
+    beyond the completed times (at the top: the optimised P failed; at the right: the
+    straight one), counted, and the axes are scaled to the completed pairs alone."""
     kinds = [k for k, cell in comparison.items() if isinstance(cell, dict)]
-    fig, axes = plt.subplots(1, len(kinds), figsize=(5 * len(kinds), 4.6), squeeze=False)
+    fig, axes = plt.subplots(1, len(kinds), figsize=(5.4 * len(kinds), 5.2), squeeze=False)
     for ax, kind in zip(axes[0], kinds, strict=True):
         pairs = comparison[kind]["pairs"]
+        stats = paired_ratios(pairs)
         straight = np.array([p["straight_s"] for p in pairs])
         optimised = np.array([p["optimised_s"] for p in pairs])
-        both = np.array([p["straight_success"] and p["optimised_success"] for p in pairs])
-        top = max(10.0, float(max(straight.max(), optimised.max())) * 1.05)
-        ax.plot([0, top], [0, top], color="0.6", lw=1, zorder=1)
-        ax.scatter(straight[both], optimised[both], color=RIGHT, s=28, zorder=2, label="both done")
+        s_ok = np.array([p["straight_success"] for p in pairs], dtype=bool)
+        o_ok = np.array([p["optimised_success"] for p in pairs], dtype=bool)
+        both = s_ok & o_ok
+        done = [*straight[s_ok], *optimised[o_ok]]
+        top = max(10.0, max(done, default=0.0) * 1.08)
+        band = top * 1.06  # where a failure goes: beyond every completed time
+        line = np.array([0.0, top])
+        ax.plot(line, line, color="0.6", lw=1, zorder=1)
+        if stats["ratio_ci"] is not None:
+            low, high = stats["ratio_ci"]
+            ax.fill_between(line, low * line, high * line, color=RIGHT, alpha=0.12, lw=0)
+        if stats["mean_ratio"] is not None:
+            mean, median = stats["mean_ratio"], stats["median_ratio"]
+            ax.plot(line, mean * line, color=RIGHT, lw=1.2, label=f"mean ratio {mean:.3f}")
+            ax.plot(line, median * line, color=RIGHT, lw=1.2, ls=":", label=f"median {median:.3f}")
         ax.scatter(
-            straight[~both],
-            optimised[~both],
-            color=WRONG,
-            marker="x",
-            s=40,
-            zorder=2,
-            label="one or both failed",
+            straight[both],
+            optimised[both],
+            color=RIGHT,
+            s=28,
+            zorder=3,
+            label=f"both done (n={int(both.sum())})",
         )
-        ax.set_xlim(0, top)
-        ax.set_ylim(0, top)
+        failed = ~both
+        if failed.any():
+            x = np.where(s_ok, straight, band)[failed]
+            y = np.where(o_ok, optimised, band)[failed]
+            counts = stats["failed"]
+            ax.scatter(
+                x,
+                y,
+                color=WRONG,
+                marker="x",
+                s=40,
+                zorder=3,
+                clip_on=False,
+                label=f"failed: optimised {counts['optimised']} (top), "
+                f"straight {counts['straight']} (right)",
+            )
+            ax.axhline(top, color=WRONG, lw=0.6, ls="--")
+            ax.axvline(top, color=WRONG, lw=0.6, ls="--")
+        ax.set_xlim(0, band * 1.03)
+        ax.set_ylim(0, band * 1.03)
         ax.set_aspect("equal")
         ax.set_xlabel("straight-line P: completion time (s)")
         ax.set_ylabel("optimised P: completion time (s)")
-        median = comparison[kind]["time_ratio_median"]
-        note = f", median ratio {median:.2f}" if median is not None else ""
-        ax.set_title(f"{kind} scenes: {len(pairs)} users{note}")
-        ax.legend(loc="upper left", fontsize=8)
-    fig.suptitle("The robot's P: the same users with each (aggressive assistance)")
+        ax.set_title(f"{kind} scenes: {len(pairs)} users\nratio {_ratio_text(stats)}", fontsize=9)
+        ax.legend(loc="lower right", fontsize=7)
+    fig.suptitle(
+        "The robot's P: the same users with each (aggressive assistance); a failure is drawn "
+        "beyond the dashed lines",
+        fontsize=10,
+    )
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path

@@ -26,11 +26,13 @@ import numpy as np
 
 from learners.arbitration import arbitration_from_spec
 from learners.assistance import Assistant
+from learners.evaluation import paired_bootstrap
 from learners.prediction import GoalPredictor
 from sim.episode import EpisodeResult, EpisodeSpec, Trace, result_of, run_episode
 from sim.policies import p_policy
 from sim.scenes import STUDY_DIFFICULTIES
 from sim.users import STRATEGIES, sample_user
+from sim.workers import quiet_on_interrupt
 
 CONDITIONS = ("right", "wrong")
 TRACE_CELL = ("easy", "axis", "right", "none")  # the episode whose trace fig. 3 plots
@@ -38,6 +40,7 @@ P_DIFFICULTIES = ("hard", "wall")  # tasks with an obstacle in the way, for the 
 # the Ps compared there: the legible one is made for a user's observer model, and simulated
 # teleoperators read no motion (it is measured by `assist bench legibility`)
 COMPARED_POLICIES = ("straight", "optimised")
+MIN_INTERVAL = 3  # fewer completed pairs: no bootstrap interval of their mean ratio
 
 
 @dataclass(frozen=True)
@@ -56,11 +59,14 @@ class StudyConfig:
             arbitration_from_spec(mode)  # any arbitration the services accept
         for strategy in self.strategies:
             if strategy not in STRATEGIES:
-                raise ValueError(f"unknown strategy {strategy!r}; choose from {STRATEGIES}")
+                raise ValueError(
+                    f"unknown strategy {strategy!r}; choose from {', '.join(STRATEGIES)}"
+                )
         for difficulty in self.difficulties:
             if difficulty not in STUDY_DIFFICULTIES:
                 raise ValueError(
-                    f"unknown difficulty {difficulty!r}; choose from {STUDY_DIFFICULTIES}"
+                    f"unknown difficulty {difficulty!r}; "
+                    f"choose from {', '.join(STUDY_DIFFICULTIES)}"
                 )
         if self.scenes < 1:
             raise ValueError(f"scenes must be at least 1, got {self.scenes}")
@@ -461,14 +467,33 @@ def summarize_policies(records: list[EpisodeRecord], scenes: int) -> dict:
             )
             if len(pair) == len(COMPARED_POLICIES)
         ]
-        ratios = [
-            pair["optimised"].time_s / pair["straight"].time_s
-            for pair in by_user.values()
-            if len(pair) == 2 and pair["optimised"].success and pair["straight"].success
-        ]
-        cell["time_ratio_optimised/straight"] = float(np.mean(ratios)) if ratios else None
-        cell["time_ratio_median"] = float(np.median(ratios)) if ratios else None
+        stats = paired_ratios(cell["pairs"])
+        cell["time_ratio_optimised/straight"] = stats["mean_ratio"]
+        cell["time_ratio_median"] = stats["median_ratio"]
+        cell["time_ratio_ci95"] = stats["ratio_ci"]
+        cell["failed_pairs"] = stats["failed_pairs"]
         out[difficulty] = cell
+    return out
+
+
+def paired_ratios(pairs: list[dict], seed: int = 0) -> dict:
+    """The optimised P's time over the straight-line P's, per user, over the pairs both
+    completed: n, the mean with its 95% bootstrap interval (None under MIN_INTERVAL pairs),
+    the median; and the pairs where either failed, which have no ratio (a time-out's 40 s
+    is the limit, not a time)."""
+    done = [p for p in pairs if p["straight_success"] and p["optimised_success"]]
+    ratios = np.array([p["optimised_s"] / p["straight_s"] for p in done])
+    out = {
+        "ratio_n": len(done),
+        "mean_ratio": float(ratios.mean()) if len(done) else None,
+        "median_ratio": float(np.median(ratios)) if len(done) else None,
+        "ratio_ci": None,
+        "failed": {p: sum(not q[f"{p}_success"] for q in pairs) for p in COMPARED_POLICIES},
+        "failed_pairs": len(pairs) - len(done),
+    }
+    if len(done) >= MIN_INTERVAL:
+        _, low, high = paired_bootstrap(ratios, seed)
+        out["ratio_ci"] = [low, high]
     return out
 
 
@@ -521,6 +546,6 @@ class InProcessRunner:
             for job in jobs:
                 yield from run_sessions(job, self.gui)
             return
-        with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        with multiprocessing.get_context("spawn").Pool(workers, quiet_on_interrupt) as pool:
             for outcomes in pool.imap_unordered(run_sessions, jobs):
                 yield from outcomes

@@ -89,7 +89,7 @@ def test_the_command_prints_the_figures_the_issue_names(tmp_path):
         timeout=300,
     )
     assert scored.returncode == 0, scored.stderr
-    body = json.loads((tmp_path / "e" / "eval.json").read_text())
+    body = json.loads((tmp_path / "e" / "latest" / "eval.json").read_text())
     (user,) = body["users"].values()
     assert user["demos"]["stored"] == 1 and user["versions"] == [1]
     figures = json.loads(result.stdout)

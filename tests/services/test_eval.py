@@ -3,6 +3,9 @@ against a direct replay, rejected demos apart, observer guesses, --apply, an old
 the errors."""
 
 import json
+import warnings
+from datetime import datetime
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,14 +18,23 @@ from learners.observer_belief import ObserverBelief, answer_observations, user_s
 from learners.prediction import GoalPredictor
 from learners.scene import Scene
 from protocols.messages import GOAL_WEIGHTS
-from services.eval_report import eval_text
-from services.evaluate import LEARNED, EvalError, EvalOptions, evaluate, work_of
+from services.eval_report import (
+    NO_INTERVAL,
+    REPORT_HTML,
+    eval_text,
+    project_commit,
+    table,
+    write,
+    write_run,
+)
+from services.evaluate import LEARNED, SERVED, EvalError, EvalOptions, evaluate, work_of
 from services.store import Store, _encode, migrations
 from sim.scenes import make_scene
 
 DT = 0.01
 AXIS = [0.1, 1.0, 1.0, 1.0, 0.0, 0.0, 2.0]  # one axis at a time: what these demos do
 SEEDS = (3, 4, 5, 6, 10, 12, 14, 16)  # easy scenes whose axis reach the axis weights read
+CONTEXT = {"store": "s.db", "date": "2026-12-18T23:15:00", "commit": "abc1234"}
 
 
 def axis_demo(user: str, k: int, weight: float = 1.0) -> dict:
@@ -203,6 +215,14 @@ def test_observer_versions_score_the_guesses_after_them(tmp_path):
     assert rows[1]["scores"]["v1"]["log_loss"] == pytest.approx(expected, abs=1e-5)
     assert rows[0]["scores"]["uniform"]["log_loss"] == pytest.approx(np.log(4), abs=1e-6)
     assert body["users"]["cy"]["aggregates"]["prior"]["guesses"] == 5
+    lines = table(body)
+    assert lines[1].split()[:2] == ["predictor", "n"] and lines[2].split()[:2] == ["prior", "5"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        written = {p.name for p in write(body, tmp_path / "out", CONTEXT)}
+    assert {"accuracy-cy.png", "loglik-cy.png"} <= written
+    page = (tmp_path / "out" / REPORT_HTML).read_text()
+    assert "<dt>log-loss" in page and "log-loss below prior" in page
 
 
 def test_an_old_store_upgrades_and_its_records_link_to_each_other(tmp_path):
@@ -256,17 +276,21 @@ def test_the_command_writes_its_files_applies_its_recommendation_and_refuses_non
     )
     with Store(path) as store:
         assert store.model("ann", GOAL_WEIGHTS)["version"] == 1
-    names = {p.name for p in out.iterdir()}
+    first_run = (out / "latest").resolve()
+    assert f"wrote {first_run}" in printed and f"{out / 'latest'} points at it" in printed
+    names = {p.name for p in first_run.iterdir()}
     assert {"eval.json", "curves.csv", "report.html", "accuracy-ann.png", "loglik-ann.png"} <= names
-    first = (out / "eval.json").read_bytes()
+    first = (first_run / "eval.json").read_bytes()
     assert main([*args, "--user", "ann"]) == 0
-    second = json.loads((out / "eval.json").read_text())
+    second_run = (out / "latest").resolve()
+    assert second_run != first_run and second_run.parent == out.resolve()
+    second = json.loads((second_run / "eval.json").read_text())
     assert second["users"]["ann"]["recommendation"]["current"] == 1
-    assert first != (out / "eval.json").read_bytes()  # the current version changed, nothing else
+    assert first != (second_run / "eval.json").read_bytes()  # the current version changed
     capsys.readouterr()
     (tmp_path / "notes.txt").write_text("not a store")
     for bad, message in (
-        (["--db", str(tmp_path / "none.db")], "no store"),
+        (["--db", str(tmp_path / "none.db")], "does not exist"),
         (["--db", str(tmp_path / "notes.txt")], "cannot open"),
         (["--user", "nobody"], "no user"),
         (["--versions", "9"], "version 9"),
@@ -275,3 +299,160 @@ def test_the_command_writes_its_files_applies_its_recommendation_and_refuses_non
     ):
         assert main([*args, *bad]) == 1
         assert message in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == sorted(
+        [first_run.name, second_run.name, "latest"]
+    )
+
+
+def served_store(path):
+    """ann's demos 0-5: v1 (after demo 0) serves the default weights along routes, v2 (after
+    demo 2) its learned weights; each demo made under the version current then."""
+    served = {0: "default_routes", 2: "learned"}
+    with Store(path) as store:
+        version = None
+        for k in range(6):
+            demo = axis_demo("ann", k)
+            demo.pop("_weight")
+            demo["model_version"] = version
+            row, _ = store.add_demo(demo)
+            if k in served:
+                params = {"weights": AXIS, "features": list(FEATURE_NAMES), "served": served[k]}
+                version = store.save_model("ann", GOAL_WEIGHTS, params, {}, learned_from=row)
+    return path
+
+
+def test_each_demo_is_scored_under_what_its_user_was_served_and_compared_with_it(tmp_path):
+    with Store(served_store(tmp_path / "s.db")) as store:
+        lost = axis_demo("ann", 6)  # made under a version the store does not have
+        lost.pop("_weight")
+        store.add_demo({**lost, "model_version": 9})
+        body = evaluate(store, None, EvalOptions(baselines=("uniform",)))  # served: no baseline
+    result = body["users"]["ann"]
+    rows = result["episodes"]
+    assert [r["served"] for r in rows] == ["straight", "default", "default", "v2", "v2", "v2", None]
+    assert SERVED not in rows[-1]["scores"]
+    rows = rows[:-1]
+    for row in rows:
+        assert "default" not in row["scores"] and "straight" not in row["scores"]
+    assert rows[3]["scores"][SERVED] == rows[3]["scores"]["v2"]
+    assert rows[0]["scores"][SERVED]["mean_log_p"] != rows[1]["scores"][SERVED]["mean_log_p"]
+    assert result["aggregates"][SERVED]["episodes"] == 6
+    over_served = [c for c in result["comparisons"] if c["b"] == SERVED]
+    assert [c["a"] for c in over_served] == ["v1", "v2", LEARNED]
+    v2 = next(c for c in over_served if c["a"] == "v2")
+    assert v2["episodes"] == 3 and v2["mean"] == 0.0  # v2 was what they got
+    table_text = "\n".join(table(body))
+    assert "gain over served" in table_text
+
+
+def test_no_interval_from_fewer_than_three_demos_in_the_json_the_table_or_the_page(tmp_path):
+    path = store_of(tmp_path / "n.db", 4, {0: AXIS, 1: AXIS})  # v2 scores demos 3 and 4 only
+    with Store(path) as store:
+        body = evaluate(store, None, EvalOptions())
+    comparisons = body["users"]["ann"]["comparisons"]
+    few = next(c for c in comparisons if (c["a"], c["b"]) == ("v2", "default"))
+    assert few["episodes"] == 2 and few["mean"] is not None
+    assert few["low"] is None and few["high"] is None
+    enough = next(c for c in comparisons if (c["a"], c["b"]) == ("v1", "default"))
+    assert enough["episodes"] == 3 and enough["low"] is not None
+    row = next(line for line in table(body) if line.strip().startswith("v2 "))
+    assert f"({NO_INTERVAL})" in row and "[" not in row
+    context = {"store": str(path), "date": "2026-12-18T23:15:00", "commit": "abc1234"}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # matplotlib's warnings too: none may leak
+        written = write(body, tmp_path / "out", context)
+    page = (tmp_path / "out" / REPORT_HTML).read_text()
+    assert "n=2, no interval: n&lt;3" in page and "<h2>Legend</h2>" in page
+    for heading in ("<h3>Summary</h3>", "<h3>Comparisons</h3>", "<h3>Plots</h3>"):
+        assert heading in page
+    for term in ("t_c", "ECE", "Brier", "log P", "served", "learned", "prequential", "holdout"):
+        assert f"<dt>{term}" in page
+    assert str(path) in page and "abc1234" in page and "2026-12-18T23:15:00" in page
+    assert {p.name for p in written} >= {"accuracy-ann.png", "loglik-ann.png"}
+    assert all(f"src='{p.name}'" in page for p in written if p.suffix == ".png")
+
+
+def test_a_user_with_nothing_scored_is_one_line_and_no_plot(tmp_path):
+    path = store_of(tmp_path / "m.db", 4, {})  # ann: demos, no versions
+    with Store(path) as store:
+        store.save_model("bo", GOAL_WEIGHTS, {"weights": AXIS}, {})  # bo: a version, no demos
+        body = evaluate(store, None, EvalOptions())
+    lines = table(body)
+    assert "bo: no demos to score (0 stored)" in lines
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        written = {p.name for p in write(body, tmp_path / "out", CONTEXT)}
+    assert "accuracy-ann.png" in written  # the baselines and what was served
+    assert "loglik-ann.png" not in written  # no version: no gain to plot
+    assert not any("bo" in name for name in written)
+    assert "bo: no demos to score (0 stored)." in (tmp_path / "out" / REPORT_HTML).read_text()
+
+
+def test_observer_eval_of_a_store_without_guesses_says_so_and_writes_nothing(tmp_path, capsys):
+    path = store_of(tmp_path / "g.db", 2, {0: AXIS})
+    out = tmp_path / "eval"
+    args = ["eval", "--db", str(path), "--out", str(out), "--no-progress", "--kind", "observer"]
+    assert main(args) == 1
+    captured = capsys.readouterr()
+    assert captured.err == f"assist eval: no observer guesses in {path}\n"
+    assert captured.out == "" and not out.exists()
+    assert main([*args, "--user", "ann"]) == 1
+    assert f"no observer guesses of 'ann' in {path}" in capsys.readouterr().err
+    empty = tmp_path / "empty.db"
+    Store(empty).close()
+    assert main(["eval", "--db", str(empty), "--out", str(out), "--no-progress"]) == 1
+    assert f"no demos to score in {empty}" in capsys.readouterr().err
+
+
+def test_an_interrupted_run_leaves_latest_where_it_was_and_no_half_written_folder(
+    tmp_path, monkeypatch
+):
+    path = store_of(tmp_path / "i.db", 3, {0: AXIS})
+    with Store(path) as store:
+        body = evaluate(store, None, EvalOptions())
+    base = tmp_path / "eval"
+    done = write_run(body, base, CONTEXT, now=datetime(2026, 12, 18, 23, 15))
+    again = write_run(body, base, CONTEXT, now=datetime(2026, 12, 18, 23, 15))
+    assert (done.name, again.name) == ("20261218-231500", "20261218-231500-2")
+    assert (base / "latest").resolve() == again.resolve()
+
+    def interrupted(*_):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("services.eval_report._plot", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        write_run(body, base, CONTEXT, now=datetime(2026, 12, 19, 8, 0))
+    assert sorted(p.name for p in base.iterdir()) == [done.name, again.name, "latest"]
+    assert (base / "latest").resolve() == again.resolve()
+
+
+def test_the_commit_is_read_from_the_project_else_unknown(monkeypatch):
+    assert project_commit() != ""
+    monkeypatch.setattr("services.eval_report.ROOT", Path("/"))
+    assert project_commit() == "unknown"
+
+
+@pytest.mark.parametrize("times", [[0.0, 0.5, 1.0], []])
+def test_the_feedback_strip_says_its_axis_and_names_only_what_is_drawn(
+    tmp_path, monkeypatch, times
+):
+    import matplotlib.pyplot as plt
+
+    from cli.feedback import plot
+
+    shown = []
+    monkeypatch.setattr(plt, "close", shown.append)  # keep the figure to read it
+    report = {
+        "live": {"settled_at": 0.4},
+        "reference": {"settled_at": 0.6},
+        "strip": {"times": times, "p_true": [0.3, 0.6, 0.9][: len(times)]},
+        "goal_name": "mug",
+        "tip_kind": "clear",
+    }
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "No artists with labels" from an empty strip
+        plot([report], "ann", tmp_path / "f.png")
+    history, strip = shown[0].axes
+    assert strip.get_xlabel() == "time in the episode (s)"
+    assert (strip.get_legend() is not None) == bool(times)
+    assert history.get_legend() is not None

@@ -9,7 +9,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from services.export import MAX_GOALS, export_csv, export_lerobot
+from services.export import INDICES, MAX_GOALS, VECTORS, belief_names, export_csv, export_lerobot
 from services.store import Store
 from tests.services.test_store import make_demo
 
@@ -79,6 +79,47 @@ def test_a_lerobot_export_reads_back_field_by_field(store, tmp_path):
     assert stats["action"]["count"] == [95] and len(stats["observation.state"]["mean"]) == 15
 
 
+def test_each_episode_carries_what_its_belief_indices_mean_and_its_statistics(store, tmp_path):
+    out = tmp_path / "dataset"
+    export_lerobot(store, out)
+    demos = [d for u in ("ann", "bob") for d in store.demos(u) if d["joints"] is not None]
+    data = pq.read_table(out / "data/chunk-000/file-000.parquet").to_pydict()
+    episodes = pq.read_table(out / "meta/episodes/chunk-000/file-000.parquet").to_pydict()
+    info = json.loads((out / "meta/info.json").read_text())
+    stats = json.loads((out / "meta/stats.json").read_text())
+    assert episodes["goal_names"] == [d["goals"] for d in demos]  # 3, 5 and 4 objects
+    # object0-2 are in every episode at the same index; index 3 is in two, 4 in one
+    assert info["features"]["belief"]["names"] == [
+        "object0",
+        "object1",
+        "object2",
+        *(f"goal{k}" for k in range(3, MAX_GOALS)),
+    ]
+    for k, demo in enumerate(demos):
+        rows = slice(episodes["dataset_from_index"][k], episodes["dataset_to_index"][k])
+        for name in (*VECTORS, "timestamp", *INDICES):
+            values = np.asarray(data[name][rows], dtype=float).reshape(demo["ticks"], -1)
+            assert episodes[f"stats/{name}/count"][k] == [demo["ticks"]]
+            for stat in ("min", "max", "mean", "std"):
+                expected = getattr(values, stat)(axis=0)
+                np.testing.assert_allclose(episodes[f"stats/{name}/{stat}"][k], expected)
+        state = np.asarray(data["observation.state"][rows], dtype=float)
+        np.testing.assert_allclose(
+            state[:, :7].mean(axis=0), np.mean(demo["joints"], axis=0), atol=1e-6
+        )
+    # the dataset's stats are the episodes' pooled
+    counts = np.array([c[0] for c in episodes["stats/action/count"]])
+    means = np.array(episodes["stats/action/mean"])
+    np.testing.assert_allclose(stats["action"]["mean"], counts @ means / counts.sum(), rtol=1e-6)
+    np.testing.assert_allclose(stats["action"]["max"], np.max(episodes["stats/action/max"], axis=0))
+
+
+def test_belief_names_are_objects_only_where_every_episode_agrees():
+    assert belief_names([["mug", "box"], ["mug", "box"]])[:3] == ("mug", "box", "goal2")
+    assert belief_names([["mug", "box"], ["mug", "can", "box"]])[:3] == ("mug", "goal1", "goal2")
+    assert belief_names([]) == VECTORS["belief"]
+
+
 def test_a_csv_export_has_a_row_per_frame_and_one_per_episode(store, tmp_path):
     done = export_csv(store, tmp_path / "csv", user="ann")
     assert (done.episodes, done.frames) == (2, 65)
@@ -100,7 +141,7 @@ def test_export_refuses_what_it_cannot_do(store, tmp_path):
         return subprocess.run([*assist, *args], capture_output=True, text=True, timeout=120)
 
     missing = run("--db", str(tmp_path / "none.db"), "--out", str(tmp_path / "a"))
-    assert missing.returncode == 1 and "no store" in missing.stderr
+    assert missing.returncode == 1 and "does not exist" in missing.stderr
     unknown = run("--db", db, "--out", str(tmp_path / "b"), "--user", "nobody")
     assert unknown.returncode == 1 and "no user 'nobody'" in unknown.stderr
     (tmp_path / "full").mkdir()

@@ -3,6 +3,9 @@ whichever runner executes the sessions."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+
+import numpy as np
 import pytest
 
 from sim.episode import EpisodeResult
@@ -128,9 +131,50 @@ def test_the_p_comparison_plot(tmp_path):
     assert path.read_bytes()[:4] == b"\x89PNG"
 
 
-def test_the_services_check_compares_each_user_s_own_episodes():
-    from dataclasses import replace
+def test_the_paired_ratio_has_its_mean_with_an_interval_its_median_and_failures_apart(tmp_path):
+    from sim.report import format_p_comparison, paired_ratios, plot_p_comparison
 
+    times = [(6.0, 4.5), (5.0, 5.0), (8.0, 4.0), (4.0, 8.0), (5.0, 40.0)]  # the last: a failure
+    records = [
+        record("wall", k, "direct", p, (k, p) != (4, "optimised"), t)  # a user per scene
+        for k, pair in enumerate(times)
+        for p, t in zip(("straight", "optimised"), pair, strict=True)
+    ]
+    cell = summarize_policies(records, scenes=5)["wall"]
+    stats = paired_ratios(cell["pairs"])
+    ratios = [0.75, 1.0, 0.5, 2.0]
+    assert stats["ratio_n"] == 4 and stats["failed_pairs"] == 1
+    assert stats["failed"] == {"straight": 0, "optimised": 1}
+    assert stats["mean_ratio"] == pytest.approx(np.mean(ratios))
+    assert stats["mean_ratio"] == pytest.approx(cell["time_ratio_optimised/straight"])
+    assert stats["median_ratio"] == pytest.approx(np.median(ratios))
+    low, high = stats["ratio_ci"]
+    assert low < stats["mean_ratio"] < high and paired_ratios(cell["pairs"]) == stats  # seeded
+    text = format_p_comparison(summarize_policies(records, scenes=5))
+    assert f"mean 1.062 [{low:.3f}, {high:.3f}], median 0.875 (n=4)" in text
+    assert "1 pairs with a failure left out" in text
+    few = paired_ratios(cell["pairs"][:2])
+    assert few["ratio_n"] == 2 and few["ratio_ci"] is None and few["mean_ratio"] == 0.875
+    none = paired_ratios(cell["pairs"][4:])
+    assert none["mean_ratio"] is None and none["median_ratio"] is None
+    path = plot_p_comparison(summarize_policies(records, scenes=5), tmp_path / "p.png")
+    assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_fig3_says_which_episode_it_shows():
+    from sim.episode import Trace
+    from sim.report import trace_title
+    from sim.study import StudyResult
+
+    trace = Trace(*(np.zeros(1) for _ in range(4)), scene=None, goal=0)
+    shown = record("easy", 0, "axis", "straight", True, 5.0)
+    shown = replace(shown, mode="none", result=replace(shown.result, trace=trace))
+    other = record("easy", 0, "direct", "straight", True, 5.0)
+    title = trace_title(StudyResult(StudyConfig(), [other, shown], trace))
+    assert title == "easy task, axis user, right prediction, arbitration none, straight P"
+
+
+def test_the_services_check_compares_each_user_s_own_episodes():
     from sim.study import compare_records
 
     study = replace(record("hard", 0, "direct", "straight", True, 3.0), user="sim-hard-0-direct")
