@@ -29,8 +29,10 @@ def run_jobs(function, jobs: list, workers: int, progress=None) -> list:
     `progress` (a bar) counts each one done."""
     from concurrent.futures import ProcessPoolExecutor
 
+    from sim.workers import quiet_on_interrupt
+
     results = []
-    with ProcessPoolExecutor(max_workers=workers) as pool:
+    with ProcessPoolExecutor(max_workers=workers, initializer=quiet_on_interrupt) as pool:
         for result in pool.map(function, jobs):
             results.append(result)
             if progress is not None:

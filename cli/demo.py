@@ -117,7 +117,8 @@ def _config(args: argparse.Namespace):
 
 
 def _run_folder(args: argparse.Namespace) -> Path:
-    """OUT/NAME (a timestamp unless --name), with OUT/latest pointing at it."""
+    """OUT/NAME (a timestamp unless --name), made for this run; OUT/latest points at it only
+    once the run has completed (`_completed`)."""
     base = Path(args.out)
     name = args.name or datetime.now().strftime("%Y%m%d-%H%M%S")
     if Path(name).name != name or name in ("", ".", "..", "latest"):
@@ -133,11 +134,27 @@ def _run_folder(args: argparse.Namespace) -> Path:
 
     for old in ("demo.json", "services.log", "learning.log", *FIGURES.values()):  # a last run's
         (folder / old).unlink(missing_ok=True)
-    latest = base / "latest"
-    if latest.is_symlink() or not latest.exists():
-        latest.unlink(missing_ok=True)
-        latest.symlink_to(name, target_is_directory=True)
     return folder
+
+
+def _completed(folder: Path) -> None:
+    """OUT/latest now points at this run (a `latest` that is a real folder is left alone)."""
+    latest = folder.parent / "latest"
+    if latest.is_symlink() or not latest.exists():
+        fresh = folder.parent / f".latest-{os.getpid()}"
+        fresh.unlink(missing_ok=True)
+        fresh.symlink_to(folder.name, target_is_directory=True)
+        fresh.replace(latest)  # at once: never a moment without a latest
+
+
+def _interrupted(folder: Path) -> Path:
+    """An interrupted run's folder, renamed NAME-interrupted (latest stays where it was)."""
+    target, n = folder.with_name(f"{folder.name}-interrupted"), 1
+    while target.exists():
+        n += 1
+        target = folder.with_name(f"{folder.name}-interrupted-{n}")
+    folder.rename(target)
+    return target
 
 
 def run(args: argparse.Namespace) -> int:
@@ -146,36 +163,66 @@ def run(args: argparse.Namespace) -> int:
         return 2
     config, p_scenes = _config(args)
     out = _run_folder(args)
+    try:
+        code = _run_in(args, config, p_scenes, out)
+    except KeyboardInterrupt:
+        print(f"assist demo: interrupted; what it wrote is in {_interrupted(out)}", file=sys.stderr)
+        return 130
+    _completed(out)
+    return code
+
+
+def _run_in(args: argparse.Namespace, config, p_scenes: int, out: Path) -> int:
+    """The run's parts, writing into `out`; its exit code."""
     started = time.perf_counter()
+    timings: dict[str, float] = {}
     log.info("demo start seed=%s episodes=%s out=%s", config.seed, config.episodes, out)
     check = None
     if args.full:
         with _services(args, out) as runner:
-            result, p_records = _study(args, config, runner, p_scenes)
+            result, p_records = _study(args, config, runner, p_scenes, timings)
     else:
         from sim.study import InProcessRunner
 
         runner = InProcessRunner(args.workers, gui=args.gui)
-        result, p_records = _study(args, config, runner, p_scenes)
+        result, p_records = _study(args, config, runner, p_scenes, timings)
         if args.check and not (args.in_process or args.gui):
-            check = _check(args, config, p_scenes, result.records + p_records, out)
+            with _timed(timings, "services_check"):
+                check = _check(args, config, p_scenes, result.records + p_records, out)
     learning = None
     if args.learners and not (args.in_process or args.gui):
-        learning = _learning(args, out)
-    _report(args, result, p_records, p_scenes, check, out, started, learning)
+        with _timed(timings, "learning"):
+            learning = _learning(args, out)
+    _report(args, result, p_records, p_scenes, check, out, started, learning, timings)
     return 1 if check is not None and check["different"] else 0
 
 
-def _study(args: argparse.Namespace, config, runner, p_scenes: int):
+@contextlib.contextmanager
+def _timed(timings: dict[str, float], part: str):
+    """How long a part of the run took, in seconds, as `timings[part]`."""
+    started = time.perf_counter()
+    try:
+        yield
+    finally:
+        timings[part] = round(time.perf_counter() - started, 1)
+
+
+def _study(args: argparse.Namespace, config, runner, p_scenes: int, timings: dict[str, float]):
     """The study's records, then (`p_scenes`) the P comparison's."""
     from sim.study import policy_plans, run_policies, run_study
 
-    with progress_bar(config.episodes, args.no_progress, "episode", "simulated study") as bar:
+    with (
+        _timed(timings, "study"),
+        progress_bar(config.episodes, args.no_progress, "episode", "simulated study") as bar,
+    ):
         result = run_study(config, runner, on_progress=bar.update)
     if not p_scenes:
         return result, []
     episodes = len(policy_plans(p_scenes, args.seed))  # one episode per session
-    with progress_bar(episodes, args.no_progress, "episode", "P: straight vs optimised") as bar:
+    with (
+        _timed(timings, "p_comparison"),
+        progress_bar(episodes, args.no_progress, "episode", "P: straight vs optimised") as bar,
+    ):
         return result, run_policies(p_scenes, runner, args.seed, on_progress=bar.update)
 
 
@@ -267,7 +314,15 @@ def _learning(args: argparse.Namespace, out: Path) -> dict:
 
 
 def _report(
-    args, result, p_records, p_scenes, check, out: Path, started: float, learning: dict | None
+    args,
+    result,
+    p_records,
+    p_scenes,
+    check,
+    out: Path,
+    started: float,
+    learning: dict | None,
+    timings: dict[str, float],
 ) -> None:
     from sim.report import format_check, format_p_comparison, format_table, plots
     from sim.study import summarize, summarize_policies
@@ -280,8 +335,9 @@ def _report(
     if learning is not None:
         summary["learning"] = learning
     summary["out"] = str(out)
-    summary["elapsed_s"] = time.perf_counter() - started
     summary["plots"] = plots(summary, result, out)
+    summary["timings"] = {f"{part}_s": seconds for part, seconds in timings.items()}
+    summary["elapsed_s"] = time.perf_counter() - started
     (out / "demo.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))
@@ -298,4 +354,5 @@ def _report(
             f"{learning['store']}\n  score its versions: assist eval --db {learning['store']}"
         )
     print(f"\nplots: {', '.join(summary['plots'].values())}")
-    print(f"figures: {out / 'demo.json'}  ({summary['elapsed_s']:.0f} s)")
+    parts = ", ".join(f"{part[:-2]} {s:.0f} s" for part, s in summary["timings"].items())
+    print(f"figures: {out / 'demo.json'}  ({summary['elapsed_s']:.0f} s: {parts})")

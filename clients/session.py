@@ -34,7 +34,7 @@ def wait_for_services(zsession: zenoh.Session, timeout: float = 10.0) -> None:
             return
         if time.monotonic() > deadline:
             missing = [n for n in SESSION_SERVICES if n not in alive]
-            raise ProtocolError("unavailable", f"services not alive: {missing}")
+            raise ProtocolError("unavailable", f"services not alive: {', '.join(missing)}")
         time.sleep(0.1)
 
 

@@ -158,7 +158,10 @@ class ServiceNode:
             except ProtocolError as error:
                 self.count(f"refused.{error.code}")
                 if self._should_log((f"{user}/{session}", error.code)):
-                    log.warning(
+                    # a new user's first query for what is stored of them is no fault
+                    level = logging.INFO if error.code == "unknown_user" else logging.WARNING
+                    log.log(
+                        level,
                         "service=%s user=%s session=%s refused query %s: %s",
                         self.service,
                         shown(user),

@@ -92,7 +92,7 @@ def spec_of(name: str) -> ServiceSpec:
     for spec in SERVICES:
         if spec.name == name:
             return spec
-    raise ValueError(f"unknown service {name!r}; choose one of {SERVICE_NAMES}")
+    raise ValueError(f"unknown service {name!r}; choose one of {', '.join(SERVICE_NAMES)}")
 
 
 def all_flags() -> tuple[Flag, ...]:

@@ -314,7 +314,7 @@ def _take_writer_lock(path: Path, role: str) -> int:
     of their own (the goal-learner demos and goal models, the legibility service guesses
     and observer models); SQLite serialises their transactions."""
     if role not in WRITER_ROLES:
-        raise ValueError(f"unknown writer role {role!r}; choose one of {WRITER_ROLES}")
+        raise ValueError(f"unknown writer role {role!r}; choose one of {', '.join(WRITER_ROLES)}")
     try:
         fd = _locked_sidecar(path, _writer_kind(role), blocking=False)
     except BlockingIOError:

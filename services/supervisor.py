@@ -182,7 +182,9 @@ class Supervisor:
                         raise RuntimeError(f"service {name} exited with {proc.returncode}")
                 if time.monotonic() > deadline:
                     missing = [n for n in self.services if n not in alive]
-                    raise TimeoutError(f"services not live after {timeout:.0f} s: {missing}")
+                    raise TimeoutError(
+                        f"services not live after {timeout:.0f} s: {', '.join(missing)}"
+                    )
                 time.sleep(0.1)
 
     def _watch(self) -> None:

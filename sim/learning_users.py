@@ -145,7 +145,7 @@ class LearningUser:
 def sample_learning_user(start: str, adaptability: float, rng: np.random.Generator) -> LearningUser:
     """A learning user with the habit `start` (axis or detour) and individual hands."""
     if start not in STARTS:
-        raise ValueError(f"unknown start {start!r}; choose one of {STARTS}")
+        raise ValueError(f"unknown start {start!r}; choose one of {', '.join(STARTS)}")
     if not 0.0 <= adaptability <= 1.0:
         raise ValueError(f"adaptability must be in [0, 1], got {adaptability}")
     params = sample_user("axis" if start == "axis" else "around", rng)

@@ -64,7 +64,7 @@ class UserParams:
 def sample_user(strategy: str, rng: np.random.Generator) -> UserParams:
     """A user of a strategy with individual speed, noise and habits drawn from rng."""
     if strategy not in STRATEGIES:
-        raise ValueError(f"unknown strategy {strategy!r}; choose one of {STRATEGIES}")
+        raise ValueError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
     orders = ["".join(p) for p in permutations("xy")]
     return UserParams(
         strategy=strategy,
@@ -102,7 +102,7 @@ WEIGHT_FLOOR = 0.05  # the weights a strategy does not use are uniform in [0, fl
 def sample_true_weights(strategy: str, rng: np.random.Generator) -> np.ndarray:
     """Hidden weights for one user of a strategy, drawn around the strategy's own."""
     if strategy not in STRATEGY_WEIGHTS:
-        raise ValueError(f"unknown strategy {strategy!r}; choose one of {STRATEGIES}")
+        raise ValueError(f"unknown strategy {strategy!r}; choose one of {', '.join(STRATEGIES)}")
     prototype = np.array(STRATEGY_WEIGHTS[strategy])
     spread = np.exp(WEIGHT_SPREAD * rng.standard_normal(len(FEATURE_NAMES)))
     unused = rng.uniform(0.0, WEIGHT_FLOOR, len(FEATURE_NAMES))

@@ -222,7 +222,7 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
     assert learning["store"] == str(store) and f"assist eval --db {store}" in first.stdout
     scored = run("eval", "--db", str(store), "--out", str(tmp_path / "eval"), "--no-progress")
     assert scored.returncode == 0, scored.stderr
-    body = json.loads((tmp_path / "eval" / "eval.json").read_text())
+    body = json.loads((tmp_path / "eval" / "latest" / "eval.json").read_text())
     assert len(body["users"]) == 2
     assert sum(u["demos"]["stored"] for u in body["users"].values()) == learning["demos"]
     second = run(
@@ -243,8 +243,7 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
     assert second.returncode == 0, second.stderr
     assert "services_check" not in json.loads(second.stdout)
     assert (tmp_path / "latest").resolve() == (tmp_path / "second").resolve()
-    files = (tmp_path / "first").iterdir()
-    assert sorted(p.name for p in files if not p.name.endswith(".lock")) == [
+    assert sorted(p.name for p in (tmp_path / "first").iterdir()) == [  # no lock files left
         "assist.db",
         "demo.json",
         "fig2_time.png",
@@ -253,6 +252,39 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
         "p_comparison.png",
         "services.log",
     ]
+
+
+def test_an_interrupted_demo_leaves_latest_where_it_was_and_prints_no_traceback(tmp_path):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the
+    workers run: the run's folder is renamed NAME-interrupted, latest still points at the
+    last completed run, and no worker prints its KeyboardInterrupt."""
+    import os
+    import signal
+    import time
+
+    done = tmp_path / "done"
+    done.mkdir()
+    (tmp_path / "latest").symlink_to("done", target_is_directory=True)
+    proc = subprocess.Popen(
+        [*ASSIST, "demo", "--in-process", "--scenes", "2", "--out", str(tmp_path)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+    deadline = time.monotonic() + 60
+    while not [p for p in tmp_path.iterdir() if p.name not in ("done", "latest")]:
+        assert time.monotonic() < deadline and proc.poll() is None
+        time.sleep(0.1)
+    time.sleep(4)  # the workers have started episodes
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    (run_folder,) = [p for p in tmp_path.iterdir() if p.name not in ("done", "latest")]
+    assert run_folder.name.endswith("-interrupted")
+    assert (tmp_path / "latest").resolve() == done.resolve()
+    assert "Traceback" not in err and "SpawnPoolWorker" not in err, err
+    assert f"interrupted; what it wrote is in {run_folder}" in err
 
 
 def test_bench_tick_prints_its_figures():
