@@ -9,6 +9,7 @@ Objects are static: a bump does not move a goal.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -26,12 +27,26 @@ with quiet_c_output():
     import pybullet_data
     from pybullet_utils.bullet_client import BulletClient
 
+
+class _Client(BulletClient):
+    """PyBullet bound to one physics client. BulletClient makes a new partial (and asks
+    inspect) at every call; here each function is bound once, which counts at 240 Hz."""
+
+    def __getattr__(self, name: str):
+        attribute = super().__getattr__(name)
+        if name != "disconnect" and isinstance(attribute, functools.partial):
+            self.__dict__[name] = attribute
+        return attribute
+
+
 ARM_JOINTS = tuple(range(7))
 FINGER_JOINTS = (9, 10)
 GRASP_LINK_INDEX = 11  # PyBullet's index of sim.panda.GRASP_LINK_NAME
 FINGER_OPEN = 0.04
 DAMPING = 0.05
 POSTURE_GAIN = 0.5
+DAMPED_EYE = DAMPING**2 * np.eye(6)
+JOINT_EYE = np.eye(7)
 LIMIT_MARGIN = 0.02
 MAX_HAND_SPEED = 0.5  # m/s: the grasp point never moves faster, whatever the command
 # Rates are planned to this share of the hand's cap: the motors may run 5% over their
@@ -86,10 +101,11 @@ class World:
     ):
         """`filtered`: the scene's grasps are already known to be feasible (a scene this
         class filtered before), so the costly check is skipped."""
+        self._last_jacobian: tuple[list[float], np.ndarray] | None = None
         self.physics_dt = 1.0 / physics_hz
         self.control_dt = 1.0 / control_hz
         with quiet_c_output():
-            self.bullet = BulletClient(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
+            self.bullet = _Client(connection_mode=pybullet.GUI if gui else pybullet.DIRECT)
             self.bullet.setAdditionalSearchPath(pybullet_data.getDataPath())
             self.robot = self.bullet.loadURDF(
                 "franka_panda/panda.urdf", useFixedBase=True, flags=pybullet.URDF_USE_SELF_COLLISION
@@ -326,26 +342,34 @@ class World:
         return np.array([s[0] for s in states])
 
     def _jacobian(self, joints: np.ndarray) -> np.ndarray:
-        """The grasp point's 6x7 Jacobian at `joints` (linear rows first)."""
+        """The grasp point's 6x7 Jacobian at `joints` (linear rows first). A control tick
+        asks twice at the same joints (the rates, then the hand's speed cap), so the last
+        one is kept: it depends on nothing but the positions."""
         positions = [*joints.tolist(), self.finger_target, self.finger_target]
+        if self._last_jacobian is not None and self._last_jacobian[0] == positions:
+            return self._last_jacobian[1]
         zeros = [0.0] * 9
         linear, angular = self.bullet.calculateJacobian(
             self.robot, GRASP_LINK_INDEX, [0.0, 0.0, 0.0], positions, zeros, zeros
         )
-        return np.vstack([np.array(linear)[:, :7], np.array(angular)[:, :7]])
+        jac = np.vstack([np.array(linear)[:, :7], np.array(angular)[:, :7]])
+        jac.flags.writeable = False  # shared by the callers that ask at the same joints
+        self._last_jacobian = (positions, jac)
+        return jac
 
     def joint_velocities_for(
         self, twist: np.ndarray, joints: np.ndarray, posture_gain: float = POSTURE_GAIN
     ) -> np.ndarray:
         """Damped least-squares joint rates for a grasp-point twist, posture in the null space."""
         jac = self._jacobian(joints)
-        damped = jac.T @ np.linalg.inv(jac @ jac.T + DAMPING**2 * np.eye(6))
+        square = jac @ jac.T
+        damped = jac.T @ np.linalg.inv(square + DAMPED_EYE)
         rates = damped @ twist
         if posture_gain > 0:
             # The exact projector, so the posture pull cannot leak into the hand's motion:
             # I - J+ J, with J+ = J^T (J J^T)^-1 for this 6x7 Jacobian of full rank (the
             # limits keep the arm away from singular poses), cheaper than an SVD.
-            null = np.eye(7) - jac.T @ np.linalg.solve(jac @ jac.T, jac)
+            null = JOINT_EYE - jac.T @ np.linalg.solve(square, jac)
             rates += null @ (posture_gain * (REST_POSTURE - joints))
         return rates
 
