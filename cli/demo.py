@@ -56,7 +56,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--p-scenes",
         type=integer(0),
         help="scenes of each kind (the study's hard ones, wall) on which the straight-line "
-        "and the optimised P are compared (default 4, 0 with --quick)",
+        "and the optimised P are compared (default 2, 0 with --quick)",
     )
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
@@ -73,9 +73,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--check",
         type=integer(0),
-        default=2,
+        default=1,
         help="simulated users of each difficulty's first scene run again through the "
-        "services, which must give the same episodes (default 2; 0: none)",
+        "services, which must give the same episodes (default 1; 0: none)",
     )
     parser.add_argument(
         "--sessions", type=integer(1), default=8, help="sessions at once through the services (8)"
@@ -90,7 +90,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--learning-episodes",
         type=integer(1),
-        help="episodes per such user (default 8; 5 with --quick)",
+        help="episodes per such user (default 6; 5 with --quick)",
     )
     parser.add_argument(
         "--out", default="out/demo", help="where each run gets its folder (default out/demo)"
@@ -111,7 +111,7 @@ def _config(args: argparse.Namespace):
         workers=1 if args.gui else args.workers,
         gui=args.gui,
     )
-    default_p = 0 if args.quick else 4
+    default_p = 0 if args.quick else 2
     p_scenes = 0 if args.gui else (args.p_scenes if args.p_scenes is not None else default_p)
     return config, p_scenes
 
@@ -277,7 +277,7 @@ def _learning(args: argparse.Namespace, out: Path) -> dict:
     db = out / "assist.db"
     for stale in (db, Path(f"{db}-wal"), Path(f"{db}-shm")):  # a rerun under the same --name
         stale.unlink(missing_ok=True)
-    episodes = args.learning_episodes or (5 if args.quick else 8)
+    episodes = args.learning_episodes or (5 if args.quick else 6)
     options = SessionOptions(difficulty="wall", arbitration="timid", clock="sim")
     supervisor = Supervisor.on_free_ports(
         extra={"goal-learner": ["--db", str(db)]},

@@ -135,7 +135,8 @@ def format_p_comparison(comparison: dict) -> str:
         stats = paired_ratios(cell["pairs"])
         text = f"  {difficulty:<10} {_ratio_text(stats)}"
         if stats["failed_pairs"]:
-            text += f"; {stats['failed_pairs']} pairs with a failure left out"
+            failed = stats["failed_pairs"]
+            text += f"; {failed} pair{'s' if failed > 1 else ''} with a failure left out"
         ratios.append(text)
     lines += [
         "  time ratio optimised / straight per user, over the pairs both completed "

@@ -172,8 +172,10 @@ class World:
         self._sync_guard()
 
     def _sync_guard(self) -> None:
-        """Where the joint guard (`step_physics`) measures the next step's motion from."""
-        self._positions = self.joint_positions().tolist()
+        """Where the joint guard (`step_physics`) measures the next step's motion from: the
+        arm's joints as PyBullet has them now (`joint_positions` answers from it)."""
+        states = self.bullet.getJointStates(self.robot, ARM_JOINTS)
+        self._positions = [s[0] for s in states]
         self._hand = self._grasp_point()
 
     def _grasp_point(self) -> tuple[float, float, float]:
@@ -338,8 +340,9 @@ class World:
         )
 
     def joint_positions(self) -> np.ndarray:
-        states = self.bullet.getJointStates(self.robot, list(ARM_JOINTS))
-        return np.array([s[0] for s in states])
+        """The arm's joints now: as the last physics step (or reset, or restore) left them,
+        which the joint guard keeps, so they need not be read from PyBullet again."""
+        return np.array(self._positions)
 
     def _jacobian(self, joints: np.ndarray) -> np.ndarray:
         """The grasp point's 6x7 Jacobian at `joints` (linear rows first). A control tick
