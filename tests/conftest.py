@@ -25,6 +25,13 @@ def pytest_unconfigure(config):
         shutil.rmtree(_STORE_DIR, ignore_errors=True)
 
 
+def pytest_collection_modifyitems(items):
+    """Modules with slow end-to-end tests first, so that worker processes do not end the
+    run waiting on one of them started last (the order within a module is kept)."""
+    slow = {item.module.__name__ for item in items if item.get_closest_marker("slow")}
+    items.sort(key=lambda item: item.module.__name__ not in slow)
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(12345)

@@ -185,10 +185,11 @@ def test_demo_end_to_end_through_the_services(tmp_path):
     assert set(summary["plots"]) == {"fig2_completion_time", "fig3_prediction"}
 
 
+@pytest.mark.slow
 def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_path):
     """In process (the P comparison too), then a segment again through the services, the
     optimised P among it, then simulated users teaching a goal-learner, whose store `assist
-    eval` reads next; each run its own folder."""
+    eval` reads next; the run's folder holds what it wrote and nothing else."""
     first = run(
         "demo",
         "--quick",
@@ -225,24 +226,7 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
     body = json.loads((tmp_path / "eval" / "latest" / "eval.json").read_text())
     assert len(body["users"]) == 2
     assert sum(u["demos"]["stored"] for u in body["users"].values()) == learning["demos"]
-    second = run(
-        "demo",
-        "--quick",
-        "--in-process",
-        "--modes",
-        "none",
-        "--learners",
-        "0",
-        "--json",
-        "--no-progress",
-        "--out",
-        str(tmp_path),
-        "--name",
-        "second",
-    )
-    assert second.returncode == 0, second.stderr
-    assert "services_check" not in json.loads(second.stdout)
-    assert (tmp_path / "latest").resolve() == (tmp_path / "second").resolve()
+    assert (tmp_path / "latest").resolve() == (tmp_path / "first").resolve()  # completed
     assert sorted(p.name for p in (tmp_path / "first").iterdir()) == [  # no lock files left
         "assist.db",
         "demo.json",

@@ -152,7 +152,7 @@ def test_the_paired_ratio_has_its_mean_with_an_interval_its_median_and_failures_
     assert low < stats["mean_ratio"] < high and paired_ratios(cell["pairs"]) == stats  # seeded
     text = format_p_comparison(summarize_policies(records, scenes=5))
     assert f"mean 1.062 [{low:.3f}, {high:.3f}], median 0.875 (n=4)" in text
-    assert "1 pairs with a failure left out" in text
+    assert "1 pair with a failure left out" in text
     few = paired_ratios(cell["pairs"][:2])
     assert few["ratio_n"] == 2 and few["ratio_ci"] is None and few["mean_ratio"] == 0.875
     none = paired_ratios(cell["pairs"][4:])
