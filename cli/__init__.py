@@ -8,7 +8,7 @@ assist status                 # which services are alive, and their counters
 assist simulate --users 2     # simulated users as Zenoh clients of running services
 assist drive --user alice     # teleoperate from the keyboard: the prediction, feedback
 assist guess --user alice     # guess the robot's goal: it learns how you read motion
-assist view alice SESSION     # watch a running session in a PyBullet window
+assist view --user alice --session S   # watch a running session in a window
 assist router                 # a Zenoh router (for services and clients in client mode)
 assist serve robot            # one service in the foreground (assist up runs them all)
 assist models list            # every user's current model in the store

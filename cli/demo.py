@@ -1,7 +1,9 @@
-"""assist demo: the simulated study of assistance, the two P compared, the services shown
-giving the same episodes, and simulated users teaching the goal-learner (its store kept).
+"""assist demo: the simulated study of assistance, the services shown giving the same
+episodes, simulated users teaching the goal-learner (its store kept), and on request the two
+P compared.
 
     assist demo                       # in process, a segment again through the services
+    assist demo --p-scenes 2          # and the straight-line against the optimised P
     assist eval --db out/demo/latest/assist.db   # then: its model versions scored
     assist demo --quick --json        # one scene per difficulty, one JSON object on stdout
     assist demo --full                # all of it through the services
@@ -24,23 +26,24 @@ from cli.progress import progress_bar
 
 log = logging.getLogger("assist")
 NAME = "demo"
+LEARNING_EPISODES = 5  # per learner: a store with versions to score, in under a minute
 HELP = "run the simulated study of assistance and print its figures"
 DESCRIPTION = (
     "Simulated users of every strategy steer a headless PyBullet Panda on easy and hard "
-    "tasks under every arbitration mode, with right and wrong predictions; then the "
-    "straight-line and the optimised P are compared on tasks with an obstacle in the way. "
-    "By default the study runs in worker processes, and a segment of it runs again with each "
-    "simulated user a Zenoh client of robot and assist services started for the run (never "
-    "your running ones), which must give the same episodes; --full runs all of it through "
-    "the services. Then simulated users (--learners) teach a goal-learner of the run's own in "
-    "wall scenes, and its store (demos, feedback, model versions) is kept as assist.db for "
-    "`assist eval`. Prints a table (or --json); writes PNG plots and demo.json into a folder "
-    "of the run's own under --out, which OUT/latest points at."
+    "tasks under every arbitration mode, with right and wrong predictions; with --p-scenes "
+    "N, the straight-line and the optimised P are then compared on tasks with an obstacle in "
+    "the way. By default the study runs in worker processes, and a segment of it runs again "
+    "with each simulated user a Zenoh client of robot and assist services started for the "
+    "run (never your running ones), which must give the same episodes; --full runs all of it "
+    "through the services. Then simulated users (--learners) teach a goal-learner of the "
+    "run's own in wall scenes, and its store (demos, feedback, model versions) is kept as "
+    "assist.db for `assist eval`. Prints a table (or --json); writes PNG plots and demo.json "
+    "into a folder of the run's own under --out, which OUT/latest points at once it is done."
 )
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--quick", action="store_true", help="one scene per difficulty, no P")
+    parser.add_argument("--quick", action="store_true", help="one scene per difficulty")
     parser.add_argument("--seed", type=integer(0), default=0, help="study seed (default 0)")
     parser.add_argument("--scenes", type=integer(1), help="scenes per difficulty (default 12)")
     parser.add_argument(
@@ -56,7 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--p-scenes",
         type=integer(0),
         help="scenes of each kind (the study's hard ones, wall) on which the straight-line "
-        "and the optimised P are compared (default 2, 0 with --quick)",
+        "and the optimised P are compared (default 0: not compared; 2 takes about 20 s)",
     )
     where = parser.add_mutually_exclusive_group()
     where.add_argument(
@@ -90,7 +93,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--learning-episodes",
         type=integer(1),
-        help="episodes per such user (default 6; 5 with --quick)",
+        help="episodes per such user (default 5)",
     )
     parser.add_argument(
         "--out", default="out/demo", help="where each run gets its folder (default out/demo)"
@@ -111,8 +114,7 @@ def _config(args: argparse.Namespace):
         workers=1 if args.gui else args.workers,
         gui=args.gui,
     )
-    default_p = 0 if args.quick else 2
-    p_scenes = 0 if args.gui else (args.p_scenes if args.p_scenes is not None else default_p)
+    p_scenes = 0 if args.gui else (args.p_scenes or 0)
     return config, p_scenes
 
 
@@ -277,7 +279,7 @@ def _learning(args: argparse.Namespace, out: Path) -> dict:
     db = out / "assist.db"
     for stale in (db, Path(f"{db}-wal"), Path(f"{db}-shm")):  # a rerun under the same --name
         stale.unlink(missing_ok=True)
-    episodes = args.learning_episodes or (5 if args.quick else 6)
+    episodes = args.learning_episodes or LEARNING_EPISODES
     options = SessionOptions(difficulty="wall", arbitration="timid", clock="sim")
     supervisor = Supervisor.on_free_ports(
         extra={"goal-learner": ["--db", str(db)]},
@@ -345,6 +347,8 @@ def _report(
     print(format_table(summary))
     if p_scenes:
         print(format_p_comparison(summary["p_comparison"]))
+    else:
+        print("\nthe straight-line and the optimised P: `assist demo --p-scenes 2` compares them")
     if check is not None:
         print(format_check(check))
     if learning is not None:

@@ -53,8 +53,9 @@ def run(args: argparse.Namespace) -> int:
     if args.gui and not os.environ.get("DISPLAY"):
         print(
             "assist guess: --gui needs a display (DISPLAY is not set). Without --gui the "
-            "robot still plays each motion: watch it with `assist view USER SESSION` where "
-            "there is a display, or answer from the terminal's sketch of each motion.",
+            "robot still plays each motion: watch it with `assist view --user USER --session "
+            "SESSION` where there is a display, or answer from the terminal's sketch of each "
+            "motion.",
             file=sys.stderr,
         )
         return 2
@@ -90,7 +91,7 @@ def run(args: argparse.Namespace) -> int:
         except ProtocolError as error:
             print(f"assist guess: {error.message}", file=sys.stderr)
             return 2
-        say(f"Watch the robot: assist view {client.user} {client.session}")
+        say(f"Watch the robot: assist view --user {client.user} --session {client.session}")
         say("The objects:")
         for line in describe_scene(started["scene"]):
             say(line)

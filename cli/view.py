@@ -1,7 +1,7 @@
 """assist view: watch a running session in a PyBullet window.
 
-assist view alice 3f2a9c1e
-assist view alice 3f2a9c1e --screenshot out/view.png --once
+assist view --user alice --session 3f2a9c1e
+assist view --user alice --session 3f2a9c1e --screenshot out/view.png --once
 """
 
 from __future__ import annotations
@@ -25,8 +25,8 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("user", help="the session's user")
-    parser.add_argument("session", help="the session's name")
+    parser.add_argument("--user", required=True, help="the session's user")
+    parser.add_argument("--session", required=True, help="the session's name")
     parser.add_argument("--screenshot", type=Path, help="save a PNG of the view once it shows")
     parser.add_argument("--once", action="store_true", help="stop after the screenshot")
     add_zenoh_flags(parser)
@@ -44,7 +44,7 @@ def viewer_process(args: argparse.Namespace, user: str, session: str):
     if args.mode:
         flags += ["-m", args.mode]
     viewer = subprocess.Popen(
-        [sys.executable, "-m", "cli", "view", user, session, *flags],
+        [sys.executable, "-m", "cli", "view", "--user", user, "--session", session, *flags],
         stdout=subprocess.DEVNULL,  # the terminal is the caller's screen
         stderr=subprocess.DEVNULL,
     )

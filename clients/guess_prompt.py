@@ -30,7 +30,7 @@ PRESSED = (
 )
 WATCH = (
     "To watch the motion itself where there is a display:",
-    "  assist view {user} {session}",
+    "  assist view --user {user} --session {session}",
     "(or assist guess --gui); in a browser, assist ui (coming).",
 )
 

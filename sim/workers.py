@@ -1,7 +1,7 @@
 """Worker processes for work spread over cores (the study, the benchmarks, offline
-evaluation): a terminal's Ctrl-C reaches the whole process group, and a worker should then
-end at once and quietly, leaving the parent to say it was interrupted (no traceback of each
-worker's KeyboardInterrupt)."""
+evaluation): a terminal's Ctrl-C reaches the whole process group, and the workers should
+then end quietly, leaving the parent to stop them and to say it was interrupted (no
+traceback of each worker's KeyboardInterrupt)."""
 
 from __future__ import annotations
 
@@ -12,5 +12,13 @@ INTERRUPTED = 130  # the shell's status for a program ended by SIGINT
 
 
 def quiet_on_interrupt() -> None:
-    """A pool's initializer: SIGINT ends this worker at once, with nothing printed."""
+    """A ProcessPoolExecutor's initializer: SIGINT ends this worker at once, with nothing
+    printed (the executor sees a worker gone and lets its parent's shutdown return)."""
     signal.signal(signal.SIGINT, lambda signum, frame: os._exit(INTERRUPTED))
+
+
+def ignore_interrupt() -> None:
+    """A multiprocessing.Pool's initializer: SIGINT is the parent's to handle, which
+    terminates the pool. (A Pool worker must not exit on its own there: an idle one holds
+    the task queue's lock while it waits, and the parent's terminate() takes that lock.)"""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)

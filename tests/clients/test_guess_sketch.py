@@ -183,4 +183,6 @@ def test_a_press_session_shows_the_scene_once_and_where_to_watch():
     assert sum("far side" in line for line in said) == 1
     assert not any(line.startswith("|") and "@" in line for line in said)
     assert all(line in said for line in PRESSED)
-    assert "  assist view alice s1" in said and any("assist ui" in line for line in said)
+    assert "  assist view --user alice --session s1" in said and any(
+        "assist ui" in line for line in said
+    )

@@ -78,7 +78,8 @@ def test_the_viewer_shows_the_arm_and_the_objects_of_a_live_session(
             client.send(UserInput(np.array([0.1, 0.05, -0.05]), np.zeros(3)))
             time.sleep(0.01)
         shot = tmp_path / "view.png"
-        command = ["view", client.user, client.session, "--screenshot", str(shot), "--once"]
+        command = ["view", "--user", client.user, "--session", client.session]
+        command += ["--screenshot", str(shot), "--once"]
         result = subprocess.run(
             [sys.executable, "-m", "cli", *command, *flags(services)],
             env={**os.environ, "DISPLAY": display},

@@ -282,7 +282,7 @@ def test_assist_guess_takes_a_persons_answers_from_the_terminal(services, zsessi
     result = _assist_guess(services, "--user", "terry", "--queries", "5", answers="x\n2\nn\nq\n")
     assert result.returncode == 0, result.stderr
     assert "type 1-" in result.stdout and "Stopped" in result.stdout
-    assert "assist view terry" in result.stdout  # where to watch the robot play them
+    assert "assist view --user terry" in result.stdout  # where to watch the robot play them
     assert len(_history(zsession, "terry")) == 2
 
 
