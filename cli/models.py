@@ -70,7 +70,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         sub.add_argument("--db", default=argparse.SUPPRESS, help="the store's SQLite file")
 
 
-COLUMNS = f"{'user':<16} {'kind':<15} {'version':>7}  {'made':<16} {'from':>7}  summary"
+COLUMNS = f"{'user':<16} {'kind':<15} {'version':>7}  {'made':<16} {'from':>8}  summary"
 
 
 def _row(model: dict, mark: str = "") -> str:
@@ -78,7 +78,7 @@ def _row(model: dict, mark: str = "") -> str:
     made = model["created_at"].replace("T", " ")[:16]
     return (
         f"{mark}{model['user'][:16]:<16} {model['kind'][:15]:<15} {'v' + str(model['version']):>7}"
-        f"  {made:<16} {_learned_from(model):>7}  {summary(model)}"
+        f"  {made:<16} {_learned_from(model):>8}  {summary(model)}"
     )
 
 
@@ -93,7 +93,8 @@ def summary(model: dict) -> str:
     if model["kind"] == GOAL_WEIGHTS:
         parts = [f"serves {params.get('served', 'learned')}"]
         if "demos" in metrics:
-            parts.append(f"{metrics['demos']} demos")
+            demos = metrics["demos"]
+            parts.append(f"{demos} demo{'' if demos == 1 else 's'}")
         gains = (metrics.get("selection") or {}).get("gain_over_served", {})
         if gains:
             name, gain = max(gains.items(), key=lambda item: item[1]["mean"])
@@ -103,7 +104,7 @@ def summary(model: dict) -> str:
     if model["kind"] == OBSERVER:
         answered = metrics.get("answered")
         session = metrics.get("session")
-        told = [f"{answered} guesses"] if answered is not None else []
+        told = [f"{answered} guess{'' if answered == 1 else 'es'}"] if answered is not None else []
         return ", ".join([*told, *([f"session {session}"] if session else [])])
     return f"{len(metrics)} metrics (--json shows them)"
 
