@@ -29,10 +29,12 @@ def run_jobs(function, jobs: list, workers: int, progress=None) -> list:
     `progress` (a bar) counts each one done."""
     from concurrent.futures import ProcessPoolExecutor
 
-    from sim.workers import quiet_on_interrupt
+    from sim.workers import SPAWN, quiet_on_interrupt
 
     results = []
-    with ProcessPoolExecutor(max_workers=workers, initializer=quiet_on_interrupt) as pool:
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=SPAWN, initializer=quiet_on_interrupt
+    ) as pool:
         for result in pool.map(function, jobs):
             results.append(result)
             if progress is not None:

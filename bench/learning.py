@@ -44,7 +44,7 @@ from protocols.messages import GOAL_WEIGHTS, SCENE_KINDS
 from services.store import Store
 from sim.episode import run_episode
 from sim.users import STRATEGIES, WeightedUser, sample_true_weights, sample_user
-from sim.workers import quiet_on_interrupt
+from sim.workers import SPAWN, quiet_on_interrupt
 from sim.world import open_world
 
 CHECKPOINTS = (0, 1, 3, 5, 10)
@@ -325,7 +325,9 @@ def run(config: LearningConfig = LearningConfig(), progress=None) -> tuple[dict,
         for index in range(config.users)
     ]
     results = []
-    with ProcessPoolExecutor(max_workers=config.workers, initializer=quiet_on_interrupt) as pool:
+    with ProcessPoolExecutor(
+        max_workers=config.workers, mp_context=SPAWN, initializer=quiet_on_interrupt
+    ) as pool:
         for result in pool.map(run_user, jobs):
             results.append(result)
             if progress is not None:

@@ -62,7 +62,7 @@ from learners.queries import QuerySession, build_pool, mutual_information
 from learners.sdf import geometry_field
 from sim.observers import SimulatedObserver, draw_observers
 from sim.panda import panda_model
-from sim.workers import quiet_on_interrupt
+from sim.workers import SPAWN, quiet_on_interrupt
 
 CHECKPOINTS = (0, 1, 2, 3, 5, 10, 15, 20, 25, 30)
 STOP_FOR_GENERATION = 0.4
@@ -377,7 +377,9 @@ def run(config: LegibilityConfig, progress=None) -> dict:
     )
     jobs = [(i, config, (models[i], odd[i])) for i in range(config.observers)]
     rows = []
-    with ProcessPoolExecutor(config.workers, initializer=quiet_on_interrupt) as pool:
+    with ProcessPoolExecutor(
+        config.workers, mp_context=SPAWN, initializer=quiet_on_interrupt
+    ) as pool:
         for row in pool.map(_observer_job, jobs):
             rows.append(row)
             if progress is not None:

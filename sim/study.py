@@ -17,7 +17,6 @@ Zenoh client of the running services). Both give the same records.
 
 from __future__ import annotations
 
-import multiprocessing
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from typing import Protocol
@@ -32,7 +31,7 @@ from sim.episode import EpisodeResult, EpisodeSpec, Trace, result_of, run_episod
 from sim.policies import p_policy
 from sim.scenes import STUDY_DIFFICULTIES
 from sim.users import STRATEGIES, sample_user
-from sim.workers import ignore_interrupt
+from sim.workers import SPAWN, ignore_interrupt
 
 CONDITIONS = ("right", "wrong")
 TRACE_CELL = ("easy", "axis", "right", "none")  # the episode whose trace fig. 3 plots
@@ -546,6 +545,6 @@ class InProcessRunner:
             for job in jobs:
                 yield from run_sessions(job, self.gui)
             return
-        with multiprocessing.get_context("spawn").Pool(workers, ignore_interrupt) as pool:
+        with SPAWN.Pool(workers, ignore_interrupt) as pool:
             for outcomes in pool.imap_unordered(run_sessions, jobs):
                 yield from outcomes

@@ -5,10 +5,15 @@ traceback of each worker's KeyboardInterrupt)."""
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import signal
 
 INTERRUPTED = 130  # the shell's status for a program ended by SIGINT
+# Workers are spawned, never forked: a fork copies a process whose threads (torch's pool,
+# zenoh's runtime, a test run's earlier work) may hold locks that then never come free in
+# the child (seen: a legibility bench's forked worker hung in torch for good).
+SPAWN = multiprocessing.get_context("spawn")
 
 
 def quiet_on_interrupt() -> None:
