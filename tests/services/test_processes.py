@@ -244,9 +244,11 @@ def test_simulated_users_get_a_store_of_their_own(tmp_path):
     from services.store import Store
 
     own = tmp_path / "sim.db"
+    default = tmp_path / "yours.db"  # the user's own store, which no other test writes
+    env = {**os.environ, "ASSIST_DB": str(default)}
     command = [sys.executable, "-m", "cli", "simulate", "--users", "1", "--episodes", "2"]
     result = subprocess.run(
-        [*command, "--json", "--db", str(own)], capture_output=True, text=True, cwd=ROOT
+        [*command, "--json", "--db", str(own)], capture_output=True, text=True, cwd=ROOT, env=env
     )
     assert result.returncode == 0, result.stderr
     assert f"their store: {own}" in result.stderr
@@ -254,10 +256,7 @@ def test_simulated_users_get_a_store_of_their_own(tmp_path):
         assert store.users() == ["sim-direct-0-0"]
         assert len(store.demos("sim-direct-0-0")) == 2
         assert store.sessions("sim-direct-0-0")[0]["outcome"] == "ended"
-    default = Path(os.environ["ASSIST_DB"])
-    if default.exists():
-        with Store(default) as store:
-            assert "sim-direct-0-0" not in store.users()
-    again = subprocess.run([*command, "--json"], capture_output=True, text=True, cwd=ROOT)
+    again = subprocess.run([*command, "--json"], capture_output=True, text=True, cwd=ROOT, env=env)
     assert again.returncode == 0 and "(temporary: --db FILE keeps it)" in again.stderr
+    assert not default.exists()  # neither run touched the user's own store
     assert json.loads(again.stdout) == json.loads(result.stdout)  # nothing learned carried over
