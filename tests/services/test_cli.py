@@ -238,6 +238,24 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
     ]
 
 
+def _pool_workers_ready(pid: int) -> int:
+    """How many of a process's spawned pool workers ignore SIGINT already (their
+    initializer has run), read from /proc."""
+    from pathlib import Path
+
+    ready = 0
+    for child in Path(f"/proc/{pid}/task/{pid}/children").read_text().split():
+        try:
+            command = Path(f"/proc/{child}/cmdline").read_bytes()
+            status = Path(f"/proc/{child}/status").read_text()
+        except FileNotFoundError:
+            continue
+        ignored = next(line for line in status.splitlines() if line.startswith("SigIgn:"))
+        if b"spawn_main" in command and int(ignored.split()[1], 16) & 0b10:  # SIGINT's bit
+            ready += 1
+    return ready
+
+
 def test_an_interrupted_demo_leaves_latest_where_it_was_and_prints_no_traceback(tmp_path):
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the
     workers run: the run's folder is renamed NAME-interrupted, latest still points at the
@@ -256,11 +274,10 @@ def test_an_interrupted_demo_leaves_latest_where_it_was_and_prints_no_traceback(
         text=True,
         start_new_session=True,
     )
-    deadline = time.monotonic() + 60
-    while not [p for p in tmp_path.iterdir() if p.name not in ("done", "latest")]:
+    deadline = time.monotonic() + 120
+    while _pool_workers_ready(proc.pid) < 2:  # both spawned, their SIGINT handling set
         assert time.monotonic() < deadline and proc.poll() is None
         time.sleep(0.1)
-    time.sleep(4)  # the workers have started episodes
     os.killpg(proc.pid, signal.SIGINT)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
