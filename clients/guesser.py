@@ -17,6 +17,7 @@ import time
 import numpy as np
 import zenoh
 
+from clients.session import wait_for_services
 from learners.observer import Layout, Snippet, layout_of
 from learners.queries import checkpoints
 from learners.scene import Scene
@@ -50,6 +51,7 @@ class GuessingClient:
         body = GUESSING_START.dump(
             seed=seed, queries=queries, mode=mode, sure=sure, press=press, play=play
         )
+        wait_for_services(self.zenoh, START_TIMEOUT_S, names=("legibility",))
         return query(
             self.zenoh,
             keys.session_key(self.user, self.session, "guessing"),

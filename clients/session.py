@@ -25,15 +25,19 @@ from services.bus import alive_services, query
 from services.registry import SESSION_SERVICES
 
 
-def wait_for_services(zsession: zenoh.Session, timeout: float = 10.0) -> None:
-    """Until every service a session needs answers liveliness."""
+def wait_for_services(
+    zsession: zenoh.Session, timeout: float = 10.0, names: tuple[str, ...] = SESSION_SERVICES
+) -> None:
+    """Until every service named (by default those a session needs) answers liveliness: a
+    service declares its token last, so a query sent once it is seen finds its keys (one
+    sent sooner, from a session just opened, may find no route and get no answer)."""
     deadline = time.monotonic() + timeout
     while True:
         alive = alive_services(zsession, timeout=0.5)
-        if all(name in alive for name in SESSION_SERVICES):
+        if all(name in alive for name in names):
             return
         if time.monotonic() > deadline:
-            missing = [n for n in SESSION_SERVICES if n not in alive]
+            missing = [n for n in names if n not in alive]
             raise ProtocolError("unavailable", f"services not alive: {', '.join(missing)}")
         time.sleep(0.1)
 
