@@ -53,5 +53,11 @@ def services(tmp_path_factory):
 
 @pytest.fixture
 def zsession(services):
+    """A session of the test's own on the shared services, once it sees every service's
+    token (declared last, so their keys are routed to it: a query sent from a session
+    just opened may otherwise find no route, and get no answer)."""
+    from clients.session import wait_for_services
+
     with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
+        wait_for_services(zsession, timeout=30.0, names=services.services)
         yield zsession

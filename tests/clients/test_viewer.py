@@ -129,12 +129,12 @@ def test_drive_gui_opens_the_viewer_on_its_own_session(services, display):
     while time.monotonic() < deadline and not viewers:
         if select.select([fd], [], [], 0.2)[0]:
             screen += os.read(fd, 65536)
-        viewers = [c for c in children_of(pid) if " view wendy " in c]
+        viewers = [c for c in children_of(pid) if " view --user wendy " in c]
     os.write(fd, b"q")
     _, status = os.waitpid(pid, 0)
     assert viewers, screen.decode(errors="replace")[-1500:]
     assert os.waitstatus_to_exitcode(status) == 0
-    assert not [c for c in children_of(pid) if " view wendy " in c]  # stopped with the drive
+    assert not [c for c in children_of(pid) if " view --user wendy " in c]  # stopped with the drive
 
 
 def children_of(pid: int) -> list[str]:
@@ -160,7 +160,7 @@ def test_guess_gui_shows_the_robot_playing_the_snippets(services, zsession, disp
     client = GuessingClient(zsession, "gwyn", "look")
     started = client.start(seed=0, queries=3, play=True)
     shot = tmp_path / "guess.png"
-    command = ["view", "gwyn", "look", "--screenshot", str(shot), "--once"]
+    command = ["view", "--user", "gwyn", "--session", "look", "--screenshot", str(shot), "--once"]
     deadline = time.monotonic() + 60
     while True:  # the robot builds the world first
         result = subprocess.run(
@@ -187,7 +187,7 @@ def test_guess_gui_shows_the_robot_playing_the_snippets(services, zsession, disp
     viewers: list[str] = []
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and not viewers and guess.poll() is None:
-        viewers = [c for c in children_of(guess.pid) if " view gwyn " in c]
+        viewers = [c for c in children_of(guess.pid) if " view --user gwyn " in c]
         time.sleep(0.2)
     out, err = guess.communicate(b"q\n", timeout=60)
     assert viewers, (out + err).decode(errors="replace")[-1500:]
