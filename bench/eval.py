@@ -77,7 +77,7 @@ def user_record(job: tuple[str, int, EvalBenchConfig]) -> dict:
     every = max(1, config.demos // config.versions)
     learner, demos, versions = new_learner(), [], []
     for k in range(config.demos):
-        scene, demo = record_episode(user_job, EPISODE_KIND, k, params, true_weights, False)
+        scene, demo = record_episode(user_job, EPISODE_KIND, k, params, true_weights)
         weight, reason = demo_weight(
             demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"]
         )

@@ -36,10 +36,9 @@ from cli.args import integer
 from cli.progress import progress_bar
 from learners.arbitration import ARBITRATION_MODES
 from learners.assistance import Assistant, StraightLineP
-from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
-from learners.goal_learning import add_demo, demo_weight, learned_weights, new_learner
+from learners.features import DEFAULT_WEIGHTS
+from learners.goal_learning import OnlineLearning
 from learners.prediction import DEFAULT_BETA, GoalPredictor
-from learners.selection import Selection, score_demo
 from protocols.messages import GOAL_WEIGHTS, SCENE_KINDS
 from services.store import Store
 from sim.episode import run_episode
@@ -96,19 +95,30 @@ def accuracy(
     return right / max(1, demo["ticks"])
 
 
-def record_episode(job: UserJob, kind: int, k: int, params, weights, assist_wrong: bool):
-    """One recorded episode of the user: (scene, demo)."""
+ASSISTED = ("alone", "wrong", "right")  # how a recorded episode is assisted
+
+
+def record_episode(job: UserJob, kind: int, k: int, params, weights, assisted: str = "alone"):
+    """One recorded episode of the user: (scene, demo). `assisted` "alone": no assistance;
+    "wrong": aggressive assistance that starts out sure of another goal (the robot bends the
+    path); "right": aggressive assistance that starts out sure of the user's goal (a clean
+    demo made with the robot leading, which the rejection rule should keep)."""
+    if assisted not in ASSISTED:
+        raise ValueError(f"assisted is one of {ASSISTED}, got {assisted!r}")
     rng = np.random.default_rng(_episode_seed(job, kind, k))
     world = open_world(int(rng.integers(2**31)), job.config.scenes)
     try:
         scene = world.scene
-        goal = int(rng.integers(len(scene.objects)))
+        n = len(scene.objects)
+        goal = int(rng.integers(n))
         user = WeightedUser(params, scene, goal, rng, weights, world.control_dt)
         prior, arbitration = None, ARBITRATION_MODES["none"]  # the user alone
-        if assist_wrong:
-            wrong = int(rng.choice([g for g in range(len(scene.objects)) if g != goal]))
-            prior = np.full(len(scene.objects), (1 - WRONG_PRIOR) / (len(scene.objects) - 1))
-            prior[wrong] = WRONG_PRIOR
+        if assisted != "alone":
+            sure = goal
+            if assisted == "wrong":
+                sure = int(rng.choice([g for g in range(n) if g != goal]))
+            prior = np.full(n, (1 - WRONG_PRIOR) / (n - 1))
+            prior[sure] = WRONG_PRIOR
             arbitration = ARBITRATION_MODES["aggressive"]
         goals = scene.goal_set()
         assistant = Assistant(GoalPredictor(goals, prior=prior), arbitration, StraightLineP(goals))
@@ -145,48 +155,30 @@ def wire_demo(demo: dict, scene, user: str, episode: int) -> dict:
 def _learn(
     job, demos, store: Store | None, reject: bool, timings: dict
 ) -> tuple[list[np.ndarray], list[str]]:
-    """Weights after each demo (index 0: before any), learning as the service does, and the
-    predictor served after each (learners/selection.py: by each demo's prequential score)."""
-    learner = new_learner()
-    selection = Selection()
+    """Weights after each demo (index 0: before any) and the predictor served after each,
+    from the goal-learner's own step (learners/goal_learning.py: OnlineLearning)."""
+    learning = OnlineLearning(reject=reject)
     user = f"{job.strategy}-{job.index}-{'reject' if reject else 'all'}"
-    out, served = [DEFAULT_WEIGHTS.copy()], [selection.served]
+    out, served = [DEFAULT_WEIGHTS.copy()], [learning.selection.served]
     for k, (scene, demo) in enumerate(demos):
-        weight, reason = demo_weight(
-            demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"]
-        )
-        if not reject and demo["at_goal"] is not None:
-            weight, reason = 1.0, ""
-        if weight > 0:  # scored before it is learned from, as the goal-learner does
-            selection.add(score_demo(demo, scene, learned_weights(learner)))
         started = time.perf_counter()
-        if weight > 0:
-            goal = scene.goal_set().goals[demo["at_goal"]]
-            add_demo(learner, goal, scene.obstacles, demo["position"], demo["orientation"], weight)
-            learner.fit()
-            if learner.demos_seen > 1:
-                timings["update_ms"].append((time.perf_counter() - started) * 1e3)
-        timings["kept"].append(weight)
-        weights = learned_weights(learner)
+        step = learning.step(demo, scene)
+        if step.weight > 0 and learning.learner.demos_seen > 1:
+            timings["update_ms"].append((time.perf_counter() - started) * 1e3)
+        timings["kept"].append(step.weight)
         if store is not None:
             started = time.perf_counter()
-            row, _ = store.add_demo(wire_demo(demo, scene, user, k), weight=weight, reason=reason)
+            row, _ = store.add_demo(
+                wire_demo(demo, scene, user, k), weight=step.weight, reason=step.reason
+            )
             timings["demo_write_ms"].append((time.perf_counter() - started) * 1e3)
             started = time.perf_counter()
             store.save_model(
-                user,
-                GOAL_WEIGHTS,
-                {
-                    "weights": weights.tolist(),
-                    "features": list(FEATURE_NAMES),
-                    "served": selection.served,
-                },
-                {"demos": learner.demos_seen, "selection": selection.as_dict()},
-                learned_from=row,
+                user, GOAL_WEIGHTS, learning.params(), learning.metrics(), learned_from=row
             )
             timings["model_write_ms"].append((time.perf_counter() - started) * 1e3)
-        out.append(weights)
-        served.append(selection.served)
+        out.append(step.weights)
+        served.append(step.served)
     return out, served
 
 
@@ -196,13 +188,15 @@ def run_user(job: UserJob) -> dict:
     rng = np.random.default_rng(_episode_seed(job, 0, 0))
     params = sample_user(job.strategy, rng)
     true_weights = sample_true_weights(job.strategy, rng)
-    held_out = [
-        record_episode(job, 1, k, params, true_weights, False) for k in range(config.held_out)
-    ]
+    held_out = [record_episode(job, 1, k, params, true_weights) for k in range(config.held_out)]
     n_bent = round(config.corrupted_fraction * config.demos) if job.corrupted else 0
     bent = set(rng.choice(config.demos, size=n_bent, replace=False).tolist())
+    # the corrupted run's demos are all assisted: bent ones sure of a wrong goal, the others
+    # of the user's own (the clean run's users are alone)
+    clean = "right" if job.corrupted else "alone"
     demos = [
-        record_episode(job, 2, k, params, true_weights, k in bent) for k in range(config.demos)
+        record_episode(job, 2, k, params, true_weights, "wrong" if k in bent else clean)
+        for k in range(config.demos)
     ]
     timings = {k: [] for k in ("update_ms", "demo_write_ms", "model_write_ms", "kept")}
 
@@ -231,6 +225,7 @@ def run_user(job: UserJob) -> dict:
             out["without_rejection"] = score(taken)
             out["bent"] = sorted(bent)
             out["kept"] = timings["kept"]
+            out["at_a_goal"] = [d["at_goal"] is not None for _, d in demos]
         else:
             curve, served = _learn(job, demos, store, True, timings)
             out["after"] = {str(k): score(curve[k]) for k in CHECKPOINTS if k <= config.demos}
@@ -313,7 +308,33 @@ def summarize(results: list[dict]) -> dict:
                 ),
             ),
         }
+        figures["rejection"] = rejection_rates(corrupted)
     return figures
+
+
+def rejection_rates(corrupted: list[dict]) -> dict:
+    """The rejection rule judged both ways, over every corrupted-run demo that reached a goal
+    (one that reached none teaches nothing, whatever the rule): the share of clean demos
+    (aggressive assistance sure of the user's goal) it drops, and of bent ones (sure of
+    another goal); and the shares it halves."""
+    clean, bent = [], []
+    for r in corrupted:
+        for k, weight in enumerate(r["kept"]):
+            if r["at_a_goal"][k]:
+                (bent if k in r["bent"] else clean).append(weight)
+    clean, bent = np.array(clean), np.array(bent)
+
+    def share(values: np.ndarray, weight: float) -> float | None:
+        return round(float(np.mean(values == weight)), 3) if len(values) else None
+
+    return {
+        "false_positive_rate": share(clean, 0.0),
+        "true_positive_rate": share(bent, 0.0),
+        "clean_halved": share(clean, 0.5),
+        "bent_halved": share(bent, 0.5),
+        "clean_demos": len(clean),
+        "bent_demos": len(bent),
+    }
 
 
 def run(config: LearningConfig = LearningConfig(), progress=None) -> tuple[dict, list[dict]]:
@@ -453,6 +474,7 @@ def report(figures: dict) -> list[str]:
         lines.append(f"{key:<24} {figures[key]}")
     if "corrupted" in figures:
         lines.append(f"corrupted {json.dumps(figures['corrupted'])}")
+        lines.append(f"rejection {json.dumps(figures['rejection'])}")
     if "plot" in figures:
         lines.append(f"plot: {figures['plot']}")
     return lines

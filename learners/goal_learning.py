@@ -1,7 +1,9 @@
 """Learning a user's cost weights from their demos while the robot assists them: how much a
-demo may teach (the rejection rule), the user's learner, adding a demo to it, and the
-weights a model stores. The goal-learner service (services/goal_learner.py) runs this on
-each demo from the wire; `assist bench learning` runs it on simulated users' demos.
+demo may teach (the rejection rule), the user's learner, adding a demo to it, the weights a
+model stores, and `OnlineLearning`, the one online step (weigh, score, add, fit, select).
+The goal-learner service (services/goal_learner.py) runs that step on each demo from the
+wire, and every bench that learns (learning, eval, arbitration) runs the same step on
+simulated users' demos, so a bench measures what the service does.
 
 The rejection rule (learning while assisting): a demo whose prediction was wrong while the
 robot was leading (alpha >= LED_ALPHA) for more than DROP_ABOVE of its ticks was bent by the
@@ -11,14 +13,17 @@ that reached no goal teaches nothing (weight 0).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from learners.candidates import constraint_terms
-from learners.features import DEFAULT_WEIGHTS, N_FEATURES
+from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES, N_FEATURES
 from learners.goals import Goal
 from learners.maxmargin import MaxMarginLearner
 from learners.prediction import GoalPredictor
 from learners.scene import Box, Scene
+from learners.selection import Selection, score_demo, served_weights
 
 LED_ALPHA = 0.2
 DROP_ABOVE = 0.25
@@ -78,3 +83,78 @@ def predictor_for(scene: Scene, weights: np.ndarray, learned: bool) -> GoalPredi
     route under them, past the scene's obstacles, as the learner assumed (learners/routes.py)."""
     obstacles = scene.obstacles if learned else None
     return GoalPredictor(scene.goal_set(), weights, obstacles=obstacles)
+
+
+@dataclass(frozen=True)
+class Step:
+    """What one demo did to a user's model."""
+
+    weight: float  # what the rejection rule let it teach (0: not learned from)
+    reason: str  # why it was down-weighted or dropped ("" when kept whole)
+    scores: dict[str, float] | None  # its prequential score per candidate (None: not scored)
+    weights: np.ndarray  # the learned weights after it
+    served: str  # the candidate served after it (learners/selection.py)
+
+
+class OnlineLearning:
+    """One user's online learning, written once: weigh a demo by the rejection rule; if it
+    may teach, score it under every candidate as they stand (prequential, before it is
+    learned from), let the selection switch on that evidence, add its constraints and re-fit.
+
+    `reject` False takes every demo that reached a goal whole (the bench's control for the
+    rule)."""
+
+    def __init__(self, selection: Selection | None = None, reject: bool = True):
+        self.learner = new_learner()
+        self.selection = selection if selection is not None else Selection()
+        self.reject = reject
+
+    def weigh(self, demo: dict) -> tuple[float, str]:
+        """How much `demo` may teach, and why (the rejection rule, unless turned off)."""
+        if not self.reject and demo["at_goal"] is not None:
+            return 1.0, ""
+        return demo_weight(demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"])
+
+    def step(self, demo: dict, scene: Scene) -> Step:
+        """Learn from one new demo in `scene` (its position, orientation, user_twist, dt,
+        posterior, alpha, outcome and at_goal)."""
+        weight, reason = self.weigh(demo)
+        scores = None
+        if weight > 0:
+            scores = score_demo(demo, scene, learned_weights(self.learner))
+            self.selection.add(scores)
+            self.absorb(demo, scene, weight)
+            self.learner.fit()
+        return Step(weight, reason, scores, learned_weights(self.learner), self.selection.served)
+
+    def absorb(self, demo: dict, scene: Scene, weight: float) -> None:
+        """Add a demo's constraints without scoring or re-fitting: rebuilding a user's learner
+        from the demos a store kept (with the weights it gave them), then one `fit`."""
+        goal = scene.goal_set().goals[demo["at_goal"]]
+        add_demo(self.learner, goal, scene.obstacles, demo["position"], demo["orientation"], weight)
+
+    def fit(self) -> None:
+        if self.learner.demos_seen:
+            self.learner.fit()
+
+    def params(self) -> dict:
+        """A model version's params: the learned weights and the candidate served."""
+        return {
+            "weights": learned_weights(self.learner).tolist(),
+            "features": list(FEATURE_NAMES),
+            "served": self.selection.served,
+        }
+
+    def metrics(self) -> dict:
+        """A model version's metrics: how many demos, the QP's objective (None before any
+        fit), the selection."""
+        return {
+            "demos": self.learner.demos_seen,
+            "objective": self.learner.objective if self.learner.demos_seen else None,
+            "selection": self.selection.as_dict(),
+        }
+
+    def served_predictor(self, scene: Scene) -> GoalPredictor:
+        """The predictor this user is served now, in `scene` (what a new session would get)."""
+        weights, routes = served_weights(self.params())
+        return predictor_for(scene, weights, routes)

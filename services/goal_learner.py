@@ -47,17 +47,10 @@ import zenoh
 
 from learners.adaptive import record_of
 from learners.coaching import episode_feedback
-from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
-from learners.goal_learning import (
-    add_demo,
-    demo_weight,
-    learned_weights,
-    new_learner,
-    predictor_for,
-)
-from learners.maxmargin import MaxMarginLearner
+from learners.features import DEFAULT_WEIGHTS
+from learners.goal_learning import OnlineLearning, predictor_for
 from learners.scene import Scene
-from learners.selection import Selection, score_demo, served_weights
+from learners.selection import Selection, served_weights
 from protocols import keys
 from protocols.messages import (
     DEMO,
@@ -117,12 +110,6 @@ def _refusals():
         raise StoreFailed(f"the store failed: {exc}") from exc
 
 
-def _add(learner: MaxMarginLearner, demo: dict, weight: float) -> None:
-    scene = Scene.from_dict(demo["scene"])
-    goal = scene.goal_set().goals[demo["at_goal"]]
-    add_demo(learner, goal, scene.obstacles, demo["position"], demo["orientation"], weight)
-
-
 class GoalLearnerService(ServiceNode):
     """Owns each user's learner and the store's writing connection (one worker thread
     takes demos and session records in the order they came).
@@ -135,8 +122,7 @@ class GoalLearnerService(ServiceNode):
 
     def __init__(self, config: zenoh.Config, db: str | None = None):
         self.db = db
-        self.learners: dict[str, MaxMarginLearner] = {}
-        self.selections: dict[str, Selection] = {}  # which predictor each user is served
+        self.learners: dict[str, OnlineLearning] = {}  # each user's weights and served choice
         self.update_ms: list[float] = []
         self.dead = threading.Event()
         self._stopping = threading.Event()
@@ -235,41 +221,21 @@ class GoalLearnerService(ServiceNode):
         """Learn from a new demo; store it with the version it made (None: not learned
         from) in one transaction, and announce the version."""
         user = demo["user"]
-        weight, reason = demo_weight(
-            demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"]
-        )
         started = time.perf_counter()
-        model = None
         try:
-            learner = self._learner(store, user)
-            if weight > 0:
-                selection = self.selections[user]
-                # scored before it is learned from (prequential): which predictor to serve
-                scene = Scene.from_dict(demo["scene"])
-                selection.add(score_demo(demo, scene, learned_weights(learner)))
-                _add(learner, demo, weight)
-                learner.fit()
-                weights = learned_weights(learner)
-                elapsed_ms = (time.perf_counter() - started) * 1e3
-                params = {
-                    "weights": weights.tolist(),
-                    "features": list(FEATURE_NAMES),
-                    "served": selection.served,
-                }
-                metrics = {
-                    "demos": learner.demos_seen,
-                    "objective": learner.objective,
-                    "update_ms": elapsed_ms,
-                    "selection": selection.as_dict(),
-                }
-                model = (KIND, params, metrics)
+            learning = self._learning(store, user)
+            step = learning.step(demo, Scene.from_dict(demo["scene"]))
+            elapsed_ms = (time.perf_counter() - started) * 1e3
+            model = None
+            if step.weight > 0:
+                metrics = {**learning.metrics(), "update_ms": elapsed_ms}
+                model = (KIND, learning.params(), metrics)
             feedback = self._feedback(store, demo)
             _, version = store.add_demo(
-                demo, weight=weight, reason=reason, model=model, feedback=feedback
+                demo, weight=step.weight, reason=step.reason, model=model, feedback=feedback
             )
         except BaseException:
             self.learners.pop(user, None)  # it may hold a demo the store has not: rebuild it
-            self.selections.pop(user, None)
             raise
         self.count("demos")
         if feedback is not None:
@@ -283,7 +249,7 @@ class GoalLearnerService(ServiceNode):
                 user,
                 demo["session"],
                 demo["episode"],
-                reason,
+                step.reason,
             )
             return None
         self.update_ms.append(elapsed_ms)
@@ -297,7 +263,7 @@ class GoalLearnerService(ServiceNode):
             demo["episode"],
             version,
             elapsed_ms,
-            np.round(weights, 3).tolist(),
+            np.round(step.weights, 3).tolist(),
         )
         return version
 
@@ -342,23 +308,25 @@ class GoalLearnerService(ServiceNode):
             self.count("feedback.failed")
             return None
 
-    def _learner(self, store: Store, user: str) -> MaxMarginLearner:
-        """The user's learner, rebuilt from their stored demos the first time."""
-        learner = self.learners.get(user)
-        if learner is None:
-            learner = self.learners[user] = new_learner()
-            self.selections[user] = Selection()
+    def _learning(self, store: Store, user: str) -> OnlineLearning:
+        """The user's learning, rebuilt from their stored demos (with the weights the store
+        gave them) and the selection's evidence as their last version kept it, the first
+        time they are seen."""
+        learning = self.learners.get(user)
+        if learning is None:
+            selection = Selection()
+            if user in store.users():
+                versions = store.history(user, KIND)
+                if versions:
+                    selection = Selection.from_dict(versions[-1]["metrics"].get("selection"))
+            learning = self.learners[user] = OnlineLearning(selection)
             if user in store.users():
                 for demo in store.demos(user):
                     if demo["weight"] > 0 and demo["scene"]:
-                        _add(learner, demo, demo["weight"])
-                if learner.demos_seen:
-                    learner.fit()
-                versions = store.history(user, KIND)
-                if versions:  # the evidence as the last version kept it
-                    last = versions[-1]["metrics"].get("selection")
-                    self.selections[user] = Selection.from_dict(last)
-        return learner
+                        scene = Scene.from_dict(demo["scene"])
+                        learning.absorb(demo, scene, demo["weight"])
+                learning.fit()
+        return learning
 
     # --- model queries, from the store (a reading connection per thread) -------------------
 

@@ -5,7 +5,15 @@ import sys
 import numpy as np
 import pytest
 
-from bench.learning import LearningConfig, UserJob, accuracy, plot, run_user, summarize
+from bench.learning import (
+    LearningConfig,
+    UserJob,
+    accuracy,
+    plot,
+    rejection_rates,
+    run_user,
+    summarize,
+)
 from learners.features import DEFAULT_WEIGHTS
 from learners.geometry import hand_orientation
 from sim.scenes import make_scene
@@ -37,6 +45,23 @@ def test_a_corrupted_user_is_learned_with_and_without_rejection(results):
     assert len(corrupted["bent"]) == round(TINY.corrupted_fraction * TINY.demos)
     assert 0.0 <= corrupted["with_rejection"] <= 1.0
     assert 0.0 <= corrupted["without_rejection"] <= 1.0
+
+
+def test_the_corrupted_runs_clean_demos_are_assisted_so_the_rule_could_drop_them(results):
+    corrupted = results[1]
+    assert "rejection" in summarize(results)
+    assert len(corrupted["at_a_goal"]) == TINY.demos
+
+
+def test_the_rejection_rule_is_judged_on_clean_and_bent_demos_that_reached_a_goal():
+    rows = [
+        {"kept": [1.0, 0.0, 0.5, 0.0], "bent": [1, 3], "at_a_goal": [True, True, True, False]},
+        {"kept": [0.0, 1.0], "bent": [], "at_a_goal": [True, True]},
+    ]
+    rates = rejection_rates(rows)
+    assert rates["clean_demos"] == 4 and rates["bent_demos"] == 1  # demo 3 reached no goal
+    assert rates["false_positive_rate"] == 0.25 and rates["clean_halved"] == 0.25
+    assert rates["true_positive_rate"] == 1.0 and rates["bent_halved"] == 0.0
 
 
 def test_figures_and_plot(results, tmp_path):

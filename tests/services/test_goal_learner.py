@@ -20,7 +20,7 @@ from clients.session import SessionClient, query_model
 from clients.simulated import SimulatedSession
 from learners.features import N_FEATURES
 from protocols import keys
-from protocols.messages import DEMO_ACK, SessionOptions
+from protocols.messages import DEMO, DEMO_ACK, SessionOptions
 from protocols.schema import ProtocolError, dumps
 from services import goal_learner
 from services.bus import alive_services, query, zenoh_config
@@ -285,9 +285,35 @@ def test_a_restarted_learner_serves_what_the_evidence_had_chosen(tmp_path):
             {"weights": [1.0] * N_FEATURES},
             {"selection": chosen.as_dict()},
         )
-        service = SimpleNamespace(learners={}, selections={})  # the state a restart rebuilds
-        goal_learner.GoalLearnerService._learner(service, store, "rita")
-        assert service.selections["rita"].served == "learned"
-        assert service.selections["rita"].scores == chosen.scores
-        goal_learner.GoalLearnerService._learner(service, store, "newcomer")
-        assert service.selections["newcomer"].served == "default_straight"
+        service = SimpleNamespace(learners={})  # the state a restart rebuilds
+        goal_learner.GoalLearnerService._learning(service, store, "rita")
+        assert service.learners["rita"].selection.served == "learned"
+        assert service.learners["rita"].selection.scores == chosen.scores
+        goal_learner.GoalLearnerService._learning(service, store, "newcomer")
+        assert service.learners["newcomer"].selection.served == "default_straight"
+
+
+@pytest.mark.slow
+def test_the_learning_bench_serves_what_the_goal_learner_serves_on_the_same_demos(zsession):
+    """One learning step everywhere: the demos a bench user gives, delivered over the wire,
+    make the goal-learner store the weights and served predictors the bench computed."""
+    from bench.learning import LearningConfig, UserJob, _learn, record_episode, wire_demo
+    from sim.users import sample_true_weights
+
+    job = UserJob("around", 0, False, LearningConfig(demos=5, seed=3))
+    rng = np.random.default_rng(3)
+    params, weights = sample_user("around", rng), sample_true_weights("around", rng)
+    demos = [record_episode(job, 2, k, params, weights) for k in range(job.config.demos)]
+    timings = {k: [] for k in ("update_ms", "demo_write_ms", "model_write_ms", "kept")}
+    curve, served = _learn(job, demos, None, True, timings)
+    user = "bench-twin"
+    for k, (scene, demo) in enumerate(demos):
+        wire = wire_demo(demo, scene, user, k)
+        deliver(zsession, wire, DEMO.dump(**wire))
+    with Store(os.environ["ASSIST_DB"]) as store:
+        versions = store.history(user)
+    learned = [k + 1 for k, weight in enumerate(timings["kept"]) if weight > 0]
+    assert len(versions) == len(learned) >= 3
+    assert [v["params"]["served"] for v in versions] == [served[k] for k in learned]
+    for version, k in zip(versions, learned, strict=True):
+        np.testing.assert_allclose(version["params"]["weights"], curve[k], atol=1e-9)
