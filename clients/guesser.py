@@ -26,7 +26,8 @@ from protocols.messages import GUESS, GUESS_REPLY, GUESSING_START, GUESSING_STAR
 from services.bus import query
 from sim.observers import SimulatedObserver
 
-START_TIMEOUT_S = 60.0  # a new scene's query pool takes a few seconds to build
+START_TIMEOUT_S = 180.0  # a new scene's query pool takes ~20 s to build on 2 quiet cores,
+# several times that on a busy host: the first guess of a scene waits for it
 
 
 class GuessingClient:

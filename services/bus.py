@@ -150,7 +150,12 @@ def query(zsession, key: str, payload: bytes, schema: Schema, timeout: float = Q
     for reply in zsession.get(key, payload=payload, timeout=timeout):
         if reply.ok is not None:
             return schema.parse(reply.ok.payload.to_bytes())
-        error = loads(reply.err.payload.to_bytes())
+        raw = reply.err.payload.to_bytes()
+        try:
+            error = loads(raw)
+        except ProtocolError:  # Zenoh's own error reply ("Timeout"), not a service's
+            text = raw[:80].decode("utf-8", "replace")
+            raise ProtocolError("unavailable", f"no answer on {key}: {text!r}") from None
         if isinstance(error, dict) and error.get("code") in ERROR_CODES:
             raise ProtocolError(error["code"], str(error.get("message", "")))
         raise ProtocolError("internal", f"error reply: {error!r:.200}")
