@@ -15,10 +15,11 @@ two others). Each scene's query pool (learners/queries.py) is built once from it
                       the observer's own, "true-theta" model);
     misspecified      the same, active, for observers the model cannot represent (half
                       "l1", half "late");
-    no conflict       the negative control: active, from a pool whose cues always agree
-                      with the path (turned and preshaped to the true goal), so the cue
-                      weights move together; also reported with neutral variants kept but
-                      no distractor variants (`no_distractor`);
+    congruent         the negative control: active, from the pool's queries whose cues
+                      always agree with the path (turned and preshaped to the true goal),
+                      so the cue weights move together;
+    no distractor     active, from the pool's queries with no cue toward the distractor
+                      (neutral and congruent cues, no cue conflict);
     generation        for observers whose cue weights sum to at least half: each goal's
                       predictable motion, position-only legible motion and motion made
                       legible for the learned model (after the active run), scored by
@@ -159,7 +160,7 @@ def _observer_job(args) -> dict:
         ("active", model, pool, True),
         ("random", model, pool, False),
         ("misspecified", misspecified, pool, True),
-        ("no_conflict", model, congruent, True),
+        ("congruent", model, congruent, True),
         ("no_distractor", model, no_distractor, True),
     ):
         curve, session = _run(observer, layout, subset, config.queries, active, seed)
@@ -301,9 +302,9 @@ def summarize(rows: list[dict], config: LegibilityConfig, select_ms: float, serv
     q = config.queries
     at = {k: k for k in CHECKPOINTS if k <= q}
     curves = {n: _median_curve(rows, n) for n in ("active", "random", "misspecified")}
-    curves["no_conflict"] = _median_curve(rows, "no_conflict")
+    curves["congruent"] = _median_curve(rows, "congruent")
     curves["no_distractor"] = _median_curve(rows, "no_distractor")
-    counts = {n: _queries(rows, n, q) for n in ("active", "random", "no_conflict")}
+    counts = {n: _queries(rows, n, q) for n in ("active", "random", "congruent")}
     active_q, random_q = (float(np.median(counts[n])) for n in ("active", "random"))
     generated = [m for r in rows if "generation" in r for m in r["generation"]["motions"]]
     kinds = ("predictable", "position_only", "learned")
@@ -355,10 +356,10 @@ def summarize(rows: list[dict], config: LegibilityConfig, select_ms: float, serv
             "alignment_at_30": curves["misspecified"][min(30, q)],
             "alignment": {str(k): curves["misspecified"][k] for k in at},
         },
-        "no_conflict": {
-            "alignment_at_20": curves["no_conflict"][min(20, q)],
-            "queries_to_alignment_0_9": float(np.median(counts["no_conflict"])),
-            "alignment": {str(k): curves["no_conflict"][k] for k in at},
+        "congruent": {
+            "alignment_at_20": curves["congruent"][min(20, q)],
+            "queries_to_alignment_0_9": float(np.median(counts["congruent"])),
+            "alignment": {str(k): curves["congruent"][k] for k in at},
         },
         "no_distractor": {"alignment_at_20": curves["no_distractor"][min(20, q)]},
         "select_ms_p50": select_ms,
@@ -414,7 +415,7 @@ def plot(figures: dict, path: str) -> None:
         ("active", "o-"),
         ("random", "s--"),
         ("misspecified", "^-."),
-        ("no_conflict", "x:"),
+        ("congruent", "x:"),
     ):
         curve = figures["curves"]["alignment"][name]
         right.plot(range(len(curve)), curve, style, ms=3, label=name.replace("_", " "))
@@ -473,7 +474,7 @@ def report(figures: dict) -> list[str]:
     lines = [
         f"alignment after 20 queries: active {figures['active']['alignment_at_20']:.3f}, "
         f"random {figures['random']['alignment_at_20']:.3f}, "
-        f"no conflict {figures['no_conflict']['alignment_at_20']:.3f}",
+        f"congruent {figures['congruent']['alignment_at_20']:.3f}",
         f"queries to alignment 0.9 (median, mean): active "
         f"{figures['active']['queries_to_alignment_0_9']}, "
         f"{figures['active']['queries_to_alignment_0_9_mean']:.1f}; random "

@@ -121,19 +121,16 @@ def snippet_for(
 def build_pool(
     layout: Layout,
     paths: dict[tuple[int, str], tuple[np.ndarray, np.ndarray]],
-    conflicts: bool = True,
     stops: tuple[float, ...] = STOPS,
 ) -> list[Query]:
     """Every combination of path, cues and stop for every goal. `paths[(goal, name)]` are
-    (times, positions) of the hand; `conflicts=False` leaves out the cue-conflict variants
-    (the negative control)."""
+    (times, positions) of the hand. (The benchmark's controls are subsets of it, by each
+    query's cues: bench/legibility.py.)"""
     pool = []
     for (goal, path), (times, positions) in sorted(paths.items()):
         distractor = nearest_distractor(layout, goal)
         for orientation in ORIENTATIONS:
             for aperture in APERTURES:
-                if not conflicts and "distractor" in (orientation, aperture):
-                    continue
                 targets = {"neutral": None, "goal": goal, "distractor": distractor}
                 snippet = snippet_for(
                     layout, times, positions, targets[orientation], targets[aperture]

@@ -26,10 +26,11 @@ episode, which waits for the ack's model); `<user>/feedback/history` answers a u
 reports from the store, `<user>/feedback/record` the predictor's track record with the user
 (learners/adaptive.py, from the same reports), which `adaptive` arbitration reads.
 
-The service takes the store's writer lock before it announces itself; with another learner
-on the file it refuses to start and says which (exit 1). If its worker dies (the store
-failing), it withdraws its liveliness token at once and `serve` exits 1, so its supervisor
-starts it again; the demo it was on is left unanswered, to be re-sent.
+The service is a store worker (services/store_worker.py): it takes the store's writer lock
+before it announces itself; with another learner on the file it refuses to start and says
+which (exit 1). If its worker dies (the store failing), it withdraws its liveliness token at
+once and `serve` exits 1, so its supervisor starts it again; the demo it was on is left
+unanswered, to be re-sent.
 """
 
 from __future__ import annotations
@@ -37,8 +38,6 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
-import queue
-import sqlite3
 import threading
 import time
 
@@ -64,8 +63,9 @@ from protocols.messages import (
     timestamp,
 )
 from protocols.schema import ProtocolError
-from services.node import ServiceNode, shown
-from services.store import Store, StoreError, model_reply
+from services.node import shown
+from services.store import Store, StoreError
+from services.store_worker import StoreWorker, serve_until_stopped
 
 log = logging.getLogger("assist.goal_learner")
 KIND = GOAL_WEIGHTS
@@ -90,114 +90,48 @@ def _from_its_sender(message: dict, key: str) -> None:
         raise ProtocolError("wrong_schema", "the message's user/session differ from its key")
 
 
-class StoreFailed(BaseException):
-    """The store failed under the worker: not the message's fault, so it is not refused
-    (no reply: its sender sends it again) and the worker ends. A BaseException, so that
-    the guards, which refuse any Exception, let it through."""
-
-
 @contextlib.contextmanager
 def _refusals():
-    """What the store refuses, as the protocol error its sender gets; the store itself
-    failing, as StoreFailed."""
+    """What the store refuses, as the protocol error its sender gets (the store itself
+    failing goes through: services/store_worker.py ends the worker)."""
     try:
         yield
     except ProtocolError:
         raise
     except ValueError as exc:  # StoreError among them
         raise ProtocolError("out_of_range", str(exc)) from None
-    except sqlite3.Error as exc:
-        raise StoreFailed(f"the store failed: {exc}") from exc
 
 
-class GoalLearnerService(ServiceNode):
-    """Owns each user's learner and the store's writing connection (one worker thread
-    takes demos and session records in the order they came).
+class GoalLearnerService(StoreWorker):
+    """Owns each user's learner and the store's writing connection of the role
+    `goal-learner` (its worker takes demos and session records in the order they came).
 
     Answers `@learner/<user>/<session>/demo` (once the demo is stored), `<user>/model/current`
-    and `<user>/model/history`. Subscribes to every session's `record`. Publishes
-    `<user>/model/updated` and the sessions' `error`. Raises StoreLocked (before any Zenoh
-    session is opened) when another writer holds the store; `dead` is set if the worker
-    dies."""
+    and `<user>/model/history`, `<user>/feedback/history|record`. Subscribes to every
+    session's `record`. Publishes `<user>/model/updated`, the sessions' `feedback` and
+    `error`."""
 
     def __init__(self, config: zenoh.Config, db: str | None = None):
-        self.db = db
         self.learners: dict[str, OnlineLearning] = {}  # each user's weights and served choice
         self.update_ms: list[float] = []
-        self.dead = threading.Event()
-        self._stopping = threading.Event()
-        self._inbox: queue.Queue = queue.Queue()
-        self._reader = threading.local()
-        opened: queue.Queue[BaseException | None] = queue.Queue()
-        self._worker = threading.Thread(
-            target=self._work, args=(opened,), name="learner", daemon=True
-        )
-        self._worker.start()
-        if (failure := opened.get()) is not None:
-            raise failure
-        try:
-            super().__init__("goal-learner", config)
-        except BaseException:
-            self._inbox.put(None)
-            raise
-        self._records = self.zenoh.declare_subscriber(keys.every_session("record"), self._inbox.put)
-        self._demos = self.zenoh.declare_queryable(keys.EVERY_LEARNER_DEMO, self._inbox.put)
-        self._models = self.zenoh.declare_queryable(
-            keys.EVERY_MODEL_QUERY, self.query_guard(self._model_reply)
-        )
-        self._feedback_queries = self.zenoh.declare_queryable(
-            keys.EVERY_FEEDBACK_QUERY, self.query_guard(self._feedback_reply)
-        )
+        super().__init__("goal-learner", config, db)
+        self._inbox_samples(keys.every_session("record"))
+        self._inbox_queries(keys.EVERY_LEARNER_DEMO)
+        self._quick_queries(keys.EVERY_MODEL_QUERY, self._model_reply)
+        self._quick_queries(keys.EVERY_FEEDBACK_QUERY, self._feedback_reply)
         self.announce()
 
     # --- demos and records, in order on the worker thread (it owns the writing connection) -
 
-    def _work(self, opened: queue.Queue) -> None:
-        """Open the store as its writer (telling __init__ how that went), then take the
-        inbox in order until None; anything escaping ends the service (`_die`)."""
-        try:
-            store = Store(self.db, writer=True)  # the connection is this thread's
-        except BaseException as exc:
-            opened.put(exc)
-            return
-        opened.put(None)
-        try:
-            while (item := self._inbox.get()) is not None:
-                if self._stopping.is_set() and isinstance(item, zenoh.Query):
-                    item.drop()  # unanswered: its sender re-sends it to the next learner
-                    continue
-                self._handle(store, item)
-        except BaseException:
-            log.exception("service=goal-learner instance=%s worker died", self.instance)
-            self._die()
-        finally:
-            store.close()
-
-    def _die(self) -> None:
-        """Withdraw the liveliness token now (nobody should count on this learner any
-        more) and tell `serve` to exit."""
-        with self._lock:
-            token, self._token = self._token, None
-        if token is not None:
-            token.undeclare()
-        self.dead.set()
-
-    def _handle(self, store: Store, item: zenoh.Query | zenoh.Sample) -> None:
-        """A demo (a query, answered) or a session record (a sample), refused the way every
-        service refuses; StoreFailed goes through."""
-        if isinstance(item, zenoh.Query):
-            self.answer(item, lambda key, payload: self._deliver(store, key, payload))
-            return
-        self.guard(lambda sample: self._record(store, sample))(item)
-
-    def _record(self, store: Store, sample: zenoh.Sample) -> None:
+    def take_sample(self, store: Store, sample: zenoh.Sample) -> None:
+        """A session record, kept in the sessions table."""
         with _refusals():
             record = SESSION_RECORD.parse(sample.payload.to_bytes())
             _from_its_sender(record, str(sample.key_expr))
             store.record_session(record)
         self.count("records")
 
-    def _deliver(self, store: Store, key: str, payload: bytes) -> bytes:
+    def take_query(self, store: Store, key: str, payload: bytes) -> bytes:
         """The ack of a demo, sent once it is stored (or was before: not learned again)."""
         with _refusals():
             user, session = keys.parse_learner_demo_key(key)
@@ -328,17 +262,11 @@ class GoalLearnerService(ServiceNode):
                 learning.fit()
         return learning
 
-    # --- model queries, from the store (a reading connection per thread) -------------------
-
-    def _store(self) -> Store:
-        store = getattr(self._reader, "store", None)
-        if store is None:
-            store = self._reader.store = Store(self.db)
-        return store
+    # --- model and feedback queries, from the store (a reading connection per thread) ------
 
     def _model_reply(self, key: str, payload: bytes) -> bytes:
         user, what = keys.parse_model_key(key)
-        return model_reply(self._store(), user, KIND, what)
+        return self._model_query(user, KIND, what)
 
     def _feedback_reply(self, key: str, payload: bytes) -> bytes:
         """A user's reports (`history`; unknown_user for one the store does not know), or
@@ -358,39 +286,8 @@ class GoalLearnerService(ServiceNode):
         out["update_ms_p50"] = float(np.median(self.update_ms)) if self.update_ms else None
         return out
 
-    def close(self) -> None:
-        """Stop answering, let the worker finish the message it is on (demos still queued
-        go unanswered, to be re-sent), and close. A worker still busy after CLOSE_WAIT_S
-        (a long history re-fitted) is left to the process's exit: the store's writes are
-        transactions, and the demo it was on, unacknowledged, is sent again."""
-        from services.node import CLOSE_WAIT_S
-
-        self.closing = True
-        try:
-            self._records.undeclare()
-            self._demos.undeclare()
-            self._models.undeclare()
-            self._feedback_queries.undeclare()
-            self._stopping.set()
-            self._inbox.put(None)
-            self._worker.join(timeout=CLOSE_WAIT_S)
-        finally:
-            super().close()
-
 
 def serve(config: zenoh.Config, stop: threading.Event | None = None, db: str | None = None) -> None:
     """Until `stop` (or Ctrl-C); SystemExit(1) when the store cannot be had (the reason is
     the last line logged) or the worker died, so a supervisor starts it again."""
-    stop = stop or threading.Event()
-    try:
-        learner = GoalLearnerService(config, db)
-    except (StoreError, sqlite3.Error, OSError) as exc:
-        log.error("service=goal-learner refused to start: %s", exc)
-        raise SystemExit(1) from None
-    with learner:
-        log.info("service=goal-learner instance=%s up db=%s", learner.instance, db)
-        while not learner.dead.is_set() and not stop.wait(0.05):
-            pass
-    if learner.dead.is_set():
-        log.error("service=goal-learner instance=%s exits: its worker died", learner.instance)
-        raise SystemExit(1)
+    serve_until_stopped("goal-learner", lambda: GoalLearnerService(config, db), stop, db)

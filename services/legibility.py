@@ -25,8 +25,13 @@ and a query's cues are read from the motion as the arm plays it (where the arm c
 the hand as far as the motion asks, that is what the user sees). Unless a session says
 `play: false`, the robot service plays each snippet too (services/snippet_player.py).
 
-The service holds the store's writer lock of the role `legibility` (one legibility service
-per store file; the goal-learner writes the same file under its own).
+The service is a store worker (services/store_worker.py): it holds the store's writer lock of
+the role `legibility` (one legibility service per store file; the goal-learner writes the
+same file under its own), taken before it announces itself; with another legibility service
+on the file it refuses to start and says which (exit 1). If its worker dies (the store
+failing), it withdraws its liveliness token at once and `serve` exits 1, so its supervisor
+starts it again; the message it was on is left unanswered, and the next instance rebuilds
+each user's belief from what was stored.
 """
 
 from __future__ import annotations
@@ -34,7 +39,6 @@ from __future__ import annotations
 import dataclasses
 import functools
 import logging
-import queue
 import threading
 import time
 from dataclasses import dataclass, field
@@ -58,9 +62,9 @@ from protocols.messages import (
     OBSERVER,
 )
 from protocols.schema import ProtocolError
-from services.node import ServiceNode
 from services.snippet_player import SnippetPlayer
-from services.store import Store, StoreError, model_reply
+from services.store import Store, StoreError
+from services.store_worker import StoreWorker, serve_until_stopped
 
 log = logging.getLogger("assist.legibility")
 IDLE_S = 600.0  # a guessing session no answer came for in this long is dropped
@@ -143,51 +147,23 @@ class Guessing:
     active_at: float = field(default_factory=time.monotonic)
 
 
-class LegibilityService(ServiceNode):
-    """Answers `<user>/<session>/guessing` and `guess` (on one worker thread, which owns the
-    store's writing connection, in the order they came) and the observer model queries."""
+class LegibilityService(StoreWorker):
+    """Answers `<user>/<session>/guessing` and `guess` (on its worker, which owns the
+    store's writing connection of the role `legibility`, in the order they came) and the
+    observer model queries. Publishes the snippets' commands to the robot when asked to
+    play them (services/snippet_player.py)."""
 
     def __init__(self, config: zenoh.Config, db: str | None = None):
-        self.db = db
         self.sessions: dict[tuple[str, str], Guessing] = {}
         self.select_ms: list[float] = []
-        self.dead = threading.Event()
-        self._inbox: queue.Queue = queue.Queue()
-        self._reader = threading.local()
-        opened: queue.Queue[BaseException | None] = queue.Queue()
-        self._worker = threading.Thread(target=self._work, args=(opened,), daemon=True)
-        self._worker.start()
-        if (failure := opened.get()) is not None:
-            raise failure
-        try:
-            super().__init__("legibility", config)
-        except BaseException:
-            self._inbox.put(None)
-            raise
-        self._starts = self.zenoh.declare_queryable(keys.every_session("guessing"), self._inbox.put)
-        self._guesses = self.zenoh.declare_queryable(keys.every_session("guess"), self._inbox.put)
-        self._models = self.zenoh.declare_queryable(
-            keys.EVERY_OBSERVER_MODEL_QUERY, self.query_guard(self._model_reply)
-        )
+        super().__init__("legibility", config, db)
+        self._inbox_queries(keys.every_session("guessing"))
+        self._inbox_queries(keys.every_session("guess"))
+        self._quick_queries(keys.EVERY_OBSERVER_MODEL_QUERY, self._model_reply)
         self.announce()
 
-    def _work(self, opened: queue.Queue) -> None:
-        try:
-            store = Store(self.db, writer=True, role="legibility")
-        except BaseException as exc:
-            opened.put(exc)
-            return
-        opened.put(None)
-        try:
-            while (item := self._inbox.get()) is not None:
-                self.answer(item, lambda key, payload: self._handle(store, key, payload))
-        except BaseException:
-            log.exception("service=legibility instance=%s worker died", self.instance)
-            self.dead.set()
-        finally:
-            store.close()
-
-    def _handle(self, store: Store, key: str, payload: bytes) -> bytes:
+    def take_query(self, store: Store, key: str, payload: bytes) -> bytes:
+        """A session's start or a guess: the first snippet, or the next one."""
         user, session, topic = keys.parse_session_key(key)
         now = time.monotonic()
         for name, idle in list(self.sessions.items()):
@@ -380,10 +356,7 @@ class LegibilityService(ServiceNode):
 
     def _model_reply(self, key: str, payload: bytes) -> bytes:
         user, what = keys.parse_observer_model_key(key)
-        store = getattr(self._reader, "store", None)
-        if store is None:
-            store = self._reader.store = Store(self.db)
-        return model_reply(store, user, OBSERVER, what)
+        return self._model_query(user, OBSERVER, what)
 
     def stats(self) -> dict:
         out = super().stats()
@@ -391,20 +364,12 @@ class LegibilityService(ServiceNode):
         out["select_ms_p50"] = float(np.median(self.select_ms)) if self.select_ms else None
         return out
 
-    def close(self) -> None:
-        from services.node import CLOSE_WAIT_S
-
-        try:
-            self._starts.undeclare()
-            self._guesses.undeclare()
-            self._models.undeclare()
-            self._inbox.put(None)
-            self._worker.join(timeout=CLOSE_WAIT_S)
-            for running in list(self.sessions.values()):
-                if running.player is not None:
-                    running.player.stop()
-        finally:
-            super().close()
+    def _worker_stopped(self) -> None:
+        """The snippets still playing stop (the robot frees their worlds once this service's
+        liveliness goes)."""
+        for running in list(self.sessions.values()):
+            if running.player is not None:
+                running.player.stop()
 
 
 @functools.cache
@@ -415,17 +380,6 @@ def _robot():
 
 
 def serve(config: zenoh.Config, stop: threading.Event | None = None, db: str | None = None) -> None:
-    """Until `stop` (or Ctrl-C); SystemExit(1) when the store cannot be had or the worker
-    died, so a supervisor starts it again."""
-    stop = stop or threading.Event()
-    try:
-        service = LegibilityService(config, db)
-    except (StoreError, OSError) as exc:
-        log.error("service=legibility refused to start: %s", exc)
-        raise SystemExit(1) from None
-    with service:
-        log.info("service=legibility instance=%s up db=%s", service.instance, db)
-        while not service.dead.is_set() and not stop.wait(0.05):
-            pass
-    if service.dead.is_set():
-        raise SystemExit(1)
+    """Until `stop` (or Ctrl-C); SystemExit(1) when the store cannot be had (the reason is
+    the last line logged) or the worker died, so a supervisor starts it again."""
+    serve_until_stopped("legibility", lambda: LegibilityService(config, db), stop, db)

@@ -1,22 +1,18 @@
 """Per-user persistence: sessions, demonstrations, guesses and model versions in one SQLite
 file. It has one writer per role: the goal-learner (sessions, demos, goal models) and the
 legibility service (guesses, observer models); `assist models` and the benchmarks read it.
-`Store(path, writer=True)` holds an exclusive lock on `<file>-writer.lock` for its lifetime
-(`role="legibility"`: `<file>-writer-legibility.lock`; a flock, released when the process
-dies), with the holder's pid and host in it: a second writer of a role is refused
-(`StoreLocked`) and told who holds the file. Readers take no such lock. A lock file is
-there only while it is held: its holder removes it before letting go.
+`Store(path, writer=True)` holds the role's writer lock (services/locks.py) for its
+lifetime: a second writer of a role is refused (`StoreLocked`) and told who holds the file.
+Readers take no such lock.
 
-The schema is made and upgraded by sqlite-utils migrations, one process at a time (a brief
-flock on `<file>-schema.lock`: two processes opening a new file at once would otherwise race
-to create it, and one would fail with `database is locked`); the file runs in WAL mode, so
-readers (another process, `assist models`) never block the writer. Every write that must
-be whole (a demo, a model version and the pointer to it) is one transaction: a crash leaves
-the old state or the new one, never half of one.
+The schema is made and upgraded by the migrations of services/migrations.py, one process at
+a time (the schema lock); the file runs in WAL mode, so readers (another process, `assist
+models`) never block the writer. Every write that must be whole (a demo, a model version
+and the pointer to it) is one transaction: a crash leaves the old state or the new one,
+never half of one.
 
-Trajectories are stored compactly and exactly: each column as little-endian float64 bytes,
-zlib-compressed, with its shape in the row, so a demo read back equals the one written, bit
-for bit.
+Trajectories are stored compactly and exactly (services/demo_columns.py): a demo read back
+equals the one written, bit for bit.
 
 The path: `--db`, else $ASSIST_DB, else $XDG_DATA_HOME/assist/assist.db (by default
 ~/.local/share/assist/assist.db).
@@ -25,34 +21,20 @@ The path: `--db`, else $ASSIST_DB, else $XDG_DATA_HOME/assist/assist.db (by defa
 from __future__ import annotations
 
 import contextlib
-import fcntl
 import json
 import math
 import os
-import socket
 import sqlite3
-import time
-import zlib
 from pathlib import Path
 
 import numpy as np
-from sqlite_utils import Database
-from sqlite_utils.migrations import Migrations
 
-from protocols.messages import GOAL_WEIGHTS, MODEL, MODEL_HISTORY, OBSERVER, timestamp
-from protocols.schema import ProtocolError
+from protocols.messages import OBSERVER, timestamp
+from services.demo_columns import columns_of, decode_columns, encode_columns
+from services.locks import release_writer_lock, take_writer_lock, writer_holder
+from services.migrations import open_at_current_schema
 
 DB_ENV = "ASSIST_DB"
-DEMO_COLUMNS = (
-    "time",
-    "position",
-    "orientation",
-    "user_twist",
-    "command_twist",
-    "posterior",
-    "alpha",
-)
-OPTIONAL_DEMO_COLUMNS = ("joints", "aperture")  # demos recorded before they were kept lack them
 SESSION_COLUMNS = (
     "user",
     "session",
@@ -66,7 +48,6 @@ SESSION_COLUMNS = (
     "outcome",
     "episodes",
 )
-migrations = Migrations("assist")
 
 
 class StoreError(ValueError):
@@ -105,289 +86,9 @@ def existing_path(given: str | Path | None) -> Path:
     )
 
 
-@migrations()
-def m001_initial(db: Database) -> None:
-    db["users"].create({"name": str, "created_at": str}, pk="name")
-    db["sessions"].create(
-        {
-            "user": str,
-            "session": str,
-            "seed": int,
-            "difficulty": str,
-            "arbitration": str,
-            "clock": str,
-            "started_at": str,
-            "ended_at": str,
-        },
-        pk=("user", "session"),
-        foreign_keys=[("user", "users", "name")],
-    )
-    db["demos"].create(
-        {
-            "id": int,
-            "user": str,
-            "session": str,
-            "episode": int,
-            "outcome": str,
-            "at_goal": int,
-            "ticks": int,
-            "dt": float,
-            "arbitration": str,
-            "clock": str,
-            "goals": str,
-            "shapes": str,
-            "data": bytes,
-            "created_at": str,
-        },
-        pk="id",
-        foreign_keys=[("user", "users", "name")],
-    )
-    db["demos"].create_index(["user", "session", "episode"], unique=True)
-    db["models"].create(
-        {
-            "user": str,
-            "kind": str,
-            "version": int,
-            "params": str,
-            "metrics": str,
-            "created_at": str,
-        },
-        pk=("user", "kind", "version"),
-        foreign_keys=[("user", "users", "name")],
-    )
-    db["current_models"].create({"user": str, "kind": str, "version": int}, pk=("user", "kind"))
-
-
-@migrations()
-def m002_demo_weight(db: Database) -> None:
-    """Learning while assisting: each demo gets the weight the learner gave it (1 kept,
-    0 rejected, between: down-weighted) and why."""
-    db["demos"].add_column("weight", float, not_null_default=1.0)
-    db["demos"].add_column("weight_reason", str, not_null_default="")
-
-
-@migrations()
-def m003_demo_scene(db: Database) -> None:
-    """A demo carries its scene (goals and grasps) and the model version it was made
-    under, so it can be learned from and evaluated offline."""
-    db["demos"].add_column("scene", str)
-    db["demos"].add_column("model_version", int)
-
-
-@migrations()
-def m004_session_records(db: Database) -> None:
-    """A session's record as the assist service reports it (assist.session.record/1): its
-    P policy, its scene, how it ended and how many episodes it had."""
-    for name, kind in (("policy", str), ("scene", str), ("outcome", str), ("episodes", int)):
-        db["sessions"].add_column(name, kind)
-
-
-@migrations()
-def m005_demo_ids(db: Database) -> None:
-    """Demos delivered exactly once: each has the id its sender gave it, stored once (NULL
-    for the demos stored before ids; a unique index allows many NULLs)."""
-    db["demos"].add_column("demo_id", str)
-    db["demos"].create_index(["demo_id"], unique=True)
-
-
-@migrations()
-def m006_every_demo_kept(db: Database) -> None:
-    """A session name used again (after its session ended) made its episodes' demos replace
-    the earlier ones: the demo id, not the episode, is what is stored once now."""
-    db.execute("DROP INDEX IF EXISTS idx_demos_user_session_episode")
-    db["demos"].create_index(["user", "session", "episode"])
-
-
-@migrations()
-def m007_guesses(db: Database) -> None:
-    """The legibility learner's guesses: what was shown (the query, the cues at its stop,
-    which the user's observer model is rebuilt from), the answer, and the model version it
-    made."""
-    db["guesses"].create(
-        {
-            "id": int,
-            "user": str,
-            "session": str,
-            "query_index": int,
-            "query": str,
-            "features": str,
-            "answer": int,
-            "confidence": float,
-            "pressed_at": float,
-            "model_version": int,
-            "created_at": str,
-        },
-        pk="id",
-        foreign_keys=[("user", "users", "name")],
-    )
-    db["guesses"].create_index(["user", "session", "query_index"], unique=True)
-
-
-@migrations()
-def m008_feedback(db: Database) -> None:
-    """The feedback each episode got (assist.feedback/1): stored with its demo, in the same
-    transaction; its scores as columns, for a user's record."""
-    db["feedback"].create(
-        {
-            "id": int,
-            "user": str,
-            "session": str,
-            "episode": int,
-            "demo": int,
-            "demo_id": str,
-            "settled_at": float,
-            "reference_settled_at": float,
-            "tip_kind": str,
-            "body": str,
-            "created_at": str,
-        },
-        pk="id",
-        foreign_keys=[("user", "users", "name"), ("demo", "demos", "id")],
-    )
-    db["feedback"].create_index(["user", "id"])
-
-
-@migrations()
-def m009_record_links(db: Database) -> None:
-    """Records that link to each other, for offline evaluation (`assist eval`):
-    - each goal model version to the demo it was learned from (`models.demo`; versions
-      stored before it get the user's newest demo stored by the time they were made);
-    - each session record is one session even when its name is used again (the key gains
-      `started_at`: a reused name replaced the earlier session's record);
-    - each demo to its session's record (`demos.session_started_at`; older demos get the
-      newest record of their session name started before them)."""
-    db["models"].add_column("demo", int)
-    db.execute(
-        """UPDATE models SET demo = (
-               SELECT MAX(d.id) FROM demos d
-               WHERE d.user = models.user AND d.created_at <= models.created_at)
-           WHERE kind = ?""",
-        [GOAL_WEIGHTS],
-    )
-    db["sessions"].transform(pk=("user", "session", "started_at"))
-    db["demos"].add_column("session_started_at", str)
-    db.execute(
-        """UPDATE demos SET session_started_at = (
-               SELECT MAX(s.started_at) FROM sessions s
-               WHERE s.user = demos.user AND s.session = demos.session
-                 AND s.started_at <= demos.created_at)"""
-    )
-
-
-def _lock_name(path: Path, kind: str) -> str:
-    return f"{path}-{kind}.lock"
-
-
-def _locked_sidecar(path: Path, kind: str, blocking: bool) -> int:
-    """A lock file next to the store, flocked (a descriptor of it, not inherited by
-    children); BlockingIOError if another holds it and not `blocking`. The file exists only
-    while held (`_drop_sidecar` removes it), so a holder that finds the name unlinked or
-    made anew after it waited tries again on the file now there."""
-    name = _lock_name(path, kind)
-    while True:
-        fd = os.open(name, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
-            if os.fstat(fd).st_ino == os.stat(name).st_ino:
-                return fd
-        except FileNotFoundError:
-            pass  # removed by its last holder between our flock and the check
-        except BaseException:
-            os.close(fd)
-            raise
-        os.close(fd)
-
-
-def _drop_sidecar(path: Path, kind: str, fd: int) -> None:
-    """Remove the lock file while still holding it, then let go."""
-    with contextlib.suppress(FileNotFoundError):
-        os.unlink(_lock_name(path, kind))
-    os.close(fd)
-
-
-WRITER_ROLES = ("goal-learner", "legibility")  # one writer of each per store
-
-
-def _take_writer_lock(path: Path, role: str) -> int:
-    """The store's writer lock for a role, with our pid and host in it; StoreLocked naming
-    the holder if another process (or another Store here) has it. The roles write tables
-    of their own (the goal-learner demos and goal models, the legibility service guesses
-    and observer models); SQLite serialises their transactions."""
-    if role not in WRITER_ROLES:
-        raise ValueError(f"unknown writer role {role!r}; choose one of {', '.join(WRITER_ROLES)}")
-    try:
-        fd = _locked_sidecar(path, _writer_kind(role), blocking=False)
-    except BlockingIOError:
-        raise StoreLocked(f"{path} is already written by {_holder(path, role)}") from None
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, f"pid {os.getpid()} on host {socket.gethostname()}".encode(), 0)
-    return fd
-
-
-def _writer_kind(role: str) -> str:
-    return "writer" if role == WRITER_ROLES[0] else f"writer-{role}"
-
-
-def _holder(path: Path, role: str, tries: int = 25) -> str:
-    """Who holds the writer lock, as it wrote it (it writes just after taking the lock, so
-    an empty file is read again for up to half a second)."""
-    for _ in range(tries):
-        with contextlib.suppress(FileNotFoundError):
-            text = Path(_lock_name(path, _writer_kind(role))).read_text(errors="replace")
-            if text.strip():
-                return text.strip()
-        time.sleep(0.02)
-    return "another process (it has not written its pid)"
-
-
-@contextlib.contextmanager
-def _schema_lock(path: Path):
-    """One process at a time makes or upgrades the schema (a blocking flock, held for
-    milliseconds)."""
-    fd = _locked_sidecar(path, "schema", blocking=True)
-    try:
-        yield
-    finally:
-        _drop_sidecar(path, "schema", fd)
-
-
-def _columns_of(demo: dict) -> tuple[str, ...]:
-    """The columns a demo has: every required one, and the optional ones it carries."""
-    return DEMO_COLUMNS + tuple(n for n in OPTIONAL_DEMO_COLUMNS if demo.get(n) is not None)
-
-
-def _encode(demo: dict) -> tuple[dict, bytes]:
-    """The demo's columns as one zlib blob of float64s, with each column's shape."""
-    shapes, chunks = {}, []
-    for name in _columns_of(demo):
-        values = np.asarray(demo[name], dtype="<f8")
-        if values.size and not np.all(np.isfinite(values)):
-            raise StoreError(f"demo column {name!r} has NaN or infinite values")
-        shapes[name] = list(values.shape)
-        chunks.append(values.tobytes())
-    return shapes, zlib.compress(b"".join(chunks), 1)  # level 6: 2.5x the time, 2% smaller
-
-
 def _model_texts(params: dict, metrics: dict) -> tuple[str, str]:
     """A model's params and metrics as stored: strict JSON (NaN refused with ValueError)."""
     return json.dumps(params, allow_nan=False), json.dumps(metrics, allow_nan=False)
-
-
-def _decode(shapes: dict, data: bytes, arrays: bool = False) -> dict:
-    """The columns of a stored demo: lists (as on the wire), or with `arrays` read-only
-    numpy arrays (no copy: what offline evaluation reads by the hundred)."""
-    raw = zlib.decompress(data)
-    out, offset = {}, 0
-    for name in (*DEMO_COLUMNS, *OPTIONAL_DEMO_COLUMNS):
-        if name not in shapes:  # a demo stored before the column was kept
-            out[name] = None
-            continue
-        shape = shapes[name]
-        count = math.prod(shape)
-        values = np.frombuffer(raw, dtype="<f8", count=count, offset=offset).reshape(shape)
-        offset += 8 * count
-        out[name] = values if arrays else values.tolist()
-    return out
 
 
 class Store:
@@ -405,22 +106,16 @@ class Store:
         if not memory:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             if writer:
-                self._writer_lock = _take_writer_lock(self.path, role)
-        try:
-            with contextlib.nullcontext() if memory else _schema_lock(self.path):
-                self.db = Database(None if memory else self.path, memory=memory)
                 try:
-                    self.db.execute("PRAGMA journal_mode=WAL")
-                    self.db.execute("PRAGMA synchronous=NORMAL")
-                    self.db.execute("PRAGMA busy_timeout=5000")
-                    self.db.execute("PRAGMA foreign_keys=ON")
-                    migrations.apply(self.db)
-                except sqlite3.DatabaseError as exc:  # not a store, or one we cannot upgrade
-                    self.db.close()
-                    raise StoreError(f"cannot open {self.path} as a store: {exc}") from None
-                except BaseException:
-                    self.db.close()
-                    raise
+                    self._writer_lock = take_writer_lock(self.path, role)
+                except BlockingIOError:
+                    holder = writer_holder(self.path, role)
+                    raise StoreLocked(f"{self.path} is already written by {holder}") from None
+        try:
+            self.db = open_at_current_schema(None if memory else self.path)
+        except sqlite3.DatabaseError as exc:  # not a store, or one we cannot upgrade
+            self._release()
+            raise StoreError(f"cannot open {self.path} as a store: {exc}") from None
         except BaseException:
             self._release()
             raise
@@ -432,7 +127,7 @@ class Store:
     def _release(self) -> None:
         """Give up the writer lock, its file removed (a stale pid would mislead)."""
         if self._writer_lock is not None:
-            _drop_sidecar(self.path, _writer_kind(self._role), self._writer_lock)
+            release_writer_lock(self.path, self._role, self._writer_lock)
             self._writer_lock = None
 
     @contextlib.contextmanager
@@ -512,12 +207,15 @@ class Store:
         demo's row id, the new version or None)."""
         if demo["ticks"] < 1:
             raise StoreError("an empty demo (no ticks) is not stored")
-        for name in _columns_of(demo):
+        for name in columns_of(demo):
             if len(demo[name]) != demo["ticks"]:
                 raise StoreError(
                     f"demo column {name!r} has {len(demo[name])} rows, not {demo['ticks']}"
                 )
-        shapes, data = _encode(demo)
+        try:
+            shapes, data = encode_columns(demo)
+        except ValueError as exc:  # a NaN or an infinity in it
+            raise StoreError(str(exc)) from None
         if model is not None:  # a NaN in it is refused before anything is written
             kind, params, metrics = model
             texts = (kind, *_model_texts(params, metrics))
@@ -624,7 +322,7 @@ class Store:
         out["scene"] = json.loads(row["scene"]) if row.get("scene") else None
         out["model_version"] = row.get("model_version")
         if columns:
-            out.update(_decode(json.loads(row["shapes"]), row["data"], arrays))
+            out.update(decode_columns(json.loads(row["shapes"]), row["data"], arrays))
         return out
 
     # --- model versions --------------------------------------------------------------------
@@ -794,15 +492,3 @@ class Store:
             "guesses": self.guesses(user),
             "feedback": self.feedback(user),
         }
-
-
-def model_reply(store: Store, user: str, kind: str, what: str) -> bytes:
-    """The reply of `<user>/model/current|history` (and `.../observer/...`): the user's
-    current version of `kind` (assist.model/1) or all of them (assist.model.history/1);
-    `unknown_user` for a user with none."""
-    try:
-        if what == "current":
-            return MODEL.dump(**store.model(user, kind))
-        return MODEL_HISTORY.dump(user=user, models=store.history(user, kind))
-    except StoreError as exc:
-        raise ProtocolError("unknown_user", str(exc)) from None

@@ -164,7 +164,6 @@ def test_the_pool_holds_cue_conflicts_and_the_choice_takes_the_most_informative(
     assert len(pool) == 3 * 9 * 4
     assert any(q.cue_conflict for q in pool)
     assert all(q.distractor == 1 for q in pool if q.goal != 1)  # the middle one is nearest
-    assert not any(q.cue_conflict for q in build_pool(LAYOUT, {(0, "p"): _line(0)}, False))
     belief = ObserverBelief.from_prior(seed=0, count=300)
     features = np.array([q.features for q in pool])
     rng = np.random.default_rng(0)

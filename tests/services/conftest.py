@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 
 import zenoh
+
+from services.bus import alive_services, zenoh_config
+from services.ports import reserve_ports
 
 
 class Inbox:
@@ -39,3 +43,33 @@ class Inbox:
 
     def close(self) -> None:
         self.subscriber.undeclare()
+
+
+@contextlib.contextmanager
+def served_in_a_thread(serve, service: str, db: str):
+    """`serve(config, stop, db=db)` of a service module, on a free loopback port in a thread
+    of this process (so a test can break what it calls), until the block ends. Yields a Zenoh
+    session connected to it once the service's token is seen, the thread, and the exit
+    codes `serve` raised."""
+    lease = reserve_ports(1)
+    (endpoint,) = lease.endpoints()
+    stop, exits = threading.Event(), []
+
+    def run() -> None:
+        try:
+            serve(zenoh_config(listen=[endpoint]), stop, db=db)
+        except SystemExit as exc:
+            exits.append(exc.code)
+
+    server = threading.Thread(target=run)
+    server.start()
+    try:
+        with zenoh.open(zenoh_config(connect=[endpoint])) as zsession:
+            deadline = time.monotonic() + 30
+            while service not in alive_services(zsession, timeout=0.5):
+                assert time.monotonic() < deadline and server.is_alive(), exits
+            yield zsession, server, exits
+    finally:
+        stop.set()
+        server.join(timeout=10)
+        lease.release()

@@ -18,6 +18,7 @@ from learners.observer_belief import ObserverBelief, answer_observations, user_s
 from learners.prediction import GoalPredictor
 from learners.scene import Scene
 from protocols.messages import GOAL_WEIGHTS
+from services.demo_columns import encode_columns
 from services.eval_report import (
     NO_INTERVAL,
     REPORT_HTML,
@@ -28,7 +29,8 @@ from services.eval_report import (
     write_run,
 )
 from services.evaluate import LEARNED, SERVED, EvalError, EvalOptions, evaluate, work_of
-from services.store import Store, _encode, migrations
+from services.migrations import migrations
+from services.store import Store
 from sim.scenes import make_scene
 
 DT = 0.01
@@ -149,17 +151,62 @@ def test_holdout_scores_the_last_demos_with_the_versions_made_before_them(tmp_pa
     assert all("v1" in r["scores"] for r in result["episodes"])
 
 
-def test_rejected_demos_are_scored_apart_and_the_evaluation_is_the_same_bytes(tmp_path):
-    path = store_of(tmp_path / "r.db", 8, {0: AXIS}, rejected=(2, 5))
+def test_rejected_demos_are_scored_in_columns_of_their_own_and_the_same_bytes(tmp_path):
+    """Which demos are rejected depends on what was served: every predictor is scored on
+    them too, apart (eval.json, the table, the page), so none is favoured by leaving them out."""
+    path = store_of(tmp_path / "r.db", 8, {0: AXIS}, rejected=(2, 5, 6))
     with Store(path) as store:
         one = evaluate(store, None, EvalOptions(), workers=1)
         two = evaluate(store, None, EvalOptions(), workers=2)
     result = one["users"]["ann"]
-    assert result["demos"]["rejected"] == 2 and result["demos"]["scored"] == 6
-    assert result["rejected"]["default"]["episodes"] == 2
-    assert result["aggregates"]["default"]["episodes"] == 6
+    assert result["demos"]["rejected"] == 3 and result["demos"]["scored"] == 5
+    assert result["rejected"][SERVED]["episodes"] == result["rejected"]["v1"]["episodes"] == 3
+    assert result["aggregates"]["default"]["episodes"] == 5
+    apart = {(c["a"], c["b"]): c for c in result["rejected_comparisons"]}
+    assert {(c["a"], c["b"]) for c in result["comparisons"]} == set(apart)
+    assert apart[("v1", SERVED)]["episodes"] == 3 and apart[("v1", SERVED)]["low"] is not None
+    rejected = [r for r in result["episodes"] if r["rejected"]]
+    gain = np.mean(
+        [r["scores"]["v1"]["mean_log_p"] - r["scores"][SERVED]["mean_log_p"] for r in rejected]
+    )
+    assert apart[("v1", SERVED)]["mean"] == pytest.approx(gain, abs=1e-6)
     assert eval_text(one) == eval_text(two)
     json.loads(eval_text(one))  # valid JSON: no NaN
+    lines = table(one)
+    assert "rej n" in lines[1] and "rej gain over served" in lines[1]
+    v1 = next(line for line in lines if line.strip().startswith("v1 "))
+    assert f" {result['rejected']['v1']['mean_log_p']:.3f} " in v1
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        write(one, tmp_path / "out", CONTEXT)
+    page = (tmp_path / "out" / REPORT_HTML).read_text()
+    assert "<th>rejected log P</th>" in page and "<dt>rejected" in page
+
+
+def test_a_user_whose_demos_were_all_rejected_still_gets_their_rows(tmp_path):
+    path = store_of(tmp_path / "all.db", 3, {}, rejected=(0, 1, 2))
+    with Store(path) as store:
+        body = evaluate(store, None, EvalOptions())
+    lines = table(body)
+    row = next(line for line in lines if line.strip().startswith("default "))
+    assert row.split()[1] == "0" and row.split()[2] == "-"  # none kept; three rejected
+    assert f"{body['users']['ann']['rejected']['default']['mean_log_p']:.3f}" in row
+
+
+def test_the_unbatched_evaluation_is_the_batched_one(tmp_path):
+    """What `assist bench eval` times batching against gives the same scores: each (demo,
+    predictor) through a live GoalPredictor of its own, at the same stride."""
+    path = store_of(tmp_path / "b.db", 5, {0: AXIS, 2: DEFAULT_WEIGHTS.tolist()}, rejected=(3,))
+    with Store(path) as store:
+        batched = evaluate(store, None, EvalOptions(), workers=1)
+        unbatched = evaluate(store, None, EvalOptions(), workers=2, batched=False)
+    for a, b in zip(
+        batched["users"]["ann"]["episodes"], unbatched["users"]["ann"]["episodes"], strict=True
+    ):
+        assert a["scores"].keys() == b["scores"].keys()
+        for name, scores in a["scores"].items():  # (accuracy's credit for an exact tie at the
+            for key in ("mean_log_p", "brier"):  # top flips on a rounding difference)
+                assert scores[key] == pytest.approx(b["scores"][name][key], abs=2e-6)
 
 
 def test_a_user_with_no_demos_and_one_version_evaluates_to_nothing_to_recommend(tmp_path):
@@ -234,7 +281,7 @@ def test_an_old_store_upgrades_and_its_records_link_to_each_other(tmp_path):
     for k in range(3):
         demo = axis_demo("ann", k)
         demo.pop("_weight")
-        shapes, data = _encode(demo)
+        shapes, data = encode_columns(demo)
         row = {key: demo[key] for key in ("demo_id", "user", "session", "episode", "outcome")}
         row.update(at_goal=demo["at_goal"], ticks=demo["ticks"], dt=DT, arbitration="timid")
         row.update(clock="sim", goals=json.dumps(demo["goals"]), shapes=json.dumps(shapes))

@@ -8,13 +8,11 @@ import socket
 import sqlite3
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-import zenoh
 
 from clients.session import SessionClient, query_model
 from clients.simulated import SimulatedSession
@@ -23,11 +21,12 @@ from protocols import keys
 from protocols.messages import DEMO, DEMO_ACK, SessionOptions
 from protocols.schema import ProtocolError, dumps
 from services import goal_learner
-from services.bus import alive_services, query, zenoh_config
-from services.ports import loopback_endpoint, reserve_ports
+from services.bus import alive_services, query
+from services.ports import loopback_endpoint
 from services.store import Store
 from sim.episode import EpisodeSpec
 from sim.users import sample_user
+from tests.services.conftest import served_in_a_thread
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -231,33 +230,14 @@ def test_a_learner_whose_worker_dies_withdraws_its_token_and_exits_1(tmp_path, m
         raise sqlite3.OperationalError("disk I/O error")
 
     monkeypatch.setattr(Store, "add_demo", broken)
-    lease = reserve_ports(1)
-    (endpoint,) = lease.endpoints()
-    stop, exits = threading.Event(), []
-
-    def run() -> None:
-        try:
-            goal_learner.serve(zenoh_config(listen=[endpoint]), stop, db=str(tmp_path / "l.db"))
-        except SystemExit as exc:
-            exits.append(exc.code)
-
-    server = threading.Thread(target=run)
-    server.start()
-    try:
-        with zenoh.open(zenoh_config(connect=[endpoint])) as zs:
-            deadline = time.monotonic() + 30
-            while "goal-learner" not in alive_services(zs, timeout=0.5):
-                assert time.monotonic() < deadline and server.is_alive(), exits
-            with pytest.raises(ProtocolError) as info:
-                deliver(zs, _demo(user="olaf"))
-            assert info.value.code == "unavailable"  # no reply at all: to be sent again
-            server.join(timeout=10)
-            assert exits == [1]
-            assert "goal-learner" not in alive_services(zs, timeout=0.5)
-    finally:
-        stop.set()
+    db = str(tmp_path / "l.db")
+    with served_in_a_thread(goal_learner.serve, "goal-learner", db) as (zs, server, exits):
+        with pytest.raises(ProtocolError) as info:
+            deliver(zs, _demo(user="olaf"))
+        assert info.value.code == "unavailable"  # no reply at all: to be sent again
         server.join(timeout=10)
-        lease.release()
+        assert exits == [1]
+        assert "goal-learner" not in alive_services(zs, timeout=0.5)
     with Store(tmp_path / "l.db") as store:
         assert store.users() == []
 

@@ -4,19 +4,33 @@ answer refused with its code and nothing stored."""
 
 from __future__ import annotations
 
+import logging
 import math
+import sqlite3
 import subprocess
 import sys
+import threading
+import time
 
 import numpy as np
 import pytest
 
 from clients.guesser import GuessingClient, run_simulated_guesser
 from protocols import keys
-from protocols.messages import GUESS, GUESS_REPLY, MODEL, MODEL_HISTORY
+from protocols.messages import (
+    GUESS,
+    GUESS_REPLY,
+    GUESSING_START,
+    GUESSING_STARTED,
+    MODEL,
+    MODEL_HISTORY,
+)
 from protocols.schema import ProtocolError
-from services.bus import query
+from services import legibility, store_worker
+from services.bus import alive_services, query, zenoh_config
+from services.store import Store
 from sim.observers import draw_observers
+from tests.services.conftest import served_in_a_thread
 
 
 def _history(zsession, user: str) -> list[dict]:
@@ -82,8 +96,6 @@ def test_bad_answers_are_refused_with_their_codes_and_nothing_is_stored(zsession
 
 
 def test_bad_starts_are_refused_with_their_codes(zsession):
-    from protocols.messages import GUESSING_START, GUESSING_STARTED
-
     key = keys.session_key("gus", "g1", "guessing")
     for body, code in (
         (b'{"schema": "assist.guessing.start/1", "queries": 0}', "out_of_range"),
@@ -102,8 +114,6 @@ def test_bad_starts_are_refused_with_their_codes(zsession):
 
 
 def test_values_at_and_past_their_bounds(zsession):
-    from protocols.messages import GUESSING_STARTED
-
     at = GuessingClient(zsession, "gill", "edge").start(seed=0, queries=200, sure=1.0, play=False)
     assert at["queries"] == 200  # at the bound: taken
     with pytest.raises(ProtocolError) as info:
@@ -127,8 +137,6 @@ def test_press_when_sure_answers_with_the_time_and_is_stored_so(zsession):
     """A press-when-sure session shows whole motions; each answer says when the user
     stopped it, and is stored as not sure at the checkpoints before and the guess there."""
     import os
-
-    from services.store import Store
 
     observer = draw_observers(1, seed=4)[0]
     client = GuessingClient(zsession, "pia", "p1")
@@ -228,7 +236,6 @@ def test_the_robot_plays_each_snippet_for_a_viewer_and_closes_the_world_after(zs
     """`play`: the robot opens a world of the guessing session and plays each snippet in
     it, so the session's state stream shows the arm following the snippet's joints; the
     world is closed when the session is done."""
-    import time
 
     from protocols.messages import SCENE_REPLY, STATE
     from tests.services.conftest import Inbox
@@ -291,8 +298,6 @@ def test_assist_guess_press_when_sure(services, zsession):
     stored is short of the motion's end."""
     import os
 
-    from services.store import Store
-
     result = _assist_guess(
         services, "--user", "tess", "--queries", "2", "--press", answers="\n1\n\n3\n"
     )
@@ -302,3 +307,55 @@ def test_assist_guess_press_when_sure(services, zsession):
         guesses = store.guesses("tess")
     assert [g["answer"] for g in guesses] == [0, 2]
     assert all(0.0 <= g["pressed_at"] < 1.0 for g in guesses)  # at once, not at the end
+
+
+def test_a_legibility_service_whose_worker_dies_withdraws_its_token_and_exits_1(
+    tmp_path, monkeypatch
+):
+    """The store failing under the worker (at a session's start, reading the user's
+    guesses): the start gets no reply (to be sent again), the token goes, serve exits 1."""
+
+    def broken(*args, **kwargs):
+        raise sqlite3.OperationalError("disk I/O error")
+
+    monkeypatch.setattr(legibility, "scene_pool", lambda seed: None)  # the store fails first
+    monkeypatch.setattr(Store, "users", broken)
+    db = str(tmp_path / "l.db")
+    with served_in_a_thread(legibility.serve, "legibility", db) as (zs, server, exits):
+        with pytest.raises(ProtocolError) as info:
+            query(
+                zs,
+                keys.session_key("lars", "g1", "guessing"),
+                GUESSING_START.dump(seed=0),
+                GUESSING_STARTED,
+                timeout=10.0,
+            )
+        assert info.value.code == "unavailable"  # no reply at all: to be sent again
+        server.join(timeout=10)
+        assert exits == [1]
+        assert "legibility" not in alive_services(zs, timeout=0.5)
+
+
+@pytest.mark.parametrize("failure", ["a folder", "sqlite3.Error"])
+def test_a_store_that_cannot_be_opened_is_a_clear_refusal_to_start(
+    tmp_path, monkeypatch, caplog, failure
+):
+    """A store file that sqlite cannot open (a folder where the file should be), or any
+    sqlite3.Error while the store opens: exit 1, the reason the last line logged, and no
+    Zenoh session left open."""
+    db = tmp_path / "a-folder.db"
+    db.mkdir()
+    if failure == "sqlite3.Error":
+
+        def broken(*args, **kwargs):
+            raise sqlite3.OperationalError("disk I/O error")
+
+        monkeypatch.setattr(store_worker, "Store", broken)
+    with caplog.at_level(logging.ERROR, "assist"), pytest.raises(SystemExit) as info:
+        legibility.serve(zenoh_config(), threading.Event(), db=str(db))
+    assert info.value.code == 1
+    last = caplog.records[-1].getMessage()
+    reason = "disk I/O error" if failure == "sqlite3.Error" else "unable to open database file"
+    assert last.startswith("service=legibility refused to start: ") and last.endswith(reason)
+    if failure == "a folder":
+        assert str(db) in last

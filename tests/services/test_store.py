@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 from sqlite_utils import Database
 
-from services.store import Store, StoreError, StoreLocked, migrations
+from services.migrations import migrations
+from services.store import Store, StoreError, StoreLocked
 
 
 def make_demo(rng, ticks=50, goals=3, user="alice", episode=0) -> dict:

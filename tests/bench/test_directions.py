@@ -1,0 +1,67 @@
+"""The directions docs/science.md claims for learning a user's costs, each on a small seeded
+run of the benches' own simulated users and the goal-learner's own step: they could come out
+the other way, and did in earlier versions of the code."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.learning import LearningConfig, UserJob, record_episode
+from learners.features import DEFAULT_WEIGHTS
+from learners.goal_learning import OnlineLearning, demo_weight, learned_weights
+from learners.selection import score_demo
+from sim.users import sample_true_weights, sample_user
+
+CONFIG = LearningConfig(seed=11)
+
+
+def _user(strategy: str, index: int = 0):
+    rng = np.random.default_rng([CONFIG.seed, index])
+    return (
+        UserJob(strategy, index, False, CONFIG),
+        sample_user(strategy, rng),
+        (sample_true_weights(strategy, rng)),
+    )
+
+
+@pytest.mark.slow
+def test_a_user_going_over_the_wall_is_predicted_better_with_learned_weights():
+    """Over users' hidden weights are far from path length: six demos of their own make
+    the learned weights predict held-out episodes better (mean log P of the goal) than the
+    default weights along the same routes (docs/science.md: over +0.136 per tick)."""
+    job, params, weights = _user("over")
+    learning = OnlineLearning()
+    for k in range(6):
+        learning.step(*reversed(record_episode(job, 2, k, params, weights)))
+    learned = learned_weights(learning.learner)
+    assert not np.allclose(learned, DEFAULT_WEIGHTS)
+    gains = []
+    for k in range(3):
+        scene, demo = record_episode(job, 1, k, params, weights)
+        scores = score_demo(demo, scene, learned)
+        gains.append(scores["learned"] - scores["default_routes"])
+    assert np.mean(gains) > 0.0, gains
+
+
+@pytest.mark.slow
+def test_the_rejection_rule_drops_bent_demos_and_keeps_assisted_clean_ones():
+    """Under aggressive assistance sure of a wrong goal the path is bent and the demo is
+    dropped; sure of the user's own goal, the robot leads too but the demo is kept: the
+    rule tells the two apart by the prediction, not by the robot leading. (In easy scenes:
+    in wall scenes the straight-line P pushes many assisted users into the wall.)"""
+    job, params, weights = _user("direct", 1)
+    job = UserJob("direct", 1, False, LearningConfig(seed=CONFIG.seed, scenes="easy"))
+    dropped = {"wrong": [], "right": []}
+    for k in range(4):
+        for assisted in dropped:
+            _, demo = record_episode(job, 2, k, params, weights, assisted)
+            if demo["at_goal"] is None:
+                continue
+            assert np.mean(demo["alpha"]) > 0.0  # the robot led in both
+            weight, _ = demo_weight(
+                demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"]
+            )
+            dropped[assisted].append(weight == 0.0)
+    assert dropped["wrong"] and dropped["right"]
+    assert np.mean(dropped["wrong"]) > np.mean(dropped["right"]), dropped
