@@ -1,5 +1,5 @@
 """`assist bench training`: does the robot's feedback teach users to move clearly, faster than
-the outcome alone?
+the outcome alone, and is it the feedback's content that does it?
 
 Simulated learning users (sim/learning_users.py: one axis at a time or a detour, an
 adaptability from stubborn to quick), each in a scene of their own (easy, 3-6 objects),
@@ -7,21 +7,24 @@ assisted (timid, straight-line P, default weights: the robot does not learn here
 under the live predictor is the reference t_c and only the user changes). Every user plays:
 
     pre-test   PRETEST episodes (goals drawn), no learning: their starting t_c, t_c0
-    training   EPISODES episodes (goals drawn), learning after each one, in one of two arms:
+    training   EPISODES episodes (goals drawn), learning after each one, in one of three arms:
                with feedback (the report of learners/coaching.py, as the goal-learner sends
-               it) or without (only the episode's time)
+               it), wrong coaching (that report with its tip and attribution drawn at random,
+               `scrambled`) or without (only the episode's outcome)
     post-test  the pre-test's goals again (new noise), no learning
 
-in both arms, with the same goals and seeds (a paired design: the arms differ only in what the
-user learns from). t_c is learners/transparency.py's: the fraction of the motion before the
-prediction was right for good.
+in every arm, with the same goals and seeds and the same learning rule (a paired design: the
+arms differ only in what the user is shown). t_c is learners/transparency.py's: the fraction
+of the motion before the prediction was right for good.
 
 episodes_to_halve_tc: the first training episode after which the mean t_c of the last three is
 at most t_c0 / 2 (EPISODES + 1 if never: censored, counted), for users whose t_c0 is at least
 MIN_TC0 (a user read early from the start has nothing to halve). The ratio of the medians,
-without over with, with a bootstrap 95% interval over users. Stubborn users (adaptability 0):
-the change of mean t_c from pre- to post-test, per arm. final_time_s: the post-test's mean
-completion time of the learning users, per arm.
+without over with, with a bootstrap 95% interval over users. Stubborn users (adaptability 0)
+run the same loop, reports and all, with steps of size 0: the change of mean t_c from pre- to
+post-test per arm, and the changes they chose to try. final_time_s: the post-test's mean
+completion time of the learning users, per arm. The style curves are how much of the habit is
+left (sim/learning_users.py, `habit_left`).
 """
 
 from __future__ import annotations
@@ -41,11 +44,13 @@ from learners.assistance import Assistant, StraightLineP
 from learners.coaching import episode_feedback
 from learners.features import DEFAULT_WEIGHTS
 from learners.goal_learning import predictor_for
+from protocols.messages import MOTIONS, TIP_KINDS
 from sim.episode import run_episode
 from sim.learning_users import STARTS, sample_learning_user
 from sim.world import open_world
 
-ARMS = ("with", "without")
+ARMS = ("with", "wrong_coaching", "without")
+ARM_LABELS = {"with": "with feedback", "wrong_coaching": "wrong coaching", "without": "without"}
 MIN_TC0 = 0.15
 WINDOW = 3
 BOOTSTRAP = 2000
@@ -87,8 +92,32 @@ def _straight_distance(scene, goal: int) -> float:
     return float(min(np.linalg.norm(g.position - scene.start_position) for g in grasps))
 
 
+def scrambled(report: dict, rng: np.random.Generator) -> dict:
+    """The wrong-coaching control: `report` with what the simulated user reads of it, the tip's
+    kind and the attribution's motion, drawn uniformly from all a report can say (TIP_KINDS,
+    MOTIONS), so that the user is told as often as any report can tell, but not what misled
+    the robot."""
+    return {
+        **report,
+        "tip_kind": TIP_KINDS[int(rng.integers(len(TIP_KINDS)))],
+        "attribution": {
+            **(report["attribution"] or {}),
+            "motion": MOTIONS[int(rng.integers(len(MOTIONS)))],
+        },
+    }
+
+
+def shown(arm: str, report: dict, coach: np.random.Generator) -> dict | None:
+    """What a user in `arm` is shown of an episode's report (`coach` draws the wrong one)."""
+    if arm == "with":
+        return report
+    if arm == "wrong_coaching":
+        return scrambled(report, coach)
+    return None
+
+
 def run_user(job: UserJob) -> dict:
-    """One user's pre-test, and training and post-test in both arms."""
+    """One user's pre-test, and training and post-test in every arm."""
     config = job.config
     seeds = np.random.SeedSequence([config.seed, 2, job.index])
     scene_seed, user_seed, plan_seed = (int(s) for s in seeds.generate_state(3))
@@ -102,8 +131,8 @@ def run_user(job: UserJob) -> dict:
     noise_seeds = [int(s) for s in plan.integers(2**31, size=2 * config.pretest + config.episodes)]
     arbitration = ARBITRATION_MODES[config.arbitration]
 
-    def play(user, goal: int, noise_seed: int, trial: bool) -> tuple[dict, dict]:
-        person = user.episode(scene, goal, noise_seed, dt, trial)
+    def play(user, goal: int, noise_seed: int, on_trial: bool) -> tuple[dict, dict]:
+        person = user.episode(scene, goal, noise_seed, dt, on_trial)
         assistant = Assistant(
             predictor_for(scene, DEFAULT_WEIGHTS, False), arbitration, StraightLineP(goals)
         )
@@ -114,7 +143,7 @@ def run_user(job: UserJob) -> dict:
     def block(user, goals_, seeds_) -> tuple[list[float], list[float]]:
         tc, times = [], []
         for goal, noise_seed in zip(goals_, seeds_, strict=True):
-            demo, report = play(user, goal, noise_seed, trial=False)
+            demo, report = play(user, goal, noise_seed, on_trial=False)
             tc.append(report["reference"]["settled_at"])
             times.append(demo["ticks"] * dt)
         return tc, times
@@ -130,22 +159,21 @@ def run_user(job: UserJob) -> dict:
             user = sample_learning_user(
                 job.start, job.adaptability, np.random.default_rng(user_seed)
             )
+            coach = np.random.default_rng([config.seed, 3, job.index])
             tc, times, styles = [], [], []
             train_seeds = noise_seeds[config.pretest : config.pretest + config.episodes]
             for goal, noise_seed in zip(training_goals, train_seeds, strict=True):
-                demo, report = play(user, goal, noise_seed, trial=arm == "without")
+                demo, report = play(user, goal, noise_seed, on_trial=True)
                 tc.append(report["reference"]["settled_at"])
                 times.append(demo["ticks"] * dt)
-                if arm == "with":
-                    user.learn_from_feedback(report)
-                else:
-                    user.learn_from_outcome(times[-1], _straight_distance(scene, goal))
-                styles.append(user.style)
+                user.learn(times[-1], _straight_distance(scene, goal), shown(arm, report, coach))
+                styles.append(user.habit_left)
             post = block(user, pretest_goals, noise_seeds[config.pretest + config.episodes :])
             arms[arm] = {
                 "tc": tc,
                 "times": times,
                 "styles": styles,
+                "trials": user.trials,
                 "post_tc": post[0],
                 "post_times": post[1],
             }
@@ -219,6 +247,7 @@ def summarize(results: list[dict], config: TrainingConfig) -> dict:
         "stubborn": {
             "users": len(stubborn),
             "tc_change": {arm: change(stubborn, arm) for arm in ARMS},
+            "changes_tried": {arm: sum(r["arms"][arm]["trials"] for r in stubborn) for arm in ARMS},
         },
         "final_time_s": {
             arm: float(np.mean([np.mean(r["arms"][arm]["post_times"]) for r in learning]))
@@ -246,8 +275,8 @@ def run(config: TrainingConfig, progress=None) -> tuple[dict, list[dict]]:
 
 
 def plot(figures: dict, path: str) -> None:
-    """Median t_c over the training episodes, with and without feedback (and the stubborn
-    users), and the median style."""
+    """Median t_c over the training episodes in each arm (and the stubborn users'), and the
+    median style."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -256,10 +285,11 @@ def plot(figures: dict, path: str) -> None:
     curves = figures["curves"]
     episodes = range(1, len(curves["tc"]["with"]) + 1)
     fig, (tc, style) = plt.subplots(1, 2, figsize=(11, 4))
-    for arm, mark in (("with", "o-"), ("without", "s--")):
-        tc.plot(episodes, curves["tc"][arm], mark, label=f"{arm} feedback")
+    for arm, mark in (("with", "o-"), ("wrong_coaching", "^-."), ("without", "s--")):
+        label = ARM_LABELS[arm]
+        tc.plot(episodes, curves["tc"][arm], mark, label=label)
         tc.plot(episodes, curves["stubborn_tc"][arm], ":", color="0.5", lw=1)
-        style.plot(episodes, curves["style"][arm], mark, label=f"{arm} feedback")
+        style.plot(episodes, curves["style"][arm], mark, label=label)
     tc.axhline(figures["tc0_median"] / 2, color="k", lw=0.8, ls="-.", label="half the start")
     tc.plot([], [], ":", color="0.5", label="stubborn users")
     tc.set(xlabel="training episode", ylabel="median t_c (lower is clearer)", ylim=(0, 1))
@@ -267,7 +297,7 @@ def plot(figures: dict, path: str) -> None:
     style.set(xlabel="training episode", ylabel="median style (1: the habit, 0: direct)")
     style.set_ylim(0, 1.05)
     style.legend(fontsize=8)
-    fig.suptitle("Users learning to move clearly: the robot's feedback against the outcome alone")
+    fig.suptitle("Users learning to move clearly: the robot's feedback, a wrong one, the outcome")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
@@ -310,14 +340,21 @@ def main(options: argparse.Namespace) -> dict:
 
 
 def report(figures: dict) -> list[str]:
-    halve = figures["episodes_to_halve_tc"]
+    def by_arm(values: dict, spec: str = "") -> str:
+        return ", ".join(f"{arm} {format(values[arm], spec)}" for arm in ARMS)
+
+    halve, censored = figures["episodes_to_halve_tc"], figures["censored"]
+    stubborn = figures["stubborn"]
     return [
-        f"episodes to halve t_c (median): with {halve['with']}, without {halve['without']} "
-        f"(censored {figures['censored']['with']} / {figures['censored']['without']} of "
+        f"episodes to halve t_c (median): {by_arm(halve)} "
+        f"(censored {' / '.join(str(censored[arm]) for arm in ARMS)} of "
         f"{figures['users_measured']})",
-        f"ratio {figures['ratio']}  95% low {figures['ratio_ci_low']}",
-        f"stubborn t_c change: {figures['stubborn']['tc_change']}",
-        f"post-test t_c: {figures['post_tc']}  (start median {figures['tc0_median']:.3f})",
-        f"post-test time s: {figures['final_time_s']}  (pre-test {figures['pre_time_s']:.2f})",
+        f"ratio (without / with) {figures['ratio']}  95% low {figures['ratio_ci_low']}",
+        f"stubborn t_c change: {by_arm(stubborn['tc_change'], '.3f')}  "
+        f"(changes tried: {by_arm(stubborn['changes_tried'])})",
+        f"post-test t_c: {by_arm(figures['post_tc'], '.3f')}  "
+        f"(start median {figures['tc0_median']:.3f})",
+        f"post-test time s: {by_arm(figures['final_time_s'], '.2f')}  "
+        f"(pre-test {figures['pre_time_s']:.2f})",
         *([f"plot: {figures['plot']}"] if "plot" in figures else []),
     ]
