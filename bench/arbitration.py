@@ -1,23 +1,32 @@
-"""`assist bench arbitration`: arbitrating while the robot learns, fixed timid and aggressive
-against adaptive (learners/adaptive.py), with the same users and seeds.
+"""`assist bench arbitration`: arbitrating while the robot learns, the fixed modes against
+adaptive (learners/adaptive.py), with the same users and seeds.
+
+The fixed modes are timid and aggressive and their yielding twins (`timid:yield`,
+`aggressive:yield`: learners/arbitration.py), which give way while the user pushes against P
+by the same rule adaptive's members do. Without the twins a difference between adaptive and
+aggressive would mix two things: choosing the member per episode, and yielding within it.
 
 Each simulated user (sim.users.WeightedUser: routes from hidden cost weights, the four
 strategies in turn) has one learning session per mode: EPISODES episodes, easy and hard
 tasks in turn (a new scene each), a fraction WRONG_STARTS of them starting with the robot sure
-of a wrong goal (prior 0.9 on it: the user must fight it), cost learning on as in the
-goal-learner (the rejection rule, one max-margin re-solve per demo kept; the predictor of a
-user with a model goes along routes under the learned weights). Adaptive reads, before each
-episode, the scene's difficulty prior and the predictor's track record with the user so far
-(updated after each episode from its scores under the live predictor, as the goal-learner's
-`<user>/feedback/record` is).
+of a wrong goal (prior 0.9 on it: the user must fight it). Cost learning is the goal-learner's
+own step (learners/goal_learning.py, `OnlineLearning`: the rejection rule, a prequential
+score of each kept demo under every candidate, one max-margin re-solve, the selection of the
+candidate served), and each episode is predicted by the candidate served then, the wrong
+start's prior on top. Adaptive reads, before each episode, the scene's difficulty prior and
+the predictor's track record with the user so far (updated after each episode from its
+scores under the live predictor, as the goal-learner's `<user>/feedback/record` is).
 
 Per cell (difficulty x right|wrong x mode): mean completion time (a time-out counts as
 MAX_TIME), success rate, mean alpha over the ticks, demos rejected. After the session, the
-learned model's held-out accuracy (as in `assist bench learning`: the fraction of ticks the
-argmax is the goal, on unassisted episodes of the same user in scenes the session never had).
-`total_time_ratio.<timid|aggressive>`: adaptive's total time over that fixed mode's, with a
-95% interval from resampling users (their sessions in pairs): whether a difference between
-totals is more than which users were drawn.
+held-out accuracy (as in `assist bench learning`: the fraction of ticks the argmax is the
+goal, on unassisted episodes of the same user in scenes the session never had) of the learned
+weights (`learned_accuracy`) and of the candidate served at the end (`served_accuracy`).
+`total_time_ratio.<fixed mode>`: adaptive's total time over that mode's, with a 95% interval
+from resampling users (their sessions in pairs): whether a difference between totals is more
+than which users were drawn. `adaptive_within_5pct_of_best` compares each cell with the best
+of the four fixed modes; `adaptive_below_both` the totals with timid's and aggressive's;
+`adaptive_at_most_aggressive` the totals with the better of aggressive and its yielding twin.
 """
 
 from __future__ import annotations
@@ -34,17 +43,24 @@ from bench.learning import accuracy
 from cli.args import integer
 from cli.progress import progress_bar
 from learners.adaptive import TrackRecord, adaptive_arbitration, task_difficulty
-from learners.arbitration import ARBITRATION_MODES
+from learners.arbitration import ARBITRATION_MODES, arbitration_from_spec
 from learners.assistance import Assistant, StraightLineP
-from learners.features import DEFAULT_WEIGHTS
-from learners.goal_learning import add_demo, demo_weight, learned_weights, new_learner
+from learners.goal_learning import OnlineLearning
 from learners.prediction import GoalPredictor
+from learners.selection import served_weights
 from learners.transparency import scores
 from sim.episode import run_episode
 from sim.users import STRATEGIES, WeightedUser, sample_true_weights, sample_user
 from sim.world import open_world
 
-MODES = ("timid", "aggressive", "adaptive")
+FIXED = {  # a fixed mode's key in the figures, and its arbitration spec
+    "timid": "timid",
+    "aggressive": "aggressive",
+    "timid_yield": "timid:yield",
+    "aggressive_yield": "aggressive:yield",
+}
+MODES = (*FIXED, "adaptive")
+AGGRESSIVE = ("aggressive", "aggressive_yield")  # what adaptive's total must not exceed
 KINDS = ("easy", "hard")
 CONDITIONS = ("right", "wrong")
 WRONG_PRIOR = 0.9
@@ -87,13 +103,16 @@ def _tasks(rng: np.random.Generator, n: int, wrong_starts: float) -> list[Task]:
     ]
 
 
-def _predictor(scene, weights, learned: bool, prior=None) -> GoalPredictor:
-    obstacles = scene.obstacles if learned else None
+def _predictor(scene, weights, routes: bool, prior=None) -> GoalPredictor:
+    """The served candidate's predictor (learners/goal_learning.py `predictor_for`), with a
+    wrong start's prior."""
+    obstacles = scene.obstacles if routes else None
     return GoalPredictor(scene.goal_set(), weights, prior=prior, obstacles=obstacles)
 
 
 def run_user(job: tuple[int, ArbitrationConfig]) -> dict:
-    """One user's three sessions (one per mode) and the held-out scores of what each learned."""
+    """One user's sessions (one per mode) and the held-out scores of what each learned and
+    served."""
     index, config = job
     strategy = STRATEGIES[index % len(STRATEGIES)]
     rng = np.random.default_rng([config.seed, index])
@@ -104,8 +123,14 @@ def run_user(job: tuple[int, ArbitrationConfig]) -> dict:
     sessions = {mode: _session(params, true_weights, tasks, mode) for mode in MODES}
     held = [_held_out_episode(params, true_weights, task) for task in held_out]
     for session in sessions.values():
-        session["accuracy"] = float(np.mean([accuracy(d, s, session["weights"]) for s, d in held]))
-        session["weights"] = session["weights"].tolist()
+        model = session.pop("model")  # the user's model version at the session's end
+        learned = np.asarray(model["weights"])
+        served, routes = served_weights(model)
+        session["accuracy"] = float(np.mean([accuracy(d, s, learned) for s, d in held]))
+        session["served_accuracy"] = float(
+            np.mean([accuracy(d, s, served, routes=routes) for s, d in held])
+        )
+        session["weights"], session["served"] = model["weights"], model["served"]
     return {"strategy": strategy, "sessions": sessions}
 
 
@@ -114,7 +139,7 @@ def _goal_of(draw: float, n: int) -> int:
 
 
 def _session(params, true_weights, tasks: list[Task], mode: str) -> dict:
-    learner, weights, learned = new_learner(), DEFAULT_WEIGHTS.copy(), False
+    learning = OnlineLearning()
     record = TrackRecord()
     rows = []
     for task in tasks:
@@ -132,10 +157,13 @@ def _session(params, true_weights, tasks: list[Task], mode: str) -> dict:
             if mode == "adaptive":
                 arbitration = adaptive_arbitration(task_difficulty(scene).value, record)
             else:
-                arbitration = ARBITRATION_MODES[mode]
-            goals = scene.goal_set()
+                arbitration = arbitration_from_spec(FIXED[mode])
+            model = learning.params()  # what the goal-learner would serve now
+            weights, routes = served_weights(model)
             assistant = Assistant(
-                _predictor(scene, weights, learned, prior), arbitration, StraightLineP(goals)
+                _predictor(scene, weights, routes, prior),
+                arbitration,
+                StraightLineP(scene.goal_set()),
             )
             rng = np.random.default_rng(task.noise_seed)
             user = WeightedUser(params, scene, goal, rng, true_weights, world.control_dt)
@@ -143,12 +171,7 @@ def _session(params, true_weights, tasks: list[Task], mode: str) -> dict:
         finally:
             world.close()
         success = demo["outcome"] == "closed" and demo["at_goal"] == goal
-        weight, _ = demo_weight(demo["outcome"], demo["at_goal"], demo["posterior"], demo["alpha"])
-        if weight > 0:
-            taken = scene.goal_set().goals[demo["at_goal"]]
-            add_demo(learner, taken, scene.obstacles, demo["position"], demo["orientation"], weight)
-            learner.fit()
-            weights, learned = learned_weights(learner), True
+        weight = learning.step(demo, scene).weight
         if demo["at_goal"] is not None and demo["ticks"]:
             s = scores(demo["posterior"], demo["at_goal"])
             record = record.updated(s.right, s.settled_at, s.confidently_wrong)
@@ -161,9 +184,10 @@ def _session(params, true_weights, tasks: list[Task], mode: str) -> dict:
                 "alpha": float(np.mean(demo["alpha"])) if demo["ticks"] else 0.0,
                 "rejected": weight == 0,
                 "arbitration": arbitration.name,
+                "served": model["served"],  # the candidate that predicted the episode
             }
         )
-    return {"episodes": rows, "weights": weights}
+    return {"episodes": rows, "model": learning.params()}
 
 
 def _held_out_episode(params, true_weights, task: Task):
@@ -229,7 +253,7 @@ def summarize(results: list[dict], config: ArbitrationConfig) -> dict:
     }
     within = {
         f"{kind}.{condition}": cell["adaptive"]["time_s"]
-        <= 1.05 * min(cell[m]["time_s"] for m in ("timid", "aggressive"))
+        <= 1.05 * min(cell[m]["time_s"] for m in FIXED)
         for kind in KINDS
         for condition in CONDITIONS
         if (cell := cells[kind][condition])["adaptive"]["episodes"]
@@ -241,11 +265,14 @@ def summarize(results: list[dict], config: ArbitrationConfig) -> dict:
             mode: float(np.mean([r["sessions"][mode]["accuracy"] for r in results]))
             for mode in MODES
         },
-        "total_time_ratio": {
-            fixed: _total_ratio(results, fixed, config.seed) for fixed in ("timid", "aggressive")
+        "served_accuracy": {
+            mode: float(np.mean([r["sessions"][mode]["served_accuracy"] for r in results]))
+            for mode in MODES
         },
+        "total_time_ratio": {fixed: _total_ratio(results, fixed, config.seed) for fixed in FIXED},
         "adaptive_within_5pct_of_best": within,
         "adaptive_below_both": total["adaptive"] < min(total["timid"], total["aggressive"]),
+        "adaptive_at_most_aggressive": total["adaptive"] <= min(total[m] for m in AGGRESSIVE),
         "config": {k: v for k, v in dataclasses.asdict(config).items() if k != "workers"},
     }
 
@@ -263,12 +290,13 @@ def plot(figures: dict, path: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(8, 4))
+    fig, ax = plt.subplots(figsize=(9, 4))
     labels = [f"{k}\n{c}" for k in KINDS for c in CONDITIONS]
     x = np.arange(len(labels))
+    width = 0.8 / len(MODES)
     for i, mode in enumerate(MODES):
         times = [figures["cells"][k][c][mode]["time_s"] for k in KINDS for c in CONDITIONS]
-        ax.bar(x + (i - 1) * 0.27, times, 0.27, label=mode)
+        ax.bar(x + (i - (len(MODES) - 1) / 2) * width, times, width, label=mode)
     ax.set_xticks(x, labels)
     ax.set_ylabel("mean completion time, s (time-outs at 40)")
     ax.set_title("Arbitrating while the robot learns")
@@ -323,10 +351,18 @@ def report(figures: dict) -> list[str]:
         low, high = r["ci95"]
         lines.append(f"adaptive / {fixed} total: {r['ratio']:.3f} (95% {low:.3f} to {high:.3f})")
     lines.append(f"learned accuracy: {figures['learned_accuracy']}")
+    lines.append(f"served accuracy: {figures['served_accuracy']}")
     lines.append(
-        f"adaptive within 5% of the best per cell: {figures['adaptive_within_5pct_of_best']}"
+        f"adaptive within 5% of the best fixed mode per cell: "
+        f"{figures['adaptive_within_5pct_of_best']}"
     )
-    lines.append(f"adaptive below both over the session: {figures['adaptive_below_both']}")
+    lines.append(
+        f"adaptive below timid and aggressive over the session: {figures['adaptive_below_both']}"
+    )
+    lines.append(
+        f"adaptive at most aggressive and aggressive_yield over the session: "
+        f"{figures['adaptive_at_most_aggressive']}"
+    )
     if "plot" in figures:
         lines.append(f"plot: {figures['plot']}")
     return lines

@@ -28,14 +28,19 @@ WRONG_SCALE)), in [0, 1]. Aggressiveness
     a = A_MAX x clip(trust / FULL_TRUST, 0, 1) x (EASE + (1 - EASE) x difficulty)
 
 grows with the record and with the difficulty, and falls where tasks are easy or predictions
-have been wrong (monotone in each: tested). It picks a member of the arbitration family: a = 0
-is timid, a = 1 aggressive, and past 1 the line through them goes on (the ramp lower and
-alpha higher, alpha_max at most ALPHA_CAP so the user can always push back): with a good
-record the robot may lead more than the fixed aggressive mode does. Within the episode the
-member chosen yields (learners/arbitration.py, `Arbitration.yielded`): while the user's input
-points against P, alpha shrinks with the angle between them, to 0 for an input straight
-against P. The record and the scene are known before the episode; whether this episode
-started with the robot sure of the wrong goal shows only in it, as the user pushing back.
+have been wrong (monotone in each: tested). It picks a member of the arbitration family on
+the line through timid (a = 0) and aggressive (a = 1), which goes on past aggressive up to
+a = A_MAX, alpha_max capped at ALPHA_CAP so the user can always push back. So adaptive is not
+bounded by the fixed modes: its members run from timid (ramp 0.6 -> 1.0, alpha_max 0.4) to
+ramp 0.15 -> 0.55, alpha_max 0.95 (the cap, reached from a = 1.1), bolder than aggressive
+(0.3 -> 0.7, 0.9) at every confidence; a full record on the easiest task already earns
+a = A_MAX x EASE = 1.125, past aggressive, and the neutral prior earns a = 0.72 to 0.96 (easy
+to hard). Within the episode the member chosen yields (learners/arbitration.py,
+`Arbitration.yielded`, the rule `aggressive:yield` and any other `:yield` member follows):
+while the user's input points against P, alpha shrinks with the angle between them, to 0 for
+an input straight against P. The record and the scene are known before the episode; whether
+this episode started with the robot sure of the wrong goal shows only in it, as the user
+pushing back.
 
 The constants were set on a calibration run (`assist bench arbitration --users 8 --seed 1`),
 not on the seed the benchmark reports: there, with simulated users whose own speed is below
@@ -159,8 +164,9 @@ def aggressiveness(difficulty: float, record: TrackRecord) -> float:
 
 
 def adaptive_arbitration(difficulty: float, record: TrackRecord) -> Arbitration:
-    """The member of the family between timid and aggressive this task and record call for;
-    its name says what was chosen (`adaptive:LOW:HIGH:ALPHA_MAX`), so a demo records it."""
+    """The member of the family this task and record call for, from timid to past aggressive
+    (module docstring: its bounds), yielding; its name says what was chosen
+    (`adaptive:LOW:HIGH:ALPHA_MAX`), so a demo records it."""
     a = aggressiveness(difficulty, record)
     timid, bold = ARBITRATION_MODES["timid"], ARBITRATION_MODES["aggressive"]
     low = max(0.0, timid.low + a * (bold.low - timid.low))

@@ -7,10 +7,17 @@ The principle (Dragan & Srinivasa): alpha is moderated by how good the predictio
 family here is a linear ramp from 0 at confidence `low` to `alpha_max` at `high`; timid and
 aggressive are two points of it, and a user may have any other. Confidence is the top
 posterior probability, or the margin between the top two.
+
+Any member may also yield (`Arbitration.yielded`, the one yield rule): give way while the
+user's input points against P. A spec asks for it with a `:yield` suffix (`aggressive:yield`,
+`ramp:0.3:0.7:0.9:margin:yield`), so a fixed mode has a yielding twin and a comparison with
+adaptive arbitration (learners/adaptive.py), whose members always yield, can hold the yield
+equal.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -18,6 +25,7 @@ import numpy as np
 
 CONFIDENCE_MEASURES = ("top", "margin")
 YIELD_SPEED = 0.01  # m/s
+YIELD_SUFFIX = ":yield"
 
 
 @dataclass(frozen=True)
@@ -58,7 +66,8 @@ class Arbitration:
         straight against P (cos -1), the belief's confidence notwithstanding. A belief sure
         of the wrong goal turns only as the user's input argues it out; meanwhile a robot
         that holds its course carries the hand the wrong way. An input slower than
-        YIELD_SPEED is not read as pushing back. Members that do not yield keep alpha."""
+        YIELD_SPEED is not read as pushing back. Members that do not yield keep alpha. Written
+        once: adaptive members and `:yield` members alike yield here."""
         if not self.yields:
             return alpha
         user_speed = float(np.linalg.norm(user_linear))
@@ -88,21 +97,35 @@ def check_spec(spec: str) -> None:
 
 
 def arbitration_from_spec(spec: str) -> Arbitration:
-    """A named mode, or `ramp:LOW:HIGH:ALPHA_MAX[:top|margin]` for any other member."""
-    if spec in ARBITRATION_MODES:
-        return ARBITRATION_MODES[spec]
-    parts = spec.split(":")
+    """A named mode, or `ramp:LOW:HIGH:ALPHA_MAX[:top|margin]` for any other member; either
+    with `:yield` for its yielding twin. The member's name is the spec, so a demo's
+    `arbitration` parses back to the member that assisted it."""
+    if spec.endswith(YIELD_SUFFIX):
+        base = spec[: -len(YIELD_SUFFIX)]
+        if base == ADAPTIVE:
+            raise ValueError(f"{spec!r}: {ADAPTIVE} arbitration always yields; ask for {ADAPTIVE}")
+        member = _member(base, spec)
+        return dataclasses.replace(member, name=spec, yields=True)
+    return _member(spec, spec)
+
+
+def _member(base: str, spec: str) -> Arbitration:
+    """The member `base` (a spec without `:yield`) names; errors quote the whole `spec`."""
+    if base in ARBITRATION_MODES:
+        return ARBITRATION_MODES[base]
+    parts = base.split(":")
     if parts[0] != "ramp" or len(parts) not in (4, 5):
         raise ValueError(
             f"unknown arbitration {spec!r}: use one of {sorted(ARBITRATION_MODES)}, "
-            f"{ADAPTIVE} (sessions), or ramp:LOW:HIGH:ALPHA_MAX[:top|margin]"
+            f"{ADAPTIVE} (sessions), or ramp:LOW:HIGH:ALPHA_MAX[:top|margin]; a member's spec "
+            f"with {YIELD_SUFFIX} after it yields while the user pushes against P"
         )
     try:
         low, high, alpha_max = (float(p) for p in parts[1:4])
     except ValueError as exc:
         raise ValueError(f"ramp numbers must be floats in {spec!r}") from exc
     measure = parts[4] if len(parts) == 5 else "top"
-    return Arbitration(spec, low, high, alpha_max, measure)
+    return Arbitration(base, low, high, alpha_max, measure)
 
 
 def blend(user: np.ndarray, p: np.ndarray, alpha: float) -> np.ndarray:

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from learners.adaptive import (
+    A_MAX,
     ALPHA_CAP,
     TrackRecord,
     adaptive_arbitration,
@@ -60,6 +61,25 @@ def test_the_choice_runs_from_timid_past_aggressive_and_says_what_it_chose():
     assert hard_and_right.low < bold.low and hard_and_right.high < bold.high
     assert bold.alpha_max < hard_and_right.alpha_max == ALPHA_CAP < 1.0  # the user can push back
     assert hard_and_right.name == "adaptive:0.150:0.550:0.950"
+
+
+def test_the_members_stay_within_the_documented_bounds_and_all_yield():
+    grid = np.linspace(0.0, 1.0, 5)
+    confidences = np.linspace(0.0, 1.0, 101)
+    timid, bold = ARBITRATION_MODES["timid"], ARBITRATION_MODES["aggressive"]
+    boldest = adaptive_arbitration(1.0, record(1.0, 0.0, 0.0))
+    for d, right, settled, wrong in itertools.product(grid, grid, grid, grid):
+        member = adaptive_arbitration(d, record(right, settled, wrong))
+        assert member.yields
+        assert 0.15 - 1e-9 <= member.low <= 0.6 and 0.55 - 1e-9 <= member.high <= 1.0
+        assert 0.4 <= member.alpha_max <= ALPHA_CAP
+        for c in confidences:  # from timid to the boldest member, never past it
+            assert timid.alpha(c) - 1e-9 <= member.alpha(c) <= boldest.alpha(c) + 1e-9
+    # the boldest leads more than aggressive at every confidence; a full record on the
+    # easiest task is past aggressive already
+    assert all(boldest.alpha(c) >= bold.alpha(c) for c in confidences)
+    assert aggressiveness(0.0, record(1.0, 0.0, 0.0, episodes=30)) > 1.0
+    assert max(aggressiveness(d, record(1.0, 0.0, 0.0)) for d in grid) == pytest.approx(A_MAX)
 
 
 def test_the_record_starts_neutral_moves_with_each_episode_and_refuses_nonsense():
