@@ -6,7 +6,8 @@ of a route is linear in the weights (C = w^T f), so the features of every route 
 tick's pose, and from the pose the user's input leads to, are computed once per demo; each
 predictor then costs a matrix product and the belief's recursion, run for all predictors
 together. The result equals GoalPredictor.update tick by tick (tests/learners/test_replay.py):
-the same evidence, forgetting, idling and cap.
+the same evidence, forgetting, idling and cap, each tick over the dt the live belief had (on
+the real clock, the measured one the demo records per tick).
 """
 
 from __future__ import annotations
@@ -40,25 +41,25 @@ _REFERENCE = {
 
 class EpisodeReplay:
     """An episode's user input, ready to be replayed under any weights, along the scene's
-    clear routes or straight lines to the grasps (the route geometry made on first use)."""
+    clear routes or straight lines to the grasps (the route geometry made on first use).
+    Each tick lasts the dt its live belief was updated with: the demo's `tick_dt` where it
+    has one (the real clock's measured periods), else its `dt` throughout."""
 
     def __init__(self, scene: Scene, demo: dict, stride: int = 1):
         position = np.asarray(demo["position"], dtype=float)
         orientation = np.asarray(demo["orientation"], dtype=float)
         twist = np.asarray(demo["user_twist"], dtype=float)
-        dt = float(demo["dt"])
-        if not (math.isfinite(dt) and dt > 0) or not len(twist):
-            raise ValueError("a replay needs ticks and a finite dt > 0")
+        dt = tick_durations(demo, len(twist))
         if stride < 1:
             raise ValueError(f"stride must be >= 1, got {stride}")
         self.weights_per_step = np.ones(len(twist))
-        if stride > 1:  # each step: the pose at its start, the mean input over its ticks
+        if stride > 1:  # each step: the pose at its start, its ticks' input and time together
             starts = np.arange(0, len(twist), stride)
             self.weights_per_step = np.diff(np.append(starts, len(twist))).astype(float)
-            twist = np.add.reduceat(twist, starts, axis=0) / self.weights_per_step[:, None]
-            position, orientation = position[starts], orientation[starts]
-            dt = dt * self.weights_per_step
-        dt = np.broadcast_to(np.asarray(dt, dtype=float), (len(twist),))
+            step_dt = np.add.reduceat(dt, starts)
+            # the mean input weighted by each tick's dt: the step moves as far as its ticks did
+            twist = np.add.reduceat(twist * dt[:, None], starts, axis=0) / step_dt[:, None]
+            position, orientation, dt = position[starts], orientation[starts], step_dt
         self.goals = scene.goal_set()
         self.steps, self.dt = len(twist), dt
         moved = twist[:, :3] * dt[:, None]
@@ -66,7 +67,7 @@ class EpisodeReplay:
         self._moved_sq = np.einsum("tk,tk->t", moved, moved)
         self._angular_sq = np.einsum("tk,tk->t", twist[:, 3:], twist[:, 3:])
         self._orientation = orientation
-        self._angular = twist[:, 3:]
+        self._linear, self._angular = twist[:, :3], twist[:, 3:]
         self._turned: np.ndarray | None = None  # orientation after each step's turn, on demand
         self._obstacles = tuple(scene.obstacles)
         goals = self.goals
@@ -143,11 +144,35 @@ class EpisodeReplay:
         same steps."""
         return beliefs([self.evidence(weights, routes, beta)])[0]
 
+    def live_beliefs(self, predictor: GoalPredictor) -> np.ndarray:
+        """The belief (steps, G) of a live GoalPredictor fed the same steps one at a time, as
+        the services feed it ticks: what `posteriors` equals, and the unbatched baseline
+        `assist bench eval` times the batched replay against."""
+        predictor.reset()
+        out = np.empty((self.steps, len(self.goals.goals)))
+        position = self._poses[0]
+        for t in range(self.steps):
+            out[t] = predictor.update(
+                position[t], self._orientation[t], self._linear[t], self._angular[t], self.dt[t]
+            )
+        return out
+
     def _idle(self) -> np.ndarray:
         idle = _REFERENCE["idle_speed"] * np.asarray(self.dt)
         return (self._moved_sq < idle * idle) & (
             self._angular_sq < (10 * _REFERENCE["idle_speed"]) ** 2
         )
+
+
+def tick_durations(demo: dict, ticks: int) -> np.ndarray:
+    """Each of a demo's `ticks` ticks' dt: its `tick_dt` where it has one, else its `dt`."""
+    per_tick = demo.get("tick_dt")
+    dt = np.asarray(demo["dt"] if per_tick is None else per_tick, dtype=float)
+    if dt.shape not in ((), (ticks,)):
+        raise ValueError(f"tick_dt has {len(dt)} values for {ticks} ticks")
+    if not ticks or not np.all(np.isfinite(dt) & (dt > 0)):
+        raise ValueError("a replay needs ticks and a finite dt > 0")
+    return np.broadcast_to(dt, (ticks,))
 
 
 @dataclass(frozen=True)

@@ -284,6 +284,9 @@ DEMO = Schema(
         # they were kept lack them)
         "joints": Field("list", item=Field("vector", length=7), required=False, nullable=True),
         "aperture": Field("vector", required=False, nullable=True),
+        # s, the dt each input's belief was updated with (the real clock's are measured);
+        # absent: every tick had `dt` (demos recorded before it was kept)
+        "tick_dt": Field("vector", required=False, nullable=True, low=0.0),
     },
 )
 

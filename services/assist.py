@@ -32,29 +32,23 @@ import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 import zenoh
 
-from learners.adaptive import TrackRecord, adaptive_arbitration, task_difficulty
+from learners.adaptive import adaptive_arbitration, task_difficulty
 from learners.arbitration import ADAPTIVE, Arbitration, arbitration_from_spec, check_spec
 from learners.assistance import Assistant, Recording
-from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
 from learners.goal_learning import predictor_for
-from learners.observer import Theta
 from learners.scene import Scene
-from learners.selection import served_weights
 from protocols import keys
 from protocols.messages import (
     BELIEF,
     COMMAND,
-    DEMO,
-    DEMO_ACK,
     EPISODE_START,
     EPISODE_STARTED,
     INPUT,
-    MODEL,
-    RECORD,
     ROBOT_OPEN,
     ROBOT_OPENED,
     ROBOT_RESET,
@@ -68,26 +62,24 @@ from protocols.messages import (
     SessionOptions,
     timestamp,
 )
-from protocols.schema import ProtocolError, Schema, dumps
+from protocols.schema import ProtocolError, Schema
 from services.bus import query
+from services.demo_courier import DemoCourier
 from services.node import CLOSE_WAIT_S, ServiceNode, drain, shown
-from services.outbox import JOURNAL_TICKS, Outbox, journal_bytes
+from services.outbox import Outbox
 from services.outbox import default_path as default_outbox
+from services.peer_models import PeerModels
 from services.planner import BackgroundPlans, PlannerProcess
 from sim.policies import p_policy, policy_in_use
 
 log = logging.getLogger("assist.assist")
 CONTROL_HZ = 100.0
-MODEL_TIMEOUT_S = 1.0
 ROBOT_TIMEOUT_S = 20.0  # opening a hard scene checks every grasp: allow for a slow machine
 DEMO_PUBLISH_S = 5.0  # `end` answers once the last demo is out, or after this long
 MAX_REAL_DT = 0.05
 MAX_TICKS_AHEAD = 1  # simulated clock: an input may name the tick after the robot's newest
 ORDER_WAIT_S = 2.0  # a query waits this long at most for the inputs sent before it
 IDLE_S = 60.0  # a session whose client holds no lease ends after this long without a word
-ACK_TIMEOUT_S = 30.0  # a goal-learner re-fitting a long history may take a while to store
-RETRY_S = 1.0  # how often unacknowledged demos are sent again
-RETRIED_CODES = ("unavailable", "internal")  # a learner refusing so may take it later
 LEARN_WAIT_S = 5.0  # the next episode waits this long at most for the last demo's model
 
 
@@ -98,6 +90,19 @@ def checked_arbitration(spec: str) -> str:
     except ValueError as exc:
         raise ProtocolError("out_of_range", str(exc)) from None
     return spec
+
+
+class TickedRecording(Recording):
+    """An episode's recording in the service: each tick's dt too, the one its belief was
+    updated with (measured on the real clock; assist.demo/1 `tick_dt`), so that the demo's
+    replay is the live predictor on either clock."""
+
+    WIDTHS: ClassVar[dict[str, int]] = {**Recording.WIDTHS, "tick_dt": 1}
+
+    def add_tick(self, dt: float, *row) -> None:
+        """One tick (Recording.add's row) and its dt."""
+        self.add(*row)
+        self.columns["tick_dt"].append(dt)
 
 
 @dataclass
@@ -127,13 +132,13 @@ class AssistSession:
     last_input: float | None = None
     last_command: bytes | None = None
     last_command_tick: int = -1
-    recording: Recording | None = None
+    recording: TickedRecording | None = None
     demo_id: str = ""
     journalled: int = 0  # ticks of the running episode in the outbox's journal
     last_seq: int = -1  # the newest input seq handled
     barrier: int = -1  # inputs up to this seq were sent before the episode began: stale
     leased: bool = False  # its client holds a lease (liveliness token)
-    learned: threading.Event | None = None  # set once the last demo is acknowledged
+    last_demo_acked: threading.Event | None = None  # set once the learner acknowledges it
     last_activity: float = field(default_factory=time.monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -162,18 +167,11 @@ class AssistService(ServiceNode):
         super().__init__("assist", config)
         self.sessions: dict[tuple[str, str], AssistSession] = {}
         self.workers = ThreadPoolExecutor(4, thread_name_prefix="assist-query")
-        self.demo_writer = ThreadPoolExecutor(1, thread_name_prefix="assist-demo")
         self.robots: set[str] = set()
-        self.learners: set[str] = set()
         self.leases: set[tuple[str, str]] = set()
-        self._acks: dict[str, threading.Event] = {}  # demo id -> set when acknowledged
         self.planner = PlannerProcess()
-        self._stopping = threading.Event()
-        self._wake = threading.Event()
-        self._recover()
-        self._delivery = threading.Thread(target=self._deliver_loop, name="assist-deliver")
-        self._delivery.daemon = True
-        self._delivery.start()
+        self.courier = DemoCourier(self, self.outbox, 1.0 / CONTROL_HZ)  # sends what it finds
+        self.peer_models = PeerModels(self.zenoh, lambda: self.courier.learner_alive)
         liveliness = self.zenoh.liveliness()
         self._subs = [
             self.zenoh.declare_subscriber(keys.every_session("input"), self.guard(self._on_input)),
@@ -181,7 +179,7 @@ class AssistService(ServiceNode):
                 keys.every_alive("robot"), self._on_robot_alive, history=True
             ),
             liveliness.declare_subscriber(
-                keys.every_alive("goal-learner"), self._on_learner_alive, history=True
+                keys.every_alive("goal-learner"), self.courier.on_learner_alive, history=True
             ),
             liveliness.declare_subscriber(keys.EVERY_LEASE, self._on_lease, history=True),
         ]
@@ -226,7 +224,7 @@ class AssistService(ServiceNode):
             raise
         live.leased = (user, name) in self.leases
         self.sessions[(user, name)] = live
-        self._begin_journal(live)
+        self.courier.begin_episode(live)
         self.count("sessions")
         self._record(live)
         log.info(
@@ -260,10 +258,10 @@ class AssistService(ServiceNode):
         scene = Scene.from_dict(opened["scene"])
         difficulty = task_difficulty(scene).value
         arbitration = self._arbitration(user, options.arbitration, difficulty)
-        weights, version, routes = self._user_weights(user)
+        weights, version, routes = self.peer_models.weights(user)
         observer, observer_version = None, None
         if options.policy == "legible":
-            observer, observer_version = self._user_observer(user)
+            observer, observer_version = self.peer_models.observer(user)
         planning = None
         if options.clock == "real":  # plans in the planner process, off the input path
             planning = lambda s, solver: BackgroundPlans(s, self.planner.executor(), solver)  # noqa: E731
@@ -294,7 +292,7 @@ class AssistService(ServiceNode):
             observer_version,
             difficulty,
         )
-        live.recording = Recording(len(scene.objects))
+        live.recording = TickedRecording(len(scene.objects))
         return live
 
     def _arbitration(self, user: str, spec: str, difficulty: float) -> Arbitration:
@@ -302,73 +300,7 @@ class AssistService(ServiceNode):
         task's difficulty and the predictor's record with the user call for."""
         if spec != ADAPTIVE:
             return arbitration_from_spec(spec)
-        return adaptive_arbitration(difficulty, self._user_record(user))
-
-    def _user_record(self, user: str) -> TrackRecord:
-        """How the predictor has done for the user, from the goal-learner; the neutral prior
-        without a live learner or an answer in time."""
-        if not self.learners:
-            return TrackRecord()
-        try:
-            reply = query(
-                self.zenoh, keys.feedback_key(user, "record"), b"", RECORD, MODEL_TIMEOUT_S
-            )
-        except ProtocolError as error:
-            log.warning("user=%s no track record: %s", user, error)
-            return TrackRecord()
-        return TrackRecord(
-            reply["episodes"], reply["right"], reply["settled_at"], reply["confidently_wrong"]
-        )
-
-    def _user_weights(self, user: str) -> tuple[np.ndarray, int | None, bool]:
-        """What the user's current model version serves (learners/selection.py): (weights,
-        version, whether along routes); the default weights along straight lines when no
-        learner is alive, nothing is learned yet, or no answer comes in time."""
-        if not self.learners:
-            return DEFAULT_WEIGHTS, None, False
-        try:
-            model = query(self.zenoh, keys.model_key(user, "current"), b"", MODEL, MODEL_TIMEOUT_S)
-        except ProtocolError as error:
-            if error.code != "unknown_user":
-                log.warning("user=%s no learned weights: %s", user, error)
-            return DEFAULT_WEIGHTS, None, False
-        if model["params"].get("features") != list(FEATURE_NAMES):  # learned on other features
-            log.warning(
-                "user=%s model v%s has other features: default weights", user, model["version"]
-            )
-            return DEFAULT_WEIGHTS, None, False
-        try:
-            weights, routes = served_weights(model["params"])
-        except (KeyError, ValueError) as error:
-            log.warning("user=%s model v%s unusable: %s", user, model["version"], error)
-            return DEFAULT_WEIGHTS, None, False
-        return weights, model["version"], routes
-
-    def _user_observer(self, user: str) -> tuple[Theta | None, int | None]:
-        """The user's current observer model from the legibility service, or none (no
-        service alive, no guesses yet, or no answer in time): the legible P needs one."""
-        key = keys.observer_model_key(user, "current")
-        try:
-            model = query(self.zenoh, key, b"", MODEL, MODEL_TIMEOUT_S)
-            params = model["params"]
-            theta = Theta(
-                np.asarray(params["weights"], dtype=float),
-                np.asarray(params["beta"], dtype=float),
-                np.asarray(params["threshold"], dtype=float),
-            )
-        except ProtocolError as error:
-            if error.code != "unknown_user":
-                log.warning("user=%s no observer model: %s", user, error)
-            return None, None
-        except (KeyError, TypeError, ValueError) as error:
-            log.warning("user=%s observer model v%s unusable: %s", user, model["version"], error)
-            return None, None
-        if theta.weights.shape != (3,) or not all(
-            np.all(np.isfinite(a)) for a in (theta.weights, theta.beta, theta.threshold)
-        ):
-            log.warning("user=%s observer model v%s unusable", user, model["version"])
-            return None, None
-        return theta, model["version"]
+        return adaptive_arbitration(difficulty, self.peer_models.record(user))
 
     def _state_subscriber(self, user: str, name: str, clock: str):
         """Simulated clock: a callback, since a held-back input waits for its state. Real
@@ -436,9 +368,9 @@ class AssistService(ServiceNode):
         with live.lock:
             self._in_order(live, request["after"])
             self._finish(live, "restarted")
-            learned = live.learned
-        if learned is not None and self.learners:  # so the new episode has its model
-            learned.wait(LEARN_WAIT_S)
+            last_demo_acked = live.last_demo_acked
+        if last_demo_acked is not None and self.courier.learner_alive:  # so it has its model
+            last_demo_acked.wait(LEARN_WAIT_S)
         reply = self._robot(
             live.user,
             live.session,
@@ -446,7 +378,7 @@ class AssistService(ServiceNode):
             ROBOT_RESET.dump(episode=live.episode + 1),
             ROBOT_STATE,
         )
-        weights, version, routes = self._user_weights(live.user)
+        weights, version, routes = self.peer_models.weights(live.user)
         arbitration = self._arbitration(live.user, spec, live.difficulty)  # the record now
         with live.lock:
             live.episode += 1
@@ -456,8 +388,8 @@ class AssistService(ServiceNode):
                 live.model_version = version
             live.state, live.pending, live.last_input = reply["state"], None, None
             live.assistant.reset()
-            live.recording, live.over = Recording(len(live.scene.objects)), False
-            self._begin_journal(live)
+            live.recording, live.over = TickedRecording(len(live.scene.objects)), False
+            self.courier.begin_episode(live)
         log.info(
             "user=%s session=%s episode=%d arbitration=%s",
             live.user,
@@ -494,7 +426,7 @@ class AssistService(ServiceNode):
         with live.lock:
             self._in_order(live, after)
             published = self._finish(live, "ended")
-            self._acks.pop(live.demo_id, None)  # nobody waits for it
+            self.courier.session_ended(live)
         if self.sessions.pop((live.user, live.session), None) is not live:
             raise ProtocolError("unknown_session", f"session {live.user}/{live.session} ended")
         for handle in (live.state_sub, live.command_pub, live.belief_pub):
@@ -633,11 +565,10 @@ class AssistService(ServiceNode):
                 status="assisting",
             )
         )
-        live.recording.add(
-            state["time"], position, orientation, user_twist, step, joints, state["aperture"]
+        live.recording.add_tick(
+            dt, state["time"], position, orientation, user_twist, step, joints, state["aperture"]
         )
-        if live.recording.ticks - live.journalled >= JOURNAL_TICKS:
-            self._journal_rows(live)
+        self.courier.tick_recorded(live)
 
     def _command(self, live: AssistSession, twist, close: bool, sent_ns) -> None:
         tick = live.state["tick"] if live.clock == "sim" else live.recording.ticks
@@ -690,150 +621,7 @@ class AssistService(ServiceNode):
             at_goal,
             recording.ticks,
         )
-        if recording.ticks == 0:
-            self.demo_writer.submit(self.outbox.drop_journal, live.demo_id)
-            return None
-        header = _demo_header(live, outcome, at_goal, recording.ticks)
-        live.learned = self._acks[live.demo_id] = threading.Event()
-        self.count("demos")
-        return self.demo_writer.submit(self._save_demo, header, recording.message())
-
-    def _save_demo(self, header: dict, columns: dict[str, list]) -> None:
-        """Encode a demo (on the demo thread: one json.dumps of a long episode holds the GIL
-        for ~10 ms, which every other session's input would wait out), put it in the outbox,
-        publish it for the session's user, and wake the delivery to the goal-learner. Raises
-        if the outbox cannot take it, so that `end` says so."""
-        user, session = header["user"], header["session"]
-        try:
-            payload = _demo_payload(header, columns)
-            self.outbox.put(header["demo_id"], user, session, header["episode"], payload)
-        except Exception:
-            self.count("refused.internal")
-            log.exception("user=%s session=%s demo could not be saved", user, session)
-            raise
-        self._wake.set()
-        try:
-            self.zenoh.put(
-                keys.session_key(user, session, "demo"),
-                payload,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            )
-        except zenoh.ZError as error:  # the user misses it; the learner will not
-            log.warning("user=%s session=%s demo not published: %s", user, session, error)
-
-    # --- the outbox: journal, recovery, delivery ---------------------------------------------
-
-    def _begin_journal(self, live: AssistSession) -> None:
-        """A new episode (under live.lock or before the session is shared): its demo id, and
-        the journal its rows go into until it ends."""
-        live.demo_id, live.journalled = secrets.token_hex(12), 0
-        header = _demo_header(live, "cut_short", None, 0)
-        self.demo_writer.submit(
-            self._guarded_write, self.outbox.journal, live.demo_id, header, live.recording.widths
-        )
-
-    def _journal_rows(self, live: AssistSession) -> None:
-        """The ticks recorded since the last journal write (under live.lock)."""
-        recording, first = live.recording, live.journalled
-        data = journal_bytes(recording.columns, recording.widths, first, recording.ticks)
-        count = recording.ticks - first
-        live.journalled = recording.ticks
-        self.demo_writer.submit(
-            self._guarded_write, self.outbox.journal_rows, live.demo_id, first, count, data
-        )
-
-    def _guarded_write(self, write, *args) -> None:
-        try:
-            write(*args)
-        except Exception:
-            self.count("journal_failures")
-            if self._should_log(("outbox", "journal")):
-                log.exception("the outbox journal could not be written")
-
-    def _recover(self) -> None:
-        """The episodes a dead assist service left running: their rows so far, as demos
-        marked cut_short, into the outbox to be delivered."""
-        for header, columns in self.outbox.cut_short():
-            ticks = len(columns["time"])
-            if ticks == 0:
-                self.outbox.drop_journal(header["demo_id"])
-                continue
-            header = {**header, "ticks": ticks}
-            self.outbox.put(
-                header["demo_id"],
-                header["user"],
-                header["session"],
-                header["episode"],
-                _demo_payload(header, columns),
-            )
-            self.count("demos.cut_short")
-            log.info(
-                "user=%s session=%s episode=%d cut short at %d ticks: its demo is sent",
-                shown(header["user"]),
-                shown(header["session"]),
-                header["episode"],
-                ticks,
-            )
-
-    def _deliver_loop(self) -> None:
-        """Send the outbox's demos to a goal-learner, oldest first, until each is
-        acknowledged; wait RETRY_S after a try that got none."""
-        while not self._stopping.is_set():
-            self._wake.wait(RETRY_S)
-            self._wake.clear()
-            try:
-                if not self.learners:
-                    continue
-                for item in self.outbox.pending():
-                    if self._stopping.is_set() or not self._deliver(item):
-                        break
-            except Exception:
-                if self._stopping.is_set():
-                    return  # the outbox closed under us
-                self.count("delivery_failures")
-                if self._should_log(("outbox", "delivery")):
-                    log.exception("demo delivery failed; it is tried again")
-
-    def _deliver(self, item: dict) -> bool:
-        """One demo to the goal-learner; False when it got no answer it can act on (the
-        learner is busy or gone: the rest wait with it)."""
-        demo_id = item["demo_id"]
-        try:
-            ack = query(
-                self.zenoh,
-                keys.learner_demo_key(item["user"], item["session"]),
-                item["payload"],
-                DEMO_ACK,
-                ACK_TIMEOUT_S,
-            )
-        except ProtocolError as error:
-            refused = error.code not in RETRIED_CODES
-            self.outbox.failed(demo_id, str(error), refused=refused)
-            if refused:
-                self._acked(demo_id)
-            self.count("demos.refused" if refused else "demos.retried")
-            log.log(
-                logging.WARNING if refused else logging.INFO,
-                "user=%s session=%s episode=%d demo %s: %s",
-                item["user"],
-                item["session"],
-                item["episode"],
-                "refused, kept in the outbox" if refused else "not acknowledged, sent again",
-                error,
-            )
-            return refused
-        if ack["demo_id"] != demo_id:
-            self.outbox.failed(demo_id, f"acknowledged as {ack['demo_id']!r}")
-            return False
-        self.outbox.delivered(demo_id)
-        self._acked(demo_id)
-        self.count("demos.duplicate_acks" if ack["duplicate"] else "demos.delivered")
-        return True
-
-    def _acked(self, demo_id: str) -> None:
-        event = self._acks.pop(demo_id, None)
-        if event is not None:
-            event.set()
+        return self.courier.episode_over(live, outcome, at_goal)
 
     # --- the robot coming and going ---------------------------------------------------------
 
@@ -848,13 +636,6 @@ class AssistService(ServiceNode):
             self.robots.add(name)
             if was_lost and any(s.robot_lost for s in self.sessions.values()):
                 self.workers.submit(self._resume_all)
-
-    def _on_learner_alive(self, sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.DELETE:
-            self.learners.discard(str(sample.key_expr))
-        else:
-            self.learners.add(str(sample.key_expr))
-            self._wake.set()
 
     # --- the clients' leases ----------------------------------------------------------------
 
@@ -936,45 +717,13 @@ class AssistService(ServiceNode):
             drain(self.workers, deadline)  # queries in flight: until the deadline, no longer
             for live in list(self.sessions.values()):  # the next service sends them, cut short
                 with live.lock:
-                    if not live.over and live.recording.ticks > live.journalled:
-                        self._journal_rows(live)
-            self.demo_writer.shutdown(wait=True)
-            self._stopping.set()
-            self._wake.set()
-            # a delivery in flight is abandoned (sent again): no later than the deadline
-            self._delivery.join(timeout=max(0.1, deadline - time.monotonic()))
+                    self.courier.journal_the_rest(live)
+            self.courier.stop(deadline)
         finally:
             try:
                 super().close()
             finally:
                 self.outbox.close()
-
-
-def _demo_header(live: AssistSession, outcome: str, at_goal: int | None, ticks: int) -> dict:
-    """The fields of a session's running episode's demo other than its columns."""
-    return {
-        "demo_id": live.demo_id,
-        "user": live.user,
-        "session": live.session,
-        "episode": live.episode,
-        "outcome": outcome,
-        "at_goal": at_goal,
-        "ticks": ticks,
-        "dt": 1.0 / CONTROL_HZ,
-        "arbitration": live.assistant.arbitration.name,  # adaptive: the member chosen
-        "clock": live.clock,
-        "goals": list(live.assistant.goals.names),
-        "scene": live.scene_message,
-        "model_version": live.model_version,
-    }
-
-
-def _demo_payload(header: dict, columns: dict[str, list]) -> bytes:
-    """The `assist.demo/1` payload, written column by column."""
-    parts = [DEMO.dump(**header)[:-1]]
-    for name, values in columns.items():
-        parts.append(b',"' + name.encode() + b'":' + dumps(values))
-    return b"".join(parts) + b"}"
 
 
 def serve(

@@ -105,21 +105,30 @@ def table(body: dict) -> list[str]:
             + ", ".join(f"{k} {v}" for k, v in counts.items())
         )
         if goal:
+            rejected = result["demos"]["rejected"] > 0  # then scored in columns of their own
+            apart = f"{'rej n':>5} {'rej log P':>9} {'rej gain over served':<25} "
             lines.append(
                 f"  {'predictor':<10} {'n':>4} {'log P':>7} {'acc':>6} {'t_c':>6} "
                 f"{'brier':>6} {'ECE':>6}  {'gain over default [95%]':<25} "
-                f"{'gain over served [95%]':<25} serves"
+                f"{'gain over served [95%]':<25} {apart if rejected else ''}serves"
             )
             for name, a in result["aggregates"].items():
-                if not a["episodes"]:
+                r = result["rejected"][name] if rejected else {"episodes": 0}
+                if not (a["episodes"] or r["episodes"]):
                     continue
                 gains = [_comparison(result["comparisons"], name, b) for b in ("default", SERVED)]
                 row = (
-                    f"  {name:<10} {a['episodes']:>4} {_fmt(a['mean_log_p']):>7} "
-                    f"{_fmt(a['accuracy']):>6} {_fmt(a['settled_at']):>6} "
-                    f"{_fmt(a['brier']):>6} {_fmt(a['calibration_error']):>6}  "
+                    f"  {name:<10} {a['episodes']:>4} {_fmt(a.get('mean_log_p')):>7} "
+                    f"{_fmt(a.get('accuracy')):>6} {_fmt(a.get('settled_at')):>6} "
+                    f"{_fmt(a.get('brier')):>6} {_fmt(a.get('calibration_error')):>6}  "
                 )
                 row += "".join(f"{gain_text(c) if c else '':<25} " for c in gains)
+                if rejected:
+                    c = _comparison(result["rejected_comparisons"], name, SERVED)
+                    row += (
+                        f"{r['episodes']:>5} {_fmt(r.get('mean_log_p')):>9} "
+                        f"{gain_text(c) if c else '':<25} "
+                    )
                 lines.append((row + result["served"].get(name, "")).rstrip())
         else:
             lines.append(
@@ -322,6 +331,12 @@ GOAL_TERMS = (
         "during it served); the gain over it is the gain the user would have seen",
     ),
     (
+        "rejected",
+        "the demos the rejection rule dropped (the robot led while sure of a wrong goal), "
+        "scored by every predictor in columns of their own: which demos are dropped depends "
+        "on what was served, so leaving them out would favour it",
+    ),
+    (
         "serves",
         "what a version serves while current: learned, default_routes or "
         "default_straight (the goal-learner serves the one the evidence favours)",
@@ -399,8 +414,11 @@ def _user_html(body: dict, user: str, result: dict, figures: list[str]) -> list[
         + f".<br>Recommended: <b>{chosen}</b> (current: {current}): {e(pick['reason'])}.</p>",
         "<table>",
     ]
+    rejected = goal and result["demos"]["rejected"] > 0  # then scored in columns of their own
     if goal:
-        head = ["predictor", "n", "log P", "acc", "t_c", "Brier", "ECE", "serves"]
+        head = ["predictor", "n", "log P", "acc", "t_c", "Brier", "ECE"]
+        head += ["rejected n", "rejected log P", "rejected: gain over served"] if rejected else []
+        head.append("serves")
         keys = ("mean_log_p", "accuracy", "settled_at", "brier", "calibration_error")
     else:
         head = ["predictor", "n", "log-loss", "acc", "ECE"]
@@ -408,14 +426,22 @@ def _user_html(body: dict, user: str, result: dict, figures: list[str]) -> list[
     count = "episodes" if goal else "guesses"
     parts.append(_row(head, head=True))
     for name, a in result["aggregates"].items():
-        if a[count]:
-            serves = [e(result["served"].get(name, ""))] if goal else []
-            parts.append(_row([e(name), str(a[count]), *(_cell(a[k]) for k in keys), *serves]))
+        r = result["rejected"][name] if rejected else {"episodes": 0}
+        if not (a[count] or r["episodes"]):
+            continue
+        cells = [e(name), str(a[count]), *(_cell(a.get(k)) for k in keys)]
+        if rejected:
+            c = _comparison(result["rejected_comparisons"], name, SERVED)
+            cells += [str(r["episodes"]), _cell(r.get("mean_log_p")), _gain_cell(c)]
+        if goal:
+            cells.append(e(result["served"].get(name, "")))
+        parts.append(_row(cells))
     parts.append("</table>")
-    if result.get("rejected") and any(a["episodes"] for a in result["rejected"].values()):
+    if rejected:
         parts.append(
             f"<p class='note'>{result['demos']['rejected']} demos the rejection rule dropped "
-            "are scored apart (eval.json, <code>rejected</code>).</p>"
+            "are scored in columns of their own (eval.json: <code>rejected</code>, "
+            "<code>rejected_comparisons</code>); the other columns are the demos kept.</p>"
         )
     parts.append("<h3>Comparisons</h3>")
     if goal:

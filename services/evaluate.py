@@ -19,8 +19,11 @@ the straight distance to g's nearest grasp): position alone, no evidence of prog
 served (learners/selection.py: its learned weights, the default weights along routes, or
 along straight lines; straight lines before any version). A gain over `default` that the
 served predictor already had is no gain to the user, so each version is compared with both.
-Demos the rejection rule dropped (weight 0) are scored and reported apart: the robot bent
-them. Demos that reached no goal have no truth to score against and are counted.
+Demos the rejection rule dropped (weight 0: the robot bent them) are scored too, every
+predictor on them, in a column of their own (`rejected`, `rejected_comparisons`): which demos
+are dropped depends on what was served (a demo goes where the served predictor was wrong
+while the robot led), so leaving them out would favour it. Demos that reached no goal have
+no truth to score against and are counted.
 
 Observer models: each guess is scored under every version made before it (and the prior and
 a uniform answer): the log-loss of what the user answered (a press when sure: every
@@ -34,6 +37,7 @@ compared, not from the order of the work).
 from __future__ import annotations
 
 import contextlib
+import functools
 import itertools
 import math
 import warnings
@@ -55,7 +59,7 @@ from learners.evaluation import (
 )
 from learners.features import DEFAULT_WEIGHTS, StraightLineCost
 from learners.observer_belief import ObserverBelief, answer_observations, user_seed
-from learners.prediction import DEFAULT_BETA
+from learners.prediction import DEFAULT_BETA, GoalPredictor
 from learners.replay import EpisodeReplay, beliefs
 from learners.scene import Scene
 from learners.selection import START, STRIDE
@@ -240,11 +244,14 @@ def _close_readers() -> None:
         _READERS.popitem()[1].close()
 
 
-def _goal_beliefs(tasks: list) -> list[dict[str, np.ndarray]]:
+def _goal_beliefs(tasks: list, batched: bool = True) -> list[dict[str, np.ndarray]]:
     """Each predictor's belief (ticks, G) on each demo's user input: per task, the weights
-    to replay along the scene's clear routes by name, and the baselines. The recursions of
-    all the demos' route and straight predictors run together (learners/replay.py)."""
-    replays, evidence, plans, demos = [], [], [], []
+    to replay along the scene's clear routes by name, and the baselines. Batched, the
+    recursions of all the demos' route and straight predictors run together
+    (learners/replay.py); else each (demo, predictor) is a live GoalPredictor of its own fed
+    the same steps one at a time (the same beliefs, to rounding: the baseline batching is
+    timed against)."""
+    replays, plans, demos = [], [], []
     for task in tasks:
         demo = _read_demo(*task.source)
         demos.append(demo)
@@ -252,23 +259,40 @@ def _goal_beliefs(tasks: list) -> list[dict[str, np.ndarray]]:
         replay = EpisodeReplay(scene, demo, stride=task.stride)
         wanted = {*task.baselines, task.served}  # the served predictor may be no baseline
         named = {"default": DEFAULT_WEIGHTS, **task.routed} if "default" in wanted else task.routed
-        plan = {}
+        plan = []  # (names, their weights, along routes)
         if named:
-            plan["routes"] = (len(evidence), list(named))
-            evidence.append(replay.evidence(np.stack([np.asarray(w) for w in named.values()])))
+            plan.append((list(named), np.stack([np.asarray(w) for w in named.values()]), True))
         if "straight" in wanted:
-            plan["straight"] = (len(evidence), ["straight"])
-            evidence.append(replay.evidence(DEFAULT_WEIGHTS[None], routes=False))
+            plan.append((["straight"], DEFAULT_WEIGHTS[None], False))
         replays.append((scene, replay))
         plans.append(plan)
-    believed = beliefs(evidence)
+    if batched:
+        evidence = [
+            replay.evidence(weights, routes=routes)
+            for (_, replay), plan in zip(replays, plans, strict=True)
+            for _, weights, routes in plan
+        ]
+        believed = iter(beliefs(evidence))
+    else:
+        believed = iter(
+            [
+                replay.live_beliefs(
+                    GoalPredictor(
+                        scene.goal_set(), w, obstacles=scene.obstacles if routes else None
+                    )
+                )
+                for w in weights
+            ]
+            for (scene, replay), plan in zip(replays, plans, strict=True)
+            for _, weights, routes in plan
+        )
     out = []
     for task, demo, (scene, replay), plan in zip(tasks, demos, replays, plans, strict=True):
         baselines = task.baselines
         counts = replay.weights_per_step.astype(int)
         per = {}
-        for where, names in plan.values():
-            for name, belief in zip(names, believed[where], strict=True):
+        for names, _, _ in plan:
+            for name, belief in zip(names, next(believed), strict=True):
                 per[name] = np.repeat(belief, counts, axis=0)
         goals = scene.goal_set()
         if "uniform" in baselines:
@@ -291,10 +315,10 @@ def _seen_by(model: dict, demo: dict) -> bool:
     return demo["created_at"] <= model["created_at"]
 
 
-def _score_chunk(tasks: list) -> list[tuple[dict, dict]]:
+def _score_chunk(tasks: list, batched: bool = True) -> list[tuple[dict, dict]]:
     """Some demos' scores and calibration bins under each predictor (in a worker process)."""
     out = []
-    for task, per in zip(tasks, _goal_beliefs(tasks), strict=True):
+    for task, per in zip(tasks, _goal_beliefs(tasks, batched), strict=True):
         scores = {name: episode_scores(b, task.goal) for name, b in per.items()}
         bins = {name: belief_bins(b, task.goal) for name, b in per.items()}
         for alias, name in ((LEARNED, task.learned), (SERVED, task.served)):
@@ -314,10 +338,13 @@ def _map(function, chunks: list[list], pool, progress=None):
             progress(len(chunk))
 
 
-def score_tasks(tasks: list, pool=None, progress=None) -> list[tuple[dict, dict]]:
+def score_tasks(
+    tasks: list, pool=None, progress=None, batched: bool = True
+) -> list[tuple[dict, dict]]:
     """Every task's scores and bins, in order: chunks replayed together, in `pool`."""
     chunks = [tasks[k : k + CHUNK] for k in range(0, len(tasks), CHUNK)]
-    return [pair for chunk in _map(_score_chunk, chunks, pool, progress) for pair in chunk]
+    score = functools.partial(_score_chunk, batched=batched)
+    return [pair for chunk in _map(score, chunks, pool, progress) for pair in chunk]
 
 
 def _served(models: dict[int, dict], live: int | None) -> tuple[str | None, dict]:
@@ -432,11 +459,13 @@ def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
     dropped = [r for r in rows if r["rejected"]]
     names = [*baselines, *(f"v{m['version']}" for m in chosen), LEARNED, SERVED]
     aggregates = {n: _aggregate(kept, bins, n) for n in names}
-    comparisons = []
-    for a in (*(f"v{m['version']}" for m in chosen), LEARNED, SERVED):
-        for b in (*baselines, SERVED):
-            if a != b:
-                comparisons.append(_compare(kept, a, b, "mean_log_p", options.seed))
+    compared = [
+        (a, b)
+        for a in (*(f"v{m['version']}" for m in chosen), LEARNED, SERVED)
+        for b in (*baselines, SERVED)
+        if a != b
+    ]
+    comparisons = [_compare(kept, a, b, "mean_log_p", options.seed) for a, b in compared]
     pairs = {m["version"]: (f"v{m['version']}", "default") for m in chosen}
     recommendation = _recommendation(models, comparisons, pairs, "the default weights")
     return {
@@ -453,6 +482,9 @@ def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
         "aggregates": aggregates,
         "rejected": {n: _aggregate(dropped, rejected_bins, n) for n in names},
         "comparisons": comparisons,
+        "rejected_comparisons": [
+            _compare(dropped, a, b, "mean_log_p", options.seed) for a, b in compared
+        ],
         "recommendation": recommendation,
         "episodes": rows,
     }
@@ -591,10 +623,13 @@ def evaluate(
     options: EvalOptions,
     progress=None,
     workers: int = 1,
+    batched: bool = True,
 ) -> dict:
     """Every user's evaluation (or those named), as one JSON-ready, rounded dict; `workers`
     processes replay the demos (the result does not depend on how many); `progress(n)` is
-    called as demos (or guesses) are done."""
+    called as demos (or guesses) are done. `batched` False: each goal predictor a live
+    GoalPredictor of its own (the same beliefs, to rounding: what `assist bench eval` times
+    batching against)."""
     known = store.users()
     if users is None:
         users = known
@@ -627,7 +662,7 @@ def evaluate(
                 if progress is not None:  # the demos nothing replays count as done
                     progress(sum(len(p["demos"]) - len(p["tasks"]) for p in plans.values()))
                 tasks = [t for p in plans.values() for t in p["tasks"]]
-                scored = iter(score_tasks(tasks, pool, progress))
+                scored = iter(score_tasks(tasks, pool, progress, batched))
                 for user, plan in plans.items():
                     mine = list(itertools.islice(scored, len(plan["tasks"])))
                     body["users"][user] = goal_result(plan, options, mine)

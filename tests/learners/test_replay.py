@@ -90,6 +90,48 @@ def test_a_strided_replay_is_the_predictor_fed_each_block_of_input_at_once():
     assert replay.weights_per_step.tolist() == [4.0] * 15 + [1.0]
 
 
+def test_a_real_clock_replay_feeds_each_tick_the_dt_it_had_live():
+    """Real clock: each tick's measured dt (`tick_dt`) is the one the live belief had; at
+    stride 1 the replay is the predictor fed each its own, strided it is fed each block's
+    input weighted by its ticks' dts, over their sum."""
+    rng = np.random.default_rng(6)
+    scene = make_scene(11, "wall")
+    demo = wandering_demo(scene, rng, ticks=61)
+    tick_dt = rng.uniform(0.004, 0.05, 61)
+    demo["tick_dt"] = tick_dt.tolist()
+    w = rng.uniform(0, 1, 7)
+    predictor = GoalPredictor(scene.goal_set(), w, obstacles=scene.obstacles)
+    live = np.array(
+        [
+            predictor.update(p, q, u[:3], u[3:], dt).copy()
+            for p, q, u, dt in zip(
+                demo["position"], demo["orientation"], demo["user_twist"], tick_dt, strict=True
+            )
+        ]
+    )
+    replay = EpisodeReplay(scene, demo)
+    np.testing.assert_allclose(replay.posteriors(w[None])[0], live, atol=1e-9)
+    np.testing.assert_allclose(replay.live_beliefs(predictor), live, atol=1e-12)
+    one_dt = EpisodeReplay(scene, {**demo, "tick_dt": None}).posteriors(w[None])[0]
+    assert np.abs(one_dt - live).max() > 1e-3  # the demo's one dt is not the live belief
+    predictor.reset()
+    expected = []
+    for start in range(0, 61, 4):
+        block, dts = demo["user_twist"][start : start + 4], tick_dt[start : start + 4]
+        moved = (block * dts[:, None]).sum(axis=0) / dts.sum()
+        expected.append(
+            predictor.update(
+                demo["position"][start], demo["orientation"][start], moved[:3], moved[3:], dts.sum()
+            ).copy()
+        )
+    strided = EpisodeReplay(scene, demo, stride=4).posteriors(w[None])[0]
+    np.testing.assert_allclose(strided, np.array(expected), atol=1e-9)
+    with pytest.raises(ValueError, match="tick_dt has 60 values for 61 ticks"):
+        EpisodeReplay(scene, {**demo, "tick_dt": demo["tick_dt"][1:]})
+    with pytest.raises(ValueError, match="dt > 0"):
+        EpisodeReplay(scene, {**demo, "tick_dt": [0.0] * 61})
+
+
 def test_replays_of_different_lengths_and_goal_counts_batch_as_they_run_alone():
     rng = np.random.default_rng(8)
     items = []
