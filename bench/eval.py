@@ -60,8 +60,10 @@ from learners.goal_learning import OnlineLearning
 from learners.replay import EpisodeReplay
 from learners.scene import Scene
 from protocols.messages import GOAL_WEIGHTS, SessionOptions
+from services.eval_common import EvalOptions
+from services.eval_goal import LEARNED, goal_plan, score_tasks
 from services.eval_report import eval_text
-from services.evaluate import LEARNED, EvalOptions, evaluate, goal_plan, score_tasks
+from services.evaluate import evaluate
 from services.export import export_lerobot
 from services.store import Store
 from sim.episode import EpisodeSpec
@@ -357,7 +359,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--versions", type=integer(1), default=defaults.versions, help="versions per user (10)"
     )
     parser.add_argument("--keep", help="keep the store here (a .db path) for `assist eval`")
-    add_run_flags(parser, defaults.seed, defaults.workers, "", "nothing")
+    add_run_flags(parser, defaults.seed, defaults.workers)
 
 
 def main(options: argparse.Namespace) -> dict:

@@ -76,8 +76,10 @@ def run(args: argparse.Namespace) -> int:
 
     from cli.progress import progress_bar
     from protocols.messages import GOAL_WEIGHTS, OBSERVER
-    from services.eval_report import LATEST, project_commit, scored, table, write_run
-    from services.evaluate import EvalError, EvalOptions, evaluate, versions_of, work_of
+    from services.eval_common import EvalError, EvalOptions, versions_of
+    from services.eval_report import LATEST, project_commit, table, write_run
+    from services.eval_results import scored
+    from services.evaluate import evaluate, work_of
     from services.store import Store, StoreError, existing_path
 
     try:

@@ -48,7 +48,7 @@ import zenoh
 
 from learners.geometry import quat_to_matrix
 from learners.observer import Layout, cue_features, layout_of
-from learners.observer_belief import PARTICLES, ObserverBelief, answer_observations, user_seed
+from learners.observer_belief import PARTICLES, ObserverBelief, lineage, replay_guesses, user_seed
 from learners.playback import JointMotion, end_rotation, hand_rotations, reach, track
 from learners.queries import Query, QuerySession, build_pool, press_features
 from learners.scene import Scene
@@ -181,22 +181,15 @@ class LegibilityService(StoreWorker):
     def _belief(self, store: Store, user: str) -> tuple[ObserverBelief, int | None]:
         """The user's belief from their stored guesses: those of the current version and of
         its ancestors (each version names the one it grew from), replayed in order."""
-        belief = ObserverBelief.from_prior(user_seed(user))
         if user not in store.users():
-            return belief, None
+            return ObserverBelief.from_prior(user_seed(user)), None
         try:
             current = store.model(user, OBSERVER)["version"]
         except StoreError:
-            return belief, None
-        parents = {m["version"]: m["params"]["parent"] for m in store.history(user, OBSERVER)}
-        lineage, version = set(), current
-        while version is not None:
-            lineage.add(version)
-            version = parents[version]
-        for guess in store.guesses(user):
-            if guess["model_version"] in lineage:
-                belief.update(answer_observations(guess["features"], guess["answer"]))
-        return belief, current
+            return ObserverBelief.from_prior(user_seed(user)), None
+        history = store.history(user, OBSERVER)
+        parents = {m["version"]: m["params"].get("parent") for m in history}
+        return replay_guesses(user, store.guesses(user), lineage(parents, current)), current
 
     def _start(self, store: Store, user: str, session: str, payload: bytes) -> bytes:
         request = GUESSING_START.parse(payload)

@@ -19,8 +19,9 @@ from learners.prediction import GoalPredictor
 from learners.scene import Scene
 from protocols.messages import GOAL_WEIGHTS
 from services.demo_columns import encode_columns
+from services.eval_common import EvalError, EvalOptions
+from services.eval_goal import LEARNED, SERVED
 from services.eval_report import (
-    NO_INTERVAL,
     REPORT_HTML,
     eval_text,
     project_commit,
@@ -28,7 +29,8 @@ from services.eval_report import (
     write,
     write_run,
 )
-from services.evaluate import LEARNED, SERVED, EvalError, EvalOptions, evaluate, work_of
+from services.eval_results import NO_INTERVAL
+from services.evaluate import evaluate, work_of
 from services.migrations import migrations
 from services.store import Store
 from sim.scenes import make_scene
