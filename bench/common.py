@@ -11,16 +11,18 @@ from protocols.messages import STATS
 from services.bus import alive_services, query
 
 
-def add_run_flags(parser, seed: int, workers: int, plot: str, what: str) -> None:
+def add_run_flags(parser, seed: int, workers: int, plot: str | None = None, what: str = "") -> None:
     """The flags of a benchmark of simulated users: its seed, its processes, its PNG (of
-    `what`) and its progress bar."""
+    `what`; no flag where `plot` is None: the benchmark draws nothing) and its progress
+    bar."""
     from cli.args import integer
 
     parser.add_argument("--seed", type=integer(0), default=seed, help=f"seed ({seed})")
     parser.add_argument(
         "--workers", type=integer(1), default=workers, help=f"processes ({workers})"
     )
-    parser.add_argument("--plot", default=plot, help=f"PNG of {what} ({plot}); '' for none")
+    if plot is not None:
+        parser.add_argument("--plot", default=plot, help=f"PNG of {what} ({plot}); '' for none")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

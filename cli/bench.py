@@ -26,10 +26,10 @@ BENCHES = {
     "trajopt": "CHOMP against RRT-Connect on wall scenes: success, times, repeatability",
     "legibility": "learning how simulated observers read the robot's motion (active against "
     "random queries) and the legible motion made for them",
-    "training": "simulated users learning to move clearly, with the robot's feedback and "
-    "without it",
-    "arbitration": "fixed timid and aggressive against adaptive arbitration in learning "
-    "sessions of easy and hard tasks, some starting wrong",
+    "training": "simulated users learning to move clearly, with the robot's feedback, with "
+    "a wrong one and without it",
+    "arbitration": "fixed timid and aggressive (and their yielding twins) against adaptive "
+    "arbitration in learning sessions of easy and hard tasks, some starting wrong",
     "eval": "offline evaluation of a store of simulated users' demos and model versions, "
     "timed, and its LeRobot export",
     "faults": "joint limits, deadman, demos, order, leases and stopping under kills and "

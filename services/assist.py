@@ -31,53 +31,40 @@ import sys
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field
-from typing import ClassVar
 
 import numpy as np
 import zenoh
 
 from learners.adaptive import adaptive_arbitration, task_difficulty
 from learners.arbitration import ADAPTIVE, Arbitration, arbitration_from_spec, check_spec
-from learners.assistance import Assistant, Recording
+from learners.assistance import Assistant
 from learners.goal_learning import predictor_for
 from learners.scene import Scene
 from protocols import keys
 from protocols.messages import (
-    BELIEF,
-    COMMAND,
     EPISODE_START,
     EPISODE_STARTED,
     INPUT,
-    ROBOT_OPEN,
-    ROBOT_OPENED,
-    ROBOT_RESET,
-    ROBOT_STATE,
     SESSION_END,
     SESSION_ENDED,
-    SESSION_RECORD,
     SESSION_STARTED,
     STATE,
-    STATS,
     SessionOptions,
     timestamp,
 )
-from protocols.schema import ProtocolError, Schema
-from services.bus import query
+from protocols.schema import ProtocolError
+from services.assist_session import CONTROL_HZ, AssistSession, state_subscriber
 from services.demo_courier import DemoCourier
 from services.node import CLOSE_WAIT_S, ServiceNode, drain, shown
 from services.outbox import Outbox
 from services.outbox import default_path as default_outbox
 from services.peer_models import PeerModels
 from services.planner import BackgroundPlans, PlannerProcess
+from services.robot_worlds import RobotWorlds
 from sim.policies import p_policy, policy_in_use
 
 log = logging.getLogger("assist.assist")
-CONTROL_HZ = 100.0
-ROBOT_TIMEOUT_S = 20.0  # opening a hard scene checks every grasp: allow for a slow machine
 DEMO_PUBLISH_S = 5.0  # `end` answers once the last demo is out, or after this long
-MAX_REAL_DT = 0.05
-MAX_TICKS_AHEAD = 1  # simulated clock: an input may name the tick after the robot's newest
 ORDER_WAIT_S = 2.0  # a query waits this long at most for the inputs sent before it
 IDLE_S = 60.0  # a session whose client holds no lease ends after this long without a word
 LEARN_WAIT_S = 5.0  # the next episode waits this long at most for the last demo's model
@@ -90,64 +77,6 @@ def checked_arbitration(spec: str) -> str:
     except ValueError as exc:
         raise ProtocolError("out_of_range", str(exc)) from None
     return spec
-
-
-class TickedRecording(Recording):
-    """An episode's recording in the service: each tick's dt too, the one its belief was
-    updated with (measured on the real clock; assist.demo/1 `tick_dt`), so that the demo's
-    replay is the live predictor on either clock."""
-
-    WIDTHS: ClassVar[dict[str, int]] = {**Recording.WIDTHS, "tick_dt": 1}
-
-    def add_tick(self, dt: float, *row) -> None:
-        """One tick (Recording.add's row) and its dt."""
-        self.add(*row)
-        self.columns["tick_dt"].append(dt)
-
-
-@dataclass
-class AssistSession:
-    """One user's session as the assist service holds it."""
-
-    user: str
-    session: str
-    options: SessionOptions
-    scene: Scene
-    scene_message: dict
-    assistant: Assistant
-    state: dict
-    state_sub: zenoh.Subscriber
-    command_pub: zenoh.Publisher
-    belief_pub: zenoh.Publisher
-    model_version: int | None
-    arbitration_spec: str
-    started_at: str
-    policy: str  # the P it has: the one asked for, or the optimised P for want of a model
-    observer_version: int | None  # the observer model a legible P was made for
-    difficulty: float  # the scene's prior on task difficulty (learners/adaptive.py)
-    episode: int = 0
-    over: bool = False
-    robot_lost: bool = False
-    pending: dict | None = None
-    last_input: float | None = None
-    last_command: bytes | None = None
-    last_command_tick: int = -1
-    recording: TickedRecording | None = None
-    demo_id: str = ""
-    journalled: int = 0  # ticks of the running episode in the outbox's journal
-    last_seq: int = -1  # the newest input seq handled
-    barrier: int = -1  # inputs up to this seq were sent before the episode began: stale
-    leased: bool = False  # its client holds a lease (liveliness token)
-    last_demo_acked: threading.Event | None = None  # set once the learner acknowledges it
-    last_activity: float = field(default_factory=time.monotonic)
-    lock: threading.Lock = field(default_factory=threading.Lock)
-
-    def __post_init__(self) -> None:
-        self.handled = threading.Condition(self.lock)  # an input's seq was handled
-
-    @property
-    def clock(self) -> str:
-        return self.options.clock
 
 
 class AssistService(ServiceNode):
@@ -167,9 +96,9 @@ class AssistService(ServiceNode):
         super().__init__("assist", config)
         self.sessions: dict[tuple[str, str], AssistSession] = {}
         self.workers = ThreadPoolExecutor(4, thread_name_prefix="assist-query")
-        self.robots: set[str] = set()
         self.leases: set[tuple[str, str]] = set()
         self.planner = PlannerProcess()
+        self.robot = RobotWorlds(self.zenoh, self.instance)
         self.courier = DemoCourier(self, self.outbox, 1.0 / CONTROL_HZ)  # sends what it finds
         self.peer_models = PeerModels(self.zenoh, lambda: self.courier.learner_alive)
         liveliness = self.zenoh.liveliness()
@@ -197,16 +126,6 @@ class AssistService(ServiceNode):
     def _deferred(self, handler):
         return lambda query: self.workers.submit(self.answer, query, handler)
 
-    def _robot(self, user: str, session: str, verb: str, body: bytes, schema: Schema) -> dict:
-        if not self.robots:
-            raise ProtocolError("unavailable", "the robot service is not alive")
-        try:
-            return query(
-                self.zenoh, keys.robot_key(user, session, verb), body, schema, ROBOT_TIMEOUT_S
-            )
-        except ProtocolError as error:
-            raise ProtocolError(error.code, f"robot: {error.message}") from None
-
     def _start(self, key: str, payload: bytes) -> bytes:
         user = keys.parse_start_key(key)
         options = SessionOptions.parse(payload)
@@ -215,9 +134,11 @@ class AssistService(ServiceNode):
         if (user, name) in self.sessions:
             raise ProtocolError("out_of_range", f"session {user}/{name} is already running")
         # the state subscriber comes first, so the robot's first state cannot be missed
-        state_sub = self._state_subscriber(user, name, options.clock)
+        state_sub = state_subscriber(
+            self.zenoh, user, name, options.clock, self.guard(self._on_state)
+        )
         try:
-            opened = self._open_on_robot(user, name, options)
+            opened = self.robot.open(user, name, options)
             live = self._new_session(user, name, options, opened, state_sub)
         except BaseException:
             state_sub.undeclare()
@@ -270,7 +191,8 @@ class AssistService(ServiceNode):
             arbitration,
             p_policy(options.policy, scene, planning, observer),
         )
-        live = AssistSession(
+        return AssistSession(
+            self.zenoh,
             user,
             name,
             options,
@@ -279,12 +201,6 @@ class AssistService(ServiceNode):
             assistant,
             opened["state"],
             state_sub,
-            self.zenoh.declare_publisher(
-                keys.session_key(user, name, "command"),
-                express=True,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            ),
-            self.zenoh.declare_publisher(keys.session_key(user, name, "belief"), express=True),
             version,
             options.arbitration,
             timestamp(),
@@ -292,8 +208,6 @@ class AssistService(ServiceNode):
             observer_version,
             difficulty,
         )
-        live.recording = TickedRecording(len(scene.objects))
-        return live
 
     def _arbitration(self, user: str, spec: str, difficulty: float) -> Arbitration:
         """The episode's arbitration: the member `spec` names, or for adaptive the one the
@@ -301,40 +215,6 @@ class AssistService(ServiceNode):
         if spec != ADAPTIVE:
             return arbitration_from_spec(spec)
         return adaptive_arbitration(difficulty, self.peer_models.record(user))
-
-    def _state_subscriber(self, user: str, name: str, clock: str):
-        """Simulated clock: a callback, since a held-back input waits for its state. Real
-        clock: a one-slot ring read at each input, so the ~60 states a second cost no
-        Python call each (the robot's newest state is all an input needs)."""
-        key = keys.session_key(user, name, "state")
-        if clock == "sim":
-            return self.zenoh.declare_subscriber(key, self.guard(self._on_state))
-        return self.zenoh.declare_subscriber(key, zenoh.handlers.RingChannel(1))
-
-    def _latest_state(self, live: AssistSession) -> None:
-        """Real clock: take the newest state from the ring, if one came (under live.lock)."""
-        sample = live.state_sub.try_recv()
-        if sample is None:
-            return
-        try:
-            state = STATE.parse(sample.payload.to_bytes())
-        except ProtocolError as error:  # the input goes on with the state before
-            self.refuse(error, str(sample.key_expr), live.user, live.session)
-            return
-        if state["episode"] == live.episode:
-            live.state = state
-
-    def _open_on_robot(self, user: str, name: str, options: SessionOptions, **resume) -> dict:
-        """Have the robot open the session's world (`episode`, `resume`: where it was)."""
-        body = ROBOT_OPEN.dump(
-            seed=options.seed,
-            difficulty=options.difficulty,
-            clock=options.clock,
-            min_goals=options.min_goals,
-            owner=self.instance,  # the robot frees the world when this service goes
-            **resume,
-        )
-        return self._robot(user, name, "open", body, ROBOT_OPENED)
 
     def _live(self, key: str) -> AssistSession:
         user, session, _ = keys.parse_session_key(key)
@@ -346,10 +226,8 @@ class AssistService(ServiceNode):
 
     def _in_order(self, live: AssistSession, after: int | None) -> None:
         """Wait (under live.lock) until the inputs the client sent before this query are
-        handled; any of them still to come afterwards belongs to the episode before."""
-        if after is None:
-            return
-        if not live.handled.wait_for(lambda: live.last_seq >= after, ORDER_WAIT_S):
+        handled, or ORDER_WAIT_S."""
+        if not live.wait_for_inputs(after, ORDER_WAIT_S):
             self.count("order.gaps")
             log.warning(
                 "user=%s session=%s inputs up to %d not seen in %.0f s (newest %d): going on",
@@ -359,7 +237,6 @@ class AssistService(ServiceNode):
                 ORDER_WAIT_S,
                 live.last_seq,
             )
-        live.barrier = max(live.barrier, after)
 
     def _next_episode(self, key: str, payload: bytes) -> bytes:
         live = self._live(key)
@@ -371,24 +248,11 @@ class AssistService(ServiceNode):
             last_demo_acked = live.last_demo_acked
         if last_demo_acked is not None and self.courier.learner_alive:  # so it has its model
             last_demo_acked.wait(LEARN_WAIT_S)
-        reply = self._robot(
-            live.user,
-            live.session,
-            "reset",
-            ROBOT_RESET.dump(episode=live.episode + 1),
-            ROBOT_STATE,
-        )
+        reply = self.robot.reset(live.user, live.session, live.episode + 1)
         weights, version, routes = self.peer_models.weights(live.user)
         arbitration = self._arbitration(live.user, spec, live.difficulty)  # the record now
         with live.lock:
-            live.episode += 1
-            live.arbitration_spec, live.assistant.arbitration = spec, arbitration
-            if version != live.model_version:  # learned from the last demo: use it now
-                live.assistant.predictor = predictor_for(live.scene, weights, routes)
-                live.model_version = version
-            live.state, live.pending, live.last_input = reply["state"], None, None
-            live.assistant.reset()
-            live.recording, live.over = TickedRecording(len(live.scene.objects)), False
+            live.next_episode(reply["state"], spec, arbitration, weights, version, routes)
             self.courier.begin_episode(live)
         log.info(
             "user=%s session=%s episode=%d arbitration=%s",
@@ -429,16 +293,14 @@ class AssistService(ServiceNode):
             self.courier.session_ended(live)
         if self.sessions.pop((live.user, live.session), None) is not live:
             raise ProtocolError("unknown_session", f"session {live.user}/{live.session} ended")
-        for handle in (live.state_sub, live.command_pub, live.belief_pub):
-            handle.undeclare()
-        live.assistant.close()
+        live.undeclare()
         for name, n in live.assistant.p_policy.counters().items():
             self.count(name, n)
         if published is not None:
             published.result(timeout=DEMO_PUBLISH_S)
         self._record(live, ended_at=timestamp())
         try:
-            self._robot(live.user, live.session, "close", b"", STATS)
+            self.robot.close(live.user, live.session)
         except ProtocolError as error:  # the session is over for us either way
             log.warning("user=%s session=%s robot close: %s", live.user, live.session, error)
         log.info(
@@ -447,23 +309,9 @@ class AssistService(ServiceNode):
 
     def _record(self, live: AssistSession, ended_at: str | None = None) -> None:
         """The session's record for the store: at its start, and again at its end."""
-        options = live.options
         self.zenoh.put(
             keys.session_key(live.user, live.session, "record"),
-            SESSION_RECORD.dump(
-                user=live.user,
-                session=live.session,
-                seed=options.seed,
-                difficulty=options.difficulty,
-                arbitration=options.arbitration,
-                policy=live.policy,
-                clock=options.clock,
-                scene=live.scene_message,
-                started_at=live.started_at,
-                ended_at=ended_at,
-                outcome="running" if ended_at is None else "ended",
-                episodes=live.episode + 1,
-            ),
+            live.record_message(ended_at),
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
 
@@ -485,37 +333,21 @@ class AssistService(ServiceNode):
                 if live.robot_lost:
                     raise ProtocolError("unavailable", "the robot service is gone; holding")
                 if live.clock == "real":
-                    self._latest_state(live)
-                elif not self._in_step(live, message):
+                    error = live.take_newest_state()
+                    if error is not None:  # the input goes on with the state before
+                        self.refuse(
+                            error,
+                            keys.session_key(live.user, live.session, "state"),
+                            live.user,
+                            live.session,
+                        )
+                elif not live.for_this_tick(message):
                     held = True
                     return  # held until its state arrives
                 self._assist(live, message)
             finally:
                 if not held:
-                    self._handled(live, seq)
-
-    @staticmethod
-    def _handled(live: AssistSession, seq: int | None) -> None:
-        """An input is done with (under live.lock): wake a query waiting for it."""
-        if seq is not None and seq > live.last_seq:
-            live.last_seq = seq
-            live.handled.notify_all()
-
-    def _in_step(self, live: AssistSession, message: dict) -> bool:
-        """Simulated clock: whether an input is for the robot's tick now (False: for the
-        next one, held until its state comes); refused for any other tick."""
-        tick, now = message["tick"], live.state["tick"]
-        if tick is None:
-            raise ProtocolError("wrong_schema", "a simulated-clock input needs tick")
-        if tick < now or tick > now + MAX_TICKS_AHEAD:
-            raise ProtocolError(
-                "out_of_order",
-                f"input for tick {tick}, the robot is at {now}: answer each state's tick",
-            )
-        if tick > now:
-            live.pending = message
-            return False
-        return True
+                    live.input_handled(seq)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
         user, session = keys.sender_of(str(sample.key_expr))
@@ -533,70 +365,17 @@ class AssistService(ServiceNode):
                 try:
                     self._assist(live, pending)
                 finally:
-                    self._handled(live, pending["seq"])
+                    live.input_handled(pending["seq"])
 
     def _assist(self, live: AssistSession, message: dict) -> None:
-        """One assistance tick for one input (under live.lock)."""
-        state = live.state
+        """One input's tick (under live.lock): a close ends the episode."""
         if message["close"]:
             self._finish(live, "closed")
             if live.clock == "real":
-                self._command(live, np.zeros(6), close=True, sent_ns=message["sent_ns"])
+                live.command(np.zeros(6), close=True, sent_ns=message["sent_ns"])
             return
-        if live.clock == "sim":
-            dt = 1.0 / CONTROL_HZ
-        else:
-            now = time.monotonic()
-            dt = 1.0 / CONTROL_HZ if live.last_input is None else now - live.last_input
-            dt, live.last_input = min(max(dt, 0.0), MAX_REAL_DT), now
-        position, orientation = np.array(state["position"]), np.array(state["orientation"])
-        user_twist = np.array(message["linear"] + message["angular"])
-        joints = np.array(state["joints"])
-        step = live.assistant.step(position, orientation, user_twist, dt, joints)
-        self._command(live, step.twist, close=False, sent_ns=message["sent_ns"])
-        live.belief_pub.put(
-            BELIEF.dump(
-                episode=live.episode,
-                tick=state["tick"],
-                posterior=step.posterior.tolist(),
-                predicted=step.predicted,
-                confidence=float(step.confidence),
-                alpha=float(step.alpha),
-                status="assisting",
-            )
-        )
-        live.recording.add_tick(
-            dt, state["time"], position, orientation, user_twist, step, joints, state["aperture"]
-        )
+        live.tick(message)
         self.courier.tick_recorded(live)
-
-    def _command(self, live: AssistSession, twist, close: bool, sent_ns) -> None:
-        tick = live.state["tick"] if live.clock == "sim" else live.recording.ticks
-        body = {
-            "episode": live.episode,
-            "tick": tick,
-            "twist": np.asarray(twist).tolist(),
-            "close": close,
-        }
-        if sent_ns is not None:
-            body["sent_ns"] = sent_ns
-        payload = COMMAND.dump(**body)
-        live.last_command, live.last_command_tick = payload, tick
-        live.command_pub.put(payload)
-
-    def _belief_over(self, live: AssistSession, status: str) -> None:
-        posterior = live.assistant.predictor.posterior
-        live.belief_pub.put(
-            BELIEF.dump(
-                episode=live.episode,
-                tick=live.state["tick"],
-                posterior=posterior.tolist(),
-                predicted=int(np.argmax(posterior)),
-                confidence=0.0,
-                alpha=0.0,
-                status=status,
-            )
-        )
 
     def _finish(self, live: AssistSession, outcome: str) -> Future | None:
         """End the running episode (under live.lock): publish its demonstration, if it has
@@ -604,14 +383,8 @@ class AssistService(ServiceNode):
         if live.over:
             return None
         live.over = True
-        self._belief_over(live, "over")
-        recording = live.recording
-        at_goal = None
-        if outcome == "closed":
-            state = live.state
-            at_goal = live.assistant.goal_at(
-                np.array(state["position"]), np.array(state["orientation"])
-            )
+        live.belief_over("over")
+        at_goal = live.goal_reached() if outcome == "closed" else None
         log.info(
             "user=%s session=%s episode=%d over: %s at_goal=%s ticks=%d",
             live.user,
@@ -619,23 +392,19 @@ class AssistService(ServiceNode):
             live.episode,
             outcome,
             at_goal,
-            recording.ticks,
+            live.recording.ticks,
         )
         return self.courier.episode_over(live, outcome, at_goal)
 
     # --- the robot coming and going ---------------------------------------------------------
 
     def _on_robot_alive(self, sample: zenoh.Sample) -> None:
-        name = str(sample.key_expr)
-        if sample.kind == zenoh.SampleKind.DELETE:
-            self.robots.discard(name)
-            if not self.robots:
-                self._robot_lost()
-        else:
-            was_lost = not self.robots
-            self.robots.add(name)
-            if was_lost and any(s.robot_lost for s in self.sessions.values()):
-                self.workers.submit(self._resume_all)
+        if not self.robot.seen(sample):
+            return
+        if not self.robot.alive:
+            self._robot_lost()
+        elif any(s.robot_lost for s in self.sessions.values()):
+            self.workers.submit(self._resume_all)
 
     # --- the clients' leases ----------------------------------------------------------------
 
@@ -666,23 +435,20 @@ class AssistService(ServiceNode):
         level = logging.WARNING if self.sessions else logging.INFO
         log.log(level, "robot service lost: %d session(s) hold", len(self.sessions))
         for live in list(self.sessions.values()):
-            with live.lock:
-                live.robot_lost = True
-                live.pending = None
+            live.hold()
             self.refuse(
                 ProtocolError("unavailable", "the robot service is gone; the session holds"),
                 keys.session_key(live.user, live.session, "state"),
                 live.user,
                 live.session,
             )
-            self._belief_over(live, "holding")
 
     def _resume_all(self) -> None:
         for live in list(self.sessions.values()):
             if not live.robot_lost:
                 continue
             try:
-                opened = self._open_on_robot(
+                opened = self.robot.open(
                     live.user, live.session, live.options, episode=live.episode, resume=live.state
                 )
             except ProtocolError as error:
@@ -690,11 +456,7 @@ class AssistService(ServiceNode):
                     "user=%s session=%s could not resume: %s", live.user, live.session, error
                 )
                 continue
-            with live.lock:
-                live.state, live.robot_lost, live.last_input = opened["state"], False, None
-                resend = live.clock == "sim" and live.last_command_tick == live.state["tick"]
-                if resend and live.last_command is not None:
-                    live.command_pub.put(live.last_command)
+            live.resume(opened["state"])
             self.count("resumed")
             log.info(
                 "user=%s session=%s resumed at tick %d", live.user, live.session, live.state["tick"]
@@ -703,7 +465,7 @@ class AssistService(ServiceNode):
     def stats(self) -> dict:
         out = super().stats()
         out["sessions"] = [f"{u}/{s}" for u, s in list(self.sessions)]
-        out["robots"] = sorted(self.robots)
+        out["robots"] = sorted(self.robot.alive)
         out["outbox"] = self.outbox.counts()
         return out
 

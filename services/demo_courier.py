@@ -16,19 +16,16 @@ import secrets
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import TYPE_CHECKING
 
 import zenoh
 
 from protocols import keys
 from protocols.messages import DEMO, DEMO_ACK
 from protocols.schema import ProtocolError, dumps
+from services.assist_session import AssistSession
 from services.bus import query
 from services.node import ServiceNode, shown
 from services.outbox import JOURNAL_TICKS, Outbox, journal_bytes
-
-if TYPE_CHECKING:
-    from services.assist import AssistSession
 
 log = logging.getLogger("assist.assist")  # the assist service's lines, as they were
 ACK_TIMEOUT_S = 30.0  # a goal-learner re-fitting a long history may take a while to store
