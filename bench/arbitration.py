@@ -120,7 +120,7 @@ def run_user(job: tuple[int, ArbitrationConfig]) -> dict:
     true_weights = sample_true_weights(strategy, rng)
     tasks = _tasks(rng, config.episodes, config.wrong_starts)
     held_out = _tasks(rng, config.held_out, 0.0)
-    sessions = {mode: _session(params, true_weights, tasks, mode) for mode in MODES}
+    sessions = {mode: run_session(params, true_weights, tasks, mode) for mode in MODES}
     held = [_held_out_episode(params, true_weights, task) for task in held_out]
     for session in sessions.values():
         model = session.pop("model")  # the user's model version at the session's end
@@ -138,7 +138,8 @@ def _goal_of(draw: float, n: int) -> int:
     return min(n - 1, int(draw * n))
 
 
-def _session(params, true_weights, tasks: list[Task], mode: str) -> dict:
+def run_session(params, true_weights, tasks: list[Task], mode: str) -> dict:
+    """One user's session in one mode: its episodes' rows and the model learned at its end."""
     learning = OnlineLearning()
     record = TrackRecord()
     rows = []

@@ -22,7 +22,9 @@ at most t_c0 / 2 (EPISODES + 1 if never: censored, counted), for users whose t_c
 MIN_TC0 (a user read early from the start has nothing to halve). The ratio of the medians,
 without over with, with a bootstrap 95% interval over users. Stubborn users (adaptability 0)
 run the same loop, reports and all, with steps of size 0: the change of mean t_c from pre- to
-post-test per arm, and the changes they chose to try. final_time_s: the post-test's mean
+post-test per arm, and the changes they chose to try. post_tc_gain_over: how much lower the
+learning users' post-test t_c is with feedback than with wrong coaching and than without
+(paired, a bootstrap 95% interval over users). final_time_s: the post-test's mean
 completion time of the learning users, per arm. The style curves are how much of the habit is
 left (sim/learning_users.py, `habit_left`).
 """
@@ -207,6 +209,20 @@ def _ratio_ci(without: np.ndarray, with_: np.ndarray, seed: int) -> float:
     return float(np.percentile(ratios, 2.5))
 
 
+def _paired_gain(other: np.ndarray, with_: np.ndarray, seed: int) -> dict:
+    """How much lower the post-test t_c is with feedback than in another arm (the mean over
+    users of other - with), with a bootstrap 95% interval, users resampled in pairs."""
+    gains = other - with_
+    if len(gains) == 0:
+        return {"mean": None, "ci95": None}
+    rng = np.random.default_rng(seed)
+    means = gains[rng.integers(len(gains), size=(BOOTSTRAP, len(gains)))].mean(axis=1)
+    return {
+        "mean": float(gains.mean()),
+        "ci95": [float(q) for q in np.percentile(means, [2.5, 97.5])],
+    }
+
+
 def summarize(results: list[dict], config: TrainingConfig) -> dict:
     learning = [r for r in results if r["adaptability"] > 0]
     stubborn = [r for r in results if r["adaptability"] == 0]
@@ -217,6 +233,8 @@ def summarize(results: list[dict], config: TrainingConfig) -> dict:
     }
     medians = {arm: float(np.median(halve[arm])) if len(measured) else None for arm in ARMS}
     ratio = medians["without"] / medians["with"] if len(measured) and medians["with"] else None
+
+    post = {arm: np.array([np.mean(r["arms"][arm]["post_tc"]) for r in learning]) for arm in ARMS}
 
     def change(rows, arm):
         return (
@@ -240,9 +258,9 @@ def summarize(results: list[dict], config: TrainingConfig) -> dict:
         "censored": {arm: int(np.sum(halve[arm] > config.episodes)) for arm in ARMS},
         "users_measured": len(measured),
         "tc0_median": float(np.median([r["tc0"] for r in learning])) if learning else None,
-        "post_tc": {
-            arm: float(np.mean([np.mean(r["arms"][arm]["post_tc"]) for r in learning]))
-            for arm in ARMS
+        "post_tc": {arm: float(np.mean(post[arm])) if learning else None for arm in ARMS},
+        "post_tc_gain_over": {
+            arm: _paired_gain(post[arm], post["with"], config.seed) for arm in ARMS if arm != "with"
         },
         "stubborn": {
             "users": len(stubborn),
@@ -354,6 +372,12 @@ def report(figures: dict) -> list[str]:
         f"(changes tried: {by_arm(stubborn['changes_tried'])})",
         f"post-test t_c: {by_arm(figures['post_tc'], '.3f')}  "
         f"(start median {figures['tc0_median']:.3f})",
+        "post-test t_c gain of the feedback (other - with, 95%): "
+        + ", ".join(
+            f"over {arm} {g['mean']:+.3f} [{g['ci95'][0]:+.3f}, {g['ci95'][1]:+.3f}]"
+            for arm, g in figures["post_tc_gain_over"].items()
+            if g["mean"] is not None
+        ),
         f"post-test time s: {by_arm(figures['final_time_s'], '.2f')}  "
         f"(pre-test {figures['pre_time_s']:.2f})",
         *([f"plot: {figures['plot']}"] if "plot" in figures else []),

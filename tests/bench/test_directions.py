@@ -7,6 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from bench.arbitration import Task, run_session
 from bench.learning import LearningConfig, UserJob, record_episode
 from learners.features import DEFAULT_WEIGHTS
 from learners.goal_learning import OnlineLearning, demo_weight, learned_weights
@@ -65,3 +66,18 @@ def test_the_rejection_rule_drops_bent_demos_and_keeps_assisted_clean_ones():
             dropped[assisted].append(weight == 0.0)
     assert dropped["wrong"] and dropped["right"]
     assert np.mean(dropped["wrong"]) > np.mean(dropped["right"]), dropped
+
+
+@pytest.mark.slow
+def test_aggressive_assistance_is_faster_than_timid_where_the_robot_starts_right():
+    """docs/science.md: with these simulated users more assistance is faster, in every cell
+    where the robot's prediction starts right; the same user, tasks and seeds in both."""
+    strategy_rng = np.random.default_rng([CONFIG.seed, 0])
+    params = sample_user("direct", strategy_rng)
+    weights = sample_true_weights("direct", strategy_rng)
+    tasks = [Task("easy", seed, 0.5, False, 0.0, seed + 1) for seed in (101, 202, 303)]
+    total = {
+        mode: sum(e["time_s"] for e in run_session(params, weights, tasks, mode)["episodes"])
+        for mode in ("timid", "aggressive")
+    }
+    assert total["aggressive"] < total["timid"], total

@@ -72,6 +72,12 @@ def test_the_arms_are_paired_and_stubborn_users_run_the_loop_without_moving():
     assert figures["stubborn"]["changes_tried"]["without"] == TINY.episodes
     for per_arm in (figures["post_tc"], figures["final_time_s"], figures["curves"]["tc"]):
         assert set(per_arm) == set(ARMS)
-    per_arm_lines = [line for line in report(figures) if not line.startswith("ratio")]
+    gains = figures["post_tc_gain_over"]
+    assert set(gains) == {"wrong_coaching", "without"}
+    for arm, gain in gains.items():  # one user: the interval is the difference itself
+        difference = figures["post_tc"][arm] - figures["post_tc"]["with"]
+        assert gain["mean"] == pytest.approx(difference) and gain["ci95"] == [gain["mean"]] * 2
+    lines = report(figures)
+    per_arm_lines = [line for line in lines if not line.startswith(("ratio", "post-test t_c gain"))]
     assert len(per_arm_lines) == 4
     assert all(f"{arm} " in line for arm in ARMS for line in per_arm_lines)
