@@ -260,6 +260,7 @@ def test_an_interrupted_demo_leaves_latest_where_it_was_and_prints_no_traceback(
     """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the
     workers run: the run's folder is renamed NAME-interrupted, latest still points at the
     last completed run, and no worker prints its KeyboardInterrupt."""
+    import contextlib
     import os
     import signal
     import time
@@ -273,13 +274,21 @@ def test_an_interrupted_demo_leaves_latest_where_it_was_and_prints_no_traceback(
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # SIGABRT dumps every thread's stack
     )
     deadline = time.monotonic() + 120
     while _pool_workers_ready(proc.pid) < 2:  # both spawned, their SIGINT handling set
         assert time.monotonic() < deadline and proc.poll() is None
         time.sleep(0.1)
     os.killpg(proc.pid, signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
+    try:
+        _, err = proc.communicate(timeout=60)
+    except subprocess.TimeoutExpired:  # seen once on a host loaded 4x over: say where it was
+        os.kill(proc.pid, signal.SIGABRT)
+        _, err = proc.communicate(timeout=30)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # its workers
+        pytest.fail(f"the demo did not stop within 60 s of SIGINT; its threads:\n{err[-8000:]}")
     assert proc.returncode == 130, err
     (run_folder,) = [p for p in tmp_path.iterdir() if p.name not in ("done", "latest")]
     assert run_folder.name.endswith("-interrupted")
