@@ -275,6 +275,9 @@ def test_an_interrupted_demo_leaves_latest_where_it_was_and_prints_no_traceback(
         text=True,
         start_new_session=True,
         env={**os.environ, "PYTHONFAULTHANDLER": "1"},  # SIGABRT dumps every thread's stack
+        # as from a terminal: a suite started in the background by a script (no job control)
+        # inherits SIGINT ignored, and so would the demo, which then rightly runs on
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     deadline = time.monotonic() + 120
     while _pool_workers_ready(proc.pid) < 2:  # both spawned, their SIGINT handling set
@@ -283,7 +286,7 @@ def test_an_interrupted_demo_leaves_latest_where_it_was_and_prints_no_traceback(
     os.killpg(proc.pid, signal.SIGINT)
     try:
         _, err = proc.communicate(timeout=60)
-    except subprocess.TimeoutExpired:  # seen once on a host loaded 4x over: say where it was
+    except subprocess.TimeoutExpired:  # say where it was
         os.kill(proc.pid, signal.SIGABRT)
         _, err = proc.communicate(timeout=30)
         with contextlib.suppress(ProcessLookupError):
