@@ -16,6 +16,8 @@ The corrupted run: the same kind of users, with 30% of their demos made under ag
 assistance that starts out sure of a wrong goal (prior 0.9 on it); the user fights it to
 their goal, and the path is bent. The learner learns from those demos once with the
 rejection rule (learners/goal_learning.py) and once taking every demo that reached a goal.
+The rule is judged by how each demo started (`rejection`) and by its path (`rejection.by_path`:
+bent if it lies farther from the user's unassisted path than the user's own second try).
 """
 
 from __future__ import annotations
@@ -98,20 +100,26 @@ def accuracy(
 ASSISTED = ("alone", "wrong", "right")  # how a recorded episode is assisted
 
 
-def record_episode(job: UserJob, kind: int, k: int, params, weights, assisted: str = "alone"):
+def record_episode(
+    job: UserJob, kind: int, k: int, params, weights, assisted: str = "alone", retry: int = 0
+):
     """One recorded episode of the user: (scene, demo). `assisted` "alone": no assistance;
     "wrong": aggressive assistance that starts out sure of another goal (the robot bends the
-    path); "right": aggressive assistance that starts out sure of the user's goal (a clean
-    demo made with the robot leading, which the rejection rule should keep)."""
+    path); "right": aggressive assistance that starts out sure of the user's goal (made with
+    the robot leading, which the rejection rule should keep where it leaves the path clean).
+    `retry` > 0: the same scene and goal with the user's input noise drawn afresh, the user's
+    own second try."""
     if assisted not in ASSISTED:
         raise ValueError(f"assisted is one of {ASSISTED}, got {assisted!r}")
-    rng = np.random.default_rng(_episode_seed(job, kind, k))
+    seed = _episode_seed(job, kind, k)
+    rng = np.random.default_rng(seed)
     world = open_world(int(rng.integers(2**31)), job.config.scenes)
     try:
         scene = world.scene
         n = len(scene.objects)
         goal = int(rng.integers(n))
-        user = WeightedUser(params, scene, goal, rng, weights, world.control_dt)
+        noise = np.random.default_rng([seed, retry]) if retry else rng
+        user = WeightedUser(params, scene, goal, noise, weights, world.control_dt)
         prior, arbitration = None, ARBITRATION_MODES["none"]  # the user alone
         if assisted != "alone":
             sure = goal
@@ -128,6 +136,33 @@ def record_episode(job: UserJob, kind: int, k: int, params, weights, assisted: s
     demo["goal"] = goal
     demo["route"] = user.shape
     return scene, demo
+
+
+def path_deviation(positions: np.ndarray, reference: np.ndarray, points: int = 50) -> float:
+    """Mean distance (m) between two hand paths at equal fractions of their length: how far a
+    demo's path lies from the user's own, whatever the speeds along them."""
+
+    def resampled(path: np.ndarray) -> np.ndarray:
+        path = np.asarray(path, dtype=float)
+        length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+        at = np.linspace(0.0, length[-1], points)
+        return np.stack([np.interp(at, length, path[:, i]) for i in range(path.shape[1])], 1)
+
+    return float(np.mean(np.linalg.norm(resampled(positions) - resampled(reference), axis=1)))
+
+
+def path_labels(job: UserJob, demos: list, params, weights) -> tuple[list[float], list[float]]:
+    """Each demo's ground truth, by its path rather than by how the robot started: its
+    distance from the same user's unassisted episode (same seed: scene, goal, noise), and the
+    user's own noise floor, the distance of a second try alone (noise drawn afresh) from the
+    first. A demo no farther from the user's path than their own second try is clean."""
+    deviation, floor = [], []
+    for k, (_, demo) in enumerate(demos):
+        alone = record_episode(job, 2, k, params, weights)[1]["position"]
+        again = record_episode(job, 2, k, params, weights, retry=1)[1]["position"]
+        deviation.append(round(path_deviation(demo["position"], alone), 4))
+        floor.append(round(path_deviation(again, alone), 4))
+    return deviation, floor
 
 
 def wire_demo(demo: dict, scene, user: str, episode: int) -> dict:
@@ -226,6 +261,7 @@ def run_user(job: UserJob) -> dict:
             out["bent"] = sorted(bent)
             out["kept"] = timings["kept"]
             out["at_a_goal"] = [d["at_goal"] is not None for _, d in demos]
+            out["deviation_m"], out["noise_floor_m"] = path_labels(job, demos, params, true_weights)
         else:
             curve, served = _learn(job, demos, store, True, timings)
             out["after"] = {str(k): score(curve[k]) for k in CHECKPOINTS if k <= config.demos}
@@ -314,27 +350,36 @@ def summarize(results: list[dict]) -> dict:
 
 def rejection_rates(corrupted: list[dict]) -> dict:
     """The rejection rule judged both ways, over every corrupted-run demo that reached a goal
-    (one that reached none teaches nothing, whatever the rule): the share of clean demos
-    (aggressive assistance sure of the user's goal) it drops, and of bent ones (sure of
-    another goal); and the shares it halves."""
-    clean, bent = [], []
-    for r in corrupted:
-        for k, weight in enumerate(r["kept"]):
-            if r["at_a_goal"][k]:
-                (bent if k in r["bent"] else clean).append(weight)
-    clean, bent = np.array(clean), np.array(bent)
+    (one that reached none teaches nothing, whatever the rule): the share of clean demos it
+    drops, and of bent ones; and the shares it halves. Top level, as the issue defines them:
+    clean = aggressive assistance sure of the user's goal, bent = sure of another. `by_path`:
+    by each demo's ground truth, clean = its path no farther from the user's unassisted one
+    than the user's own second try (`path_labels`)."""
 
-    def share(values: np.ndarray, weight: float) -> float | None:
-        return round(float(np.mean(values == weight)), 3) if len(values) else None
+    def rates(is_bent) -> dict:
+        clean, bent = [], []
+        for r in corrupted:
+            for k, weight in enumerate(r["kept"]):
+                if r["at_a_goal"][k]:
+                    (bent if is_bent(r, k) else clean).append(weight)
+        clean, bent = np.array(clean), np.array(bent)
 
-    return {
-        "false_positive_rate": share(clean, 0.0),
-        "true_positive_rate": share(bent, 0.0),
-        "clean_halved": share(clean, 0.5),
-        "bent_halved": share(bent, 0.5),
-        "clean_demos": len(clean),
-        "bent_demos": len(bent),
-    }
+        def share(values: np.ndarray, weight: float) -> float | None:
+            return round(float(np.mean(values == weight)), 3) if len(values) else None
+
+        return {
+            "false_positive_rate": share(clean, 0.0),
+            "true_positive_rate": share(bent, 0.0),
+            "clean_halved": share(clean, 0.5),
+            "bent_halved": share(bent, 0.5),
+            "clean_demos": len(clean),
+            "bent_demos": len(bent),
+        }
+
+    out = rates(lambda r, k: k in r["bent"])
+    if all("deviation_m" in r for r in corrupted):
+        out["by_path"] = rates(lambda r, k: r["deviation_m"][k] > r["noise_floor_m"][k])
+    return out
 
 
 def run(config: LearningConfig = LearningConfig(), progress=None) -> tuple[dict, list[dict]]:

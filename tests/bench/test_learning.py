@@ -9,7 +9,9 @@ from bench.learning import (
     LearningConfig,
     UserJob,
     accuracy,
+    path_deviation,
     plot,
+    record_episode,
     rejection_rates,
     run_user,
     summarize,
@@ -17,6 +19,7 @@ from bench.learning import (
 from learners.features import DEFAULT_WEIGHTS
 from learners.geometry import hand_orientation
 from sim.scenes import make_scene
+from sim.users import sample_true_weights, sample_user
 
 TINY = LearningConfig(users=1, demos=3, held_out=1, workers=1)
 
@@ -62,6 +65,44 @@ def test_the_rejection_rule_is_judged_on_clean_and_bent_demos_that_reached_a_goa
     assert rates["clean_demos"] == 4 and rates["bent_demos"] == 1  # demo 3 reached no goal
     assert rates["false_positive_rate"] == 0.25 and rates["clean_halved"] == 0.25
     assert rates["true_positive_rate"] == 1.0 and rates["bent_halved"] == 0.0
+
+
+def test_the_rejection_rule_is_judged_by_path_against_the_users_own_second_try():
+    rows = [
+        {
+            "kept": [1.0, 0.0, 0.0],
+            "bent": [1],
+            "at_a_goal": [True, True, True],
+            "deviation_m": [0.01, 0.2, 0.02],
+            "noise_floor_m": [0.03, 0.03, 0.03],
+        }
+    ]
+    by_path = rejection_rates(rows)["by_path"]
+    assert by_path["clean_demos"] == 2 and by_path["bent_demos"] == 1
+    assert by_path["false_positive_rate"] == 0.5 and by_path["true_positive_rate"] == 1.0
+    assert "by_path" not in rejection_rates(
+        [{k: rows[0][k] for k in ("kept", "bent", "at_a_goal")}]
+    )
+
+
+def test_path_deviation_is_the_distance_at_equal_fractions_of_length_whatever_the_speed():
+    line = np.linspace([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], 11)
+    slow_then_fast = np.array([[x**2, 0.0, 0.0] for x in np.linspace(0, 1, 40)])
+    assert path_deviation(slow_then_fast, line) < 1e-3
+    assert path_deviation(line + np.array([0.0, 0.05, 0.0]), line) == pytest.approx(0.05)
+
+
+def test_a_second_try_keeps_the_scene_and_goal_and_draws_the_noise_afresh(results):
+    job = UserJob("around", 0, True, TINY)
+    rng = np.random.default_rng(0)
+    params = sample_user("around", rng)
+    weights = sample_true_weights("around", rng)
+    scene, first = record_episode(job, 2, 0, params, weights)
+    again_scene, again = record_episode(job, 2, 0, params, weights, retry=1)
+    assert scene.to_dict() == again_scene.to_dict() and first["goal"] == again["goal"]
+    assert not np.allclose(first["user_twist"][:50], again["user_twist"][:50])
+    corrupted = results[1]
+    assert len(corrupted["deviation_m"]) == len(corrupted["noise_floor_m"]) == TINY.demos
 
 
 def test_figures_and_plot(results, tmp_path):
