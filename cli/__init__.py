@@ -9,6 +9,7 @@ assist simulate --users 2     # simulated users as Zenoh clients of running serv
 assist drive --user alice     # teleoperate from the keyboard: the prediction, feedback
 assist guess --user alice     # guess the robot's goal: it learns how you read motion
 assist view --user alice --session S   # watch a running session in a window
+assist ui                     # the browser pages: participants drive and guess; experimenter
 assist router                 # a Zenoh router (for services and clients in client mode)
 assist serve robot            # one service in the foreground (assist up runs them all)
 assist models list            # every user's current model in the store
@@ -37,6 +38,7 @@ from cli import (
     serve,
     simulate,
     status,
+    ui,
     up,
     view,
 )
@@ -50,6 +52,7 @@ COMMANDS = (
     simulate,
     drive,
     guess,
+    ui,
     view,
     router,
     models,

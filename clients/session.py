@@ -13,6 +13,7 @@ from protocols import keys
 from protocols.messages import (
     EPISODE_START,
     EPISODE_STARTED,
+    INPUT,
     MODEL,
     SESSION_END,
     SESSION_ENDED,
@@ -101,6 +102,12 @@ class SessionClient:
     def send(self, command: UserInput, tick: int | None = None, sent_ns: int | None = None):
         """One input (`tick`: the state it answers, on the simulated clock)."""
         self._input.put(command.message(tick, sent_ns, self._sent))
+        self._sent += 1
+
+    def send_message(self, fields: dict) -> None:
+        """One input given as the fields of an `assist.input/1` already checked (a page's),
+        numbered as `send` numbers its own."""
+        self._input.put(INPUT.dump(**{**fields, "seq": self._sent}))
         self._sent += 1
 
     def _after(self) -> dict:

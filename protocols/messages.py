@@ -413,6 +413,15 @@ GUESSING_STARTED = Schema(
         "snippet": Field("object", item=SNIPPET),
     },
 )
+CAMERA = Schema(  # where a person watched from: a page's fixed view, stored with the answer
+    "camera",
+    0,
+    {
+        "position": Field("vector", length=3, low=-10.0, high=10.0),  # m, base frame
+        "target": Field("vector", length=3, low=-10.0, high=10.0),  # m, where it looks
+        "fov": Field("number", low=10.0, high=120.0),  # vertical, degrees
+    },
+)
 GUESS = Schema(
     "assist.guess",
     1,
@@ -424,6 +433,7 @@ GUESS = Schema(
         # a press-when-sure snippet's answer: when the user stopped it (s into the motion,
         # at most its stop_s); given for those snippets only
         "pressed_at": Field("number", required=False, low=0.0),
+        "camera": Field("object", item=CAMERA, required=False),  # the view it was seen from
     },
 )
 GUESS_REPLY = Schema(

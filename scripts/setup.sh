@@ -36,3 +36,20 @@ if [ ! -f "$STAMP" ] || ! cmp -s pyproject.toml "$STAMP"; then
   quietly python -m pip install -e ".[dev]"
   cp pyproject.toml "$STAMP"
 fi
+# the browser pages' scripts (three.js and its URDF loader, pinned by ui/package-lock.json),
+# from the npm registry: `assist ui` serves them from here, never from a CDN
+UI_STAMP=ui/node_modules/.installed-lock
+if command -v npm >/dev/null; then
+  if [ ! -f "$UI_STAMP" ] || ! cmp -s ui/package-lock.json "$UI_STAMP"; then
+    quietly npm ci --prefix ui --no-audit --no-fund
+    cp ui/package-lock.json "$UI_STAMP"
+  fi
+else
+  echo "setup: npm not found: assist ui cannot serve its pages (install node and npm)" >&2
+fi
+# Debian's headless Chromium, which the browser tests drive with Playwright (as root only)
+if ! command -v chromium >/dev/null && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+  apt-get install -y -q chromium >>"$LOG" 2>&1 \
+    || { apt-get update -q >>"$LOG" 2>&1 && apt-get install -y -q chromium >>"$LOG" 2>&1; } \
+    || echo "setup: chromium could not be installed: the browser tests will be skipped" >&2
+fi

@@ -303,7 +303,11 @@ class LegibilityService(StoreWorker):
                 "user": user,
                 "session": session,
                 "query_index": index,
-                "query": {**query.describe(), "scene_seed": running.pool.scene.seed},
+                "query": {
+                    **query.describe(),
+                    "scene_seed": running.pool.scene.seed,
+                    "camera": guess.get("camera"),  # where the person watched from, if given
+                },
                 "features": features,
                 "answer": answer,
                 "confidence": guess["confidence"],

@@ -61,6 +61,7 @@ def _imports(package: str) -> dict[str, set[str]]:
         ("sim", {"services", "clients", "cli", "bench", "zenoh"}),
         ("clients", {"cli", "bench"}),
         ("services", {"clients", "cli", "bench"}),
+        ("ui", {"cli", "bench", "learners", "sim"}),
     ],
 )
 def test_imports_point_down_only(package, forbidden):

@@ -1,0 +1,96 @@
+"""assist ui: the web pages for participants and experimenters, on the running services.
+
+assist ui                        # http://127.0.0.1:8470/ and /experimenter
+assist ui --port 9000
+assist ui --bind 0.0.0.0 --public   # other machines may connect: anyone can drive
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from cli.args import integer, number
+from services.bus import add_zenoh_flags
+
+NAME = "ui"
+HELP = "serve the browser pages: drive, guess and feedback for participants; an experimenter's page"
+DEFAULT_PORT = 8470
+DESCRIPTION = (
+    "Serve the participant's page (/ : a 3D view of the robot, driving with the keys of "
+    "`assist drive` or a gamepad, guessing where the robot reaches, the feedback after each "
+    "episode) and the experimenter's page (/experimenter: set up a participant's session, "
+    "see the services and a participant's history). It is one more client of the running "
+    "services (`assist up`), adds no learning, and serves everything the pages load from "
+    "this machine. It listens on loopback unless --bind names another address, which needs "
+    "--public as well: nothing authenticates a page yet. Ctrl-C stops it."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--port",
+        type=integer(0, 65535),
+        default=DEFAULT_PORT,
+        help=f"port ({DEFAULT_PORT}; 0: any)",
+    )
+    parser.add_argument("--bind", default="127.0.0.1", help="address to listen on (127.0.0.1)")
+    parser.add_argument(
+        "--public", action="store_true", help="allow --bind beyond loopback (prints a warning)"
+    )
+    parser.add_argument(
+        "--timeout",
+        type=number(0.0, strict=True),
+        default=10.0,
+        help="seconds to wait for the services (10)",
+    )
+    add_zenoh_flags(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    import asyncio
+
+    import zenoh
+
+    from clients.session import wait_for_services
+    from protocols.schema import ProtocolError
+    from services.bus import DEFAULT_CONNECT, zenoh_config
+    from ui.server import check_bind, serve, vendor_missing
+
+    try:
+        check_bind(args.bind, args.public)
+    except ValueError as error:
+        print(f"assist ui: {error}", file=sys.stderr)
+        return 2
+    missing = vendor_missing()
+    if missing:
+        print(
+            f"assist ui: the pages' scripts are not installed ({', '.join(missing)}); "
+            "run bash scripts/setup.sh",
+            file=sys.stderr,
+        )
+        return 1
+    if args.public:
+        print(
+            f"assist ui: WARNING: listening on {args.bind}, beyond this machine; anyone who "
+            "reaches the port can drive the robot and read every participant's history",
+            file=sys.stderr,
+        )
+    with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as zsession:
+        try:
+            wait_for_services(zsession, timeout=args.timeout)
+        except ProtocolError as error:
+            print(f"assist ui: {error.message} (start them with `assist up`)", file=sys.stderr)
+            return 2
+
+        def ready(url: str) -> None:
+            print(f"participants: {url}?user=NAME   experimenter: {url}experimenter", flush=True)
+
+        try:
+            asyncio.run(serve(zsession, args.bind, args.port, ready))
+        except OSError as error:
+            print(f"assist ui: cannot listen on {args.bind}:{args.port}: {error}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print("assist ui: stopped", file=sys.stderr)
+    return 0

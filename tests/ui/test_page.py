@@ -1,0 +1,172 @@
+"""`assist ui`'s websocket as a forger would use it: every refusal names what was wrong, on
+the page, as the wire would; nothing reaches another user's keys. Real services, a real
+Zenoh session, a real aiohttp server on a bound port."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+
+import pytest
+from aiohttp.test_utils import TestClient, TestServer
+
+from protocols.ui import MAX_FRAME_BYTES
+from ui.server import UiServer, check_bind
+
+
+async def _next(ws, want, timeout: float = 30.0) -> dict:
+    """The next message from the server for which `want(message)` holds."""
+    deadline = asyncio.get_running_loop().time() + timeout
+    while True:
+        left = deadline - asyncio.get_running_loop().time()
+        message = json.loads((await ws.receive(timeout=max(left, 0.01))).data)
+        if want(message):
+            return message
+
+
+def _reply(request_id: int):
+    return lambda m: m["schema"] == "ui.reply/1" and m["id"] == request_id
+
+
+def _event(topic: str):
+    return lambda m: m["schema"] == "ui.event/1" and m["topic"] == topic
+
+
+def _run(zsession, script) -> None:
+    async def main():
+        server = UiServer(zsession)
+        async with TestServer(server.app) as http, TestClient(http) as client:
+            await script(client, server)
+
+    asyncio.run(main())
+
+
+async def _participant(client, user: str):
+    ws = await client.ws_connect("/ws")
+    await ws.send_str(json.dumps({"schema": "ui.hello/1", "role": "participant", "user": user}))
+    welcome = await _next(ws, _event("welcome"))
+    assert welcome["body"]["user"] == user
+    return ws
+
+
+async def _request(ws, request_id: int, body) -> dict:
+    await ws.send_str(json.dumps({"schema": "ui.request/1", "id": request_id, "body": body}))
+    return await _next(ws, _reply(request_id))
+
+
+def test_a_page_binds_to_one_user_once_and_refuses_before_its_hello(zsession):
+    async def script(client, server):
+        ws = await client.ws_connect("/ws")
+        refused = await _request(ws, 0, {"schema": "assist.session.end/1"})
+        assert not refused["ok"] and refused["body"]["code"] == "wrong_schema"
+        assert (await _next(ws, _event("error")))["body"] == refused["body"]  # shown too
+        await ws.send_str('{"schema":"ui.hello/1","role":"participant","user":"a b"}')
+        error = await _next(ws, _event("error"))
+        assert error["body"]["code"] == "bad_key"
+        await ws.send_str('{"schema":"ui.hello/1","role":"participant","user":"ui-carol"}')
+        await _next(ws, _event("welcome"))
+        await ws.send_str('{"schema":"ui.hello/1","role":"participant","user":"ui-alice"}')
+        error = await _next(ws, _event("error"))
+        assert error["body"]["code"] == "wrong_schema" and "fixed" in error["body"]["message"]
+        assert [p.user for p in server.pages] == ["ui-carol"]
+
+    _run(zsession, script)
+
+
+def test_forged_frames_are_refused_with_the_reason_and_the_session_goes_on(zsession):
+    async def script(client, server):
+        ws = await _participant(client, "ui-dave")
+        started = await _request(ws, 0, {"schema": "assist.session.start/1", "seed": 1})
+        assert started["ok"], started
+        assert started["body"]["camera"]["fov"] > 0
+        session = started["body"]["session"]
+        # a NaN twist: JSON has no NaN, so the frame is refused before anything is sent
+        await ws.send_str(
+            '{"schema":"ui.request/1","id":1,"body":{"schema":"assist.input/1","linear":[NaN,0,0]}}'
+        )
+        assert (await _next(ws, _event("error")))["body"]["code"] == "not_finite"
+        # another user's session: a page cannot name a user, so the field is unknown
+        forged = {"schema": "assist.input/1", "linear": [0.1, 0, 0], "user": "ui-alice"}
+        assert (await _request(ws, 2, forged))["body"]["code"] == "wrong_schema"
+        # a wire message a page has no business sending
+        command = {"schema": "assist.command/1", "episode": 0, "tick": 0, "twist": [0] * 6}
+        assert (await _request(ws, 3, command))["body"]["code"] == "wrong_schema"
+        # past the robot's input range: refused, not clamped
+        fast = {"schema": "assist.input/1", "linear": [5.0, 0, 0]}
+        assert (await _request(ws, 4, fast))["body"]["code"] == "out_of_range"
+        # an oversized frame
+        await ws.send_str(json.dumps({"pad": "x" * (MAX_FRAME_BYTES + 10)}))
+        oversized = await _next(ws, _event("error"))
+        assert oversized["body"]["code"] == "out_of_range"
+        # a guess for a snippet not shown: no guessing session on this page
+        guess = {"schema": "assist.guess/1", "query": 7, "goal": 0}
+        assert (await _request(ws, 5, guess))["body"]["code"] == "unknown_session"
+        # and the page still drives its own session
+        move = json.dumps(
+            {
+                "schema": "ui.request/1",
+                "id": 6,
+                "body": {"schema": "assist.input/1", "linear": [0.1, 0, 0]},
+            }
+        )
+        for _ in range(40):
+            await ws.send_str(move)
+            await asyncio.sleep(0.01)
+        belief = await _next(ws, _event("belief"))
+        assert belief["body"]["episode"] == 0
+        state = await _next(ws, _event("state"))
+        assert state["body"]["position"][0] > started["body"]["state"]["position"][0]
+        assert server.pages and next(iter(server.pages)).drive.session == session
+        ended = await _request(ws, 7, {"schema": "assist.session.end/1"})
+        assert ended["ok"] and ended["body"]["session"] == session
+
+    _run(zsession, script)
+
+
+def test_input_after_the_episode_is_over_comes_back_as_the_services_own_error(zsession):
+    async def script(client, server):
+        ws = await _participant(client, "ui-erin")
+        assert (await _request(ws, 0, {"schema": "assist.session.start/1"}))["ok"]
+        move = {"schema": "assist.input/1", "linear": [0.1, 0, 0]}
+        close = {"schema": "assist.input/1", "linear": [0, 0, 0], "close": True}
+        for body in [move] * 10 + [close]:  # an episode with no input before its close has no demo
+            await ws.send_str(json.dumps({"schema": "ui.request/1", "id": 1, "body": body}))
+            await asyncio.sleep(0.01)
+        demo = await _next(ws, _event("demo"))
+        assert demo["body"]["outcome"] == "closed" and "position" not in demo["body"]
+        late = {"schema": "assist.input/1", "linear": [0.1, 0, 0]}
+        await ws.send_str(json.dumps({"schema": "ui.request/1", "id": 2, "body": late}))
+        error = await _next(ws, _event("error"))
+        assert error["body"]["code"] == "episode_over" and error["body"]["service"] == "assist"
+
+    _run(zsession, script)
+
+
+def test_the_experimenter_assigns_a_session_that_the_participants_page_is_told_of(zsession):
+    async def script(client, server):
+        participant = await _participant(client, "ui-frank")
+        experimenter = await client.ws_connect("/ws")
+        await experimenter.send_str('{"schema":"ui.hello/1","role":"experimenter"}')
+        await _next(experimenter, _event("welcome"))
+        assign = {"schema": "ui.assign/1", "user": "ui-frank", "seed": 3, "episodes": 2}
+        reply = await _request(experimenter, 0, assign)
+        assert reply["ok"] and reply["body"]["pages"] == 1
+        told = await _next(participant, _event("assignment"))
+        assert told["body"]["seed"] == 3 and told["body"]["task"] == "drive"
+        status = await _request(experimenter, 1, {"schema": "ui.status/1"})
+        assert {"robot", "assist"} <= status["body"]["services"].keys()
+        assert {"user": "ui-frank", "session": None} in status["body"]["pages"]
+        history = await _request(experimenter, 2, {"schema": "ui.history/1", "user": "ui-frank"})
+        assert history["ok"] and history["body"]["models"] == []
+        bad = await _request(experimenter, 3, {"schema": "ui.assign/1", "user": "../x"})
+        assert bad["body"]["code"] == "bad_key"
+
+    _run(zsession, script)
+
+
+@pytest.mark.parametrize("host", ["0.0.0.0", "192.0.2.1", "::"])
+def test_a_bind_beyond_loopback_needs_public(host):
+    with pytest.raises(ValueError, match="--public"):
+        check_bind(host, public=False)
+    check_bind(host, public=True)
+    check_bind("127.0.0.1", public=False)

@@ -1,0 +1,183 @@
+"""`assist ui`'s web server: the pages, their scripts and the robot's meshes over HTTP, and one
+websocket per page (aiohttp). Everything a page needs is served from this machine: three.js
+and its URDF loader from the setup script's npm install, the Panda from pybullet_data.
+
+Each websocket is one Page (ui/page.py) on the server's one Zenoh session. Zenoh's
+callbacks hand events to the page's queue from their own threads; queries run in worker
+threads so that one page's slow query (a new guessing scene takes ~20 s) holds up no
+other page.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+from pathlib import Path
+
+import pybullet_data
+import zenoh
+from aiohttp import WSMsgType, web
+
+from protocols.schema import ProtocolError, loads
+from protocols.ui import EVENT, MAX_FRAME_BYTES, REPLY, REQUEST
+from ui.page import Page, error_body
+
+log = logging.getLogger("assist.ui")
+
+HERE = Path(__file__).parent
+STATIC = HERE / "static"
+NODE_MODULES = HERE / "node_modules"
+VENDOR = {  # what of the npm install a page may load: /vendor/<name>/...
+    "three": NODE_MODULES / "three",
+    "urdf-loader": NODE_MODULES / "urdf-loader" / "src",
+}
+ROBOT = Path(pybullet_data.getDataPath()) / "franka_panda"
+QUEUE_LIMIT = 512  # events waiting for a slow page; past it, states are dropped (newest wins)
+LOOPBACK = ("127.0.0.1", "::1", "localhost")
+
+
+def vendor_missing() -> list[str]:
+    """The npm packages the pages need that are not installed (scripts/setup.sh installs
+    them); empty when all are."""
+    return [name for name, path in VENDOR.items() if not path.is_dir()]
+
+
+def _event(topic: str, body_json: str) -> str:
+    return f'{{"schema":"{EVENT.id}","topic":{json.dumps(topic)},"body":{body_json}}}'
+
+
+def _reply(request_id: int, ok: bool, body) -> str:
+    return json.dumps({"schema": REPLY.id, "id": request_id, "ok": ok, "body": body})
+
+
+class UiServer:
+    """The app, its Zenoh session and the experimenter's assignments (user -> session
+    settings, kept while the server runs)."""
+
+    def __init__(self, zsession: zenoh.Session):
+        self.zenoh = zsession
+        self.assignments: dict[str, dict] = {}
+        self.pages: set[Page] = set()
+        self.app = web.Application(client_max_size=MAX_FRAME_BYTES)
+        self.app.router.add_get("/", self._participant)
+        self.app.router.add_get("/experimenter", self._experimenter)
+        self.app.router.add_get("/ws", self._websocket)
+        self.app.router.add_get("/health", self._health)
+        self.app.router.add_static("/static/", STATIC)
+        self.app.router.add_static("/robot/", ROBOT)
+        for name, path in VENDOR.items():
+            if path.is_dir():
+                self.app.router.add_static(f"/vendor/{name}/", path)
+
+    async def _participant(self, request: web.Request) -> web.FileResponse:
+        return web.FileResponse(STATIC / "participant.html")
+
+    async def _experimenter(self, request: web.Request) -> web.FileResponse:
+        return web.FileResponse(STATIC / "experimenter.html")
+
+    async def _health(self, request: web.Request) -> web.Response:
+        return web.json_response({"pages": len(self.pages), "missing": vendor_missing()})
+
+    async def _websocket(self, request: web.Request) -> web.WebSocketResponse:
+        # frames past the limit are read whole (up to 16x) so the page can be told, not cut
+        ws = web.WebSocketResponse(max_msg_size=16 * MAX_FRAME_BYTES, heartbeat=20.0)
+        await ws.prepare(request)
+        loop = asyncio.get_running_loop()
+        queue: asyncio.Queue[str] = asyncio.Queue()
+
+        def emit(topic: str, body_json: str) -> None:  # from Zenoh's threads
+            loop.call_soon_threadsafe(_offer, queue, topic, _event(topic, body_json))
+
+        page = Page(self.zenoh, emit, self.assignments)
+        self.pages.add(page)
+        writer = asyncio.create_task(_write(ws, queue))
+        try:
+            async for frame in ws:
+                if frame.type != WSMsgType.TEXT:
+                    break
+                await self._frame(page, frame.data, queue)
+        finally:
+            self.pages.discard(page)
+            writer.cancel()
+            await asyncio.to_thread(page.close)
+        return ws
+
+    async def _frame(self, page: Page, text: str, queue: asyncio.Queue) -> None:
+        """One frame from a page: its hello, an experimenter's request or a wire message. A
+        refusal is an error event, and the request's reply too where its id could be read."""
+        request_id = None
+        try:
+            if len(text.encode("utf-8")) > MAX_FRAME_BYTES:
+                raise ProtocolError("out_of_range", f"a frame is at most {MAX_FRAME_BYTES} bytes")
+            message = loads(text)
+            if isinstance(message, dict) and message.get("schema", "").startswith("ui.hello"):
+                welcome = page.hello(message)
+                if page.role == "experimenter":
+                    welcome["assignments"] = self.assignments
+                queue.put_nowait(_event("welcome", json.dumps(welcome)))
+                return
+            request = REQUEST.validate(message)
+            request_id = request["id"]
+            body = request["body"]
+            if page.role == "experimenter":
+                reply = await asyncio.to_thread(self._experimenter_request, body)
+            elif isinstance(body, dict) and body.get("schema") == "assist.input/1":
+                reply = page.handle(body)  # a put: no wait, no reply
+            else:
+                reply = await asyncio.to_thread(page.handle, body)
+            if reply is not None:
+                queue.put_nowait(_reply(request_id, True, reply))
+        except ProtocolError as error:
+            log.info("page refused user=%r code=%s", page.user, error.code)
+            body = error_body(error)
+            if request_id is not None:
+                queue.put_nowait(_reply(request_id, False, body))
+            queue.put_nowait(_event("error", json.dumps(body)))
+
+    def _experimenter_request(self, body) -> dict:
+        from ui.experimenter import handle
+
+        return handle(self, body)
+
+
+def _offer(queue: asyncio.Queue, topic: str, text: str) -> None:
+    """Queue an event; a page that falls behind loses old states, never replies or errors."""
+    if topic == "state" and queue.qsize() >= QUEUE_LIMIT:
+        return
+    queue.put_nowait(text)
+
+
+async def _write(ws: web.WebSocketResponse, queue: asyncio.Queue) -> None:
+    with contextlib.suppress(ConnectionResetError, asyncio.CancelledError):
+        while True:
+            text = await queue.get()
+            if ws.closed:
+                return
+            await ws.send_str(text)
+
+
+def check_bind(host: str, public: bool) -> None:
+    """Loopback unless asked: a page drives a robot, and nothing here authenticates yet."""
+    if host not in LOOPBACK and not public:
+        raise ValueError(
+            f"--bind {host} listens beyond this machine; add --public to mean it "
+            "(anyone who reaches the port can drive the robot)"
+        )
+
+
+async def serve(zsession: zenoh.Session, host: str, port: int, ready=None) -> None:
+    """Serve until cancelled; `ready(url)` once listening (port 0: the port bound)."""
+    server = UiServer(zsession)
+    runner = web.AppRunner(server.app, access_log=None)
+    await runner.setup()
+    site = web.TCPSite(runner, host, port, reuse_address=False)
+    await site.start()
+    bound = site._server.sockets[0].getsockname()[1]  # type: ignore[union-attr]
+    if ready is not None:
+        ready(f"http://{'[' + host + ']' if ':' in host else host}:{bound}/")
+    try:
+        await asyncio.Event().wait()
+    finally:
+        await runner.cleanup()

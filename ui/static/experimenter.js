@@ -1,0 +1,103 @@
+// The experimenter's page: set up a participant's session, watch the services, read a
+// participant's stored models and feedback (through `assist ui`, docs/ui.md).
+import { drawTrend } from "/static/charts.js";
+import { Link } from "/static/link.js";
+
+const $ = (id) => document.getElementById(id);
+const page = { status: null, history: null, assigned: null, errors: [] };
+window.assistPage = page;
+
+function showError(body) {
+  const text = body && body.message ? `${body.code}: ${body.message}` : String(body);
+  page.errors.push(text);
+  $("errors").textContent = text;
+}
+
+function cells(row, values) {
+  const tr = document.createElement("tr");
+  for (const value of values) {
+    const td = document.createElement("td");
+    td.textContent = value;
+    tr.appendChild(td);
+  }
+  row.appendChild(tr);
+}
+
+const link = new Link({ role: "experimenter" });
+link.on("welcome", () => {
+  $("connection").textContent = "connected";
+  refresh();
+  setInterval(refresh, 3000);
+});
+link.on("error", showError);
+link.on("closed", () => ($("connection").textContent = "disconnected"));
+
+async function refresh() {
+  try {
+    const status = await link.request({ schema: "ui.status/1" });
+    page.status = status;
+    const services = $("services").querySelector("tbody");
+    services.innerHTML = "";
+    for (const [name, info] of Object.entries(status.services)) {
+      const stats = info.stats || {};
+      const sessions = Array.isArray(stats.sessions) ? stats.sessions.length : "";
+      const up = stats.uptime_s === undefined ? "" : `${Math.round(stats.uptime_s)} s`;
+      cells(services, [name, info.instances.length, sessions, up]);
+    }
+    const pages = $("pages").querySelector("tbody");
+    pages.innerHTML = "";
+    for (const p of status.pages) cells(pages, [p.user, p.session || "(not started)"]);
+  } catch (error) {
+    showError(error);
+  }
+}
+
+$("assign").onsubmit = async (event) => {
+  event.preventDefault();
+  const form = new FormData(event.target);
+  const body = { schema: "ui.assign/1", user: form.get("user"), task: form.get("task"),
+    seed: Number(form.get("seed")), difficulty: form.get("difficulty"),
+    arbitration: form.get("arbitration"), policy: form.get("policy"),
+    episodes: Number(form.get("episodes")), queries: Number(form.get("queries")),
+    press: form.get("press") === "on" };
+  try {
+    const reply = await link.request(body);
+    page.assigned = reply;
+    const url = `${location.origin}/?user=${encodeURIComponent(body.user)}`;
+    $("assigned").innerHTML = `Ready: the participant opens <a href="${url}" target="_blank">${url}</a>` +
+      ` (${reply.pages} page${reply.pages === 1 ? "" : "s"} open now).`;
+    $("errors").textContent = "";
+  } catch (error) {
+    showError(error);
+  }
+};
+
+$("history").onsubmit = async (event) => {
+  event.preventDefault();
+  const user = new FormData(event.target).get("user");
+  try {
+    const history = await link.request({ schema: "ui.history/1", user });
+    page.history = history;
+    const box = $("history-view");
+    box.innerHTML = "";
+    const table = document.createElement("table");
+    table.innerHTML = "<thead><tr><th>model</th><th>version</th><th>served</th><th>demos</th><th>when</th></tr></thead>";
+    const body = document.createElement("tbody");
+    for (const m of [...history.models, ...history.observer_models]) {
+      cells(body, [m.kind, m.version + (m.current ? " (current)" : ""), m.params.served || "",
+        m.metrics.demos ?? m.metrics.answered ?? "", m.created_at.slice(0, 19).replace("T", " ")]);
+    }
+    table.appendChild(body);
+    box.appendChild(table);
+    const note = document.createElement("p");
+    note.className = "muted";
+    note.textContent = `${history.feedback.length} feedback reports; when the robot knew, per episode:`;
+    box.appendChild(note);
+    const chart = document.createElement("canvas");
+    chart.className = "chart";
+    box.appendChild(chart);
+    drawTrend(chart, history.feedback.map((r) => r.reference.settled_at));
+  } catch (error) {
+    showError(error);
+  }
+};

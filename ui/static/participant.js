@@ -1,0 +1,318 @@
+// The participant's page: drive the arm, guess where it reaches, read the feedback.
+// Every message is the wire's own (docs/protocol.md), sent through `assist ui` (docs/ui.md).
+import { drawStrip, drawTrend } from "/static/charts.js";
+import { Link, nowNs } from "/static/link.js";
+import { cssColor, objectLabel, View3D } from "/static/view3d.js";
+
+const LINEAR_SPEED = 0.1; // m/s on an axis, as `assist drive`
+const ANGULAR_SPEED = 0.6; // rad/s about an axis
+const INPUT_MS = 10; // 100 Hz while a key or stick is held
+const KEYS = { w: [0, 1], s: [0, -1], a: [1, 1], d: [1, -1], r: [2, 1], f: [2, -1],
+  u: [3, 1], o: [3, -1], i: [4, 1], k: [4, -1], j: [5, 1], l: [5, -1] };
+const DEADZONE = 0.15;
+const DEFAULT_TASK = { task: "drive", seed: 0, difficulty: "easy", arbitration: "timid",
+  policy: "straight", episodes: 5, queries: 20, press: false };
+
+const $ = (id) => document.getElementById(id);
+const user = new URLSearchParams(location.search).get("user");
+// what tests and `assist bench ui` read: nothing here is needed by the page itself
+const page = { states: 0, state: null, belief: null, errors: [], feedback: 0, demos: 0,
+  session: null, guesses: 0 };
+window.assistPage = page;
+
+const view = new View3D($("view"));
+let link = null;
+let task = { ...DEFAULT_TASK };
+let goals = [];
+let episodesDone = 0;
+let over = false;
+const trend = [];
+
+function showError(body) {
+  const text = body && body.message ? `${body.code}: ${body.message}` : String(body);
+  page.errors.push(text);
+  $("errors").textContent = text;
+}
+
+function describe(t) {
+  return t.task === "guess"
+    ? `Watch the robot move and say which object it is reaching for (${t.queries} motions${t.press ? "; stop each one as soon as you know" : ""}).`
+    : `Steer the gripper to an object and close it, ${t.episodes} times. The robot predicts your goal and helps.`;
+}
+
+function setTask(t) {
+  task = { ...DEFAULT_TASK, ...(t || {}) };
+  $("task-text").textContent = describe(task);
+  $("start").disabled = false;
+}
+
+// --- drive ---------------------------------------------------------------------------------
+
+const held = new Set();
+let wasMoving = false;
+
+function twist() {
+  const out = [0, 0, 0, 0, 0, 0];
+  for (const key of held) {
+    const [axis, sign] = KEYS[key];
+    out[axis] += sign;
+  }
+  let close = false;
+  for (const pad of navigator.getGamepads ? navigator.getGamepads() : []) {
+    if (!pad) continue;
+    const stick = (i) => (Math.abs(pad.axes[i] || 0) > DEADZONE ? pad.axes[i] : 0);
+    out[0] -= stick(1); // left stick up: forward
+    out[1] -= stick(0); // left stick left: left
+    out[5] -= stick(2); // right stick: turn
+    out[4] -= stick(3);
+    out[2] += (pad.buttons[7]?.value || 0) - (pad.buttons[6]?.value || 0); // triggers: up, down
+    close ||= Boolean(pad.buttons[0]?.pressed);
+  }
+  return { linear: out.slice(0, 3).map((v) => v * LINEAR_SPEED),
+    angular: out.slice(3).map((v) => v * ANGULAR_SPEED), close };
+}
+
+function sendInput(force = false) {
+  if (!page.session || over) return;
+  const { linear, angular, close } = twist();
+  const moving = linear.some((v) => v) || angular.some((v) => v);
+  if (close) return grasp();
+  if (!moving && !wasMoving && !force) return; // hands off: the robot's deadman holds the arm
+  wasMoving = moving;
+  link.send(`{"schema":"assist.input/1","linear":${JSON.stringify(linear)},` +
+    `"angular":${JSON.stringify(angular)},"sent_ns":${nowNs()}}`);
+}
+
+function grasp() {
+  if (!page.session || over) return;
+  link.send(`{"schema":"assist.input/1","linear":[0,0,0],"close":true,"sent_ns":${nowNs()}}`);
+}
+
+async function nextEpisode() {
+  if (!page.session) return;
+  if (episodesDone >= task.episodes) return finishDrive();
+  try {
+    const reply = await link.request({ schema: "assist.episode.start/1" });
+    over = false;
+    $("episode").textContent = `episode ${reply.episode + 1} of ${task.episodes}`;
+    view.setJoints(reply.state.joints, reply.state.aperture);
+  } catch (error) {
+    showError(error);
+  }
+}
+
+async function finishDrive() {
+  try {
+    await link.request({ schema: "assist.session.end/1" });
+  } catch (error) {
+    showError(error);
+  }
+  page.session = null;
+  $("episode").textContent = "done: thank you";
+  $("start").disabled = false;
+}
+
+function showBelief(belief) {
+  page.belief = belief;
+  $("alpha").textContent = `${Math.round(100 * belief.alpha)}%`;
+  const mode = $("belief-mode").value;
+  const name = objectLabel(belief.predicted);
+  $("belief").textContent = mode === "sparse"
+    ? `→ ${name}  (${Math.round(100 * belief.confidence)}% sure)` : "";
+  const bars = $("bars");
+  bars.innerHTML = "";
+  if (mode !== "bars") return;
+  belief.posterior.forEach((p, i) => {
+    const row = document.createElement("div");
+    row.className = "bar";
+    row.innerHTML = `<b>${objectLabel(i)}</b><div class="fill" style="width:${(100 * p).toFixed(0)}%;` +
+      `background:${cssColor(goals[i].box.color)}"></div><span>${(100 * p).toFixed(0)}%</span>`;
+    bars.appendChild(row);
+  });
+}
+
+function showFeedback(report) {
+  page.feedback += 1;
+  $("feedback").classList.remove("hidden");
+  const settled = report.live.settled_at;
+  const settledS = settled < 1 ? settled * report.duration_s : null;
+  drawStrip($("strip"), report.strip, settledS, report.duration_s);
+  $("tip").textContent = report.tip;
+  trend.push(report.reference.settled_at);
+  drawTrend($("trend"), trend);
+}
+
+async function startDrive() {
+  const body = { schema: "assist.session.start/1", seed: task.seed, difficulty: task.difficulty,
+    arbitration: task.arbitration, policy: task.policy };
+  const started = await link.request(body);
+  page.session = started.session;
+  goals = started.scene.objects;
+  episodesDone = 0;
+  over = false;
+  view.setCamera(started.camera);
+  view.setScene(started.scene);
+  view.setJoints(started.state.joints, started.state.aperture);
+  $("drive").classList.remove("hidden");
+  $("episode").textContent = `episode 1 of ${task.episodes}`;
+}
+
+// --- guess ---------------------------------------------------------------------------------
+
+let snippet = null;
+let shown = 0; // s of the snippet shown (where a press stopped it)
+let playing = false;
+let playBegin = 0; // performance.now() when the snippet began
+
+function goalButtons(scene) {
+  const row = $("goal-buttons");
+  row.innerHTML = "";
+  scene.objects.forEach((object, index) => {
+    const button = document.createElement("button");
+    button.className = "goal";
+    button.textContent = objectLabel(index);
+    button.style.borderColor = cssColor(object.box.color);
+    button.disabled = true;
+    button.onclick = () => answer({ goal: index });
+    row.appendChild(button);
+  });
+}
+
+function enableAnswers(on) {
+  for (const button of $("goal-buttons").children) button.disabled = !on;
+  $("not-sure").disabled = !on;
+}
+
+function play(next) {
+  snippet = next;
+  shown = snippet.stop_s;
+  playing = true;
+  enableAnswers(false);
+  $("stop-know").classList.toggle("hidden", !snippet.press);
+  $("query").textContent = `motion ${page.guesses + 1}`;
+  playBegin = performance.now();
+  const step = () => {
+    if (!playing) return;
+    const t = (performance.now() - playBegin) / 1000;
+    let i = 0;
+    while (i + 1 < snippet.times.length && snippet.times[i + 1] <= t) i += 1;
+    view.setJoints(snippet.joints[i], snippet.aperture[i]);
+    if (t >= snippet.stop_s) return stopPlaying(snippet.stop_s);
+    requestAnimationFrame(step);
+  };
+  requestAnimationFrame(step);
+}
+
+function stopPlaying(at) {
+  playing = false;
+  shown = Math.min(at, snippet.stop_s);
+  $("stop-know").classList.add("hidden");
+  enableAnswers(true);
+}
+
+async function answer(choice) {
+  enableAnswers(false);
+  const body = { schema: "assist.guess/1", query: snippet.query, ...choice };
+  if (snippet.press) body.pressed_at = shown;
+  try {
+    const reply = await link.request(body);
+    page.guesses += 1;
+    $("guess-status").textContent = `${reply.answered} answered`;
+    if (reply.done) {
+      $("guess-status").textContent = "done: thank you";
+      $("start").disabled = false;
+    } else {
+      play(reply.snippet);
+    }
+  } catch (error) {
+    showError(error);
+    enableAnswers(true);
+  }
+}
+
+async function startGuessing() {
+  $("guess-status").textContent = "preparing the motions (this can take half a minute)…";
+  const started = await link.request({ schema: "assist.guessing.start/1", seed: task.seed,
+    queries: task.queries, press: task.press });
+  $("guess").classList.remove("hidden");
+  $("guess-status").textContent = "";
+  view.setCamera(started.camera);
+  view.setScene(started.scene);
+  goalButtons(started.scene);
+  play(started.snippet);
+}
+
+// --- the page ------------------------------------------------------------------------------
+
+function connect() {
+  $("who").textContent = user;
+  link = new Link({ role: "participant", user });
+  link.on("welcome", (welcome) => {
+    $("connection").textContent = "connected";
+    setTask(welcome.assignment);
+  });
+  link.on("assignment", setTask);
+  link.on("state", (state) => {
+    page.states += 1;
+    page.state = state;
+    if (!playing) view.setJoints(state.joints, state.aperture);
+  });
+  link.on("belief", showBelief);
+  link.on("error", showError);
+  link.on("feedback", showFeedback);
+  link.on("demo", (demo) => {
+    page.demos += 1;
+    over = true;
+    episodesDone += 1;
+    const reached = demo.at_goal === null ? "no object" : `object ${objectLabel(demo.at_goal)}`;
+    $("episode").textContent = `episode over (${reached}): press n for the next`;
+  });
+  link.on("closed", (closed) => {
+    $("connection").textContent = `disconnected${closed.reason ? ": " + closed.reason : ""}`;
+  });
+  link.opened.catch(showError);
+}
+
+$("start").onclick = async () => {
+  $("start").disabled = true;
+  $("errors").textContent = "";
+  try {
+    await (task.task === "guess" ? startGuessing() : startDrive());
+  } catch (error) {
+    showError(error);
+    $("start").disabled = false;
+  }
+};
+$("next").onclick = nextEpisode;
+$("grasp").onclick = grasp;
+$("stop-know").onclick = () => stopPlaying((performance.now() - playBegin) / 1000);
+$("not-sure").onclick = () => answer({ not_sure: true });
+$("belief-mode").onchange = () => page.belief && showBelief(page.belief);
+
+window.addEventListener("keydown", (event) => {
+  if (event.target.tagName === "INPUT") return;
+  const key = event.key.toLowerCase();
+  if (key in KEYS) {
+    if (!held.has(key)) {
+      held.add(key);
+      sendInput(true); // a new key goes out at once, not at the next tick
+    }
+    event.preventDefault();
+  } else if (key === " ") {
+    grasp();
+    event.preventDefault();
+  } else if (key === "n") {
+    nextEpisode();
+  }
+});
+window.addEventListener("keyup", (event) => {
+  held.delete(event.key.toLowerCase());
+});
+window.addEventListener("blur", () => held.clear());
+setInterval(sendInput, INPUT_MS);
+
+if (user) {
+  connect();
+} else {
+  $("task-text").innerHTML = "Open this page with your name: <code>?user=NAME</code>";
+}

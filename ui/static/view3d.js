@@ -1,0 +1,137 @@
+// The 3D view of a session: the Panda from its URDF and meshes (served by `assist ui` from
+// pybullet_data), the table, the objects labelled as the page's buttons are, the obstacles.
+// Frames follow docs/protocol.md: the robot's base frame, x forward, y left, z up, metres.
+import * as THREE from "three";
+import { OBJLoader } from "three/examples/jsm/loaders/OBJLoader.js";
+import URDFLoader from "/vendor/urdf-loader/URDFLoader.js";
+
+const TABLE = { center: [0.45, 0.0, -0.02], half_extents: [0.65, 0.8, 0.02], color: [0.8, 0.7, 0.55, 1] };
+const ARM_JOINTS = ["panda_joint1", "panda_joint2", "panda_joint3", "panda_joint4",
+  "panda_joint5", "panda_joint6", "panda_joint7"];
+const FINGERS = ["panda_finger_joint1", "panda_finger_joint2"];
+
+function boxMesh(box, opacity = 1) {
+  const [hx, hy, hz] = box.half_extents;
+  const [r, g, b] = box.color || [0.6, 0.6, 0.6];
+  const material = new THREE.MeshStandardMaterial({
+    color: new THREE.Color(r, g, b), roughness: 0.8, transparent: opacity < 1, opacity,
+  });
+  const mesh = new THREE.Mesh(new THREE.BoxGeometry(2 * hx, 2 * hy, 2 * hz), material);
+  mesh.position.set(...box.center);
+  mesh.rotation.z = box.yaw || 0;
+  return mesh;
+}
+
+function label(text, color) {
+  const canvas = document.createElement("canvas");
+  canvas.width = 128;
+  canvas.height = 64;
+  const g = canvas.getContext("2d");
+  g.fillStyle = "rgba(255,255,255,0.85)";
+  g.fillRect(0, 0, 128, 64);
+  g.strokeStyle = color;
+  g.lineWidth = 8;
+  g.strokeRect(0, 0, 128, 64);
+  g.fillStyle = "#111";
+  g.font = "bold 40px sans-serif";
+  g.textAlign = "center";
+  g.textBaseline = "middle";
+  g.fillText(text, 64, 34);
+  const sprite = new THREE.Sprite(new THREE.SpriteMaterial({ map: new THREE.CanvasTexture(canvas) }));
+  sprite.scale.set(0.08, 0.04, 1);
+  return sprite;
+}
+
+export function objectLabel(index) {
+  return String(index + 1); // the page's buttons carry the same numbers
+}
+
+export function cssColor(rgba) {
+  const [r, g, b] = rgba.map((v) => Math.round(255 * v));
+  return `rgb(${r},${g},${b})`;
+}
+
+export class View3D {
+  constructor(canvas) {
+    this.canvas = canvas;
+    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
+    this.renderer.setPixelRatio(window.devicePixelRatio || 1);
+    this.scene = new THREE.Scene();
+    this.scene.background = new THREE.Color(0xeef1f5);
+    this.camera = new THREE.PerspectiveCamera(45, 1, 0.05, 20);
+    this.camera.up.set(0, 0, 1);
+    this.scene.add(new THREE.HemisphereLight(0xffffff, 0x667788, 1.6));
+    const sun = new THREE.DirectionalLight(0xffffff, 1.4);
+    sun.position.set(1.5, 1.0, 2.5);
+    this.scene.add(sun);
+    this.scene.add(boxMesh(TABLE));
+    this.sceneGroup = new THREE.Group();
+    this.scene.add(this.sceneGroup);
+    this.robot = null;
+    this.pending = null; // joints that came before the robot's meshes
+    this.ready = this._loadRobot();
+    new ResizeObserver(() => this._resize()).observe(canvas);
+    this._resize();
+    this.renderer.setAnimationLoop(() => this.renderer.render(this.scene, this.camera));
+  }
+
+  _loadRobot() {
+    const loader = new URDFLoader();
+    loader.packages = "/robot";
+    const objects = new OBJLoader();
+    loader.loadMeshCb = (path, manager, material, done) => {
+      objects.load(path, (group) => {
+        group.traverse((child) => {
+          if (child.isMesh) child.material = new THREE.MeshStandardMaterial({ color: 0xf4f4f4, roughness: 0.5 });
+        });
+        done(group);
+      }, undefined, (error) => done(null, error));
+    };
+    return new Promise((resolve, reject) => {
+      loader.load("/robot/panda.urdf", (robot) => {
+        this.robot = robot;
+        this.scene.add(robot);
+        if (this.pending) this.setJoints(...this.pending);
+        resolve(robot);
+      }, undefined, reject);
+    });
+  }
+
+  _resize() {
+    const width = this.canvas.clientWidth || 640;
+    const height = this.canvas.clientHeight || 480;
+    this.renderer.setSize(width, height, false);
+    this.camera.aspect = width / height;
+    this.camera.updateProjectionMatrix();
+  }
+
+  setCamera(pose) {
+    this.camera.fov = pose.fov;
+    this.camera.position.set(...pose.position);
+    this.camera.lookAt(new THREE.Vector3(...pose.target));
+    this.camera.updateProjectionMatrix();
+  }
+
+  setScene(scene) {
+    this.sceneGroup.clear();
+    scene.objects.forEach((object, index) => {
+      const mesh = boxMesh(object.box);
+      this.sceneGroup.add(mesh);
+      const tag = label(objectLabel(index), cssColor(object.box.color));
+      tag.position.set(object.box.center[0], object.box.center[1],
+        object.box.center[2] + object.box.half_extents[2] + 0.045);
+      this.sceneGroup.add(tag);
+    });
+    for (const box of scene.obstacles || []) this.sceneGroup.add(boxMesh(box, 0.55));
+    for (const box of scene.unreachable || []) this.sceneGroup.add(boxMesh(box, 0.8));
+  }
+
+  setJoints(joints, aperture) {
+    if (!this.robot) {
+      this.pending = [joints, aperture];
+      return;
+    }
+    ARM_JOINTS.forEach((name, i) => this.robot.setJointValue(name, joints[i]));
+    for (const name of FINGERS) this.robot.setJointValue(name, (aperture ?? 0.08) / 2);
+  }
+}
