@@ -119,14 +119,17 @@ class UiServer:
                 queue.put_nowait(_event("welcome", json.dumps(welcome)))
                 return
             request = REQUEST.validate(message)
-            request_id = request["id"]
             body = request["body"]
-            if page.role == "experimenter":
-                reply = await asyncio.to_thread(self._experimenter_request, body)
-            elif isinstance(body, dict) and body.get("schema") == "assist.input/1":
-                reply = page.handle(body)  # a put: no wait, no reply
+            if (
+                page.role != "experimenter"
+                and isinstance(body, dict)
+                and body.get("schema") == "assist.input/1"
+            ):
+                reply = page.handle(body)  # a put: no wait, and no reply, a refusal's event only
             else:
-                reply = await asyncio.to_thread(page.handle, body)
+                request_id = request["id"]
+                handler = self._experimenter_request if page.role == "experimenter" else page.handle
+                reply = await asyncio.to_thread(handler, body)
             if reply is not None:
                 queue.put_nowait(_reply(request_id, True, reply))
         except ProtocolError as error:

@@ -49,6 +49,10 @@ async def _participant(client, user: str):
     return ws
 
 
+async def _put(ws, body) -> None:
+    await ws.send_str(json.dumps({"schema": "ui.request/1", "id": 0, "body": body}))
+
+
 async def _request(ws, request_id: int, body) -> dict:
     await ws.send_str(json.dumps({"schema": "ui.request/1", "id": request_id, "body": body}))
     return await _next(ws, _reply(request_id))
@@ -87,13 +91,16 @@ def test_forged_frames_are_refused_with_the_reason_and_the_session_goes_on(zsess
         assert (await _next(ws, _event("error")))["body"]["code"] == "not_finite"
         # another user's session: a page cannot name a user, so the field is unknown
         forged = {"schema": "assist.input/1", "linear": [0.1, 0, 0], "user": "ui-alice"}
-        assert (await _request(ws, 2, forged))["body"]["code"] == "wrong_schema"
+        await _put(ws, forged)  # an input is a put: a refusal comes back as an error event
+        refused = await _next(ws, _event("error"))
+        assert refused["body"]["code"] == "wrong_schema" and "user" in refused["body"]["message"]
         # a wire message a page has no business sending
         command = {"schema": "assist.command/1", "episode": 0, "tick": 0, "twist": [0] * 6}
         assert (await _request(ws, 3, command))["body"]["code"] == "wrong_schema"
+        assert (await _next(ws, _event("error")))["body"]["code"] == "wrong_schema"  # shown
         # past the robot's input range: refused, not clamped
-        fast = {"schema": "assist.input/1", "linear": [5.0, 0, 0]}
-        assert (await _request(ws, 4, fast))["body"]["code"] == "out_of_range"
+        await _put(ws, {"schema": "assist.input/1", "linear": [5.0, 0, 0]})
+        assert (await _next(ws, _event("error")))["body"]["code"] == "out_of_range"
         # an oversized frame
         await ws.send_str(json.dumps({"pad": "x" * (MAX_FRAME_BYTES + 10)}))
         oversized = await _next(ws, _event("error"))

@@ -1,21 +1,23 @@
-// The page's websocket to `assist ui` (docs/ui.md): a hello, then requests that carry one
-// wire message each (docs/protocol.md) and are answered by id, and the session's events.
+// The page's link to `assist ui` (docs/ui.md): a hello, then requests that carry one wire
+// message each (docs/protocol.md) and are answered by id, and the session's events. The
+// socket lives in a worker (link-worker.js), which also sends the inputs at 100 Hz.
 export class Link {
   constructor(hello) {
     this.handlers = {};
     this.waiting = new Map();
-    this.count = 0;
+    this.count = 1; // 0 is the inputs' id: they get no reply
+    this.worker = new Worker("/static/link-worker.js");
     const scheme = location.protocol === "https:" ? "wss" : "ws";
-    this.socket = new WebSocket(`${scheme}://${location.host}/ws`);
     this.opened = new Promise((resolve, reject) => {
-      this.socket.onopen = () => {
-        this.socket.send(JSON.stringify({ schema: "ui.hello/1", ...hello }));
-        resolve();
+      this.worker.onmessage = ({ data }) => {
+        if (data.op === "message") this._message(JSON.parse(data.data));
+        else if (data.op === "open") resolve();
+        else if (data.op === "error") reject(new Error("the server cannot be reached"));
+        else if (data.op === "closed") this._emit("closed", data);
+        else if (data.op === "sent") this._emit("sent", null);
       };
-      this.socket.onerror = () => reject(new Error("the server cannot be reached"));
     });
-    this.socket.onmessage = (event) => this._message(JSON.parse(event.data));
-    this.socket.onclose = (event) => this._emit("closed", { code: event.code, reason: event.reason });
+    this.worker.postMessage({ op: "open", url: `${scheme}://${location.host}/ws`, hello });
   }
 
   on(topic, handler) {
@@ -43,21 +45,32 @@ export class Link {
     const id = this.count++;
     return new Promise((resolve, reject) => {
       this.waiting.set(id, { resolve, reject });
-      this.socket.send(JSON.stringify({ schema: "ui.request/1", id, body }));
+      this.worker.postMessage({ op: "send", text: JSON.stringify({ schema: "ui.request/1", id, body }) });
     });
   }
 
-  // a put (an input): no reply; a refusal comes back as an error event. `json` is the body as
-  // JSON text already, so a stamp of 19 digits keeps its precision
+  // a wire message as JSON text, sent as it is (a put: a refusal comes back as an error event)
   send(json) {
-    if (this.socket.readyState === WebSocket.OPEN) {
-      this.socket.send(`{"schema":"ui.request/1","id":${this.count++},"body":${json}}`);
-    }
+    this.worker.postMessage({ op: "send", text: `{"schema":"ui.request/1","id":0,"body":${json}}` });
+  }
+
+  // whether inputs go out: a session is running and its episode is not over
+  driving(on) {
+    this.worker.postMessage({ op: "driving", on });
+  }
+
+  // what is held now ({linear, angular}, or null: nothing), stamped when it changed
+  twist(motion, stampNs) {
+    this.worker.postMessage({ op: "twist", twist: motion, stampNs });
+  }
+
+  close(stampNs) {
+    this.worker.postMessage({ op: "close", stampNs });
   }
 }
 
-// now, in ns since the Unix epoch, as digits (past 2^53: no JavaScript number holds it)
-export function nowNs() {
-  const us = BigInt(Math.round((performance.timeOrigin + performance.now()) * 1000));
-  return (us * 1000n).toString();
+// an event's time (performance.now()'s clock, ms) in ns since the Unix epoch, as digits (past
+// 2^53: no JavaScript number holds it)
+export function epochNs(ms = performance.now()) {
+  return (BigInt(Math.round((performance.timeOrigin + ms) * 1000)) * 1000n).toString();
 }

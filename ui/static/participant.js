@@ -1,12 +1,12 @@
 // The participant's page: drive the arm, guess where it reaches, read the feedback.
 // Every message is the wire's own (docs/protocol.md), sent through `assist ui` (docs/ui.md).
 import { drawStrip, drawTrend } from "/static/charts.js";
-import { Link, nowNs } from "/static/link.js";
+import { epochNs, Link } from "/static/link.js";
 import { cssColor, objectLabel, View3D } from "/static/view3d.js";
 
 const LINEAR_SPEED = 0.1; // m/s on an axis, as `assist drive`
 const ANGULAR_SPEED = 0.6; // rad/s about an axis
-const INPUT_MS = 10; // 100 Hz while a key or stick is held
+const GAMEPAD_MS = 20; // the gamepad is read at 50 Hz (it has no events for its sticks)
 const KEYS = { w: [0, 1], s: [0, -1], a: [1, 1], d: [1, -1], r: [2, 1], f: [2, -1],
   u: [3, 1], o: [3, -1], i: [4, 1], k: [4, -1], j: [5, 1], l: [5, -1] };
 const DEADZONE = 0.15;
@@ -17,10 +17,12 @@ const $ = (id) => document.getElementById(id);
 const user = new URLSearchParams(location.search).get("user");
 // what tests and `assist bench ui` read: nothing here is needed by the page itself
 const page = { states: 0, state: null, belief: null, errors: [], feedback: 0, demos: 0,
-  session: null, guesses: 0 };
+  session: null, scene: null, guesses: 0, inputs: 0 };
 window.assistPage = page;
 
 const view = new View3D($("view"));
+page.view = view;
+page.send = (json) => link.send(json); // a wire message as a forger (or a test) would send it
 let link = null;
 let task = { ...DEFAULT_TASK };
 let goals = [];
@@ -49,15 +51,15 @@ function setTask(t) {
 // --- drive ---------------------------------------------------------------------------------
 
 const held = new Set();
-let wasMoving = false;
+let padMotion = null; // the gamepad's last motion, as JSON, to post changes only
 
-function twist() {
+function motion() {
+  // the held keys' and the gamepad's motion, or null when nothing moves
   const out = [0, 0, 0, 0, 0, 0];
   for (const key of held) {
     const [axis, sign] = KEYS[key];
     out[axis] += sign;
   }
-  let close = false;
   for (const pad of navigator.getGamepads ? navigator.getGamepads() : []) {
     if (!pad) continue;
     const stick = (i) => (Math.abs(pad.axes[i] || 0) > DEADZONE ? pad.axes[i] : 0);
@@ -66,26 +68,35 @@ function twist() {
     out[5] -= stick(2); // right stick: turn
     out[4] -= stick(3);
     out[2] += (pad.buttons[7]?.value || 0) - (pad.buttons[6]?.value || 0); // triggers: up, down
-    close ||= Boolean(pad.buttons[0]?.pressed);
   }
+  if (!out.some((v) => v)) return null;
   return { linear: out.slice(0, 3).map((v) => v * LINEAR_SPEED),
-    angular: out.slice(3).map((v) => v * ANGULAR_SPEED), close };
+    angular: out.slice(3).map((v) => v * ANGULAR_SPEED) };
 }
 
-function sendInput(force = false) {
-  if (!page.session || over) return;
-  const { linear, angular, close } = twist();
-  const moving = linear.some((v) => v) || angular.some((v) => v);
-  if (close) return grasp();
-  if (!moving && !wasMoving && !force) return; // hands off: the robot's deadman holds the arm
-  wasMoving = moving;
-  link.send(`{"schema":"assist.input/1","linear":${JSON.stringify(linear)},` +
-    `"angular":${JSON.stringify(angular)},"sent_ns":${nowNs()}}`);
+function heldChanged(stampNs) {
+  link.twist(motion(), stampNs);
 }
 
-function grasp() {
+function pollGamepad() {
+  const pads = navigator.getGamepads ? [...navigator.getGamepads()].filter(Boolean) : [];
+  if (!pads.length) return;
+  if (pads.some((pad) => pad.buttons[0]?.pressed)) grasp();
+  const now = JSON.stringify(motion());
+  if (now !== padMotion) {
+    padMotion = now;
+    heldChanged(epochNs());
+  }
+}
+
+function setDriving(on) {
+  over = !on;
+  link.driving(on && page.session !== null);
+}
+
+function grasp(stampNs = epochNs()) {
   if (!page.session || over) return;
-  link.send(`{"schema":"assist.input/1","linear":[0,0,0],"close":true,"sent_ns":${nowNs()}}`);
+  link.close(stampNs);
 }
 
 async function nextEpisode() {
@@ -93,7 +104,7 @@ async function nextEpisode() {
   if (episodesDone >= task.episodes) return finishDrive();
   try {
     const reply = await link.request({ schema: "assist.episode.start/1" });
-    over = false;
+    setDriving(true);
     $("episode").textContent = `episode ${reply.episode + 1} of ${task.episodes}`;
     view.setJoints(reply.state.joints, reply.state.aperture);
   } catch (error) {
@@ -108,6 +119,7 @@ async function finishDrive() {
     showError(error);
   }
   page.session = null;
+  setDriving(false);
   $("episode").textContent = "done: thank you";
   $("start").disabled = false;
 }
@@ -147,9 +159,10 @@ async function startDrive() {
     arbitration: task.arbitration, policy: task.policy };
   const started = await link.request(body);
   page.session = started.session;
+  page.scene = started.scene;
   goals = started.scene.objects;
   episodesDone = 0;
-  over = false;
+  setDriving(true);
   view.setCamera(started.camera);
   view.setScene(started.scene);
   view.setJoints(started.state.joints, started.state.aperture);
@@ -236,6 +249,7 @@ async function startGuessing() {
     queries: task.queries, press: task.press });
   $("guess").classList.remove("hidden");
   $("guess-status").textContent = "";
+  page.scene = started.scene;
   view.setCamera(started.camera);
   view.setScene(started.scene);
   goalButtons(started.scene);
@@ -262,11 +276,12 @@ function connect() {
   link.on("feedback", showFeedback);
   link.on("demo", (demo) => {
     page.demos += 1;
-    over = true;
+    setDriving(false);
     episodesDone += 1;
     const reached = demo.at_goal === null ? "no object" : `object ${objectLabel(demo.at_goal)}`;
     $("episode").textContent = `episode over (${reached}): press n for the next`;
   });
+  link.on("sent", () => (page.inputs += 1));
   link.on("closed", (closed) => {
     $("connection").textContent = `disconnected${closed.reason ? ": " + closed.reason : ""}`;
   });
@@ -284,32 +299,34 @@ $("start").onclick = async () => {
   }
 };
 $("next").onclick = nextEpisode;
-$("grasp").onclick = grasp;
+$("grasp").onclick = () => grasp();
 $("stop-know").onclick = () => stopPlaying((performance.now() - playBegin) / 1000);
 $("not-sure").onclick = () => answer({ not_sure: true });
 $("belief-mode").onchange = () => page.belief && showBelief(page.belief);
 
 window.addEventListener("keydown", (event) => {
-  if (event.target.tagName === "INPUT") return;
+  if (event.target.tagName === "INPUT" || event.repeat) return;
   const key = event.key.toLowerCase();
   if (key in KEYS) {
-    if (!held.has(key)) {
-      held.add(key);
-      sendInput(true); // a new key goes out at once, not at the next tick
-    }
+    held.add(key);
+    heldChanged(epochNs(event.timeStamp)); // stamped when the key went down
     event.preventDefault();
   } else if (key === " ") {
-    grasp();
+    grasp(epochNs(event.timeStamp));
     event.preventDefault();
   } else if (key === "n") {
     nextEpisode();
   }
 });
 window.addEventListener("keyup", (event) => {
-  held.delete(event.key.toLowerCase());
+  const key = event.key.toLowerCase();
+  if (held.delete(key)) heldChanged(epochNs(event.timeStamp));
 });
-window.addEventListener("blur", () => held.clear());
-setInterval(sendInput, INPUT_MS);
+window.addEventListener("blur", () => {
+  held.clear();
+  heldChanged(epochNs());
+});
+setInterval(pollGamepad, GAMEPAD_MS);
 
 if (user) {
   connect();

@@ -9,6 +9,8 @@ const TABLE = { center: [0.45, 0.0, -0.02], half_extents: [0.65, 0.8, 0.02], col
 const ARM_JOINTS = ["panda_joint1", "panda_joint2", "panda_joint3", "panda_joint4",
   "panda_joint5", "panda_joint6", "panda_joint7"];
 const FINGERS = ["panda_finger_joint1", "panda_finger_joint2"];
+const FRAME_MS = 33; // at most ~30 frames a second, and only when something moved
+const SOFTWARE_GL = /swiftshader|llvmpipe|software/i;
 
 function boxMesh(box, opacity = 1) {
   const [hx, hy, hz] = box.half_extents;
@@ -69,20 +71,47 @@ export class View3D {
     this.scene.add(this.sceneGroup);
     this.robot = null;
     this.pending = null; // joints that came before the robot's meshes
+    this.meshes = this._meshDetail();
     this.ready = this._loadRobot();
+    this.dirty = true;
+    this.frames = 0;
+    this.lastFrame = 0;
     new ResizeObserver(() => this._resize()).observe(canvas);
     this._resize();
-    this.renderer.setAnimationLoop(() => this.renderer.render(this.scene, this.camera));
+    this.renderer.setAnimationLoop((now) => this._frame(now));
+  }
+
+  // The URDF's visual meshes (100 k triangles) where the browser draws with a GPU; its
+  // collision meshes (3 k) where it draws in software, which the visual ones would stall
+  // for a quarter of a second a frame, input and all. ?meshes=visual|collision chooses.
+  _meshDetail() {
+    const asked = new URLSearchParams(location.search).get("meshes");
+    if (asked === "visual" || asked === "collision") return asked;
+    const gl = this.renderer.getContext();
+    const info = gl.getExtension("WEBGL_debug_renderer_info");
+    const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : "";
+    return SOFTWARE_GL.test(name) ? "collision" : "visual";
+  }
+
+  _frame(now) {
+    if (!this.dirty || now - this.lastFrame < FRAME_MS) return;
+    this.dirty = false;
+    this.lastFrame = now;
+    this.frames += 1;
+    this.renderer.render(this.scene, this.camera);
   }
 
   _loadRobot() {
     const loader = new URDFLoader();
     loader.packages = "/robot";
     const objects = new OBJLoader();
-    loader.loadMeshCb = (path, manager, material, done) => {
-      objects.load(path, (group) => {
+    const material = new THREE.MeshLambertMaterial({ color: 0xd9dde3 });
+    loader.loadMeshCb = (path, manager, _, done) => {
+      objects.load(path.replace("/meshes/visual/", `/meshes/${this.meshes}/`), (group) => {
         group.traverse((child) => {
-          if (child.isMesh) child.material = new THREE.MeshStandardMaterial({ color: 0xf4f4f4, roughness: 0.5 });
+          if (!child.isMesh) return;
+          child.geometry.computeVertexNormals();
+          child.material = material;
         });
         done(group);
       }, undefined, (error) => done(null, error));
@@ -91,6 +120,7 @@ export class View3D {
       loader.load("/robot/panda.urdf", (robot) => {
         this.robot = robot;
         this.scene.add(robot);
+        this.dirty = true;
         if (this.pending) this.setJoints(...this.pending);
         resolve(robot);
       }, undefined, reject);
@@ -103,6 +133,7 @@ export class View3D {
     this.renderer.setSize(width, height, false);
     this.camera.aspect = width / height;
     this.camera.updateProjectionMatrix();
+    this.dirty = true;
   }
 
   setCamera(pose) {
@@ -110,6 +141,7 @@ export class View3D {
     this.camera.position.set(...pose.position);
     this.camera.lookAt(new THREE.Vector3(...pose.target));
     this.camera.updateProjectionMatrix();
+    this.dirty = true;
   }
 
   setScene(scene) {
@@ -124,6 +156,7 @@ export class View3D {
     });
     for (const box of scene.obstacles || []) this.sceneGroup.add(boxMesh(box, 0.55));
     for (const box of scene.unreachable || []) this.sceneGroup.add(boxMesh(box, 0.8));
+    this.dirty = true;
   }
 
   setJoints(joints, aperture) {
@@ -133,5 +166,11 @@ export class View3D {
     }
     ARM_JOINTS.forEach((name, i) => this.robot.setJointValue(name, joints[i]));
     for (const name of FINGERS) this.robot.setJointValue(name, (aperture ?? 0.08) / 2);
+    this.dirty = true;
+  }
+
+  // what the view shows is drawn again (after a change the view cannot see, e.g. visibility)
+  redraw() {
+    this.dirty = true;
   }
 }
