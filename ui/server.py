@@ -182,5 +182,7 @@ async def serve(zsession: zenoh.Session, host: str, port: int, ready=None) -> No
         ready(f"http://{'[' + host + ']' if ':' in host else host}:{bound}/")
     try:
         await asyncio.Event().wait()
+    except asyncio.CancelledError:
+        pass  # the way it is stopped
     finally:
         await runner.cleanup()

@@ -58,6 +58,21 @@ def browser():
         chromium.close()
 
 
+@pytest.fixture
+def open_page(browser, url):
+    """Pages of one test, at paths of the server; closed when the test ends, so that their
+    sessions end before the server's."""
+    pages: list[Page] = []
+
+    def open_one(path: str) -> Page:
+        pages.append(Page(browser, url + path))
+        return pages[-1]
+
+    yield open_one
+    for page in pages:
+        page.page.close()
+
+
 class Page:
     """A browser page with every console error and uncaught exception it had."""
 
@@ -125,8 +140,8 @@ def _straight_down_object(scene: dict) -> int:
     return int(np.argmin([turn(o) for o in scene["objects"]]))
 
 
-def test_the_participant_drives_and_reads_feedback(browser, url):
-    page = Page(browser, f"{url}?user=ui-page-ann")
+def test_the_participant_drives_and_reads_feedback(open_page):
+    page = open_page("?user=ui-page-ann")
     _start(page)
     page.wait("window.assistPage.session !== null && window.assistPage.states > 10")
     page.page.wait_for_timeout(1500)  # the meshes
@@ -157,8 +172,8 @@ def test_the_participant_drives_and_reads_feedback(browser, url):
     assert page.errors == []
 
 
-def test_the_experimenter_sets_up_a_session_the_participant_then_drives(browser, url):
-    experimenter = Page(browser, f"{url}experimenter")
+def test_the_experimenter_sets_up_a_session_the_participant_then_drives(open_page):
+    experimenter = open_page("experimenter")
     experimenter.wait("window.assistPage.status !== null")
     assert {"robot", "assist"} <= set(experimenter.read("window.assistPage.status.services"))
     form = experimenter.page
@@ -167,7 +182,7 @@ def test_the_experimenter_sets_up_a_session_the_participant_then_drives(browser,
     form.select_option("#assign select[name=difficulty]", "hard")
     form.click("#assign button[type=submit]")
     experimenter.wait("window.assistPage.assigned !== null")
-    participant = Page(browser, f"{url}?user=ui-page-ben")
+    participant = open_page("?user=ui-page-ben")
     _start(participant)
     participant.wait("window.assistPage.session !== null")
     scene = participant.read("window.assistPage.scene")
@@ -182,8 +197,8 @@ def test_the_experimenter_sets_up_a_session_the_participant_then_drives(browser,
     assert experimenter.errors == [] and participant.errors == []
 
 
-def test_a_guess_reaches_the_legibility_service_with_the_pages_camera(browser, url):
-    experimenter = Page(browser, f"{url}experimenter")
+def test_a_guess_reaches_the_legibility_service_with_the_pages_camera(open_page):
+    experimenter = open_page("experimenter")
     experimenter.wait("window.assistPage.status !== null")
     form = experimenter.page
     form.fill("#assign input[name=user]", "ui-page-cat")
@@ -191,7 +206,7 @@ def test_a_guess_reaches_the_legibility_service_with_the_pages_camera(browser, u
     form.fill("#assign input[name=queries]", "2")
     form.click("#assign button[type=submit]")
     experimenter.wait("window.assistPage.assigned !== null")
-    page = Page(browser, f"{url}?user=ui-page-cat")
+    page = open_page("?user=ui-page-cat")
     _start(page)
     # no answer is possible until the motion has played: then one button per object
     page.wait("!document.getElementById('not-sure').disabled", timeout_s=90)
@@ -209,8 +224,8 @@ def test_a_guess_reaches_the_legibility_service_with_the_pages_camera(browser, u
     assert page.errors == []
 
 
-def test_a_forged_frame_is_refused_and_shown_on_the_page(browser, url):
-    page = Page(browser, f"{url}?user=ui-page-dan")
+def test_a_forged_frame_is_refused_and_shown_on_the_page(open_page):
+    page = open_page("?user=ui-page-dan")
     _start(page)
     page.wait("window.assistPage.session !== null")
     page.read(

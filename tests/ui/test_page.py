@@ -177,3 +177,16 @@ def test_a_bind_beyond_loopback_needs_public(host):
         check_bind(host, public=False)
     check_bind(host, public=True)
     check_bind("127.0.0.1", public=False)
+
+
+def test_assist_ui_refuses_a_public_bind_without_public_and_says_why():
+    import subprocess
+    import sys
+
+    run = subprocess.run(
+        [sys.executable, "-m", "cli", "ui", "--bind", "0.0.0.0"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert run.returncode == 2 and "--public" in run.stderr
