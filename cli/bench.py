@@ -32,6 +32,8 @@ BENCHES = {
     "arbitration in learning sessions of easy and hard tasks, some starting wrong",
     "eval": "offline evaluation of a store of simulated users' demos and model versions, "
     "timed, and its LeRobot export",
+    "ui": "key press in the browser page to command accepted in the robot, several pages at "
+    "once, against the bare Python client",
     "faults": "joint limits, deadman, demos, order, leases and stopping under kills and "
     "extreme input",
 }

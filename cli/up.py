@@ -10,7 +10,8 @@ import argparse
 import sys
 import time
 
-from cli.args import number
+from cli.args import integer, number
+from cli.ui import DEFAULT_PORT as UI_PORT
 from services.bus import add_zenoh_flags
 from services.registry import SERVICES, all_flags
 
@@ -22,7 +23,8 @@ DESCRIPTION = (
     "of them within 2 s. -l gives the services' endpoints in that order; a missing one takes "
     "the next port. It refuses to start on ports already in use, saying what holds them. A service "
     "that dies is restarted; one that dies at start 3 times in a row is given up, and "
-    "`assist up` exits 1 with the reason. A service's own flags go to that service."
+    "`assist up` exits 1 with the reason. A service's own flags go to that service. --ui also "
+    "serves the browser pages (assist ui) on loopback and prints their URL."
 )
 
 
@@ -32,6 +34,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--timeout", type=number(0.0, strict=True), default=60.0, help="seconds to wait (60)"
     )
     parser.add_argument("--no-restart", action="store_true", help="do not restart a dead service")
+    parser.add_argument(
+        "--ui",
+        action="store_true",
+        help="also serve the browser pages (assist ui, on loopback) and print their URL",
+    )
+    parser.add_argument(
+        "--ui-port", type=integer(0, 65535), default=UI_PORT, help=f"their port ({UI_PORT})"
+    )
     for flag in all_flags():
         owners = ", ".join(s.name for s in SERVICES if flag in s.flags)
         parser.add_argument(flag.name, default=flag.default, help=f"{owners}: {flag.help}")
@@ -81,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
         verbose=args.verbose,
         extra=extra,
     )
+    ui = None
     try:  # Ctrl-C from here on stops what has started (a repeat is ignored while it does)
         supervisor.start()
         supervisor.wait_ready(timeout=args.timeout)
@@ -89,7 +100,12 @@ def run(args: argparse.Namespace) -> int:
             print(f"{name:<12} pid {proc.pid:<8} {where}", flush=True)
         connect = " ".join(f"-e {e}" for e in supervisor.client_endpoints())
         print(f"ready: connect clients with {connect}  (Ctrl-C stops all)", flush=True)
+        if args.ui:
+            ui = _start_ui(supervisor.client_endpoints(), args.ui_port)
         while supervisor.failed is None:
+            if ui is not None and ui.poll() is not None:
+                print(f"assist up: assist ui stopped (exit {ui.returncode})", file=sys.stderr)
+                ui = None
             time.sleep(0.5)
         print(f"assist up: {supervisor.failed}", file=sys.stderr)
         return 1
@@ -99,5 +115,35 @@ def run(args: argparse.Namespace) -> int:
         print(f"assist up: {exc}", file=sys.stderr)
         return 1
     finally:
+        if ui is not None:
+            _stop_ui(ui)
         supervisor.stop()
     return 0
+
+
+def _start_ui(endpoints: list[str], port: int):
+    """`assist ui` as a child on the services' endpoints; returns once it prints its URL."""
+    import subprocess
+
+    command = [sys.executable, "-m", "cli", "ui", "--port", str(port)]
+    for endpoint in endpoints:
+        command += ["-e", endpoint]
+    ui = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+    line = ui.stdout.readline() if ui.stdout else ""
+    if not line:
+        raise RuntimeError(f"assist ui did not start (exit {ui.wait()})")
+    print(line.rstrip(), flush=True)
+    return ui
+
+
+def _stop_ui(ui) -> None:
+    import signal
+    import subprocess
+
+    if ui.poll() is None:
+        ui.send_signal(signal.SIGINT)
+        try:
+            ui.wait(5)
+        except subprocess.TimeoutExpired:
+            ui.kill()
+            ui.wait()

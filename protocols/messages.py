@@ -152,6 +152,15 @@ BOX = Schema(
 OBJECT = Schema(
     "object", 0, {"box": Field("object", item=BOX), "grasps": Field("list", item=GRASP)}
 )
+CAMERA = Schema(  # where a person watched from: a page's fixed view, stored with the answer
+    "camera",
+    0,
+    {
+        "position": Field("vector", length=3, low=-10.0, high=10.0),  # m, base frame
+        "target": Field("vector", length=3, low=-10.0, high=10.0),  # m, where it looks
+        "fov": Field("number", low=10.0, high=120.0),  # vertical, degrees
+    },
+)
 SCENE = Schema(
     "scene",
     0,
@@ -181,6 +190,9 @@ SESSION_START = Schema(
         # at most what the scene kind holds (easy 6, hard 7, wall 5): the robot checks
         "min_goals": Field("int", required=False, default=3, low=1, high=8),
         "policy": Field("str", required=False, default="straight", choices=POLICIES),
+        # where the person watches from (a browser page's fixed view): kept in the session's
+        # record and in each of its demos
+        "camera": Field("object", item=CAMERA, required=False),
     },
 )
 
@@ -202,6 +214,7 @@ class SessionOptions:
     clock: str = _start_default("clock")
     min_goals: int = _start_default("min_goals")
     policy: str = _start_default("policy")
+    camera: dict | None = None
 
     def message(self) -> bytes:
         """The `assist.session.start/1` payload (a session name left out: the service draws one)."""
@@ -287,6 +300,8 @@ DEMO = Schema(
         # s, the dt each input's belief was updated with (the real clock's are measured);
         # absent: every tick had `dt` (demos recorded before it was kept)
         "tick_dt": Field("vector", required=False, nullable=True, low=0.0),
+        # where the person watched from, as the session was started with (null: not given)
+        "camera": Field("object", item=CAMERA, required=False, nullable=True),
     },
 )
 
@@ -318,6 +333,7 @@ SESSION_RECORD = Schema(
         "ended_at": Field("str", nullable=True),
         "outcome": Field("str", choices=SESSION_OUTCOMES),
         "episodes": Field("int", low=0),
+        "camera": Field("object", item=CAMERA, required=False, nullable=True),
     },
 )
 
@@ -411,15 +427,6 @@ GUESSING_STARTED = Schema(
         "model_version": Field("int", required=False, low=1),  # the one resumed from
         "queries": Field("int", low=1),
         "snippet": Field("object", item=SNIPPET),
-    },
-)
-CAMERA = Schema(  # where a person watched from: a page's fixed view, stored with the answer
-    "camera",
-    0,
-    {
-        "position": Field("vector", length=3, low=-10.0, high=10.0),  # m, base frame
-        "target": Field("vector", length=3, low=-10.0, high=10.0),  # m, where it looks
-        "fov": Field("number", low=10.0, high=120.0),  # vertical, degrees
     },
 )
 GUESS = Schema(

@@ -261,6 +261,7 @@ class AssistSession:
             ended_at=ended_at,
             outcome="running" if ended_at is None else "ended",
             episodes=self.episode + 1,
+            camera=options.camera,
         )
 
 

@@ -129,6 +129,7 @@ class DemoCourier:
             "goals": list(live.assistant.goals.names),
             "scene": live.scene_message,
             "model_version": live.model_version,
+            "camera": live.options.camera,
         }
 
     # --- on the demo thread -----------------------------------------------------------------

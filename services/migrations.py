@@ -203,3 +203,11 @@ def m009_record_links(db: Database) -> None:
                WHERE s.user = demos.user AND s.session = demos.session
                  AND s.started_at <= demos.created_at)"""
     )
+
+
+@migrations()
+def m010_camera(db: Database) -> None:
+    """Where the person watched from (a browser page's fixed camera), with each session's
+    record and each demo; null for those made before, and for clients without a view."""
+    db["sessions"].add_column("camera", str)
+    db["demos"].add_column("camera", str)

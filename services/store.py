@@ -178,6 +178,7 @@ class Store:
         completed at its end."""
         row = {k: record[k] for k in SESSION_COLUMNS}
         row["scene"] = json.dumps(record["scene"])
+        row["camera"] = json.dumps(record.get("camera"))  # "null" where none was given
         with self._transaction() as conn:
             self._ensure_user(conn, record["user"])
             self._insert(conn, "sessions", row, "INSERT OR REPLACE")
@@ -186,7 +187,8 @@ class Store:
         self._known(user)
         rows = self.db["sessions"].rows_where("user = ?", [user], order_by="started_at")
         return [
-            {**row, "scene": json.loads(row["scene"]) if row["scene"] else None} for row in rows
+            {**row, **{k: json.loads(row[k]) if row[k] else None for k in ("scene", "camera")}}
+            for row in rows
         ]
 
     # --- demonstrations --------------------------------------------------------------------
@@ -252,6 +254,7 @@ class Store:
                 "weight_reason": reason,
                 "scene": json.dumps(demo.get("scene")),
                 "model_version": demo.get("model_version"),
+                "camera": json.dumps(demo.get("camera")),
             }
             row_id = self._insert(conn, "demos", row)
             version = (
@@ -319,7 +322,8 @@ class Store:
         }
         out["session_started_at"] = row.get("session_started_at")
         out["goals"] = json.loads(row["goals"])
-        out["scene"] = json.loads(row["scene"]) if row.get("scene") else None
+        for name in ("scene", "camera"):
+            out[name] = json.loads(row[name]) if row.get(name) else None
         out["model_version"] = row.get("model_version")
         if columns:
             out.update(decode_columns(json.loads(row["shapes"]), row["data"], arrays))

@@ -21,6 +21,7 @@ from clients.session import SessionClient
 from protocols import keys
 from protocols.messages import (
     EPISODE_START,
+    FEEDBACK_HISTORY,
     GUESS,
     GUESS_REPLY,
     GUESSING_START,
@@ -127,13 +128,24 @@ class Page:
         self._close_drive()
         fields = _fields(message)
         fields["session"] = fields.get("session") or f"ui-{secrets.token_hex(3)}"
+        fields["camera"] = self.camera  # the page's view, kept with the session and its demos
         if fields.get("clock", "real") != "real":
             raise ProtocolError("out_of_range", "a page drives on the real clock")
         relay = {topic: self._relay(topic) for topic in RELAYED}
         relay["demo"] = lambda payload: self.emit("demo", demo_summary(payload))
         self.drive = SessionClient.start(self.zenoh, self.user, SessionOptions(**fields), relay)
         log.info("page started session user=%r session=%r", self.user, self.drive.session)
-        return {**self.drive.started, "camera": self.camera}
+        return {**self.drive.started, "camera": self.camera, "trend": self._trend()}
+
+    def _trend(self) -> list[float]:
+        """The user's t_c (reference.settled_at) episode by episode so far, for the feedback's
+        trend chart: empty for a new user, or where the goal-learner does not answer."""
+        try:
+            key = keys.feedback_key(self.user, "history")
+            history = query(self.zenoh, key, b"", FEEDBACK_HISTORY, timeout=2.0)
+        except ProtocolError:
+            return []
+        return [report["reference"]["settled_at"] for report in history["reports"]]
 
     def _relay(self, topic: str):
         return lambda payload: self.emit(topic, payload.decode("utf-8", "replace"))

@@ -61,6 +61,7 @@ def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
         "m007_guesses",
         "m008_feedback",
         "m009_record_links",
+        "m010_camera",
     ]
 
 

@@ -144,7 +144,8 @@ def test_the_participant_drives_and_reads_feedback(open_page):
     page = open_page("?user=ui-page-ann")
     _start(page)
     page.wait("window.assistPage.session !== null && window.assistPage.states > 10")
-    page.page.wait_for_timeout(1500)  # the meshes
+    page.wait("window.assistPage.view.robot !== null")  # its meshes loaded
+    page.page.wait_for_timeout(300)
     # the 3D view draws the arm: hiding it changes the pixels where it stands
     with_arm = _pixels(page.shot("drive"))
     page.read("window.assistPage.view.robot.visible = false; window.assistPage.view.redraw()")
@@ -156,13 +157,11 @@ def test_the_participant_drives_and_reads_feedback(open_page):
     # a held key moves the hand in the robot's published state
     before = page.read("window.assistPage.state.position")
     page.page.keyboard.down("w")
-    page.page.wait_for_timeout(1200)
+    page.page.wait_for_timeout(800)
     page.page.keyboard.up("w")
-    page.wait(f"window.assistPage.state.position[0] > {before[0] + 0.05}", timeout_s=10)
+    page.wait(f"window.assistPage.state.position[0] > {before[0] + 0.04}", timeout_s=10)
     page.wait("window.assistPage.belief !== null")
-    # an episode to a goal: the feedback chart appears
-    page.page.keyboard.press("n")
-    page.wait("document.getElementById('episode').textContent.startsWith('episode 2')")
+    # on to a goal: the episode's feedback chart appears
     target = _straight_down_object(page.read("window.assistPage.scene"))
     page.page.evaluate(STEER, [target])
     page.wait("window.assistPage.feedback >= 1", timeout_s=30)

@@ -6,11 +6,13 @@ from __future__ import annotations
 
 import asyncio
 import json
+import os
 
 import pytest
 from aiohttp.test_utils import TestClient, TestServer
 
-from protocols.ui import MAX_FRAME_BYTES
+from protocols.ui import DEFAULT_CAMERA, MAX_FRAME_BYTES
+from services.store import Store
 from ui.server import UiServer, check_bind
 
 
@@ -121,8 +123,8 @@ def test_forged_frames_are_refused_with_the_reason_and_the_session_goes_on(zsess
             await asyncio.sleep(0.01)
         belief = await _next(ws, _event("belief"))
         assert belief["body"]["episode"] == 0
-        state = await _next(ws, _event("state"))
-        assert state["body"]["position"][0] > started["body"]["state"]["position"][0]
+        start = started["body"]["state"]["position"][0]
+        await _next(ws, lambda m: _event("state")(m) and m["body"]["position"][0] > start + 0.01)
         assert server.pages and next(iter(server.pages)).drive.session == session
         ended = await _request(ws, 7, {"schema": "assist.session.end/1"})
         assert ended["ok"] and ended["body"]["session"] == session
@@ -145,6 +147,16 @@ def test_input_after_the_episode_is_over_comes_back_as_the_services_own_error(zs
         await ws.send_str(json.dumps({"schema": "ui.request/1", "id": 2, "body": late}))
         error = await _next(ws, _event("error"))
         assert error["body"]["code"] == "episode_over" and error["body"]["service"] == "assist"
+        # the page's camera is kept with the session's record and with its demo
+        for _ in range(100):
+            with Store(os.environ["ASSIST_DB"]) as store:
+                demos = store.demos("ui-erin", columns=False) if "ui-erin" in store.users() else []
+                sessions = store.sessions("ui-erin") if demos else []
+            if demos:
+                break
+            await asyncio.sleep(0.1)
+        assert demos and demos[0]["camera"] == DEFAULT_CAMERA
+        assert sessions and sessions[0]["camera"] == DEFAULT_CAMERA
 
     _run(zsession, script)
 
@@ -190,3 +202,30 @@ def test_assist_ui_refuses_a_public_bind_without_public_and_says_why():
         timeout=60,
     )
     assert run.returncode == 2 and "--public" in run.stderr
+
+
+def test_assist_up_with_ui_serves_the_pages_and_ctrl_c_stops_it(tmp_path):
+    import os
+    import signal
+    import urllib.request
+
+    from services.ports import reserve_ports
+    from tests.services.test_processes import start_up
+
+    ports = reserve_ports(2)
+    proc, _, _ = start_up(ports, "--db", str(tmp_path / "a.db"), "--ui", "--ui-port", "0")
+    try:
+        line = proc.stdout.readline()
+        assert line.startswith("participants: http://127.0.0.1:"), line
+        root = line.split()[1].split("?")[0]
+        with urllib.request.urlopen(root + "health", timeout=10) as reply:
+            assert json.loads(reply.read())["missing"] == []
+        with urllib.request.urlopen(root, timeout=10) as reply:
+            assert b"participant.js" in reply.read()
+        os.killpg(proc.pid, signal.SIGINT)
+        assert proc.wait(timeout=10) == 0
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        ports.release()

@@ -160,6 +160,7 @@ async function startDrive() {
   const started = await link.request(body);
   page.session = started.session;
   page.scene = started.scene;
+  trend.splice(0, trend.length, ...started.trend);
   goals = started.scene.objects;
   episodesDone = 0;
   setDriving(true);
