@@ -13,9 +13,10 @@ same run on the same services: the bare Python client of `assist bench latency` 
 from __future__ import annotations
 
 import argparse
-import asyncio
 import shutil
-import threading
+import signal
+import subprocess
+import sys
 import time
 
 from bench.common import percentiles, robot_stats
@@ -37,44 +38,51 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--seconds", type=integer(4, 600), default=16, help="seconds of keys held (16)"
     )
+    parser.add_argument(
+        "--fps",
+        type=integer(0, 120),
+        default=None,
+        help="cap the pages' 3D view at this many frames a second (default: the page's own, "
+        "30; 0: drawn once), to see what drawing costs",
+    )
 
 
 def main(options: argparse.Namespace) -> dict:
-    return run(options.pages, options.seconds, options.verbose)
+    return run(options.pages, options.seconds, options.verbose, options.fps)
 
 
-class _UiThread:
-    """`assist ui` on port 0 in a thread of this process."""
+class _UiProcess:
+    """`assist ui` in a process of its own on the services' endpoints, as a lab runs it (in
+    this process it would share the GIL with the browser's driver)."""
 
-    def __init__(self, zsession):
-        from ui.server import serve
-
-        self.loop = asyncio.new_event_loop()
-        ready = threading.Event()
-        self.url = ""
-
-        def announce(url: str) -> None:
-            self.url = url
-            ready.set()
-
-        self.task = self.loop.create_task(serve(zsession, "127.0.0.1", 0, announce))
-        self.thread = threading.Thread(target=self.loop.run_until_complete, args=(self.task,))
-        self.thread.start()
-        if not ready.wait(20):
-            raise RuntimeError("assist ui did not start")
+    def __init__(self, endpoints: list[str]):
+        command = [sys.executable, "-m", "cli", "ui", "--port", "0"]
+        for endpoint in endpoints:
+            command += ["-e", endpoint]
+        self.proc = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)
+        line = self.proc.stdout.readline() if self.proc.stdout else ""
+        if not line.startswith("participants: "):
+            self.stop()
+            raise RuntimeError(f"assist ui did not start: {line!r}")
+        self.url = line.split()[1].split("?")[0]
 
     def stop(self) -> None:
-        self.loop.call_soon_threadsafe(self.task.cancel)
-        self.thread.join(10)
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGINT)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
 
 
-def _drive_pages(browser, url: str, pages: int, seconds: int) -> list[dict]:
+def _drive_pages(browser, url: str, pages: int, seconds: int, fps: int | None) -> list[dict]:
     """Open the pages, start each one's session, hold the keys; each page's user, session
     and the inputs it sent (counted by its worker)."""
     opened = []
     for i in range(pages):
         page = browser.new_page(viewport={"width": 960, "height": 640})
-        page.goto(f"{url}?user=bench-ui-{i}")
+        page.goto(f"{url}?user=bench-ui-{i}" + ("" if fps is None else f"&fps={fps}"))
         page.wait_for_function("!document.getElementById('start').disabled", timeout=20000)
         page.click("#start")
         opened.append(page)
@@ -92,13 +100,14 @@ def _drive_pages(browser, url: str, pages: int, seconds: int) -> list[dict]:
     out = []
     for i, page in enumerate(opened):
         figures = page.evaluate(
-            "({session: window.assistPage.session, inputs: window.assistPage.inputs})"
+            "({session: window.assistPage.session, inputs: window.assistPage.inputs,"
+            " presses: window.assistPage.presses})"
         )
         out.append({"user": f"bench-ui-{i}", **figures})
     return out
 
 
-def run(pages: int = 4, seconds: int = 16, verbose: bool = False) -> dict:
+def run(pages: int = 4, seconds: int = 16, verbose: bool = False, fps: int | None = None) -> dict:
     from playwright.sync_api import sync_playwright
 
     from ui.server import vendor_missing
@@ -115,29 +124,43 @@ def run(pages: int = 4, seconds: int = 16, verbose: bool = False) -> dict:
         config = zenoh_config(connect=services.client_endpoints())
         bare = measure_session(config, int(seconds * 100), "bench-ui-bare")
         with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
-            server = _UiThread(zsession)
+            server = _UiProcess(services.client_endpoints())
             try:
                 with sync_playwright() as driver:
                     browser = driver.chromium.launch(
                         executable_path=chromium, args=["--no-sandbox"]
                     )
                     try:
-                        driven = _drive_pages(browser, server.url, pages, seconds)
+                        driven = _drive_pages(browser, server.url, pages, seconds, fps)
                         stats = [robot_stats(zsession, d["user"], d["session"]) for d in driven]
                     finally:
                         browser.close()
             finally:
                 server.stop()
     accepted = [ms for s in stats for ms in s["accepted_ms"]]
+    # the inputs a key's press or release made, stamped with the key event's time (the
+    # commands come in the order the page sent them: none is lost or reordered)
+    pressed = [
+        s["accepted_ms"][i] for s, d in zip(stats, driven, strict=True) for i in d["presses"]
+    ]
     sent = sum(d["inputs"] for d in driven)
     p50, p99 = percentiles(accepted, 50, 99)
+    press_p50, press_p99 = percentiles(pressed, 50, 99)
     per_page = [percentiles(s["accepted_ms"], 99)[0] for s in stats]
     return {
-        "ui": {"p50_ms": p50, "p99_ms": p99, "p99_ms_per_page": per_page},
+        "ui": {
+            "p50_ms": p50,
+            "p99_ms": p99,
+            "p99_ms_per_page": per_page,
+            "press_p50_ms": press_p50,
+            "press_p99_ms": press_p99,
+            "presses": len(pressed),
+        },
         "bare": {"p50_ms": bare["p50_ms"], "p99_ms": bare["p99_ms"], "lost": bare["lost"]},
         "inputs": sent,
         "lost": sent - sum(s["commands"] for s in stats),
         "pages": pages,
+        "fps": 30 if fps is None else fps,
         "ratio_p99": p99 / bare["p99_ms"],
     }
 
@@ -146,7 +169,9 @@ def report(figures: dict) -> list[str]:
     ui, bare = figures["ui"], figures["bare"]
     return [
         f"{figures['pages']} pages, {figures['inputs']} inputs, lost {figures['lost']}",
-        f"key press -> accepted: p50 {ui['p50_ms']:.2f} ms, p99 {ui['p99_ms']:.2f} ms",
+        f"key held -> accepted:  p50 {ui['p50_ms']:.2f} ms, p99 {ui['p99_ms']:.2f} ms",
+        f"  the {ui['presses']} presses and releases: p50 {ui['press_p50_ms']:.2f} ms, "
+        f"p99 {ui['press_p99_ms']:.2f} ms",
         f"bare client:           p50 {bare['p50_ms']:.2f} ms, p99 {bare['p99_ms']:.2f} ms",
         f"target p99 <= 2 x bare + 5 = {2 * bare['p99_ms'] + 5:.2f} ms",
     ]

@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import time
+import urllib.request
 from pathlib import Path
 
 import numpy as np
@@ -79,10 +80,17 @@ def own_store(folder: Path) -> dict[str, list[str]]:
 
 
 def test_assist_up_runs_a_session_and_ctrl_c_leaves_no_process(tmp_path):
+    """With --ui: the browser pages too, on the port they bound (docs/ui.md)."""
     ports = reserve_ports(2)
-    proc, pids, endpoints = start_up(ports, "--db", str(tmp_path / "assist.db"))
+    db = str(tmp_path / "assist.db")
+    proc, pids, endpoints = start_up(ports, "--db", db, "--ui", "--ui-port", "0")
     try:
         assert set(pids) == set(SERVICE_NAMES)
+        line = proc.stdout.readline()
+        assert line.startswith("participants: http://127.0.0.1:"), line
+        root = line.split()[1].split("?")[0]
+        with urllib.request.urlopen(root, timeout=10) as reply:
+            assert b"participant.js" in reply.read()
         with zenoh.open(zenoh_config(connect=endpoints)) as zs:
             options = SessionOptions(seed=6, arbitration="timid", clock="sim")
             session = SimulatedSession(zs, "judy", options)

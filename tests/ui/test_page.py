@@ -202,30 +202,3 @@ def test_assist_ui_refuses_a_public_bind_without_public_and_says_why():
         timeout=60,
     )
     assert run.returncode == 2 and "--public" in run.stderr
-
-
-def test_assist_up_with_ui_serves_the_pages_and_ctrl_c_stops_it(tmp_path):
-    import os
-    import signal
-    import urllib.request
-
-    from services.ports import reserve_ports
-    from tests.services.test_processes import start_up
-
-    ports = reserve_ports(2)
-    proc, _, _ = start_up(ports, "--db", str(tmp_path / "a.db"), "--ui", "--ui-port", "0")
-    try:
-        line = proc.stdout.readline()
-        assert line.startswith("participants: http://127.0.0.1:"), line
-        root = line.split()[1].split("?")[0]
-        with urllib.request.urlopen(root + "health", timeout=10) as reply:
-            assert json.loads(reply.read())["missing"] == []
-        with urllib.request.urlopen(root, timeout=10) as reply:
-            assert b"participant.js" in reply.read()
-        os.killpg(proc.pid, signal.SIGINT)
-        assert proc.wait(timeout=10) == 0
-    finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        ports.release()

@@ -13,13 +13,13 @@ function send(text) {
 const STILL = { linear: [0, 0, 0], angular: [0, 0, 0] };
 
 // one assist.input/1 (a put: the server answers only a refusal, as an error event)
-function input(motion, stampNs, close = false) {
+function input(motion, stampNs, close = false, press = false) {
   const body = close
     ? `{"schema":"assist.input/1","linear":[0,0,0],"close":true,"sent_ns":${stampNs}}`
     : `{"schema":"assist.input/1","linear":${JSON.stringify(motion.linear)},` +
       `"angular":${JSON.stringify(motion.angular)},"sent_ns":${stampNs}}`;
   send(`{"schema":"ui.request/1","id":0,"body":${body}}`);
-  postMessage({ op: "sent" });
+  postMessage({ op: "sent", press });
 }
 
 function nowNs() {
@@ -45,9 +45,9 @@ onmessage = ({ data }) => {
     // down (or the stick moved), not at the next tick
     const was = twist !== null;
     twist = data.twist;
-    if (driving && (twist !== null || was)) input(twist || STILL, data.stampNs || nowNs());
+    if (driving && (twist !== null || was)) input(twist || STILL, data.stampNs || nowNs(), false, true);
   } else if (data.op === "close") {
-    if (driving) input(STILL, data.stampNs || nowNs(), true);
+    if (driving) input(STILL, data.stampNs || nowNs(), true, true);
   }
 };
 

@@ -14,7 +14,7 @@ export class Link {
         else if (data.op === "open") resolve();
         else if (data.op === "error") reject(new Error("the server cannot be reached"));
         else if (data.op === "closed") this._emit("closed", data);
-        else if (data.op === "sent") this._emit("sent", null);
+        else if (data.op === "sent") this._emit("sent", data.press);
       };
     });
     this.worker.postMessage({ op: "open", url: `${scheme}://${location.host}/ws`, hello });

@@ -17,7 +17,7 @@ const $ = (id) => document.getElementById(id);
 const user = new URLSearchParams(location.search).get("user");
 // what tests and `assist bench ui` read: nothing here is needed by the page itself
 const page = { states: 0, state: null, belief: null, errors: [], feedback: 0, demos: 0,
-  session: null, scene: null, guesses: 0, inputs: 0 };
+  session: null, scene: null, guesses: 0, inputs: 0, presses: [] };
 window.assistPage = page;
 
 const view = new View3D($("view"));
@@ -125,6 +125,7 @@ async function finishDrive() {
 }
 
 function showBelief(belief) {
+  if (belief.status === "over") return; // the episode's last word: the demo event says how it ended
   page.belief = belief;
   $("alpha").textContent = `${Math.round(100 * belief.alpha)}%`;
   const mode = $("belief-mode").value;
@@ -282,7 +283,10 @@ function connect() {
     const reached = demo.at_goal === null ? "no object" : `object ${objectLabel(demo.at_goal)}`;
     $("episode").textContent = `episode over (${reached}): press n for the next`;
   });
-  link.on("sent", () => (page.inputs += 1));
+  link.on("sent", (press) => {
+    if (press) page.presses.push(page.inputs); // the input a key's press or release made
+    page.inputs += 1;
+  });
   link.on("closed", (closed) => {
     $("connection").textContent = `disconnected${closed.reason ? ": " + closed.reason : ""}`;
   });

@@ -9,8 +9,17 @@ const TABLE = { center: [0.45, 0.0, -0.02], half_extents: [0.65, 0.8, 0.02], col
 const ARM_JOINTS = ["panda_joint1", "panda_joint2", "panda_joint3", "panda_joint4",
   "panda_joint5", "panda_joint6", "panda_joint7"];
 const FINGERS = ["panda_finger_joint1", "panda_finger_joint2"];
-const FRAME_MS = 33; // at most ~30 frames a second, and only when something moved
+// at most ?fps= frames a second (30; 0 draws nothing after the first), and only when
+// something moved
+const FPS = Number(new URLSearchParams(location.search).get("fps") ?? 30);
 const SOFTWARE_GL = /swiftshader|llvmpipe|software/i;
+
+// whether this browser's WebGL draws on the CPU (SwiftShader, llvmpipe): no GPU to use
+function drawsInSoftware() {
+  const gl = document.createElement("canvas").getContext("webgl2");
+  const info = gl && gl.getExtension("WEBGL_debug_renderer_info");
+  return Boolean(info) && SOFTWARE_GL.test(gl.getParameter(info.UNMASKED_RENDERER_WEBGL));
+}
 
 function boxMesh(box, opacity = 1) {
   const [hx, hy, hz] = box.half_extents;
@@ -56,8 +65,11 @@ export function cssColor(rgba) {
 export class View3D {
   constructor(canvas) {
     this.canvas = canvas;
-    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
-    this.renderer.setPixelRatio(window.devicePixelRatio || 1);
+    this.software = drawsInSoftware();
+    // in software, smoothing the edges (multisampling) costs more than the whole scene
+    this.renderer = new THREE.WebGLRenderer({ canvas, antialias: !this.software });
+    // in software, every pixel is the CPU's: draw at half the resolution, scaled up
+    this.renderer.setPixelRatio(this.software ? 0.5 : window.devicePixelRatio || 1);
     this.scene = new THREE.Scene();
     this.scene.background = new THREE.Color(0xeef1f5);
     this.camera = new THREE.PerspectiveCamera(45, 1, 0.05, 20);
@@ -87,14 +99,11 @@ export class View3D {
   _meshDetail() {
     const asked = new URLSearchParams(location.search).get("meshes");
     if (asked === "visual" || asked === "collision") return asked;
-    const gl = this.renderer.getContext();
-    const info = gl.getExtension("WEBGL_debug_renderer_info");
-    const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : "";
-    return SOFTWARE_GL.test(name) ? "collision" : "visual";
+    return this.software ? "collision" : "visual";
   }
 
   _frame(now) {
-    if (!this.dirty || now - this.lastFrame < FRAME_MS) return;
+    if (!this.dirty || now - this.lastFrame < 1000 / FPS || (FPS <= 0 && this.frames > 0)) return;
     this.dirty = false;
     this.lastFrame = now;
     this.frames += 1;
