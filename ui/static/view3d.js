@@ -74,8 +74,8 @@ export class View3D {
     this.scene.background = new THREE.Color(0xeef1f5);
     this.camera = new THREE.PerspectiveCamera(45, 1, 0.05, 20);
     this.camera.up.set(0, 0, 1);
-    this.scene.add(new THREE.HemisphereLight(0xffffff, 0x667788, 1.6));
-    const sun = new THREE.DirectionalLight(0xffffff, 1.4);
+    this.scene.add(new THREE.HemisphereLight(0xffffff, 0x667788, 1.1));
+    const sun = new THREE.DirectionalLight(0xffffff, 0.8);
     sun.position.set(1.5, 1.0, 2.5);
     this.scene.add(sun);
     this.scene.add(boxMesh(TABLE));
@@ -118,8 +118,9 @@ export class View3D {
     loader.loadMeshCb = (path, manager, _, done) => {
       objects.load(path.replace("/meshes/visual/", `/meshes/${this.meshes}/`), (group) => {
         group.traverse((child) => {
+          if (child.isPoints || child.isLine) child.visible = false; // the files' stray points and edges
           if (!child.isMesh) return;
-          child.geometry.computeVertexNormals();
+          if (!child.geometry.attributes.normal) child.geometry.computeVertexNormals();
           child.material = material;
         });
         done(group);
