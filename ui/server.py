@@ -177,7 +177,7 @@ async def serve(zsession: zenoh.Session, host: str, port: int, ready=None) -> No
     await runner.setup()
     site = web.TCPSite(runner, host, port, reuse_address=False)
     await site.start()
-    bound = site._server.sockets[0].getsockname()[1]  # type: ignore[union-attr]
+    bound = runner.addresses[0][1]  # the port bound (port 0: the one the kernel chose)
     if ready is not None:
         ready(f"http://{'[' + host + ']' if ':' in host else host}:{bound}/")
     try:

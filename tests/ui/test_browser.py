@@ -211,6 +211,9 @@ def test_a_guess_reaches_the_legibility_service_with_the_pages_camera(open_page)
     page.wait("!document.getElementById('not-sure').disabled", timeout_s=90)
     assert page.read("document.querySelectorAll('#goal-buttons button').length") >= 2
     page.shot("guess")
+    # a guess for a snippet not shown is refused by the legibility service, shown on the page
+    page.read('window.assistPage.send(\'{"schema":"assist.guess/1","query":999,"goal":0}\')')
+    page.wait("document.getElementById('errors').textContent.includes('unknown_query')")
     page.page.click("#goal-buttons button >> nth=1")
     page.wait("window.assistPage.guesses >= 1")
     page.wait("!document.getElementById('not-sure').disabled", timeout_s=30)
