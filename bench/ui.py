@@ -137,15 +137,28 @@ def run(pages: int = 4, seconds: int = 16, verbose: bool = False, fps: int | Non
                         browser.close()
             finally:
                 server.stop()
+    return figures(stats, driven, bare, fps)
+
+
+def pressed(stats: list[dict], driven: list[dict]) -> list[float]:
+    """The ms of the inputs a key's press or release made (stamped with the key event's
+    time): the robot's record of each page's commands is in the order the page sent them."""
+    out = []
+    for robot, page in zip(stats, driven, strict=True):
+        if robot["commands"] != page["inputs"]:
+            continue  # some were lost: the indices no longer line up
+        out += [robot["accepted_ms"][i] for i in page["presses"]]
+    return out
+
+
+def figures(stats: list[dict], driven: list[dict], bare: dict, fps: int | None) -> dict:
+    """The issue's figures from the robot's records of the pages' sessions and the bare run."""
     accepted = [ms for s in stats for ms in s["accepted_ms"]]
-    # the inputs a key's press or release made, stamped with the key event's time (the
-    # commands come in the order the page sent them: none is lost or reordered)
-    pressed = [
-        s["accepted_ms"][i] for s, d in zip(stats, driven, strict=True) for i in d["presses"]
-    ]
+    presses = pressed(stats, driven)
     sent = sum(d["inputs"] for d in driven)
+    pages = len(driven)
     p50, p99 = percentiles(accepted, 50, 99)
-    press_p50, press_p99 = percentiles(pressed, 50, 99)
+    press_p50, press_p99 = percentiles(presses, 50, 99) if presses else (None, None)
     per_page = [percentiles(s["accepted_ms"], 99)[0] for s in stats]
     return {
         "ui": {
@@ -154,7 +167,7 @@ def run(pages: int = 4, seconds: int = 16, verbose: bool = False, fps: int | Non
             "p99_ms_per_page": per_page,
             "press_p50_ms": press_p50,
             "press_p99_ms": press_p99,
-            "presses": len(pressed),
+            "presses": len(presses),
         },
         "bare": {"p50_ms": bare["p50_ms"], "p99_ms": bare["p99_ms"], "lost": bare["lost"]},
         "inputs": sent,
