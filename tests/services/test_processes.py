@@ -198,12 +198,16 @@ def test_services_as_clients_of_a_router_end_to_end(tmp_path):
 def test_assist_up_refuses_ports_already_in_use_and_says_by_what(tmp_path):
     import socket
 
-    with socket.socket() as squatter:  # not an assist service
-        squatter.bind(("127.0.0.1", 0))
+    # every endpoint from a block of our own, outside the kernel's ephemeral range, so that
+    # no other program's connection can be on the ports next to the squatted one
+    with reserve_ports(len(SERVICE_NAMES)) as ports, socket.socket() as squatter:
+        port = ports.base
+        squatter.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # past a TIME_WAIT
+        squatter.bind(("127.0.0.1", port))  # not an assist service
         squatter.listen()
-        port = squatter.getsockname()[1]
+        listen = [a for e in ports.endpoints() for a in ("-l", e)]
         result = subprocess.run(
-            [sys.executable, "-m", "cli", "up", "-l", f"tcp/127.0.0.1:{port}"],
+            [sys.executable, "-m", "cli", "up", *listen],
             capture_output=True,
             text=True,
             cwd=ROOT,
