@@ -20,7 +20,7 @@ from protocols.messages import (
     SESSION_END,
     SESSION_START,
 )
-from protocols.schema import Field, Schema
+from protocols.schema import Field, ProtocolError, Schema
 
 MAX_FRAME_BYTES = 64 * 1024  # a page's frame larger than this is refused, not parsed
 ROLES = ("participant", "experimenter")
@@ -92,3 +92,14 @@ ASSIGN = Schema(  # set up a participant's next session; their page starts it
 STATUS = Schema("ui.status", 1, {})  # the services alive, their stats, the pages open
 HISTORY = Schema("ui.history", 1, {"user": Field("str")})  # a user's models and feedback
 EXPERIMENTER_MESSAGES = {schema.id: schema for schema in (ASSIGN, STATUS, HISTORY)}
+
+
+def checked(body, allowed: dict[str, Schema], who: str) -> tuple[Schema, dict]:
+    """A request's body as one of the `allowed` messages (by schema id) and its checked
+    fields; ProtocolError naming what `who` may send otherwise."""
+    if not isinstance(body, dict):
+        raise ProtocolError("malformed_json", "a request's body is a JSON object")
+    schema = allowed.get(body.get("schema"))
+    if schema is None:
+        raise ProtocolError("wrong_schema", f"{who} sends one of {', '.join(allowed)}")
+    return schema, schema.validate(body)

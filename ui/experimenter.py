@@ -9,7 +9,7 @@ import json
 from protocols import keys
 from protocols.messages import FEEDBACK_HISTORY, MODEL_HISTORY, STATS
 from protocols.schema import ProtocolError
-from protocols.ui import ASSIGN, EXPERIMENTER_MESSAGES, HISTORY
+from protocols.ui import ASSIGN, EXPERIMENTER_MESSAGES, HISTORY, checked
 from services.bus import alive_services, query
 
 STATS_TIMEOUT_S = 2.0
@@ -17,13 +17,7 @@ STATS_TIMEOUT_S = 2.0
 
 def handle(server, body) -> dict:
     """One request of an experimenter's page; raises ProtocolError for what is refused."""
-    if not isinstance(body, dict):
-        raise ProtocolError("malformed_json", "a request's body is a JSON object")
-    schema = EXPERIMENTER_MESSAGES.get(body.get("schema"))
-    if schema is None:
-        known = ", ".join(EXPERIMENTER_MESSAGES)
-        raise ProtocolError("wrong_schema", f"an experimenter sends one of {known}")
-    message = schema.validate(body)
+    schema, message = checked(body, EXPERIMENTER_MESSAGES, "an experimenter")
     if schema is ASSIGN:
         return assign(server, message)
     if schema is HISTORY:

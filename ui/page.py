@@ -32,7 +32,7 @@ from protocols.messages import (
     SessionOptions,
 )
 from protocols.schema import ProtocolError, loads
-from protocols.ui import DEFAULT_CAMERA, HELLO, PAGE_MESSAGES
+from protocols.ui import DEFAULT_CAMERA, HELLO, PAGE_MESSAGES, checked
 from services.bus import query
 
 log = logging.getLogger("assist.ui")
@@ -92,13 +92,7 @@ class Page:
         ProtocolError for what is refused."""
         if self.role != "participant":
             raise ProtocolError("wrong_schema", "send hello as a participant first")
-        if not isinstance(body, dict):
-            raise ProtocolError("malformed_json", "a request's body is a JSON object")
-        schema = PAGE_MESSAGES.get(body.get("schema"))
-        if schema is None:
-            known = ", ".join(PAGE_MESSAGES)
-            raise ProtocolError("wrong_schema", f"a page sends one of {known}")
-        message = schema.validate(body)
+        schema, message = checked(body, PAGE_MESSAGES, "a page")
         if schema is INPUT:
             return self._input(message)
         with self._lock:

@@ -108,6 +108,22 @@ def _start(page: Page) -> None:
     page.page.click("#start")
 
 
+def _assign(open_page, user: str, **fields: str) -> Page:
+    """The experimenter's page, with `user`'s next session set up through its form."""
+    experimenter = open_page("experimenter")
+    experimenter.wait("window.assistPage.status !== null")
+    form = experimenter.page
+    form.fill("#assign input[name=user]", user)
+    for name, value in fields.items():
+        if form.locator(f"#assign select[name={name}]").count():
+            form.select_option(f"#assign select[name={name}]", value)
+        else:
+            form.fill(f"#assign input[name={name}]", value)
+    form.click("#assign button[type=submit]")
+    experimenter.wait("window.assistPage.assigned !== null")
+    return experimenter
+
+
 def _pixels(png: bytes) -> np.ndarray:
     from PIL import Image
 
@@ -172,15 +188,8 @@ def test_the_participant_drives_and_reads_feedback(open_page):
 
 
 def test_the_experimenter_sets_up_a_session_the_participant_then_drives(open_page):
-    experimenter = open_page("experimenter")
-    experimenter.wait("window.assistPage.status !== null")
+    experimenter = _assign(open_page, "ui-page-ben", seed="5", difficulty="hard")
     assert {"robot", "assist"} <= set(experimenter.read("window.assistPage.status.services"))
-    form = experimenter.page
-    form.fill("#assign input[name=user]", "ui-page-ben")
-    form.fill("#assign input[name=seed]", "5")
-    form.select_option("#assign select[name=difficulty]", "hard")
-    form.click("#assign button[type=submit]")
-    experimenter.wait("window.assistPage.assigned !== null")
     participant = open_page("?user=ui-page-ben")
     _start(participant)
     participant.wait("window.assistPage.session !== null")
@@ -197,14 +206,7 @@ def test_the_experimenter_sets_up_a_session_the_participant_then_drives(open_pag
 
 
 def test_a_guess_reaches_the_legibility_service_with_the_pages_camera(open_page):
-    experimenter = open_page("experimenter")
-    experimenter.wait("window.assistPage.status !== null")
-    form = experimenter.page
-    form.fill("#assign input[name=user]", "ui-page-cat")
-    form.select_option("#assign select[name=task]", "guess")
-    form.fill("#assign input[name=queries]", "2")
-    form.click("#assign button[type=submit]")
-    experimenter.wait("window.assistPage.assigned !== null")
+    _assign(open_page, "ui-page-cat", task="guess", queries="2")
     page = open_page("?user=ui-page-cat")
     _start(page)
     # no answer is possible until the motion has played: then one button per object
