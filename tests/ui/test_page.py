@@ -179,6 +179,13 @@ def test_the_experimenter_assigns_a_session_that_the_participants_page_is_told_o
         assert history["ok"] and history["body"]["models"] == []
         bad = await _request(experimenter, 3, {"schema": "ui.assign/1", "user": "../x"})
         assert bad["body"]["code"] == "bad_key"
+        camera = {"position": [1, 0, 1], "target": [0, 0, 0], "fov": 120.0}  # at the bound
+        at = {"schema": "ui.assign/1", "user": "ui-frank", "queries": 200, "camera": camera}
+        assert (await _request(experimenter, 4, at))["ok"]
+        for past in ({"queries": 201}, {"camera": {**camera, "fov": 120.5}}, {"episodes": 0}):
+            refused = await _request(experimenter, 5, {**at, **past})
+            assert refused["body"]["code"] == "out_of_range", past
+        assert server.assignments["ui-frank"]["queries"] == 200  # the refused ones changed nothing
 
     _run(zsession, script)
 
