@@ -2,6 +2,7 @@
 
 assist ui                        # http://127.0.0.1:8470/ and /experimenter
 assist ui --port 9000
+assist ui --db /tmp/assist.db    # the experimenter's scores (assist eval) from this store
 assist ui --bind 0.0.0.0 --public   # other machines may connect: anyone can drive
 """
 
@@ -20,10 +21,11 @@ DESCRIPTION = (
     "Serve the participant's page (/ : a 3D view of the robot, driving with the keys of "
     "`assist drive` or a gamepad, guessing where the robot reaches, the feedback after each "
     "episode) and the experimenter's page (/experimenter: set up a participant's session, "
-    "see the services and a participant's history). It is one more client of the running "
-    "services (`assist up`), adds no learning, and serves everything the pages load from "
-    "this machine. It listens on loopback unless --bind names another address, which needs "
-    "--public as well: nothing authenticates a page yet. Ctrl-C stops it."
+    "see the services and a participant's history and scores). It is one more client of the "
+    "running services (`assist up`), adds no learning, and serves everything the pages load "
+    "from this machine. --db names the store the scores (assist eval) are read from. It "
+    "listens on loopback unless --bind names another address, which needs --public as well: "
+    "nothing authenticates a page yet. Ctrl-C stops it."
 )
 
 
@@ -44,7 +46,24 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=10.0,
         help="seconds to wait for the services (10)",
     )
+    parser.add_argument(
+        "--db",
+        help="the store the experimenter's scores (assist eval) read; default: $ASSIST_DB, "
+        "else ~/.local/share/assist/assist.db, where it exists (else no scores)",
+    )
     add_zenoh_flags(parser)
+
+
+def _store(given: str | None):
+    """The store to score from: --db must exist; without it, the default where it exists."""
+    from services.store import StoreError, existing_path
+
+    try:
+        return existing_path(given)
+    except StoreError:
+        if given is not None:
+            raise
+        return None
 
 
 def run(args: argparse.Namespace) -> int:
@@ -62,6 +81,13 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as error:
         print(f"assist ui: {error}", file=sys.stderr)
         return 2
+    from services.store import StoreError
+
+    try:
+        store = _store(args.db)
+    except StoreError as error:
+        print(f"assist ui: {error}", file=sys.stderr)
+        return 1
     missing = vendor_missing()
     if missing:
         print(
@@ -87,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"participants: {url}?user=NAME   experimenter: {url}experimenter", flush=True)
 
         try:
-            asyncio.run(serve(zsession, args.bind, args.port, ready))
+            asyncio.run(serve(zsession, args.bind, args.port, ready, store))
         except OSError as error:
             print(f"assist ui: cannot listen on {args.bind}:{args.port}: {error}", file=sys.stderr)
             return 1

@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
         connect = " ".join(f"-e {e}" for e in supervisor.client_endpoints())
         print(f"ready: connect clients with {connect}  (Ctrl-C stops all)", flush=True)
         if args.ui:
-            ui = _start_ui(supervisor.client_endpoints(), args.ui_port)
+            ui = _start_ui(supervisor.client_endpoints(), args.ui_port, args.db)
         while supervisor.failed is None:
             if ui is not None and ui.poll() is not None:
                 print(f"assist up: assist ui stopped (exit {ui.returncode})", file=sys.stderr)
@@ -121,11 +121,13 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _start_ui(endpoints: list[str], port: int):
-    """`assist ui` as a child on the services' endpoints; returns once it prints its URL."""
+def _start_ui(endpoints: list[str], port: int, store: str | None):
+    """`assist ui` as a child on the services' endpoints, scoring from their store (the
+    default's chosen alike: $ASSIST_DB is inherited); returns once it prints its URL."""
     import subprocess
 
     command = [sys.executable, "-m", "cli", "ui", "--port", str(port)]
+    command += [] if store is None else ["--db", store]
     for endpoint in endpoints:
         command += ["-e", endpoint]
     ui = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)

@@ -91,7 +91,15 @@ ASSIGN = Schema(  # set up a participant's next session; their page starts it
 )
 STATUS = Schema("ui.status", 1, {})  # the services alive, their stats, the pages open
 HISTORY = Schema("ui.history", 1, {"user": Field("str")})  # a user's models and feedback
-EXPERIMENTER_MESSAGES = {schema.id: schema for schema in (ASSIGN, STATUS, HISTORY)}
+SCORES = Schema(  # what `assist eval` scores for one user, read from the store
+    "ui.scores",
+    1,
+    {
+        "user": Field("str"),
+        "kind": Field("str", required=False, default="goal", choices=("goal", "observer")),
+    },
+)
+EXPERIMENTER_MESSAGES = {schema.id: schema for schema in (ASSIGN, STATUS, HISTORY, SCORES)}
 
 
 def checked(body, allowed: dict[str, Schema], who: str) -> tuple[Schema, dict]:

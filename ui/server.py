@@ -53,11 +53,12 @@ def _reply(request_id: int, ok: bool, body) -> str:
 
 
 class UiServer:
-    """The app, its Zenoh session and the experimenter's assignments (user -> session
-    settings, kept while the server runs)."""
+    """The app, its Zenoh session, the store `assist eval` scores (None: no scores) and the
+    experimenter's assignments (user -> session settings, kept while the server runs)."""
 
-    def __init__(self, zsession: zenoh.Session):
+    def __init__(self, zsession: zenoh.Session, store: Path | None = None):
         self.zenoh = zsession
+        self.store = store
         self.assignments: dict[str, dict] = {}
         self.pages: set[Page] = set()
         self.app = web.Application(client_max_size=MAX_FRAME_BYTES)
@@ -170,9 +171,11 @@ def check_bind(host: str, public: bool) -> None:
         )
 
 
-async def serve(zsession: zenoh.Session, host: str, port: int, ready=None) -> None:
+async def serve(
+    zsession: zenoh.Session, host: str, port: int, ready=None, store: Path | None = None
+) -> None:
     """Serve until cancelled; `ready(url)` once listening (port 0: the port bound)."""
-    server = UiServer(zsession)
+    server = UiServer(zsession, store)
     runner = web.AppRunner(server.app, access_log=None)
     await runner.setup()
     site = web.TCPSite(runner, host, port, reuse_address=False)

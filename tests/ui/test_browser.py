@@ -12,12 +12,14 @@ import io
 import os
 import shutil
 import threading
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from protocols.ui import DEFAULT_CAMERA
 from services.store import Store
+from tests.services.test_eval import AXIS, store_of
 from ui.server import serve, vendor_missing
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -32,7 +34,8 @@ playwright_api = pytest.importorskip("playwright.sync_api", reason="playwright i
 
 @pytest.fixture(scope="module")
 def url(zsession_module):
-    """`assist ui` on port 0 in a thread of this process, for the module's tests."""
+    """`assist ui` on port 0 in a thread of this process, for the module's tests, scoring
+    from the services' store."""
     loop = asyncio.new_event_loop()
     ready = threading.Event()
     where: list[str] = []
@@ -41,7 +44,8 @@ def url(zsession_module):
         where.append(address)
         ready.set()
 
-    task = loop.create_task(serve(zsession_module, "127.0.0.1", 0, announce))
+    store = Path(os.environ["ASSIST_DB"])
+    task = loop.create_task(serve(zsession_module, "127.0.0.1", 0, announce, store))
     thread = threading.Thread(target=loop.run_until_complete, args=(task,), daemon=True)
     thread.start()
     assert ready.wait(20), "assist ui did not start"
@@ -93,8 +97,8 @@ class Page:
     def read(self, expression: str):
         return self.page.evaluate(expression)
 
-    def shot(self, name: str) -> bytes:
-        image = self.page.screenshot()
+    def shot(self, name: str, full_page: bool = False) -> bytes:
+        image = self.page.screenshot(full_page=full_page)
         keep = os.environ.get("ASSIST_UI_SCREENSHOTS")
         if keep:
             os.makedirs(keep, exist_ok=True)
@@ -201,7 +205,14 @@ def test_the_experimenter_sets_up_a_session_the_participant_then_drives(open_pag
     participant.page.keyboard.up("r")
     participant.wait(f"window.assistPage.state.position[2] > {before[2] + 0.04}", timeout_s=10)
     experimenter.wait("window.assistPage.status.pages.some((p) => p.session !== null)")
-    experimenter.shot("experimenter")
+    # a participant's scores, as `assist eval` gives them: demos put in the store by hand
+    store_of(os.environ["ASSIST_DB"], 4, {1: AXIS}, user="ui-page-dan")
+    experimenter.page.fill("#scores input[name=user]", "ui-page-dan")
+    experimenter.page.click("#scores button[type=submit]")
+    experimenter.wait("window.assistPage.scores !== null", timeout_s=120)
+    assert experimenter.read("window.assistPage.scores.scored")
+    assert experimenter.read("document.querySelectorAll('#scores-view tbody tr').length") >= 4
+    experimenter.shot("experimenter", full_page=True)
     assert experimenter.errors == [] and participant.errors == []
 
 

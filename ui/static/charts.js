@@ -1,4 +1,5 @@
-// Small canvas charts for the feedback: the P(true goal) strip and the trend over episodes.
+// Small canvas charts: the feedback's P(true goal) strip and trend over episodes, and the
+// experimenter's accuracy curves.
 function setup(canvas) {
   const ratio = window.devicePixelRatio || 1;
   const width = canvas.clientWidth || 300;
@@ -71,5 +72,31 @@ export function drawTrend(canvas, values) {
     g.beginPath();
     g.arc(x(i), y(v), 3, 0, 2 * Math.PI);
     g.fill();
+  });
+}
+
+const PALETTE = ["#2f6fdf", "#e67e22", "#27ae60", "#8e44ad", "#c0392b", "#16a085", "#7f8c8d", "#d35400"];
+
+// curves: {name: [accuracy per tenth of the motion seen, or null]}, one line and key each
+export function drawCurves(canvas, curves, xLabel) {
+  const c = setup(canvas);
+  const { g, left, right, top, bottom } = c;
+  axes(c, xLabel, [[0, "0"], [0.5, "0.5"], [1, "1"]]);
+  Object.entries(curves).forEach(([name, values], k) => {
+    const color = PALETTE[k % PALETTE.length];
+    const x = (i) => left + ((i + 0.5) / values.length) * (right - left);
+    const y = (v) => bottom - v * (bottom - top);
+    g.strokeStyle = color;
+    g.lineWidth = 2;
+    g.beginPath();
+    let drawing = false;
+    values.forEach((v, i) => {
+      if (v === null) return void (drawing = false);
+      drawing ? g.lineTo(x(i), y(v)) : g.moveTo(x(i), y(v));
+      drawing = true;
+    });
+    g.stroke();
+    g.fillStyle = color;
+    g.fillText(name, right - 70, top + 12 + 12 * k);
   });
 }

@@ -1,10 +1,10 @@
 // The experimenter's page: set up a participant's session, watch the services, read a
-// participant's stored models and feedback (through `assist ui`, docs/ui.md).
-import { drawTrend } from "/static/charts.js";
+// participant's stored models, feedback and scores (through `assist ui`, docs/ui.md).
+import { drawCurves, drawTrend } from "/static/charts.js";
 import { Link } from "/static/link.js";
 
 const $ = (id) => document.getElementById(id);
-const page = { status: null, history: null, assigned: null, errors: [] };
+const page = { status: null, history: null, scores: null, assigned: null, errors: [] };
 window.assistPage = page;
 
 function showError(body) {
@@ -98,6 +98,53 @@ $("history").onsubmit = async (event) => {
     box.appendChild(chart);
     drawTrend(chart, history.feedback.map((r) => r.reference.settled_at));
   } catch (error) {
+    showError(error);
+  }
+};
+
+const number = (v, digits = 3) => (v === null || v === undefined ? "" : v.toFixed(digits));
+const interval = (gain) => (gain === null ? "" : gain.low === null
+  ? `${gain.mean >= 0 ? "+" : ""}${number(gain.mean)} (n<3)`
+  : `${gain.mean >= 0 ? "+" : ""}${number(gain.mean)} [${number(gain.low)}, ${number(gain.high)}]`);
+
+$("scores").onsubmit = async (event) => {
+  event.preventDefault();
+  const form = new FormData(event.target);
+  const box = $("scores-view");
+  box.textContent = "scoring (assist eval replays every demo)…";
+  try {
+    const scores = await link.request({ schema: "ui.scores/1", user: form.get("user"), kind: form.get("kind") });
+    page.scores = scores;
+    box.innerHTML = "";
+    if (!scores.scored) {
+      box.textContent = scores.reason;
+      return;
+    }
+    const goal = scores.kind === "goal";
+    const table = document.createElement("table");
+    table.innerHTML = goal
+      ? `<thead><tr><th>predictor</th><th>n</th><th>log P</th><th>accuracy</th><th>t_c</th><th>gain over ${scores.baseline} [95%]</th></tr></thead>`
+      : `<thead><tr><th>predictor</th><th>n</th><th>log-loss</th><th>accuracy</th><th>below the ${scores.baseline} [95%]</th></tr></thead>`;
+    const body = document.createElement("tbody");
+    for (const r of scores.rows) {
+      cells(body, goal
+        ? [r.predictor, r.n, number(r.mean_log_p), number(r.accuracy), number(r.settled_at), interval(r.gain)]
+        : [r.predictor, r.n, number(r.log_loss), number(r.accuracy), interval(r.gain)]);
+    }
+    table.appendChild(body);
+    box.appendChild(table);
+    const pick = scores.recommendation;
+    const note = document.createElement("p");
+    note.className = "muted";
+    note.textContent = `recommended: ${pick.version ? "v" + pick.version : "none"} ` +
+      `(current: ${pick.current ? "v" + pick.current : "none"}): ${pick.reason}`;
+    box.appendChild(note);
+    const chart = document.createElement("canvas");
+    chart.className = "chart";
+    box.appendChild(chart);
+    drawCurves(chart, scores.curves, goal ? "fraction of the motion seen" : "where the motion stopped");
+  } catch (error) {
+    box.textContent = "";
     showError(error);
   }
 };
