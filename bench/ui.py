@@ -8,18 +8,27 @@ press) or its send time (the 100 Hz repeats while the key is held); the robot re
 command, when it was accepted (docs/protocol.md, stats: `accepted_ms`). The baseline, in the
 same run on the same services: the bare Python client of `assist bench latency` at 100 Hz.
 `lost`: inputs the pages sent that the robot never got as commands.
+
+Where the time goes: `hops` splits the inputs' path at the server (from the stamp to the
+server reading the frame, then the server's own work up to its put; the rest, up to the
+robot's acceptance, is Zenoh and the robot), and `cpu_cores` says which processes used the
+host's cores while the keys were held.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import shutil
 import signal
 import subprocess
 import sys
 import time
+import urllib.request
 
 from bench.common import percentiles, robot_stats
+from bench.cpu import CpuWindow
 from bench.latency import measure_session
 from cli.args import integer
 from services.bus import zenoh_config
@@ -76,9 +85,30 @@ class _UiProcess:
                 self.proc.wait()
 
 
-def _drive_pages(browser, url: str, pages: int, seconds: int, fps: int | None) -> list[dict]:
+def _group(services: Supervisor, server: _UiProcess):
+    """A process's group in `cpu_cores`: the bench, the UI server, each service, the browser's
+    page renderers, its GPU process (software GL here) and the rest of it."""
+    named = {proc.pid: name for name, proc in services.procs.items()}
+    named[server.proc.pid] = "ui_server"
+    named[os.getpid()] = "bench"
+
+    def group(pid: int, command: str) -> str | None:
+        if pid in named:
+            return named[pid]
+        if "chrom" in command:
+            if "--type=renderer" in command:
+                return "browser_pages"
+            return "browser_gpu" if "--type=gpu-process" in command else "browser_other"
+        return "browser_driver" if "playwright" in command else None
+
+    return group
+
+
+def _drive_pages(
+    browser, url: str, pages: int, seconds: int, fps: int | None, window: CpuWindow
+) -> tuple[list[dict], dict[str, float]]:
     """Open the pages, start each one's session, hold the keys; each page's user, session
-    and the inputs it sent (counted by its worker)."""
+    and the inputs it sent (counted by its worker), and the cores used while keys were held."""
     opened = []
     for i in range(pages):
         page = browser.new_page(viewport={"width": 960, "height": 640})
@@ -89,6 +119,7 @@ def _drive_pages(browser, url: str, pages: int, seconds: int, fps: int | None) -
     for page in opened:
         page.wait_for_function("window.assistPage.states > 10", timeout=30000)
     time.sleep(WARMUP_S)
+    window.start()
     for step in range(int(seconds / HOLD_S)):
         key = KEYS[step % len(KEYS)]
         for page in opened:
@@ -96,6 +127,7 @@ def _drive_pages(browser, url: str, pages: int, seconds: int, fps: int | None) -
         time.sleep(HOLD_S)
         for page in opened:
             page.keyboard.up(key)
+    cores = window.stop()
     time.sleep(0.3)
     out = []
     for i, page in enumerate(opened):
@@ -104,7 +136,7 @@ def _drive_pages(browser, url: str, pages: int, seconds: int, fps: int | None) -
             " presses: window.assistPage.presses})"
         )
         out.append({"user": f"bench-ui-{i}", **figures})
-    return out
+    return out, cores
 
 
 def run(pages: int = 4, seconds: int = 16, verbose: bool = False, fps: int | None = None) -> dict:
@@ -130,14 +162,19 @@ def run(pages: int = 4, seconds: int = 16, verbose: bool = False, fps: int | Non
                     browser = driver.chromium.launch(
                         executable_path=chromium, args=["--no-sandbox"]
                     )
+                    window = CpuWindow(_group(services, server))
                     try:
-                        driven = _drive_pages(browser, server.url, pages, seconds, fps)
+                        driven, cores = _drive_pages(
+                            browser, server.url, pages, seconds, fps, window
+                        )
                         stats = [robot_stats(zsession, d["user"], d["session"]) for d in driven]
+                        with urllib.request.urlopen(server.url + "health", timeout=10) as reply:
+                            hops = json.load(reply)["inputs"]
                     finally:
                         browser.close()
             finally:
                 server.stop()
-    return figures(stats, driven, bare, fps)
+    return {**figures(stats, driven, bare, fps), "hops": hops, "cpu_cores": cores}
 
 
 def pressed(stats: list[dict], driven: list[dict]) -> list[float]:
@@ -187,4 +224,21 @@ def report(figures: dict) -> list[str]:
         f"p99 {ui['press_p99_ms']:.2f} ms",
         f"bare client:           p50 {bare['p50_ms']:.2f} ms, p99 {bare['p99_ms']:.2f} ms",
         f"target p99 <= 2 x bare + 5 = {2 * bare['p99_ms'] + 5:.2f} ms",
+        *_hop_lines(figures.get("hops")),
+        *(
+            ["cores used: " + ", ".join(f"{k} {v:.2f}" for k, v in figures["cpu_cores"].items())]
+            if figures.get("cpu_cores")
+            else []
+        ),
+    ]
+
+
+def _hop_lines(hops: dict | None) -> list[str]:
+    """The inputs' path split at the server, where it recorded any."""
+    if not hops or not hops["inputs"]:
+        return []
+    to, at = hops["page_to_server"], hops["in_server"]
+    return [
+        f"  stamp -> server read: p50 {to['p50_ms']:.2f} ms, p99 {to['p99_ms']:.2f} ms; "
+        f"server read -> put: p50 {at['p50_ms']:.2f} ms, p99 {at['p99_ms']:.2f} ms"
     ]

@@ -14,6 +14,8 @@ import asyncio
 import contextlib
 import json
 import logging
+import time
+from collections import deque
 from pathlib import Path
 
 import pybullet_data
@@ -52,6 +54,40 @@ def _reply(request_id: int, ok: bool, body) -> str:
     return json.dumps({"schema": REPLY.id, "id": request_id, "ok": ok, "body": body})
 
 
+class InputHops:
+    """Where an input's time goes before the robot has it, for every page: ms from its stamp
+    (`sent_ns`, the page's clock) to the server reading its frame (the browser, the socket,
+    the server's wait), and from then to its put (the server's own work). `/health` gives
+    the percentiles; `assist bench ui` puts them beside the robot's figure."""
+
+    def __init__(self, keep: int = 100_000):
+        self.to_server: deque[float] = deque(maxlen=keep)
+        self.in_server: deque[float] = deque(maxlen=keep)
+
+    def add(self, sent_ns: int, read_ns: int, put_ns: int) -> None:
+        self.to_server.append((read_ns - sent_ns) / 1e6)
+        self.in_server.append((put_ns - read_ns) / 1e6)
+
+    def summary(self) -> dict:
+        return {
+            "inputs": len(self.to_server),
+            "page_to_server": _spread(self.to_server),
+            "in_server": _spread(self.in_server),
+        }
+
+
+def _spread(samples) -> dict:
+    """p50 and p99 (nearest rank) of ms samples; empty without any."""
+    ordered = sorted(samples)
+    if not ordered:
+        return {}
+    last = len(ordered) - 1
+    return {
+        "p50_ms": ordered[min(last, len(ordered) // 2)],
+        "p99_ms": ordered[min(last, int(0.99 * len(ordered)))],
+    }
+
+
 class UiServer:
     """The app, its Zenoh session, the store `assist eval` scores (None: no scores) and the
     experimenter's assignments (user -> session settings, kept while the server runs)."""
@@ -61,6 +97,7 @@ class UiServer:
         self.store = store
         self.assignments: dict[str, dict] = {}
         self.pages: set[Page] = set()
+        self.hops = InputHops()
         self.app = web.Application(client_max_size=MAX_FRAME_BYTES)
         self.app.router.add_get("/", self._participant)
         self.app.router.add_get("/experimenter", self._experimenter)
@@ -79,7 +116,9 @@ class UiServer:
         return web.FileResponse(STATIC / "experimenter.html")
 
     async def _health(self, request: web.Request) -> web.Response:
-        return web.json_response({"pages": len(self.pages), "missing": vendor_missing()})
+        return web.json_response(
+            {"pages": len(self.pages), "missing": vendor_missing(), "inputs": self.hops.summary()}
+        )
 
     async def _websocket(self, request: web.Request) -> web.WebSocketResponse:
         # frames past the limit are read whole (up to 16x) so the page can be told, not cut
@@ -109,6 +148,7 @@ class UiServer:
         """One frame from a page: its hello, an experimenter's request or a wire message. A
         refusal is an error event, and the request's reply too where its id could be read."""
         request_id = None
+        read_ns = time.time_ns()
         try:
             if len(text.encode("utf-8")) > MAX_FRAME_BYTES:
                 raise ProtocolError("out_of_range", f"a frame is at most {MAX_FRAME_BYTES} bytes")
@@ -127,6 +167,8 @@ class UiServer:
                 and body.get("schema") == "assist.input/1"
             ):
                 reply = page.handle(body)  # a put: no wait, and no reply, a refusal's event only
+                if isinstance(body.get("sent_ns"), int):
+                    self.hops.add(body["sent_ns"], read_ns, time.time_ns())
             else:
                 request_id = request["id"]
                 handler = self._experimenter_request if page.role == "experimenter" else page.handle

@@ -32,3 +32,16 @@ def test_the_figures_carry_the_issues_keys_and_count_what_was_lost():
     assert out["ui"]["presses"] == 2 and out["ui"]["press_p50_ms"] == pytest.approx(6.0)
     assert out["ratio_p99"] == pytest.approx(out["ui"]["p99_ms"] / 2.0)
     assert any("9.00 ms" in line for line in report(out))  # the target: 2 x bare p99 + 5
+
+
+def test_the_report_splits_the_path_at_the_server_and_names_who_used_the_cores():
+    stats, driven = _records()
+    hops = {
+        "inputs": 7,
+        "page_to_server": {"p50_ms": 1.5, "p99_ms": 4.0},
+        "in_server": {"p50_ms": 0.2, "p99_ms": 0.9},
+    }
+    out = {**figures(stats, driven, BARE, None), "hops": hops, "cpu_cores": {"robot": 0.4}}
+    text = "\n".join(report(out))
+    assert "server read: p50 1.50 ms, p99 4.00 ms" in text and "put: p50 0.20 ms" in text
+    assert "cores used: robot 0.40" in text
