@@ -1,8 +1,8 @@
 """`assist bench arbitration`: arbitrating while the robot learns, the fixed modes against
-adaptive (learners/adaptive.py), with the same users and seeds.
+adaptive (learners/assist/adaptive.py), with the same users and seeds.
 
 The fixed modes are timid and aggressive and their yielding twins (`timid:yield`,
-`aggressive:yield`: learners/arbitration.py), which give way while the user pushes against P
+`aggressive:yield`: learners/assist/arbitration.py), which give way while the user pushes against P
 by the same rule adaptive's members do. Without the twins a difference between adaptive and
 aggressive would mix two things: choosing the member per episode, and yielding within it.
 
@@ -10,7 +10,7 @@ Each simulated user (sim.users.WeightedUser: routes from hidden cost weights, th
 strategies in turn) has one learning session per mode: EPISODES episodes, easy and hard
 tasks in turn (a new scene each), a fraction WRONG_STARTS of them starting with the robot sure
 of a wrong goal (prior 0.9 on it: the user must fight it). Cost learning is the goal-learner's
-own step (learners/goal_learning.py, `OnlineLearning`: the rejection rule, a prequential
+own step (learners/costs/goal_learning.py, `OnlineLearning`: the rejection rule, a prequential
 score of each kept demo under every candidate, one max-margin re-solve, the selection of the
 candidate served), and each episode is predicted by the candidate served then, the wrong
 start's prior on top. Adaptive reads, before each episode, the scene's difficulty prior and
@@ -42,13 +42,13 @@ from bench.common import add_run_flags, run_jobs
 from bench.learning import accuracy
 from cli.args import integer
 from cli.progress import progress_bar
-from learners.adaptive import TrackRecord, adaptive_arbitration, task_difficulty
-from learners.arbitration import ARBITRATION_MODES, arbitration_from_spec
-from learners.assistance import Assistant, StraightLineP
-from learners.goal_learning import OnlineLearning
-from learners.prediction import GoalPredictor
-from learners.selection import served_weights
-from learners.transparency import scores
+from learners.assist.adaptive import TrackRecord, adaptive_arbitration, task_difficulty
+from learners.assist.arbitration import ARBITRATION_MODES, arbitration_from_spec
+from learners.assist.assistance import Assistant, StraightLineP
+from learners.costs.goal_learning import OnlineLearning
+from learners.costs.selection import served_weights
+from learners.intent.prediction import GoalPredictor
+from learners.training.transparency import scores
 from sim.episode import run_episode
 from sim.users import STRATEGIES, WeightedUser, sample_true_weights, sample_user
 from sim.world import open_world
@@ -104,7 +104,7 @@ def _tasks(rng: np.random.Generator, n: int, wrong_starts: float) -> list[Task]:
 
 
 def _predictor(scene, weights, routes: bool, prior=None) -> GoalPredictor:
-    """The served candidate's predictor (learners/goal_learning.py `predictor_for`), with a
+    """The served candidate's predictor (learners/costs/goal_learning.py `predictor_for`), with a
     wrong start's prior."""
     obstacles = scene.obstacles if routes else None
     return GoalPredictor(scene.goal_set(), weights, prior=prior, obstacles=obstacles)

@@ -3,7 +3,7 @@
 A store is made the way the goal-learner makes one: for each strategy (direct, axis, over,
 around), simulated users whose routes come from hidden cost weights (sim.users.WeightedUser,
 as in `assist bench learning`) give DEMOS demonstrations in wall scenes, in PyBullet; each
-goes through the goal-learner's own online step (learners/goal_learning.py OnlineLearning:
+goes through the goal-learner's own online step (learners/costs/goal_learning.py OnlineLearning:
 the rejection rule, the prequential score, the served-predictor choice, the re-fit), and
 every DEMOS / VERSIONS demos its params (learned weights and the candidate served) are
 stored as a model version linked to the demo they were learned from. Then, timed:
@@ -54,11 +54,11 @@ from bench.common import add_run_flags, run_jobs
 from bench.learning import LearningConfig, UserJob, record_episode, wire_demo
 from cli.args import integer
 from cli.progress import progress_bar
-from learners.evaluation import paired_bootstrap
-from learners.features import DEFAULT_WEIGHTS
-from learners.goal_learning import OnlineLearning
-from learners.replay import EpisodeReplay
-from learners.scene import Scene
+from learners.base.scene import Scene
+from learners.costs.goal_learning import OnlineLearning
+from learners.intent.evaluation import paired_bootstrap
+from learners.intent.features import DEFAULT_WEIGHTS
+from learners.intent.replay import EpisodeReplay
 from protocols.messages import GOAL_WEIGHTS, SessionOptions
 from services.eval_common import EvalOptions
 from services.eval_goal import LEARNED, goal_plan, score_tasks

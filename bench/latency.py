@@ -29,7 +29,7 @@ import zenoh
 from bench.common import percentiles, robot_stats
 from cli.args import integer
 from clients.session import SessionClient, wait_for_services
-from learners.goals import PREGRASP_DISTANCE
+from learners.base.goals import PREGRASP_DISTANCE
 from protocols import keys
 from protocols.messages import STATE, STATS, SessionOptions
 from protocols.pacing import CycleTimer

@@ -9,13 +9,13 @@ re-solve of the max-margin QP, the demo and a model version written to a SQLite 
 Prediction is scored on held-out episodes of the same user in scenes the learner never sees:
 accuracy = the fraction of ticks at which the posterior's argmax is the user's goal. Every
 column uses the same predictor (eq. 2, cost-to-go along the cheapest clear route,
-learners/routes.py) and differs only in weights: `default` (path length), `oracle` (the
+learners/intent/routes.py) and differs only in weights: `default` (path length), `oracle` (the
 user's hidden weights) and `after.K` (learned from the first K demos).
 
 The corrupted run: the same kind of users, with 30% of their demos made under aggressive
 assistance that starts out sure of a wrong goal (prior 0.9 on it); the user fights it to
 their goal, and the path is bent. The learner learns from those demos once with the
-rejection rule (learners/goal_learning.py) and once taking every demo that reached a goal.
+rejection rule (learners/costs/goal_learning.py) and once taking every demo that reached a goal.
 The rule is judged by how each demo started (`rejection`) and by its path (`rejection.by_path`:
 bent if it lies farther from the user's unassisted path than the user's own second try).
 """
@@ -36,11 +36,11 @@ import numpy as np
 from bench.common import percentiles
 from cli.args import integer
 from cli.progress import progress_bar
-from learners.arbitration import ARBITRATION_MODES
-from learners.assistance import Assistant, StraightLineP
-from learners.features import DEFAULT_WEIGHTS
-from learners.goal_learning import OnlineLearning
-from learners.prediction import DEFAULT_BETA, GoalPredictor
+from learners.assist.arbitration import ARBITRATION_MODES
+from learners.assist.assistance import Assistant, StraightLineP
+from learners.costs.goal_learning import OnlineLearning
+from learners.intent.features import DEFAULT_WEIGHTS
+from learners.intent.prediction import DEFAULT_BETA, GoalPredictor
 from protocols.messages import GOAL_WEIGHTS, SCENE_KINDS
 from services.store import Store
 from sim.episode import run_episode
@@ -191,7 +191,7 @@ def _learn(
     job, demos, store: Store | None, reject: bool, timings: dict
 ) -> tuple[list[np.ndarray], list[str]]:
     """Weights after each demo (index 0: before any) and the predictor served after each,
-    from the goal-learner's own step (learners/goal_learning.py: OnlineLearning)."""
+    from the goal-learner's own step (learners/costs/goal_learning.py: OnlineLearning)."""
     learning = OnlineLearning(reject=reject)
     user = f"{job.strategy}-{job.index}-{'reject' if reject else 'all'}"
     out, served = [DEFAULT_WEIGHTS.copy()], [learning.selection.served]
@@ -306,7 +306,7 @@ def summarize(results: list[dict]) -> dict:
             "default_straight": _mean(rows, lambda r: r["default_straight"]),
             "oracle": _mean(rows, lambda r: r["oracle"]),
             "after": {k: _mean(rows, lambda r, k=k: r["after"][k]) for k in rows[0]["after"]},
-            # the accuracy of what is served after k demos (learners/selection.py)
+            # the accuracy of what is served after k demos (learners/costs/selection.py)
             "selected": {
                 "after": {
                     k: _mean(rows, lambda r, k=k: r["selected"][k]) for k in rows[0]["selected"]

@@ -3,8 +3,8 @@ does the motion it then makes read earlier?
 
 Simulated observers (sim/observers.py; 30 by default, seeded) guess the goal of motions in
 legibility scenes (sim/scenes.py: 3-5 objects in a row, so at least one goal lies between
-two others). Each scene's query pool (learners/queries.py) is built once from its paths
-(learners/legible.py `pool_paths`). Per observer:
+two others). Each scene's query pool (learners/legibility/queries.py) is built once from its paths
+(learners/legibility/legible.py `pool_paths`). Per observer:
 
     active / random   30 queries chosen by mutual information or at random, the same
                       observer and answer noise; the cosine between the belief's mean cue
@@ -28,7 +28,7 @@ two others). Each scene's query pool (learners/queries.py) is built once from it
                       the trust
                       region's C/C*, and clearance of the grasp point from every box but the
                       goal (the 5 mm margin of issue 5). Each motion is then played by the
-                      arm (learners/playback.py: the joints that follow the hand's
+                      arm (learners/legibility/playback.py: the joints that follow the hand's
                       path and rotation) and scored on what the joints give; the arm's
                       collision spheres must keep the same margin.
 
@@ -52,15 +52,21 @@ import numpy as np
 
 from cli.args import integer
 from cli.progress import progress_bar
-from learners.chomp import ChompSettings
-from learners.geometry import quat_to_matrix
-from learners.legible import POSITION_ONLY, generate, pool_paths, predictable
-from learners.legible_joints import on_joints
-from learners.observer import Layout, Theta, answer_probabilities, layout_of, time_to_correct
-from learners.observer_belief import PARTICLES, ObserverBelief
-from learners.playback import end_rotation, hand_rotations, track
-from learners.queries import QuerySession, build_pool, mutual_information
-from learners.sdf import geometry_field
+from learners.base.geometry import quat_to_matrix
+from learners.legibility.legible import POSITION_ONLY, generate, pool_paths, predictable
+from learners.legibility.legible_joints import on_joints
+from learners.legibility.observer import (
+    Layout,
+    Theta,
+    answer_probabilities,
+    layout_of,
+    time_to_correct,
+)
+from learners.legibility.observer_belief import PARTICLES, ObserverBelief
+from learners.legibility.playback import end_rotation, hand_rotations, track
+from learners.legibility.queries import QuerySession, build_pool, mutual_information
+from learners.motion.chomp import ChompSettings
+from learners.motion.sdf import geometry_field
 from sim.observers import SimulatedObserver, draw_observers
 from sim.panda import panda_model
 from sim.workers import SPAWN, quiet_on_interrupt
@@ -175,7 +181,7 @@ def _observer_job(args) -> dict:
 
 def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Theta) -> dict:
     """Each goal's three motions, as the arm plays them: tracked (`track`), and the two
-    legible ones then optimised on the joints (learners/legible_joints.py); scored on the
+    legible ones then optimised on the joints (learners/legibility/legible_joints.py); scored on the
     hand motion the joints give, their clearance on the arm's collision spheres, and the
     trust region on the motion made and on the one played."""
     settings = ChompSettings()

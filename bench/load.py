@@ -22,7 +22,7 @@ import zenoh
 from bench.common import percentiles, robot_stats
 from cli.args import integer, number
 from clients.session import SessionClient, wait_for_services
-from learners.scene import Scene
+from learners.base.scene import Scene
 from protocols.messages import STATE, SessionOptions
 from protocols.pacing import CycleTimer
 from protocols.teleop import Observation

@@ -1,4 +1,4 @@
-"""Benchmark one assistance tick (learners/assistance.py Assistant.step: predict with eq. 2,
+"""Benchmark one assistance tick (learners/assist/assistance.py Assistant.step: predict with eq. 2,
 incremental + arbitrate + P + blend), the tick the services and the in-process study run.
 
 10 objects x 4 grasps, a hand sweeping over them with noisy input, aggressive assistance.
@@ -19,12 +19,12 @@ import time
 import numpy as np
 
 from cli.args import integer
-from learners.arbitration import arbitration_from_spec
-from learners.assistance import Assistant, StraightLineP
-from learners.geometry import hand_orientation
-from learners.goals import Goal, GoalSet, Grasp
-from learners.prediction import GoalPredictor, batch_log_posterior
-from learners.scene import Box
+from learners.assist.arbitration import arbitration_from_spec
+from learners.assist.assistance import Assistant, StraightLineP
+from learners.base.geometry import hand_orientation
+from learners.base.goals import Goal, GoalSet, Grasp
+from learners.base.scene import Box
+from learners.intent.prediction import GoalPredictor, batch_log_posterior
 
 PERIOD_S = 4.0
 ALWAYS = "ramp:0.0:0.01:0.9"  # assists at every tick (the top goal always holds >= 1/10)

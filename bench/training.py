@@ -8,14 +8,14 @@ under the live predictor is the reference t_c and only the user changes). Every 
 
     pre-test   PRETEST episodes (goals drawn), no learning: their starting t_c, t_c0
     training   EPISODES episodes (goals drawn), learning after each one, in one of three arms:
-               with feedback (the report of learners/coaching.py, as the goal-learner sends
+               with feedback (the report of learners/training/coaching.py, as the goal-learner sends
                it), wrong coaching (that report with its tip and attribution drawn at random,
                `scrambled`) or without (only the episode's outcome)
     post-test  the pre-test's goals again (new noise), no learning
 
 in every arm, with the same goals and seeds and the same learning rule (a paired design: the
-arms differ only in what the user is shown). t_c is learners/transparency.py's: the fraction
-of the motion before the prediction was right for good.
+arms differ only in what the user is shown). t_c is learners/training/transparency.py's:
+the fraction of the motion before the prediction was right for good.
 
 episodes_to_halve_tc: the first training episode after which the mean t_c of the last three is
 at most t_c0 / 2 (EPISODES + 1 if never: censored, counted), for users whose t_c0 is at least
@@ -41,11 +41,11 @@ import numpy as np
 from bench.common import add_run_flags, run_jobs
 from cli.args import integer
 from cli.progress import progress_bar
-from learners.arbitration import ARBITRATION_MODES
-from learners.assistance import Assistant, StraightLineP
-from learners.coaching import episode_feedback
-from learners.features import DEFAULT_WEIGHTS
-from learners.goal_learning import predictor_for
+from learners.assist.arbitration import ARBITRATION_MODES
+from learners.assist.assistance import Assistant, StraightLineP
+from learners.costs.goal_learning import predictor_for
+from learners.intent.features import DEFAULT_WEIGHTS
+from learners.training.coaching import episode_feedback
 from protocols.messages import MOTIONS, TIP_KINDS
 from sim.episode import run_episode
 from sim.learning_users import STARTS, sample_learning_user

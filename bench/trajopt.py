@@ -1,4 +1,4 @@
-"""`assist bench trajopt`: the optimiser (CHOMP with goal sets, learners/chomp.py) against
+"""`assist bench trajopt`: the optimiser (CHOMP with goal sets, learners/motion/chomp.py) against
 OMPL's RRT-Connect with simplification (sim/rrt.py), on the same tasks and collision checker.
 
 Tasks: wall scenes (a wall taller than the start between it and 3-5 objects), one goal each,
@@ -21,8 +21,8 @@ import numpy as np
 from bench.common import percentiles
 from cli.args import integer
 from cli.progress import progress_bar
-from learners.chomp import Chomp
-from learners.optimised import grasp_set
+from learners.assist.optimised import grasp_set
+from learners.motion.chomp import Chomp
 from sim.panda import GRASP_LINK_NAME
 from sim.planning import planner
 from sim.rrt import rrt_connect

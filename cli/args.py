@@ -43,7 +43,7 @@ def number(low: float, high: float | None = None, strict: bool = False):
 
 def arbitration(text: str) -> str:
     """An arbitration spec the services accept: a named mode, a ramp, or adaptive."""
-    from learners.arbitration import check_spec
+    from learners.assist.arbitration import check_spec
 
     try:
         check_spec(text)
@@ -53,7 +53,7 @@ def arbitration(text: str) -> str:
 
 
 def arbitration_help(default: str) -> str:
-    from learners.arbitration import ARBITRATION_MODES
+    from learners.assist.arbitration import ARBITRATION_MODES
 
     modes = ", ".join(ARBITRATION_MODES)
     return (

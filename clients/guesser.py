@@ -18,9 +18,9 @@ import numpy as np
 import zenoh
 
 from clients.session import wait_for_services
-from learners.observer import Layout, Snippet, layout_of
-from learners.queries import checkpoints
-from learners.scene import Scene
+from learners.base.scene import Scene
+from learners.legibility.observer import Layout, Snippet, layout_of
+from learners.legibility.queries import checkpoints
 from protocols import keys
 from protocols.messages import GUESS, GUESS_REPLY, GUESSING_START, GUESSING_STARTED
 from services.bus import query
@@ -97,7 +97,7 @@ def simulated_answer(
 ) -> tuple[int | None, bool, float | None]:
     """What a simulated observer answers to a snippet: (goal, not sure, pressed at). Seen
     up to its stop; or, press when sure, watched to each checkpoint in turn (as the model
-    reads a press, learners/queries.py) and stopped at the first one it is sure at."""
+    reads a press, learners/legibility/queries.py) and stopped at the first one it is sure at."""
     seen = snippet_of(snippet)
     features = observer.features(layout, seen)
     goals = len(layout.goals)

@@ -20,7 +20,7 @@ import numpy as np
 import zenoh
 
 from clients.runner import SessionRunner
-from learners.scene import Scene
+from learners.base.scene import Scene
 from protocols.messages import DEMO, ERROR, SessionOptions
 from protocols.schema import ProtocolError
 from sim.episode import EpisodeResult, EpisodeSpec, result_of

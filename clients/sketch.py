@@ -14,7 +14,7 @@ import itertools
 
 import numpy as np
 
-from learners.observer import DOWN, OPEN
+from learners.legibility.observer import DOWN, OPEN
 
 WIDTH, HEIGHT = 60, 20  # the drawing's cells, inside its frame
 CELL_ASPECT = 2.0  # a terminal's character is about twice as tall as it is wide
@@ -107,7 +107,8 @@ def gripper(aperture: list[float]) -> str:
 def tilt(snippet: dict, scene: dict) -> str:
     """Where the gripper points at the snippet's end: straight down, or tilted so many
     degrees in a direction, toward the object it faces most (as the observer model reads
-    the orientation cue: the approach axis against straight down, learners/observer.py)."""
+    the orientation cue: the approach axis against straight down,
+    learners/legibility/observer.py)."""
     axis = np.asarray(snippet["approach"][-1], float)
     degrees = float(np.degrees(np.arccos(np.clip(axis @ DOWN, -1.0, 1.0))))
     if degrees < TILTED_DEG:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from learners.scene import Scene
+from learners.base.scene import Scene
 from protocols import keys
 from protocols.messages import BELIEF, SCENE_REPLY, STATE
 from protocols.pacing import CycleTimer

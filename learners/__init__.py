@@ -1,3 +1,4 @@
-"""Pure math of assistance: scene data, features, goal prediction, arbitration, the robot's
-P policies, the assistance tick (assistance.py), cost learning and trajectory optimisation.
-No I/O: nothing here imports Zenoh, SQLite or PyBullet."""
+"""Pure math of assistance, one subpackage per avenue: base (scene data), intent (goal
+prediction), motion (trajectory optimisation), legibility, assist (the assistance tick,
+assist/assistance.py), costs (cost learning) and training. No I/O: nothing here imports
+Zenoh, SQLite or PyBullet."""

@@ -457,7 +457,12 @@ GUESS_REPLY = Schema(
 
 
 # --- feedback to the user after each episode (the goal-learner) --------------------------
-MOTIONS = ("x", "y", "z", "turn")  # what moved, in an attribution (learners/transparency.py)
+MOTIONS = (
+    "x",
+    "y",
+    "z",
+    "turn",
+)  # what moved, in an attribution (learners/training/transparency.py)
 TIP_KINDS = ("never", "sure_wrong", "late", "clear")  # an episode's dominant failure mode
 _fraction = Field("number", low=0.0, high=1.0)
 TRANSPARENCY = Schema(
@@ -517,7 +522,7 @@ FEEDBACK_HISTORY = Schema(
     1,
     {"user": Field("str"), "reports": Field("list", item=Field("object", item=FEEDBACK))},
 )
-# How the predictor has done for a user (learners/adaptive.py), what `adaptive` arbitration
+# How the predictor has done for a user (learners/assist/adaptive.py), what `adaptive` arbitration
 # reads: the reply of <user>/feedback/record
 RECORD = Schema(
     "assist.record",

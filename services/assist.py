@@ -1,5 +1,5 @@
 """The assist service: sessions, and per session on every user input one assistance tick
-(learners/assistance.py: goal posterior -> arbitration -> the blended command to the robot).
+(learners/assist/assistance.py: goal posterior -> arbitration -> the blended command to the robot).
 
     assist serve assist -l tcp/127.0.0.1:7452
 
@@ -35,11 +35,11 @@ from concurrent.futures import Future, ThreadPoolExecutor
 import numpy as np
 import zenoh
 
-from learners.adaptive import adaptive_arbitration, task_difficulty
-from learners.arbitration import ADAPTIVE, Arbitration, arbitration_from_spec, check_spec
-from learners.assistance import Assistant
-from learners.goal_learning import predictor_for
-from learners.scene import Scene
+from learners.assist.adaptive import adaptive_arbitration, task_difficulty
+from learners.assist.arbitration import ADAPTIVE, Arbitration, arbitration_from_spec, check_spec
+from learners.assist.assistance import Assistant
+from learners.base.scene import Scene
+from learners.costs.goal_learning import predictor_for
 from protocols import keys
 from protocols.messages import (
     EPISODE_START,

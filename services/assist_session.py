@@ -1,5 +1,5 @@
 """One user's session as the assist service holds it, and what happens to it on each input:
-the assistance tick (learners/assistance.py), the command to the robot, the belief to the
+the assistance tick (learners/assist/assistance.py), the command to the robot, the belief to the
 user, the tick into the episode's recording.
 
 The service (services/assist.py) owns the sessions' life: starting, episodes, ending,
@@ -16,10 +16,10 @@ from typing import ClassVar
 import numpy as np
 import zenoh
 
-from learners.arbitration import Arbitration
-from learners.assistance import Assistant, Recording
-from learners.goal_learning import predictor_for
-from learners.scene import Scene
+from learners.assist.arbitration import Arbitration
+from learners.assist.assistance import Assistant, Recording
+from learners.base.scene import Scene
+from learners.costs.goal_learning import predictor_for
 from protocols import keys
 from protocols.messages import BELIEF, COMMAND, SESSION_RECORD, STATE, SessionOptions
 from protocols.schema import ProtocolError
@@ -62,7 +62,7 @@ class AssistSession:
     started_at: str
     policy: str  # the P it has: the one asked for, or the optimised P for want of a model
     observer_version: int | None  # the observer model a legible P was made for
-    difficulty: float  # the scene's prior on task difficulty (learners/adaptive.py)
+    difficulty: float  # the scene's prior on task difficulty (learners/assist/adaptive.py)
     episode: int = 0
     over: bool = False
     robot_lost: bool = False

@@ -10,8 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learners.evaluation import paired_bootstrap, recommend
-from learners.selection import STRIDE
+from learners.costs.selection import STRIDE
+from learners.intent.evaluation import paired_bootstrap, recommend
 
 KINDS = ("goal", "observer")
 GOAL_BASELINES = ("default", "straight", "uniform", "nearest")

@@ -2,7 +2,7 @@
 
 Each demo's *user* input (not the blended command: the robot's share is no evidence of the
 user's goal) is replayed through the predictor of every version that had not seen it, and of
-each baseline, and scored against the goal the user reached (learners/evaluation.py). Which
+each baseline, and scored against the goal the user reached (learners/intent/evaluation.py). Which
 versions score which demos is the split:
 
     prequential    a version scores the demos stored after the demo it was learned from
@@ -15,7 +15,7 @@ measured against), `straight` (the default weights along straight lines: what a 
 served), `uniform` (1/G throughout) and `nearest` (each tick, P(g) proportional to exp(-beta x
 the straight distance to g's nearest grasp): position alone, no evidence of progress).
 `served` is, per demo, what the user actually got: the predictor the version live during it
-served (learners/selection.py: its learned weights, the default weights along routes, or
+served (learners/costs/selection.py: its learned weights, the default weights along routes, or
 along straight lines; straight lines before any version). A gain over `default` that the
 served predictor already had is no gain to the user, so each version is compared with both.
 Demos the rejection rule dropped (weight 0: the robot bent them) are scored too, every
@@ -33,12 +33,12 @@ from typing import NamedTuple
 
 import numpy as np
 
-from learners.evaluation import BINS, belief_bins, episode_scores, error_of_bins
-from learners.features import DEFAULT_WEIGHTS, StraightLineCost
-from learners.prediction import DEFAULT_BETA, GoalPredictor
-from learners.replay import EpisodeReplay, beliefs
-from learners.scene import Scene
-from learners.selection import START
+from learners.base.scene import Scene
+from learners.costs.selection import START
+from learners.intent.evaluation import BINS, belief_bins, episode_scores, error_of_bins
+from learners.intent.features import DEFAULT_WEIGHTS, StraightLineCost
+from learners.intent.prediction import DEFAULT_BETA, GoalPredictor
+from learners.intent.replay import EpisodeReplay, beliefs
 from protocols.messages import GOAL_WEIGHTS
 from services.eval_common import EvalOptions, chosen_models, compare, recommendation_of, split_of
 from services.store import Store
@@ -88,7 +88,7 @@ def _goal_beliefs(tasks: list, batched: bool = True) -> list[dict[str, np.ndarra
     """Each predictor's belief (ticks, G) on each demo's user input: per task, the weights
     to replay along the scene's clear routes by name, and the baselines. Batched, the
     recursions of all the demos' route and straight predictors run together
-    (learners/replay.py); else each (demo, predictor) is a live GoalPredictor of its own fed
+    (learners/intent/replay.py); else each (demo, predictor) is a live GoalPredictor of its own fed
     the same steps one at a time (the same beliefs, to rounding: the baseline batching is
     timed against)."""
     replays, plans, demos = [], [], []

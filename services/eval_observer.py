@@ -7,8 +7,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from learners.evaluation import BINS, calibration_bins, error_of_bins, guess_scores
-from learners.observer_belief import (
+from learners.intent.evaluation import BINS, calibration_bins, error_of_bins, guess_scores
+from learners.legibility.observer_belief import (
     ObserverBelief,
     answer_observations,
     lineage,

@@ -14,7 +14,7 @@ import subprocess
 from datetime import datetime
 from pathlib import Path
 
-from learners.evaluation import BINS
+from learners.intent.evaluation import BINS
 from services.eval_goal import LEARNED, SERVED
 from services.eval_html import report_html
 from services.eval_results import (

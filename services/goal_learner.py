@@ -8,7 +8,7 @@ A demo is delivered as a query on `@learner/<user>/<session>/demo` (an assist.de
 validate it, weigh it by the rejection rule, give it to the user's max-margin learner,
 re-solve, store the demo and the weights' new model version in one transaction, announce the
 version on `<user>/model/updated`, and only then reply assist.demo.ack/1 (the learning
-itself is learners/goal_learning.py). A demo id already stored is acknowledged as a
+itself is learners/costs/goal_learning.py). A demo id already stored is acknowledged as a
 duplicate and not learned from again, so its sender re-sends a demo until it is
 acknowledged: no reply means try again later, an error reply that it was refused.
 `<user>/model/current` and `<user>/model/history` answer from the store, so a user's next
@@ -19,12 +19,12 @@ in the store's sessions table.
 
 Feedback lives here because every demo comes here and the user's record (their best and
 trend) is in the store this service writes: for a demo that ended at a goal, the feedback
-(learners/coaching.py: the episode's transparency under the predictor that assisted and
+(learners/training/coaching.py: the episode's transparency under the predictor that assisted and
 under the default one, what misled the prediction, a tip) is stored with the demo in its
 transaction and published on `<user>/<session>/feedback` before the ack (so before the next
 episode, which waits for the ack's model); `<user>/feedback/history` answers a user's
 reports from the store, `<user>/feedback/record` the predictor's track record with the user
-(learners/adaptive.py, from the same reports), which `adaptive` arbitration reads.
+(learners/assist/adaptive.py, from the same reports), which `adaptive` arbitration reads.
 
 The service is a store worker (services/store_worker.py): it takes the store's writer lock
 before it announces itself; with another learner on the file it refuses to start and says
@@ -44,12 +44,12 @@ import time
 import numpy as np
 import zenoh
 
-from learners.adaptive import record_of
-from learners.coaching import episode_feedback
-from learners.features import DEFAULT_WEIGHTS
-from learners.goal_learning import OnlineLearning, predictor_for
-from learners.scene import Scene
-from learners.selection import Selection, served_weights
+from learners.assist.adaptive import record_of
+from learners.base.scene import Scene
+from learners.costs.goal_learning import OnlineLearning, predictor_for
+from learners.costs.selection import Selection, served_weights
+from learners.intent.features import DEFAULT_WEIGHTS
+from learners.training.coaching import episode_feedback
 from protocols import keys
 from protocols.messages import (
     DEMO,
@@ -202,7 +202,7 @@ class GoalLearnerService(StoreWorker):
         return version
 
     def _feedback(self, store: Store, demo: dict) -> dict | None:
-        """The episode's feedback (learners/coaching.py), for an episode that ended at a
+        """The episode's feedback (learners/training/coaching.py), for an episode that ended at a
         goal (the one taken is its true goal); None otherwise, or if it cannot be made (a
         fault here must not cost the demo: it is logged and counted)."""
         if demo["at_goal"] is None:

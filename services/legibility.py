@@ -8,9 +8,9 @@ the belief is sure) and gets the scene and the first snippet (assist.guessing.st
 A snippet is a motion of the arm up to its stop: the joints at every sample (what the robot
 plays), the hand's positions, approach axes and openings those joints give, and their times.
 The client answers on `<user>/<session>/guess` (assist.guess/1: a goal index or not sure,
-and a confidence); the service updates the user's belief (learners/observer_belief.py),
+and a confidence); the service updates the user's belief (learners/legibility/observer_belief.py),
 stores the guess with the observer model version it made (in one transaction), chooses
-the next snippet by mutual information (learners/queries.py) and replies with it
+the next snippet by mutual information (learners/legibility/queries.py) and replies with it
 (assist.guess.reply/1), or with `done` after the last query or once the belief is sure.
 
 A user's belief is rebuilt at each session's start from their stored guesses, replayed up
@@ -19,8 +19,8 @@ observer` takes effect at the next session), and the session goes on from there.
 `<user>/model/observer/current|history` answer from the store.
 
 The scene is drawn from its seed (sim/scenes.py, pure geometry: legibility scenes keep every
-object reachable); each scene's query pool is built once per process (learners/legible.py
-`pool_paths`, then every motion played by the arm's model, learners/playback.py: ~7 s),
+object reachable); each scene's query pool is built once per process (learners/legibility/legible.py
+`pool_paths`, then every motion played by the arm's model, learners/legibility/playback.py: ~7 s),
 and a query's cues are read from the motion as the arm plays it (where the arm cannot turn
 the hand as far as the motion asks, that is what the user sees). Unless a session says
 `play: false`, the robot service plays each snippet too (services/snippet_player.py).
@@ -46,13 +46,19 @@ from dataclasses import dataclass, field
 import numpy as np
 import zenoh
 
-from learners.geometry import quat_to_matrix
-from learners.observer import Layout, cue_features, layout_of
-from learners.observer_belief import PARTICLES, ObserverBelief, lineage, replay_guesses, user_seed
-from learners.playback import JointMotion, end_rotation, hand_rotations, reach, track
-from learners.queries import Query, QuerySession, build_pool, press_features
-from learners.scene import Scene
-from learners.sdf import geometry_field
+from learners.base.geometry import quat_to_matrix
+from learners.base.scene import Scene
+from learners.legibility.observer import Layout, cue_features, layout_of
+from learners.legibility.observer_belief import (
+    PARTICLES,
+    ObserverBelief,
+    lineage,
+    replay_guesses,
+    user_seed,
+)
+from learners.legibility.playback import JointMotion, end_rotation, hand_rotations, reach, track
+from learners.legibility.queries import Query, QuerySession, build_pool, press_features
+from learners.motion.sdf import geometry_field
 from protocols import keys
 from protocols.messages import (
     GUESS,
@@ -73,7 +79,7 @@ IDLE_S = 600.0  # a guessing session no answer came for in this long is dropped
 @dataclass(frozen=True)
 class ScenePool:
     """A legibility scene and its query pool as the arm plays it: each query's snippet is
-    the hand motion the arm's joints give (learners/playback.py), and its cues are read
+    the hand motion the arm's joints give (learners/legibility/playback.py), and its cues are read
     from that, so the belief learns from what the user was shown."""
 
     scene: Scene
@@ -91,7 +97,7 @@ class ScenePool:
 def scene_pool(seed: int) -> ScenePool:
     """A legibility scene, its query pool played by the arm, and the arm's start joints,
     made once per process (~10 s: the pool's paths, then each of its motions tracked)."""
-    from learners.legible import pool_paths  # torch: loaded with the first session
+    from learners.legibility.legible import pool_paths  # torch: loaded with the first session
     from sim.panda import REST_POSTURE
     from sim.scenes import make_scene
 
@@ -335,7 +341,7 @@ class LegibilityService(StoreWorker):
     @staticmethod
     def _evidence(running: Guessing, query: Query, pressed_at: float | None) -> np.ndarray:
         """What the answer is evidence of: the cues at the query's stop; or, pressed when
-        sure, at the checkpoints before the press and at it (learners/queries.py)."""
+        sure, at the checkpoints before the press and at it (learners/legibility/queries.py)."""
         if running.press != (pressed_at is not None):
             needs = "needs pressed_at" if running.press else "takes no pressed_at"
             raise ProtocolError("wrong_schema", f"an answer in this session {needs}")

@@ -13,10 +13,10 @@ from collections.abc import Callable
 import numpy as np
 import zenoh
 
-from learners.adaptive import TrackRecord
-from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
-from learners.observer import Theta
-from learners.selection import served_weights
+from learners.assist.adaptive import TrackRecord
+from learners.costs.selection import served_weights
+from learners.intent.features import DEFAULT_WEIGHTS, FEATURE_NAMES
+from learners.legibility.observer import Theta
 from protocols import keys
 from protocols.messages import MODEL, RECORD
 from protocols.schema import ProtocolError
@@ -52,7 +52,7 @@ class PeerModels:
         )
 
     def weights(self, user: str) -> tuple[np.ndarray, int | None, bool]:
-        """What the user's current model version serves (learners/selection.py): (weights,
+        """What the user's current model version serves (learners/costs/selection.py): (weights,
         version, whether along routes); the default weights along straight lines when no
         learner is alive, nothing is learned yet, or no answer comes in time."""
         if not self.learner_alive():

@@ -4,7 +4,7 @@ service held the input thread's GIL: input latency p99 8.4 ms against 2.1 ms.)
 
 `PlannerProcess` is the one process (started with the first such session; it runs niced
 and dies with the service). `BackgroundPlans` is a session's plan source
-(learners/optimised.py PlanSource) over it: a thread hands the newest request to the
+(learners/assist/optimised.py PlanSource) over it: a thread hands the newest request to the
 process, and P follows the newest plan there is meanwhile.
 """
 
@@ -19,8 +19,8 @@ from typing import Any
 
 import numpy as np
 
-from learners.optimised import Solver
-from learners.scene import Scene
+from learners.assist.optimised import Solver
+from learners.base.scene import Scene
 
 log = logging.getLogger("assist.planner")
 PLANNER_NICE = 10  # the planner process yields the CPU to the services' own work
@@ -60,7 +60,7 @@ class PlannerProcess:
 
 class BackgroundPlans:
     """One session's plans, made by an executor running `solver` (a picklable
-    learners/optimised.py Solver): the newest request wins; a plan made for an episode that
+    learners/assist/optimised.py Solver): the newest request wins; a plan made for an episode that
     has since been reset is dropped."""
 
     def __init__(self, scene: Scene, executor: Executor, solver: Solver):

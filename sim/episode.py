@@ -1,7 +1,7 @@
 """One assisted episode in process, and what an episode came to.
 
 `run_episode`: a user (any Teleoperator, protocols/teleop.py) looks at the hand each 100 Hz
-tick and gives an input; the Assistant (learners/assistance.py) folds it into its belief,
+tick and gives an input; the Assistant (learners/assist/assistance.py) folds it into its belief,
 arbitrates and blends in P; the world executes the blend. Every tick goes into a Recording,
 the same recorder the assist service keeps, so an episode in process and one through the
 services on the simulated clock are the same demo, tick for tick. The episode ends when the
@@ -18,9 +18,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from learners.assistance import Assistant, Recording
-from learners.scene import Scene
-from learners.transparency import settled_fraction
+from learners.assist.assistance import Assistant, Recording
+from learners.base.scene import Scene
+from learners.intent.evaluation import settled_fraction
 from protocols.pacing import CycleTimer
 from protocols.teleop import Observation, Teleoperator, UserInput
 from sim.users import SimulatedUser, UserParams

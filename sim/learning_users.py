@@ -24,12 +24,12 @@ One rule in every arm, trial and error directed by what the user perceives:
   (Karandikar et al. 1998, J. Econ. Theory 80: satisficing with evolving aspirations).
 - **Choose the next change**, a x STEP on one aspect, tried in the next episode. What the user
   perceives picks the aspect and the way:
-  - *a report* (learners/coaching.py): its tip not `clear`, the aspect its attribution names
-    (`motion`: the motion that fitted another object), toward the straight line (every tip
-    says so: "on a diagonal", "turn near the object"). A `clear` tip, or a report naming
-    no motion, changes nothing (they keep what worked); one naming the turn neither, as these
-    users turn the hand only once at the object, where the tip says to. A report with the
-    wrong content moves the wrong aspect, or none.
+  - *a report* (learners/training/coaching.py): its tip not `clear`, the aspect its attribution
+    names (`motion`: the motion that fitted another object), toward the straight line (every tip
+    says so: "on a diagonal", "turn near the object"). A `clear` tip, or a report naming no
+    motion, changes nothing (they keep what worked); one naming the turn neither, as these users
+    turn the hand only once at the object, where the tip says to. A report with the wrong
+    content moves the wrong aspect, or none.
   - *no report*: nothing says what to change, nor which way: an aspect at random, either way
     at random (a step past 0 or 1 stops there).
   People misread advice: with probability MISREAD the change goes the other way.
@@ -64,7 +64,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from learners.scene import Scene
+from learners.base.scene import Scene
 from sim.users import SimulatedUser, UserParams, sample_user
 
 STARTS = ("axis", "detour")

@@ -1,7 +1,7 @@
 """Simulated observers: models of people guessing the goal of the robot's motion.
 
 Each observer has hidden parameters theta* and reads a motion as the observer model does
-(learners/observer.py: path, orientation and aperture cues), with three differences from
+(learners/legibility/observer.py: path, orientation and aperture cues), with three differences from
 the model the robot learns, because people are not that model:
 
     not sure     the observer forms a belief over the goals, softmax(beta w.phi), picks a
@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learners.observer import PATH_SCALE, Layout, Snippet, cue_features, path_lengths
+from learners.legibility.observer import PATH_SCALE, Layout, Snippet, cue_features, path_lengths
 
 KINDS = ("model", "l1", "late")
 BETA_RANGE = (3.0, 30.0)

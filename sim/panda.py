@@ -1,7 +1,7 @@
 """The Panda as a trajectory optimiser sees it: its kinematic chain and collision spheres,
 both read from the URDF and meshes PyBullet loads (pybullet_data's franka_panda, files only:
 PyBullet itself is not imported), so the optimiser and the simulator agree on the robot.
-`panda_model()` is the robot CHOMP plans for (learners/chomp.py RobotModel).
+`panda_model()` is the robot CHOMP plans for (learners/motion/chomp.py RobotModel).
 
 Spheres: each link's collision mesh is cut into slices along its longest axis (about
 SPHERE_SPACING apart); each slice gets the sphere around its centre that holds all of the
@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet_data
 
-from learners.chomp import RobotModel
-from learners.kinematics import Chain, Joint
+from learners.motion.chomp import RobotModel
+from learners.motion.kinematics import Chain, Joint
 
 URDF = "franka_panda/panda.urdf"
 ARM_LINKS = tuple(f"panda_link{k}" for k in range(1, 8))

@@ -1,13 +1,13 @@
 """CHOMP on a PyBullet world: the field of its boxes as the simulator holds them, a goal's
 object left out (`assist bench trajopt` and the tests plan on this; the robot's P plans on
-the scene's own geometry instead, learners/optimised.py)."""
+the scene's own geometry instead, learners/assist/optimised.py)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from learners.chomp import Chomp, ChompSettings
-from learners.sdf import BoxField
+from learners.motion.chomp import Chomp, ChompSettings
+from learners.motion.sdf import BoxField
 from sim.panda import panda_model
 from sim.sdf import scene_field
 

@@ -2,7 +2,7 @@
 wired to the Panda: what the assist service and the in-process study build a session's P
 from, so a new P is one entry here and one room in learners/.
 
-The legible P is made for one user's observer model (learners/observer.py Theta); a user
+The legible P is made for one user's observer model (learners/legibility/observer.py Theta); a user
 with none gets the optimised P (`policy_in_use` says which a session has)."""
 
 from __future__ import annotations
@@ -12,12 +12,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from learners.assistance import PPolicy, StraightLineP
-from learners.chomp import Plan
-from learners.legible_p import LegibleP, legible_motion
-from learners.observer import Theta
-from learners.optimised import OptimisedP, PlanSource, Solver, solve
-from learners.scene import Scene
+from learners.assist.assistance import PPolicy, StraightLineP
+from learners.assist.legible_p import LegibleP, legible_motion
+from learners.assist.optimised import OptimisedP, PlanSource, Solver, solve
+from learners.base.scene import Scene
+from learners.legibility.observer import Theta
+from learners.motion.chomp import Plan
 from sim.panda import panda_model
 
 # Where a policy that plans gets its plans: None, made inline (the simulated clock); or a
@@ -29,7 +29,7 @@ PlanSourceMaker = Callable[[Scene, Solver], PlanSource] | None
 def plan_for_panda(
     scene: Scene, goal: int, joints: np.ndarray, previous: Plan | None
 ) -> Plan | None:
-    """learners.optimised.solve for the Panda: what a planner process runs."""
+    """learners.assist.optimised.solve for the Panda: what a planner process runs."""
     return solve(scene, panda_model(), goal, joints, previous)
 
 

@@ -1,6 +1,6 @@
 """The randomized baseline: OMPL's RRT-Connect with path simplification, on the same task
 (start, and the goal set's grasp CHOMP would start toward) and the same collision checker as
-the optimiser (the Panda's spheres against the scene's distance field, learners/chomp.py).
+the optimiser (the Panda's spheres against the scene's distance field, learners/motion/chomp.py).
 
 Randomized by design, and seeded: two seeds give two paths for one task (the abstract's
 fig. 5, which `assist bench trajopt` reproduces side by side with a seed per run), and one
@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from learners.chomp import Chomp, GraspSet
+from learners.motion.chomp import Chomp, GraspSet
 
 
 def _ompl(seed: int):

@@ -1,7 +1,7 @@
 """Tabletop scenes drawn from a seed: objects, their grasp sets, obstacles and the start pose.
 
 Pure geometry (no PyBullet), so scenes can be made, checked and compared anywhere; the data
-types are learners/scene.py's. The world (`sim.world`) then builds a scene in PyBullet and
+types are learners/base/scene.py's. The world (`sim.world`) then builds a scene in PyBullet and
 drops grasps the arm cannot reach without collision.
 
 Two difficulties, for the study of assistance:
@@ -24,9 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from learners.geometry import hand_orientation
-from learners.goals import Grasp
-from learners.scene import Box, Scene, SceneObject
+from learners.base.geometry import hand_orientation
+from learners.base.goals import Grasp
+from learners.base.scene import Box, Scene, SceneObject
 from protocols.messages import SCENE_KINDS
 
 STUDY_DIFFICULTIES = ("easy", "hard")  # the study's tasks; SCENE_KINDS adds wall

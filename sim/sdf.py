@@ -1,13 +1,13 @@
 """The signed distance field of a world as PyBullet holds it: its boxes read back from the
 simulator, so the field is of what the simulator collides with (the trajectory benchmark
-plans on it). learners/sdf.py `geometry_field` builds the same field from the scene's own
+plans on it). learners/motion/sdf.py `geometry_field` builds the same field from the scene's own
 geometry; a test holds the two together."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from learners.sdf import BoxField
+from learners.motion.sdf import BoxField
 from sim.quiet import quiet_c_output
 
 with quiet_c_output():

@@ -23,10 +23,10 @@ from typing import Protocol
 
 import numpy as np
 
-from learners.arbitration import arbitration_from_spec
-from learners.assistance import Assistant
-from learners.evaluation import paired_bootstrap
-from learners.prediction import GoalPredictor
+from learners.assist.arbitration import arbitration_from_spec
+from learners.assist.assistance import Assistant
+from learners.intent.evaluation import paired_bootstrap
+from learners.intent.prediction import GoalPredictor
 from sim.episode import EpisodeResult, EpisodeSpec, Trace, result_of, run_episode
 from sim.policies import p_policy
 from sim.scenes import STUDY_DIFFICULTIES

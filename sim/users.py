@@ -22,12 +22,12 @@ from itertools import permutations
 
 import numpy as np
 
-from learners.features import FEATURE_NAMES, validate_weights
-from learners.geometry import quat_angle, rotation_error
-from learners.goals import Grasp
-from learners.policy import approach_target, closest_grasp
-from learners.routes import RouteCost, waypoints_of
-from learners.scene import Box, Scene
+from learners.assist.policy import approach_target, closest_grasp
+from learners.base.geometry import quat_angle, rotation_error
+from learners.base.goals import Grasp
+from learners.base.scene import Box, Scene
+from learners.intent.features import FEATURE_NAMES, validate_weights
+from learners.intent.routes import RouteCost, waypoints_of
 from protocols.teleop import Observation, UserInput
 
 STRATEGIES: tuple[str, ...] = ("direct", "axis", "over", "around")
@@ -86,9 +86,9 @@ def sample_user(strategy: str, rng: np.random.Generator) -> UserParams:
     )
 
 
-# Hidden cost weights per strategy, in the order of learners.features.FEATURE_NAMES
+# Hidden cost weights per strategy, in the order of learners.intent.features.FEATURE_NAMES
 # (length, dx, dy, dz, low, rotation, diagonal): what makes that strategy's routes the
-# cheapest among the clear ones (learners/routes.py).
+# cheapest among the clear ones (learners/intent/routes.py).
 STRATEGY_WEIGHTS: dict[str, tuple[float, ...]] = {
     "direct": (1.0, 0.0, 0.0, 0.0, 0.0, 0.05, 0.0),  # the shortest clear route
     "axis": (0.2, 0.8, 0.8, 0.8, 0.0, 0.05, 2.0),  # pays for every off-axis move
@@ -389,7 +389,7 @@ def _cosine(a: np.ndarray, b: np.ndarray) -> float:
 
 class WeightedUser(SimulatedUser):
     """A simulated user whose route comes from hidden cost weights: the cheapest clear route
-    (learners/routes.py) to the cheapest grasp of the goal, then driven with the same hands
+    (learners/intent/routes.py) to the cheapest grasp of the goal, then driven with the same hands
     as everyone else (speed, noise, hesitation, pushing back). The weights are the oracle
     the learner is compared with."""
 

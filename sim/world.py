@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learners.geometry import rotation_error
-from learners.goals import Grasp, grasped_goal
-from learners.scene import TABLE, Box, Scene, SceneObject
+from learners.base.geometry import rotation_error
+from learners.base.goals import Grasp, grasped_goal
+from learners.base.scene import TABLE, Box, Scene, SceneObject
 from sim.panda import DATASHEET_LOWER, DATASHEET_UPPER, DATASHEET_VELOCITY, REST_POSTURE
 from sim.quiet import quiet_c_output
 from sim.scenes import OBJECT_COUNTS, make_scene

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-from learners.arbitration import arbitration_from_spec
-from learners.assistance import Assistant, PPolicy, StraightLineP
-from learners.prediction import GoalPredictor
+from learners.assist.arbitration import arbitration_from_spec
+from learners.assist.assistance import Assistant, PPolicy, StraightLineP
+from learners.intent.prediction import GoalPredictor
 from sim.episode import EpisodeResult, EpisodeSpec, result_of, run_episode
 from sim.users import UserParams
 

@@ -73,8 +73,33 @@ def test_learners_and_protocols_do_no_io():
     for package in ("learners", "protocols"):
         for path, names in _imports(package).items():
             assert not names & {"sqlite3", "sqlite_utils", "socket", "subprocess"}, path
-    assert not loaded("learners.assistance", "learners.goal_learning") & {
+    assert not loaded("learners.assist.assistance", "learners.costs.goal_learning") & {
         "zenoh",
         "sqlite3",
         *SIMULATOR,
     }
+
+
+# learners/'s avenues and what each may import of the others: base under everything, then
+# intent and motion, legibility on motion, assistance on all three, cost learning on top
+AVENUES = {
+    "base": set(),
+    "intent": {"base"},
+    "motion": {"base"},
+    "legibility": {"base", "motion"},
+    "assist": {"base", "intent", "motion", "legibility"},
+    "costs": {"base", "intent", "assist"},
+    "training": {"base", "intent"},
+}
+
+
+def test_learners_avenues_import_only_those_below_them():
+    found = {path.name for path in (ROOT / "learners").iterdir() if path.is_dir()}
+    assert found - {"__pycache__"} == AVENUES.keys()
+    for avenue, allowed in AVENUES.items():
+        for path in (ROOT / "learners" / avenue).rglob("*.py"):
+            for node in ast.walk(ast.parse(path.read_text())):
+                if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("learners."):
+                    used = node.module.split(".")[1]
+                    assert used == avenue or used in allowed, f"{path.name} imports {node.module}"
+    assert not [p.name for p in (ROOT / "learners").glob("*.py") if p.name != "__init__.py"]

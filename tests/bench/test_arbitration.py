@@ -9,7 +9,7 @@ from bench.arbitration import (
     run_user,
     summarize,
 )
-from learners.selection import CANDIDATES, START
+from learners.costs.selection import CANDIDATES, START
 
 TINY = ArbitrationConfig(users=1, episodes=2, wrong_starts=0.5, held_out=1, workers=1)
 

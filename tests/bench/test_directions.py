@@ -9,9 +9,9 @@ import pytest
 
 from bench.arbitration import Task, run_session
 from bench.learning import LearningConfig, UserJob, record_episode
-from learners.features import DEFAULT_WEIGHTS
-from learners.goal_learning import OnlineLearning, demo_weight, learned_weights
-from learners.selection import score_demo
+from learners.costs.goal_learning import OnlineLearning, demo_weight, learned_weights
+from learners.costs.selection import score_demo
+from learners.intent.features import DEFAULT_WEIGHTS
 from sim.users import sample_true_weights, sample_user
 
 CONFIG = LearningConfig(seed=11)

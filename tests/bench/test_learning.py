@@ -16,8 +16,8 @@ from bench.learning import (
     run_user,
     summarize,
 )
-from learners.features import DEFAULT_WEIGHTS
-from learners.geometry import hand_orientation
+from learners.base.geometry import hand_orientation
+from learners.intent.features import DEFAULT_WEIGHTS
 from sim.scenes import make_scene
 from sim.users import sample_true_weights, sample_user
 

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from bench import legibility
-from learners.legible import generate, predictable
-from learners.observer import Theta
-from learners.observer_belief import ObserverBelief
-from learners.queries import QuerySession, build_pool
+from learners.legibility.legible import generate, predictable
+from learners.legibility.observer import Theta
+from learners.legibility.observer_belief import ObserverBelief
+from learners.legibility.queries import QuerySession, build_pool
 from sim.observers import draw_observers
 
 SCENE = 0  # the legibility scene of seed 0, as the bench's first one

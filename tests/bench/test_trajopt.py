@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bench.trajopt import deviation, path_cost, plot, run
-from learners.optimised import grasp_set
+from learners.assist.optimised import grasp_set
 from sim.planning import planner
 from sim.rrt import clear, rrt_connect
 from sim.world import open_world

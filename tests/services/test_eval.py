@@ -12,11 +12,11 @@ import pytest
 from sqlite_utils import Database
 
 from cli import main
-from learners.evaluation import MIN_EPISODES, mean_log_p
-from learners.features import DEFAULT_WEIGHTS, FEATURE_NAMES
-from learners.observer_belief import ObserverBelief, answer_observations, user_seed
-from learners.prediction import GoalPredictor
-from learners.scene import Scene
+from learners.base.scene import Scene
+from learners.intent.evaluation import MIN_EPISODES, mean_log_p
+from learners.intent.features import DEFAULT_WEIGHTS, FEATURE_NAMES
+from learners.intent.prediction import GoalPredictor
+from learners.legibility.observer_belief import ObserverBelief, answer_observations, user_seed
 from protocols.messages import GOAL_WEIGHTS
 from services.demo_columns import encode_columns
 from services.eval_common import EvalError, EvalOptions

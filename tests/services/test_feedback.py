@@ -76,8 +76,13 @@ def test_feedback_keys_refuse_what_is_not_theirs(zsession):
 
 
 def test_adaptive_arbitration_chooses_from_the_scene_and_the_users_record(zsession):
-    from learners.adaptive import TrackRecord, adaptive_arbitration, record_of, task_difficulty
-    from learners.scene import Scene
+    from learners.assist.adaptive import (
+        TrackRecord,
+        adaptive_arbitration,
+        record_of,
+        task_difficulty,
+    )
+    from learners.base.scene import Scene
     from protocols.messages import RECORD
 
     fresh = query(zsession, keys.feedback_key("ada", "record"), b"", RECORD)

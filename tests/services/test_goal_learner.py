@@ -16,7 +16,7 @@ import pytest
 
 from clients.session import SessionClient, query_model
 from clients.simulated import SimulatedSession
-from learners.features import N_FEATURES
+from learners.intent.features import N_FEATURES
 from protocols import keys
 from protocols.messages import DEMO, DEMO_ACK, SessionOptions
 from protocols.schema import ProtocolError, dumps
@@ -251,7 +251,7 @@ def test_sessions_refuse_the_reserved_name(zsession):
 def test_a_restarted_learner_serves_what_the_evidence_had_chosen(tmp_path):
     from types import SimpleNamespace
 
-    from learners.selection import Selection
+    from learners.costs.selection import Selection
 
     chosen = Selection()
     for value in (-0.1, -0.15, -0.05):  # mean log P(goal) per demo

@@ -185,8 +185,8 @@ def test_a_legible_session_gets_the_p_made_for_the_users_observer_model(zsession
     model, on the simulated clock the in-process episode tick for tick; a user with no
     observer model gets the optimised P, and is told so."""
     from clients.simulated import SimulatedSession
-    from learners.legible_p import LegibleP
-    from learners.observer import Theta
+    from learners.assist.legible_p import LegibleP
+    from learners.legibility.observer import Theta
     from protocols.messages import SessionOptions
     from sim.episode import EpisodeSpec
     from sim.users import sample_user

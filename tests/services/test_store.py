@@ -461,8 +461,8 @@ def test_a_guess_and_the_observer_version_it_made_are_stored_together(store):
 
 def feedback_of(demo: dict, settled_at: float = 0.4) -> dict:
     """A feedback body for a stored demo, as the goal-learner makes one."""
-    from learners.coaching import report
-    from learners.transparency import Scores
+    from learners.training.coaching import report
+    from learners.training.transparency import Scores
 
     posterior = np.asarray(demo["posterior"])
     scores = Scores(settled_at, 0.5, 0.1, 0.7)

@@ -2,9 +2,9 @@ import numpy as np
 import pytest
 
 from bench.training import episodes_to_halve
-from learners.coaching import episode_feedback
-from learners.features import DEFAULT_WEIGHTS
-from learners.goal_learning import predictor_for
+from learners.costs.goal_learning import predictor_for
+from learners.intent.features import DEFAULT_WEIGHTS
+from learners.training.coaching import episode_feedback
 from sim import learning_users
 from sim.episode import run_episode
 from sim.learning_users import HABIT_AXES, STEP, habit, sample_learning_user, styled_route

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from learners.observer import Layout, cue_features
-from learners.queries import snippet_for
+from learners.legibility.observer import Layout, cue_features
+from learners.legibility.queries import snippet_for
 from sim.observers import (
     BETA_RANGE,
     LAPSE_RANGE,

@@ -4,7 +4,7 @@ import pybullet_data
 import pytest
 from pybullet_utils.bullet_client import BulletClient
 
-from learners.sdf import BoxField, geometry_field
+from learners.motion.sdf import BoxField, geometry_field
 from sim.panda import SPHERE_LINKS, _mesh_vertices, panda_chain, panda_spheres
 from sim.quiet import quiet_c_output
 from sim.sdf import scene_field

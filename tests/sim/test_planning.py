@@ -1,4 +1,4 @@
-"""The trajectory optimiser (learners/chomp.py) on the Panda in PyBullet scenes."""
+"""The trajectory optimiser (learners/motion/chomp.py) on the Panda in PyBullet scenes."""
 
 import json
 import subprocess
@@ -7,9 +7,9 @@ import sys
 import numpy as np
 import pytest
 
-from learners.chomp import Chomp, ChompSettings, PlanningError
-from learners.optimised import grasp_set
-from learners.sdf import BoxField
+from learners.assist.optimised import grasp_set
+from learners.motion.chomp import Chomp, ChompSettings, PlanningError
+from learners.motion.sdf import BoxField
 from sim.panda import panda_model
 from sim.planning import planner
 from sim.world import open_world
@@ -90,7 +90,7 @@ def test_the_same_task_gives_the_same_trajectory_bit_for_bit(wall_world):
 
 PLAN_ELSEWHERE = """
 import json, sys
-from learners.optimised import grasp_set
+from learners.assist.optimised import grasp_set
 from sim.planning import planner
 from sim.world import open_world
 world = open_world(3, "wall")
@@ -130,7 +130,7 @@ def test_bad_tasks_are_refused_with_a_clear_error(wall_world):
 
 @pytest.mark.slow
 def test_assistance_with_the_optimised_p_gets_the_user_there():
-    from learners.optimised import OptimisedP
+    from learners.assist.optimised import OptimisedP
     from sim.users import sample_user
     from tests.helpers import episode
 
@@ -154,8 +154,8 @@ def test_background_planning_answers_at_once_then_follows_the_same_plan(wall_wor
     import time
     from concurrent.futures import ThreadPoolExecutor
 
-    from learners.optimised import OptimisedP
-    from learners.policy import closest_grasp, straight_line_p
+    from learners.assist.optimised import OptimisedP
+    from learners.assist.policy import closest_grasp, straight_line_p
     from services.planner import BackgroundPlans
     from sim.policies import plan_for_panda
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from learners.scene import Box
+from learners.base.scene import Box
 from protocols.teleop import Observation
 from sim.episode import run_episode
 from sim.scenes import make_scene

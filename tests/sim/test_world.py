@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from learners.goals import SUCCESS_DISTANCE
+from learners.base.goals import SUCCESS_DISTANCE
 from sim.world import MAX_HAND_SPEED, World, open_world
 
 
@@ -113,7 +113,7 @@ def test_objects_no_grasp_reaches_stay_in_the_world_and_on_the_wire():
     """Dropped as goals, they are still boxes: in the scene as `unreachable`, in PyBullet
     (also in a world rebuilt from the filtered scene, as the robot's scene cache does),
     and in the scene message."""
-    from learners.scene import Scene
+    from learners.base.scene import Scene
     from sim.sdf import scene_field
 
     world = open_world(1, "wall")  # a wall scene with objects behind the wall out of reach

@@ -1,0 +1,2 @@
+"""The assistance tick and its parts: the robot's P policies (straight, optimised, legible),
+arbitration, adaptive arbitration."""

@@ -1,0 +1,1 @@
+"""What every avenue stands on: rotations, goals and their grasp sets, the scene as data."""

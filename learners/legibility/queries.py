@@ -1,0 +1,275 @@
+"""Queries for the legibility learner: which motion to show next, and up to when.
+
+A query is a motion toward a true goal, shown up to a stop. The motion combines
+    a path       predictable, or legible under a position-only observer at two trust-region
+                 sizes (made once per scene by learners/legibility/legible.py, so they repeat);
+    orientation  neutral (the approach axis straight down, as at the start), turned early
+                 toward the goal, or turned early toward a distractor (the goal's nearest
+                 neighbour): a tilt of TILT toward the object, in by 30% of the motion and
+                 out again by its end, where the top grasp needs the axis down;
+    aperture     neutral (open), preshaped early to the goal, or to the distractor;
+    stop         a fraction of the motion.
+The cue-conflict variants (a cue pointing at the distractor while the path goes to the goal)
+are what separate the cue weights: with every cue pointing the same way, the weights move
+together and cannot be told apart.
+
+The next query maximises the mutual information between the answer and theta under the
+belief (APReL's `mutual_information`, in nats): H(E_theta p(a)) - E_theta H(p(a | theta)).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from learners.legibility.observer import DOWN, LAPSE, OPEN, SHARPNESS, Layout, Snippet, cue_features
+from learners.legibility.observer_belief import ObserverBelief, answer_observations
+
+PATHS = ("predictable", "legible_small", "legible_large")
+ORIENTATIONS = ("neutral", "goal", "distractor")
+APERTURES = ("neutral", "goal", "distractor")
+STOPS = (0.2, 0.35, 0.5, 0.65)
+# "press when sure": the whole motion is shown, and the user stops it once sure. Its
+# checkpoints are the STOPS (and the end): a press there says "not sure" at every one before.
+# Press queries are chosen by the information of an answer at PRESS_STOP (that of the
+# compound answer is not computed), one per motion.
+PRESS_STOP = 0.5
+TILT = math.radians(40.0)
+CUE_RISE = 0.3  # of the motion: a cue is fully shown by then
+
+
+@dataclass(frozen=True)
+class Query:
+    """One motion of the pool and where it stops; `features` are the cues at the stop."""
+
+    goal: int
+    distractor: int
+    path: str
+    orientation: str
+    aperture: str
+    stop: float
+    snippet: Snippet
+    stop_index: int
+    features: np.ndarray  # (G, 3)
+
+    @property
+    def cue_conflict(self) -> bool:
+        return "distractor" in (self.orientation, self.aperture)
+
+    def describe(self) -> dict:
+        return {
+            "goal": self.goal,
+            "distractor": self.distractor,
+            "path": self.path,
+            "orientation": self.orientation,
+            "aperture": self.aperture,
+            "stop": self.stop,
+        }
+
+
+def _rise(progress: np.ndarray) -> np.ndarray:
+    """0 at the start, 1 from CUE_RISE on (smoothstep)."""
+    s = np.clip(progress / CUE_RISE, 0.0, 1.0)
+    return s * s * (3.0 - 2.0 * s)
+
+
+def nearest_distractor(layout: Layout, goal: int) -> int:
+    distance = np.linalg.norm(layout.goals - layout.goals[goal], axis=1)
+    distance[goal] = np.inf
+    return int(np.argmin(distance))
+
+
+def tilted_approach(positions: np.ndarray, target: np.ndarray | None) -> np.ndarray:
+    """Approach axes along a path: down, or tilted toward `target` early and back."""
+    count = len(positions)
+    if target is None:
+        return np.tile(DOWN, (count, 1))
+    progress = np.linspace(0.0, 1.0, count)
+    angle = TILT * _rise(progress) * _rise(1.0 - progress)
+    toward = target[None, :2] - positions[:, :2]
+    toward /= np.maximum(np.linalg.norm(toward, axis=1, keepdims=True), 1e-9)
+    horizontal = np.column_stack([toward, np.zeros(count)])
+    return np.cos(angle)[:, None] * DOWN + np.sin(angle)[:, None] * horizontal
+
+
+def preshaped_aperture(count: int, preshape: float | None) -> np.ndarray:
+    """Openings along a path: open, or closing to `preshape` early."""
+    if preshape is None:
+        return np.full(count, OPEN)
+    return OPEN + (preshape - OPEN) * _rise(np.linspace(0.0, 1.0, count))
+
+
+def snippet_for(
+    layout: Layout,
+    times: np.ndarray,
+    positions: np.ndarray,
+    orientation_target: int | None,
+    aperture_target: int | None,
+) -> Snippet:
+    target = None if orientation_target is None else layout.goals[orientation_target]
+    preshape = None if aperture_target is None else float(layout.preshapes[aperture_target])
+    return Snippet(
+        times,
+        positions,
+        tilted_approach(positions, target),
+        preshaped_aperture(len(positions), preshape),
+    )
+
+
+def build_pool(
+    layout: Layout,
+    paths: dict[tuple[int, str], tuple[np.ndarray, np.ndarray]],
+    stops: tuple[float, ...] = STOPS,
+) -> list[Query]:
+    """Every combination of path, cues and stop for every goal. `paths[(goal, name)]` are
+    (times, positions) of the hand. (The benchmark's controls are subsets of it, by each
+    query's cues: bench/legibility.py.)"""
+    pool = []
+    for (goal, path), (times, positions) in sorted(paths.items()):
+        distractor = nearest_distractor(layout, goal)
+        for orientation in ORIENTATIONS:
+            for aperture in APERTURES:
+                targets = {"neutral": None, "goal": goal, "distractor": distractor}
+                snippet = snippet_for(
+                    layout, times, positions, targets[orientation], targets[aperture]
+                )
+                features = cue_features(layout, snippet)
+                for stop in stops:
+                    index = round(stop * (len(times) - 1))
+                    pool.append(
+                        Query(
+                            goal,
+                            distractor,
+                            path,
+                            orientation,
+                            aperture,
+                            stop,
+                            snippet,
+                            index,
+                            features[index],
+                        )
+                    )
+    return pool
+
+
+def checkpoints(count: int) -> list[int]:
+    """The samples of a motion of `count` where a press-when-sure answer is read."""
+    return sorted({round(stop * (count - 1)) for stop in STOPS} | {count - 1})
+
+
+def press_features(layout: Layout, query: Query, pressed_at: float) -> np.ndarray:
+    """The evidence of a press at `pressed_at` (s into the motion): the cues at each
+    checkpoint before the sample the user had seen then, and at that sample: (n, G, 3)."""
+    times = query.snippet.times
+    pressed = int(np.searchsorted(times, pressed_at + 1e-9, side="right")) - 1
+    pressed = min(max(pressed, 0), len(times) - 1)
+    features = cue_features(layout, query.snippet)
+    seen = [k for k in checkpoints(len(times)) if k < pressed] + [pressed]
+    return features[seen]
+
+
+def mutual_information(belief: ObserverBelief, features: np.ndarray) -> np.ndarray:
+    """I(answer; theta) under the belief for each candidate's stop features (N, G, 3), in
+    nats: H(E_theta p(a)) - E_theta H(p(a | theta)), the answer model of
+    learners/legibility/observer.py. In float32, one contiguous (N, M) array per answer, in
+    place: 500 candidates x 2000 particles is 5 million answer probabilities per answer, and
+    this bounds the choice."""
+    particles = belief.particles
+    f32 = np.float32
+    weights = particles.weights.T.astype(f32)
+    beta, tau = particles.beta.astype(f32), particles.threshold.astype(f32)
+    stops = features.astype(f32)
+    goals = stops.shape[1]
+    beliefs = [stops[:, g, :] @ weights for g in range(goals)]  # each (N, M)
+    for logits in beliefs:
+        logits *= beta
+    top = np.maximum.reduce(beliefs)
+    total = np.zeros_like(top)
+    for logits in beliefs:
+        logits -= top
+        np.exp(logits, out=logits)
+        total += logits
+    np.reciprocal(total, out=total)
+    unsure_total = np.zeros_like(top)
+    for pi in beliefs:  # pi_g, then P(g) = pi_g (1 - u_g)
+        pi *= total
+        unsure = pi - tau
+        unsure *= SHARPNESS
+        np.exp(unsure, out=unsure)
+        unsure += 1.0
+        np.reciprocal(unsure, out=unsure)  # u_g = sigmoid(SHARPNESS (tau - pi_g))
+        unsure *= pi
+        unsure_total += unsure
+        pi -= unsure
+    w = belief.weights.astype(f32)
+    conditional = np.zeros(len(stops), f32)
+    marginal = np.zeros(len(stops), f32)
+    for p in [*beliefs, unsure_total]:
+        p *= 1.0 - LAPSE
+        p += LAPSE / (goals + 1)
+        mean = p @ w
+        marginal += mean * np.log(mean)
+        log_p = np.log(p)
+        log_p *= p
+        conditional += log_p @ w
+    return (conditional - marginal).astype(float)
+
+
+def choose_query(
+    belief: ObserverBelief,
+    features: np.ndarray,
+    asked: set[int],
+    active: bool,
+    rng: np.random.Generator,
+) -> int:
+    """The index of the next query: the most informative not yet asked (active), or one
+    drawn at random among those not yet asked (the baseline)."""
+    open_ = np.array([i for i in range(len(features)) if i not in asked])
+    if open_.size == 0:
+        raise ValueError("every query of the pool has been asked")
+    if not active:
+        return int(rng.choice(open_))
+    gain = mutual_information(belief, features[open_])
+    return int(open_[int(np.argmax(gain))])
+
+
+class QuerySession:
+    """One observer's queries: choose, show, record the answer, update the belief. The
+    benchmark and the legibility service both run it."""
+
+    def __init__(
+        self,
+        pool: list[Query],
+        belief: ObserverBelief,
+        active: bool = True,
+        seed: int = 0,
+        press: bool = False,
+    ):
+        self.pool = pool
+        self.features = np.array([q.features for q in pool])
+        self.belief = belief
+        self.active = active
+        self.rng = np.random.default_rng([seed, 7])
+        self.asked: list[int] = []
+        # press when sure: one query per motion, the others never chosen
+        self._never = {i for i, q in enumerate(pool) if q.stop != PRESS_STOP} if press else set()
+
+    def next_query(self) -> int:
+        asked = set(self.asked) | self._never
+        return choose_query(self.belief, self.features, asked, self.active, self.rng)
+
+    @property
+    def available(self) -> int:
+        """How many queries can be asked in all."""
+        return len(self.pool) - len(self._never)
+
+    def record(self, index: int, answer: int, features: np.ndarray | None = None) -> None:
+        """A guess (goal index, or G for "not sure") at the query's stop; or, given the
+        press's `features` (press_features), a press-when-sure answer."""
+        if index in self.asked:
+            raise ValueError(f"query {index} was answered already")
+        seen = self.features[index] if features is None else features
+        self.belief.update(answer_observations(seen, answer))
+        self.asked.append(index)
