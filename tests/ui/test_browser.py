@@ -181,6 +181,15 @@ def test_the_participant_drives_and_reads_feedback(open_page):
     page.page.keyboard.up("w")
     page.wait(f"window.assistPage.state.position[0] > {before[0] + 0.04}", timeout_s=10)
     page.wait("window.assistPage.belief !== null")
+    # the belief as bars for every object, or nothing, on request; sparse again
+    page.page.select_option("#belief-mode", "bars")
+    bars = "document.querySelectorAll('#bars .bar').length"
+    page.wait(f"{bars} === window.assistPage.scene.objects.length")
+    page.wait("document.getElementById('belief').textContent === ''")
+    page.page.select_option("#belief-mode", "none")
+    page.wait(f"{bars} === 0")
+    page.page.select_option("#belief-mode", "sparse")
+    page.wait("document.getElementById('belief').textContent.includes('sure')")
     # on to a goal: the episode's feedback chart appears
     target = _straight_down_object(page.read("window.assistPage.scene"))
     page.page.evaluate(STEER, [target])

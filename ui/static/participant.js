@@ -124,23 +124,55 @@ async function finishDrive() {
   $("start").disabled = false;
 }
 
+// The belief as it comes (100 a second while driving), drawn at most BELIEF_MS apart and
+// only what changed: a person reads no faster, and every change of the page's text is a
+// frame the browser draws again (on the CPU, where it has no GPU).
+const BELIEF_MS = 100;
+let beliefDrawn = 0;
+let beliefQueued = false;
+
 function showBelief(belief) {
   if (belief.status === "over") return; // the episode's last word: the demo event says how it ended
   page.belief = belief;
-  $("alpha").textContent = `${Math.round(100 * belief.alpha)}%`;
+  if (!beliefQueued) {
+    beliefQueued = true;
+    requestAnimationFrame(drawBelief);
+  }
+}
+
+function setText(element, text) {
+  if (element.textContent !== text) element.textContent = text;
+}
+
+function drawBelief(now) {
+  if (now - beliefDrawn < BELIEF_MS) return void requestAnimationFrame(drawBelief);
+  beliefQueued = false;
+  beliefDrawn = now;
+  const belief = page.belief;
+  setText($("alpha"), `${Math.round(100 * belief.alpha)}%`);
   const mode = $("belief-mode").value;
-  const name = objectLabel(belief.predicted);
-  $("belief").textContent = mode === "sparse"
-    ? `→ ${name}  (${Math.round(100 * belief.confidence)}% sure)` : "";
+  setText($("belief"), mode === "sparse"
+    ? `→ ${objectLabel(belief.predicted)}  (${Math.round(100 * belief.confidence)}% sure)` : "");
   const bars = $("bars");
-  bars.innerHTML = "";
-  if (mode !== "bars") return;
+  if (mode !== "bars") {
+    if (bars.childElementCount) bars.replaceChildren();
+    return;
+  }
+  if (bars.childElementCount !== belief.posterior.length) {
+    bars.replaceChildren(...belief.posterior.map((_, i) => {
+      const row = document.createElement("div");
+      row.className = "bar";
+      row.innerHTML = `<b>${objectLabel(i)}</b><div class="fill" style="background:` +
+        `${cssColor(goals[i].box.color)}"></div><span></span>`;
+      return row;
+    }));
+  }
   belief.posterior.forEach((p, i) => {
-    const row = document.createElement("div");
-    row.className = "bar";
-    row.innerHTML = `<b>${objectLabel(i)}</b><div class="fill" style="width:${(100 * p).toFixed(0)}%;` +
-      `background:${cssColor(goals[i].box.color)}"></div><span>${(100 * p).toFixed(0)}%</span>`;
-    bars.appendChild(row);
+    const percent = `${(100 * p).toFixed(0)}%`;
+    const row = bars.children[i];
+    if (row.lastChild.textContent === percent) return;
+    row.children[1].style.width = percent;
+    row.lastChild.textContent = percent;
   });
 }
 
@@ -163,6 +195,7 @@ async function startDrive() {
   page.scene = started.scene;
   trend.splice(0, trend.length, ...started.trend);
   goals = started.scene.objects;
+  $("bars").replaceChildren(); // drawn anew in the new scene's colours
   episodesDone = 0;
   setDriving(true);
   view.setCamera(started.camera);

@@ -13,6 +13,7 @@ const FINGERS = ["panda_finger_joint1", "panda_finger_joint2"];
 // something moved
 const FPS = Number(new URLSearchParams(location.search).get("fps") ?? 30);
 const SOFTWARE_GL = /swiftshader|llvmpipe|software/i;
+const STILL = 1e-4; // rad (and m of aperture): a change smaller than this is not drawn
 
 // whether this browser's WebGL draws on the CPU (SwiftShader, llvmpipe): no GPU to use
 function drawsInSoftware() {
@@ -82,6 +83,7 @@ export class View3D {
     this.sceneGroup = new THREE.Group();
     this.scene.add(this.sceneGroup);
     this.robot = null;
+    this.shown = null; // the joints and aperture drawn last
     this.pending = null; // joints that came before the robot's meshes
     this.meshes = this._meshDetail();
     this.ready = this._loadRobot();
@@ -174,8 +176,13 @@ export class View3D {
       this.pending = [joints, aperture];
       return;
     }
+    // a still arm (its state comes 60 times a second all the same, give or take the
+    // physics' last digits) draws no frame
+    const shown = [...joints.slice(0, ARM_JOINTS.length), aperture ?? 0.08];
+    if (this.shown && shown.every((v, i) => Math.abs(v - this.shown[i]) < STILL)) return;
+    this.shown = shown;
     ARM_JOINTS.forEach((name, i) => this.robot.setJointValue(name, joints[i]));
-    for (const name of FINGERS) this.robot.setJointValue(name, (aperture ?? 0.08) / 2);
+    for (const name of FINGERS) this.robot.setJointValue(name, shown[ARM_JOINTS.length] / 2);
     this.dirty = true;
   }
 
