@@ -18,8 +18,8 @@ one between neighbouring goals at mid-reach, as the model's cues are), from what
                       the hand does not close on gets TTC_CAP.
     pointing          where the tilted gripper points: the distance of each goal from the
                       ray along the approach axis, read only once the gripper tilts (fully
-                      from POINT_FULL_TILT): people read the gripper as a pointer
-                      (Sciutti et al. 2015; Dragan & Srinivasa 2013's "communicative" arm).
+                      from POINT_FULL_TILT): the gripper read as a pointer (Sauppé &
+                      Mutlu, HRI 2014, on robots' pointing).
     grasp_fit         the object the closing gripper would just fit: among the objects no
                       wider than the opening, the one with the least slack; wider ones do
                       not fit at all (a one-sided reading, where the model's is symmetric).
