@@ -42,7 +42,6 @@ next snippet (p50, ms).
 from __future__ import annotations
 
 import argparse
-import functools
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -50,24 +49,29 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bench.legibility_outside import OutsideConfig
+from bench.legibility_outside import jobs as outside_jobs
+from bench.legibility_outside import observer_job as outside_job
+from bench.legibility_outside import report as report_outside
+from bench.legibility_outside import summarize as summarize_outside
+from bench.legibility_pools import pools_of, scene_of
 from cli.args import integer
 from cli.progress import progress_bar
 from learners.base.geometry import quat_to_matrix
-from learners.legibility.legible import POSITION_ONLY, generate, pool_paths, predictable
+from learners.legibility.legible import POSITION_ONLY, generate, predictable
 from learners.legibility.legible_joints import on_joints
 from learners.legibility.observer import (
     Layout,
     Theta,
     answer_probabilities,
-    layout_of,
     time_to_correct,
 )
 from learners.legibility.observer_belief import PARTICLES, ObserverBelief
 from learners.legibility.playback import end_rotation, hand_rotations, track
 from learners.legibility.queries import QuerySession, build_pool, mutual_information
 from learners.motion.chomp import ChompSettings
-from learners.motion.sdf import geometry_field
 from sim.observers import SimulatedObserver, draw_observers
+from sim.outside_observers import FAMILIES
 from sim.panda import panda_model
 from sim.workers import SPAWN, quiet_on_interrupt
 
@@ -83,28 +87,7 @@ class LegibilityConfig:
     scenes: int = 5
     seed: int = 0
     workers: int = 2
-
-
-@functools.cache
-def _scene(seed: int):
-    """A legibility scene as the world keeps it, and the arm's start joints there."""
-    from sim.world import open_world
-
-    world = open_world(seed, "legibility", 3)
-    try:
-        return world.scene, world.start_joints.copy()
-    finally:
-        world.close()
-
-
-@functools.cache
-def _pools(seed: int) -> tuple[Layout, list, dict]:
-    """A scene's layout, fields and pool paths, made once per process."""
-    scene, _ = _scene(seed)
-    layout = layout_of(scene)
-    fields = [geometry_field(scene, leave_out=g) for g in range(len(scene.objects))]
-    paths = pool_paths(layout, fields)
-    return layout, fields, paths
+    outside: int = 30  # observers per family outside the model's (bench/legibility_outside.py)
 
 
 def cosine(a: np.ndarray, b: np.ndarray) -> float:
@@ -156,7 +139,7 @@ def _observer_job(args) -> dict:
     index, config, kind_observers = args
     model, misspecified = kind_observers
     scene_seed = config.seed * 1000 + index % config.scenes
-    layout, fields, paths = _pools(scene_seed)
+    layout, fields, paths = pools_of(scene_seed)
     pool = build_pool(layout, paths)
     congruent = [q for q in pool if q.orientation == q.aperture == "goal"]
     no_distractor = [q for q in pool if not q.cue_conflict]
@@ -185,7 +168,7 @@ def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Thet
     hand motion the joints give, their clearance on the arm's collision spheres, and the
     trust region on the motion made and on the one played."""
     settings = ChompSettings()
-    scene, start_joints = _scene(scene_seed)
+    scene, start_joints = scene_of(scene_seed)
     robot = panda_model()
     start = quat_to_matrix(scene.start_orientation)
     rows = []
@@ -248,7 +231,7 @@ def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Thet
 def select_timing(repeats: int = 15, candidates: int = 500, seed: int = 0) -> float:
     """The p50 time of one choice among `candidates` stops' features with a belief of
     PARTICLES particles after a few updates (ms)."""
-    layout, _, paths = _pools(seed * 1000)
+    layout, _, paths = pools_of(seed * 1000)
     pool = build_pool(layout, paths)
     features = np.array([q.features for q in pool])
     features = np.concatenate([features] * (candidates // len(features) + 1))[:candidates]
@@ -383,7 +366,8 @@ def run(config: LegibilityConfig, progress=None) -> dict:
         config.observers - half, config.seed, "late"
     )
     jobs = [(i, config, (models[i], odd[i])) for i in range(config.observers)]
-    rows = []
+    outside = OutsideConfig(config.outside, config.queries, config.scenes, config.seed)
+    rows, outside_rows = [], []
     with ProcessPoolExecutor(
         config.workers, mp_context=SPAWN, initializer=quiet_on_interrupt
     ) as pool:
@@ -391,8 +375,20 @@ def run(config: LegibilityConfig, progress=None) -> dict:
             rows.append(row)
             if progress is not None:
                 progress.update(1)
+        for row in pool.map(outside_job, outside_jobs(outside) if config.outside else []):
+            outside_rows.append(row)
+            if progress is not None:
+                progress.update(1)
     service = measure_service(config.queries, config.seed)
-    return summarize(rows, config, select_timing(seed=config.seed), service)
+    figures = summarize(rows, config, select_timing(seed=config.seed), service)
+    if outside_rows:
+        figures["outside"] = summarize_outside(outside_rows, outside)
+    return figures
+
+
+def work_of(config: LegibilityConfig) -> int:
+    """The observers a run scores, for its progress bar."""
+    return config.observers + config.outside * len(FAMILIES)
 
 
 def plot(figures: dict, path: str) -> None:
@@ -450,6 +446,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--seed", type=integer(0), default=defaults.seed, help="seed (0)")
     parser.add_argument(
+        "--outside",
+        type=integer(0),
+        default=defaults.outside,
+        help=f"observers per family outside the model's, {len(FAMILIES)} families "
+        f"({defaults.outside}; 0: none)",
+    )
+    parser.add_argument(
         "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
     )
     parser.add_argument(
@@ -460,14 +463,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def main(options: argparse.Namespace) -> dict:
     config = LegibilityConfig(
-        options.observers, options.queries, options.scenes, options.seed, options.workers
+        options.observers,
+        options.queries,
+        options.scenes,
+        options.seed,
+        options.workers,
+        options.outside,
     )
     print(
         f"assist bench legibility: {config.observers} simulated observers, "
         f"{config.queries} queries each",
         file=sys.stderr,
     )
-    with progress_bar(config.observers, options.no_progress, "observer", "legibility") as bar:
+    with progress_bar(work_of(config), options.no_progress, "observer", "legibility") as bar:
         figures = run(config, progress=bar)
     if options.plot:
         plot(figures, options.plot)
@@ -508,6 +516,8 @@ def report(figures: dict) -> list[str]:
         f"through the services: {service['queries']} queries, guess to next snippet "
         f"{service['roundtrip_ms_p50']:.1f} ms p50"
     )
+    if "outside" in figures:
+        lines += report_outside(figures["outside"])
     if "plot" in figures:
         lines.append(f"plot: {figures['plot']}")
     return lines

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from bench import legibility
+from bench.legibility_pools import pools_of
 from learners.legibility.legible import generate, predictable
 from learners.legibility.observer import Theta
 from learners.legibility.observer_belief import ObserverBelief
@@ -26,6 +27,7 @@ def test_a_short_legibility_bench_reports_every_figure(tmp_path):
         scenes=1,
         seed=0,
         workers=1,
+        outside=1,
         plot=str(tmp_path / "legibility.png"),
         no_progress=True,
     )
@@ -44,7 +46,10 @@ def test_a_short_legibility_bench_reports_every_figure(tmp_path):
     assert figures["service"]["queries"] == figures["service"]["model_version"] == 3
     assert figures["service"]["roundtrip_ms_p50"] > 0
     assert (tmp_path / "legibility.png").stat().st_size > 0
-    assert legibility.report(figures)
+    outside = figures["outside"]  # one observer of each family outside the model's
+    assert outside["observers"] == len(outside["families"]) == 7
+    assert {"gap_closed_at_0", "own_entropy", "logloss"} <= outside.keys()
+    assert any("outside the family" in line for line in legibility.report(figures))
 
 
 @pytest.mark.slow
@@ -52,7 +57,7 @@ def test_active_queries_learn_an_in_family_observer_faster_than_random_ones():
     """Four observers of the model's family, three queries each: the active belief is
     nearer each one's cue weights on average, and predicts each one's answers to the
     queries not asked better than the prior did and, on average, than the random one."""
-    layout, _, paths = legibility._pools(SCENE)
+    layout, _, paths = pools_of(SCENE)
     pool = build_pool(layout, paths)
     aligned, gaps = {"active": [], "random": []}, {"prior": [], "active": [], "random": []}
     for seed, observer in enumerate(draw_observers(4, seed=0, kind="model")):
@@ -71,7 +76,7 @@ def test_active_queries_learn_an_in_family_observer_faster_than_random_ones():
 def test_a_motion_made_legible_for_an_observer_reads_better_to_it_than_the_predictable_one():
     """An observer of the model's family, every goal of the scene: P(its answer is right)
     at 40% of the motion is higher for the motion made legible under its own parameters."""
-    layout, fields, _ = legibility._pools(SCENE)
+    layout, fields, _ = pools_of(SCENE)
     observer = draw_observers(1, seed=0, kind="model")[0]
     theta = Theta(observer.weights, np.float64(observer.beta), np.float64(observer.threshold))
     for goal in range(len(layout.goals)):

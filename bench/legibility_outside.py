@@ -1,0 +1,175 @@
+"""`assist bench legibility`'s section `outside`: does the legibility learner learn observers
+it was not built around (sim/outside_observers.py: inverse planning, heading, time to
+contact, pointing, grasp fit, nearness, mixtures)?
+
+Per family, `per_family` observers, each in one of `scenes` legibility scenes. A third of the
+scene's motions (a path with its cues: every stop of it) is held out, chosen at random per
+observer; queries come from the rest, 30 by mutual information (active) and 30 at random,
+the same observer and answer noise. After 0, 10, 20 and 30 answers the held-out log-loss is
+the mean over the held-out queries of -sum_a P_observer(a) log P_model(a), in nats per
+answer; the observer's own entropy (mean H(P_observer)) is the least any model can reach.
+
+    gap_closed_at_30              (prior - learned) / (prior - own entropy), of the means
+                                  over observers (prior: the loss with no answers)
+    active_minus_random_at_N      the mean over observers of active's loss minus random's,
+                                  with a paired bootstrap 95% interval (`_ci_low`, `_ci_high`)
+
+Pooled over every family, and per family under `families.<family>`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bench.legibility_pools import pools_of
+from learners.legibility.observer_belief import ObserverBelief
+from learners.legibility.queries import QuerySession, build_pool
+from sim.outside_observers import FAMILIES, OutsideObserver, draw_outside
+
+AT = (0, 10, 20, 30)
+HELD_OUT = 1 / 3  # of the scene's motions
+BOOTSTRAP = 2000
+
+
+@dataclass(frozen=True)
+class OutsideConfig:
+    per_family: int = 30
+    queries: int = 30
+    scenes: int = 5
+    seed: int = 0
+
+
+def motion_of(query) -> tuple:
+    """A query's motion: its path and cues (every stop of it is the same motion)."""
+    return (query.goal, query.path, query.orientation, query.aperture)
+
+
+def split(pool: list, rng: np.random.Generator) -> tuple[list, list]:
+    """The pool's queries of the motions kept for asking, and of those held out."""
+    motions = sorted({motion_of(q) for q in pool})
+    held = {motions[i] for i in rng.permutation(len(motions))[: round(HELD_OUT * len(motions))]}
+    return [q for q in pool if motion_of(q) not in held], [q for q in pool if motion_of(q) in held]
+
+
+def truths(observer: OutsideObserver, layout, queries: list) -> np.ndarray:
+    """The observer's own answer distribution at each query's stop: (N, G + 1)."""
+    out, cache = [], {}
+    for q in queries:
+        key = motion_of(q)
+        if key not in cache:
+            cache[key] = observer.distributions(layout, q.snippet)
+        out.append(cache[key][q.stop_index])
+    return np.array(out)
+
+
+def log_loss(belief: ObserverBelief, features: np.ndarray, truth: np.ndarray) -> float:
+    """Mean cross-entropy of the belief's predictive against the observer's answers."""
+    predictive = belief.predictive(features)
+    return float(np.mean(-np.sum(truth * np.log(predictive), axis=1)))
+
+
+def observer_job(args) -> dict:
+    """One outside observer: its losses after each count in AT, active and random."""
+    family, index, config = args
+    observer = draw_outside(config.per_family, config.seed, family)[index]
+    layout, _, paths = pools_of(config.seed * 1000 + index % config.scenes)
+    pool = build_pool(layout, paths)
+    seed = config.seed * 100_000 + FAMILIES.index(family) * 1000 + index
+    asked, held = split(pool, np.random.default_rng([seed, 21]))
+    truth = truths(observer, layout, held)
+    held_features = np.array([q.features for q in held])
+    own = float(np.mean(-np.sum(truth * np.log(truth), axis=1)))
+    out = {"family": family, "observer": observer.describe(), "own_entropy": own}
+    for name, active in (("active", True), ("random", False)):
+        session = QuerySession(asked, ObserverBelief.from_prior(seed), active, seed)
+        rng = np.random.default_rng([seed, 11])  # the same answer noise in both
+        losses = {0: log_loss(session.belief, held_features, truth)}
+        for n in range(1, config.queries + 1):
+            i = session.next_query()
+            query = asked[i]
+            session.record(i, observer.answer(layout, query.snippet, query.stop_index, rng))
+            if n in AT:
+                losses[n] = log_loss(session.belief, held_features, truth)
+        out[name] = losses
+    return out
+
+
+def _interval(differences: np.ndarray, seed: int) -> tuple[float, float]:
+    rng = np.random.default_rng(seed)
+    means = differences[rng.integers(len(differences), size=(BOOTSTRAP, len(differences)))]
+    low, high = np.percentile(means.mean(axis=1), [2.5, 97.5])
+    return float(low), float(high)
+
+
+def figures_of(rows: list[dict], queries: int, seed: int = 0) -> dict:
+    """The section's figures over `rows` (one family's, or every family's)."""
+    last = max(n for n in AT if n <= queries)
+    prior = np.mean([r["active"][0] for r in rows])
+    learned = np.mean([r["active"][last] for r in rows])
+    own = np.mean([r["own_entropy"] for r in rows])
+    out = {
+        "observers": len(rows),
+        "own_entropy": float(own),
+        "logloss": {
+            name: {str(n): float(np.mean([r[name][n] for r in rows])) for n in AT if n <= queries}
+            for name in ("active", "random")
+        },
+        f"gap_closed_at_{last}": float((prior - learned) / max(prior - own, 1e-12)),
+    }
+    for n in (20, 30):
+        if n > queries:
+            continue
+        differences = np.array([r["active"][n] - r["random"][n] for r in rows])
+        low, high = _interval(differences, seed)
+        out[f"active_minus_random_at_{n}"] = float(differences.mean())
+        out[f"active_minus_random_at_{n}_ci_low"] = low
+        out[f"active_minus_random_at_{n}_ci_high"] = high
+    return out
+
+
+def summarize(rows: list[dict], config: OutsideConfig) -> dict:
+    families = {f: [r for r in rows if r["family"] == f] for f in FAMILIES}
+    return {
+        **figures_of(rows, config.queries, config.seed),
+        "config": {
+            "per_family": config.per_family,
+            "queries": config.queries,
+            "scenes": config.scenes,
+            "seed": config.seed,
+            "held_out": "a third of each scene's motions, every stop of each",
+        },
+        "families": {
+            f: figures_of(rows_f, config.queries, config.seed)
+            for f, rows_f in families.items()
+            if rows_f
+        },
+        "observers": [r["observer"] for r in rows],
+    }
+
+
+def jobs(config: OutsideConfig) -> list[tuple]:
+    return [(f, i, config) for f in FAMILIES for i in range(config.per_family)]
+
+
+def report(outside: dict) -> list[str]:
+    lines = [
+        f"outside the family ({outside['observers']} observers): held-out log-loss "
+        f"prior {outside['logloss']['active']['0']:.3f}, learned at 30 "
+        f"{outside['logloss']['active'].get('30', float('nan')):.3f}, own entropy "
+        f"{outside['own_entropy']:.3f} nats; gap closed {outside.get('gap_closed_at_30', 0):.2f}"
+    ]
+    for n in (20, 30):
+        key = f"active_minus_random_at_{n}"
+        if key in outside:
+            lines.append(
+                f"  active - random at {n}: {outside[key]:+.3f} "
+                f"[{outside[key + '_ci_low']:+.3f}, {outside[key + '_ci_high']:+.3f}]"
+            )
+    for family, f in outside["families"].items():
+        lines.append(
+            f"  {family:<17} gap closed {f.get('gap_closed_at_30', float('nan')):.2f}, "
+            f"active - random at 30 {f.get('active_minus_random_at_30', float('nan')):+.3f}"
+        )
+    return lines

@@ -1,0 +1,46 @@
+"""The `outside` section of the legibility bench: whole motions are held out, and its figures
+are what they say they are."""
+
+import numpy as np
+import pytest
+
+from bench.legibility_outside import AT, figures_of, motion_of, split
+from bench.legibility_pools import pools_of
+from learners.legibility.queries import build_pool
+
+
+def test_whole_motions_are_held_out_every_stop_of_each():
+    layout, _, paths = pools_of(0)
+    pool = build_pool(layout, paths)
+    asked, held = split(pool, np.random.default_rng(3))
+    assert len(asked) + len(held) == len(pool)
+    kept, out = {motion_of(q) for q in asked}, {motion_of(q) for q in held}
+    assert not kept & out
+    assert len(out) == round(len(kept | out) / 3)
+    stops = {q.stop for q in pool}
+    for motion in out:  # every stop of a held-out motion is held out with it
+        assert {q.stop for q in held if motion_of(q) == motion} == stops
+
+
+def _row(family: str, prior: float, active: float, random: float, own: float) -> dict:
+    """An observer's losses: `prior` with no answers, then `active` and `random` at once."""
+
+    def losses(last: float) -> dict:
+        return {n: prior if n == 0 else last for n in AT}
+
+    return {
+        "family": family,
+        "own_entropy": own,
+        "active": losses(active),
+        "random": losses(random),
+    }
+
+
+def test_the_gap_closed_and_active_minus_random_are_read_off_the_losses():
+    rows = [_row("heading", 1.2, 0.8, 1.0, 0.4), _row("heading", 1.0, 0.6, 0.6, 0.2)]
+    out = figures_of(rows, queries=30)
+    assert out["gap_closed_at_30"] == pytest.approx((1.1 - 0.7) / (1.1 - 0.3))
+    assert out["active_minus_random_at_30"] == pytest.approx(-0.1)
+    assert out["active_minus_random_at_30_ci_low"] <= -0.1 <= out["active_minus_random_at_30"]
+    assert out["active_minus_random_at_30_ci_high"] == pytest.approx(0.0)
+    assert out["logloss"]["active"]["0"] == pytest.approx(1.1)
