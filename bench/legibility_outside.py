@@ -19,11 +19,13 @@ Pooled over every family, and per family under `families.<family>`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from bench.legibility_pools import pools_of
+from learners.legibility.cue_bank import BANK, bank_features
+from learners.legibility.observer import CUES
 from learners.legibility.observer_belief import ObserverBelief
 from learners.legibility.queries import QuerySession, build_pool
 from sim.outside_observers import FAMILIES, OutsideObserver, draw_outside
@@ -39,6 +41,17 @@ class OutsideConfig:
     queries: int = 30
     scenes: int = 5
     seed: int = 0
+    model: str = "cues"  # what the learner reads: the three cues, or the bank of BANK
+
+
+def with_model(pool: list, layout, model: str) -> list:
+    """The pool's queries with the features the learner's model reads at each stop."""
+    if model == "cues":
+        return pool
+    bank = {}
+    for q in pool:
+        bank.setdefault(motion_of(q), bank_features(layout, q.snippet))
+    return [replace(q, features=bank[motion_of(q)][q.stop_index]) for q in pool]
 
 
 def motion_of(query) -> tuple:
@@ -75,7 +88,8 @@ def observer_job(args) -> dict:
     family, index, config = args
     observer = draw_outside(config.per_family, config.seed, family)[index]
     layout, _, paths = pools_of(config.seed * 1000 + index % config.scenes)
-    pool = build_pool(layout, paths)
+    pool = with_model(build_pool(layout, paths), layout, config.model)
+    cues = len(CUES) if config.model == "cues" else len(BANK)
     seed = config.seed * 100_000 + FAMILIES.index(family) * 1000 + index
     asked, held = split(pool, np.random.default_rng([seed, 21]))
     truth = truths(observer, layout, held)
@@ -83,7 +97,7 @@ def observer_job(args) -> dict:
     own = float(np.mean(-np.sum(truth * np.log(truth), axis=1)))
     out = {"family": family, "observer": observer.describe(), "own_entropy": own}
     for name, active in (("active", True), ("random", False)):
-        session = QuerySession(asked, ObserverBelief.from_prior(seed), active, seed)
+        session = QuerySession(asked, ObserverBelief.from_prior(seed, cues=cues), active, seed)
         rng = np.random.default_rng([seed, 11])  # the same answer noise in both
         losses = {0: log_loss(session.belief, held_features, truth)}
         for n in range(1, config.queries + 1):

@@ -49,9 +49,9 @@ def answer_observations(features: np.ndarray, answer: int) -> list[Observation]:
     return [(f, goals) for f in features[:-1]] + [(features[-1], answer)]
 
 
-def prior(count: int, rng: np.random.Generator) -> Theta:
+def prior(count: int, rng: np.random.Generator, cues: int = len(CUES)) -> Theta:
     """Cue weights uniform on the simplex, beta log-uniform, the threshold uniform."""
-    weights = rng.dirichlet(np.ones(len(CUES)), size=count)
+    weights = rng.dirichlet(np.ones(cues), size=count)
     beta = np.exp(rng.uniform(*np.log(BETA_RANGE), size=count))
     threshold = rng.uniform(*THRESHOLD_RANGE, size=count)
     return Theta(weights, beta, threshold)
@@ -65,7 +65,7 @@ def _unconstrained(theta: Theta) -> np.ndarray:
 
 
 def _constrained(z: np.ndarray) -> Theta:
-    ratios = np.column_stack([z[:, : len(CUES) - 1], np.zeros(len(z))])
+    ratios = np.column_stack([z[:, :-2], np.zeros(len(z))])  # the cues' log-ratios, then 0
     ratios = np.exp(ratios - ratios.max(axis=1, keepdims=True))
     tau = 1.0 / (1.0 + np.exp(-z[:, -1]))
     return Theta(ratios / ratios.sum(axis=1, keepdims=True), np.exp(z[:, -2]), tau)
@@ -82,9 +82,11 @@ class ObserverBelief:
         self.resamples = 0
 
     @classmethod
-    def from_prior(cls, seed: int = 0, count: int = PARTICLES) -> ObserverBelief:
+    def from_prior(
+        cls, seed: int = 0, count: int = PARTICLES, cues: int = len(CUES)
+    ) -> ObserverBelief:
         rng = np.random.default_rng([seed, 0])
-        return cls(prior(count, rng), seed=seed)
+        return cls(prior(count, rng, cues), seed=seed)
 
     @property
     def weights(self) -> np.ndarray:
