@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.legibility_outside import OutsideConfig
+from bench.legibility_outside import MODELS, OutsideConfig
 from bench.legibility_outside import jobs as outside_jobs
 from bench.legibility_outside import observer_job as outside_job
 from bench.legibility_outside import report as report_outside
@@ -88,6 +88,7 @@ class LegibilityConfig:
     seed: int = 0
     workers: int = 2
     outside: int = 30  # observers per family outside the model's (bench/legibility_outside.py)
+    outside_model: str = "cues"  # what the learner reads there: the three cues, or the bank
 
 
 def cosine(a: np.ndarray, b: np.ndarray) -> float:
@@ -366,7 +367,9 @@ def run(config: LegibilityConfig, progress=None) -> dict:
         config.observers - half, config.seed, "late"
     )
     jobs = [(i, config, (models[i], odd[i])) for i in range(config.observers)]
-    outside = OutsideConfig(config.outside, config.queries, config.scenes, config.seed)
+    outside = OutsideConfig(
+        config.outside, config.queries, config.scenes, config.seed, config.outside_model
+    )
     rows, outside_rows = [], []
     with ProcessPoolExecutor(
         config.workers, mp_context=SPAWN, initializer=quiet_on_interrupt
@@ -453,6 +456,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"({defaults.outside}; 0: none)",
     )
     parser.add_argument(
+        "--outside-model",
+        choices=MODELS,
+        default=defaults.outside_model,
+        help="what the learner reads of those observers' motions: the observer model's three "
+        "cues (the service's today) or the bank of eight (learners/legibility/cue_bank.py)",
+    )
+    parser.add_argument(
         "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
     )
     parser.add_argument(
@@ -469,6 +479,7 @@ def main(options: argparse.Namespace) -> dict:
         options.seed,
         options.workers,
         options.outside,
+        options.outside_model,
     )
     print(
         f"assist bench legibility: {config.observers} simulated observers, "

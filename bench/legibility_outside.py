@@ -31,6 +31,7 @@ from learners.legibility.queries import QuerySession, build_pool
 from sim.outside_observers import FAMILIES, OutsideObserver, draw_outside
 
 AT = (0, 10, 20, 30)
+MODELS = ("cues", "bank")
 HELD_OUT = 1 / 3  # of the scene's motions
 BOOTSTRAP = 2000
 
@@ -152,6 +153,7 @@ def summarize(rows: list[dict], config: OutsideConfig) -> dict:
             "queries": config.queries,
             "scenes": config.scenes,
             "seed": config.seed,
+            "model": config.model,
             "held_out": "a third of each scene's motions, every stop of each",
         },
         "families": {

@@ -28,6 +28,7 @@ def test_a_short_legibility_bench_reports_every_figure(tmp_path):
         seed=0,
         workers=1,
         outside=1,
+        outside_model="bank",
         plot=str(tmp_path / "legibility.png"),
         no_progress=True,
     )
@@ -49,6 +50,7 @@ def test_a_short_legibility_bench_reports_every_figure(tmp_path):
     outside = figures["outside"]  # one observer of each family outside the model's
     assert outside["observers"] == len(outside["families"]) == 7
     assert {"gap_closed_at_0", "own_entropy", "logloss"} <= outside.keys()
+    assert outside["config"]["model"] == "bank"
     assert any("outside the family" in line for line in legibility.report(figures))
 
 
