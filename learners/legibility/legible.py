@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from learners.legibility import cue_bank as bank
 from learners.legibility.observer import (
     APERTURE_SCALE,
     DOWN,
@@ -84,6 +85,52 @@ def _features(layout: Layout, x, approach, aperture):
     closed = torch.clamp((OPEN - aperture) / APERTURE_SCALE, 0.0, 1.0)[:, None]
     misfit = torch.abs(aperture[:, None] - preshapes[None]) / APERTURE_SCALE
     return torch.stack([path, facing / FACING_SCALE, -closed * misfit], dim=2)
+
+
+def _bank_features(layout: Layout, times, x, approach, aperture):
+    """learners/legibility/cue_bank.py's bank_features in torch: (K, G, 8). The angles are
+    read inside (-1, 1) of their cosine, so that their gradient stays finite."""
+    goals = torch.as_tensor(layout.goals)
+    to_goal = goals[None] - x[:, None]
+    distance = torch.linalg.norm(to_goal, dim=2)
+    earlier = torch.searchsorted(times, times - bank.VELOCITY_WINDOW, side="left")
+    span = times - times[earlier]
+    velocity = (x - x[earlier]) / span.clamp_min(1e-9)[:, None]
+    velocity = torch.where((span > 0)[:, None], velocity, torch.zeros_like(velocity))
+    speed = torch.linalg.norm(velocity, dim=1).clamp_min(1e-12)[:, None]
+    moving = speed >= bank.MIN_SPEED
+    closing = torch.einsum("kgi,ki->kg", to_goal, velocity) / distance.clamp_min(1e-12)
+    inside = 1.0 - 1e-7
+    angle = torch.arccos(torch.clamp(closing / speed, -inside, inside))
+    heading = torch.where(moving, -angle / bank.HEADING_SCALE, torch.zeros_like(angle))
+    tau = distance / closing.clamp_min(bank.MIN_SPEED)
+    capped = torch.clamp(tau / bank.CONTACT_SCALE, max=bank.CONTACT_CAP)
+    never = torch.full_like(capped, bank.CONTACT_CAP)  # a goal the hand does not close on
+    capped = torch.where(closing >= bank.MIN_SPEED, capped, never)
+    contact = torch.where(moving, -capped, torch.zeros_like(capped))
+    axis = approach / torch.linalg.norm(approach, dim=1, keepdim=True)
+    down = torch.as_tensor(DOWN)
+    tilt = torch.arccos(torch.clamp(axis @ down, -inside, inside))
+    along = torch.einsum("kgi,ki->kg", to_goal, axis).clamp_min(0.0)
+    off = torch.linalg.norm(to_goal - along[..., None] * axis[:, None], dim=2)
+    full = bank.POINT_FULL_TILT - bank.POINT_MIN_TILT
+    read = torch.clamp((tilt - bank.POINT_MIN_TILT) / full, 0.0, 1.0)
+    pointing = -read[:, None] * off / bank.POINT_SCALE
+    slack = aperture[:, None] - torch.as_tensor(layout.widths)[None]
+    misfit = torch.where(
+        slack >= 0.0, slack / bank.FIT_SCALE, bank.FIT_WIDER - slack / bank.FIT_SCALE
+    )
+    closed = torch.clamp((OPEN - aperture) / bank.FIT_CLOSED, 0.0, 1.0)[:, None]
+    nearness = -distance / bank.NEAR_SCALE
+    extra = torch.stack([heading, contact, pointing, -closed * misfit, nearness], dim=2)
+    return torch.cat([_features(layout, x, approach, aperture), extra], dim=2)
+
+
+def _model_features(layout: Layout, theta: Theta, times, x, approach, aperture):
+    """The features the model `theta` reads: the three cues, or the bank (by its weights)."""
+    if np.asarray(theta.weights).shape[-1] == len(bank.BANK):
+        return _bank_features(layout, times, x, approach, aperture)
+    return _features(layout, x, approach, aperture)
 
 
 def _p_goal(features, theta: Theta, goal: int):
@@ -234,7 +281,8 @@ def _optimise(
 
     def loss(dx, tilt, dw):
         x, approach, aperture = observed(dx, tilt, dw)
-        p_true = _p_goal(_features(layout, x, approach, aperture), theta, goal)
+        features = _model_features(layout, theta, times, x, approach, aperture)
+        p_true = _p_goal(features, theta, goal)
         near = torch.relu(CLEARANCE - _box_distance(field, x[1:-1]))
         return -_legibility(p_true, times) + PENALTY * torch.sum(near**2)
 
@@ -273,7 +321,8 @@ def _optimise(
         snippet = Snippet(base.times, x.numpy(), approach.numpy(), aperture.numpy())
         cost_ratio = 1.0 + float(_cost(*full(dx, tilt, dw))) / best_cost
         clearance = float(_box_distance(field, x[1:-1]).min())
-        p_true = _p_goal(_features(layout, x, approach, aperture), theta, goal).numpy()
+        features = _model_features(layout, theta, times, x, approach, aperture)
+        p_true = _p_goal(features, theta, goal).numpy()
     return Motion(snippet, cost_ratio, clearance, legibility(base.times, p_true))
 
 

@@ -37,3 +37,40 @@ def test_the_bank_is_the_three_cues_then_five_read_as_worked_out_by_hand():
     start = dict(zip(BANK, bank[0].T, strict=True))  # still, upright and open: nothing read
     for cue in ("heading", "contact", "pointing", "fit"):
         assert start[cue] == pytest.approx([0.0, 0.0, 0.0]), cue
+
+
+def _curved_motion():
+    """A reach that bends toward goal 2, turns the gripper and closes it on the way."""
+    t = np.linspace(0.0, 4.0, 21)
+    s = t / 4.0
+    positions = np.column_stack([0.38 * s, 0.15 * s**2, 0.1 + 0.05 * np.sin(np.pi * s)])
+    tilt = 0.4 * s[:, None] * np.array([0.6, 0.8, 0.0])
+    approach = DOWN + tilt
+    approach /= np.linalg.norm(approach, axis=1, keepdims=True)
+    aperture = OPEN - 0.025 * s
+    return Snippet(t, positions, approach, aperture)
+
+
+def test_generation_reads_the_bank_as_the_learner_does_and_its_gradient_is_exact():
+    import torch
+
+    from learners.legibility.legible import _bank_features
+
+    motion = _curved_motion()
+    as_tensors = [torch.as_tensor(a) for a in (motion.times, motion.positions)]
+    rest = [torch.as_tensor(a) for a in (motion.approach, motion.aperture)]
+    read = _bank_features(LAYOUT, *as_tensors, *rest).numpy()
+    assert read == pytest.approx(bank_features(LAYOUT, motion), abs=1e-9)
+
+    def total(x):
+        return _bank_features(LAYOUT, as_tensors[0], x, *rest).sum()
+
+    x = as_tensors[1].clone().requires_grad_(True)
+    total(x).backward()
+    step = 1e-6
+    for k, i in ((10, 0), (15, 1), (20, 2)):  # a few coordinates, by central differences
+        up, down = x.detach().clone(), x.detach().clone()
+        up[k, i] += step
+        down[k, i] -= step
+        numeric = (float(total(up)) - float(total(down))) / (2 * step)
+        assert float(x.grad[k, i]) == pytest.approx(numeric, rel=1e-4, abs=1e-4)
