@@ -28,7 +28,8 @@ from learners.legibility.cue_bank import BANK, bank_features
 from learners.legibility.observer import CUES
 from learners.legibility.observer_belief import ObserverBelief
 from learners.legibility.queries import QuerySession, build_pool
-from sim.outside_observers import FAMILIES, OutsideObserver, draw_outside
+from sim.observers import KINDS, draw_observers
+from sim.outside_observers import FAMILIES, draw_outside
 
 AT = (0, 10, 20, 30)
 MODELS = ("cues", "bank")
@@ -67,7 +68,7 @@ def split(pool: list, rng: np.random.Generator) -> tuple[list, list]:
     return [q for q in pool if motion_of(q) not in held], [q for q in pool if motion_of(q) in held]
 
 
-def truths(observer: OutsideObserver, layout, queries: list) -> np.ndarray:
+def truths(observer, layout, queries: list) -> np.ndarray:
     """The observer's own answer distribution at each query's stop: (N, G + 1)."""
     out, cache = [], {}
     for q in queries:
@@ -84,14 +85,22 @@ def log_loss(belief: ObserverBelief, features: np.ndarray, truth: np.ndarray) ->
     return float(np.mean(-np.sum(truth * np.log(predictive), axis=1)))
 
 
+def observer_of(family: str, index: int, config: OutsideConfig):
+    """The bench's `index`th observer of a family: outside the model's, or of its own
+    (sim/observers.py's kinds, for the same figures in the family)."""
+    if family in KINDS:
+        return draw_observers(config.per_family, config.seed, family)[index]
+    return draw_outside(config.per_family, config.seed, family)[index]
+
+
 def observer_job(args) -> dict:
-    """One outside observer: its losses after each count in AT, active and random."""
+    """One observer: its losses after each count in AT, active and random."""
     family, index, config = args
-    observer = draw_outside(config.per_family, config.seed, family)[index]
+    observer = observer_of(family, index, config)
     layout, _, paths = pools_of(config.seed * 1000 + index % config.scenes)
     pool = with_model(build_pool(layout, paths), layout, config.model)
     cues = len(CUES) if config.model == "cues" else len(BANK)
-    seed = config.seed * 100_000 + FAMILIES.index(family) * 1000 + index
+    seed = config.seed * 100_000 + (FAMILIES + KINDS).index(family) * 1000 + index
     asked, held = split(pool, np.random.default_rng([seed, 21]))
     truth = truths(observer, layout, held)
     held_features = np.array([q.features for q in held])
@@ -104,7 +113,7 @@ def observer_job(args) -> dict:
         for n in range(1, config.queries + 1):
             i = session.next_query()
             query = asked[i]
-            session.record(i, observer.answer(layout, query.snippet, query.stop_index, rng))
+            session.record(i, observer.answer_at(layout, query.snippet, query.stop_index, rng))
             if n in AT:
                 losses[n] = log_loss(session.belief, held_features, truth)
         out[name] = losses

@@ -76,6 +76,14 @@ class SimulatedObserver:
         p = self.answer_distribution(features)
         return int(rng.choice(len(p), p=p))
 
+    def distributions(self, layout: Layout, snippet: Snippet) -> np.ndarray:
+        """(K, G + 1): P(answer) had the motion stopped at each sample (as the observers
+        outside the family give it: sim/outside_observers.py)."""
+        return np.array([self.answer_distribution(f) for f in self.features(layout, snippet)])
+
+    def answer_at(self, layout: Layout, snippet: Snippet, stop: int, rng) -> int:
+        return self.answer(self.features(layout, snippet)[stop], rng)
+
     def describe(self) -> dict:
         return {
             "kind": self.kind,

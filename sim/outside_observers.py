@@ -197,7 +197,7 @@ class OutsideObserver:
         )
         return (1.0 - self.lapse) * p + self.lapse / p.shape[1]
 
-    def answer(self, layout: Layout, snippet: Snippet, stop: int, rng) -> int:
+    def answer_at(self, layout: Layout, snippet: Snippet, stop: int, rng) -> int:
         p = self.distributions(layout, snippet)[stop]
         return int(rng.choice(len(p), p=p))
 
