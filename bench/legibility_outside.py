@@ -170,7 +170,7 @@ def summarize(rows: list[dict], config: OutsideConfig) -> dict:
             for f, rows_f in families.items()
             if rows_f
         },
-        "observers": [r["observer"] for r in rows],
+        "observer_params": [r["observer"] for r in rows],  # each one's, in the rows' order
     }
 
 
