@@ -9,6 +9,12 @@ command, when it was accepted (docs/protocol.md, stats: `accepted_ms`). The base
 same run on the same services: the bare Python client of `assist bench latency` at 100 Hz.
 `lost`: inputs the pages sent that the robot never got as commands.
 
+The baseline, `bare`, is the bare client alone on the same services just before the pages
+open: the latency a Python client gets from them. `bare_beside` is the same client driving
+a session of its own while the pages' keys are held, on the same loaded host: what a Python
+client gets in the pages' conditions (with `--beside`: a session more, which loads the
+services more, so the pages' own figures are then not those of a run without it).
+
 Where the time goes: `hops` splits the inputs' path at the server (from the stamp to the
 server reading the frame, then the server's own work up to its put; the rest, up to the
 robot's acceptance, is Zenoh and the robot), and `cpu_cores` says which processes used the
@@ -24,6 +30,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
 import urllib.request
 
@@ -54,10 +61,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="cap the pages' 3D view at this many frames a second (default: the page's own, "
         "30; 0: drawn once), to see what drawing costs",
     )
+    parser.add_argument(
+        "--beside",
+        action="store_true",
+        help="also run the bare client while the pages drive (bare_beside; one session more)",
+    )
 
 
 def main(options: argparse.Namespace) -> dict:
-    return run(options.pages, options.seconds, options.verbose, options.fps)
+    return run(options.pages, options.seconds, options.verbose, options.fps, options.beside)
 
 
 class _UiProcess:
@@ -105,10 +117,11 @@ def _group(services: Supervisor, server: _UiProcess):
 
 
 def _drive_pages(
-    browser, url: str, pages: int, seconds: int, fps: int | None, window: CpuWindow
+    browser, url: str, pages: int, seconds: int, fps: int | None, window: CpuWindow, beside
 ) -> tuple[list[dict], dict[str, float]]:
-    """Open the pages, start each one's session, hold the keys; each page's user, session
-    and the inputs it sent (counted by its worker), and the cores used while keys were held."""
+    """Open the pages, start each one's session, hold the keys, with `beside()` started in
+    a thread just before they are first held and joined after; each page's user, session and the
+    inputs it sent (counted by its worker), and the cores used while keys were held."""
     opened = []
     for i in range(pages):
         page = browser.new_page(viewport={"width": 960, "height": 640})
@@ -118,6 +131,10 @@ def _drive_pages(
         opened.append(page)
     for page in opened:
         page.wait_for_function("window.assistPage.states > 10", timeout=30000)
+    # the bare client opens its session now (a new session's world stalls every session's
+    # commands for a moment) and is sending, past its own warm-up, when the keys go down
+    alongside = threading.Thread(target=beside, daemon=True)
+    alongside.start()
     time.sleep(WARMUP_S)
     window.start()
     for step in range(int(seconds / HOLD_S)):
@@ -128,6 +145,7 @@ def _drive_pages(
         for page in opened:
             page.keyboard.up(key)
     cores = window.stop()
+    alongside.join(60)
     time.sleep(0.3)
     out = []
     for i, page in enumerate(opened):
@@ -139,7 +157,13 @@ def _drive_pages(
     return out, cores
 
 
-def run(pages: int = 4, seconds: int = 16, verbose: bool = False, fps: int | None = None) -> dict:
+def run(
+    pages: int = 4,
+    seconds: int = 16,
+    verbose: bool = False,
+    fps: int | None = None,
+    beside: bool = False,
+) -> dict:
     from playwright.sync_api import sync_playwright
 
     from ui.server import vendor_missing
@@ -154,7 +178,13 @@ def run(pages: int = 4, seconds: int = 16, verbose: bool = False, fps: int | Non
     with Supervisor.on_free_ports(SESSION_SERVICES, verbose=verbose) as services:
         services.wait_ready()
         config = zenoh_config(connect=services.client_endpoints())
-        bare = measure_session(config, int(seconds * 100), "bench-ui-bare")
+        alone = measure_session(config, int(seconds * 100), "bench-ui-bare")
+        alongside: dict = {}
+
+        def bare_beside() -> None:
+            if beside:
+                alongside.update(measure_session(config, int(seconds * 100), "bench-ui-beside"))
+
         with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
             server = _UiProcess(services.client_endpoints())
             try:
@@ -165,7 +195,7 @@ def run(pages: int = 4, seconds: int = 16, verbose: bool = False, fps: int | Non
                     window = CpuWindow(_group(services, server))
                     try:
                         driven, cores = _drive_pages(
-                            browser, server.url, pages, seconds, fps, window
+                            browser, server.url, pages, seconds, fps, window, bare_beside
                         )
                         stats = [robot_stats(zsession, d["user"], d["session"]) for d in driven]
                         with urllib.request.urlopen(server.url + "health", timeout=10) as reply:
@@ -174,7 +204,12 @@ def run(pages: int = 4, seconds: int = 16, verbose: bool = False, fps: int | Non
                         browser.close()
             finally:
                 server.stop()
-    return {**figures(stats, driven, bare, fps), "hops": hops, "cpu_cores": cores}
+    if beside and not alongside:
+        raise RuntimeError("the bare client beside the pages did not finish")
+    out = {**figures(stats, driven, alone, fps), "hops": hops, "cpu_cores": cores}
+    if beside:
+        out["bare_beside"] = {k: alongside[k] for k in ("p50_ms", "p99_ms", "lost")}
+    return out
 
 
 def pressed(stats: list[dict], driven: list[dict]) -> list[float]:
@@ -223,6 +258,14 @@ def report(figures: dict) -> list[str]:
         f"  the {ui['presses']} presses and releases: p50 {ui['press_p50_ms']:.2f} ms, "
         f"p99 {ui['press_p99_ms']:.2f} ms",
         f"bare client:           p50 {bare['p50_ms']:.2f} ms, p99 {bare['p99_ms']:.2f} ms",
+        *(
+            [
+                f"bare client beside:    p50 {figures['bare_beside']['p50_ms']:.2f} ms, "
+                f"p99 {figures['bare_beside']['p99_ms']:.2f} ms (while the pages drive)"
+            ]
+            if "bare_beside" in figures
+            else []
+        ),
         f"target p99 <= 2 x bare + 5 = {2 * bare['p99_ms'] + 5:.2f} ms",
         *_hop_lines(figures.get("hops")),
         *(

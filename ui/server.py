@@ -37,6 +37,9 @@ VENDOR = {  # what of the npm install a page may load: /vendor/<name>/...
 }
 ROBOT = Path(pybullet_data.getDataPath()) / "franka_panda"
 QUEUE_LIMIT = 512  # events waiting for a slow page; past it, states are dropped (newest wins)
+# at most this often to a page, the latest of each: the page draws no faster (the view at 30
+# frames a second, the belief's text at 10), and every message costs its thread
+RELAY_S = {"state": 1 / 30, "belief": 1 / 20}
 LOOPBACK = ("127.0.0.1", "::1", "localhost")
 
 
@@ -126,9 +129,10 @@ class UiServer:
         await ws.prepare(request)
         loop = asyncio.get_running_loop()
         queue: asyncio.Queue[str] = asyncio.Queue()
+        relay = Relay(loop, queue)
 
         def emit(topic: str, body_json: str) -> None:  # from Zenoh's threads
-            loop.call_soon_threadsafe(_offer, queue, topic, _event(topic, body_json))
+            loop.call_soon_threadsafe(relay.offer, topic, _event(topic, body_json))
 
         page = Page(self.zenoh, emit, self.assignments)
         self.pages.add(page)
@@ -188,11 +192,42 @@ class UiServer:
         return handle(self, body)
 
 
-def _offer(queue: asyncio.Queue, topic: str, text: str) -> None:
-    """Queue an event; a page that falls behind loses old states, never replies or errors."""
-    if topic == "state" and queue.qsize() >= QUEUE_LIMIT:
-        return
-    queue.put_nowait(text)
+class Relay:
+    """A page's events into its queue, on the server's loop: replies, errors, feedback and
+    demos as they come; states and beliefs at most every RELAY_S, the latest of each, the
+    last one sent at most RELAY_S late (never held back); and past QUEUE_LIMIT waiting, a
+    state is dropped, never a reply or an error."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, queue: asyncio.Queue):
+        self.loop, self.queue = loop, queue
+        self.latest: dict[str, str] = {}
+        self.sent_at: dict[str, float] = {}
+        self.held: set[str] = set()  # topics with a send scheduled
+
+    def offer(self, topic: str, text: str) -> None:
+        interval = RELAY_S.get(topic)
+        if interval is None:
+            self.queue.put_nowait(text)
+            return
+        self.latest[topic] = text
+        if topic in self.held:
+            return
+        wait = self.sent_at.get(topic, -interval) + interval - self.loop.time()
+        if wait <= 0:
+            self._send(topic)
+        else:
+            self.held.add(topic)
+            self.loop.call_later(wait, self._send, topic)
+
+    def _send(self, topic: str) -> None:
+        self.held.discard(topic)
+        text = self.latest.pop(topic, None)
+        if text is None:
+            return
+        self.sent_at[topic] = self.loop.time()
+        if topic == "state" and self.queue.qsize() >= QUEUE_LIMIT:
+            return
+        self.queue.put_nowait(text)
 
 
 async def _write(ws: web.WebSocketResponse, queue: asyncio.Queue) -> None:
