@@ -49,7 +49,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.legibility_outside import MODELS, OutsideConfig
+from bench.legibility_outside import MODELS, PRIORS, OutsideConfig, population_jobs, summarize_both
 from bench.legibility_outside import jobs as outside_jobs
 from bench.legibility_outside import observer_job as outside_job
 from bench.legibility_outside import report as report_outside
@@ -89,6 +89,7 @@ class LegibilityConfig:
     workers: int = 2
     outside: int = 30  # observers per family outside the model's (bench/legibility_outside.py)
     outside_model: str = "cues"  # what the learner reads there: the three cues, or the bank
+    outside_prior: str = "flat"  # where each starts: the flat prior, or the others' posteriors
 
 
 def cosine(a: np.ndarray, b: np.ndarray) -> float:
@@ -368,7 +369,12 @@ def run(config: LegibilityConfig, progress=None) -> dict:
     )
     jobs = [(i, config, (models[i], odd[i])) for i in range(config.observers)]
     outside = OutsideConfig(
-        config.outside, config.queries, config.scenes, config.seed, config.outside_model
+        config.outside,
+        config.queries,
+        config.scenes,
+        config.seed,
+        config.outside_model,
+        config.outside_prior,
     )
     rows, outside_rows = [], []
     with ProcessPoolExecutor(
@@ -382,16 +388,25 @@ def run(config: LegibilityConfig, progress=None) -> dict:
             outside_rows.append(row)
             if progress is not None:
                 progress.update(1)
+        population_rows = []
+        if config.outside and config.outside_prior == "population":
+            for row in pool.map(outside_job, population_jobs(outside, outside_rows)):
+                population_rows.append(row)
+                if progress is not None:
+                    progress.update(1)
     service = measure_service(config.queries, config.seed)
     figures = summarize(rows, config, select_timing(seed=config.seed), service)
-    if outside_rows:
+    if population_rows:
+        figures["outside"] = summarize_both(outside_rows, population_rows, outside)
+    elif outside_rows:
         figures["outside"] = summarize_outside(outside_rows, outside)
     return figures
 
 
 def work_of(config: LegibilityConfig) -> int:
     """The observers a run scores, for its progress bar."""
-    return config.observers + config.outside * len(FAMILIES)
+    again = 2 if config.outside_prior == "population" else 1
+    return config.observers + again * config.outside * len(FAMILIES)
 
 
 def plot(figures: dict, path: str) -> None:
@@ -463,6 +478,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "cues (the service's today) or the bank of eight (learners/legibility/cue_bank.py)",
     )
     parser.add_argument(
+        "--outside-prior",
+        choices=PRIORS,
+        default=defaults.outside_prior,
+        help="where each of those observers' learner starts: the flat prior, or every other "
+        "observer's posterior (leave one out; runs them twice)",
+    )
+    parser.add_argument(
         "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
     )
     parser.add_argument(
@@ -480,6 +502,7 @@ def main(options: argparse.Namespace) -> dict:
         options.workers,
         options.outside,
         options.outside_model,
+        options.outside_prior,
     )
     print(
         f"assist bench legibility: {config.observers} simulated observers, "

@@ -25,14 +25,17 @@ import numpy as np
 
 from bench.legibility_pools import pools_of
 from learners.legibility.cue_bank import BANK, bank_features
-from learners.legibility.observer import CUES
-from learners.legibility.observer_belief import ObserverBelief
+from learners.legibility.observer import CUES, Theta
+from learners.legibility.observer_belief import PARTICLES, ObserverBelief
 from learners.legibility.queries import QuerySession, build_pool
 from sim.observers import KINDS, draw_observers
 from sim.outside_observers import FAMILIES, draw_outside
 
 AT = (0, 10, 20, 30)
 MODELS = ("cues", "bank")
+PRIORS = ("flat", "population")
+DRAWN_PER_USER = 100  # of a user's posterior, into the others' population prior
+FLAT_SHARE = 0.25  # of a population prior's particles drawn from the flat prior still
 HELD_OUT = 1 / 3  # of the scene's motions
 BOOTSTRAP = 2000
 
@@ -44,6 +47,7 @@ class OutsideConfig:
     scenes: int = 5
     seed: int = 0
     model: str = "cues"  # what the learner reads: the three cues, or the bank of BANK
+    prior: str = "flat"  # where a user starts: the flat prior, or the other users' posteriors
 
 
 def with_model(pool: list, layout, model: str) -> list:
@@ -93,9 +97,34 @@ def observer_of(family: str, index: int, config: OutsideConfig):
     return draw_outside(config.per_family, config.seed, family)[index]
 
 
+def drawn(belief: ObserverBelief, count: int, rng: np.random.Generator) -> np.ndarray:
+    """`count` particles of a belief drawn by their weights, as rows (weights, beta, tau)."""
+    pick = rng.choice(len(belief.weights), size=count, p=belief.weights)
+    theta = belief.particles
+    return np.column_stack([theta.weights[pick], theta.beta[pick], theta.threshold[pick]])
+
+
+def population_prior(others: list[np.ndarray], cues: int, seed: int) -> Theta:
+    """Empirical Bayes, as a mixture: the other users' posteriors (drawn rows), with a
+    FLAT_SHARE of the flat prior so that a user unlike them can still be fitted."""
+    rng = np.random.default_rng([seed, 31])
+    pooled = np.vstack(others)
+    flat = round(FLAT_SHARE * PARTICLES)
+    rows = pooled[rng.choice(len(pooled), size=PARTICLES - flat, replace=True)]
+    wide = ObserverBelief.from_prior(seed, count=flat, cues=cues).particles
+    weights = np.vstack([rows[:, :cues], wide.weights])
+    return Theta(
+        weights / weights.sum(axis=1, keepdims=True),
+        np.concatenate([rows[:, cues], wide.beta]),
+        np.concatenate([rows[:, cues + 1], wide.threshold]),
+    )
+
+
 def observer_job(args) -> dict:
-    """One observer: its losses after each count in AT, active and random."""
-    family, index, config = args
+    """One observer: its losses after each count in AT, active and random, from the flat
+    prior or (a fourth item: Theta) a population prior; and a draw of its active
+    posterior, for the other users' population prior."""
+    family, index, config, *given = args
     observer = observer_of(family, index, config)
     layout, _, paths = pools_of(config.seed * 1000 + index % config.scenes)
     pool = with_model(build_pool(layout, paths), layout, config.model)
@@ -107,7 +136,10 @@ def observer_job(args) -> dict:
     own = float(np.mean(-np.sum(truth * np.log(truth), axis=1)))
     out = {"family": family, "observer": observer.describe(), "own_entropy": own}
     for name, active in (("active", True), ("random", False)):
-        session = QuerySession(asked, ObserverBelief.from_prior(seed, cues=cues), active, seed)
+        start = (
+            ObserverBelief(given[0], seed) if given else ObserverBelief.from_prior(seed, cues=cues)
+        )
+        session = QuerySession(asked, start, active, seed)
         rng = np.random.default_rng([seed, 11])  # the same answer noise in both
         losses = {0: log_loss(session.belief, held_features, truth)}
         for n in range(1, config.queries + 1):
@@ -117,6 +149,8 @@ def observer_job(args) -> dict:
             if n in AT:
                 losses[n] = log_loss(session.belief, held_features, truth)
         out[name] = losses
+        if active:
+            out["posterior"] = drawn(session.belief, DRAWN_PER_USER, np.random.default_rng(seed))
     return out
 
 
@@ -163,6 +197,7 @@ def summarize(rows: list[dict], config: OutsideConfig) -> dict:
             "scenes": config.scenes,
             "seed": config.seed,
             "model": config.model,
+            "prior": config.prior,
             "held_out": "a third of each scene's motions, every stop of each",
         },
         "families": {
@@ -174,8 +209,27 @@ def summarize(rows: list[dict], config: OutsideConfig) -> dict:
     }
 
 
+def summarize_both(flat: list[dict], population: list[dict], config: OutsideConfig) -> dict:
+    """The section from the population prior's rows, with the flat prior's figures beside
+    (`flat`) for the comparison."""
+    out = summarize(population, config)
+    out["flat"] = figures_of(flat, config.queries, config.seed)
+    return out
+
+
 def jobs(config: OutsideConfig) -> list[tuple]:
     return [(f, i, config) for f in FAMILIES for i in range(config.per_family)]
+
+
+def population_jobs(config: OutsideConfig, flat_rows: list[dict]) -> list[tuple]:
+    """The same observers again, each from the prior of every other one's posterior
+    (leave one user out: none of its own answers in it)."""
+    cues = len(CUES) if config.model == "cues" else len(BANK)
+    out = []
+    for k, (family, index, _) in enumerate(jobs(config)):
+        others = [r["posterior"] for j, r in enumerate(flat_rows) if j != k]
+        out.append((family, index, config, population_prior(others, cues, config.seed + k)))
+    return out
 
 
 def report(outside: dict) -> list[str]:

@@ -29,6 +29,7 @@ def test_a_short_legibility_bench_reports_every_figure(tmp_path):
         workers=1,
         outside=1,
         outside_model="bank",
+        outside_prior="flat",
         plot=str(tmp_path / "legibility.png"),
         no_progress=True,
     )

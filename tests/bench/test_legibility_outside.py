@@ -44,3 +44,22 @@ def test_the_gap_closed_and_active_minus_random_are_read_off_the_losses():
     assert out["active_minus_random_at_30_ci_low"] <= -0.1 <= out["active_minus_random_at_30"]
     assert out["active_minus_random_at_30_ci_high"] == pytest.approx(0.0)
     assert out["logloss"]["active"]["0"] == pytest.approx(1.1)
+
+
+def test_a_population_prior_leaves_the_user_out_and_keeps_a_share_of_the_flat_prior():
+    from bench.legibility_outside import FLAT_SHARE, OutsideConfig, population_jobs
+    from learners.legibility.observer_belief import PARTICLES
+
+    config = OutsideConfig(per_family=1, model="bank")
+    rows = []
+    for k in range(7):  # one observer per family: user k's posterior, marked by its beta
+        posterior = np.zeros((10, 10))
+        posterior[:, :8] = 1.0 / 8
+        posterior[:, 8] = 100.0 + k
+        posterior[:, 9] = 0.5
+        rows.append({"posterior": posterior})
+    for k, (*_, prior) in enumerate(population_jobs(config, rows)):
+        betas = set(np.round(prior.beta[: PARTICLES - round(FLAT_SHARE * PARTICLES)]))
+        assert 100.0 + k not in betas and betas <= {100.0 + j for j in range(7)}
+        assert len(prior.beta) == PARTICLES and prior.weights.shape == (PARTICLES, 8)
+        assert np.allclose(prior.weights.sum(axis=1), 1.0)
