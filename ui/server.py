@@ -132,7 +132,7 @@ class UiServer:
         relay = Relay(loop, queue)
 
         def emit(topic: str, body_json: str) -> None:  # from Zenoh's threads
-            loop.call_soon_threadsafe(relay.offer, topic, _event(topic, body_json))
+            loop.call_soon_threadsafe(relay.offer, topic, body_json)
 
         page = Page(self.zenoh, emit, self.assignments)
         self.pages.add(page)
@@ -204,12 +204,13 @@ class Relay:
         self.sent_at: dict[str, float] = {}
         self.held: set[str] = set()  # topics with a send scheduled
 
-    def offer(self, topic: str, text: str) -> None:
+    def offer(self, topic: str, body_json: str) -> None:
+        """One event of the page's session; its frame is made only when it is sent."""
         interval = RELAY_S.get(topic)
         if interval is None:
-            self.queue.put_nowait(text)
+            self.queue.put_nowait(_event(topic, body_json))
             return
-        self.latest[topic] = text
+        self.latest[topic] = body_json
         if topic in self.held:
             return
         wait = self.sent_at.get(topic, -interval) + interval - self.loop.time()
@@ -221,13 +222,13 @@ class Relay:
 
     def _send(self, topic: str) -> None:
         self.held.discard(topic)
-        text = self.latest.pop(topic, None)
-        if text is None:
+        body_json = self.latest.pop(topic, None)
+        if body_json is None:
             return
         self.sent_at[topic] = self.loop.time()
         if topic == "state" and self.queue.qsize() >= QUEUE_LIMIT:
             return
-        self.queue.put_nowait(text)
+        self.queue.put_nowait(_event(topic, body_json))
 
 
 async def _write(ws: web.WebSocketResponse, queue: asyncio.Queue) -> None:

@@ -69,3 +69,22 @@ def test_misspecified_observers_read_differently():
     np.testing.assert_allclose(late.features(LAYOUT, shown)[-3], model.features(LAYOUT, shown)[-3])
     bent = _snippet(0, bend=0.05)
     assert not np.allclose(l1.features(LAYOUT, bent)[..., 0], model.features(LAYOUT, bent)[..., 0])
+
+
+def test_an_in_family_observer_answers_through_the_outside_observers_interface():
+    from learners.legibility.observer import Snippet
+
+    layout = Layout(np.zeros(3), np.array([[0.4, -0.1, 0.0], [0.4, 0.1, 0.0]]), np.full(2, 0.04))
+    k = 5
+    positions = np.column_stack([np.linspace(0, 0.3, k), np.linspace(0, 0.07, k), np.zeros(k)])
+    snippet = Snippet(
+        np.linspace(0, 2, k), positions, np.tile([0, 0, -1.0], (k, 1)), np.full(k, 0.08)
+    )
+    observer = draw_observers(1, seed=0)[0]
+    rows = observer.distributions(layout, snippet)
+    features = observer.features(layout, snippet)
+    assert rows.shape == (k, 3)
+    for row, f in zip(rows, features, strict=True):
+        np.testing.assert_allclose(row, observer.answer_distribution(f))
+    rng_a, rng_b = np.random.default_rng(4), np.random.default_rng(4)
+    assert observer.answer_at(layout, snippet, 3, rng_a) == observer.answer(features[3], rng_b)
