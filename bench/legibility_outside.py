@@ -24,6 +24,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from bench.legibility_pools import pools_of
+from learners.legibility.committee import Committee
 from learners.legibility.cue_bank import BANK, bank_features
 from learners.legibility.observer import CUES, Theta
 from learners.legibility.observer_belief import PARTICLES, ObserverBelief
@@ -32,7 +33,7 @@ from sim.observers import KINDS, draw_observers
 from sim.outside_observers import FAMILIES, draw_outside
 
 AT = (0, 10, 20, 30)
-MODELS = ("cues", "bank")
+MODELS = ("cues", "bank", "committee")
 PRIORS = ("flat", "population")
 DRAWN_PER_USER = 100  # of a user's posterior, into the others' population prior
 FLAT_SHARE = 0.25  # of a population prior's particles drawn from the flat prior still
@@ -46,8 +47,9 @@ class OutsideConfig:
     queries: int = 30
     scenes: int = 5
     seed: int = 0
-    model: str = "cues"  # what the learner reads: the three cues, or the bank of BANK
+    model: str = "cues"  # what the learner reads: the three cues, the bank of BANK, or both
     prior: str = "flat"  # where a user starts: the flat prior, or the other users' posteriors
+    rule: str = "mi"  # what active queries are most informative about (queries.RULES)
 
 
 def with_model(pool: list, layout, model: str) -> list:
@@ -139,7 +141,9 @@ def observer_job(args) -> dict:
         start = (
             ObserverBelief(given[0], seed) if given else ObserverBelief.from_prior(seed, cues=cues)
         )
-        session = QuerySession(asked, start, active, seed)
+        if config.model == "committee":
+            start = Committee.from_prior(seed)
+        session = QuerySession(asked, start, active, seed, rule=config.rule)
         rng = np.random.default_rng([seed, 11])  # the same answer noise in both
         losses = {0: log_loss(session.belief, held_features, truth)}
         for n in range(1, config.queries + 1):
@@ -149,7 +153,7 @@ def observer_job(args) -> dict:
             if n in AT:
                 losses[n] = log_loss(session.belief, held_features, truth)
         out[name] = losses
-        if active:
+        if active and config.model != "committee":
             out["posterior"] = drawn(session.belief, DRAWN_PER_USER, np.random.default_rng(seed))
     return out
 
@@ -197,6 +201,7 @@ def summarize(rows: list[dict], config: OutsideConfig) -> dict:
             "scenes": config.scenes,
             "seed": config.seed,
             "model": config.model,
+            "rule": config.rule,
             "prior": config.prior,
             "held_out": "a third of each scene's motions, every stop of each",
         },

@@ -142,7 +142,7 @@ def answer_probabilities(features: np.ndarray, theta: Theta) -> np.ndarray:
     """P(answer | features; theta) for each theta of the batch: features (..., G, 3) give
     (M, ..., G + 1), the last answer "not sure"."""
     theta = theta.batch()
-    scores = np.einsum("mc,...gc->m...g", theta.weights, features)
+    scores = np.ascontiguousarray(np.moveaxis(features @ theta.weights.T, -1, 0))  # (M, ..., G)
     extra = (1,) * (features.ndim - 2)
     logits = theta.beta.reshape(-1, *extra, 1) * scores
     belief = np.exp(logits - logits.max(axis=-1, keepdims=True))

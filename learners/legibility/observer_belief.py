@@ -49,6 +49,13 @@ def answer_observations(features: np.ndarray, answer: int) -> list[Observation]:
     return [(f, goals) for f in features[:-1]] + [(features[-1], answer)]
 
 
+def systematic(weights: np.ndarray, count: int, offset: float = 0.5) -> np.ndarray:
+    """`count` indices drawn by `weights` (systematic resampling at a fixed offset: the
+    same weights, the same draw)."""
+    positions = (offset + np.arange(count)) / count
+    return np.minimum(np.searchsorted(np.cumsum(weights), positions), len(weights) - 1)
+
+
 def prior(count: int, rng: np.random.Generator, cues: int = len(CUES)) -> Theta:
     """Cue weights uniform on the simplex, beta log-uniform, the threshold uniform."""
     weights = rng.dirichlet(np.ones(cues), size=count)
@@ -121,8 +128,7 @@ class ObserverBelief:
     def _resample_move(self) -> None:
         count = len(self.log_weights)
         w = self.weights
-        positions = (self.rng.random() + np.arange(count)) / count
-        index = np.minimum(np.searchsorted(np.cumsum(w), positions), count - 1)
+        index = systematic(w, count, self.rng.random())
         z = _unconstrained(self.particles)
         mean = w @ z
         spread = np.sqrt(np.maximum(w @ (z - mean) ** 2, 1e-12))
@@ -137,6 +143,19 @@ class ObserverBelief:
         """The posterior predictive P(answer) for stops' features (..., G, 3): (..., G + 1)."""
         p = answer_probabilities(np.asarray(features), self.particles)
         return np.tensordot(self.weights, p, axes=1)
+
+    def table(
+        self, features: np.ndarray, count: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """The particles' weights (M,) and answer probabilities (M, ..., G + 1) for the
+        features: what a query rule weighs (learners/legibility/queries.py). Given `count`,
+        that many particles drawn by weight (`systematic`), each weighing the same."""
+        if count is None:
+            return self.weights, answer_probabilities(np.asarray(features), self.particles)
+        pick = systematic(self.weights, count)
+        theta = self.particles
+        drawn = Theta(theta.weights[pick], theta.beta[pick], theta.threshold[pick])
+        return np.full(count, 1.0 / count), answer_probabilities(np.asarray(features), drawn)
 
     def mean(self) -> Theta:
         """The posterior mean of the cue weights and the threshold, beta's geometric mean."""

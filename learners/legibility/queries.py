@@ -38,6 +38,9 @@ STOPS = (0.2, 0.35, 0.5, 0.65)
 PRESS_STOP = 0.5
 TILT = math.radians(40.0)
 CUE_RISE = 0.3  # of the motion: a cue is fully shown by then
+RULES = ("mi", "epig")  # what an active choice is most informative about: theta, or answers
+CLOUD = 512  # particles drawn by weight for the predictive information
+TARGETS = 64  # of the pool's stops, drawn afresh each choice: where the predictions count
 
 
 @dataclass(frozen=True)
@@ -217,21 +220,65 @@ def mutual_information(belief: ObserverBelief, features: np.ndarray) -> np.ndarr
     return (conditional - marginal).astype(float)
 
 
+def information(weights: np.ndarray, probabilities: np.ndarray) -> np.ndarray:
+    """I(answer; theta) for a cloud's weights (M,) and answer probabilities (M, N, A), in
+    nats: `mutual_information` for any belief with a `table` (a committee's cloud)."""
+    marginal = np.tensordot(weights, probabilities, axes=1)
+    own = np.tensordot(weights, np.sum(probabilities * np.log(probabilities), axis=-1), axes=1)
+    return own - np.sum(marginal * np.log(marginal), axis=-1)
+
+
+def predictive_information(
+    weights: np.ndarray, candidates: np.ndarray, targets: np.ndarray
+) -> np.ndarray:
+    """The expected predictive information gain (EPIG, Bickford Smith et al., AISTATS
+    2023) of each candidate: the mean over the target stops x of I(a_q; a_x), the
+    information the answer to q gives about the answers at x, for a cloud's weights (M,)
+    and answer probabilities at the candidates (M, N, A) and at the targets (M, T, B).
+    It rewards what the model's predictions over the pool need, not the parameters as
+    such: a parameter the pool's answers do not depend on is worth nothing to learn."""
+    count, n, a = candidates.shape
+    t, b = targets.shape[1:]
+    f32 = np.float32  # the joint is a (N A) x (T B) product over the cloud: this bounds it
+    weighted = (candidates * weights[:, None, None]).astype(f32).reshape(count, n * a)
+    joint = (weighted.T @ targets.astype(f32).reshape(count, t * b)).reshape(n, a, t, b)
+    p_q = np.tensordot(weights, candidates, axes=1).astype(f32)  # (N, A)
+    p_x = np.tensordot(weights, targets, axes=1).astype(f32)  # (T, B)
+    np.maximum(joint, f32(1e-30), out=joint)
+    ratio = np.log(joint)
+    ratio -= np.log(p_q)[:, :, None, None]
+    ratio -= np.log(p_x)[None, None]
+    ratio *= joint
+    return ratio.sum(axis=(1, 3), dtype=float).mean(axis=1)
+
+
 def choose_query(
-    belief: ObserverBelief,
+    belief,
     features: np.ndarray,
     asked: set[int],
     active: bool,
     rng: np.random.Generator,
+    rule: str = "mi",
 ) -> int:
-    """The index of the next query: the most informative not yet asked (active), or one
-    drawn at random among those not yet asked (the baseline)."""
+    """The index of the next query: the most informative not yet asked (active), by the
+    information about theta (`rule` "mi") or about the answers over the pool ("epig"); or
+    one drawn at random among those not yet asked (the baseline). `belief` is an
+    ObserverBelief or anything with its `table` (a committee)."""
     open_ = np.array([i for i in range(len(features)) if i not in asked])
     if open_.size == 0:
         raise ValueError("every query of the pool has been asked")
     if not active:
         return int(rng.choice(open_))
-    gain = mutual_information(belief, features[open_])
+    if rule == "epig":
+        targets = rng.choice(len(features), size=min(TARGETS, len(features)), replace=False)
+        weights, p = belief.table(np.concatenate([features[open_], features[targets]]), CLOUD)
+        gain = predictive_information(weights, p[:, : len(open_)], p[:, len(open_) :])
+    elif rule != "mi":
+        raise ValueError(f"unknown query rule {rule!r}: one of {RULES}")
+    elif isinstance(belief, ObserverBelief):
+        gain = mutual_information(belief, features[open_])
+    else:
+        gain = information(*belief.table(features[open_]))
     return int(open_[int(np.argmax(gain))])
 
 
@@ -246,8 +293,10 @@ class QuerySession:
         active: bool = True,
         seed: int = 0,
         press: bool = False,
+        rule: str = "mi",
     ):
         self.pool = pool
+        self.rule = rule
         self.features = np.array([q.features for q in pool])
         self.belief = belief
         self.active = active
@@ -258,7 +307,7 @@ class QuerySession:
 
     def next_query(self) -> int:
         asked = set(self.asked) | self._never
-        return choose_query(self.belief, self.features, asked, self.active, self.rng)
+        return choose_query(self.belief, self.features, asked, self.active, self.rng, self.rule)
 
     @property
     def available(self) -> int:

@@ -1,0 +1,128 @@
+"""A committee of observer models, weighed by their evidence: the learner need not bet on one
+way of reading motion.
+
+Each member is a belief over theta (learners/legibility/observer_belief.py) that reads the
+first `width` cues of the bank (learners/legibility/cue_bank.py): "cues" the observer
+model's three, "bank" all eight. A member's evidence is the probability it gave the user's
+answers before seeing each one (its posterior predictive, answer by answer), so the marginal
+likelihood p(answers | member), with equal prior odds. What the committee predicts is the
+evidence-weighted mixture (Bayesian model averaging): an observer the three cues describe
+lets the small model win on Occam's razor, one they do not hands the weight to the bank.
+
+As a belief for queries (`table`), the committee is one cloud: every member's particles,
+each with its member's share of the evidence times its own weight. Information about an
+answer under that cloud counts what the members disagree on (which of them is right) as
+well as what each is unsure of.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+
+from learners.legibility.cue_bank import BANK
+from learners.legibility.observer import CUES, Theta, answer_probabilities
+from learners.legibility.observer_belief import (
+    PARTICLES,
+    Observation,
+    ObserverBelief,
+    systematic,
+)
+
+MEMBERS = {"cues": len(CUES), "bank": len(BANK)}  # a member's name: the bank's cues it reads
+
+
+def _logsumexp(values: np.ndarray) -> float:
+    top = float(np.max(values))
+    return top + float(np.log(np.sum(np.exp(values - top))))
+
+
+class Committee:
+    """Beliefs of several widths over the bank's cues, with their log evidence."""
+
+    def __init__(
+        self, beliefs: Mapping[str, ObserverBelief], log_evidence: Sequence[float] | None = None
+    ):
+        self.beliefs = dict(beliefs)
+        self.widths = {n: b.particles.weights.shape[1] for n, b in self.beliefs.items()}
+        count = len(self.beliefs)
+        self.log_evidence = np.zeros(count) if log_evidence is None else np.array(log_evidence)
+
+    @classmethod
+    def from_prior(
+        cls, seed: int = 0, members: Mapping[str, int] = MEMBERS, count: int = PARTICLES
+    ) -> Committee:
+        """Each member from its flat prior, its particles from a seed of its own."""
+        return cls(
+            {
+                name: ObserverBelief.from_prior(seed + k, count=count, cues=width)
+                for k, (name, width) in enumerate(members.items())
+            }
+        )
+
+    @property
+    def model_weights(self) -> dict[str, float]:
+        """Each member's posterior probability, from its evidence."""
+        w = np.exp(self.log_evidence - self.log_evidence.max())
+        return dict(zip(self.beliefs, (w / w.sum()).tolist(), strict=True))
+
+    def _read(self, name: str, features: np.ndarray) -> np.ndarray:
+        width = self.widths[name]
+        features = np.asarray(features, dtype=float)
+        if features.shape[-1] < width:
+            raise ValueError(
+                f"member {name!r} reads {width} cues; the features have {features.shape[-1]}"
+            )
+        return features[..., :width]
+
+    def update(self, observations: Sequence[Observation]) -> None:
+        """Each member's evidence grows by its predictive probability of the answer; then
+        each member's belief takes the answer in."""
+        for k, (name, belief) in enumerate(self.beliefs.items()):
+            seen = [(self._read(name, f), a) for f, a in observations]
+            log_w = np.log(np.maximum(belief.weights, 1e-300))
+            self.log_evidence[k] += _logsumexp(log_w + belief.likelihood(seen))
+            belief.update(seen)
+
+    def predictive(self, features: np.ndarray) -> np.ndarray:
+        """P(answer) for stops' features (..., G, C): the members' mixture, (..., G + 1)."""
+        shares = self.model_weights
+        return sum(
+            shares[name] * belief.predictive(self._read(name, features))
+            for name, belief in self.beliefs.items()
+        )
+
+    def table(
+        self, features: np.ndarray, count: int | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every member's particles as one cloud: their weights (M,) and answer
+        probabilities (M, ..., G + 1) for the features. Given `count`, that many drawn
+        from the cloud by weight (`systematic`), each weighing the same."""
+        shares = self.model_weights
+        names = list(self.beliefs)
+        cloud = [shares[n] * self.beliefs[n].weights for n in names]
+        member = np.repeat(np.arange(len(names)), [len(w) for w in cloud])
+        within = np.concatenate([np.arange(len(w)) for w in cloud])
+        pick = np.arange(len(member)) if count is None else systematic(np.concatenate(cloud), count)
+        weights = np.concatenate(cloud)[pick] if count is None else np.full(count, 1.0 / count)
+        probabilities = []
+        for k, name in enumerate(names):
+            theta = self.beliefs[name].particles
+            rows = within[pick[member[pick] == k]]
+            drawn = Theta(theta.weights[rows], theta.beta[rows], theta.threshold[rows])
+            probabilities.append(answer_probabilities(self._read(name, features), drawn))
+        return weights, np.concatenate(probabilities)
+
+    def mean(self) -> Theta:
+        """The mixture's mean over the widest member's cues (a narrower member's others at
+        0), beta's geometric mean and the threshold's mean."""
+        width = max(self.widths.values())
+        shares = self.model_weights
+        weights, log_beta, threshold = np.zeros(width), 0.0, 0.0
+        for name, belief in self.beliefs.items():
+            m = belief.mean()
+            weights[: self.widths[name]] += shares[name] * m.weights
+            log_beta += shares[name] * float(np.log(m.beta))
+            threshold += shares[name] * float(m.threshold)
+        return Theta(weights, np.exp(log_beta), threshold)
