@@ -4,15 +4,20 @@ does the motion it then makes read earlier?
 Simulated observers (sim/observers.py; 30 by default, seeded) guess the goal of motions in
 legibility scenes (sim/scenes.py: 3-5 objects in a row, so at least one goal lies between
 two others). Each scene's query pool (learners/legibility/queries.py) is built once from its paths
-(learners/legibility/legible.py `pool_paths`). Per observer:
+(learners/legibility/legible.py `pool_paths`). A third of its motions (a path with its cues,
+every stop of it) is held out per observer; queries come from the rest. The learner is the
+service's: a committee of the three cues and the cue bank (learners/legibility/committee.py),
+active queries by expected predictive information (learners/legibility/queries.py). Per
+observer:
 
-    active / random   30 queries chosen by mutual information or at random, the same
+    active / random   30 queries chosen by the learner's rule or at random, the same
                       observer and answer noise; the cosine between the belief's mean cue
-                      weights and the observer's after each query (alignment), the queries
-                      until it is at least 0.9 for good, and the held-out log-loss gap after
-                      30: the mean KL divergence from the observer's own answer distribution
-                      to the belief's predictive, over the pool's queries not asked (0 is
-                      the observer's own, "true-theta" model);
+                      weights and the observer's (the bank's other cues 0) after each query
+                      (alignment), the queries until it is at least 0.9 for good, and the
+                      held-out log-loss gap after 30: the mean KL divergence from the
+                      observer's own answer distribution to the belief's predictive, over
+                      the held-out motions' stops (0 is the observer's own, "true-theta"
+                      model), for every kind (`heldout_logloss_gap_by_kind`);
     misspecified      the same, active, for observers the model cannot represent (half
                       "l1", half "late");
     congruent         the negative control: active, from the pool's queries whose cues
@@ -32,7 +37,8 @@ two others). Each scene's query pool (learners/legibility/queries.py) is built o
                       path and rotation) and scored on what the joints give; the arm's
                       collision spheres must keep the same margin.
 
-`select_ms_p50` times one choice among 500 candidates with 2000 particles. `service`: one
+`select_ms_p50` times one choice among 500 candidates by the learner (two members of 2000
+particles each). `service`: one
 guessing session of 30 queries by a simulated observer through a legibility service started
 for the run (on free loopback ports, with a store of its own), end to end over Zenoh: the
 queries answered, the observer model version stored, and the round trip from a guess to the
@@ -49,7 +55,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.legibility_outside import MODELS, PRIORS, OutsideConfig, population_jobs, summarize_both
+from bench.legibility_outside import (
+    MODELS,
+    PRIORS,
+    OutsideConfig,
+    population_jobs,
+    split,
+    summarize_both,
+)
 from bench.legibility_outside import jobs as outside_jobs
 from bench.legibility_outside import observer_job as outside_job
 from bench.legibility_outside import report as report_outside
@@ -58,17 +71,19 @@ from bench.legibility_pools import pools_of, scene_of
 from cli.args import integer
 from cli.progress import progress_bar
 from learners.base.geometry import quat_to_matrix
+from learners.legibility.committee import MEMBERS, Committee, padded
 from learners.legibility.legible import POSITION_ONLY, generate, predictable
 from learners.legibility.legible_joints import on_joints
 from learners.legibility.observer import (
+    CUES,
     Layout,
     Theta,
     answer_probabilities,
     time_to_correct,
 )
-from learners.legibility.observer_belief import PARTICLES, ObserverBelief
+from learners.legibility.observer_belief import PARTICLES
 from learners.legibility.playback import end_rotation, hand_rotations, track
-from learners.legibility.queries import QuerySession, build_pool, mutual_information
+from learners.legibility.queries import RULE, RULES, QuerySession, build_pool, choose_query
 from learners.motion.chomp import ChompSettings
 from sim.observers import SimulatedObserver, draw_observers
 from sim.outside_observers import FAMILIES
@@ -88,8 +103,9 @@ class LegibilityConfig:
     seed: int = 0
     workers: int = 2
     outside: int = 30  # observers per family outside the model's (bench/legibility_outside.py)
-    outside_model: str = "cues"  # what the learner reads there: the three cues, or the bank
-    outside_prior: str = "flat"  # where each starts: the flat prior, or the others' posteriors
+    outside_model: str = "committee"  # what the learner reads there (the service's: both)
+    outside_prior: str = "population"  # where each starts: the others' posteriors, or flat
+    outside_rule: str = RULE  # what active queries there are most informative about
 
 
 def cosine(a: np.ndarray, b: np.ndarray) -> float:
@@ -105,26 +121,27 @@ def queries_to(curve: list[float], level: float) -> int | None:
 
 
 def _run(observer: SimulatedObserver, layout: Layout, pool, queries: int, active: bool, seed: int):
-    """One observer's query session: the alignment after each query, and the session."""
-    session = QuerySession(pool, ObserverBelief.from_prior(seed), active, seed)
+    """One observer's query session by the learner (the service's: a committee over the
+    cue bank, learners/legibility/committee.py): the alignment after each query of its
+    mean cue weights with the observer's (three, the bank's others 0), and the session."""
+    session = QuerySession(pool, Committee.from_prior(seed), active, seed)
     rng = np.random.default_rng([seed, 11])
-    curve = [cosine(session.belief.mean().weights, observer.weights)]
+    truth = padded(observer.weights)
+    curve = [cosine(session.belief.mean().weights, truth)]
     for _ in range(queries):
         index = session.next_query()
         query = pool[index]
         seen = observer.features(layout, query.snippet)[query.stop_index]
         session.record(index, observer.answer(seen, rng))
-        curve.append(cosine(session.belief.mean().weights, observer.weights))
+        curve.append(cosine(session.belief.mean().weights, truth))
     return curve, session
 
 
-def _heldout_gap(observer: SimulatedObserver, layout: Layout, session: QuerySession) -> float:
-    """Mean KL(observer's answers || belief's predictive) over the queries not asked."""
-    left = [i for i in range(len(session.pool)) if i not in set(session.asked)]
-    predictive = session.belief.predictive(session.features[left])
+def _heldout_gap(observer: SimulatedObserver, layout: Layout, belief, held: list) -> float:
+    """Mean KL(observer's answers || belief's predictive) over the held-out motions' stops."""
+    predictive = belief.predictive(np.array([q.features for q in held]))
     gaps = []
-    for row, i in enumerate(left):
-        query = session.pool[i]
+    for row, query in enumerate(held):
         truth = observer.answer_distribution(
             observer.features(layout, query.snippet)[query.stop_index]
         )
@@ -142,10 +159,10 @@ def _observer_job(args) -> dict:
     model, misspecified = kind_observers
     scene_seed = config.seed * 1000 + index % config.scenes
     layout, fields, paths = pools_of(scene_seed)
-    pool = build_pool(layout, paths)
+    seed = config.seed * 100_000 + index
+    pool, held = split(build_pool(layout, paths), np.random.default_rng([seed, 21]))
     congruent = [q for q in pool if q.orientation == q.aperture == "goal"]
     no_distractor = [q for q in pool if not q.cue_conflict]
-    seed = config.seed * 100_000 + index
     out: dict = {"observer": model.describe(), "misspecified_observer": misspecified.describe()}
     for name, observer, subset, active in (
         ("active", model, pool, True),
@@ -156,8 +173,9 @@ def _observer_job(args) -> dict:
     ):
         curve, session = _run(observer, layout, subset, config.queries, active, seed)
         out[name] = {"curve": curve}
+        if name in ("active", "random", "misspecified"):
+            out[name]["heldout_logloss_gap"] = _heldout_gap(observer, layout, session.belief, held)
         if name == "active":
-            out["heldout_logloss_gap"] = _heldout_gap(observer, layout, session)
             learned = session.belief.mean()
     if model.weights[1:].sum() >= CUE_HEAVY:
         out["generation"] = _generation(model, scene_seed, layout, fields, learned)
@@ -237,16 +255,15 @@ def select_timing(repeats: int = 15, candidates: int = 500, seed: int = 0) -> fl
     pool = build_pool(layout, paths)
     features = np.array([q.features for q in pool])
     features = np.concatenate([features] * (candidates // len(features) + 1))[:candidates]
-    belief = ObserverBelief.from_prior(seed)
+    belief = Committee.from_prior(seed)
     rng = np.random.default_rng(seed)
     for i in rng.choice(len(pool), 5, replace=False):
-        p = answer_probabilities(features[i], POSITION_ONLY)[0]
+        p = answer_probabilities(features[i, :, : len(CUES)], POSITION_ONLY)[0]
         belief.update([(features[i], int(np.argmax(p)))])
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
-        gain = mutual_information(belief, features)
-        int(np.argmax(gain))
+        choose_query(belief, features, set(), True, rng)
         times.append((time.perf_counter() - start) * 1e3)
     return float(np.median(times))
 
@@ -328,6 +345,8 @@ def summarize(rows: list[dict], config: LegibilityConfig, select_ms: float, serv
             "scenes": config.scenes,
             "seed": config.seed,
             "particles": PARTICLES,
+            "learner": {"members": dict(MEMBERS), "rule": RULE},
+            "held_out": "a third of each scene's motions, every stop of each",
         },
         "active": {
             "alignment_at_20": curves["active"][min(20, q)],
@@ -342,7 +361,13 @@ def summarize(rows: list[dict], config: LegibilityConfig, select_ms: float, serv
             "alignment": {str(k): curves["random"][k] for k in at},
         },
         "queries_to_alignment_ratio_random_active": random_q / max(active_q, 1e-9),
-        "heldout_logloss_gap_at_30": float(np.median([r["heldout_logloss_gap"] for r in rows])),
+        "heldout_logloss_gap_at_30": float(
+            np.median([r["active"]["heldout_logloss_gap"] for r in rows])
+        ),
+        "heldout_logloss_gap_by_kind": {  # whole motions held out; median over observers
+            name: float(np.median([r[name]["heldout_logloss_gap"] for r in rows]))
+            for name in ("active", "random", "misspecified")
+        },
         "misspecified": {
             "alignment_at_30": curves["misspecified"][min(30, q)],
             "alignment": {str(k): curves["misspecified"][k] for k in at},
@@ -375,6 +400,7 @@ def run(config: LegibilityConfig, progress=None) -> dict:
         config.seed,
         config.outside_model,
         config.outside_prior,
+        config.outside_rule,
     )
     rows, outside_rows = [], []
     with ProcessPoolExecutor(
@@ -475,14 +501,22 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=MODELS,
         default=defaults.outside_model,
         help="what the learner reads of those observers' motions: the observer model's three "
-        "cues (the service's today) or the bank of eight (learners/legibility/cue_bank.py)",
+        "cues, the bank of eight (learners/legibility/cue_bank.py), or a committee of both "
+        "weighed by evidence (learners/legibility/committee.py; the service's, the default)",
     )
     parser.add_argument(
         "--outside-prior",
         choices=PRIORS,
         default=defaults.outside_prior,
-        help="where each of those observers' learner starts: the flat prior, or every other "
-        "observer's posterior (leave one out; runs them twice)",
+        help="where each of those observers' learner starts: every other observer's "
+        "posterior (leave one out, the default; runs them twice) or the flat prior",
+    )
+    parser.add_argument(
+        "--outside-rule",
+        choices=RULES,
+        default=defaults.outside_rule,
+        help=f"what active queries there are most informative about: theta (mi) or the "
+        f"answers over the pool (epig; {defaults.outside_rule} by default, the service's)",
     )
     parser.add_argument(
         "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
@@ -503,6 +537,7 @@ def main(options: argparse.Namespace) -> dict:
         options.outside,
         options.outside_model,
         options.outside_prior,
+        options.outside_rule,
     )
     print(
         f"assist bench legibility: {config.observers} simulated observers, "
@@ -530,7 +565,7 @@ def report(figures: dict) -> list[str]:
         f"{figures['random']['queries_to_alignment_0_9_mean']:.1f}",
         f"misspecified alignment after 30: {figures['misspecified']['alignment_at_30']:.3f}",
         f"held-out log-loss gap after 30: {figures['heldout_logloss_gap_at_30']:.4f} nats",
-        f"select: {figures['select_ms_p50']:.1f} ms p50 (500 candidates x {PARTICLES})",
+        f"select: {figures['select_ms_p50']:.1f} ms p50 (500 candidates, {RULE}, committee)",
     ]
     if generation["motions"]:
         g = generation["p_correct_at_0_4"]

@@ -19,13 +19,13 @@ Pooled over every family, and per family under `families.<family>`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from bench.legibility_pools import pools_of
-from learners.legibility.committee import Committee
-from learners.legibility.cue_bank import BANK, bank_features
+from learners.legibility.committee import MEMBERS, Committee
+from learners.legibility.cue_bank import BANK
 from learners.legibility.observer import CUES, Theta
 from learners.legibility.observer_belief import PARTICLES, ObserverBelief
 from learners.legibility.queries import QuerySession, build_pool
@@ -33,7 +33,11 @@ from sim.observers import KINDS, draw_observers
 from sim.outside_observers import FAMILIES, draw_outside
 
 AT = (0, 10, 20, 30)
-MODELS = ("cues", "bank", "committee")
+MODELS = {  # what the learner reads: the three cues, the bank, or both, weighed by evidence
+    "cues": {"cues": len(CUES)},
+    "bank": {"bank": len(BANK)},
+    "committee": MEMBERS,
+}
 PRIORS = ("flat", "population")
 DRAWN_PER_USER = 100  # of a user's posterior, into the others' population prior
 FLAT_SHARE = 0.25  # of a population prior's particles drawn from the flat prior still
@@ -50,16 +54,6 @@ class OutsideConfig:
     model: str = "cues"  # what the learner reads: the three cues, the bank of BANK, or both
     prior: str = "flat"  # where a user starts: the flat prior, or the other users' posteriors
     rule: str = "mi"  # what active queries are most informative about (queries.RULES)
-
-
-def with_model(pool: list, layout, model: str) -> list:
-    """The pool's queries with the features the learner's model reads at each stop."""
-    if model == "cues":
-        return pool
-    bank = {}
-    for q in pool:
-        bank.setdefault(motion_of(q), bank_features(layout, q.snippet))
-    return [replace(q, features=bank[motion_of(q)][q.stop_index]) for q in pool]
 
 
 def motion_of(query) -> tuple:
@@ -85,7 +79,7 @@ def truths(observer, layout, queries: list) -> np.ndarray:
     return np.array(out)
 
 
-def log_loss(belief: ObserverBelief, features: np.ndarray, truth: np.ndarray) -> float:
+def log_loss(belief: Committee, features: np.ndarray, truth: np.ndarray) -> float:
     """Mean cross-entropy of the belief's predictive against the observer's answers."""
     predictive = belief.predictive(features)
     return float(np.mean(-np.sum(truth * np.log(predictive), axis=1)))
@@ -124,25 +118,24 @@ def population_prior(others: list[np.ndarray], cues: int, seed: int) -> Theta:
 
 def observer_job(args) -> dict:
     """One observer: its losses after each count in AT, active and random, from the flat
-    prior or (a fourth item: Theta) a population prior; and a draw of its active
-    posterior, for the other users' population prior."""
+    prior or (a fourth item: each member's Theta) a population prior; and a draw of each
+    member's active posterior, for the other users' population prior."""
     family, index, config, *given = args
     observer = observer_of(family, index, config)
     layout, _, paths = pools_of(config.seed * 1000 + index % config.scenes)
-    pool = with_model(build_pool(layout, paths), layout, config.model)
-    cues = len(CUES) if config.model == "cues" else len(BANK)
+    members = MODELS[config.model]
     seed = config.seed * 100_000 + (FAMILIES + KINDS).index(family) * 1000 + index
-    asked, held = split(pool, np.random.default_rng([seed, 21]))
+    asked, held = split(build_pool(layout, paths), np.random.default_rng([seed, 21]))
     truth = truths(observer, layout, held)
     held_features = np.array([q.features for q in held])
     own = float(np.mean(-np.sum(truth * np.log(truth), axis=1)))
     out = {"family": family, "observer": observer.describe(), "own_entropy": own}
     for name, active in (("active", True), ("random", False)):
-        start = (
-            ObserverBelief(given[0], seed) if given else ObserverBelief.from_prior(seed, cues=cues)
-        )
-        if config.model == "committee":
-            start = Committee.from_prior(seed)
+        start = Committee.from_prior(seed, members)
+        if given:
+            start = Committee(
+                {n: ObserverBelief(given[0][n], seed + k) for k, n in enumerate(members)}
+            )
         session = QuerySession(asked, start, active, seed, rule=config.rule)
         rng = np.random.default_rng([seed, 11])  # the same answer noise in both
         losses = {0: log_loss(session.belief, held_features, truth)}
@@ -153,8 +146,12 @@ def observer_job(args) -> dict:
             if n in AT:
                 losses[n] = log_loss(session.belief, held_features, truth)
         out[name] = losses
-        if active and config.model != "committee":
-            out["posterior"] = drawn(session.belief, DRAWN_PER_USER, np.random.default_rng(seed))
+        if active:
+            out["posterior"] = {
+                n: drawn(b, DRAWN_PER_USER, np.random.default_rng(seed))
+                for n, b in session.belief.beliefs.items()
+            }
+            out["members"] = session.belief.model_weights
     return out
 
 
@@ -227,13 +224,15 @@ def jobs(config: OutsideConfig) -> list[tuple]:
 
 
 def population_jobs(config: OutsideConfig, flat_rows: list[dict]) -> list[tuple]:
-    """The same observers again, each from the prior of every other one's posterior
+    """The same observers again, each member from the prior of every other one's posterior
     (leave one user out: none of its own answers in it)."""
-    cues = len(CUES) if config.model == "cues" else len(BANK)
     out = []
     for k, (family, index, _) in enumerate(jobs(config)):
-        others = [r["posterior"] for j, r in enumerate(flat_rows) if j != k]
-        out.append((family, index, config, population_prior(others, cues, config.seed + k)))
+        priors = {}
+        for name, width in MODELS[config.model].items():
+            others = [r["posterior"][name] for j, r in enumerate(flat_rows) if j != k]
+            priors[name] = population_prior(others, width, config.seed + k)
+        out.append((family, index, config, priors))
     return out
 
 

@@ -107,10 +107,13 @@ def run(args: argparse.Namespace) -> int:
         if last is None:
             say("Stopped: every answer so far is stored.")
         else:
-            weights = ", ".join(f"{w:.2f}" for w in last["weights"])
+            from learners.legibility.cue_bank import BANK
+
+            read = sorted(zip(last["weights"], BANK, strict=True), reverse=True)[:3]
+            weights = ", ".join(f"{cue} {w:.2f}" for w, cue in read)
             say(
                 f"Done: {last['answered']} answers, observer model v{last['model_version']} "
-                f"(cue weights path, orientation, aperture: {weights})."
+                f"(the cues you read most: {weights})."
             )
     return 0
 

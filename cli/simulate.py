@@ -173,6 +173,7 @@ def _guessers(zsession, args: argparse.Namespace) -> int:
     import numpy as np
 
     from clients.guesser import GuessingClient, run_simulated_guesser
+    from learners.legibility.observer_belief import padded
     from sim.observers import draw_observers
 
     observers = draw_observers(args.guessers, args.seed)
@@ -185,8 +186,8 @@ def _guessers(zsession, args: argparse.Namespace) -> int:
             client, observer, args.seed, args.queries, rng, press=args.press, play=args.play
         )
         learned = np.array(session["last"]["weights"])
-        cosine = float(learned @ observer.weights / np.linalg.norm(learned))
-        cosine /= float(np.linalg.norm(observer.weights))
+        truth = padded(observer.weights, len(learned))  # its three cues, none of the bank's others
+        cosine = float(learned @ truth / np.linalg.norm(learned)) / float(np.linalg.norm(truth))
         row = {
             "user": client.user,
             "answered": session["last"]["answered"],

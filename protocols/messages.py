@@ -445,11 +445,11 @@ GUESS = Schema(
 )
 GUESS_REPLY = Schema(
     "assist.guess.reply",
-    1,
+    2,  # 2: the weights are the cue bank's eight (1: the three cues)
     {
         "model_version": Field("int", low=1),
         "answered": Field("int", low=1),
-        "weights": Field("vector", length=3),  # the belief's mean cue weights now
+        "weights": Field("vector", length=8),  # the belief's mean cue weights now, BANK's order
         "done": Field("bool"),
         "snippet": Field("object", item=SNIPPET, required=False),  # the next, unless done
     },

@@ -8,13 +8,8 @@ from __future__ import annotations
 import numpy as np
 
 from learners.intent.evaluation import BINS, calibration_bins, error_of_bins, guess_scores
-from learners.legibility.observer_belief import (
-    ObserverBelief,
-    answer_observations,
-    lineage,
-    replay_guesses,
-    user_seed,
-)
+from learners.legibility.committee import Committee, padded, replay_guesses
+from learners.legibility.observer_belief import answer_observations, lineage, user_seed
 from protocols.messages import OBSERVER
 from services.eval_common import EvalOptions, chosen_models, compare, recommendation_of, split_of
 from services.store import Store
@@ -38,13 +33,13 @@ def evaluate_observer(store: Store, user: str, options: EvalOptions, progress=No
         f"v{m['version']}": replay_guesses(user, guesses, lineage(parents, m["version"]))
         for m in chosen
     }
-    prior = ObserverBelief.from_prior(user_seed(user))
+    prior = Committee.from_prior(user_seed(user))
     rows, bins = [], {}
     offset = len(guesses) - len(held)
     if progress is not None and offset:  # the guesses before those held out: not scored, done
         progress(offset)
     for index, guess in enumerate(held, start=offset):
-        observations = answer_observations(guess["features"], guess["answer"])
+        observations = answer_observations(padded(guess["features"]), guess["answer"])
         answers = len(observations[-1][0]) + 1
         predictors = {}
         if "prior" in options.baseline_names:

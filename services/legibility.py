@@ -8,10 +8,12 @@ the belief is sure) and gets the scene and the first snippet (assist.guessing.st
 A snippet is a motion of the arm up to its stop: the joints at every sample (what the robot
 plays), the hand's positions, approach axes and openings those joints give, and their times.
 The client answers on `<user>/<session>/guess` (assist.guess/1: a goal index or not sure,
-and a confidence); the service updates the user's belief (learners/legibility/observer_belief.py),
-stores the guess with the observer model version it made (in one transaction), chooses
-the next snippet by mutual information (learners/legibility/queries.py) and replies with it
-(assist.guess.reply/1), or with `done` after the last query or once the belief is sure.
+and a confidence); the service updates the user's belief (a committee of observer models
+over the cue bank, learners/legibility/committee.py), stores the guess with the observer
+model version it made (in one transaction), chooses the next snippet by its expected
+information about the answers over the pool (learners/legibility/queries.py) and replies
+with it (assist.guess.reply/2), or with `done` after the last query or once the belief is
+sure.
 
 A user's belief is rebuilt at each session's start from their stored guesses, replayed up
 to the current observer model version (so a rollback with `assist models rollback --kind
@@ -48,14 +50,10 @@ import zenoh
 
 from learners.base.geometry import quat_to_matrix
 from learners.base.scene import Scene
-from learners.legibility.observer import Layout, cue_features, layout_of
-from learners.legibility.observer_belief import (
-    PARTICLES,
-    ObserverBelief,
-    lineage,
-    replay_guesses,
-    user_seed,
-)
+from learners.legibility.committee import Committee, replay_guesses
+from learners.legibility.cue_bank import BANK, bank_features
+from learners.legibility.observer import Layout, layout_of
+from learners.legibility.observer_belief import PARTICLES, lineage, user_seed
 from learners.legibility.playback import JointMotion, end_rotation, hand_rotations, reach, track
 from learners.legibility.queries import Query, QuerySession, build_pool, press_features
 from learners.motion.sdf import geometry_field
@@ -124,16 +122,9 @@ def scene_pool(seed: int) -> ScenePool:
             made[key] = track(_robot(), start, query.snippet, rotations, fields[query.goal])
             played[id(made[key].snippet)] = made[key]
         shown = made[key].snippet
-        features = cue_features(layout, shown)[query.stop_index]
+        features = bank_features(layout, shown)[query.stop_index]
         pool.append(dataclasses.replace(query, snippet=shown, features=features))
     return ScenePool(scene, layout, pool, start, played)
-
-
-def spread(belief: ObserverBelief) -> float:
-    """The largest posterior standard deviation of the cue weights."""
-    w = belief.weights
-    mean = w @ belief.particles.weights
-    return float(np.sqrt(np.max(w @ (belief.particles.weights - mean) ** 2)))
 
 
 @dataclass
@@ -184,15 +175,15 @@ class LegibilityService(StoreWorker):
 
     # --- sessions --------------------------------------------------------------------------
 
-    def _belief(self, store: Store, user: str) -> tuple[ObserverBelief, int | None]:
+    def _belief(self, store: Store, user: str) -> tuple[Committee, int | None]:
         """The user's belief from their stored guesses: those of the current version and of
         its ancestors (each version names the one it grew from), replayed in order."""
         if user not in store.users():
-            return ObserverBelief.from_prior(user_seed(user)), None
+            return Committee.from_prior(user_seed(user)), None
         try:
             current = store.model(user, OBSERVER)["version"]
         except StoreError:
-            return ObserverBelief.from_prior(user_seed(user)), None
+            return Committee.from_prior(user_seed(user)), None
         history = store.history(user, OBSERVER)
         parents = {m["version"]: m["params"].get("parent") for m in history}
         return replay_guesses(user, store.guesses(user), lineage(parents, current)), current
@@ -297,11 +288,14 @@ class LegibilityService(StoreWorker):
         mean = belief.mean()
         params = {
             "weights": mean.weights.tolist(),
+            "cues": list(BANK),  # what each weight is of
             "beta": float(mean.beta),
             "threshold": float(mean.threshold),
+            "members": belief.model_weights,  # each model family's posterior probability
             "parent": running.version,  # the belief is the parent's and this guess
             "seed": user_seed(user),
             "particles": PARTICLES,
+            "rule": running.queries.rule,
         }
         metrics = {"session": session, "answered": len(running.queries.asked)}
         version = store.add_guess(
@@ -324,7 +318,7 @@ class LegibilityService(StoreWorker):
         )
         running.version = version
         self.count("guesses")
-        done = len(running.queries.asked) >= running.limit or spread(belief) <= running.sure
+        done = len(running.queries.asked) >= running.limit or belief.spread() <= running.sure
         body = {
             "model_version": version,
             "answered": len(running.queries.asked),

@@ -16,7 +16,8 @@ import zenoh
 from learners.assist.adaptive import TrackRecord
 from learners.costs.selection import served_weights
 from learners.intent.features import DEFAULT_WEIGHTS, FEATURE_NAMES
-from learners.legibility.observer import Theta
+from learners.legibility.cue_bank import BANK
+from learners.legibility.observer import CUES, Theta
 from protocols import keys
 from protocols.messages import MODEL, RECORD
 from protocols.schema import ProtocolError
@@ -94,7 +95,7 @@ class PeerModels:
         except (KeyError, TypeError, ValueError) as error:
             log.warning("user=%s observer model v%s unusable: %s", user, model["version"], error)
             return None, None
-        if theta.weights.shape != (3,) or not all(
+        if theta.weights.shape not in ((len(CUES),), (len(BANK),)) or not all(
             np.all(np.isfinite(a)) for a in (theta.weights, theta.beta, theta.threshold)
         ):
             log.warning("user=%s observer model v%s unusable", user, model["version"])

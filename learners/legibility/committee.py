@@ -17,7 +17,7 @@ well as what each is unsure of.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -27,7 +27,9 @@ from learners.legibility.observer_belief import (
     PARTICLES,
     Observation,
     ObserverBelief,
+    answer_observations,
     systematic,
+    user_seed,
 )
 
 MEMBERS = {"cues": len(CUES), "bank": len(BANK)}  # a member's name: the bank's cues it reads
@@ -114,6 +116,19 @@ class Committee:
             probabilities.append(answer_probabilities(self._read(name, features), drawn))
         return weights, np.concatenate(probabilities)
 
+    def spread(self) -> float:
+        """The largest posterior standard deviation of a cue weight over the mixture (a
+        narrower member's other weights at 0): how unsure the committee still is."""
+        width = max(self.widths.values())
+        shares = self.model_weights
+        first, second = np.zeros(width), np.zeros(width)
+        for name, belief in self.beliefs.items():
+            w = belief.weights
+            cues = self.widths[name]
+            first[:cues] += shares[name] * (w @ belief.particles.weights)
+            second[:cues] += shares[name] * (w @ belief.particles.weights**2)
+        return float(np.sqrt(np.max(np.maximum(second - first**2, 0.0))))
+
     def mean(self) -> Theta:
         """The mixture's mean over the widest member's cues (a narrower member's others at
         0), beta's geometric mean and the threshold's mean."""
@@ -126,3 +141,24 @@ class Committee:
             log_beta += shares[name] * float(np.log(m.beta))
             threshold += shares[name] * float(m.threshold)
         return Theta(weights, np.exp(log_beta), threshold)
+
+
+def padded(features: np.ndarray, width: int = len(BANK)) -> np.ndarray:
+    """Features of the first cues alone with the others at 0: a guess stored before the
+    bank (the three cues) is no evidence about the others."""
+    features = np.asarray(features, dtype=float)
+    missing = width - features.shape[-1]
+    if missing <= 0:
+        return features
+    return np.concatenate([features, np.zeros((*features.shape[:-1], missing))], axis=-1)
+
+
+def replay_guesses(user: str, guesses: Iterable[Mapping], versions: Collection[int]) -> Committee:
+    """The user's committee from the prior after their guesses (dicts with model_version,
+    features, answer) that `versions` made, in order: the legibility service's belief and
+    offline evaluation's are rebuilt the same way."""
+    committee = Committee.from_prior(user_seed(user))
+    for guess in guesses:
+        if guess["model_version"] in versions:
+            committee.update(answer_observations(padded(guess["features"]), guess["answer"]))
+    return committee

@@ -35,8 +35,8 @@ from learners.legibility.legible import (
     TOLERANCE,
     _box_distance,
     _cost,
-    _features,
     _legibility,
+    _model_features,
     _p_goal,
     _smoothness_inverse,
 )
@@ -110,7 +110,8 @@ def on_joints(
     def scores(inner):
         """(the objective to lower, the trust region's cost C, legibility)."""
         _, frames, x, approach = motion(inner)
-        legible = _legibility(_p_goal(_features(layout, x, approach, aperture), theta, goal), times)
+        features = _model_features(layout, theta, times, x, approach, aperture)
+        legible = _legibility(_p_goal(features, theta, goal), times)
         arm, grasp_point = clearance(frames, x)
         near = torch.relu(CLEARANCE - arm[:-1]).square().sum()  # the last sample is held
         near = near + torch.relu(CLEARANCE - grasp_point).square().sum()
@@ -151,7 +152,8 @@ def on_joints(
             break
     with torch.no_grad():
         q, frames, x, approach = motion(inner)
-        p_true = _p_goal(_features(layout, x, approach, aperture), theta, goal).numpy()
+        features = _model_features(layout, theta, times, x, approach, aperture)
+        p_true = _p_goal(features, theta, goal).numpy()
         shown = Snippet(tracked.snippet.times, x.numpy(), approach.numpy(), aperture.numpy())
         nearest = min(float(c.min()) for c in clearance(frames, x))
     return JointLegible(

@@ -11,13 +11,13 @@ give the same belief.
 An answer is a list of observations (features of one stop, answer index): a guess at a stop
 the robot chose is one; "press when sure" is "not sure" at every checkpoint before the press
 and the guess at the press. A version's belief is its lineage's guesses replayed in order
-from the user's prior (`lineage`, `replay_guesses`).
+from the user's prior (`lineage`; learners/legibility/committee.py `replay_guesses`).
 """
 
 from __future__ import annotations
 
 import zlib
-from collections.abc import Collection, Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -175,16 +175,3 @@ def lineage(parents: Mapping[int, int | None], version: int | None) -> set[int]:
         out.add(version)
         version = parents.get(version)
     return out
-
-
-def replay_guesses(
-    user: str, guesses: Iterable[Mapping], versions: Collection[int]
-) -> ObserverBelief:
-    """The user's belief from the prior after their guesses (dicts with model_version,
-    features, answer) that `versions` made, in order: the legibility service's belief and
-    offline evaluation's are rebuilt the same way."""
-    belief = ObserverBelief.from_prior(user_seed(user))
-    for guess in guesses:
-        if guess["model_version"] in versions:
-            belief.update(answer_observations(guess["features"], guess["answer"]))
-    return belief

@@ -24,7 +24,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from learners.legibility.observer import DOWN, LAPSE, OPEN, SHARPNESS, Layout, Snippet, cue_features
+from learners.legibility.committee import Committee
+from learners.legibility.cue_bank import bank_features
+from learners.legibility.observer import DOWN, LAPSE, OPEN, SHARPNESS, Layout, Snippet
 from learners.legibility.observer_belief import ObserverBelief, answer_observations
 
 PATHS = ("predictable", "legible_small", "legible_large")
@@ -39,13 +41,15 @@ PRESS_STOP = 0.5
 TILT = math.radians(40.0)
 CUE_RISE = 0.3  # of the motion: a cue is fully shown by then
 RULES = ("mi", "epig")  # what an active choice is most informative about: theta, or answers
+RULE = "epig"  # the learner's (docs/science.md: it does not lose to random choice outside)
 CLOUD = 512  # particles drawn by weight for the predictive information
 TARGETS = 64  # of the pool's stops, drawn afresh each choice: where the predictions count
 
 
 @dataclass(frozen=True)
 class Query:
-    """One motion of the pool and where it stops; `features` are the cues at the stop."""
+    """One motion of the pool and where it stops; `features` are the cue bank's at the stop
+    (learners/legibility/cue_bank.py)."""
 
     goal: int
     distractor: int
@@ -55,7 +59,7 @@ class Query:
     stop: float
     snippet: Snippet
     stop_index: int
-    features: np.ndarray  # (G, 3)
+    features: np.ndarray  # (G, C): C the bank's cues
 
     @property
     def cue_conflict(self) -> bool:
@@ -138,7 +142,7 @@ def build_pool(
                 snippet = snippet_for(
                     layout, times, positions, targets[orientation], targets[aperture]
                 )
-                features = cue_features(layout, snippet)
+                features = bank_features(layout, snippet)
                 for stop in stops:
                     index = round(stop * (len(times) - 1))
                     pool.append(
@@ -168,13 +172,13 @@ def press_features(layout: Layout, query: Query, pressed_at: float) -> np.ndarra
     times = query.snippet.times
     pressed = int(np.searchsorted(times, pressed_at + 1e-9, side="right")) - 1
     pressed = min(max(pressed, 0), len(times) - 1)
-    features = cue_features(layout, query.snippet)
+    features = bank_features(layout, query.snippet)
     seen = [k for k in checkpoints(len(times)) if k < pressed] + [pressed]
     return features[seen]
 
 
 def mutual_information(belief: ObserverBelief, features: np.ndarray) -> np.ndarray:
-    """I(answer; theta) under the belief for each candidate's stop features (N, G, 3), in
+    """I(answer; theta) under the belief for each candidate's stop features (N, G, C), in
     nats: H(E_theta p(a)) - E_theta H(p(a | theta)), the answer model of
     learners/legibility/observer.py. In float32, one contiguous (N, M) array per answer, in
     place: 500 candidates x 2000 particles is 5 million answer probabilities per answer, and
@@ -258,7 +262,7 @@ def choose_query(
     asked: set[int],
     active: bool,
     rng: np.random.Generator,
-    rule: str = "mi",
+    rule: str = RULE,
 ) -> int:
     """The index of the next query: the most informative not yet asked (active), by the
     information about theta (`rule` "mi") or about the answers over the pool ("epig"); or
@@ -277,6 +281,9 @@ def choose_query(
         raise ValueError(f"unknown query rule {rule!r}: one of {RULES}")
     elif isinstance(belief, ObserverBelief):
         gain = mutual_information(belief, features[open_])
+    elif isinstance(belief, Committee) and len(belief.beliefs) == 1:
+        ((name, member),) = belief.beliefs.items()
+        gain = mutual_information(member, features[open_][..., : belief.widths[name]])
     else:
         gain = information(*belief.table(features[open_]))
     return int(open_[int(np.argmax(gain))])
@@ -293,7 +300,7 @@ class QuerySession:
         active: bool = True,
         seed: int = 0,
         press: bool = False,
-        rule: str = "mi",
+        rule: str = RULE,
     ):
         self.pool = pool
         self.rule = rule

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from bench import legibility
+from bench.legibility_outside import split
 from bench.legibility_pools import pools_of
+from learners.legibility.committee import Committee
 from learners.legibility.legible import generate, predictable
 from learners.legibility.observer import Theta
-from learners.legibility.observer_belief import ObserverBelief
-from learners.legibility.queries import QuerySession, build_pool
+from learners.legibility.queries import build_pool
 from sim.observers import draw_observers
 
 SCENE = 0  # the legibility scene of seed 0, as the bench's first one
@@ -28,8 +29,9 @@ def test_a_short_legibility_bench_reports_every_figure(tmp_path):
         seed=0,
         workers=1,
         outside=1,
-        outside_model="bank",
-        outside_prior="flat",
+        outside_model="committee",
+        outside_prior="population",
+        outside_rule="epig",
         plot=str(tmp_path / "legibility.png"),
         no_progress=True,
     )
@@ -51,25 +53,26 @@ def test_a_short_legibility_bench_reports_every_figure(tmp_path):
     outside = figures["outside"]  # one observer of each family outside the model's
     assert outside["observers"] == len(outside["families"]) == 7
     assert {"gap_closed_at_0", "own_entropy", "logloss"} <= outside.keys()
-    assert outside["config"]["model"] == "bank"
+    assert outside["config"]["model"] == "committee" and outside["config"]["rule"] == "epig"
+    assert outside["flat"]["observers"] == 7  # the flat prior's figures beside
     assert any("outside the family" in line for line in legibility.report(figures))
 
 
 @pytest.mark.slow
 def test_active_queries_learn_an_in_family_observer_faster_than_random_ones():
     """Four observers of the model's family, three queries each: the active belief is
-    nearer each one's cue weights on average, and predicts each one's answers to the
-    queries not asked better than the prior did and, on average, than the random one."""
+    nearer each one's cue weights on average, and predicts each one's answers on the
+    motions held out better than the prior did and, on average, than the random one."""
     layout, _, paths = pools_of(SCENE)
-    pool = build_pool(layout, paths)
     aligned, gaps = {"active": [], "random": []}, {"prior": [], "active": [], "random": []}
     for seed, observer in enumerate(draw_observers(4, seed=0, kind="model")):
-        prior = QuerySession(pool, ObserverBelief.from_prior(seed), True, seed)
-        gaps["prior"].append(legibility._heldout_gap(observer, layout, prior))
+        pool, held = split(build_pool(layout, paths), np.random.default_rng(seed))
+        prior = Committee.from_prior(seed)
+        gaps["prior"].append(legibility._heldout_gap(observer, layout, prior, held))
         for name, active in (("active", True), ("random", False)):
             curve, session = legibility._run(observer, layout, pool, 3, active, seed)
             aligned[name].append(curve[-1])
-            gaps[name].append(legibility._heldout_gap(observer, layout, session))
+            gaps[name].append(legibility._heldout_gap(observer, layout, session.belief, held))
     assert np.mean(aligned["active"]) > np.mean(aligned["random"])
     assert all(a < p for a, p in zip(gaps["active"], gaps["prior"], strict=True)), gaps
     assert np.mean(gaps["active"]) < np.mean(gaps["random"])

@@ -57,8 +57,9 @@ def test_a_population_prior_leaves_the_user_out_and_keeps_a_share_of_the_flat_pr
         posterior[:, :8] = 1.0 / 8
         posterior[:, 8] = 100.0 + k
         posterior[:, 9] = 0.5
-        rows.append({"posterior": posterior})
-    for k, (*_, prior) in enumerate(population_jobs(config, rows)):
+        rows.append({"posterior": {"bank": posterior}})
+    for k, (*_, priors) in enumerate(population_jobs(config, rows)):
+        prior = priors["bank"]
         betas = set(np.round(prior.beta[: PARTICLES - round(FLAT_SHARE * PARTICLES)]))
         assert 100.0 + k not in betas and betas <= {100.0 + j for j in range(7)}
         assert len(prior.beta) == PARTICLES and prior.weights.shape == (PARTICLES, 8)

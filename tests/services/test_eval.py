@@ -16,7 +16,8 @@ from learners.base.scene import Scene
 from learners.intent.evaluation import MIN_EPISODES, mean_log_p
 from learners.intent.features import DEFAULT_WEIGHTS, FEATURE_NAMES
 from learners.intent.prediction import GoalPredictor
-from learners.legibility.observer_belief import ObserverBelief, answer_observations, user_seed
+from learners.legibility.committee import Committee
+from learners.legibility.observer_belief import answer_observations, user_seed
 from protocols.messages import GOAL_WEIGHTS
 from services.demo_columns import encode_columns
 from services.eval_common import EvalError, EvalOptions
@@ -238,7 +239,7 @@ def test_observer_versions_score_the_guesses_after_them(tmp_path):
     with Store(tmp_path / "o.db") as store:
         parent = None
         for index in range(5):
-            features = rng.uniform(0, 1, (3, 3))
+            features = rng.uniform(0, 1, (3, 8))  # the cue bank's, at three goals
             guess = {
                 "user": "cy",
                 "session": "g",
@@ -258,7 +259,7 @@ def test_observer_versions_score_the_guesses_after_them(tmp_path):
         ["v1"],
         ["v1", "v2"],
     ]
-    belief = ObserverBelief.from_prior(user_seed("cy"))
+    belief = Committee.from_prior(user_seed("cy"))
     belief.update(answer_observations(guesses[0]["features"], guesses[0]["answer"]))
     expected = -np.log(belief.predictive(np.array(guesses[1]["features"]))[guesses[1]["answer"]])
     assert rows[1]["scores"]["v1"]["log_loss"] == pytest.approx(expected, abs=1e-5)

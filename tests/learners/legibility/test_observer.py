@@ -3,6 +3,7 @@ import math
 import numpy as np
 import pytest
 
+from learners.legibility.cue_bank import bank_features
 from learners.legibility.observer import (
     DOWN,
     LAPSE,
@@ -164,10 +165,10 @@ def test_the_pool_holds_cue_conflicts_and_the_choice_takes_the_most_informative(
     assert len(pool) == 3 * 9 * 4
     assert any(q.cue_conflict for q in pool)
     assert all(q.distractor == 1 for q in pool if q.goal != 1)  # the middle one is nearest
-    belief = ObserverBelief.from_prior(seed=0, count=300)
-    features = np.array([q.features for q in pool])
+    belief = ObserverBelief.from_prior(seed=0, count=300)  # of the three cues
+    features = np.array([q.features[:, :3] for q in pool])
     rng = np.random.default_rng(0)
-    chosen = choose_query(belief, features, {5}, True, rng)
+    chosen = choose_query(belief, features, {5}, True, rng, "mi")
     gain = mutual_information(belief, features)
     gain[5] = -np.inf
     assert chosen == int(np.argmax(gain))
@@ -177,7 +178,7 @@ def test_the_pool_holds_cue_conflicts_and_the_choice_takes_the_most_informative(
 
 
 def test_a_query_session_refuses_an_answered_query():
-    session = QuerySession(_pool(), ObserverBelief.from_prior(seed=0, count=200), seed=0)
+    session = QuerySession(_pool(), ObserverBelief.from_prior(seed=0, count=200, cues=8), seed=0)
     index = session.next_query()
     session.record(index, 0)
     assert session.next_query() != index
@@ -200,7 +201,7 @@ def test_a_press_when_sure_is_not_sure_at_each_checkpoint_before_it_then_the_gue
     query = next(q for q in pool if q.stop == PRESS_STOP)
     times = query.snippet.times  # 21 samples over 3 s
     assert checkpoints(len(times)) == [4, 7, 10, 13, 20]
-    features = cue_features(LAYOUT, query.snippet)
+    features = bank_features(LAYOUT, query.snippet)
     at_checkpoint = press_features(LAYOUT, query, float(times[10]))
     np.testing.assert_array_equal(at_checkpoint, features[[4, 7, 10]])
     between = press_features(LAYOUT, query, float(times[11]) + 0.01)  # seen up to sample 11
@@ -208,7 +209,7 @@ def test_a_press_when_sure_is_not_sure_at_each_checkpoint_before_it_then_the_gue
     np.testing.assert_array_equal(press_features(LAYOUT, query, 0.0), features[[0]])
     observations = answer_observations(at_checkpoint, 2)
     assert [a for _, a in observations] == [3, 3, 2]  # not sure, not sure, goal 2
-    belief = ObserverBelief.from_prior(seed=0, count=100)
+    belief = ObserverBelief.from_prior(seed=0, count=100, cues=8)
     expected = np.zeros(100)
     for k, answer in ((4, 3), (7, 3), (10, 2)):
         expected += np.log(answer_probabilities(features[k], belief.particles)[:, answer])
@@ -220,7 +221,7 @@ def test_a_press_when_sure_is_not_sure_at_each_checkpoint_before_it_then_the_gue
 
 def test_a_press_session_asks_one_query_per_motion():
     pool = _pool()
-    session = QuerySession(pool, ObserverBelief.from_prior(seed=0, count=200), press=True)
+    session = QuerySession(pool, ObserverBelief.from_prior(seed=0, count=200, cues=8), press=True)
     assert session.available == len(pool) // 4
     for _ in range(5):
         index = session.next_query()

@@ -3,11 +3,10 @@ guesses replayed in order (what the legibility service and offline evaluation bo
 
 import numpy as np
 
+from learners.legibility.committee import Committee, padded, replay_guesses
 from learners.legibility.observer_belief import (
-    ObserverBelief,
     answer_observations,
     lineage,
-    replay_guesses,
     user_seed,
 )
 
@@ -18,7 +17,7 @@ def _guesses() -> list[dict]:
     """One guess made by each version, in the order stored (4's before 3's); the last is a
     press when sure (two checkpoints, then the press)."""
     rng = np.random.default_rng(0)
-    made = [(1, (3, 3), 0), (2, (3, 3), 3), (4, (3, 3), 2), (3, (3, 3, 3), 1)]
+    made = [(1, (3, 8), 0), (2, (3, 8), 3), (4, (3, 8), 2), (3, (3, 3, 8), 1)]
     return [
         {"model_version": v, "features": rng.normal(scale=2.0, size=shape), "answer": answer}
         for v, shape, answer in made
@@ -32,15 +31,19 @@ def test_a_lineage_is_a_version_and_its_ancestors_and_leaves_other_branches_out(
     assert lineage(PARENTS, None) == set()
 
 
-def _state(belief: ObserverBelief) -> np.ndarray:
-    """All a belief holds: its particles and their weights (a resample zeroes the weights)."""
-    theta = belief.particles
-    return np.column_stack([theta.weights, theta.beta, theta.threshold, belief.log_weights])
+def _state(committee: Committee) -> np.ndarray:
+    """All a committee holds: each member's particles and their weights (a resample zeroes
+    the weights), and the members' evidence."""
+    rows = []
+    for belief in committee.beliefs.values():
+        theta = belief.particles
+        rows += [theta.weights.ravel(), theta.beta, theta.threshold, belief.log_weights]
+    return np.concatenate([*rows, committee.log_evidence])
 
 
 def test_replaying_a_lineage_is_updating_the_prior_by_hand_with_its_guesses_in_order():
     guesses = _guesses()
-    by_hand = ObserverBelief.from_prior(user_seed("ann"))
+    by_hand = Committee.from_prior(user_seed("ann"))
     for guess in guesses:
         if guess["model_version"] in (1, 2, 3):
             by_hand.update(answer_observations(guess["features"], guess["answer"]))
@@ -48,5 +51,15 @@ def test_replaying_a_lineage_is_updating_the_prior_by_hand_with_its_guesses_in_o
     np.testing.assert_array_equal(_state(replayed), _state(by_hand))
     with_branch = replay_guesses("ann", guesses, {1, 2, 3, 4})  # the branch's guess counts
     assert not np.array_equal(_state(with_branch), _state(replayed))
-    prior = ObserverBelief.from_prior(user_seed("ann"))
+    prior = Committee.from_prior(user_seed("ann"))
     np.testing.assert_array_equal(_state(replay_guesses("ann", guesses, set())), _state(prior))
+
+
+def test_a_guess_stored_with_the_three_cues_replays_with_the_others_at_zero():
+    rng = np.random.default_rng(1)
+    three = {"model_version": 1, "features": rng.normal(size=(3, 3)), "answer": 1}
+    eight = {**three, "features": padded(three["features"])}
+    assert eight["features"].shape == (3, 8) and not eight["features"][:, 3:].any()
+    np.testing.assert_array_equal(
+        _state(replay_guesses("bo", [three], {1})), _state(replay_guesses("bo", [eight], {1}))
+    )
