@@ -160,9 +160,12 @@ def _observer_job(args) -> dict:
     scene_seed = config.seed * 1000 + index % config.scenes
     layout, fields, paths = pools_of(scene_seed)
     seed = config.seed * 100_000 + index
-    pool, held = split(build_pool(layout, paths), np.random.default_rng([seed, 21]))
-    congruent = [q for q in pool if q.orientation == q.aperture == "goal"]
-    no_distractor = [q for q in pool if not q.cue_conflict]
+    whole = build_pool(layout, paths)
+    pool, held = split(whole, np.random.default_rng([seed, 21]))
+    # the controls read alignment alone, from the whole pool's subsets (a third fewer
+    # motions would leave the congruent one fewer than 30 queries in a three-goal scene)
+    congruent = [q for q in whole if q.orientation == q.aperture == "goal"]
+    no_distractor = [q for q in whole if not q.cue_conflict]
     out: dict = {"observer": model.describe(), "misspecified_observer": misspecified.describe()}
     for name, observer, subset, active in (
         ("active", model, pool, True),

@@ -26,8 +26,9 @@ import numpy as np
 from bench.legibility_pools import pools_of
 from learners.legibility.committee import MEMBERS, Committee
 from learners.legibility.cue_bank import BANK
-from learners.legibility.observer import CUES, Theta
-from learners.legibility.observer_belief import PARTICLES, ObserverBelief
+from learners.legibility.observer import CUES
+from learners.legibility.observer_belief import ObserverBelief
+from learners.legibility.population import mixture, posterior_rows
 from learners.legibility.queries import QuerySession, build_pool
 from sim.observers import KINDS, draw_observers
 from sim.outside_observers import FAMILIES, draw_outside
@@ -39,8 +40,6 @@ MODELS = {  # what the learner reads: the three cues, the bank, or both, weighed
     "committee": MEMBERS,
 }
 PRIORS = ("flat", "population")
-DRAWN_PER_USER = 100  # of a user's posterior, into the others' population prior
-FLAT_SHARE = 0.25  # of a population prior's particles drawn from the flat prior still
 HELD_OUT = 1 / 3  # of the scene's motions
 BOOTSTRAP = 2000
 
@@ -93,29 +92,6 @@ def observer_of(family: str, index: int, config: OutsideConfig):
     return draw_outside(config.per_family, config.seed, family)[index]
 
 
-def drawn(belief: ObserverBelief, count: int, rng: np.random.Generator) -> np.ndarray:
-    """`count` particles of a belief drawn by their weights, as rows (weights, beta, tau)."""
-    pick = rng.choice(len(belief.weights), size=count, p=belief.weights)
-    theta = belief.particles
-    return np.column_stack([theta.weights[pick], theta.beta[pick], theta.threshold[pick]])
-
-
-def population_prior(others: list[np.ndarray], cues: int, seed: int) -> Theta:
-    """Empirical Bayes, as a mixture: the other users' posteriors (drawn rows), with a
-    FLAT_SHARE of the flat prior so that a user unlike them can still be fitted."""
-    rng = np.random.default_rng([seed, 31])
-    pooled = np.vstack(others)
-    flat = round(FLAT_SHARE * PARTICLES)
-    rows = pooled[rng.choice(len(pooled), size=PARTICLES - flat, replace=True)]
-    wide = ObserverBelief.from_prior(seed, count=flat, cues=cues).particles
-    weights = np.vstack([rows[:, :cues], wide.weights])
-    return Theta(
-        weights / weights.sum(axis=1, keepdims=True),
-        np.concatenate([rows[:, cues], wide.beta]),
-        np.concatenate([rows[:, cues + 1], wide.threshold]),
-    )
-
-
 def observer_job(args) -> dict:
     """One observer: its losses after each count in AT, active and random, from the flat
     prior or (a fourth item: each member's Theta) a population prior; and a draw of each
@@ -147,10 +123,7 @@ def observer_job(args) -> dict:
                 losses[n] = log_loss(session.belief, held_features, truth)
         out[name] = losses
         if active:
-            out["posterior"] = {
-                n: drawn(b, DRAWN_PER_USER, np.random.default_rng(seed))
-                for n, b in session.belief.beliefs.items()
-            }
+            out["posterior"] = posterior_rows(session.belief, seed)
             out["members"] = session.belief.model_weights
     return out
 
@@ -231,7 +204,7 @@ def population_jobs(config: OutsideConfig, flat_rows: list[dict]) -> list[tuple]
         priors = {}
         for name, width in MODELS[config.model].items():
             others = [r["posterior"][name] for j, r in enumerate(flat_rows) if j != k]
-            priors[name] = population_prior(others, width, config.seed + k)
+            priors[name] = mixture(others, width, config.seed + k)
         out.append((family, index, config, priors))
     return out
 

@@ -5,6 +5,7 @@ assist eval --db assist.db --versions 0,3,latest --split holdout:0.2 --out eval
                                        # each run in eval/<timestamp>; eval/latest: the newest
 assist eval --db assist.db --kind observer --user alice
 assist eval --db assist.db --user alice --apply      # make the recommended version current
+assist eval --db assist.db --kind observer --fit-prior  # refit the population prior
 """
 
 from __future__ import annotations
@@ -62,6 +63,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--apply", action="store_true", help="make each user's recommended version current"
     )
+    parser.add_argument(
+        "--fit-prior",
+        action="store_true",
+        help="observer: fit the population prior a new user starts from on every user's "
+        "guesses, save it as its next version (user @population in `assist models`) and "
+        "show each user's answers predicted from the flat prior and from the prior fitted "
+        "without them",
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -69,6 +78,32 @@ def _nothing(kind: str, path: Path, user: str | None) -> str:
     """The line for a store (a user) with nothing to score."""
     what = "observer guesses" if kind == "observer" else "demos to score"
     return f"no {what}{'' if user is None else f' of {user!r}'} in {path}"
+
+
+def fit_prior(path: Path) -> int:
+    """`--fit-prior`: the population prior refitted, saved, and how it does."""
+    from services.population import POPULATION, fit_prior
+    from services.store import Store
+
+    with Store(path) as store:
+        fitted = fit_prior(store)
+    print(f"{'user':<24} {'guesses':>7}  {'flat prior':>10}  {'population':>10}  (log-loss/answer)")
+    for user, row in fitted["scores"].items():
+        population = row.get("population")
+        told = "-" if population is None else f"{population:.3f}"
+        print(f"{user[:24]:<24} {row['guesses']:>7}  {row['flat']:>10.3f}  {told:>10}")
+    version = fitted["version"]
+    print(
+        f"population prior v{version}: {fitted['users']} users, {fitted['guesses']} guesses; "
+        f"new users start from it"
+        + (
+            f" (back: assist models rollback --user {POPULATION} --kind observer "
+            f"--version {version - 1})"
+            if version > 1
+            else ""
+        )
+    )
+    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -84,6 +119,11 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         path = existing_path(args.db)
+        if args.fit_prior:
+            if args.kind != "observer":
+                print("assist eval: --fit-prior is for --kind observer", file=sys.stderr)
+                return 2
+            return fit_prior(path)
     except StoreError as exc:
         print(f"assist eval: {exc}", file=sys.stderr)
         return 1

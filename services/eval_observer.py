@@ -10,8 +10,10 @@ import numpy as np
 from learners.intent.evaluation import BINS, calibration_bins, error_of_bins, guess_scores
 from learners.legibility.committee import Committee, padded, replay_guesses
 from learners.legibility.observer_belief import answer_observations, lineage, user_seed
+from learners.legibility.population import committee_from
 from protocols.messages import OBSERVER
 from services.eval_common import EvalOptions, chosen_models, compare, recommendation_of, split_of
+from services.population import prior_params
 from services.store import Store
 
 
@@ -29,11 +31,17 @@ def evaluate_observer(store: Store, user: str, options: EvalOptions, progress=No
         first = len(guesses) - max(1, round(fraction * len(guesses)))
         held = guesses[first:]
         chosen = [m for m in chosen if made_at.get(m["version"], -1) < first]
+
+    def start(version: dict | None) -> Committee:
+        """The prior a version's lineage began from (a population prior's, or flat)."""
+        began = None if version is None else version["params"].get("prior_version")
+        return committee_from(prior_params(store, began), user_seed(user))
+
     beliefs = {  # each version's belief: its lineage's guesses replayed in order
-        f"v{m['version']}": replay_guesses(user, guesses, lineage(parents, m["version"]))
+        f"v{m['version']}": replay_guesses(user, guesses, lineage(parents, m["version"]), start(m))
         for m in chosen
     }
-    prior = Committee.from_prior(user_seed(user))
+    prior = start(next((m for m in models if m["current"]), None))  # where the user began
     rows, bins = [], {}
     offset = len(guesses) - len(held)
     if progress is not None and offset:  # the guesses before those held out: not scored, done

@@ -50,10 +50,9 @@ import zenoh
 
 from learners.base.geometry import quat_to_matrix
 from learners.base.scene import Scene
-from learners.legibility.committee import Committee, replay_guesses
 from learners.legibility.cue_bank import BANK, bank_features
 from learners.legibility.observer import Layout, layout_of
-from learners.legibility.observer_belief import PARTICLES, lineage, user_seed
+from learners.legibility.observer_belief import PARTICLES, user_seed
 from learners.legibility.playback import JointMotion, end_rotation, hand_rotations, reach, track
 from learners.legibility.queries import Query, QuerySession, build_pool, press_features
 from learners.motion.sdf import geometry_field
@@ -66,8 +65,9 @@ from protocols.messages import (
     OBSERVER,
 )
 from protocols.schema import ProtocolError
+from services.population import user_belief
 from services.snippet_player import SnippetPlayer
-from services.store import Store, StoreError
+from services.store import Store
 from services.store_worker import StoreWorker, serve_until_stopped
 
 log = logging.getLogger("assist.legibility")
@@ -139,6 +139,7 @@ class Guessing:
     sure: float
     version: int | None  # the observer model version the belief is at
     press: bool = False  # press when sure: whole motions, answered with the time
+    prior_version: int | None = None  # the population prior the user's lineage began from
     player: SnippetPlayer | None = None  # the robot playing the snippets, if asked
     shown: int | None = None
     active_at: float = field(default_factory=time.monotonic)
@@ -175,25 +176,14 @@ class LegibilityService(StoreWorker):
 
     # --- sessions --------------------------------------------------------------------------
 
-    def _belief(self, store: Store, user: str) -> tuple[Committee, int | None]:
-        """The user's belief from their stored guesses: those of the current version and of
-        its ancestors (each version names the one it grew from), replayed in order."""
-        if user not in store.users():
-            return Committee.from_prior(user_seed(user)), None
-        try:
-            current = store.model(user, OBSERVER)["version"]
-        except StoreError:
-            return Committee.from_prior(user_seed(user)), None
-        history = store.history(user, OBSERVER)
-        parents = {m["version"]: m["params"].get("parent") for m in history}
-        return replay_guesses(user, store.guesses(user), lineage(parents, current)), current
-
     def _start(self, store: Store, user: str, session: str, payload: bytes) -> bytes:
         request = GUESSING_START.parse(payload)
         if (user, session) in self.sessions:
             raise ProtocolError("wrong_schema", f"guessing session {session!r} is running")
         pool = scene_pool(request["seed"])
-        belief, version = self._belief(store, user)
+        # the user's guesses of the current version and its ancestors replayed in order from
+        # the prior they began from; a new user starts from the current population prior
+        belief, version, prior_version = user_belief(store, user)
         queries = QuerySession(
             pool.pool,
             belief,
@@ -210,6 +200,7 @@ class LegibilityService(StoreWorker):
             request["sure"],
             version,
             request["press"],
+            prior_version,
         )
         if request["play"]:
             running.player = SnippetPlayer(
@@ -293,6 +284,7 @@ class LegibilityService(StoreWorker):
             "threshold": float(mean.threshold),
             "members": belief.model_weights,  # each model family's posterior probability
             "parent": running.version,  # the belief is the parent's and this guess
+            "prior_version": running.prior_version,  # None: the flat prior
             "seed": user_seed(user),
             "particles": PARTICLES,
             "rule": running.queries.rule,

@@ -167,7 +167,10 @@ class Store:
         )
 
     def users(self) -> list[str]:
-        return [row["name"] for row in self.db["users"].rows_where(order_by="name")]
+        """The participants: not the store's own entries under a name no participant can
+        have (`@population`, services/population.py)."""
+        rows = self.db["users"].rows_where("name NOT LIKE '@%'", order_by="name")
+        return [row["name"] for row in rows]
 
     def _known(self, user: str) -> None:
         if not self.db["users"].count_where("name = ?", [user]):
@@ -452,10 +455,10 @@ class Store:
 
     def add_guess(self, guess: dict, params: dict, metrics: dict) -> int:
         """A guess and the observer model version it made, in one transaction; returns the
-        version. `guess`: user, session, query_index, query (dict), features (G x 3 at the
-        stop; n x G x 3 for a press when sure: the checkpoints before it, then the press),
-        answer (a goal index, or the number of goals for "not sure"), confidence and
-        pressed_at (None for a guess at the robot's stop)."""
+        version. `guess`: user, session, query_index, query (dict), features (G x C at the
+        stop, C the cue bank's; n x G x C for a press when sure: the checkpoints before it,
+        then the press), answer (a goal index, or the number of goals for "not sure"),
+        confidence and pressed_at (None for a guess at the robot's stop)."""
         features = np.asarray(guess["features"], dtype=float)
         if not np.all(np.isfinite(features)) or not math.isfinite(guess["confidence"]):
             raise StoreError("a guess's features and confidence must be finite")

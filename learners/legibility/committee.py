@@ -153,11 +153,17 @@ def padded(features: np.ndarray, width: int = len(BANK)) -> np.ndarray:
     return np.concatenate([features, np.zeros((*features.shape[:-1], missing))], axis=-1)
 
 
-def replay_guesses(user: str, guesses: Iterable[Mapping], versions: Collection[int]) -> Committee:
-    """The user's committee from the prior after their guesses (dicts with model_version,
-    features, answer) that `versions` made, in order: the legibility service's belief and
-    offline evaluation's are rebuilt the same way."""
-    committee = Committee.from_prior(user_seed(user))
+def replay_guesses(
+    user: str,
+    guesses: Iterable[Mapping],
+    versions: Collection[int],
+    start: Committee | None = None,
+) -> Committee:
+    """The user's committee after their guesses (dicts with model_version, features,
+    answer) that `versions` made, in order, from `start` (the prior the lineage began
+    from: by default the flat one, learners/legibility/population.py `committee_from`):
+    the legibility service's belief and offline evaluation's are rebuilt the same way."""
+    committee = Committee.from_prior(user_seed(user)) if start is None else start
     for guess in guesses:
         if guess["model_version"] in versions:
             committee.update(answer_observations(padded(guess["features"]), guess["answer"]))

@@ -47,8 +47,9 @@ def test_the_gap_closed_and_active_minus_random_are_read_off_the_losses():
 
 
 def test_a_population_prior_leaves_the_user_out_and_keeps_a_share_of_the_flat_prior():
-    from bench.legibility_outside import FLAT_SHARE, OutsideConfig, population_jobs
+    from bench.legibility_outside import OutsideConfig, population_jobs
     from learners.legibility.observer_belief import PARTICLES
+    from learners.legibility.population import FLAT_SHARE
 
     config = OutsideConfig(per_family=1, model="bank")
     rows = []
@@ -64,3 +65,24 @@ def test_a_population_prior_leaves_the_user_out_and_keeps_a_share_of_the_flat_pr
         assert 100.0 + k not in betas and betas <= {100.0 + j for j in range(7)}
         assert len(prior.beta) == PARTICLES and prior.weights.shape == (PARTICLES, 8)
         assert np.allclose(prior.weights.sum(axis=1), 1.0)
+
+
+@pytest.mark.slow
+def test_for_observers_outside_the_models_family_active_choice_is_not_worse_than_random():
+    """Small and seeded: two observers of each of three families the learner was not built
+    around, ten queries each, from the flat prior. Active queries by the learner's rule
+    predict the held-out motions at least as well as random ones, on average."""
+    from bench.legibility_outside import OutsideConfig, observer_job, observer_of
+
+    config = OutsideConfig(per_family=2, queries=10, scenes=2, model="committee", rule="epig")
+    rows = [
+        observer_job((family, index, config))
+        for family in ("pointing", "grasp_fit", "nearness")
+        for index in range(2)
+    ]
+    assert all(observer_of(r["family"], 0, config).family == r["family"] for r in rows)
+    active = np.mean([r["active"][10] for r in rows])
+    random = np.mean([r["random"][10] for r in rows])
+    prior = np.mean([r["active"][0] for r in rows])
+    assert active < prior and random < prior  # both learn
+    assert active <= random, (active, random)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from clients.guesser import GuessingClient, run_simulated_guesser
+from learners.legibility.cue_bank import BANK
 from protocols import keys
 from protocols.messages import (
     GUESS,
@@ -49,6 +50,10 @@ def test_a_guessing_session_is_stored_and_the_next_one_resumes_from_it(zsession)
     current = query(zsession, keys.observer_model_key("gwen", "current"), b"", MODEL)
     assert current["kind"] == "observer" and current["version"] == 6 and current["current"]
     assert math.isclose(sum(current["params"]["weights"]), 1.0)
+    assert current["params"]["cues"] == list(BANK) and len(current["params"]["weights"]) == 8
+    assert set(current["params"]["members"]) == {"cues", "bank"}
+    assert math.isclose(sum(current["params"]["members"].values()), 1.0)
+    assert current["params"]["prior_version"] is None  # no population prior was fitted
     second = GuessingClient(zsession, "gwen", "g2").start(seed=0, queries=2, play=False)
     assert second["model_version"] == 6
     reply = GuessingClient(zsession, "gwen", "g2").guess(second["snippet"]["query"], goal=0)
