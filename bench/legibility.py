@@ -55,6 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bench.legibility_generation import POSTERIOR_SAMPLE, interval, prior_mean
 from bench.legibility_outside import (
     MODELS,
     PRIORS,
@@ -106,6 +107,7 @@ class LegibilityConfig:
     outside_model: str = "committee"  # what the learner reads there (the service's: both)
     outside_prior: str = "population"  # where each starts: the others' posteriors, or flat
     outside_rule: str = RULE  # what active queries there are most informative about
+    outside_generation: int = 6  # of those per family, whose learned legible motion is made
 
 
 def cosine(a: np.ndarray, b: np.ndarray) -> float:
@@ -179,17 +181,21 @@ def _observer_job(args) -> dict:
         if name in ("active", "random", "misspecified"):
             out[name]["heldout_logloss_gap"] = _heldout_gap(observer, layout, session.belief, held)
         if name == "active":
-            learned = session.belief.mean()
+            learned = session.belief.sample(POSTERIOR_SAMPLE)
+            prior = prior_mean(Committee.from_prior(seed))
     if model.weights[1:].sum() >= CUE_HEAVY:
-        out["generation"] = _generation(model, scene_seed, layout, fields, learned)
+        out["generation"] = _generation(model, scene_seed, layout, fields, learned, prior)
     return out
 
 
-def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Theta) -> dict:
-    """Each goal's three motions, as the arm plays them: tracked (`track`), and the two
-    legible ones then optimised on the joints (learners/legibility/legible_joints.py); scored on the
-    hand motion the joints give, their clearance on the arm's collision spheres, and the
-    trust region on the motion made and on the one played."""
+def _generation(
+    observer, scene_seed: int, layout: Layout, fields, learned: Theta, prior: Theta
+) -> dict:
+    """Each goal's four motions, as the arm plays them: tracked (`track`), and the three
+    legible ones (position-only, for the prior's mean, for the learned posterior averaged
+    over its sample) then optimised on the joints (learners/legibility/legible_joints.py);
+    scored on the hand motion the joints give, their clearance on the arm's collision
+    spheres, and the trust region on the motion made and on the one played."""
     settings = ChompSettings()
     scene, start_joints = scene_of(scene_seed)
     robot = panda_model()
@@ -197,6 +203,7 @@ def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Thet
     rows = []
     for goal in range(len(layout.goals)):
         learned_motion = generate(layout, goal, learned, fields[goal])
+        prior_motion = generate(layout, goal, prior, fields[goal])
         position_motion = generate(layout, goal, POSITION_ONLY, fields[goal], cues=False)
         end = end_rotation(scene, goal)
         tracked = {
@@ -206,13 +213,18 @@ def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Thet
             for name, snippet in (
                 ("predictable", predictable(layout, goal)),
                 ("position_only", position_motion.snippet),
+                ("prior_legible", prior_motion.snippet),
                 ("learned", learned_motion.snippet),
             )
         }
         # the legible ones then optimised on the joints, for the model each was made for
         on_arm = {
             name: on_joints(robot, layout, goal, theta, fields[goal], tracked[name])
-            for name, theta in (("position_only", POSITION_ONLY), ("learned", learned))
+            for name, theta in (
+                ("position_only", POSITION_ONLY),
+                ("prior_legible", prior),
+                ("learned", learned),
+            )
         }
         played = {"predictable": tracked["predictable"], **on_arm}
         motions = {name: p.snippet for name, p in played.items()}
@@ -238,11 +250,14 @@ def _generation(observer, scene_seed: int, layout: Layout, fields, learned: Thet
                 "curves": {n: c.tolist() for n, c in curves.items()},
                 "cost_ratio": max(
                     learned_motion.cost_ratio,
+                    prior_motion.cost_ratio,
                     position_motion.cost_ratio,
                     *(m.cost_ratio for m in on_arm.values()),
                 ),
                 "joint_gain": on_arm["learned"].legibility - on_arm["learned"].started_from,
-                "collision_free": min(learned_motion.clearance, position_motion.clearance)
+                "collision_free": min(
+                    learned_motion.clearance, prior_motion.clearance, position_motion.clearance
+                )
                 >= settings.margin,
                 "arm_collision_free": min(p.clearance for p in played.values()) >= settings.margin,
                 "tracking_error": max(p.tracking_error for p in tracked.values()),
@@ -318,11 +333,24 @@ def summarize(rows: list[dict], config: LegibilityConfig, select_ms: float, serv
     counts = {n: _queries(rows, n, q) for n in ("active", "random", "congruent")}
     active_q, random_q = (float(np.median(counts[n])) for n in ("active", "random"))
     generated = [m for r in rows if "generation" in r for m in r["generation"]["motions"]]
-    kinds = ("predictable", "position_only", "learned")
+    kinds = ("predictable", "position_only", "prior_legible", "learned")
     generation: dict = {"observers": sum("generation" in r for r in rows), "motions": 0}
     if generated:  # none when no observer reads the hand's cues for half its weight
+        gains = np.array(
+            [
+                np.mean([m["p_correct_at_0_4"][k] for m in r["generation"]["motions"]])
+                for r in rows
+                if "generation" in r
+                for k in ("learned", "prior_legible")
+            ]
+        ).reshape(-1, 2)
+        gains = gains[:, 0] - gains[:, 1]  # per observer, learned minus prior-legible
+        low, high = interval(gains, config.seed)
         generation.update(
             motions=len(generated),
+            learned_minus_prior_legible_at_0_4=float(gains.mean()),
+            learned_minus_prior_legible_at_0_4_ci_low=low,
+            learned_minus_prior_legible_at_0_4_ci_high=high,
             p_correct_at_0_4={
                 n: float(np.mean([m["p_correct_at_0_4"][n] for m in generated])) for n in kinds
             },
@@ -404,6 +432,7 @@ def run(config: LegibilityConfig, progress=None) -> dict:
         config.outside_model,
         config.outside_prior,
         config.outside_rule,
+        config.outside_generation,
     )
     rows, outside_rows = [], []
     with ProcessPoolExecutor(
@@ -450,6 +479,7 @@ def plot(figures: dict, path: str) -> None:
     for name, label in (
         ("predictable", "predictable"),
         ("position_only", "legible, position-only model"),
+        ("prior_legible", "legible, the prior's mean"),
         ("learned", "legible, learned model"),
     ):
         if name in p:
@@ -522,6 +552,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"answers over the pool (epig; {defaults.outside_rule} by default, the service's)",
     )
     parser.add_argument(
+        "--outside-generation",
+        type=integer(0),
+        default=defaults.outside_generation,
+        help="of those observers, how many per family get legible motion made for what was "
+        f"learned of them, against motion made for the prior ({defaults.outside_generation}; "
+        "about half a minute each)",
+    )
+    parser.add_argument(
         "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
     )
     parser.add_argument(
@@ -541,6 +579,7 @@ def main(options: argparse.Namespace) -> dict:
         options.outside_model,
         options.outside_prior,
         options.outside_rule,
+        options.outside_generation,
     )
     print(
         f"assist bench legibility: {config.observers} simulated observers, "
@@ -574,7 +613,11 @@ def report(figures: dict) -> list[str]:
         g = generation["p_correct_at_0_4"]
         lines += [
             f"P(correct) at 40%: predictable {g['predictable']:.3f}, position-only "
-            f"{g['position_only']:.3f}, learned {g['learned']:.3f}",
+            f"{g['position_only']:.3f}, prior-legible {g['prior_legible']:.3f}, learned "
+            f"{g['learned']:.3f} (learned - prior-legible "
+            f"{generation['learned_minus_prior_legible_at_0_4']:+.3f} "
+            f"[{generation['learned_minus_prior_legible_at_0_4_ci_low']:+.3f}, "
+            f"{generation['learned_minus_prior_legible_at_0_4_ci_high']:+.3f}])",
             "right for good from (fraction of the motion): "
             + ", ".join(f"{n} {v:.2f}" for n, v in generation["time_to_correct"].items()),
             f"max C/C* {generation['max_cost_ratio']:.3f}, collision-free "

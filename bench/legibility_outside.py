@@ -23,6 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bench.legibility_generation import generation_figures, generation_of, interval, prior_mean
 from bench.legibility_pools import pools_of
 from learners.legibility.committee import MEMBERS, Committee
 from learners.legibility.cue_bank import BANK
@@ -41,7 +42,6 @@ MODELS = {  # what the learner reads: the three cues, the bank, or both, weighed
 }
 PRIORS = ("flat", "population")
 HELD_OUT = 1 / 3  # of the scene's motions
-BOOTSTRAP = 2000
 
 
 @dataclass(frozen=True)
@@ -53,6 +53,7 @@ class OutsideConfig:
     model: str = "cues"  # what the learner reads: the three cues, the bank of BANK, or both
     prior: str = "flat"  # where a user starts: the flat prior, or the other users' posteriors
     rule: str = "mi"  # what active queries are most informative about (queries.RULES)
+    generation: int = 6  # observers per family whose learned legible motion is made (0: none)
 
 
 def motion_of(query) -> tuple:
@@ -98,7 +99,8 @@ def observer_job(args) -> dict:
     member's active posterior, for the other users' population prior."""
     family, index, config, *given = args
     observer = observer_of(family, index, config)
-    layout, _, paths = pools_of(config.seed * 1000 + index % config.scenes)
+    scene_seed = config.seed * 1000 + index % config.scenes
+    layout, _, paths = pools_of(scene_seed)
     members = MODELS[config.model]
     seed = config.seed * 100_000 + (FAMILIES + KINDS).index(family) * 1000 + index
     asked, held = split(build_pool(layout, paths), np.random.default_rng([seed, 21]))
@@ -112,6 +114,7 @@ def observer_job(args) -> dict:
             start = Committee(
                 {n: ObserverBelief(given[0][n], seed + k) for k, n in enumerate(members)}
             )
+        prior = prior_mean(start)
         session = QuerySession(asked, start, active, seed, rule=config.rule)
         rng = np.random.default_rng([seed, 11])  # the same answer noise in both
         losses = {0: log_loss(session.belief, held_features, truth)}
@@ -125,14 +128,10 @@ def observer_job(args) -> dict:
         if active:
             out["posterior"] = posterior_rows(session.belief, seed)
             out["members"] = session.belief.model_weights
+            reported = bool(given) == (config.prior == "population")  # the section's pass
+            if reported and index < config.generation:
+                out["generation"] = generation_of(observer, scene_seed, prior, session.belief)
     return out
-
-
-def _interval(differences: np.ndarray, seed: int) -> tuple[float, float]:
-    rng = np.random.default_rng(seed)
-    means = differences[rng.integers(len(differences), size=(BOOTSTRAP, len(differences)))]
-    low, high = np.percentile(means.mean(axis=1), [2.5, 97.5])
-    return float(low), float(high)
 
 
 def figures_of(rows: list[dict], queries: int, seed: int = 0) -> dict:
@@ -150,11 +149,14 @@ def figures_of(rows: list[dict], queries: int, seed: int = 0) -> dict:
         },
         f"gap_closed_at_{last}": float((prior - learned) / max(prior - own, 1e-12)),
     }
+    made = generation_figures([r["generation"] for r in rows if "generation" in r], seed)
+    out.update({k: v for k, v in made.items() if k not in ("observers", "motions")})
+    out["generation"] = {"observers": made["observers"], "motions": made["motions"]}
     for n in (20, 30):
         if n > queries:
             continue
         differences = np.array([r["active"][n] - r["random"][n] for r in rows])
-        low, high = _interval(differences, seed)
+        low, high = interval(differences, seed)
         out[f"active_minus_random_at_{n}"] = float(differences.mean())
         out[f"active_minus_random_at_{n}_ci_low"] = low
         out[f"active_minus_random_at_{n}_ci_high"] = high
@@ -172,6 +174,7 @@ def summarize(rows: list[dict], config: OutsideConfig) -> dict:
             "seed": config.seed,
             "model": config.model,
             "rule": config.rule,
+            "generation_per_family": config.generation,
             "prior": config.prior,
             "held_out": "a third of each scene's motions, every stop of each",
         },
@@ -223,6 +226,26 @@ def report(outside: dict) -> list[str]:
                 f"  active - random at {n}: {outside[key]:+.3f} "
                 f"[{outside[key + '_ci_low']:+.3f}, {outside[key + '_ci_high']:+.3f}]"
             )
+    if "learned_minus_prior_legible_at_0_4_all" in outside:
+        p = outside["p_correct_at_0_4"]
+        lines.append(
+            f"  legible motion, P(correct) at 40%: predictable {p['predictable']:.2f}, "
+            f"prior-legible {p['prior_legible']:.2f}, learned {p['learned']:.2f} "
+            f"({outside['generation']['observers']} observers)"
+        )
+        if "learned_minus_prior_legible_at_0_4" in outside:
+            lines.append(
+                f"  learned - prior-legible where that reads below 0.8 "
+                f"({outside['observers_reading_prior_legible_below_0_8']} observers): "
+                f"{outside['learned_minus_prior_legible_at_0_4']:+.3f} "
+                f"[{outside['learned_minus_prior_legible_at_0_4_ci_low']:+.3f}, "
+                f"{outside['learned_minus_prior_legible_at_0_4_ci_high']:+.3f}]; the learner "
+                f"expected {outside['expected_gain_at_0_4']:+.3f} over all"
+            )
+        lines.append(
+            f"  max C/C* {outside['max_cost_ratio']:.3f}, arm collision-free "
+            f"{outside['collision_free_rate']:.2f}"
+        )
     for family, f in outside["families"].items():
         lines.append(
             f"  {family:<17} gap closed {f.get('gap_closed_at_30', float('nan')):.2f}, "

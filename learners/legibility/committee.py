@@ -116,6 +116,26 @@ class Committee:
             probabilities.append(answer_probabilities(self._read(name, features), drawn))
         return weights, np.concatenate(probabilities)
 
+    def sample(self, count: int) -> Theta:
+        """`count` particles of the whole cloud drawn by weight (`systematic`), each member's
+        weights widened to the widest member's cues (the others at 0): a posterior for
+        legible motion to average over (learners/legibility/legible.py)."""
+        width = max(self.widths.values())
+        shares = self.model_weights
+        names = list(self.beliefs)
+        cloud = np.concatenate([shares[n] * self.beliefs[n].weights for n in names])
+        pick = systematic(cloud, count)
+        weights, beta, threshold = [], [], []
+        offset = 0
+        for name in names:
+            theta = self.beliefs[name].particles
+            rows = pick[(pick >= offset) & (pick < offset + len(theta.beta))] - offset
+            offset += len(theta.beta)
+            weights.append(padded(theta.weights[rows], width))
+            beta.append(theta.beta[rows])
+            threshold.append(theta.threshold[rows])
+        return Theta(np.vstack(weights), np.concatenate(beta), np.concatenate(threshold))
+
     def spread(self) -> float:
         """The largest posterior standard deviation of a cue weight over the mixture (a
         narrower member's other weights at 0): how unsure the committee still is."""

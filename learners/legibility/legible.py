@@ -44,7 +44,6 @@ from learners.legibility.observer import (
     Layout,
     Snippet,
     Theta,
-    legibility,
 )
 from learners.legibility.queries import snippet_for
 from learners.motion.sdf import BoxField
@@ -134,16 +133,32 @@ def _model_features(layout: Layout, theta: Theta, times, x, approach, aperture):
 
 
 def _p_goal(features, theta: Theta, goal: int):
+    """P(the observer answers `goal`) at every sample: (K,) for one theta, (M, K) for a
+    batch of M (a posterior's particles)."""
     weights = torch.as_tensor(np.asarray(theta.weights, dtype=float))
-    logits = float(theta.beta) * features @ weights
-    belief = torch.softmax(logits, dim=1)[:, goal]
-    unsure = torch.sigmoid(SHARPNESS * (float(theta.threshold) - belief))
-    return (1.0 - LAPSE) * belief * (1.0 - unsure) + LAPSE / (logits.shape[1] + 1)
+    beta = torch.as_tensor(np.asarray(theta.beta, dtype=float))
+    threshold = torch.as_tensor(np.asarray(theta.threshold, dtype=float))
+    if weights.ndim == 2:  # (M, C): (M, K, G) logits
+        logits = beta[:, None, None] * torch.einsum("kgc,mc->mkg", features, weights)
+        threshold = threshold[:, None]
+    else:
+        logits = beta * features @ weights
+    belief = torch.softmax(logits, dim=-1)[..., goal]
+    unsure = torch.sigmoid(SHARPNESS * (threshold - belief))
+    return (1.0 - LAPSE) * belief * (1.0 - unsure) + LAPSE / (logits.shape[-1] + 1)
 
 
 def _legibility(p_true, times):
+    """Eq. 9 over the last axis: one legibility, or one per particle."""
     weight = times[-1] - times
-    return torch.trapezoid(p_true * weight, times) / torch.trapezoid(weight, times)
+    return torch.trapezoid(p_true * weight, times, dim=-1) / torch.trapezoid(weight, times)
+
+
+def expected_legibility(p_true, times):
+    """Legibility under the model: for a batch (particles drawn from a posterior, equally
+    weighted), its mean over them, the posterior's expectation."""
+    value = _legibility(p_true, times)
+    return value if value.ndim == 0 else value.mean()
 
 
 def _approach(tilt):
@@ -158,6 +173,11 @@ def _cost(x, tilt, aperture):
     turn = n * torch.sum((tilt[1:] - tilt[:-1]) ** 2) * TILT_COST
     opening = n * torch.sum((aperture[1:] - aperture[:-1]) ** 2) * APERTURE_COST
     return path + turn + opening
+
+
+def tilt_of(approach: torch.Tensor) -> torch.Tensor:
+    """The approach axes' horizontal tilt t (the axis ~ down + t)."""
+    return approach[:, :2] / (-approach[:, 2:]).clamp_min(1e-6)
 
 
 def _box_distance(field: BoxField, points):
@@ -284,7 +304,7 @@ def _optimise(
         features = _model_features(layout, theta, times, x, approach, aperture)
         p_true = _p_goal(features, theta, goal)
         near = torch.relu(CLEARANCE - _box_distance(field, x[1:-1]))
-        return -_legibility(p_true, times) + PENALTY * torch.sum(near**2)
+        return -expected_legibility(p_true, times) + PENALTY * torch.sum(near**2)
 
     dx, tilt, dw = project(dx, tilt, dw)
     current = float(loss(dx, tilt, dw))
@@ -322,8 +342,8 @@ def _optimise(
         cost_ratio = 1.0 + float(_cost(*full(dx, tilt, dw))) / best_cost
         clearance = float(_box_distance(field, x[1:-1]).min())
         features = _model_features(layout, theta, times, x, approach, aperture)
-        p_true = _p_goal(features, theta, goal).numpy()
-    return Motion(snippet, cost_ratio, clearance, legibility(base.times, p_true))
+        value = float(expected_legibility(_p_goal(features, theta, goal), times))
+    return Motion(snippet, cost_ratio, clearance, value)
 
 
 # the observer a robot assumes with no model of this user: the path alone (HRI 2013)

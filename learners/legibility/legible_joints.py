@@ -35,12 +35,13 @@ from learners.legibility.legible import (
     TOLERANCE,
     _box_distance,
     _cost,
-    _legibility,
     _model_features,
     _p_goal,
     _smoothness_inverse,
+    expected_legibility,
+    tilt_of,
 )
-from learners.legibility.observer import Layout, Snippet, Theta, legibility
+from learners.legibility.observer import Layout, Snippet, Theta
 from learners.legibility.playback import JointMotion
 from learners.motion.chomp import RobotModel
 from learners.motion.sdf import BoxField
@@ -60,11 +61,6 @@ class JointLegible:
     cost_ratio: float  # C / C* of that hand motion
     legibility: float  # under the model it was made for
     started_from: float  # the tracked motion's legibility, before this stage
-
-
-def _tilt(approach: torch.Tensor) -> torch.Tensor:
-    """The approach axes' horizontal tilt (learners/legibility/legible.py's t: axis ~ down + t)."""
-    return approach[:, :2] / (-approach[:, 2:]).clamp_min(1e-6)
 
 
 def on_joints(
@@ -111,11 +107,11 @@ def on_joints(
         """(the objective to lower, the trust region's cost C, legibility)."""
         _, frames, x, approach = motion(inner)
         features = _model_features(layout, theta, times, x, approach, aperture)
-        legible = _legibility(_p_goal(features, theta, goal), times)
+        legible = expected_legibility(_p_goal(features, theta, goal), times)
         arm, grasp_point = clearance(frames, x)
         near = torch.relu(CLEARANCE - arm[:-1]).square().sum()  # the last sample is held
         near = near + torch.relu(CLEARANCE - grasp_point).square().sum()
-        return -legible + PENALTY * near, _cost(x, _tilt(approach), aperture), legible
+        return -legible + PENALTY * near, _cost(x, tilt_of(approach), aperture), legible
 
     inner = q_all[1:-1].clone()
     current, cost, start_legibility = (float(v) for v in scores(inner))
@@ -153,7 +149,7 @@ def on_joints(
     with torch.no_grad():
         q, frames, x, approach = motion(inner)
         features = _model_features(layout, theta, times, x, approach, aperture)
-        p_true = _p_goal(features, theta, goal).numpy()
+        value = float(expected_legibility(_p_goal(features, theta, goal), times))
         shown = Snippet(tracked.snippet.times, x.numpy(), approach.numpy(), aperture.numpy())
         nearest = min(float(c.min()) for c in clearance(frames, x))
     return JointLegible(
@@ -161,6 +157,6 @@ def on_joints(
         shown,
         nearest,
         cost / best_cost,
-        legibility(tracked.snippet.times, p_true),
+        value,
         start_legibility,
     )

@@ -32,6 +32,7 @@ def test_a_short_legibility_bench_reports_every_figure(tmp_path):
         outside_model="committee",
         outside_prior="population",
         outside_rule="epig",
+        outside_generation=0,
         plot=str(tmp_path / "legibility.png"),
         no_progress=True,
     )

@@ -86,3 +86,32 @@ def test_for_observers_outside_the_models_family_active_choice_is_not_worse_than
     prior = np.mean([r["active"][0] for r in rows])
     assert active < prior and random < prior  # both learn
     assert active <= random, (active, random)
+
+
+def _goal(learned: float, prior: float, expected_gain: float = 0.1) -> dict:
+    return {
+        "p_correct_at_0_4": {"predictable": 0.2, "prior_legible": prior, "learned": learned},
+        "expected_at_0_4": {"prior_legible": 0.5, "learned": 0.5 + expected_gain},
+        "cost_ratio": 1.2,
+        "collision_free": True,
+        "grasp_point_clear": True,
+    }
+
+
+def test_the_generation_figure_pools_the_observers_whom_the_prior_motion_leaves_unsure():
+    from bench.legibility_generation import generation_figures
+
+    rows = [
+        [_goal(0.9, 0.6), _goal(0.7, 0.6)],  # reads the prior's motion at 0.6: counted, +0.2
+        [_goal(0.95, 0.9)],  # at 0.9: left out of the pooled figure, in the one over all
+        [_goal(0.5, 0.7)],  # at 0.7: counted, -0.2
+    ]
+    out = generation_figures(rows)
+    assert out["observers"] == 3 and out["motions"] == 4
+    assert out["observers_reading_prior_legible_below_0_8"] == 2
+    assert out["learned_minus_prior_legible_at_0_4"] == pytest.approx(0.0)
+    assert out["learned_minus_prior_legible_at_0_4_all"] == pytest.approx((0.2 + 0.05 - 0.2) / 3)
+    assert out["learned_minus_prior_legible_at_0_4_ci_low"] <= 0.0
+    assert out["expected_gain_at_0_4"] == pytest.approx(0.1)
+    assert out["max_cost_ratio"] == 1.2 and out["collision_free_rate"] == 1.0
+    assert generation_figures([]) == {"observers": 0, "motions": 0}

@@ -180,3 +180,42 @@ def test_legibility_on_the_joints_keeps_the_trust_region_the_ends_and_the_limits
     np.testing.assert_allclose(
         frames[:, robot.tool_link, :3, 3], restored.snippet.positions, atol=1e-12
     )
+
+
+def test_a_posterior_batch_scores_each_particle_and_legibility_averages_over_them():
+    base = predictable(LAYOUT, 0)
+    snippet = snippet_for(LAYOUT, base.times, base.positions, 0, 0)
+    features = legible._features(
+        LAYOUT,
+        torch.as_tensor(snippet.positions),
+        torch.as_tensor(snippet.approach),
+        torch.as_tensor(snippet.aperture),
+    )
+    other = Theta(np.array([0.8, 0.1, 0.1]), np.array(5.0), np.array(0.3))
+    batch = Theta(
+        np.stack([CUE_READER.weights, other.weights]),
+        np.array([CUE_READER.beta, other.beta]),
+        np.array([CUE_READER.threshold, other.threshold]),
+    )
+    p = legible._p_goal(features, batch, 0)
+    assert p.shape == (2, len(base.times))
+    for row, theta in enumerate((CUE_READER, other)):
+        np.testing.assert_allclose(p[row].numpy(), legible._p_goal(features, theta, 0).numpy())
+    times = torch.as_tensor(base.times)
+    each = [
+        float(legible._legibility(legible._p_goal(features, t, 0), times))
+        for t in (CUE_READER, other)
+    ]
+    assert float(legible.expected_legibility(p, times)) == pytest.approx(np.mean(each))
+
+
+def test_motion_for_a_posterior_of_one_observers_copies_is_that_observers(motions):
+    goal, field, made = motions
+    copies = Theta(
+        np.tile(CUE_READER.weights, (4, 1)),
+        np.full(4, CUE_READER.beta),
+        np.full(4, CUE_READER.threshold),
+    )
+    for_batch = generate(LAYOUT, goal, copies, field)
+    np.testing.assert_allclose(for_batch.snippet.positions, made.snippet.positions, atol=1e-9)
+    assert for_batch.legibility == pytest.approx(made.legibility)
