@@ -55,7 +55,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bench.legibility_generation import POSTERIOR_SAMPLE, interval, prior_mean
+from bench.legibility_generation import interval, prior_mean
 from bench.legibility_outside import (
     MODELS,
     PRIORS,
@@ -72,7 +72,7 @@ from bench.legibility_pools import pools_of, scene_of
 from cli.args import integer
 from cli.progress import progress_bar
 from learners.base.geometry import quat_to_matrix
-from learners.legibility.committee import MEMBERS, Committee, padded
+from learners.legibility.committee import MEMBERS, POSTERIOR_SAMPLE, Committee, padded
 from learners.legibility.legible import POSITION_ONLY, generate, predictable
 from learners.legibility.legible_joints import on_joints
 from learners.legibility.observer import (

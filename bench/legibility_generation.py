@@ -25,7 +25,7 @@ import numpy as np
 
 from bench.legibility_pools import pools_of, scene_of
 from learners.base.geometry import quat_to_matrix
-from learners.legibility.committee import Committee, padded
+from learners.legibility.committee import POSTERIOR_SAMPLE, Committee, padded
 from learners.legibility.cue_bank import bank_features
 from learners.legibility.legible import generate, predictable
 from learners.legibility.legible_joints import on_joints
@@ -34,7 +34,6 @@ from learners.legibility.playback import end_rotation, hand_rotations, track
 from learners.motion.chomp import ChompSettings
 
 AT = 0.4  # of the motion
-POSTERIOR_SAMPLE = 32  # particles the learned motion is made for
 READS_BELOW = 0.8  # the pooled figure's observers: the prior-legible motion reads below this
 KINDS = ("predictable", "prior_legible", "learned")
 BOOTSTRAP = 2000

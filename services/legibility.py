@@ -50,6 +50,7 @@ import zenoh
 
 from learners.base.geometry import quat_to_matrix
 from learners.base.scene import Scene
+from learners.legibility.committee import POSTERIOR_SAMPLE
 from learners.legibility.cue_bank import BANK, bank_features
 from learners.legibility.observer import Layout, layout_of
 from learners.legibility.observer_belief import PARTICLES, user_seed
@@ -125,6 +126,12 @@ def scene_pool(seed: int) -> ScenePool:
         features = bank_features(layout, shown)[query.stop_index]
         pool.append(dataclasses.replace(query, snippet=shown, features=features))
     return ScenePool(scene, layout, pool, start, played)
+
+
+def posterior_rows(sample) -> list[list[float]]:
+    """A posterior sample (a Theta batch) as rows of weights, beta and threshold."""
+    rows = np.column_stack([sample.weights, sample.beta, sample.threshold])
+    return np.round(rows, 6).tolist()
 
 
 @dataclass
@@ -283,6 +290,7 @@ class LegibilityService(StoreWorker):
             "beta": float(mean.beta),
             "threshold": float(mean.threshold),
             "members": belief.model_weights,  # each model family's posterior probability
+            "sample": posterior_rows(belief.sample(POSTERIOR_SAMPLE)),  # legible motion's
             "parent": running.version,  # the belief is the parent's and this guess
             "prior_version": running.prior_version,  # None: the flat prior
             "seed": user_seed(user),

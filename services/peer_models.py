@@ -82,22 +82,39 @@ class PeerModels:
         key = keys.observer_model_key(user, "current")
         try:
             model = query(self.zenoh, key, b"", MODEL, MODEL_TIMEOUT_S)
-            params = model["params"]
+        except ProtocolError as error:
+            if error.code != "unknown_user":
+                log.warning("user=%s no observer model: %s", user, error)
+            return None, None
+        theta = observer_theta(model["params"])
+        if theta is None:
+            log.warning("user=%s observer model v%s unusable", user, model["version"])
+            return None, None
+        return theta, model["version"]
+
+
+def observer_theta(params: dict) -> Theta | None:
+    """What legible motion is made for, from an observer version's params: its posterior
+    sample (rows of weights, beta, threshold), or its mean where it has none; None for
+    anything else (the wrong number of cues, shapes that disagree, a NaN)."""
+    try:
+        if "sample" in params:  # a posterior sample: legible motion averages over it
+            rows = np.asarray(params["sample"], dtype=float)
+            theta = Theta(rows[:, :-2], rows[:, -2], rows[:, -1])
+        else:
             theta = Theta(
                 np.asarray(params["weights"], dtype=float),
                 np.asarray(params["beta"], dtype=float),
                 np.asarray(params["threshold"], dtype=float),
             )
-        except ProtocolError as error:
-            if error.code != "unknown_user":
-                log.warning("user=%s no observer model: %s", user, error)
-            return None, None
-        except (KeyError, TypeError, ValueError) as error:
-            log.warning("user=%s observer model v%s unusable: %s", user, model["version"], error)
-            return None, None
-        if theta.weights.shape not in ((len(CUES),), (len(BANK),)) or not all(
-            np.all(np.isfinite(a)) for a in (theta.weights, theta.beta, theta.threshold)
-        ):
-            log.warning("user=%s observer model v%s unusable", user, model["version"])
-            return None, None
-        return theta, model["version"]
+    except (KeyError, TypeError, ValueError, IndexError):
+        return None
+    if (
+        theta.weights.ndim not in (1, 2)
+        or theta.weights.shape[-1] not in (len(CUES), len(BANK))
+        or theta.beta.shape != theta.weights.shape[:-1]
+        or theta.threshold.shape != theta.beta.shape
+        or not all(np.all(np.isfinite(a)) for a in (theta.weights, theta.beta, theta.threshold))
+    ):
+        return None
+    return theta

@@ -33,6 +33,7 @@ from learners.legibility.observer_belief import (
 )
 
 MEMBERS = {"cues": len(CUES), "bank": len(BANK)}  # a member's name: the bank's cues it reads
+POSTERIOR_SAMPLE = 32  # particles legible motion is made for (`sample`), averaged over
 
 
 def _logsumexp(values: np.ndarray) -> float:

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from clients.guesser import GuessingClient, run_simulated_guesser
+from learners.legibility.committee import POSTERIOR_SAMPLE
 from learners.legibility.cue_bank import BANK
 from protocols import keys
 from protocols.messages import (
@@ -212,7 +213,9 @@ def test_a_legible_session_gets_the_p_made_for_the_users_observer_model(zsession
     params = sample_user("direct", np.random.default_rng(4))
     spec = EpisodeSpec(params, 1, "aggressive", 3, keep_trace=True)
     served = session.run([spec])[0]
-    theta = Theta(*(np.asarray(model["params"][k]) for k in ("weights", "beta", "threshold")))
+    rows = np.asarray(model["params"]["sample"])  # the posterior sample legible motion is for
+    assert rows.shape == (POSTERIOR_SAMPLE, 8 + 2)
+    theta = Theta(rows[:, :-2], rows[:, -2], rows[:, -1])
     world = open_world(1, "legibility")
     try:
         local = episode(
