@@ -367,3 +367,25 @@ def test_a_store_that_cannot_be_opened_is_a_clear_refusal_to_start(
     assert last.startswith("service=legibility refused to start: ") and last.endswith(reason)
     if failure == "a folder":
         assert str(db) in last
+
+
+def test_a_new_user_starts_from_the_population_prior_fitted_on_the_store(tmp_path):
+    """Two users' guesses, a prior fitted on them (`assist eval --kind observer
+    --fit-prior`); a new user's versions say they began from it, an old one's do not."""
+    from services.population import fit_prior
+    from tests.services.test_population import _guesses
+
+    db = str(tmp_path / "p.db")
+    with Store(db) as store:
+        _guesses(store, "ann", 4, 0)
+        _guesses(store, "bo", 4, 1)
+        assert fit_prior(store)["version"] == 1
+    with served_in_a_thread(legibility.serve, "legibility", db) as (zs, _, _):
+        for user in ("dee", "ann"):
+            client = GuessingClient(zs, user, "g1")
+            started = client.start(seed=0, queries=1, play=False)
+            client.guess(started["snippet"]["query"], goal=0)
+        dee = query(zs, keys.observer_model_key("dee", "current"), b"", MODEL)
+        ann = query(zs, keys.observer_model_key("ann", "current"), b"", MODEL)
+    assert dee["version"] == 1 and dee["params"]["prior_version"] == 1
+    assert ann["version"] == 5 and ann["params"]["prior_version"] is None
