@@ -101,6 +101,8 @@ def summary(model: dict) -> str:
             low = "n<3" if gain["low"] is None else f"{gain['low']:+.3f}"
             parts.append(f"best other {name} {gain['mean']:+.3f} (low {low})")
         return ", ".join(parts)
+    if model["kind"] == OBSERVER and "users" in metrics:  # the population prior
+        return f"population prior of {metrics['users']} users, {metrics['guesses']} guesses"
     if model["kind"] == OBSERVER:
         answered = metrics.get("answered")
         session = metrics.get("session")

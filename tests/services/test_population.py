@@ -131,3 +131,25 @@ def test_assist_eval_fits_the_prior_and_says_how_to_go_back(tmp_path):
         cwd=ROOT,
     )
     assert wrong.returncode == 2 and "--kind observer" in wrong.stderr
+
+
+def test_assist_models_lists_the_prior_and_rolls_it_back(tmp_path):
+    path = tmp_path / "p.db"
+    with _store(path) as store:
+        fit_prior(store)
+        fit_prior(store)
+    models = [sys.executable, "-m", "cli", "models"]
+    listed = subprocess.run(
+        [*models, "list", "--db", str(path)], capture_output=True, text=True, cwd=ROOT
+    )
+    assert "population prior of 3 users, 18 guesses" in listed.stdout, listed.stdout
+    rollback = ["rollback", "--db", str(path), "--user", POPULATION, "--kind", "observer"]
+    back = subprocess.run(
+        [*models, *rollback, "--version", "1"],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
+    assert back.returncode == 0, back.stderr
+    with Store(path) as store:
+        assert current_prior(store)[1] == 1
