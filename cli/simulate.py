@@ -173,7 +173,7 @@ def _guessers(zsession, args: argparse.Namespace) -> int:
     import numpy as np
 
     from clients.guesser import GuessingClient, run_simulated_guesser
-    from learners.legibility.observer_belief import padded
+    from learners.legibility.committee import padded
     from sim.observers import draw_observers
 
     observers = draw_observers(args.guessers, args.seed)

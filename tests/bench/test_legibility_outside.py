@@ -70,11 +70,14 @@ def test_a_population_prior_leaves_the_user_out_and_keeps_a_share_of_the_flat_pr
 @pytest.mark.slow
 def test_for_observers_outside_the_models_family_active_choice_is_not_worse_than_random():
     """Small and seeded: two observers of each of three families the learner was not built
-    around, ten queries each, from the flat prior. Active queries by the learner's rule
+    around, in the first scene (its pool is the other tests'), ten queries each, from the
+    flat prior. Active queries by the learner's rule
     predict the held-out motions at least as well as random ones, on average."""
     from bench.legibility_outside import OutsideConfig, observer_job, observer_of
 
-    config = OutsideConfig(per_family=2, queries=10, scenes=2, model="committee", rule="epig")
+    config = OutsideConfig(
+        per_family=2, queries=10, scenes=1, model="committee", rule="epig", generation=0
+    )
     rows = [
         observer_job((family, index, config))
         for family in ("pointing", "grasp_fit", "nearness")

@@ -4,7 +4,14 @@ import torch
 
 from learners.legibility import legible
 from learners.legibility.legible import EPSILON, POSITION_ONLY, generate, predictable
-from learners.legibility.observer import OPEN, Theta, answer_probabilities, cue_features, layout_of
+from learners.legibility.observer import (
+    OPEN,
+    Theta,
+    answer_probabilities,
+    cue_features,
+    layout_of,
+    legibility,
+)
 from learners.legibility.queries import snippet_for
 from learners.motion.sdf import geometry_field
 from sim.scenes import make_scene
@@ -76,7 +83,7 @@ def test_legible_motion_is_more_legible_and_deterministic(motions):
     goal, field, motion = motions
     base = predictable(LAYOUT, goal)
     p_base = answer_probabilities(cue_features(LAYOUT, base), CUE_READER)[0][:, goal]
-    assert motion.legibility > legible.legibility(base.times, p_base) + 0.1
+    assert motion.legibility > legibility(base.times, p_base) + 0.1
     again = generate(LAYOUT, goal, CUE_READER, field)
     np.testing.assert_array_equal(again.snippet.positions, motion.snippet.positions)
     np.testing.assert_array_equal(again.snippet.aperture, motion.snippet.aperture)
