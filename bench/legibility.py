@@ -557,7 +557,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=defaults.outside_generation,
         help="of those observers, how many per family get legible motion made for what was "
         f"learned of them, against motion made for the prior ({defaults.outside_generation}; "
-        "about half a minute each)",
+        "seconds each)",
     )
     parser.add_argument(
         "--workers", type=integer(1), default=defaults.workers, help="processes (2)"
