@@ -95,7 +95,7 @@ class ServiceNode:
         total = self.counters[f"refused.{error.code}"]
         if user and session:
             try:
-                self.zenoh.put(
+                self.zenoh.put(  # BLOCK: the default DROP loses some under load (platform.md)
                     keys.session_key(user, session, "error"),
                     ERROR.dump(
                         service=self.service,
@@ -104,6 +104,7 @@ class ServiceNode:
                         key=str(key),
                         count=total,
                     ),
+                    congestion_control=zenoh.CongestionControl.BLOCK,
                 )
             except zenoh.ZError:
                 log.debug("could not publish an error for %s/%s", user, session)
