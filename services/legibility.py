@@ -128,12 +128,6 @@ def scene_pool(seed: int) -> ScenePool:
     return ScenePool(scene, layout, pool, start, played)
 
 
-def posterior_rows(sample) -> list[list[float]]:
-    """A posterior sample (a Theta batch) as rows of weights, beta and threshold."""
-    rows = np.column_stack([sample.weights, sample.beta, sample.threshold])
-    return np.round(rows, 6).tolist()
-
-
 @dataclass
 class Guessing:
     """One guessing session."""
@@ -290,7 +284,8 @@ class LegibilityService(StoreWorker):
             "beta": float(mean.beta),
             "threshold": float(mean.threshold),
             "members": belief.model_weights,  # each model family's posterior probability
-            "sample": posterior_rows(belief.sample(POSTERIOR_SAMPLE)),  # legible motion's
+            # the posterior sample legible motion is made for, rows of weights, beta, tau
+            "sample": np.round(belief.sample(POSTERIOR_SAMPLE).rows(), 6).tolist(),
             "parent": running.version,  # the belief is the parent's and this guess
             "prior_version": running.prior_version,  # None: the flat prior
             "seed": user_seed(user),

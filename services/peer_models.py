@@ -99,8 +99,7 @@ def observer_theta(params: dict) -> Theta | None:
     anything else (the wrong number of cues, shapes that disagree, a NaN)."""
     try:
         if "sample" in params:  # a posterior sample: legible motion averages over it
-            rows = np.asarray(params["sample"], dtype=float)
-            theta = Theta(rows[:, :-2], rows[:, -2], rows[:, -1])
+            theta = Theta.of_rows(params["sample"])
         else:
             theta = Theta(
                 np.asarray(params["weights"], dtype=float),

@@ -96,46 +96,46 @@ class Committee:
             for name, belief in self.beliefs.items()
         )
 
+    def _cloud(self, count: int | None) -> tuple[np.ndarray, dict[str, Theta]]:
+        """Every member's particles as one cloud: weights (M,) and each member's particles
+        in it. Given `count`, that many drawn by weight (`systematic`), each weighing the
+        same."""
+        shares = self.model_weights
+        cloud = np.concatenate([shares[n] * b.weights for n, b in self.beliefs.items()])
+        pick = np.arange(len(cloud)) if count is None else systematic(cloud, count)
+        weights = cloud[pick] if count is None else np.full(count, 1.0 / count)
+        members, offset = {}, 0
+        for name, belief in self.beliefs.items():
+            size = len(belief.weights)
+            rows = pick[(pick >= offset) & (pick < offset + size)] - offset
+            offset += size
+            theta = belief.particles
+            members[name] = Theta(theta.weights[rows], theta.beta[rows], theta.threshold[rows])
+        return weights, members
+
     def table(
         self, features: np.ndarray, count: int | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Every member's particles as one cloud: their weights (M,) and answer
-        probabilities (M, ..., G + 1) for the features. Given `count`, that many drawn
-        from the cloud by weight (`systematic`), each weighing the same."""
-        shares = self.model_weights
-        names = list(self.beliefs)
-        cloud = [shares[n] * self.beliefs[n].weights for n in names]
-        member = np.repeat(np.arange(len(names)), [len(w) for w in cloud])
-        within = np.concatenate([np.arange(len(w)) for w in cloud])
-        pick = np.arange(len(member)) if count is None else systematic(np.concatenate(cloud), count)
-        weights = np.concatenate(cloud)[pick] if count is None else np.full(count, 1.0 / count)
-        probabilities = []
-        for k, name in enumerate(names):
-            theta = self.beliefs[name].particles
-            rows = within[pick[member[pick] == k]]
-            drawn = Theta(theta.weights[rows], theta.beta[rows], theta.threshold[rows])
-            probabilities.append(answer_probabilities(self._read(name, features), drawn))
+        """The cloud's weights (M,) and answer probabilities (M, ..., G + 1) for the
+        features (`_cloud`)."""
+        weights, members = self._cloud(count)
+        probabilities = [
+            answer_probabilities(self._read(name, features), theta)
+            for name, theta in members.items()
+        ]
         return weights, np.concatenate(probabilities)
 
     def sample(self, count: int) -> Theta:
-        """`count` particles of the whole cloud drawn by weight (`systematic`), each member's
-        weights widened to the widest member's cues (the others at 0): a posterior for
-        legible motion to average over (learners/legibility/legible.py)."""
+        """`count` particles of the cloud drawn by weight, each member's weights widened to
+        the widest member's cues (the others at 0): a posterior for legible motion to
+        average over (learners/legibility/legible.py)."""
         width = max(self.widths.values())
-        shares = self.model_weights
-        names = list(self.beliefs)
-        cloud = np.concatenate([shares[n] * self.beliefs[n].weights for n in names])
-        pick = systematic(cloud, count)
-        weights, beta, threshold = [], [], []
-        offset = 0
-        for name in names:
-            theta = self.beliefs[name].particles
-            rows = pick[(pick >= offset) & (pick < offset + len(theta.beta))] - offset
-            offset += len(theta.beta)
-            weights.append(padded(theta.weights[rows], width))
-            beta.append(theta.beta[rows])
-            threshold.append(theta.threshold[rows])
-        return Theta(np.vstack(weights), np.concatenate(beta), np.concatenate(threshold))
+        _, members = self._cloud(count)
+        return Theta(
+            np.vstack([padded(t.weights, width) for t in members.values()]),
+            np.concatenate([t.beta for t in members.values()]),
+            np.concatenate([t.threshold for t in members.values()]),
+        )
 
     def spread(self) -> float:
         """The largest posterior standard deviation of a cue weight over the mixture (a

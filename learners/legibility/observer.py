@@ -115,6 +115,17 @@ class Theta:
             np.atleast_2d(self.weights), np.atleast_1d(self.beta), np.atleast_1d(self.threshold)
         )
 
+    def rows(self) -> np.ndarray:
+        """A batch as rows (weights..., beta, threshold): how a posterior is stored."""
+        theta = self.batch()
+        return np.column_stack([theta.weights, theta.beta, theta.threshold])
+
+    @staticmethod
+    def of_rows(rows: np.ndarray) -> Theta:
+        """A batch from rows (weights..., beta, threshold)."""
+        rows = np.asarray(rows, dtype=float)
+        return Theta(rows[:, :-2], rows[:, -2], rows[:, -1])
+
 
 def path_lengths(positions: np.ndarray) -> np.ndarray:
     """The path length from the first sample to each one."""

@@ -31,8 +31,7 @@ FLAT_SHARE = 0.25  # of a population prior's particles drawn from the flat prior
 def drawn(belief: ObserverBelief, count: int, rng: np.random.Generator) -> np.ndarray:
     """`count` particles of a belief drawn by their weights, as rows (weights, beta, tau)."""
     pick = rng.choice(len(belief.weights), size=count, p=belief.weights)
-    theta = belief.particles
-    return np.column_stack([theta.weights[pick], theta.beta[pick], theta.threshold[pick]])
+    return belief.particles.rows()[pick]
 
 
 def posterior_rows(committee: Committee, seed: int) -> dict[str, np.ndarray]:
@@ -50,13 +49,12 @@ def mixture(others: Sequence[np.ndarray], cues: int, seed: int, count: int = PAR
     pooled = np.vstack(others)
     flat = round(FLAT_SHARE * count)
     rows = pooled[rng.choice(len(pooled), size=count - flat, replace=True)]
+    if rows.shape[1] != cues + 2:
+        raise ValueError(f"rows are not {cues} weights, beta and tau")
     wide = ObserverBelief.from_prior(seed, count=flat, cues=cues).particles
-    weights = np.vstack([rows[:, :cues], wide.weights])
-    return Theta(
-        weights / weights.sum(axis=1, keepdims=True),
-        np.concatenate([rows[:, cues], wide.beta]),
-        np.concatenate([rows[:, cues + 1], wide.threshold]),
-    )
+    theta = Theta.of_rows(np.vstack([rows, wide.rows()]))
+    weights = theta.weights / theta.weights.sum(axis=1, keepdims=True)
+    return Theta(weights, theta.beta, theta.threshold)
 
 
 def fit(users: Mapping[str, Mapping[str, np.ndarray]], widths: Mapping[str, int]) -> dict:

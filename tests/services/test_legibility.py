@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+import zenoh
 
 from clients.guesser import GuessingClient, run_simulated_guesser
 from learners.legibility.committee import POSTERIOR_SAMPLE
@@ -215,7 +216,7 @@ def test_a_legible_session_gets_the_p_made_for_the_users_observer_model(zsession
     served = session.run([spec])[0]
     rows = np.asarray(model["params"]["sample"])  # the posterior sample legible motion is for
     assert rows.shape == (POSTERIOR_SAMPLE, 8 + 2)
-    theta = Theta(rows[:, :-2], rows[:, -2], rows[:, -1])
+    theta = Theta.of_rows(rows)
     world = open_world(1, "legibility")
     try:
         local = episode(
@@ -387,5 +388,8 @@ def test_a_new_user_starts_from_the_population_prior_fitted_on_the_store(tmp_pat
             client.guess(started["snippet"]["query"], goal=0)
         dee = query(zs, keys.observer_model_key("dee", "current"), b"", MODEL)
         ann = query(zs, keys.observer_model_key("ann", "current"), b"", MODEL)
+        for forged in ("assist/v1/@population/model/observer/current", "assist/v1/@population"):
+            with pytest.raises((ProtocolError, zenoh.ZError)):  # not a user: not on the wire
+                query(zs, forged, b"", MODEL, timeout=2.0)
     assert dee["version"] == 1 and dee["params"]["prior_version"] == 1
     assert ann["version"] == 5 and ann["params"]["prior_version"] is None
