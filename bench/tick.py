@@ -9,6 +9,9 @@ length). (Both arms of that side-by-side assist at every tick: aggressive assist
 P while the belief is unsure, and a freshly reset belief always is.) As a side-by-side
 baseline it also times the brute-force batch posterior over the same 10,000-tick trajectory,
 and a learned user's tick (cost-to-go along routes past a wall) against the straight-line one.
+`hindsight` is the tick in its other mode (learners/assist/hindsight.py: the action for the
+whole belief, no P), on the same sweep, alternating tick for tick with the aggressive one
+(`hindsight.over_aggressive_p50`).
 """
 
 from __future__ import annotations
@@ -109,6 +112,16 @@ def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
         position, user = _sweep(k, dt, rng)
         route_ticks[k] = tick(routes, position, user)
         line_ticks[k] = tick(straight, position, user)
+    # hindsight beside aggressive blending, alternating on the same inputs
+    hindsight, blended = (
+        assistant(GoalPredictor(goals), "hindsight"),
+        assistant(GoalPredictor(goals)),
+    )
+    hindsight_ticks, blended_ticks = np.empty(ticks), np.empty(ticks)
+    for k in range(ticks):
+        position, user = _sweep(k, dt, rng)
+        hindsight_ticks[k] = tick(hindsight, position, user)
+        blended_ticks[k] = tick(blended, position, user)
     quats = np.repeat(orientation[None, :], ticks + 1, axis=0)
     batch_start = time.perf_counter_ns()
     batch_log_posterior(goals, positions, quats)
@@ -125,4 +138,11 @@ def run(ticks: int = 10_000, side_by_side: int = 2_000, seed: int = 0) -> dict:
         "batch_over_tick_p50": float(batch_ns / np.percentile(timed, 50)),
         "route_p50_us": float(np.median(route_ticks) / 1e3),
         "route_over_straight_p50": float(np.median(route_ticks) / np.median(line_ticks)),
+        "hindsight": {
+            "p50_us": float(np.percentile(hindsight_ticks[10:], 50) / 1e3),
+            "p99_us": float(np.percentile(hindsight_ticks[10:], 99) / 1e3),
+            "over_aggressive_p50": float(
+                np.median(hindsight_ticks[10:]) / np.median(blended_ticks[10:])
+            ),
+        },
     }

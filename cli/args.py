@@ -42,7 +42,8 @@ def number(low: float, high: float | None = None, strict: bool = False):
 
 
 def arbitration(text: str) -> str:
-    """An arbitration spec the services accept: a named mode, a ramp, or adaptive."""
+    """An arbitration spec the services accept: a named mode, a ramp, adaptive, or
+    hindsight."""
     from learners.assist.arbitration import check_spec
 
     try:
@@ -58,5 +59,6 @@ def arbitration_help(default: str) -> str:
     modes = ", ".join(ARBITRATION_MODES)
     return (
         f"{modes}, adaptive (chosen each episode from the task's difficulty and the robot's "
-        f"record with you), or ramp:LOW:HIGH:ALPHA_MAX[:top|margin] (default {default})"
+        f"record with you), ramp:LOW:HIGH:ALPHA_MAX[:top|margin], or hindsight[:GAIN] "
+        f"(acts for the whole belief instead of blending; default {default})"
     )

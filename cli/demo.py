@@ -52,8 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--modes",
         type=lambda text: tuple(arbitration(m) for m in text.split(",")),
-        help="comma-separated arbitration modes: named ones or ramp:LOW:HIGH:ALPHA_MAX "
-        "(default none,timid,aggressive)",
+        help="comma-separated arbitration modes: named ones, ramp:LOW:HIGH:ALPHA_MAX or "
+        "hindsight[:GAIN] (default none,timid,aggressive)",
     )
     parser.add_argument(
         "--p-scenes",

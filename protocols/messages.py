@@ -297,6 +297,9 @@ DEMO = Schema(
         # they were kept lack them)
         "joints": Field("list", item=Field("vector", length=7), required=False, nullable=True),
         "aperture": Field("vector", required=False, nullable=True),
+        # the robot's part of each command (the user's is command_twist minus it); demos
+        # recorded before it was kept lack it, and were blended: alpha P
+        "robot_twist": Field("list", item=Field("vector", length=6), required=False, nullable=True),
         # s, the dt each input's belief was updated with (the real clock's are measured);
         # absent: every tick had `dt` (demos recorded before it was kept)
         "tick_dt": Field("vector", required=False, nullable=True, low=0.0),

@@ -19,7 +19,7 @@ DEMO_COLUMNS = (
     "alpha",
 )
 # demos recorded before they were kept lack them
-OPTIONAL_DEMO_COLUMNS = ("joints", "aperture", "tick_dt")
+OPTIONAL_DEMO_COLUMNS = ("joints", "aperture", "tick_dt", "robot_twist")
 
 
 def columns_of(demo: dict) -> tuple[str, ...]:

@@ -33,6 +33,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from learners.assist.effort import EFFORT_FIGURES, demo_effort
 from learners.base.scene import Scene
 from learners.costs.selection import START
 from learners.intent.evaluation import BINS, belief_bins, episode_scores, error_of_bins
@@ -84,8 +85,9 @@ def close_readers() -> None:
         _READERS.popitem()[1].close()
 
 
-def _goal_beliefs(tasks: list, batched: bool = True) -> list[dict[str, np.ndarray]]:
-    """Each predictor's belief (ticks, G) on each demo's user input: per task, the weights
+def _goal_beliefs(tasks: list, batched: bool = True) -> list[tuple[dict[str, np.ndarray], dict]]:
+    """Each predictor's belief (ticks, G) on each demo's user input, and the demo's effort
+    figures (learners/assist/effort.py): per task, the weights
     to replay along the scene's clear routes by name, and the baselines. Batched, the
     recursions of all the demos' route and straight predictors run together
     (learners/intent/replay.py); else each (demo, predictor) is a live GoalPredictor of its own fed
@@ -144,7 +146,7 @@ def _goal_beliefs(tasks: list, batched: bool = True) -> list[dict[str, np.ndarra
             )
             p = np.exp(-DEFAULT_BETA * (to_go - to_go.min(axis=1, keepdims=True)))
             per["nearest"] = p / p.sum(axis=1, keepdims=True)
-        out.append(per)
+        out.append((per, demo_effort(demo, goals)))
     return out
 
 
@@ -155,16 +157,17 @@ def _seen_by(model: dict, demo: dict) -> bool:
     return demo["created_at"] <= model["created_at"]
 
 
-def _score_chunk(tasks: list, batched: bool = True) -> list[tuple[dict, dict]]:
-    """Some demos' scores and calibration bins under each predictor (in a worker process)."""
+def _score_chunk(tasks: list, batched: bool = True) -> list[tuple[dict, dict, dict]]:
+    """Some demos' scores and calibration bins under each predictor, and their effort
+    figures (in a worker process)."""
     out = []
-    for task, per in zip(tasks, _goal_beliefs(tasks, batched), strict=True):
+    for task, (per, effort) in zip(tasks, _goal_beliefs(tasks, batched), strict=True):
         scores = {name: episode_scores(b, task.goal) for name, b in per.items()}
         bins = {name: belief_bins(b, task.goal) for name, b in per.items()}
         for alias, name in ((LEARNED, task.learned), (SERVED, task.served)):
             if name is not None:  # another name for a predictor scored already
                 scores[alias], bins[alias] = scores[name], bins[name]
-        out.append((scores, bins))
+        out.append((scores, bins, effort))
     return out
 
 
@@ -180,8 +183,8 @@ def _map(function, chunks: list[list], pool, progress=None):
 
 def score_tasks(
     tasks: list, pool=None, progress=None, batched: bool = True
-) -> list[tuple[dict, dict]]:
-    """Every task's scores and bins, in order: chunks replayed together, in `pool`."""
+) -> list[tuple[dict, dict, dict]]:
+    """Every task's scores, bins and effort, in order: chunks replayed together, in `pool`."""
     chunks = [tasks[k : k + CHUNK] for k in range(0, len(tasks), CHUNK)]
     score = functools.partial(_score_chunk, batched=batched)
     return [pair for chunk in _map(score, chunks, pool, progress) for pair in chunk]
@@ -277,13 +280,27 @@ def _aggregate(rows: list[dict], bins: dict[str, np.ndarray], name: str) -> dict
     }
 
 
+def effort_by_arbitration(rows: list[dict]) -> dict[str, dict]:
+    """Per arbitration the user's demos were assisted by, the means of their effort figures
+    (every scored demo, the rejected ones too: what assisting cost the user is not a
+    matter of what the learner may learn from)."""
+    out: dict[str, dict] = {}
+    for name in sorted({r["arbitration"] for r in rows}):
+        mine = [r["effort"] for r in rows if r["arbitration"] == name]
+        out[name] = {
+            "demos": len(mine),
+            **{k: float(np.mean([e[k] for e in mine])) for k in EFFORT_FIGURES},
+        }
+    return out
+
+
 def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
     """A user's goal evaluation from its plan and its tasks' scores."""
     models, chosen, held = plan["models"], plan["chosen"], plan["held"]
     demos, skipped, newest_of = plan["demos"], plan["skipped"], plan["newest_of"]
     baselines = options.baseline_names
     rows, bins, rejected_bins = [], {}, {}
-    for demo, newest, served, (scores, demo_bins) in zip(
+    for demo, newest, served, (scores, demo_bins, effort) in zip(
         held, newest_of, plan["served_of"], scored, strict=True
     ):
         rejected = float(demo["weight"]) <= 0.0
@@ -304,6 +321,7 @@ def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
                 "rejected": rejected,
                 "reason": demo["weight_reason"],
                 "arbitration": demo["arbitration"],
+                "effort": effort,
                 "predicted_by": demo["model_version"],
                 "learned_version": None if newest is None else newest["version"],
                 "served": served,
@@ -339,6 +357,7 @@ def goal_result(plan: dict, options: EvalOptions, scored: list) -> dict:
             **skipped,
         },
         "aggregates": aggregates,
+        "effort": effort_by_arbitration(rows),
         "rejected": {n: _aggregate(dropped, rejected_bins, n) for n in names},
         "comparisons": comparisons,
         "rejected_comparisons": [

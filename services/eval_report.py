@@ -106,6 +106,15 @@ def table(body: dict) -> list[str]:
                         f"{gain_text(c) if c else '':<25} "
                     )
                 lines.append((row + result["served"].get(name, "")).rstrip())
+            lines.append(
+                f"  {'assisted by':<24} {'demos':>5} {'input m':>8} {'idle s':>7} "
+                f"{'disagree rad':>12} {'robot share':>11}"
+            )
+            for mode, e in result.get("effort", {}).items():
+                lines.append(
+                    f"  {mode:<24} {e['demos']:>5} {e['input_integral']:>8.3f} "
+                    f"{e['idle_s']:>7.2f} {e['disagreement_rad']:>12.3f} {e['robot_share']:>11.3f}"
+                )
         else:
             lines.append(
                 f"  {'predictor':<10} {'n':>4} {'log-loss':>9} {'acc':>6} {'ECE':>6}  "

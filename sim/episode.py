@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from learners.assist.assistance import Assistant, Recording
+from learners.assist.effort import demo_effort
 from learners.base.scene import Scene
 from learners.intent.evaluation import settled_fraction
 from protocols.pacing import CycleTimer
@@ -70,6 +71,11 @@ class EpisodeResult:
     ticks: int
     closed: bool = True  # the user closed the gripper (False: the time ran out)
     trace: Trace | None = None
+    # effort and authority (learners/assist/effort.py)
+    input_integral: float = 0.0  # m, the integral of |u| dt
+    idle_s: float = 0.0  # s without input while at no goal
+    disagreement_rad: float = 0.0  # the mean angle between u and the command
+    robot_share: float = 0.0  # of the command's motion, the robot's
 
 
 def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:
@@ -82,10 +88,10 @@ def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:
     else:
         posterior, correct = np.zeros((0, goal + 1)), np.zeros(0, dtype=bool)
     trace = None
+    scene = Scene.from_dict(demo["scene"])
     if keep_trace:
         positions = np.asarray(demo["position"], dtype=float).reshape(ticks, 3)
         times = np.asarray(demo["time"], dtype=float)
-        scene = Scene.from_dict(demo["scene"])
         trace = Trace(times, positions, posterior[:, goal], correct, scene, goal)
     return EpisodeResult(
         success=demo["outcome"] == "closed" and demo["at_goal"] == goal,
@@ -95,6 +101,7 @@ def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:
         ticks=ticks,
         closed=demo["outcome"] == "closed",
         trace=trace,
+        **demo_effort(demo, scene.goal_set()),
     )
 
 

@@ -80,7 +80,8 @@ def _ratio_text(stats: dict) -> str:
 def format_table(summary: dict) -> str:
     header = (
         f"{'difficulty':<10} {'strategy':<8} {'condition':<9} {'mode':<11} "
-        f"{'n':>3} {'success':>8} {'time_s':>7} {'correct':>8} {'settled':>8}"
+        f"{'n':>3} {'success':>8} {'time_s':>7} {'correct':>8} {'settled':>8} "
+        f"{'input_m':>7} {'idle_s':>6} {'disagree':>8} {'robot':>6}"
     )
     lines = [header, "-" * len(header)]
     for c in summary["cells"]:
@@ -89,11 +90,18 @@ def format_table(summary: dict) -> str:
         lines.append(
             f"{c['difficulty']:<10} {c['strategy']:<8} {c['condition']:<9} {c['mode']:<11} "
             f"{c['n']:>3} {c['success_rate']:>8.2f} {c['time_s']:>7.2f} "
-            f"{c['frac_correct']:>8.2f} {c['settled_at']:>8.2f}"
+            f"{c['frac_correct']:>8.2f} {c['settled_at']:>8.2f} "
+            f"{c['input_integral']:>7.3f} {c['idle_s']:>6.2f} {c['disagreement_rad']:>8.3f} "
+            f"{c['robot_share']:>6.2f}"
         )
     lines.append("")
     lines.append("correct: fraction of time-points at which the predicted goal is the true goal")
     lines.append("settled: fraction of the motion after which the prediction is right for good")
+    lines.append(
+        "input_m: the integral of |user input| dt; idle_s: time without input away from a "
+        "goal; disagree: mean angle (rad) between input and command; robot: the robot's "
+        "share of the command's motion"
+    )
     lines.append("")
     for name, t in summary["targets"].items():
         verdict = "met" if t["met"] else f"NOT met (why: {TARGETS_DOC})"

@@ -25,6 +25,7 @@ import numpy as np
 
 from learners.assist.arbitration import arbitration_from_spec
 from learners.assist.assistance import Assistant
+from learners.assist.effort import EFFORT_FIGURES
 from learners.intent.evaluation import paired_bootstrap
 from learners.intent.prediction import GoalPredictor
 from sim.episode import EpisodeResult, EpisodeSpec, Trace, result_of, run_episode
@@ -293,6 +294,7 @@ def summarize(result: StudyResult) -> dict:
                     "timeouts": sum(not r.result.closed for r in cell),
                     "success_rate": _mean(cell, "success"),
                     "frac_correct": _mean(cell, "frac_correct"),
+                    **{name: _mean(cell, name) for name in EFFORT_FIGURES},
                     "n": len(cell),
                 }
                 for m in config.modes
@@ -313,6 +315,7 @@ def summarize(result: StudyResult) -> dict:
             "time_s": _mean(cell, "time_s"),
             "frac_correct": _mean(cell, "frac_correct"),
             "settled_at": _mean(cell, "settled_at"),
+            **{name: _mean(cell, name) for name in EFFORT_FIGURES},
         }
         for d in config.difficulties
         for s in config.strategies
@@ -327,8 +330,51 @@ def summarize(result: StudyResult) -> dict:
         "arbitration": arbitration,
         "cells": cells,
     }
+    paired = {
+        f"{m}_minus_aggressive": paired_differences(recs, config, m)
+        for m in config.modes
+        if m.startswith("hindsight") and "aggressive" in config.modes
+    }
+    if paired:
+        summary["paired"] = paired
     summary["targets"] = targets(summary)
     return summary
+
+
+PAIRED_FIGURES = ("time_s", "input_integral", "idle_s", "robot_share")
+
+
+def paired_differences(
+    records: list[EpisodeRecord], config: StudyConfig, mode: str, seed: int = 0
+) -> dict:
+    """Per difficulty and condition, `mode` minus aggressive blending over the same users
+    (each user does both on the same noise): the mean difference of each of PAIRED_FIGURES
+    with its 95% bootstrap interval over users (time-outs count at the limit, as in the
+    means), and how many pairs each mode completed."""
+    out: dict = {}
+    for d in config.difficulties:
+        out[d] = {}
+        for c in CONDITIONS:
+            pairs: dict = {}
+            for r in records:
+                if r.difficulty == d and r.condition == c and r.mode in (mode, "aggressive"):
+                    pairs.setdefault((r.scene, r.strategy), {})[r.mode] = r.result
+            both = [p for p in pairs.values() if len(p) == 2]
+            if not both:
+                continue
+            cell: dict = {"pairs": len(both)}
+            for name in PAIRED_FIGURES:
+                differences = np.array(
+                    [getattr(p[mode], name) - getattr(p["aggressive"], name) for p in both]
+                )
+                mean, low, high = paired_bootstrap(differences, seed)
+                cell[name] = {
+                    "mean": mean,
+                    "ci95": [low, high] if len(both) >= MIN_INTERVAL else None,
+                }
+            cell["completed"] = {m: sum(p[m].success for p in both) for m in (mode, "aggressive")}
+            out[d][c] = cell
+    return out
 
 
 def targets(summary: dict) -> dict:
@@ -351,6 +397,26 @@ def targets(summary: dict) -> dict:
     if "timid" in wrong and "aggressive" in wrong:
         ratio = wrong["timid"]["time_s"] / wrong["aggressive"]["time_s"]
         out["hard_wrong_timid/aggressive<=1"] = _target(ratio, ratio <= 1.0)
+    if "hindsight" in right and "aggressive" in right:  # hindsight beside blending
+        h, a = right["hindsight"], right["aggressive"]
+        ratio = h["time_s"] / a["time_s"]
+        out["hard_right_hindsight/aggressive_time<=1"] = _target(ratio, ratio <= 1.0)
+        ratio = h["input_integral"] / a["input_integral"]
+        out["hard_right_hindsight/aggressive_input<=0.8"] = _target(ratio, ratio <= 0.8)
+    easy = summary["arbitration"].get("easy", {}).get("right", {})
+    if "hindsight" in easy and "timid" in easy:
+        ratio = easy["hindsight"]["input_integral"] / easy["timid"]["input_integral"]
+        out["easy_right_hindsight/timid_input<1"] = _target(ratio, ratio < 1.0)
+    shortfalls = [
+        cell["hindsight"]["success_rate"] - cell["aggressive"]["success_rate"]
+        for conditions in summary["arbitration"].values()
+        for cell in conditions.values()
+        if "hindsight" in cell and "aggressive" in cell
+    ]
+    if shortfalls:  # the worst cell's hindsight success minus aggressive's
+        out["hindsight_success>=aggressive_every_cell"] = _target(
+            min(shortfalls), min(shortfalls) >= 0.0
+        )
     return out
 
 

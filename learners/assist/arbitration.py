@@ -23,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from learners.assist.hindsight import HINDSIGHT, Hindsight, hindsight_from_spec
+
 CONFIDENCE_MEASURES = ("top", "margin")
 YIELD_SPEED = 0.01  # m/s
 YIELD_SUFFIX = ":yield"
@@ -96,10 +98,13 @@ def check_spec(spec: str) -> None:
         arbitration_from_spec(spec)
 
 
-def arbitration_from_spec(spec: str) -> Arbitration:
+def arbitration_from_spec(spec: str) -> Arbitration | Hindsight:
     """A named mode, or `ramp:LOW:HIGH:ALPHA_MAX[:top|margin]` for any other member; either
-    with `:yield` for its yielding twin. The member's name is the spec, so a demo's
+    with `:yield` for its yielding twin; or `hindsight[:GAIN]`, the tick's other way to
+    assist (learners/assist/hindsight.py). The member's name is the spec, so a demo's
     `arbitration` parses back to the member that assisted it."""
+    if spec.split(":")[0] == HINDSIGHT:
+        return hindsight_from_spec(spec)
     if spec.endswith(YIELD_SUFFIX):
         base = spec[: -len(YIELD_SUFFIX)]
         if base == ADAPTIVE:
@@ -117,8 +122,9 @@ def _member(base: str, spec: str) -> Arbitration:
     if parts[0] != "ramp" or len(parts) not in (4, 5):
         raise ValueError(
             f"unknown arbitration {spec!r}: use one of {sorted(ARBITRATION_MODES)}, "
-            f"{ADAPTIVE} (sessions), or ramp:LOW:HIGH:ALPHA_MAX[:top|margin]; a member's spec "
-            f"with {YIELD_SUFFIX} after it yields while the user pushes against P"
+            f"{ADAPTIVE} (sessions), ramp:LOW:HIGH:ALPHA_MAX[:top|margin], or "
+            f"{HINDSIGHT}[:GAIN]; a member's spec with {YIELD_SUFFIX} after it yields while "
+            f"the user pushes against P"
         )
     try:
         low, high, alpha_max = (float(p) for p in parts[1:4])

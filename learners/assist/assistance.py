@@ -3,7 +3,10 @@ alpha -> the robot's P -> the blended command (policy blending),
 
     a = (1 - alpha) U + alpha P,    alpha = arbitration(confidence(posterior))
 
-and the recorder of an episode's demonstration. The in-process episode (sim/episode.py),
+and the recorder of an episode's demonstration. Its other mode is hindsight optimisation
+(learners/assist/hindsight.py): with a `Hindsight` in place of an arbitration, the tick acts to
+lower the expected cost-to-go under the whole posterior instead of blending toward its top
+goal, and P is not asked. The in-process episode (sim/episode.py),
 the assist service and `assist bench tick` all step an `Assistant`, so the paths agree by
 construction.
 
@@ -17,6 +20,7 @@ asks which one it has. Evidence comes from the user's own twist, never the blend
 
 from __future__ import annotations
 
+import math
 from array import array
 from dataclasses import dataclass
 from typing import ClassVar, Protocol
@@ -24,9 +28,11 @@ from typing import ClassVar, Protocol
 import numpy as np
 
 from learners.assist.arbitration import Arbitration, blend
+from learners.assist.hindsight import GoalWays, Hindsight
 from learners.assist.policy import TwistLimits, closest_grasp, straight_line_p
 from learners.base.goals import GoalSet, grasped_goal
 from learners.intent.prediction import GoalPredictor
+from learners.intent.routes import RouteCost
 
 
 class PPolicy(Protocol):
@@ -74,20 +80,31 @@ class AssistStep:
     """One tick's outcome: the command to send, and the belief behind it. (Slots, not
     frozen: a frozen dataclass's __init__ costs more than the rest of a tick's bookkeeping.)"""
 
-    twist: np.ndarray  # the blended twist (vx, vy, vz, wx, wy, wz)
+    twist: np.ndarray  # the command (vx, vy, vz, wx, wy, wz)
     posterior: np.ndarray  # over the goals, in the scene's object order
     predicted: int  # the most probable goal
     confidence: float  # what arbitration read from the posterior
-    alpha: float  # how much of P went into the command
+    # blending: how much of P went into the command; hindsight: the robot's share of the
+    # command's linear speed, |robot| / (|robot| + |twist - robot|)
+    alpha: float
+    robot: np.ndarray  # the robot's part of the command (alpha P; hindsight's assistance)
 
 
 class Assistant:
     """Predictor, arbitration and P: one assistance tick at a time."""
 
-    def __init__(self, predictor: GoalPredictor, arbitration: Arbitration, p_policy: PPolicy):
+    def __init__(
+        self,
+        predictor: GoalPredictor,
+        arbitration: Arbitration | Hindsight,
+        p_policy: PPolicy,
+        limits: TwistLimits | None = None,
+    ):
         self.predictor = predictor
         self.arbitration = arbitration
         self.p_policy = p_policy
+        self.limits = limits or TwistLimits()  # P's speed cap, which hindsight keeps too
+        self._ways: GoalWays | None = None
 
     @property
     def goals(self) -> GoalSet:
@@ -106,18 +123,35 @@ class Assistant:
         dt: float,
         joints: np.ndarray | None = None,
     ) -> AssistStep:
-        """Fold the user's twist into the belief and blend P into it by the confidence.
-        `joints` (the arm's, now) are what an optimised P plans from."""
+        """Fold the user's twist into the belief, then blend P into it by the confidence, or
+        (hindsight) act for the whole belief. `joints` (the arm's, now) are what an
+        optimised P plans from."""
         posterior = self.predictor.update(position, orientation, user_twist[:3], user_twist[3:], dt)
         predicted = int(np.argmax(posterior))
-        confidence = self.arbitration.confidence_of(posterior)
-        alpha = self.arbitration.alpha(confidence)
-        twist = user_twist
+        arbitration = self.arbitration
+        confidence = arbitration.confidence_of(posterior)
+        if isinstance(arbitration, Hindsight):
+            ways = self._goal_ways()(position, orientation)
+            twist, robot = arbitration.act(ways, posterior, user_twist, self.limits)
+            return AssistStep(twist, posterior, predicted, confidence, _share(twist, robot), robot)
+        alpha = arbitration.alpha(confidence)
+        twist, robot = user_twist, _STILL
         if alpha > 0.0:
             p = self.p_policy(predicted, position, orientation, joints)
-            alpha = self.arbitration.yielded(alpha, user_twist[:3], p[:3])
+            alpha = arbitration.yielded(alpha, user_twist[:3], p[:3])
             twist = blend(user_twist, p, alpha)
-        return AssistStep(twist, posterior, predicted, confidence, alpha)
+            robot = alpha * p
+        return AssistStep(twist, posterior, predicted, confidence, alpha, robot)
+
+    def _goal_ways(self) -> GoalWays:
+        """The ways to the goals hindsight weighs: along the predictor's routes where it
+        knows the obstacles (made again when the predictor is: a new model's)."""
+        cost = self.predictor.cost
+        routes = cost if isinstance(cost, RouteCost) else None
+        ways = self._ways
+        if ways is None or ways.goals is not self.goals or ways.routes is not routes:
+            self._ways = GoalWays(self.goals, routes)
+        return self._ways
 
     def goal_at(self, position: np.ndarray, orientation: np.ndarray) -> int | None:
         """The goal whose grasp the hand is at (closing the gripper there takes it)."""
@@ -125,6 +159,18 @@ class Assistant:
 
     def close(self) -> None:
         self.p_policy.close()
+
+
+_STILL = np.zeros(6)
+_STILL.flags.writeable = False
+
+
+def _share(twist: np.ndarray, robot: np.ndarray) -> float:
+    """The robot's share of a command's linear speed: |robot| / (|robot| + |user's part|)."""
+    mine = math.sqrt(float(robot[:3] @ robot[:3]))
+    theirs = twist[:3] - robot[:3]
+    total = mine + math.sqrt(float(theirs @ theirs))
+    return mine / total if total > 0.0 else 0.0
 
 
 class Recording:
@@ -138,6 +184,7 @@ class Recording:
         "orientation": 4,
         "user_twist": 6,
         "command_twist": 6,
+        "robot_twist": 6,
         "alpha": 1,
         "joints": 7,
         "aperture": 1,
@@ -159,6 +206,7 @@ class Recording:
         columns["orientation"].extend(orientation)
         columns["user_twist"].extend(user_twist)
         columns["command_twist"].extend(step.twist)
+        columns["robot_twist"].extend(step.robot)
         columns["posterior"].extend(step.posterior)
         columns["alpha"].append(step.alpha)
         columns["joints"].extend(joints)

@@ -62,6 +62,27 @@ def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.array([x * scale, y * scale, z * scale])
 
 
+def error_quats(current: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """The quaternions (n, 4) that turn `current` into each row of `targets`, w >= 0: one
+    matrix product (target * conj(current) is linear in the target)."""
+    bx, by, bz, bw = -float(current[0]), -float(current[1]), -float(current[2]), float(current[3])
+    right = np.array([[bw, -bz, by, -bx], [bz, bw, -bx, -by], [-by, bx, bw, -bz], [bx, by, bz, bw]])
+    out = targets @ right
+    out *= np.where(out[:, 3:] < 0.0, -1.0, 1.0)
+    return out
+
+
+def rotation_errors(current: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """`rotation_error` from one orientation to each row of `targets` (n, 4): (n, 3)."""
+    turns = error_quats(current, targets)
+    sin_half = np.linalg.norm(turns[:, :3], axis=1)
+    small = sin_half < 1e-12
+    scale = np.where(
+        small, 2.0, 2.0 * np.arctan2(sin_half, turns[:, 3]) / np.where(small, 1.0, sin_half)
+    )
+    return turns[:, :3] * scale[:, None]
+
+
 def quat_angle(a: np.ndarray, b: np.ndarray) -> float:
     """Geodesic angle between two orientations, in [0, pi]."""
     dot = abs(float(np.dot(a, b)))

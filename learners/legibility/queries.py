@@ -40,7 +40,10 @@ STOPS = (0.2, 0.35, 0.5, 0.65)
 PRESS_STOP = 0.5
 TILT = math.radians(40.0)
 CUE_RISE = 0.3  # of the motion: a cue is fully shown by then
-RULES = ("mi", "epig")  # what an active choice is most informative about: theta, or answers
+# what an active choice is most informative about: theta, or answers; "epig-power" draws the
+# query with probability proportional to its EPIG (power acquisition, Kirsch et al., TMLR
+# 2023, beta 1): coverage of the pool where the committee disagrees, never of where it agrees
+RULES = ("mi", "epig", "epig-power")
 RULE = "epig"  # the learner's (docs/science.md: it does not lose to random choice outside)
 CLOUD = 512  # particles drawn by weight for the predictive information
 TARGETS = 64  # of the pool's stops, drawn afresh each choice: where the predictions count
@@ -273,10 +276,15 @@ def choose_query(
         raise ValueError("every query of the pool has been asked")
     if not active:
         return int(rng.choice(open_))
-    if rule == "epig":
+    if rule in ("epig", "epig-power"):
         targets = rng.choice(len(features), size=min(TARGETS, len(features)), replace=False)
         weights, p = belief.table(np.concatenate([features[open_], features[targets]]), CLOUD)
         gain = predictive_information(weights, p[:, : len(open_)], p[:, len(open_) :])
+        if rule == "epig-power":
+            share = np.maximum(gain, 0.0)
+            total = share.sum()
+            if total > 0.0:
+                return int(rng.choice(open_, p=share / total))
     elif rule != "mi":
         raise ValueError(f"unknown query rule {rule!r}: one of {RULES}")
     elif isinstance(belief, ObserverBelief):

@@ -87,6 +87,27 @@ def test_an_empty_payload_where_a_message_is_required_is_refused(zsession):
         client.close()
 
 
+def test_a_bad_hindsight_spec_is_refused_out_of_range_and_a_good_one_assists(zsession):
+    for spec in ("hindsight:2", "hindsight:yield", "hindsight:0.5:1"):
+        with pytest.raises(ProtocolError) as info:
+            SessionClient.start(zsession, "val", SessionOptions(arbitration=spec))
+        assert info.value.code == "out_of_range" and "hindsight" in info.value.message, spec
+    client = SessionClient.start(zsession, "val", SessionOptions(arbitration="hindsight:0.5"))
+    try:
+        assert client.started["arbitration"] == "hindsight:0.5"
+        with pytest.raises(ProtocolError) as info:  # nor for the next episode
+            query(
+                zsession,
+                client.keys["episode"],
+                dumps({"schema": "assist.episode.start/1", "arbitration": "hindsight:-1"}),
+                SESSION_STARTED,
+            )
+        assert info.value.code == "out_of_range"
+    finally:
+        client.end()
+        client.close()
+
+
 def test_more_goals_than_the_kind_of_scene_holds_is_refused_at_once(zsession):
     started = time.monotonic()
     with pytest.raises(ProtocolError) as info:

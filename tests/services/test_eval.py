@@ -140,6 +140,13 @@ def test_prequential_a_version_scores_only_the_demos_after_the_one_it_learned_fr
     aggregates = body["users"]["ann"]["aggregates"]
     assert aggregates["default"]["episodes"] == 6 and aggregates["v2"]["episodes"] == 2
     assert len(aggregates["v1"]["accuracy_by_seen"]) == 10
+    # effort: the user's input, straight along each leg at 0.2 m/s (plus noise), is the way
+    effort = body["users"]["ann"]["effort"]
+    assert list(effort) == ["timid"] and effort["timid"]["demos"] == 6
+    speeds = np.linalg.norm(np.array(demo["user_twist"])[:, :3], axis=1)
+    assert rows[2]["effort"]["input_integral"] == pytest.approx(speeds.sum() * DT, rel=1e-6)
+    assert rows[2]["effort"]["robot_share"] == 0.0 and rows[2]["effort"]["idle_s"] == 0.0
+    assert rows[2]["effort"]["disagreement_rad"] == pytest.approx(0.0, abs=1e-6)
 
 
 def test_holdout_scores_the_last_demos_with_the_versions_made_before_them(tmp_path):

@@ -343,21 +343,23 @@ def test_the_optimised_p_on_the_real_clock_plans_off_the_input_path(zsession):
         assert plans() > before  # made in the planner process (how many: the host's speed)
 
 
-def test_a_session_through_the_services_is_the_in_process_episode_tick_for_tick(zsession):
+@pytest.mark.parametrize("mode", ["aggressive", "hindsight"])
+def test_a_session_through_the_services_is_the_in_process_episode_tick_for_tick(zsession, mode):
     """One tick, written once: the assist service and the in-process episode step the same
-    Assistant and record the same Recording, so a simulated-clock session is the episode."""
+    Assistant and record the same Recording, so a simulated-clock session is the episode,
+    blended or by hindsight."""
     from sim.episode import run_episode
     from sim.world import open_world
     from tests.helpers import assistant
 
     params = sample_user("around", np.random.default_rng(9))
-    spec = EpisodeSpec(params, 1, "aggressive", 21, decoy=0)
-    session = simulated(zsession, "quentin", 4, "hard", "aggressive")
+    spec = EpisodeSpec(params, 1, mode, 21, decoy=0)
+    session = simulated(zsession, f"quentin-{mode}", 4, "hard", mode)
     session.run([spec])
     served = session.demos[0]
     world = open_world(4, "hard")
     try:
-        local = run_episode(world, assistant(world, "aggressive"), spec.user(world.scene, 0.01))
+        local = run_episode(world, assistant(world, mode), spec.user(world.scene, 0.01))
     finally:
         world.close()
     assert served["ticks"] == local["ticks"] > 50
@@ -366,6 +368,7 @@ def test_a_session_through_the_services_is_the_in_process_episode_tick_for_tick(
         "position",
         "user_twist",
         "command_twist",
+        "robot_twist",
         "posterior",
         "alpha",
         "joints",

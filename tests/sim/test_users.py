@@ -41,6 +41,16 @@ def test_a_user_who_changes_their_mind_still_gets_there(world):
     assert result.frac_correct < 1.0
 
 
+@pytest.mark.parametrize("mode", ["timid", "aggressive:yield", "hindsight"])
+def test_a_user_who_changes_their_mind_takes_control_back_under_either_mode(world, mode):
+    """The robot, sure of the decoy, carries the hand there; the user, pushing back
+    (counter-steering), gets it to their goal under blending and under hindsight alike."""
+    params = sample_user("direct", np.random.default_rng(1))
+    result = episode(world, params, 0, mode, 3, decoy=1)
+    assert result.success, result
+    assert result.frac_correct < 1.0 and result.robot_share > 0.2
+
+
 def test_unknown_strategy_raises():
     with pytest.raises(ValueError, match="unknown strategy"):
         sample_user("teleport", np.random.default_rng(0))
