@@ -548,8 +548,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--outside-rule",
         choices=RULES,
         default=defaults.outside_rule,
-        help=f"what active queries there are most informative about: theta (mi) or the "
-        f"answers over the pool (epig; {defaults.outside_rule} by default, the service's)",
+        help=f"what active queries there are most informative about: theta (mi), the "
+        f"answers over the pool (epig), or drawn in proportion to that (epig-power; "
+        f"{defaults.outside_rule} by default, the service's)",
     )
     parser.add_argument(
         "--outside-generation",

@@ -13,8 +13,11 @@ The cue-conflict variants (a cue pointing at the distractor while the path goes 
 are what separate the cue weights: with every cue pointing the same way, the weights move
 together and cannot be told apart.
 
-The next query maximises the mutual information between the answer and theta under the
-belief (APReL's `mutual_information`, in nats): H(E_theta p(a)) - E_theta H(p(a | theta)).
+Active queries are chosen by RULE: the mutual information between the answer and theta
+under the belief ("mi", APReL's `mutual_information`, in nats: H(E_theta p(a)) - E_theta
+H(p(a | theta))), the most expected predictive information about the answers over the pool
+("epig"), or a query drawn with probability proportional to its EPIG ("epig-power", the
+default: power acquisition, which covers the pool where the committee disagrees).
 """
 
 from __future__ import annotations
@@ -44,7 +47,7 @@ CUE_RISE = 0.3  # of the motion: a cue is fully shown by then
 # query with probability proportional to its EPIG (power acquisition, Kirsch et al., TMLR
 # 2023, beta 1): coverage of the pool where the committee disagrees, never of where it agrees
 RULES = ("mi", "epig", "epig-power")
-RULE = "epig"  # the learner's (docs/science.md: it does not lose to random choice outside)
+RULE = "epig-power"  # the learner's (docs/science.md: it does not lose to random outside)
 CLOUD = 512  # particles drawn by weight for the predictive information
 TARGETS = 64  # of the pool's stops, drawn afresh each choice: where the predictions count
 

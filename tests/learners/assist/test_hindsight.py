@@ -174,3 +174,21 @@ def test_hindsight_specs_name_what_assisted():
     assert arbitration_from_spec("hindsight") == Hindsight()
     assert arbitration_from_spec("hindsight:0.4").name == "hindsight:0.4"
     assert arbitration_from_spec("hindsight:0.4").gain == 0.4
+
+
+def test_where_the_predictor_knows_the_obstacles_the_way_is_the_route_s():
+    from learners.base.scene import Box
+    from learners.intent.features import DEFAULT_WEIGHTS
+    from learners.intent.routes import RouteCost, segments_hit
+
+    goals = goal_set([0.6, 0.0, 0.05])
+    wall = Box("wall", np.array([0.45, 0.0, 0.15]), np.array([0.02, 0.2, 0.15]))
+    position = np.array([0.3, 0.0, 0.2])
+    straight = GoalWays(goals)(position, HAND)
+    routed = GoalWays(goals, RouteCost(DEFAULT_WEIGHTS, goals, (wall,)))(position, HAND)
+    assert routed.distance[0] > straight.distance[0] + 0.05  # the way past the wall is longer
+    ahead = position + 0.1 * routed.direction[0]
+    assert not segments_hit(position[None], ahead[None], wall, 0.0)[0]  # not into the wall
+    assert segments_hit(position[None], (position + 0.2 * straight.direction[0])[None], wall, 0.0)[
+        0
+    ]

@@ -116,6 +116,21 @@ def test_the_committee_rule_picks_the_enumerated_best_of_a_tiny_pool():
     assert chosen == best or gains[chosen] >= 0.97 * gains[best]  # the drawn cloud's estimate
 
 
+def test_the_power_rule_draws_each_stop_in_proportion_to_its_predictive_information():
+    """epig-power: a query drawn with probability EPIG / sum EPIG (power acquisition, beta
+    1), so the stops the committee disagrees on most are asked most, and none is certain."""
+    committee = _fed(Theta(np.array([0.5, 0, 0, 0.5, 0, 0, 0, 0]), np.array(6.0), np.array(0.5)))
+    pool = _stops(6, 11)
+    weights, p = committee.table(pool)
+    gains = np.maximum(_enumerated_epig(weights, p, p), 0.0)
+    cloud = Committee(committee.beliefs, committee.log_evidence)
+    rng = np.random.default_rng(3)
+    draws = [choose_query(cloud, pool, set(), True, rng, "epig-power") for _ in range(300)]
+    counts = np.bincount(draws, minlength=len(pool)) / len(draws)
+    assert np.abs(counts - gains / gains.sum()).max() < 0.08
+    assert len(set(draws)) > 1
+
+
 def test_information_over_a_table_is_the_mutual_information():
     belief = ObserverBelief.from_prior(2, count=500)
     stops = _stops(7, 3)[..., :3]
