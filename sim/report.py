@@ -34,6 +34,7 @@ CONDITIONS_CAPTION = (
 )
 FIGURES = {  # figure name -> file name in a run folder
     "fig2_completion_time": "fig2_time.png",
+    "fig2_effort": "fig2_effort.png",
     "fig3_prediction": "fig3_prediction.png",
     "p_comparison": "p_comparison.png",
 }
@@ -44,7 +45,8 @@ def plots(summary: dict, result, out: Path) -> dict[str, str]:
     written = {
         "fig2_completion_time": plot_completion_times(
             summary, out / FIGURES["fig2_completion_time"]
-        )
+        ),
+        "fig2_effort": plot_effort(summary, out / FIGURES["fig2_effort"]),
     }
     if result.trace is not None:
         path = out / FIGURES["fig3_prediction"]
@@ -251,6 +253,37 @@ def plot_completion_times(summary: dict, path: Path) -> Path:
     ax.margins(y=0.15)
     fig.text(0.01, 0.01, textwrap.fill(CONDITIONS_CAPTION, 150), fontsize=7.5, va="bottom")
     fig.tight_layout(rect=(0, 0.08, 1, 1))
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+EFFORT_PANELS = (
+    ("input_integral", "user input, integral of |u| dt (m)"),
+    ("idle_s", "idle away from a goal (s)"),
+    ("robot_share", "robot's share of the motion"),
+)
+
+
+def plot_effort(summary: dict, path: Path) -> Path:
+    """Fig. 2's cells again, for what each mode cost the user and how much the robot did:
+    the figures besides time that users' preferences hinge on."""
+    arbitration = summary["arbitration"]
+    modes = summary["config"]["modes"]
+    groups = [(d, c) for d in arbitration for c in arbitration[d] if arbitration[d][c]]
+    fig, axes = plt.subplots(1, len(EFFORT_PANELS), figsize=(15, 4.6))
+    width = 0.8 / max(1, len(modes))
+    x = np.arange(len(groups))
+    for ax, (name, label) in zip(axes, EFFORT_PANELS, strict=True):
+        for i, mode in enumerate(modes):
+            values = [arbitration[d][c].get(mode, {}).get(name, np.nan) for d, c in groups]
+            ax.bar(x + (i - (len(modes) - 1) / 2) * width, values, width, label=mode)
+        ax.set_xticks(x, [f"{d}\n{c}" for d, c in groups])
+        ax.set_title(label, fontsize=10)
+        ax.grid(axis="y", alpha=0.3)
+    axes[0].legend(title="arbitration", fontsize=8)
+    fig.suptitle("effort and authority by arbitration mode (means over the cell's episodes)")
+    fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path

@@ -176,13 +176,15 @@ def test_demo_end_to_end_through_the_services(tmp_path):
             cell = summary["arbitration"][difficulty][condition]["none"]
             assert cell["time_s"] > 0 and 0.0 <= cell["success_rate"] <= 1.0
             assert cell["time_s_ci95"] >= 0 and cell["timeouts"] >= 0 and cell["n"] == 4
+            assert cell["input_integral"] > 0 and cell["robot_share"] == 0.0  # unassisted
+            assert cell["idle_s"] >= 0 and cell["disagreement_rad"] == pytest.approx(0.0)
     assert summary["episodes"] == 2 * 4 * 2
     assert "easy_direct_frac_correct>=0.8" in summary["targets"]
     assert "p_comparison" not in summary and "services_check" not in summary
     for path in summary["plots"].values():
         with open(path, "rb") as png:
             assert png.read(8) == b"\x89PNG\r\n\x1a\n"
-    assert set(summary["plots"]) == {"fig2_completion_time", "fig3_prediction"}
+    assert set(summary["plots"]) == {"fig2_completion_time", "fig2_effort", "fig3_prediction"}
 
 
 @pytest.mark.slow

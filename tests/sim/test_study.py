@@ -14,6 +14,7 @@ from sim.study import (
     InProcessRunner,
     SessionOutcome,
     StudyConfig,
+    StudyResult,
     p_scene_seed,
     policy_plans,
     run_study,
@@ -187,3 +188,33 @@ def test_the_services_check_compares_each_user_s_own_episodes():
     slower = replace(p_user, result=replace(p_user.result, ticks=401, time_s=4.01))
     check = compare_records([study, p_user], [study, slower])
     assert check["same"] == 1 and check["different"][0]["got"][1] == 401
+
+
+def test_hindsight_is_paired_with_aggressive_per_user_and_judged_by_the_issue_s_targets():
+    config = StudyConfig(scenes=3, modes=("timid", "aggressive", "hindsight"), workers=1)
+    records = []
+    for d in config.difficulties:
+        for scene in range(3):
+            for condition in ("right", "wrong"):
+                for mode, time_s, effort in (
+                    ("timid", 9.0, 0.9),
+                    ("aggressive", 6.0 + scene, 0.6),
+                    ("hindsight", 5.0 + scene, 0.4),
+                ):
+                    result = EpisodeResult(True, time_s, 1.0, 0.0, 100, input_integral=effort)
+                    records.append(
+                        EpisodeRecord(
+                            "u", d, scene, "direct", condition, mode, "straight", 4, result
+                        )
+                    )
+    summary = summarize(StudyResult(config, records))
+    cell = summary["paired"]["hindsight_minus_aggressive"]["hard"]["right"]
+    assert cell["pairs"] == 3 and cell["completed"] == {"hindsight": 3, "aggressive": 3}
+    assert cell["time_s"]["mean"] == pytest.approx(-1.0)
+    assert cell["time_s"]["ci95"] == pytest.approx([-1.0, -1.0])
+    assert cell["input_integral"]["mean"] == pytest.approx(-0.2)
+    targets = summary["targets"]
+    assert targets["hard_right_hindsight/aggressive_time<=1"]["met"]
+    assert targets["hard_right_hindsight/aggressive_input<=0.8"]["value"] == pytest.approx(2 / 3)
+    assert targets["easy_right_hindsight/timid_input<1"]["met"]
+    assert targets["hindsight_success>=aggressive_every_cell"]["value"] == 0.0
