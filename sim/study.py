@@ -350,7 +350,8 @@ def paired_differences(
     """Per difficulty and condition, `mode` minus aggressive blending over the same users
     (each user does both on the same noise): the mean difference of each of PAIRED_FIGURES
     with its 95% bootstrap interval over users (time-outs count at the limit, as in the
-    means), and how many pairs each mode completed."""
+    means), how many pairs each mode completed, and the same differences over the pairs
+    both completed (`both_completed`)."""
     out: dict = {}
     for d in config.difficulties:
         out[d] = {}
@@ -373,6 +374,17 @@ def paired_differences(
                     "ci95": [low, high] if len(both) >= MIN_INTERVAL else None,
                 }
             cell["completed"] = {m: sum(p[m].success for p in both) for m in (mode, "aggressive")}
+            done = [p for p in both if p[mode].success and p["aggressive"].success]
+            cell["both_completed"] = {"pairs": len(done)}
+            for name in PAIRED_FIGURES if done else ():
+                differences = np.array(
+                    [getattr(p[mode], name) - getattr(p["aggressive"], name) for p in done]
+                )
+                mean, low, high = paired_bootstrap(differences, seed)
+                cell["both_completed"][name] = {
+                    "mean": mean,
+                    "ci95": [low, high] if len(done) >= MIN_INTERVAL else None,
+                }
             out[d][c] = cell
     return out
 

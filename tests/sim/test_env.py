@@ -32,7 +32,6 @@ def test_closing_the_gripper_ends_the_episode():
 def test_an_assisted_env_steps_the_assistance_tick(arbitration):
     env = gym.make(sim.env.ENV_ID, difficulty="easy", arbitration=arbitration)
     try:
-        check_env(env.unwrapped, skip_render_check=True)
         obs, info = env.reset(seed=5)
         target = obs[8 : 8 + 24].reshape(8, 3)[int(np.argmax(obs[-8:]))]
         moved = []

@@ -213,6 +213,8 @@ def test_hindsight_is_paired_with_aggressive_per_user_and_judged_by_the_issue_s_
     assert cell["time_s"]["mean"] == pytest.approx(-1.0)
     assert cell["time_s"]["ci95"] == pytest.approx([-1.0, -1.0])
     assert cell["input_integral"]["mean"] == pytest.approx(-0.2)
+    assert cell["both_completed"]["pairs"] == 3
+    assert cell["both_completed"]["time_s"]["mean"] == pytest.approx(-1.0)
     targets = summary["targets"]
     assert targets["hard_right_hindsight/aggressive_time<=1"]["met"]
     assert targets["hard_right_hindsight/aggressive_input<=0.8"]["value"] == pytest.approx(2 / 3)
