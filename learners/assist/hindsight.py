@@ -78,20 +78,17 @@ class Hindsight:
     def act(
         self, ways: Ways, posterior: np.ndarray, user_twist: np.ndarray, limits: TwistLimits
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The command a* and the robot's part of it (a* minus the user's part, after the cap)."""
-        moving, turning = times(ways, limits)
-        total = np.sqrt(moving * moving + turning * turning)
+        """The command a* and the robot's part of it (a* minus the user's part, after the cap).
+        Moving and turning as the rows of (2, G) arrays: few numpy calls, it runs every tick."""
+        near, caps = _regions(limits)
+        within = np.minimum(ways.left, near)  # H(d) = within^2 / (2 near) + d - within
+        spent = (within * (0.5 * within / near) + ways.left - within) / caps  # t_v, t_w
+        total = np.sqrt(np.einsum("kg,kg->g", spent, spent))
         total[total <= 0.0] = 1.0
-        near = limits.linear_speed / limits.linear_gain
-        turn_near = limits.angular_speed / limits.angular_gain
-        pull = posterior * (moving / total) * np.minimum(1.0, ways.distance / near)
-        turn = posterior * (turning / total) * np.minimum(1.0, ways.angle / turn_near)
-        robot = np.concatenate(
-            [
-                self.gain * limits.linear_speed * (pull @ ways.direction),
-                self.gain * limits.angular_speed * (turn @ ways.axis),
-            ]
-        )
+        weights = spent * (within / near) * (posterior / total)  # H'(d) = within / near
+        robot = np.einsum("kg,kgj->kj", weights, ways.unit).reshape(6)
+        robot[:3] *= self.gain * limits.linear_speed
+        robot[3:] *= self.gain * limits.angular_speed
         user = np.asarray(user_twist, dtype=float)
         command = user + robot
         for part, cap in ((slice(0, 3), limits.linear_speed), (slice(3, 6), limits.angular_speed)):
@@ -102,6 +99,20 @@ class Hindsight:
                 command[part] *= scale
                 robot[part] *= scale
         return command, robot
+
+
+def _regions(limits: TwistLimits) -> tuple[np.ndarray, np.ndarray]:
+    """P's proportional regions (delta, eps) and caps (v, w), as (2, 1) columns."""
+    key = (limits.linear_speed, limits.linear_gain, limits.angular_speed, limits.angular_gain)
+    cached = _REGIONS.get(key)
+    if cached is None:
+        caps = np.array([[limits.linear_speed], [limits.angular_speed]])
+        gains = np.array([[limits.linear_gain], [limits.angular_gain]])
+        cached = _REGIONS[key] = (caps / gains, caps)
+    return cached
+
+
+_REGIONS: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
 
 
 def hindsight_from_spec(spec: str) -> Hindsight:
@@ -122,13 +133,28 @@ def hindsight_from_spec(spec: str) -> Hindsight:
 
 @dataclass(frozen=True)
 class Ways:
-    """Per goal, from the hand now: the way left (m), its unit direction, the angle left to
-    the grasp's orientation (rad) and the unit axis to turn about."""
+    """Per goal, from the hand now, moving and turning as rows: `left` (2, G) the way left
+    (m) and the angle left to the grasp's orientation (rad); `unit` (2, G, 3) the way's unit
+    direction and the unit axis to turn about."""
 
-    distance: np.ndarray  # (G,)
-    direction: np.ndarray  # (G, 3)
-    angle: np.ndarray  # (G,)
-    axis: np.ndarray  # (G, 3)
+    left: np.ndarray
+    unit: np.ndarray | None = None
+
+    @property
+    def distance(self) -> np.ndarray:
+        return self.left[0]
+
+    @property
+    def angle(self) -> np.ndarray:
+        return self.left[1]
+
+    @property
+    def direction(self) -> np.ndarray:
+        return self.unit[0]
+
+    @property
+    def axis(self) -> np.ndarray:
+        return self.unit[1]
 
 
 class GoalWays:
@@ -142,42 +168,57 @@ class GoalWays:
         grasps = [gr for goal in goals.goals for gr in goal.grasps]
         self.pregrasps = np.array([gr.pregrasp for gr in grasps])
         self.approaches = np.array([gr.approach for gr in grasps])
-        self.leg = np.linalg.norm(goals.positions - self.pregrasps, axis=1)
-        self.goal_of = np.repeat(np.arange(len(goals)), np.diff([*goals.starts, len(grasps)]))
+        self.back = self.goals.positions - self.pregrasps  # pregrasp -> grasp
+        self.leg = np.linalg.norm(self.back, axis=1)
+        counts = np.diff([*goals.starts, len(grasps)])
+        self.goal_of = np.repeat(np.arange(len(goals)), counts)
+        # every goal with as many grasps: each goal's nearest by one argmin over rows
+        self.rows = int(counts[0]) if np.all(counts == counts[0]) else None
 
     def __call__(self, position: np.ndarray, orientation: np.ndarray) -> Ways:
         goals = self.goals
-        offsets = goals.positions - position
-        distances = np.sqrt(np.einsum("ij,ij->i", offsets, offsets))
-        turns = error_quats(orientation, goals.quats)
-        sin_half = np.sqrt(np.einsum("ij,ij->i", turns[:, :3], turns[:, :3]))
-        angles = 2.0 * np.arctan2(sin_half, turns[:, 3])
-        score = distances + TURN_COST * angles
-        chosen = np.lexsort((score, self.goal_of))[goals.starts]  # each goal's nearest grasp
-        if self.routes is None:
-            distance, direction = self._straight(offsets[chosen], distances[chosen], chosen)
+        to_grasps = goals.positions - position
+        distances = np.sqrt(np.einsum("ij,ij->i", to_grasps, to_grasps))
+        score = distances + (2.0 * TURN_COST) * np.arccos(
+            np.minimum(1.0, np.abs(goals.quats @ orientation))
+        )
+        if self.rows is not None:
+            chosen = goals.starts + score.reshape(-1, self.rows).argmin(axis=1)
         else:
-            distance, direction = self._routed(position, chosen)
-        sin_half = sin_half[chosen]
-        axis = turns[chosen, :3] / np.where(sin_half > 1e-12, sin_half, 1.0)[:, None]
-        return Ways(distance, direction, angles[chosen], axis)
+            chosen = np.lexsort((score, self.goal_of))[goals.starts]
+        left = np.empty((2, len(chosen)))
+        unit = np.empty((2, len(chosen), 3))
+        if self.routes is None:
+            self._straight(to_grasps[chosen], distances[chosen], chosen, left[0], unit[0])
+        else:
+            left[0], unit[0] = self._routed(position, chosen)
+        turns = error_quats(orientation, goals.quats[chosen])
+        sin_half = np.sqrt(np.einsum("ij,ij->i", turns[:, :3], turns[:, :3]))
+        left[1] = 2.0 * np.arctan2(sin_half, turns[:, 3])
+        sin_half[sin_half <= 1e-12] = 1.0
+        np.divide(turns[:, :3], sin_half[:, None], out=unit[1])
+        return Ways(left, unit)
 
     def _straight(
-        self, to_grasp: np.ndarray, grasp_distance: np.ndarray, chosen: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
+        self,
+        to_grasp: np.ndarray,
+        grasp_distance: np.ndarray,
+        chosen: np.ndarray,
+        distance: np.ndarray,
+        direction: np.ndarray,
+    ) -> None:
         """As P goes: inside the grasp's approach cone straight in, else to its pregrasp
-        (`to_grasp`: from the hand to each chosen grasp)."""
+        (`to_grasp`: from the hand to each chosen grasp); into `distance`, `direction`."""
         along = np.einsum("ij,ij->i", to_grasp, self.approaches[chosen])
-        lateral = np.sqrt(np.maximum(0.0, grasp_distance**2 - along * along))
-        inside = (
-            (along >= 0.0) & (along <= PREGRASP_DISTANCE * 1.5) & (lateral <= 0.25 * along + 0.01)
-        )
-        offset = np.where(
-            inside[:, None], to_grasp, to_grasp - PREGRASP_DISTANCE * self.approaches[chosen]
-        )
+        reach = 0.25 * along + 0.01
+        inside = (along >= 0.0) & (along <= PREGRASP_DISTANCE * 1.5)
+        inside &= grasp_distance * grasp_distance - along * along <= reach * reach
+        outside = ~inside
+        offset = to_grasp - self.back[chosen] * outside[:, None]
         length = np.sqrt(np.einsum("ij,ij->i", offset, offset))
-        direction = offset / np.where(length > 1e-9, length, 1.0)[:, None]
-        return length + np.where(inside, 0.0, self.leg[chosen]), direction
+        np.add(length, self.leg[chosen] * outside, out=distance)
+        length[length <= 1e-9] = 1.0
+        np.divide(offset, length[:, None], out=direction)
 
     def _routed(self, position: np.ndarray, chosen: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Along the shortest clear route to each chosen grasp (in its approach: straight in)."""
@@ -202,17 +243,17 @@ class GoalWays:
         return np.where(inside, to_target, length[rows, shape]), direction
 
 
-def huber(distance: np.ndarray, near: float) -> np.ndarray:
+def huber(distance: np.ndarray, near) -> np.ndarray:
     """H(d): d^2 / (2 near) within `near`, d - near / 2 beyond (the value's shape)."""
-    return np.where(distance <= near, distance**2 / (2.0 * near), distance - near / 2.0)
+    return np.where(distance <= near, distance * distance / (2.0 * near), distance - near / 2.0)
 
 
-def times(ways: Ways, limits: TwistLimits) -> tuple[np.ndarray, np.ndarray]:
-    """Per goal, t_v and t_w: the time to move the way left and to turn the angle left."""
-    near = limits.linear_speed / limits.linear_gain
-    turn_near = limits.angular_speed / limits.angular_gain
-    moving = huber(ways.distance, near) / limits.linear_speed
-    return moving, huber(ways.angle, turn_near) / limits.angular_speed
+def times(ways: Ways, limits: TwistLimits) -> np.ndarray:
+    """Per goal, t_v and t_w (as rows): the time to move the way left and to turn the angle
+    left."""
+    near, caps = _regions(limits)
+    shape = (2,) + (1,) * (ways.left.ndim - 1)  # rows (2, G) or (2, ..., G)
+    return huber(ways.left, near.reshape(shape)) / caps.reshape(shape)
 
 
 def expected_q(
@@ -225,8 +266,8 @@ def expected_q(
     limits: TwistLimits = P_LIMITS,
 ) -> np.ndarray:
     """sum_g b(g) Q_g(x, a, u) up to the step cost (constant in a), for actions (..., 6)
-    whose ways left after dt are `ways_after` (fields (..., G)): what the first-order action
-    minimises, for checking it against a search."""
+    whose ways left after dt are `ways_after` (`left` (2, ..., G)): what the first-order
+    action minimises, for checking it against a search."""
     moving, turning = times(ways_after, limits)
     value = np.sqrt(moving * moving + turning * turning) @ posterior
     off = np.asarray(action) - user

@@ -62,13 +62,17 @@ def rotation_error(current: np.ndarray, target: np.ndarray) -> np.ndarray:
     return np.array([x * scale, y * scale, z * scale])
 
 
+_CONJUGATE_INDEX = np.array([[3, 2, 1, 0], [2, 3, 0, 1], [1, 0, 3, 2], [0, 1, 2, 3]])
+_CONJUGATE_SIGN = np.array(
+    [[1.0, 1.0, -1.0, 1.0], [-1.0, 1.0, 1.0, 1.0], [1.0, -1.0, 1.0, 1.0], [-1.0, -1.0, -1.0, 1.0]]
+)
+
+
 def error_quats(current: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """The quaternions (n, 4) that turn `current` into each row of `targets`, w >= 0: one
     matrix product (target * conj(current) is linear in the target)."""
-    bx, by, bz, bw = -float(current[0]), -float(current[1]), -float(current[2]), float(current[3])
-    right = np.array([[bw, -bz, by, -bx], [bz, bw, -bx, -by], [-by, bx, bw, -bz], [bx, by, bz, bw]])
-    out = targets @ right
-    out *= np.where(out[:, 3:] < 0.0, -1.0, 1.0)
+    out = targets @ (_CONJUGATE_SIGN * np.asarray(current, dtype=float)[_CONJUGATE_INDEX])
+    out *= np.copysign(1.0, out[:, 3:])
     return out
 
 

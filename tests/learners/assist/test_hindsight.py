@@ -28,8 +28,7 @@ def ways_after(goals: GoalSet, position: np.ndarray, actions: np.ndarray) -> Way
     hands = position + actions * DT
     pregrasps = goals.positions - PREGRASP_DISTANCE * DOWN
     distance = np.linalg.norm(hands[..., None, :] - pregrasps, axis=-1) + PREGRASP_DISTANCE
-    zero = np.zeros(distance.shape)
-    return Ways(distance, None, zero, None)
+    return Ways(np.stack([distance, np.zeros(distance.shape)]))
 
 
 def grid(radius: float, step: float) -> np.ndarray:
