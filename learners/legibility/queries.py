@@ -16,8 +16,9 @@ together and cannot be told apart.
 Active queries are chosen by RULE: the mutual information between the answer and theta
 under the belief ("mi", APReL's `mutual_information`, in nats: H(E_theta p(a)) - E_theta
 H(p(a | theta))), the most expected predictive information about the answers over the pool
-("epig"), or a query drawn with probability proportional to its EPIG ("epig-power", the
-default: power acquisition, which covers the pool where the committee disagrees).
+("epig", the default), or a query drawn with probability proportional to its EPIG
+("epig-power": power acquisition, which covers the pool where the committee disagrees; it
+wins outside the model's family and loses inside it, docs/science.md).
 """
 
 from __future__ import annotations
@@ -47,7 +48,7 @@ CUE_RISE = 0.3  # of the motion: a cue is fully shown by then
 # query with probability proportional to its EPIG (power acquisition, Kirsch et al., TMLR
 # 2023, beta 1): coverage of the pool where the committee disagrees, never of where it agrees
 RULES = ("mi", "epig", "epig-power")
-RULE = "epig-power"  # the learner's (docs/science.md: it does not lose to random outside)
+RULE = "epig"  # the learner's (docs/science.md: epig-power trades in-family speed for coverage)
 CLOUD = 512  # particles drawn by weight for the predictive information
 TARGETS = 64  # of the pool's stops, drawn afresh each choice: where the predictions count
 
