@@ -58,16 +58,16 @@ def effort(
     sent = np.linalg.norm(command[:, :3], axis=1)
     idle = (speed < IDLE_SPEED) & (turning < IDLE_TURN) & ~np.asarray(at_goal, dtype=bool)
     both = (speed >= IDLE_SPEED) & (sent >= IDLE_SPEED)
-    cosine = np.einsum("ti,ti->t", user[both, :3], command[both, :3]) / (speed * sent)[both]
+    # the angle as atan2(|u x c|, u . c): exact near 0, where arccos of the cosine is not
+    across = np.linalg.norm(np.cross(user[both, :3], command[both, :3]), axis=1)
+    along = np.einsum("ti,ti->t", user[both, :3], command[both, :3])
     mine = np.linalg.norm(robot[:, :3], axis=1)
     theirs = np.linalg.norm(command[:, :3] - robot[:, :3], axis=1)
     total = float(np.sum((mine + theirs) * dt))
     return {
         "input_integral": float(np.sum(speed * dt)),
         "idle_s": float(np.sum(dt[idle])),
-        "disagreement_rad": float(np.mean(np.arccos(np.clip(cosine, -1.0, 1.0))))
-        if both.any()
-        else 0.0,
+        "disagreement_rad": float(np.mean(np.arctan2(across, along))) if both.any() else 0.0,
         "robot_share": float(np.sum(mine * dt)) / total if total > 0.0 else 0.0,
     }
 

@@ -177,7 +177,7 @@ def test_demo_end_to_end_through_the_services(tmp_path):
             assert cell["time_s"] > 0 and 0.0 <= cell["success_rate"] <= 1.0
             assert cell["time_s_ci95"] >= 0 and cell["timeouts"] >= 0 and cell["n"] == 4
             assert cell["input_integral"] > 0 and cell["robot_share"] == 0.0  # unassisted
-            assert cell["idle_s"] >= 0 and cell["disagreement_rad"] == pytest.approx(0.0)
+            assert cell["idle_s"] >= 0 and cell["disagreement_rad"] == 0.0
     assert summary["episodes"] == 2 * 4 * 2
     assert "easy_direct_frac_correct>=0.8" in summary["targets"]
     assert "p_comparison" not in summary and "services_check" not in summary
@@ -232,6 +232,7 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
     assert sorted(p.name for p in (tmp_path / "first").iterdir()) == [  # no lock files left
         "assist.db",
         "demo.json",
+        "fig2_effort.png",
         "fig2_time.png",
         "fig3_prediction.png",
         "learning.log",
