@@ -81,11 +81,11 @@ class Hindsight:
         """The command a* and the robot's part of it (a* minus the user's part, after the cap).
         Moving and turning as the rows of (2, G) arrays: few numpy calls, it runs every tick."""
         near, caps = _regions(limits)
-        within = np.minimum(ways.left, near)  # H(d) = within^2 / (2 near) + d - within
-        spent = (within * (0.5 * within / near) + ways.left - within) / caps  # t_v, t_w
+        value, slope = huber(ways.left, near)
+        spent = value / caps  # t_v, t_w
         total = np.sqrt(np.einsum("kg,kg->g", spent, spent))
         total[total <= 0.0] = 1.0
-        weights = spent * (within / near) * (posterior / total)  # H'(d) = within / near
+        weights = spent * slope * (posterior / total)
         robot = np.einsum("kg,kgj->kj", weights, ways.unit).reshape(6)
         robot[:3] *= self.gain * limits.linear_speed
         robot[3:] *= self.gain * limits.angular_speed
@@ -138,23 +138,7 @@ class Ways:
     direction and the unit axis to turn about."""
 
     left: np.ndarray
-    unit: np.ndarray | None = None
-
-    @property
-    def distance(self) -> np.ndarray:
-        return self.left[0]
-
-    @property
-    def angle(self) -> np.ndarray:
-        return self.left[1]
-
-    @property
-    def direction(self) -> np.ndarray:
-        return self.unit[0]
-
-    @property
-    def axis(self) -> np.ndarray:
-        return self.unit[1]
+    unit: np.ndarray | None = None  # (what a check of the objective alone leaves out)
 
 
 class GoalWays:
@@ -243,9 +227,11 @@ class GoalWays:
         return np.where(inside, to_target, length[rows, shape]), direction
 
 
-def huber(distance: np.ndarray, near) -> np.ndarray:
-    """H(d): d^2 / (2 near) within `near`, d - near / 2 beyond (the value's shape)."""
-    return np.where(distance <= near, distance * distance / (2.0 * near), distance - near / 2.0)
+def huber(distance: np.ndarray, near) -> tuple[np.ndarray, np.ndarray]:
+    """H(d) (d^2 / (2 near) within `near`, d - near / 2 beyond: the value's shape) and its
+    slope H'(d) = min(1, d / near), from one minimum (no where: this runs every tick)."""
+    within = np.minimum(distance, near)
+    return within * (0.5 * within / near) + distance - within, within / near
 
 
 def times(ways: Ways, limits: TwistLimits) -> np.ndarray:
@@ -253,7 +239,7 @@ def times(ways: Ways, limits: TwistLimits) -> np.ndarray:
     left."""
     near, caps = _regions(limits)
     shape = (2,) + (1,) * (ways.left.ndim - 1)  # rows (2, G) or (2, ..., G)
-    return huber(ways.left, near.reshape(shape)) / caps.reshape(shape)
+    return huber(ways.left, near.reshape(shape))[0] / caps.reshape(shape)
 
 
 def expected_q(

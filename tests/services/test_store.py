@@ -114,7 +114,16 @@ def test_bad_demos_are_refused_and_nothing_is_stored(store, rng):
     short["alpha"] = short["alpha"][:-1]
     with pytest.raises(StoreError, match="rows"):
         store.add_demo(short)
+    robot = make_demo(rng)  # the optional robot's part is held to the same rules
+    robot["robot_twist"] = np.zeros((len(robot["alpha"]) - 1, 6)).tolist()
+    with pytest.raises(StoreError, match="rows"):
+        store.add_demo(robot)
+    robot["robot_twist"] = np.full((len(robot["alpha"]), 6), np.nan).tolist()
+    with pytest.raises(StoreError, match="NaN"):
+        store.add_demo(robot)
     assert store.db["demos"].count == 0
+    robot["robot_twist"] = np.ones((len(robot["alpha"]), 6)).tolist()
+    assert store.demo(store.add_demo(robot)[0])["robot_twist"] == robot["robot_twist"]
 
 
 def test_model_versions_history_and_rollback(store):

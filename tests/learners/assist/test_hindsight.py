@@ -185,9 +185,7 @@ def test_where_the_predictor_knows_the_obstacles_the_way_is_the_route_s():
     position = np.array([0.3, 0.0, 0.2])
     straight = GoalWays(goals)(position, HAND)
     routed = GoalWays(goals, RouteCost(DEFAULT_WEIGHTS, goals, (wall,)))(position, HAND)
-    assert routed.distance[0] > straight.distance[0] + 0.05  # the way past the wall is longer
-    ahead = position + 0.1 * routed.direction[0]
+    assert routed.left[0, 0] > straight.left[0, 0] + 0.05  # the way past the wall is longer
+    ahead = position + 0.1 * routed.unit[0, 0]
     assert not segments_hit(position[None], ahead[None], wall, 0.0)[0]  # not into the wall
-    assert segments_hit(position[None], (position + 0.2 * straight.direction[0])[None], wall, 0.0)[
-        0
-    ]
+    assert segments_hit(position[None], (position + 0.2 * straight.unit[0, 0])[None], wall, 0.0)[0]
