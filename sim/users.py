@@ -279,7 +279,7 @@ class SimulatedUser:
             last = len(self.route) == 1
             carried_in = last and approach_target(position, grasp) is grasp.position
             if (last and distance < 0.01) or carried_in:
-                self.stage = "turn"
+                self._start_turn(position)
             elif not last and distance < WAYPOINT_RADIUS:
                 self.route.pop(0)
                 target = self.route[0]
@@ -287,7 +287,7 @@ class SimulatedUser:
                 return self._move(now, position, velocity, target, stop=last)
         if self.stage == "turn":
             inside = approach_target(position, grasp) is grasp.position
-            if not inside and np.linalg.norm(position - grasp.pregrasp) > DRIFT_LIMIT:
+            if not inside and np.linalg.norm(position - self.turn_from) > DRIFT_LIMIT:
                 # Pulled away while turning: stop turning and steer back first.
                 self.stage, self.route = "route", [grasp.pregrasp]
                 return self._remember(velocity, zero, UserInput(zero, zero))
@@ -308,10 +308,18 @@ class SimulatedUser:
         distance = float(np.linalg.norm(grasp.position - position))
         if distance <= p.position_tolerance:
             if angle > p.angle_tolerance and not self._at_another_grasp(position, orientation):
-                self.stage = "turn"
+                self._start_turn(position)
                 return self._remember(velocity, zero, UserInput(zero, zero))
             return UserInput(zero, zero, close=True)
         return self._move(now, position, velocity, target, stop=True)
+
+    def _start_turn(self, position: np.ndarray) -> None:
+        """Turn the hand where it is. The drift that makes them stop turning is counted from
+        here: counted from the pregrasp, a turn begun at the edge of the approach cone (where
+        the robot carried them in) would end at once, and the mode switches back and forth
+        would repeat until the time ran out."""
+        self.stage = "turn"
+        self.turn_from = position.copy()
 
     def _at_another_grasp(self, position: np.ndarray, orientation: np.ndarray) -> bool:
         """The robot has brought the hand onto another grasp of the same object (within the

@@ -1,6 +1,9 @@
+import dataclasses
+
 import numpy as np
 import pytest
 
+from learners.base.geometry import quat_angle
 from learners.base.scene import Box
 from protocols.teleop import Observation
 from sim.episode import run_episode
@@ -128,5 +131,31 @@ def test_a_user_takes_the_object_at_another_of_its_grasps():
         # the robot has turned the hand onto the other grasp, at the same place
         command = user.act(Observation(10.0, other.position, other.orientation, np.zeros(3)))
         assert command.close
+    finally:
+        world.close()
+
+
+def test_a_turn_begun_at_the_cones_edge_survives_a_small_drift():
+    """The drift that ends a turn counts from where the turn began: a hand carried into the
+    cone 4.8 cm behind the pregrasp and then nudged 0.5 cm out of it is still being turned
+    (counted from the pregrasp, it would flip between steering and turning for good)."""
+    world = open_world(2, "wall")
+    try:
+        rng = np.random.default_rng(0)
+        params = dataclasses.replace(sample_user("direct", rng), hesitation_rate=0.0)
+        user = SimulatedUser(params, world.scene, 0, rng)
+        grasp = world.scene.objects[0].grasps[0]
+        start = grasp.pregrasp - 0.048 * grasp.approach  # inside: 0.148 m back along it
+        nudged = start - 0.005 * grasp.approach  # outside: the cone ends 0.15 m back
+        far = np.array([0.0, 0.0, 0.0, 1.0])
+        if quat_angle(far, grasp.orientation) < 0.5:
+            far = np.array([1.0, 0.0, 0.0, 0.0])
+        user._head_for(0, start, far)
+        user.grasp, user.route = grasp, [grasp.pregrasp]
+        user.act(Observation(0.0, start, far, np.zeros(3)))
+        assert user.stage == "turn"
+        turning = user.act(Observation(5.0, nudged, far, np.zeros(3)))  # the mode switch done
+        assert user.stage == "turn"
+        assert np.linalg.norm(turning.twist[3:]) > 0
     finally:
         world.close()
