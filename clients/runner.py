@@ -78,8 +78,8 @@ class SessionRunner:
         except ProtocolError as error:
             self.last_error = f"a bad belief: {error}"
 
-    def next_episode(self, arbitration: str | None = None) -> None:
-        reply = self.client.next_episode(arbitration)
+    def next_episode(self, arbitration: str | None = None, trial: dict | None = None) -> None:
+        reply = self.client.next_episode(arbitration, trial)
         self.episode, self.state, self.belief = reply["episode"], reply["state"], None
 
     def seen(self) -> Observation:

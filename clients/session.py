@@ -114,10 +114,14 @@ class SessionClient:
         """A query's `after`: the seq of the last input sent before it."""
         return {"after": self._sent - 1} if self._sent else {}
 
-    def next_episode(self, arbitration: str | None = None) -> dict:
-        body = (
-            self._after() if arbitration is None else {"arbitration": arbitration, **self._after()}
-        )
+    def next_episode(self, arbitration: str | None = None, trial: dict | None = None) -> dict:
+        """The next episode (under `arbitration`, the session's when None; a study's `trial`:
+        its target, and the robot made wrong, protocols/messages.py TRIAL)."""
+        body = self._after()
+        if arbitration is not None:
+            body["arbitration"] = arbitration
+        if trial is not None:
+            body["trial"] = trial
         reply = query(self.zenoh, self.keys["episode"], EPISODE_START.dump(**body), EPISODE_STARTED)
         self.episode = reply["episode"]
         return reply

@@ -74,13 +74,17 @@ class SimulatedSession:
 
     def run(self, specs: list[EpisodeSpec]) -> list[EpisodeResult]:
         """Play the episodes in order, end the session, and return each one's result."""
-        if specs and specs[0].arbitration != self.runner.options.arbitration:
+        first = specs[0] if specs else None
+        if first and first.arbitration != self.runner.options.arbitration:
             raise ValueError("the first episode runs under the session's arbitration")
+        if first and first.robot_wrong is not None:  # its trial would come with the start,
+            # and the user's target is drawn once the scene the start answers with is known
+            raise ValueError("the first episode cannot be one with the robot made wrong")
         played = []
         try:
             for index, spec in enumerate(specs):
                 if index > 0:
-                    self.runner.next_episode(spec.arbitration)
+                    self.runner.next_episode(spec.arbitration, spec.trial())
                 episode = self.runner.episode
                 user = spec.user(self.scene, self.runner.dt)
                 outcome = self.runner.play(user, self.max_ticks)

@@ -161,6 +161,26 @@ CAMERA = Schema(  # where a person watched from: a page's fixed view, stored wit
         "fov": Field("number", low=10.0, high=120.0),  # vertical, degrees
     },
 )
+# A study's trial (issue 28): the participant's target, told to them or not, recorded with the
+# demo; and, for the robot-wrong condition, the goal the robot's belief is biased toward for
+# the first `until` of the way (learners/intent/scripted.py says exactly how)
+WRONG = Schema(
+    "wrong",
+    0,
+    {
+        "goal": Field("int", low=0),
+        "until": Field("number", required=False, default=0.6, low=0.01, high=1.0),
+        "bias": Field("number", required=False, default=4.0, low=0.1, high=50.0),  # nats
+    },
+)
+TRIAL = Schema(
+    "trial",
+    0,
+    {
+        "target": Field("int", low=0),
+        "wrong": Field("object", item=WRONG, required=False, nullable=True),
+    },
+)
 SCENE = Schema(
     "scene",
     0,
@@ -193,6 +213,7 @@ SESSION_START = Schema(
         # where the person watches from (a browser page's fixed view): kept in the session's
         # record and in each of its demos
         "camera": Field("object", item=CAMERA, required=False),
+        "trial": Field("object", item=TRIAL, required=False),  # the first episode's
     },
 )
 
@@ -215,6 +236,7 @@ class SessionOptions:
     min_goals: int = _start_default("min_goals")
     policy: str = _start_default("policy")
     camera: dict | None = None
+    trial: dict | None = None  # the first episode's; each next one's comes with its start
 
     def message(self) -> bytes:
         """The `assist.session.start/1` payload (a session name left out: the service draws one)."""
@@ -249,7 +271,13 @@ SESSION_STARTED = Schema(
 
 _after = Field("int", required=False, low=0)  # the seq of the client's last input before it
 EPISODE_START = Schema(
-    "assist.episode.start", 1, {"arbitration": Field("str", required=False), "after": _after}
+    "assist.episode.start",
+    1,
+    {
+        "arbitration": Field("str", required=False),
+        "after": _after,
+        "trial": Field("object", item=TRIAL, required=False),
+    },
 )
 EPISODE_STARTED = Schema(
     "assist.episode.started",
@@ -305,6 +333,8 @@ DEMO = Schema(
         "tick_dt": Field("vector", required=False, nullable=True, low=0.0),
         # where the person watched from, as the session was started with (null: not given)
         "camera": Field("object", item=CAMERA, required=False, nullable=True),
+        # the study's trial the episode was (its target, the robot made wrong), if it was one
+        "trial": Field("object", item=TRIAL, required=False, nullable=True),
     },
 )
 

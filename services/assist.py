@@ -38,8 +38,10 @@ import zenoh
 from learners.assist.adaptive import adaptive_arbitration, task_difficulty
 from learners.assist.arbitration import ADAPTIVE, Arbitration, arbitration_from_spec, check_spec
 from learners.assist.assistance import Assistant
+from learners.base.goals import GoalSet
 from learners.base.scene import Scene
 from learners.costs.goal_learning import predictor_for
+from learners.intent.scripted import WrongPrediction, script_of
 from protocols import keys
 from protocols.messages import (
     EPISODE_START,
@@ -77,6 +79,15 @@ def checked_arbitration(spec: str) -> str:
     except ValueError as exc:
         raise ProtocolError("out_of_range", str(exc)) from None
     return spec
+
+
+def scripted(trial: dict | None, goals: GoalSet) -> WrongPrediction | None:
+    """The robot made wrong on purpose for a trial that says so (learners/intent/scripted.py);
+    a trial the scene cannot run, out_of_range."""
+    try:
+        return script_of(trial, goals)
+    except ValueError as exc:
+        raise ProtocolError("out_of_range", f"trial: {exc}") from None
 
 
 class AssistService(ServiceNode):
@@ -139,7 +150,11 @@ class AssistService(ServiceNode):
         )
         try:
             opened = self.robot.open(user, name, options)
-            live = self._new_session(user, name, options, opened, state_sub)
+            try:
+                live = self._new_session(user, name, options, opened, state_sub)
+            except BaseException:
+                self.robot.close(user, name)
+                raise
         except BaseException:
             state_sub.undeclare()
             raise
@@ -186,11 +201,13 @@ class AssistService(ServiceNode):
         planning = None
         if options.clock == "real":  # plans in the planner process, off the input path
             planning = lambda s, solver: BackgroundPlans(s, self.planner.executor(), solver)  # noqa: E731
+        script = scripted(options.trial, scene.goal_set())  # before a P is made for nothing
         assistant = Assistant(
             predictor_for(scene, weights, learned=routes),
             arbitration,
             p_policy(options.policy, scene, planning, observer),
         )
+        assistant.script = script
         return AssistSession(
             self.zenoh,
             user,
@@ -242,6 +259,8 @@ class AssistService(ServiceNode):
         live = self._live(key)
         request = EPISODE_START.parse(payload)
         spec = checked_arbitration(request["arbitration"] or live.arbitration_spec)
+        trial = request["trial"]
+        script = scripted(trial, live.assistant.goals)
         with live.lock:
             self._in_order(live, request["after"])
             self._finish(live, "restarted")
@@ -253,6 +272,7 @@ class AssistService(ServiceNode):
         arbitration = self._arbitration(live.user, spec, live.difficulty)  # the record now
         with live.lock:
             live.next_episode(reply["state"], spec, arbitration, weights, version, routes)
+            live.trial, live.assistant.script = trial, script
             self.courier.begin_episode(live)
         log.info(
             "user=%s session=%s episode=%d arbitration=%s",

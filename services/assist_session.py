@@ -64,6 +64,7 @@ class AssistSession:
     observer_version: int | None  # the observer model a legible P was made for
     difficulty: float  # the scene's prior on task difficulty (learners/assist/adaptive.py)
     episode: int = 0
+    trial: dict | None = None  # the running episode's (its target; the robot made wrong)
     over: bool = False
     robot_lost: bool = False
     pending: dict | None = None
@@ -92,6 +93,8 @@ class AssistSession:
         )
         if self.recording is None:
             self.recording = TickedRecording(len(self.scene.objects))
+        if self.episode == 0:
+            self.trial = self.options.trial
 
     @property
     def clock(self) -> str:

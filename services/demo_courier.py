@@ -130,6 +130,7 @@ class DemoCourier:
             "scene": live.scene_message,
             "model_version": live.model_version,
             "camera": live.options.camera,
+            "trial": live.trial,
         }
 
     # --- on the demo thread -----------------------------------------------------------------

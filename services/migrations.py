@@ -211,3 +211,10 @@ def m010_camera(db: Database) -> None:
     record and each demo; null for those made before, and for clients without a view."""
     db["sessions"].add_column("camera", str)
     db["demos"].add_column("camera", str)
+
+
+@migrations()
+def m011_trial(db: Database) -> None:
+    """The study's trial each demo was (its target, and the robot made wrong on purpose);
+    null for demos made before, and outside a study."""
+    db["demos"].add_column("trial", str)

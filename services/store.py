@@ -258,6 +258,7 @@ class Store:
                 "scene": json.dumps(demo.get("scene")),
                 "model_version": demo.get("model_version"),
                 "camera": json.dumps(demo.get("camera")),
+                "trial": json.dumps(demo.get("trial")),
             }
             row_id = self._insert(conn, "demos", row)
             version = (
@@ -325,7 +326,7 @@ class Store:
         }
         out["session_started_at"] = row.get("session_started_at")
         out["goals"] = json.loads(row["goals"])
-        for name in ("scene", "camera"):
+        for name in ("scene", "camera", "trial"):
             out[name] = json.loads(row[name]) if row.get(name) else None
         out["model_version"] = row.get("model_version")
         if columns:

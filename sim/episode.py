@@ -34,7 +34,9 @@ if TYPE_CHECKING:  # the world only to run an episode; results need no simulator
 class EpisodeSpec:
     """One episode of a simulated user: who they are, the goal they reach for, the seed of
     their noise, the decoy they head for first (None: straight for the goal), the robot's
-    arbitration, and whether to keep the episode's trace for a plot."""
+    arbitration, the goal the robot is made to favour for the first part of the way (None:
+    its belief as it is; learners/intent/scripted.py), and whether to keep the episode's
+    trace for a plot."""
 
     params: UserParams
     goal: int
@@ -42,6 +44,14 @@ class EpisodeSpec:
     noise_seed: int
     decoy: int | None = None
     keep_trace: bool = False
+    robot_wrong: int | None = None
+
+    def trial(self) -> dict:
+        """The episode as a study's trial (protocols/messages.py TRIAL): its target, and the
+        robot made wrong where it is."""
+        if self.robot_wrong is None:
+            return {"target": self.goal}
+        return {"target": self.goal, "wrong": {"goal": self.robot_wrong}}
 
     def user(self, scene: Scene, dt: float) -> SimulatedUser:
         rng = np.random.default_rng(self.noise_seed)

@@ -29,8 +29,10 @@ TARGETS_DOC = "docs/demo.md, section Targets"
 CONDITIONS_CAPTION = (
     "right: the user heads for their goal from the start.  wrong: they head for another "
     "object first and change their mind 45% of the way there, so the robot's early belief "
-    "points at the wrong goal.  Bars: the mean over n episodes, with its 95% interval; an "
-    "episode that timed out counts as 40 s, and x k marks k time-outs."
+    "points at the wrong goal.  robot_wrong: they head for their goal, and the robot is made "
+    "wrong on purpose, its belief biased toward another object for the first 60% of the way "
+    "(as the original study did it for people).  Bars: the mean over n episodes, with its "
+    "95% interval; an episode that timed out counts as 40 s, and x k marks k time-outs."
 )
 FIGURES = {  # figure name -> file name in a run folder
     "fig2_completion_time": "fig2_time.png",
@@ -81,7 +83,7 @@ def _ratio_text(stats: dict) -> str:
 
 def format_table(summary: dict) -> str:
     header = (
-        f"{'difficulty':<10} {'strategy':<8} {'condition':<9} {'mode':<11} "
+        f"{'difficulty':<10} {'strategy':<8} {'condition':<11} {'mode':<11} "
         f"{'n':>3} {'success':>8} {'time_s':>7} {'correct':>8} {'settled':>8} "
         f"{'input_m':>7} {'idle_s':>6} {'disagree':>8} {'robot':>6}"
     )
@@ -90,7 +92,7 @@ def format_table(summary: dict) -> str:
         if not c["n"]:
             continue
         lines.append(
-            f"{c['difficulty']:<10} {c['strategy']:<8} {c['condition']:<9} {c['mode']:<11} "
+            f"{c['difficulty']:<10} {c['strategy']:<8} {c['condition']:<11} {c['mode']:<11} "
             f"{c['n']:>3} {c['success_rate']:>8.2f} {c['time_s']:>7.2f} "
             f"{c['frac_correct']:>8.2f} {c['settled_at']:>8.2f} "
             f"{c['input_integral']:>7.3f} {c['idle_s']:>6.2f} {c['disagreement_rad']:>8.3f} "

@@ -28,13 +28,17 @@ from learners.assist.assistance import Assistant
 from learners.assist.effort import EFFORT_FIGURES
 from learners.intent.evaluation import paired_bootstrap
 from learners.intent.prediction import GoalPredictor
+from learners.intent.scripted import script_of
 from sim.episode import EpisodeResult, EpisodeSpec, Trace, result_of, run_episode
 from sim.policies import p_policy
 from sim.scenes import STUDY_DIFFICULTIES
 from sim.users import STRATEGIES, sample_user
 from sim.workers import SPAWN, ignore_interrupt
 
-CONDITIONS = ("right", "wrong")
+# right: straight for the goal; wrong: the user changes their mind (heads for a decoy first);
+# robot_wrong: straight for the goal, the robot made wrong toward the decoy for the first
+# part of the way (learners/intent/scripted.py), as the original study made it for people
+CONDITIONS = ("right", "wrong", "robot_wrong")
 TRACE_CELL = ("easy", "axis", "right", "none")  # the episode whose trace fig. 3 plots
 P_DIFFICULTIES = ("hard", "wall")  # tasks with an obstacle in the way, for the P comparison
 # the Ps compared there: the legible one is made for a user's observer model, and simulated
@@ -114,6 +118,7 @@ class SessionPlan:
                 noise_seed,
                 decoy if condition == "wrong" else None,
                 keep_trace=(condition, mode) == self.trace_cell,
+                robot_wrong=decoy if condition == "robot_wrong" else None,
             )
             for condition, mode in self.cells
         ]
@@ -409,6 +414,10 @@ def targets(summary: dict) -> dict:
     if "timid" in wrong and "aggressive" in wrong:
         ratio = wrong["timid"]["time_s"] / wrong["aggressive"]["time_s"]
         out["hard_wrong_timid/aggressive<=1"] = _target(ratio, ratio <= 1.0)
+    robot_wrong = hard.get("robot_wrong", {})
+    if "timid" in robot_wrong and "aggressive" in robot_wrong:  # the abstract's shape
+        ratio = robot_wrong["timid"]["time_s"] / robot_wrong["aggressive"]["time_s"]
+        out["hard_robot_wrong_timid/aggressive<=1"] = _target(ratio, ratio <= 1.0)
     if "hindsight" in right and "aggressive" in right:  # hindsight beside blending
         h, a = right["hindsight"], right["aggressive"]
         ratio = h["time_s"] / a["time_s"]
@@ -595,6 +604,7 @@ def run_sessions(plans: list[SessionPlan], gui: bool = False) -> list[SessionOut
             results = []
             for spec in episodes:
                 assistant.arbitration = arbitration_from_spec(spec.arbitration)
+                assistant.script = script_of(spec.trial(), scene.goal_set())
                 user = spec.user(scene, world.control_dt)
                 demo = run_episode(world, assistant, user, plan.max_time, realtime=gui)
                 results.append(result_of(demo, spec.goal, spec.keep_trace))

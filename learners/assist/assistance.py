@@ -33,6 +33,7 @@ from learners.assist.policy import TwistLimits, closest_grasp, straight_line_p
 from learners.base.goals import GoalSet, grasped_goal
 from learners.intent.prediction import GoalPredictor
 from learners.intent.routes import RouteCost
+from learners.intent.scripted import WrongPrediction
 
 
 class PPolicy(Protocol):
@@ -105,6 +106,8 @@ class Assistant:
         self.p_policy = p_policy
         self.limits = limits or TwistLimits()  # P's speed cap, which hindsight keeps too
         self._ways: GoalWays | None = None
+        # a study's robot-wrong episode (learners/intent/scripted.py); None: the belief as is
+        self.script: WrongPrediction | None = None
 
     @property
     def goals(self) -> GoalSet:
@@ -114,6 +117,8 @@ class Assistant:
         """A new episode: the belief back at the prior, P's plans forgotten."""
         self.predictor.reset()
         self.p_policy.reset()
+        if self.script is not None:
+            self.script.reset()
 
     def step(
         self,
@@ -123,10 +128,12 @@ class Assistant:
         dt: float,
         joints: np.ndarray | None = None,
     ) -> AssistStep:
-        """Fold the user's twist into the belief, then blend P into it by the confidence, or
-        (hindsight) act for the whole belief. `joints` (the arm's, now) are what an
-        optimised P plans from."""
+        """Fold the user's twist into the belief (made wrong where a script says so), then
+        blend P into it by the confidence, or (hindsight) act for the whole belief. `joints`
+        (the arm's, now) are what an optimised P plans from."""
         posterior = self.predictor.update(position, orientation, user_twist[:3], user_twist[3:], dt)
+        if self.script is not None:
+            posterior = self.script.apply(posterior, position)
         predicted = int(np.argmax(posterior))
         arbitration = self.arbitration
         confidence = arbitration.confidence_of(posterior)

@@ -258,3 +258,33 @@ def test_the_order_fields_and_the_learner_key_refuse_what_is_out_of_bounds(zsess
         errors.close()
         client.end()
         client.close()
+
+
+def test_a_trial_the_scene_cannot_run_is_refused_out_of_range_and_the_session_goes_on(zsession):
+    bad = [
+        ({"target": 99}, "out_of_range", "target 99"),
+        ({"target": 0, "wrong": {"goal": 0}}, "out_of_range", "must differ"),
+        ({"target": 0, "wrong": {"goal": 99}}, "out_of_range", "wrong goal 99"),
+        ({"target": 0, "wrong": {"goal": 1, "bias": 1e9}}, "out_of_range", "bias"),
+        ({"target": 0, "wrong": {"goal": 1, "until": 0}}, "out_of_range", "until"),
+        ({"target": -1}, "out_of_range", "target"),
+        ({"target": 0, "wrong": {"goal": 1, "extra": 1}}, "wrong_schema", "extra"),
+        ({"wrong": {"goal": 1}}, "wrong_schema", "target"),
+    ]
+    for trial, code, says in bad:  # at the start
+        with pytest.raises(ProtocolError) as info:
+            SessionClient.start(zsession, "wendy", SessionOptions(seed=2, trial=trial))
+        assert info.value.code == code and says in info.value.message, trial
+    client = SessionClient.start(zsession, "wendy", SessionOptions(seed=2, trial={"target": 1}))
+    try:
+        for trial, code, says in bad:  # and for the next episode
+            body = {"schema": "assist.episode.start/1", "trial": trial}
+            with pytest.raises(ProtocolError) as info:
+                query(zsession, client.keys["episode"], dumps(body), SESSION_STARTED)
+            assert info.value.code == code and says in info.value.message, trial
+        assert client.episode == 0  # nothing began
+        reply = client.next_episode(trial={"target": 2, "wrong": {"goal": 0}})
+        assert reply["episode"] == 1
+    finally:
+        client.end()
+        client.close()

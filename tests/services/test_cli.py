@@ -144,7 +144,7 @@ def test_demo_quick_in_process_prints_one_json_object(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     summary = json.loads(result.stdout)
-    assert summary["episodes"] == 2 * 4 * 2 * 1
+    assert summary["episodes"] == 2 * 4 * 3 * 1  # difficulties x users x conditions x modes
     assert "p_comparison" not in summary  # --quick leaves it out
     assert summary["config"]["modes"] == ["none"]
 
@@ -172,13 +172,13 @@ def test_demo_end_to_end_through_the_services(tmp_path):
         for strategy in ("direct", "axis", "over", "around"):
             cell = summary["prediction"][difficulty][strategy]
             assert 0.0 <= cell["frac_correct"] <= 1.0 and 0.0 <= cell["settled_at"] <= 1.0
-        for condition in ("right", "wrong"):
+        for condition in ("right", "wrong", "robot_wrong"):
             cell = summary["arbitration"][difficulty][condition]["none"]
             assert cell["time_s"] > 0 and 0.0 <= cell["success_rate"] <= 1.0
             assert cell["time_s_ci95"] >= 0 and cell["timeouts"] >= 0 and cell["n"] == 4
             assert cell["input_integral"] > 0 and cell["robot_share"] == 0.0  # unassisted
             assert cell["idle_s"] >= 0 and cell["disagreement_rad"] == 0.0
-    assert summary["episodes"] == 2 * 4 * 2
+    assert summary["episodes"] == 2 * 4 * 3
     assert "easy_direct_frac_correct>=0.8" in summary["targets"]
     assert "p_comparison" not in summary and "services_check" not in summary
     for path in summary["plots"].values():
@@ -213,9 +213,9 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
     )
     assert first.returncode == 0, first.stderr
     assert "P on tasks with an obstacle" in first.stdout
-    assert "through the services: 6 of 6 episodes (4 sessions) the same" in first.stdout
+    assert "through the services: 8 of 8 episodes (4 sessions) the same" in first.stdout
     summary = json.loads((tmp_path / "first" / "demo.json").read_text())
-    assert summary["services_check"] == {"sessions": 4, "episodes": 6, "same": 6, "different": []}
+    assert summary["services_check"] == {"sessions": 4, "episodes": 8, "same": 8, "different": []}
     for difficulty in ("hard", "wall"):  # one scene, every strategy, each P
         for policy in ("straight", "optimised"):
             assert summary["p_comparison"][difficulty][policy]["episodes"] == 4

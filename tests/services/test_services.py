@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 
@@ -376,3 +377,41 @@ def test_a_session_through_the_services_is_the_in_process_episode_tick_for_tick(
     )
     for column in columns:
         np.testing.assert_allclose(np.array(served[column]), local[column], atol=1e-9)
+
+
+def test_a_trial_with_the_robot_made_wrong_is_the_in_process_episode_and_is_stored(zsession):
+    """A study's trial through the services: the robot's belief biased toward the wrong goal
+    as in process (tick for tick), the trial in the demo and in the store."""
+    from learners.intent.scripted import script_of
+    from services.store import Store
+    from sim.episode import run_episode
+    from sim.world import open_world
+    from tests.helpers import assistant
+
+    params = sample_user("direct", np.random.default_rng(4))
+    right = EpisodeSpec(params, 1, "aggressive", 5)
+    wrong = EpisodeSpec(params, 1, "aggressive", 5, robot_wrong=0)
+    session = simulated(zsession, "rosa", 4, "hard", "aggressive")
+    session.run([right, wrong])
+    served = session.demos[1]
+    assert served["trial"] == {"target": 1, "wrong": {"goal": 0, "until": 0.6, "bias": 4.0}}
+    world = open_world(4, "hard")
+    try:
+        local_assistant = assistant(world, "aggressive")
+        local_assistant.script = script_of(wrong.trial(), world.scene.goal_set())
+        local = run_episode(world, local_assistant, wrong.user(world.scene, 0.01))
+    finally:
+        world.close()
+    assert served["ticks"] == local["ticks"] > 50
+    for column in ("position", "posterior", "alpha", "command_twist"):
+        np.testing.assert_allclose(np.array(served[column]), local[column], atol=1e-9)
+    posterior = np.array(served["posterior"])
+    assert posterior[0, 0] > 0.9  # wrong from the first tick
+    assert posterior[-1].argmax() == 1  # and right once released
+    for _ in range(100):
+        with Store(os.environ["ASSIST_DB"]) as store:
+            trials = {d["episode"]: d["trial"] for d in store.demos("rosa", columns=False)}
+        if len(trials) == 2:
+            break
+        time.sleep(0.1)
+    assert trials == {0: None, 1: served["trial"]}

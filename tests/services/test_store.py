@@ -62,6 +62,7 @@ def test_a_fresh_file_gets_the_whole_schema_in_wal_mode(store):
         "m008_feedback",
         "m009_record_links",
         "m010_camera",
+        "m011_trial",
     ]
 
 

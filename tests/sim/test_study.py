@@ -54,7 +54,11 @@ def test_every_user_of_the_study_does_every_cell_with_the_same_noise():
     assert len(plans) == 2 * 2 * 4 and sum(len(p.cells) for p in plans) == config.episodes
     episodes = plans[0].episodes(5)
     assert len({(e.goal, e.noise_seed, e.params) for e in episodes}) == 1
-    assert [e.decoy is not None for e in episodes] == [False, False, True, True]
+    # right, the user's change of mind (a decoy first), the robot made wrong toward the decoy
+    assert [e.decoy is not None for e in episodes] == [False, False, True, True, False, False]
+    assert [e.robot_wrong for e in episodes[4:]] == [episodes[2].decoy] * 2
+    assert all(e.robot_wrong is None for e in episodes[:4])
+    assert episodes[4].trial() == {"target": episodes[4].goal, "wrong": {"goal": episodes[2].decoy}}
     assert [p.trace_cell is not None for p in plans].count(True) == 1
 
 
@@ -98,7 +102,7 @@ def test_a_ramp_mode_runs_in_process():
         workers=1,
     )
     result = run_study(config, InProcessRunner(workers=1))
-    assert [r.mode for r in result.records] == ["ramp:0.4:0.8:0.6"] * 2
+    assert [r.mode for r in result.records] == ["ramp:0.4:0.8:0.6"] * 3
     assert all(r.result.ticks > 0 for r in result.records)
 
 
