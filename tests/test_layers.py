@@ -62,6 +62,7 @@ def _imports(package: str) -> dict[str, set[str]]:
         ("clients", {"cli", "bench"}),
         ("services", {"clients", "cli", "bench"}),
         ("ui", {"cli", "bench", "learners", "sim"}),
+        ("study", {"cli", "bench"}),
     ],
 )
 def test_imports_point_down_only(package, forbidden):
