@@ -17,6 +17,7 @@ assist feedback --user alice  # a user's feedback after each episode: table and 
 assist eval --user alice       # each stored model version scored on what it had not seen
 assist export --out dataset   # the stored episodes as a LeRobot v3 dataset (or --format csv)
 assist bench tick --json      # one assistance tick: p50/p99 and length ratio
+assist study plan examples/fig2.toml --participant 3   # a study participant's trials
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from cli import (
     serve,
     simulate,
     status,
+    study,
     ui,
     up,
     view,
@@ -59,6 +61,7 @@ COMMANDS = (
     feedback,
     eval,
     export,
+    study,
     bench,
 )
 

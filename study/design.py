@@ -12,7 +12,8 @@ Assignment and order, for participant number k (0, 1, 2, ... in the order they e
   each other once; n rows for n even, 2n for n odd, the second n the first reversed); `full`,
   every permutation in turn (n! rows, lexicographic); `fixed`, the order listed.
 - a cell has one trial per scene seed, in the order listed; a phase's practice trials come
-  first, under its first cell's conditions, on seeds PRACTICE_SEED + 0, 1, ...
+  first, under its first cell's conditions with the prediction right, on seeds
+  PRACTICE_SEED + 0, 1, ...
 - a trial's target is `targets[i]` for its seed's place i, or drawn from (the protocol's
   seed, the scene seed), so every participant and every cell has the same target on the
   same task; the runner takes it modulo the scene's goals. A robot-wrong trial's wrong goal
@@ -100,7 +101,7 @@ def _phase_blocks(protocol: Protocol, phase: Phase, fixed: dict, row: int) -> li
     for index, block_levels in enumerate(blocks):
         trials = []
         if index == 0:
-            first = {**fixed, **block_levels, **cells[0]}
+            first = {**fixed, **block_levels, **cells[0], "correctness": "right"}
             trials += [
                 _trial(protocol, phase, 0, True, PRACTICE_SEED + j, None, first)
                 for j in range(phase.practice)

@@ -1,0 +1,212 @@
+"""assist study: run a user study from a protocol file (study/protocol.py, docs/study.md).
+
+assist study check examples/fig2.toml                  # is the protocol runnable? what it holds
+assist study plan examples/fig2.toml --participant 3   # participant 3's blocks and trials
+assist study analyze examples/fig2.toml --simulated 12 # rehearse it with simulated participants
+assist study analyze examples/fig2.toml --records study.db   # the figures from stored records
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import sys
+import time
+from dataclasses import asdict
+from datetime import datetime
+from pathlib import Path
+
+from cli.args import integer
+
+NAME = "study"
+HELP = "run a user study from a protocol file"
+DESCRIPTION = (
+    "A study's protocol (TOML: factors, phases, trials, order, questionnaires; docs/study.md) "
+    "checked, and each participant's counterbalanced schedule."
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    actions = parser.add_subparsers(dest="action", required=True, metavar="ACTION")
+    check = actions.add_parser(
+        "check",
+        help="check a protocol file and say what it holds",
+        description="Reads PROTOCOL, says what is wrong with it (where and why), or what it "
+        "holds: factors, phases, trials per participant, how many participants a full "
+        "counterbalancing cycle takes.",
+    )
+    plan = actions.add_parser(
+        "plan",
+        help="a participant's blocks and trials",
+        description="The schedule participant number N (0, 1, ... in the order they enrol) "
+        "gets: their between-subject levels, blocks in order, each trial's conditions and "
+        "scene seed, and what is asked after each block.",
+    )
+    plan.add_argument(
+        "--participant", type=integer(0), default=0, metavar="N", help="participant number (0)"
+    )
+    analyze = actions.add_parser(
+        "analyze",
+        help="the study's figures and tests from its records (or from simulated participants)",
+        description="Fig. 2's cells (time, success, preference by difficulty x correctness x "
+        "mode, with n and intervals), fig. 3's P(target) along the trials, a mixed-effects "
+        "model (participant as random effect) and paired tests, from the records of a study "
+        "run (--records), or from N simulated participants run now through services started "
+        "for the run (--simulated N), so a lab can rehearse the whole study. Writes "
+        "analysis.json, fig2.png (and with --simulated the records, study.db) into a folder "
+        "of its own under --out.",
+    )
+    source = analyze.add_mutually_exclusive_group(required=True)
+    source.add_argument(
+        "--simulated", type=integer(1), metavar="N", help="run N simulated participants now"
+    )
+    source.add_argument("--records", help="a study run's records (its study.db)")
+    analyze.add_argument("--out", default="out/study", help="where the run folder goes")
+    analyze.add_argument(
+        "--concurrency", type=integer(1), default=6, help="participants at once (6)"
+    )
+    analyze.add_argument("--no-progress", action="store_true", help="no progress on stderr")
+    for sub in (check, plan, analyze):
+        sub.add_argument("protocol", metavar="PROTOCOL", help="the protocol file (TOML)")
+        sub.add_argument("--json", action="store_true", help="print one JSON object")
+
+
+def run(args: argparse.Namespace) -> int:
+    from study.design import between_groups, schedule
+    from study.protocol import ProtocolFileError, load
+
+    try:
+        protocol = load(args.protocol)
+    except ProtocolFileError as exc:
+        print(f"assist study: {exc}", file=sys.stderr)
+        return 2
+    if args.action == "analyze":
+        try:
+            return _analyze(args, protocol)
+        except KeyboardInterrupt:
+            print("assist study: interrupted", file=sys.stderr)
+            return 130
+    if args.action == "check":
+        summary = _summary(protocol, between_groups(protocol), schedule(protocol, 0))
+        print(json.dumps(summary) if args.json else _check_text(summary))
+        return 0
+    blocks = schedule(protocol, args.participant)
+    if args.json:
+        print(json.dumps({"participant": args.participant, "blocks": [asdict(b) for b in blocks]}))
+        return 0
+    for line in _plan_text(blocks, tuple(protocol.factors)):
+        print(line)
+    return 0
+
+
+def _summary(protocol, groups: list[dict], blocks: list) -> dict:
+    trials = [t for b in blocks for t in b.trials]
+    return {
+        "name": protocol.name,
+        "title": protocol.title,
+        "factors": {
+            f.name: {"levels": list(f.levels), "assignment": f.assignment}
+            for f in protocol.factors.values()
+        },
+        "phases": [p.name for p in protocol.phases],
+        "blocks": len(blocks),
+        "trials": len(trials),
+        "practice_trials": sum(t.practice for t in trials),
+        "between_groups": len(groups),
+    }
+
+
+def _check_text(summary: dict) -> str:
+    factors = ", ".join(
+        f"{name} ({f['assignment']}: {' / '.join(f['levels'])})"
+        for name, f in summary["factors"].items()
+    )
+    return (
+        f"{summary['name']}: {summary['title']}\n"
+        f"factors: {factors}\n"
+        f"phases: {', '.join(summary['phases'])}; per participant {summary['blocks']} blocks, "
+        f"{summary['trials']} trials ({summary['practice_trials']} practice)\n"
+        f"between-subject groups: {summary['between_groups']}\n"
+        "the protocol can be run"
+    )
+
+
+def _plan_text(blocks: list, factors: tuple[str, ...]) -> list[str]:
+    """The schedule as a person reads it: each trial's levels of the study's factors."""
+    lines = []
+    for block in blocks:
+        levels = ", ".join(f"{k}={v}" for k, v in block.levels.items()) or "one block"
+        lines.append(f"{block.phase} block {block.index}: {levels}")
+        for trial in block.trials:
+            levels = ", ".join(f"{k}={trial.conditions[k]}" for k in factors)
+            kind = "practice" if trial.practice else "trial"
+            told = "target told" if trial.target_told else "target withheld"
+            lines.append(f"  {kind:<8} seed {trial.seed:<7} {trial.task:<6} {told}  {levels}")
+        if block.questionnaire:
+            lines.append(f"  then: {', '.join(block.questionnaire)}")
+        if block.break_s:
+            lines.append(f"  break {block.break_s:.0f} s")
+    return lines
+
+
+def _analyze(args: argparse.Namespace, protocol) -> int:
+    from study.records import StudyRecords
+    from study.report import analysis, format_table, plot_fig2
+
+    started = time.monotonic()
+    out = Path(args.out) / f"{protocol.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+    out.mkdir(parents=True, exist_ok=True)
+    if args.simulated:
+        path = out / "study.db"
+        with StudyRecords(path) as records:
+            _rehearse(args, protocol, records, out)
+    else:
+        path = Path(args.records)
+        if not path.is_file():
+            print(f"assist study: no records at {path}", file=sys.stderr)
+            return 2
+    with StudyRecords(path) as records:
+        summary = analysis(records, protocol)
+    if not summary["trials"]:
+        print(f"assist study: {path} holds no trials of {protocol.name}", file=sys.stderr)
+        return 1
+    summary["simulated"] = args.simulated
+    summary["records"] = str(path)
+    summary["plots"] = {"fig2": str(plot_fig2(summary, out / "fig2.png"))}
+    summary["elapsed_s"] = time.monotonic() - started
+    (out / "analysis.json").write_text(json.dumps(summary, indent=2))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(format_table(summary))
+        print(f"\nwrote {out / 'analysis.json'} and {out / 'fig2.png'}")
+    return 0
+
+
+def _rehearse(args: argparse.Namespace, protocol, records, out: Path) -> None:
+    """Simulated participants through services started for the run (robot and assist on
+    free loopback ports: the study runs under the default weights, as people would)."""
+    import zenoh
+
+    from cli.progress import progress_bar
+    from services.bus import zenoh_config
+    from services.registry import SESSION_SERVICES
+    from services.supervisor import Supervisor
+    from study.design import schedule
+    from study.simulated import run_simulated
+
+    trials = sum(len(b.trials) for k in range(args.simulated) for b in schedule(protocol, k))
+    supervisor = Supervisor.on_free_ports(SESSION_SERVICES, log_path=out / "services.log")
+    with contextlib.ExitStack() as stack:
+        stack.enter_context(supervisor)
+        bar = stack.enter_context(
+            progress_bar(trials, args.no_progress, "trial", f"{protocol.name}, simulated")
+        )
+        supervisor.wait_ready()
+        zsession = stack.enter_context(
+            zenoh.open(zenoh_config(connect=supervisor.client_endpoints()))
+        )
+        run_simulated(
+            zsession, protocol, records, args.simulated, args.concurrency, lambda: bar.update(1)
+        )

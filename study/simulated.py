@@ -1,0 +1,225 @@
+"""Simulated participants through a study, over the services, so a lab can rehearse the whole
+study before anyone comes in (`assist study analyze PROTOCOL --simulated N`).
+
+Participant number k is a simulated user (sim/users.py) of strategy STRATEGIES[k mod 4],
+their parameters drawn from (the protocol's seed, k). Each trial of their schedule
+(study/design.py) is a session of its own on its scene: the runner starts it, reads the
+scene, starts the trial's episode with its `trial` (the target, and the robot made wrong
+where the cell says so, docs/protocol.md), and the user plays it on the simulated clock until
+they close the gripper or the trial's time-out; the demo that comes back is the trial's
+record. After a block, a simulated participant answers only the preference question, by the
+documented rule in `preference`: they prefer the mode in which the block's trials took them
+less time. They leave the workload, trust and free-text items unanswered (no rule for them
+would be more than made up).
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import zenoh
+
+from clients.runner import SessionRunner
+from learners.assist.effort import demo_effort
+from learners.base.scene import Scene
+from protocols.messages import DEMO, SessionOptions
+from protocols.schema import ProtocolError
+from sim.users import STRATEGIES, SimulatedUser, sample_user
+from study.design import Block, Trial, group_of, schedule
+from study.protocol import Protocol
+from study.records import StudyRecords
+
+log = logging.getLogger("assist.study")
+DEMO_WAIT_S = 10.0
+PREFERENCE_UNIT_S = 1.0  # the time difference that moves a preference one step on the scale
+
+
+def preference(times: dict[str, list[float]]) -> dict:
+    """A simulated participant's answer after a block with two modes: the mode whose trials
+    took less time on average (time-outs at their limit), and how strongly on a 1-3 scale:
+    one step per PREFERENCE_UNIT_S of difference, at most 3. Equal times: no preference."""
+    (a, ta), (b, tb) = sorted((m, float(np.mean(t))) for m, t in times.items())
+    if ta == tb:
+        return {"modes": [a, b], "preferred": None, "strength": 0}
+    strength = int(min(3, max(1, np.ceil(abs(ta - tb) / PREFERENCE_UNIT_S))))
+    return {"modes": [a, b], "preferred": a if ta < tb else b, "strength": strength}
+
+
+class _Episode:
+    """One trial's session: started, its scene read, the trial's episode begun."""
+
+    def __init__(self, zsession: zenoh.Session, user: str, options: SessionOptions):
+        self.demo: dict | None = None
+        self._ready = threading.Event()
+        self.runner = SessionRunner(zsession, user, options, {"demo": self._on_demo})
+        self.scene = Scene.from_dict(self.runner.client.started["scene"])
+
+    def _on_demo(self, payload: bytes) -> None:
+        demo = DEMO.parse(payload)
+        if demo["episode"] == self.runner.episode:
+            self.demo = demo
+            self._ready.set()
+
+    def wait_demo(self) -> dict:
+        if not self._ready.wait(DEMO_WAIT_S):
+            raise ProtocolError("unavailable", "no demo came for the trial")
+        return self.demo
+
+
+def enrol_simulated(records: StudyRecords, protocol: Protocol, participants: int) -> list:
+    """Enrol `participants` simulated participants, in turn; (id, number, strategy) each."""
+    enrolled = []
+    for _ in range(participants):
+        number = records.next_number(protocol.name)
+        strategy = STRATEGIES[number % len(STRATEGIES)]
+        pid, number = records.enrol(protocol.name, strategy, group_of(protocol, number))
+        enrolled.append((pid, number, strategy))
+    return enrolled
+
+
+def run_participant(
+    zsession: zenoh.Session,
+    protocol: Protocol,
+    records: StudyRecords,
+    enrolled: tuple[str, int, str],
+    on_trial: Callable[[], None] = lambda: None,
+) -> str:
+    """Run an enrolled simulated participant's whole schedule; their id."""
+    pid, number, strategy = enrolled
+    params = sample_user(strategy, np.random.default_rng([protocol.seed, number]))
+    place = 0
+    for block in schedule(protocol, number):
+        times: dict[str, list[float]] = {}
+        for trial in block.trials:
+            if trial.task != "teleop":
+                raise ValueError(
+                    f"phase {trial.phase!r}: simulated participants run teleoperation trials "
+                    "only so far (guess phases need a simulated observer: not yet built)"
+                )
+            row = _trial(zsession, protocol, pid, place, trial, params, number)
+            records.add_trial(row)
+            if not trial.practice:
+                times.setdefault(trial.conditions["mode"], []).append(row["time_s"])
+            place += 1
+            on_trial()
+        _answer(records, pid, block, times)
+    return pid
+
+
+def _answer(records: StudyRecords, pid: str, block: Block, times: dict) -> None:
+    if "preference" in block.questionnaire and len(times) == 2:
+        records.add_answer(pid, block, "preference", preference(times))
+
+
+def _trial(zsession, protocol: Protocol, pid: str, place: int, trial: Trial, params, number):
+    c = trial.conditions
+    options = SessionOptions(
+        session=f"t{place}",
+        seed=trial.seed,
+        difficulty=c["difficulty"],
+        arbitration=c["mode"],
+        clock="sim",
+        policy=c["policy"],
+    )
+    episode = _Episode(zsession, pid, options)
+    runner = episode.runner
+    try:
+        goals = len(episode.scene.objects)
+        target = trial.target(goals)
+        wrong = trial.wrong_goal(goals) if c["correctness"] == "wrong" else None
+        message = {"target": target}
+        if wrong is not None:
+            message["wrong"] = {
+                "goal": wrong,
+                "until": protocol.wrong.until,
+                "bias": protocol.wrong.bias,
+            }
+        runner.next_episode(c["mode"], message)
+        rng = np.random.default_rng([protocol.seed, number, place])
+        user = SimulatedUser(params, episode.scene, target, rng, runner.dt)
+        played = runner.play(user, round(trial.timeout_s / runner.dt))
+        # closed, the demo comes at once; timed out, with the session's end
+        demo = episode.wait_demo() if played.inputs and played.closed else None
+    finally:
+        runner.end()
+    if played.inputs and not played.closed:
+        demo = episode.wait_demo()
+    return _row(pid, place, trial, runner, target, wrong, demo, episode.scene, played)
+
+
+def _row(pid, place, trial: Trial, runner, target, wrong, demo, scene, played) -> dict:
+    base = {
+        "participant": pid,
+        "phase": trial.phase,
+        "block": trial.block,
+        "place": place,
+        "practice": trial.practice,
+        "seed": trial.seed,
+        "conditions": trial.conditions,
+        "target": target,
+        "wrong_goal": wrong,
+        "session": runner.client.session,
+    }
+    if demo is None:  # closed before any input: nothing was done
+        return {
+            **base,
+            "demo_id": None,
+            "outcome": "no_input",
+            "at_goal": None,
+            "success": False,
+            "time_s": 0.0,
+            "ticks": 0,
+            "p_target": [],
+            "predicted": [],
+            "input_integral": 0.0,
+        }
+    posterior = np.asarray(demo["posterior"], dtype=float)
+    effort = demo_effort(
+        {**demo, **{k: np.asarray(demo[k], dtype=float) for k in _COLUMNS if demo.get(k)}},
+        scene.goal_set(),
+    )
+    return {
+        **base,
+        "demo_id": demo["demo_id"],
+        "outcome": demo["outcome"],
+        "at_goal": demo["at_goal"],
+        "success": demo["outcome"] == "closed" and demo["at_goal"] == target,
+        "time_s": demo["ticks"] * demo["dt"],
+        "ticks": demo["ticks"],
+        "p_target": posterior[:, target].round(4).tolist(),
+        "predicted": posterior.argmax(axis=1).tolist(),
+        "input_integral": effort["input_integral"],
+    }
+
+
+_COLUMNS = (
+    "user_twist",
+    "command_twist",
+    "alpha",
+    "robot_twist",
+    "position",
+    "orientation",
+    "tick_dt",
+)
+
+
+def run_simulated(
+    zsession: zenoh.Session,
+    protocol: Protocol,
+    records: StudyRecords,
+    participants: int,
+    concurrency: int = 6,
+    on_trial: Callable[[], None] = lambda: None,
+) -> list[str]:
+    """`participants` simulated participants enrolled, then run, up to `concurrency` at
+    once; their ids."""
+    enrolled = enrol_simulated(records, protocol, participants)
+    with ThreadPoolExecutor(concurrency, thread_name_prefix="participant") as pool:
+        futures = [
+            pool.submit(run_participant, zsession, protocol, records, e, on_trial) for e in enrolled
+        ]
+        return [f.result() for f in futures]

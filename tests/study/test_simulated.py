@@ -1,0 +1,111 @@
+"""The study runner's short form in CI: simulated participants through the services, their
+records, and the analysis of them."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from study.protocol import parse
+from study.records import StudyRecords
+from study.report import analysis
+from study.simulated import preference, run_simulated
+
+ROOT = Path(__file__).resolve().parents[2]
+SMALL = {
+    "name": "small",
+    "title": "a dry run",
+    "consent": "You agree.",
+    "factors": {
+        "mode": {"levels": ["timid", "aggressive"]},
+        "correctness": {"levels": ["right", "wrong"]},
+    },
+    "defaults": {"difficulty": "hard"},
+    "phase": [
+        {
+            "name": "main",
+            "seeds": [11],
+            "practice": 1,
+            "timeout_s": 30.0,
+            "blocks_by": ["correctness"],
+            "questionnaire": ["preference", "tlx"],
+        }
+    ],
+}
+
+
+def test_two_simulated_participants_through_the_services_leave_records_that_analyse(
+    zsession, tmp_path
+):
+    protocol = parse(SMALL)
+    with StudyRecords(tmp_path / "study.db") as records:
+        ids = run_simulated(zsession, protocol, records, 2, concurrency=2)
+        assert [p["number"] for p in records.participants("small")] == [0, 1]
+        assert len(set(ids)) == 2 and all(i.startswith("p") for i in ids)
+        for pid in ids:
+            trials = records.trials(pid)
+            assert [t["practice"] for t in trials] == [1, 0, 0, 0, 0]
+            for t in trials:
+                assert t["demo_id"] and t["ticks"] > 0 and len(t["p_target"]) == t["ticks"]
+                wrong = t["conditions"]["correctness"] == "wrong" and not t["practice"]
+                assert (t["wrong_goal"] is not None) == wrong
+                if wrong:  # the robot was made wrong at the start, and right by the end
+                    assert t["wrong_goal"] != t["target"] and t["p_target"][0] < 0.1
+            answers = records.answers(pid)
+            assert [a["instrument"] for a in answers] == ["preference", "preference"]
+            assert {a["block_levels"]["correctness"] for a in answers} == {"right", "wrong"}
+        summary = analysis(records, protocol)
+    cells = summary["cells"]["hard"]
+    for correctness in ("right", "wrong"):
+        for mode in ("timid", "aggressive"):
+            cell = cells[correctness][mode]
+            assert cell["n"] == 2 and cell["time_s"] > 0 and 0 <= cell["success_rate"] <= 1
+        shares = [cells[correctness][m]["preference_share"] for m in ("timid", "aggressive")]
+        assert sum(shares) == pytest.approx(1.0)
+    model = summary["tests"]["mixed_model"]
+    assert "C(mode)" in model["model"] and model["participants"] == 2
+    assert set(summary["fig3"]["wrong"]) == {"timid", "aggressive"}
+
+
+def test_a_simulated_preference_is_for_the_faster_mode_and_says_how_strongly():
+    answer = preference({"timid": [6.0, 7.0], "aggressive": [4.0, 4.5]})
+    assert answer == {"modes": ["aggressive", "timid"], "preferred": "aggressive", "strength": 3}
+    assert preference({"a": [5.0], "b": [5.5]})["strength"] == 1
+    assert preference({"a": [5.0], "b": [5.0]})["preferred"] is None
+
+
+@pytest.mark.slow
+def test_assist_study_analyze_simulated_prints_the_cells_and_writes_the_figure(tmp_path):
+    protocol = tmp_path / "small.toml"
+    protocol.write_text(
+        "\n".join(
+            [
+                'name = "small"',
+                'title = "a dry run"',
+                'consent = "You agree."',
+                "[factors.mode]",
+                'levels = ["timid", "aggressive"]',
+                "[[phase]]",
+                'name = "main"',
+                "seeds = [11]",
+                'questionnaire = ["preference"]',
+            ]
+        )
+    )
+    command = ["study", "analyze", str(protocol), "--simulated", "2", "--json", "--no-progress"]
+    result = subprocess.run(
+        [sys.executable, "-m", "cli", *command, "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=600,
+    )
+    assert result.returncode == 0, result.stderr
+    summary = json.loads(result.stdout)
+    cell = summary["cells"]["easy"]["right"]["timid"]
+    assert set(cell) >= {"time_s", "success_rate", "preference_share", "n"}
+    assert summary["simulated"] == 2 and summary["elapsed_s"] > 0
+    assert Path(summary["plots"]["fig2"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "terms" in summary["tests"]["mixed_model"]
