@@ -154,6 +154,10 @@ def _analyze(args: argparse.Namespace, protocol) -> int:
     from study.records import StudyRecords
     from study.report import analysis, format_table, plot_fig2
 
+    missing = _not_yet(protocol)
+    if missing:
+        print(f"assist study: {protocol.name}: {missing} is not built yet", file=sys.stderr)
+        return 2
     started = time.monotonic()
     out = Path(args.out) / f"{protocol.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
@@ -182,6 +186,15 @@ def _analyze(args: argparse.Namespace, protocol) -> int:
         print(format_table(summary))
         print(f"\nwrote {out / 'analysis.json'} and {out / 'fig2.png'}")
     return 0
+
+
+def _not_yet(protocol) -> str | None:
+    """What a protocol needs of `analyze` that is still to come (docs/study.md), if anything."""
+    if any(phase.task == "guess" for phase in protocol.phases):
+        return "a guess phase (simulated observers, P(correct) curves)"
+    if "feedback" in protocol.factors:
+        return "the training study's analysis (t_c on the probe tasks, pre and post)"
+    return None
 
 
 def _rehearse(args: argparse.Namespace, protocol, records, out: Path) -> None:

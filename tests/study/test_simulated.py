@@ -109,3 +109,29 @@ def test_assist_study_analyze_simulated_prints_the_cells_and_writes_the_figure(t
     assert summary["simulated"] == 2 and summary["elapsed_s"] > 0
     assert Path(summary["plots"]["fig2"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "terms" in summary["tests"]["mixed_model"]
+
+
+def assist(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "cli", "study", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
+
+
+def test_check_plan_and_what_analyze_cannot_do_yet(tmp_path):
+    checked = assist("check", "examples/fig2.toml", "--json")
+    assert checked.returncode == 0, checked.stderr
+    summary = json.loads(checked.stdout)
+    assert (summary["blocks"], summary["trials"], summary["practice_trials"]) == (4, 26, 2)
+    plan = assist("plan", "examples/training.toml", "--participant", "1")
+    assert plan.returncode == 0 and "feedback=off" in plan.stdout and "then: tlx" in plan.stdout
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\ntitle = "t"\nconsent = "c"\n[factors.speed]\nlevels = [1, 2]\n')
+    refused = assist("check", str(bad))
+    assert refused.returncode == 2 and "factors.speed: unknown factor" in refused.stderr
+    for example, says in (("legibility", "a guess phase"), ("training", "t_c on the probe")):
+        later = assist("analyze", f"examples/{example}.toml", "--simulated", "1")
+        assert later.returncode == 2 and says in later.stderr and "not built yet" in later.stderr
