@@ -34,6 +34,11 @@ CONDITIONS_CAPTION = (
     "(as the original study did it for people).  Bars: the mean over n episodes, with its "
     "95% interval; an episode that timed out counts as 40 s, and x k marks k time-outs."
 )
+CONDITION_LABELS = {  # the conditions as a plot's axis says them
+    "right": "right prediction",
+    "wrong": "user changes mind",
+    "robot_wrong": "robot made wrong",
+}
 FIGURES = {  # figure name -> file name in a run folder
     "fig2_completion_time": "fig2_time.png",
     "fig2_effort": "fig2_effort.png",
@@ -226,7 +231,7 @@ def plot_completion_times(summary: dict, path: Path) -> Path:
     arbitration = summary["arbitration"]
     modes = summary["config"]["modes"]
     groups = [(d, c) for d in arbitration for c in arbitration[d] if arbitration[d][c]]
-    fig, ax = plt.subplots(figsize=(10, 5.2))
+    fig, ax = plt.subplots(figsize=(max(10, 1.9 * len(groups)), 5.2))
     width = 0.8 / max(1, len(modes))
     x = np.arange(len(groups))
     for i, mode in enumerate(modes):
@@ -248,7 +253,7 @@ def plot_completion_times(summary: dict, path: Path) -> Path:
                 va="bottom",
                 fontsize=7,
             )
-    ax.set_xticks(x, [f"{d} task\n{c} prediction" for d, c in groups])
+    ax.set_xticks(x, [f"{d} task\n{CONDITION_LABELS.get(c, c)}" for d, c in groups])
     ax.set_ylabel("mean completion time (s)")
     ax.set_title("completion time by arbitration mode (the abstract's fig. 2)")
     ax.legend(title="arbitration")
