@@ -192,8 +192,6 @@ def _not_yet(protocol) -> str | None:
     """What a protocol needs of `analyze` that is still to come (docs/study.md), if anything."""
     if any(phase.task == "guess" for phase in protocol.phases):
         return "a guess phase (simulated observers, P(correct) curves)"
-    if "feedback" in protocol.factors:
-        return "the training study's analysis (t_c on the probe tasks, pre and post)"
     return None
 
 
@@ -207,10 +205,14 @@ def _rehearse(args: argparse.Namespace, protocol, records, out: Path) -> None:
     from services.registry import SESSION_SERVICES
     from services.supervisor import Supervisor
     from study.design import schedule
-    from study.simulated import run_simulated
+    from study.simulated import learns, run_simulated
 
     trials = sum(len(b.trials) for k in range(args.simulated) for b in schedule(protocol, k))
-    supervisor = Supervisor.on_free_ports(SESSION_SERVICES, log_path=out / "services.log")
+    services, extra = SESSION_SERVICES, {}
+    if learns(protocol):  # the goal-learner's reports: the feedback, and t_c on every trial
+        services = (*SESSION_SERVICES, "goal-learner")
+        extra = {"goal-learner": ["--db", str(out / "assist.db")]}
+    supervisor = Supervisor.on_free_ports(services, extra=extra, log_path=out / "services.log")
     with contextlib.ExitStack() as stack:
         stack.enter_context(supervisor)
         bar = stack.enter_context(

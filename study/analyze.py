@@ -188,3 +188,63 @@ def fig3(trials: list[dict]) -> dict:
             "n": len(rows),
         }
     return out
+
+
+ARMS = {"on": "with", "off": "without"}  # feedback level -> the training study's arm
+
+
+def training_figures(trials: list[dict], participants: list[dict], protocol, seed: int = 0):
+    """The training study's figures (None where the protocol is no such study): each
+    participant's mean t_c (under the default weights, the goal-learner's report) on the
+    first phase (the pre-test) and the last (the post-test, on the same probe tasks); per arm
+    the mean over its participants (`probe_tc.<pre|post>.<with|without>`), the reduction
+    1 - post / pre over the same participants, and the with-feedback reduction minus the
+    without, with its 95% bootstrap interval (participants resampled within each arm)."""
+    if "feedback" not in protocol.factors or len(protocol.phases) < 2:
+        return None
+    pre, post = protocol.phases[0], protocol.phases[-1]
+    if pre.seeds != post.seeds:
+        return None
+    arm_of = {p["id"]: ARMS[p["group_levels"]["feedback"]] for p in participants}
+    means: dict = defaultdict(lambda: defaultdict(list))
+    for t in trials:
+        if t["tc"] is not None and t["phase"] in (pre.name, post.name):
+            means[t["participant"]][t["phase"]].append(t["tc"])
+    pairs: dict = {"with": [], "without": []}
+    for pid, phases in means.items():
+        if phases[pre.name] and phases[post.name]:
+            pairs[arm_of[pid]].append((np.mean(phases[pre.name]), np.mean(phases[post.name])))
+    arrays = {arm: np.array(v).reshape(-1, 2) for arm, v in pairs.items()}
+    out = {
+        "probe_tc": {
+            phase: {arm: _mean_or_none(a[:, i]) for arm, a in arrays.items()}
+            for i, phase in enumerate(("pre", "post"))
+        },
+        "reduction": {arm: _reduction(a) for arm, a in arrays.items()},
+        "participants_per_arm": {arm: len(a) for arm, a in arrays.items()},
+    }
+    with_, without = out["reduction"]["with"], out["reduction"]["without"]
+    out["reduction_diff"] = None if None in (with_, without) else with_ - without
+    out["reduction_diff_ci_low"] = out["reduction_diff_ci_high"] = None
+    if min(len(a) for a in arrays.values()) >= 3:
+        rng = np.random.default_rng(seed)
+        draws = []
+        for _ in range(BOOTSTRAP):
+            resampled = {a: v[rng.integers(len(v), size=len(v))] for a, v in arrays.items()}
+            w, wo = _reduction(resampled["with"]), _reduction(resampled["without"])
+            if w is not None and wo is not None:
+                draws.append(w - wo)
+        out["reduction_diff_ci_low"] = float(np.quantile(draws, 0.025))
+        out["reduction_diff_ci_high"] = float(np.quantile(draws, 0.975))
+    return out
+
+
+def _mean_or_none(values: np.ndarray) -> float | None:
+    return float(values.mean()) if len(values) else None
+
+
+def _reduction(pairs: np.ndarray) -> float | None:
+    """1 - mean(post) / mean(pre) over the same participants."""
+    if not len(pairs) or pairs[:, 0].mean() <= 0:
+        return None
+    return float(1.0 - pairs[:, 1].mean() / pairs[:, 0].mean())

@@ -76,6 +76,7 @@ class StudyRecords:
                 "p_target": str,  # JSON: P(target) at each tick, as the robot acted on it
                 "predicted": str,  # JSON: the predicted goal at each tick
                 "input_integral": float,
+                "tc": float,  # t_c under the default weights (the report's), training studies
                 "recorded_at": str,
             },
             pk="id",

@@ -11,21 +11,33 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from study.analyze import analysis_trials, fig2_cells, fig3, mixed_model, paired_tests
+from study.analyze import (
+    analysis_trials,
+    fig2_cells,
+    fig3,
+    mixed_model,
+    paired_tests,
+    training_figures,
+)
 
 
 def analysis(records, protocol) -> dict:
     """Every figure the records of `protocol` give (see docs/study.md for each key)."""
     trials, answers = analysis_trials(records, protocol)
     teleop = [t for t in trials if t["ticks"] or t["outcome"] != "no_input"]
-    return {
+    participants = records.participants(protocol.name)
+    summary = {
         "protocol": protocol.name,
-        "participants": len(records.participants(protocol.name)),
+        "participants": len(participants),
         "trials": len(teleop),
         "cells": fig2_cells(teleop, answers),
         "tests": {"mixed_model": mixed_model(teleop), "paired": paired_tests(teleop)},
         "fig3": fig3(teleop),
     }
+    training = training_figures(teleop, participants, protocol)
+    if training is not None:
+        summary.update(training)
+    return summary
 
 
 def format_table(summary: dict) -> str:

@@ -26,8 +26,9 @@ import zenoh
 from clients.runner import SessionRunner
 from learners.assist.effort import demo_effort
 from learners.base.scene import Scene
-from protocols.messages import DEMO, SessionOptions
+from protocols.messages import DEMO, FEEDBACK, SessionOptions
 from protocols.schema import ProtocolError
+from sim.learning_users import STARTS, LearningUser, sample_learning_user
 from sim.users import STRATEGIES, SimulatedUser, sample_user
 from study.design import Block, Trial, group_of, schedule
 from study.protocol import Protocol
@@ -35,6 +36,7 @@ from study.records import StudyRecords
 
 log = logging.getLogger("assist.study")
 DEMO_WAIT_S = 10.0
+FEEDBACK_WAIT_S = 20.0  # the goal-learner's report follows the demo's storing
 PREFERENCE_UNIT_S = 1.0  # the time difference that moves a preference one step on the scale
 
 
@@ -50,12 +52,15 @@ def preference(times: dict[str, list[float]]) -> dict:
 
 
 class _Episode:
-    """One trial's session: started, its scene read, the trial's episode begun."""
+    """One trial's session: started, its scene read, the trial's episode begun; its demo
+    and, where a goal-learner runs, its feedback report as they come."""
 
     def __init__(self, zsession: zenoh.Session, user: str, options: SessionOptions):
         self.demo: dict | None = None
-        self._ready = threading.Event()
-        self.runner = SessionRunner(zsession, user, options, {"demo": self._on_demo})
+        self.report: dict | None = None
+        self._ready, self._reported = threading.Event(), threading.Event()
+        topics = {"demo": self._on_demo, "feedback": self._on_feedback}
+        self.runner = SessionRunner(zsession, user, options, topics)
         self.scene = Scene.from_dict(self.runner.client.started["scene"])
 
     def _on_demo(self, payload: bytes) -> None:
@@ -64,20 +69,72 @@ class _Episode:
             self.demo = demo
             self._ready.set()
 
+    def _on_feedback(self, payload: bytes) -> None:
+        report = FEEDBACK.parse(payload)
+        if report["episode"] == self.runner.episode:
+            self.report = report
+            self._reported.set()
+
     def wait_demo(self) -> dict:
         if not self._ready.wait(DEMO_WAIT_S):
             raise ProtocolError("unavailable", "no demo came for the trial")
         return self.demo
 
+    def wait_report(self) -> dict:
+        if not self._reported.wait(FEEDBACK_WAIT_S):
+            raise ProtocolError("unavailable", "no feedback came for the trial")
+        return self.report
+
+
+def learns(protocol: Protocol) -> bool:
+    """A training study (feedback is one of its factors): its simulated participants are
+    learning users (sim/learning_users.py), and a goal-learner reports on every trial."""
+    return "feedback" in protocol.factors
+
+
+class _Person:
+    """A simulated participant across their trials: a simulated user of a strategy, or in a
+    training study a learning user (habit `axis` or `detour` in turn, adaptability uniform
+    on [0.25, 1], as `assist bench training` draws them), who learns after every trial from
+    its outcome and, where the trial's feedback is on, from the robot's report."""
+
+    def __init__(self, protocol: Protocol, number: int, kind: str):
+        rng = np.random.default_rng([protocol.seed, number])
+        self.learning: LearningUser | None = None
+        if learns(protocol):
+            start = kind.removeprefix("learning-")
+            self.learning = sample_learning_user(start, float(rng.uniform(0.25, 1.0)), rng)
+        else:
+            self.params = sample_user(kind, rng)
+
+    @staticmethod
+    def kind(protocol: Protocol, number: int) -> str:
+        if learns(protocol):
+            return f"learning-{STARTS[number % len(STARTS)]}"
+        return STRATEGIES[number % len(STRATEGIES)]
+
+    def user(self, scene: Scene, target: int, noise_seed: int, dt: float):
+        if self.learning is not None:
+            return self.learning.episode(scene, target, noise_seed, dt)
+        return SimulatedUser(self.params, scene, target, np.random.default_rng(noise_seed), dt)
+
+    def after(self, row: dict, scene: Scene, report: dict | None) -> None:
+        """What they take from a trial: its time for its distance, and the report shown."""
+        if self.learning is None:
+            return
+        grasps = [g.position for g in scene.objects[row["target"]].grasps]
+        distance = min(float(np.linalg.norm(g - scene.start_position)) for g in grasps)
+        self.learning.learn(row["time_s"], distance, report)
+
 
 def enrol_simulated(records: StudyRecords, protocol: Protocol, participants: int) -> list:
-    """Enrol `participants` simulated participants, in turn; (id, number, strategy) each."""
+    """Enrol `participants` simulated participants, in turn; (id, number, kind) each."""
     enrolled = []
     for _ in range(participants):
         number = records.next_number(protocol.name)
-        strategy = STRATEGIES[number % len(STRATEGIES)]
-        pid, number = records.enrol(protocol.name, strategy, group_of(protocol, number))
-        enrolled.append((pid, number, strategy))
+        kind = _Person.kind(protocol, number)
+        pid, number = records.enrol(protocol.name, kind, group_of(protocol, number))
+        enrolled.append((pid, number, kind))
     return enrolled
 
 
@@ -89,8 +146,8 @@ def run_participant(
     on_trial: Callable[[], None] = lambda: None,
 ) -> str:
     """Run an enrolled simulated participant's whole schedule; their id."""
-    pid, number, strategy = enrolled
-    params = sample_user(strategy, np.random.default_rng([protocol.seed, number]))
+    pid, number, kind = enrolled
+    person = _Person(protocol, number, kind)
     place = 0
     for block in schedule(protocol, number):
         times: dict[str, list[float]] = {}
@@ -100,8 +157,11 @@ def run_participant(
                     f"phase {trial.phase!r}: simulated participants run teleoperation trials "
                     "only so far (guess phases need a simulated observer: not yet built)"
                 )
-            row = _trial(zsession, protocol, pid, place, trial, params, number)
+            row, scene, report = _trial(zsession, protocol, pid, place, trial, person, number)
             records.add_trial(row)
+            if row["outcome"] != "no_input":
+                shown = report if trial.conditions["feedback"] == "on" else None
+                person.after(row, scene, shown)
             if not trial.practice:
                 times.setdefault(trial.conditions["mode"], []).append(row["time_s"])
             place += 1
@@ -115,7 +175,9 @@ def _answer(records: StudyRecords, pid: str, block: Block, times: dict) -> None:
         records.add_answer(pid, block, "preference", preference(times))
 
 
-def _trial(zsession, protocol: Protocol, pid: str, place: int, trial: Trial, params, number):
+def _trial(zsession, protocol: Protocol, pid: str, place: int, trial: Trial, person, number):
+    """One trial through the services: its record, its scene, and its feedback report (None
+    where no goal-learner reports: outside a training study)."""
     c = trial.conditions
     options = SessionOptions(
         session=f"t{place}",
@@ -139,16 +201,21 @@ def _trial(zsession, protocol: Protocol, pid: str, place: int, trial: Trial, par
                 "bias": protocol.wrong.bias,
             }
         runner.next_episode(c["mode"], message)
-        rng = np.random.default_rng([protocol.seed, number, place])
-        user = SimulatedUser(params, episode.scene, target, rng, runner.dt)
+        noise_seed = int(np.random.default_rng([protocol.seed, number, place]).integers(2**31))
+        user = person.user(episode.scene, target, noise_seed, runner.dt)
         played = runner.play(user, round(trial.timeout_s / runner.dt))
-        # closed, the demo comes at once; timed out, with the session's end
+        # closed, the demo comes at once, and the report on it (one closed at a goal) before
+        # the session ends; timed out, the demo comes with the session's end
         demo = episode.wait_demo() if played.inputs and played.closed else None
+        reported = demo is not None and demo["at_goal"] is not None and learns(protocol)
+        report = episode.wait_report() if reported else None
     finally:
         runner.end()
     if played.inputs and not played.closed:
         demo = episode.wait_demo()
-    return _row(pid, place, trial, runner, target, wrong, demo, episode.scene, played)
+    row = _row(pid, place, trial, runner, target, wrong, demo, episode.scene, played)
+    row["tc"] = None if report is None else report["reference"]["settled_at"]
+    return row, episode.scene, report
 
 
 def _row(pid, place, trial: Trial, runner, target, wrong, demo, scene, played) -> dict:

@@ -135,3 +135,60 @@ def test_check_plan_and_what_analyze_cannot_do_yet(tmp_path):
     for example, says in (("legibility", "a guess phase"), ("training", "t_c on the probe")):
         later = assist("analyze", f"examples/{example}.toml", "--simulated", "1")
         assert later.returncode == 2 and says in later.stderr and "not built yet" in later.stderr
+
+
+TRAINING = {
+    "name": "tiny-training",
+    "title": "a dry run of a training study",
+    "consent": "You agree.",
+    "factors": {"feedback": {"levels": ["on", "off"], "assignment": "between"}},
+    "defaults": {"mode": "none"},
+    "phase": [
+        {"name": "pre", "factors": [], "seeds": [201], "set": {"feedback": "off"}},
+        {"name": "train", "factors": [], "seeds": [301, 302]},
+        {"name": "post", "factors": [], "seeds": [201], "set": {"feedback": "off"}},
+    ],
+}
+
+
+def test_a_training_study_gets_t_c_on_every_trial_from_the_reports(zsession, tmp_path):
+    protocol = parse(TRAINING)
+    with StudyRecords(tmp_path / "study.db") as records:
+        ids = run_simulated(zsession, protocol, records, 2, concurrency=2)
+        kinds = [p["kind"] for p in records.participants("tiny-training")]
+        assert kinds == ["learning-axis", "learning-detour"]
+        groups = [p["group_levels"] for p in records.participants("tiny-training")]
+        assert groups == [{"feedback": "on"}, {"feedback": "off"}]
+        for pid in ids:
+            trials = records.trials(pid)
+            assert [t["phase"] for t in trials] == ["pre", "train", "train", "post"]
+            closed_at_goal = [t for t in trials if t["at_goal"] is not None]
+            assert closed_at_goal and all(0 <= t["tc"] <= 1 for t in closed_at_goal)
+        summary = analysis(records, protocol)
+    assert summary["participants_per_arm"] == {"with": 1, "without": 1}
+    assert set(summary["probe_tc"]["pre"]) == {"with", "without"}
+    assert summary["reduction_diff_ci_low"] is None  # under 3 participants an arm
+
+
+def test_the_training_figures_pair_each_participants_pre_and_post_test():
+    from study.analyze import training_figures
+
+    protocol = parse(TRAINING)
+    participants = [
+        {"id": f"p{i}", "group_levels": {"feedback": "on" if i < 3 else "off"}} for i in range(6)
+    ]
+    trials = []
+    for i in range(6):
+        pre, post = 0.4, (0.2 if i < 3 else 0.36)  # with: halves; without: -10%
+        trials += [
+            {"participant": f"p{i}", "phase": "pre", "tc": pre},
+            {"participant": f"p{i}", "phase": "post", "tc": post},
+            {"participant": f"p{i}", "phase": "train", "tc": 0.9},  # not a probe
+        ]
+    figures = training_figures(trials, participants, protocol)
+    assert figures["probe_tc"]["pre"] == {"with": pytest.approx(0.4), "without": pytest.approx(0.4)}
+    assert figures["reduction"]["with"] == pytest.approx(0.5)
+    assert figures["reduction"]["without"] == pytest.approx(0.1)
+    assert figures["reduction_diff"] == pytest.approx(0.4)
+    assert figures["reduction_diff_ci_low"] == pytest.approx(0.4)  # no spread to resample
+    assert training_figures(trials, participants, parse(SMALL)) is None  # not a training study
