@@ -24,7 +24,6 @@ import numpy as np
 import zenoh
 
 from clients.runner import SessionRunner
-from learners.assist.effort import demo_effort
 from learners.base.scene import Scene
 from protocols.messages import DEMO, FEEDBACK, SessionOptions
 from protocols.schema import ProtocolError
@@ -33,6 +32,7 @@ from sim.users import STRATEGIES, SimulatedUser, sample_user
 from study.design import Block, Trial, group_of, schedule
 from study.protocol import Protocol
 from study.records import StudyRecords
+from study.trials import trial_message, trial_row
 
 log = logging.getLogger("assist.study")
 DEMO_WAIT_S = 10.0
@@ -190,16 +190,7 @@ def _trial(zsession, protocol: Protocol, pid: str, place: int, trial: Trial, per
     episode = _Episode(zsession, pid, options)
     runner = episode.runner
     try:
-        goals = len(episode.scene.objects)
-        target = trial.target(goals)
-        wrong = trial.wrong_goal(goals) if c["correctness"] == "wrong" else None
-        message = {"target": target}
-        if wrong is not None:
-            message["wrong"] = {
-                "goal": wrong,
-                "until": protocol.wrong.until,
-                "bias": protocol.wrong.bias,
-            }
+        message, target, wrong = trial_message(protocol, trial, len(episode.scene.objects))
         runner.next_episode(c["mode"], message)
         noise_seed = int(np.random.default_rng([protocol.seed, number, place]).integers(2**31))
         user = person.user(episode.scene, target, noise_seed, runner.dt)
@@ -213,65 +204,10 @@ def _trial(zsession, protocol: Protocol, pid: str, place: int, trial: Trial, per
         runner.end()
     if played.inputs and not played.closed:
         demo = episode.wait_demo()
-    row = _row(pid, place, trial, runner, target, wrong, demo, episode.scene, played)
+    session = runner.client.session
+    row = trial_row(pid, place, trial, session, target, wrong, demo, episode.scene)
     row["tc"] = None if report is None else report["reference"]["settled_at"]
     return row, episode.scene, report
-
-
-def _row(pid, place, trial: Trial, runner, target, wrong, demo, scene, played) -> dict:
-    base = {
-        "participant": pid,
-        "phase": trial.phase,
-        "block": trial.block,
-        "place": place,
-        "practice": trial.practice,
-        "seed": trial.seed,
-        "conditions": trial.conditions,
-        "target": target,
-        "wrong_goal": wrong,
-        "session": runner.client.session,
-    }
-    if demo is None:  # closed before any input: nothing was done
-        return {
-            **base,
-            "demo_id": None,
-            "outcome": "no_input",
-            "at_goal": None,
-            "success": False,
-            "time_s": 0.0,
-            "ticks": 0,
-            "p_target": [],
-            "predicted": [],
-            "input_integral": 0.0,
-        }
-    posterior = np.asarray(demo["posterior"], dtype=float)
-    effort = demo_effort(
-        {**demo, **{k: np.asarray(demo[k], dtype=float) for k in _COLUMNS if demo.get(k)}},
-        scene.goal_set(),
-    )
-    return {
-        **base,
-        "demo_id": demo["demo_id"],
-        "outcome": demo["outcome"],
-        "at_goal": demo["at_goal"],
-        "success": demo["outcome"] == "closed" and demo["at_goal"] == target,
-        "time_s": demo["ticks"] * demo["dt"],
-        "ticks": demo["ticks"],
-        "p_target": posterior[:, target].round(4).tolist(),
-        "predicted": posterior.argmax(axis=1).tolist(),
-        "input_integral": effort["input_integral"],
-    }
-
-
-_COLUMNS = (
-    "user_twist",
-    "command_twist",
-    "alpha",
-    "robot_twist",
-    "position",
-    "orientation",
-    "tick_dt",
-)
 
 
 def run_simulated(

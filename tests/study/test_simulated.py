@@ -132,9 +132,9 @@ def test_check_plan_and_what_analyze_cannot_do_yet(tmp_path):
     bad.write_text('name = "x"\ntitle = "t"\nconsent = "c"\n[factors.speed]\nlevels = [1, 2]\n')
     refused = assist("check", str(bad))
     assert refused.returncode == 2 and "factors.speed: unknown factor" in refused.stderr
-    for example, says in (("legibility", "a guess phase"), ("training", "t_c on the probe")):
-        later = assist("analyze", f"examples/{example}.toml", "--simulated", "1")
-        assert later.returncode == 2 and says in later.stderr and "not built yet" in later.stderr
+    later = assist("analyze", "examples/legibility.toml", "--simulated", "1")
+    assert later.returncode == 2 and "a guess phase" in later.stderr
+    assert "not built yet" in later.stderr
 
 
 TRAINING = {

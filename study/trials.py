@@ -1,0 +1,93 @@
+"""A trial on the wire and in the records, alike for a person's page and a simulated
+participant: the `trial` its episode starts with (docs/protocol.md, *Trials*), and the
+record made from the demo that comes back."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from learners.assist.effort import demo_effort
+from learners.base.scene import Scene
+from study.design import Trial
+from study.protocol import Protocol
+
+EFFORT_COLUMNS = (  # the demo's columns effort reads, as arrays
+    "user_twist",
+    "command_twist",
+    "alpha",
+    "robot_twist",
+    "position",
+    "orientation",
+    "tick_dt",
+)
+
+
+def trial_message(protocol: Protocol, trial: Trial, goals: int) -> tuple[dict, int, int | None]:
+    """The episode's `trial` for a scene of `goals` goals, its target and the robot's wrong
+    goal (None: the prediction is left alone)."""
+    target = trial.target(goals)
+    message: dict = {"target": target}
+    wrong = None
+    if trial.conditions["correctness"] == "wrong":
+        wrong = trial.wrong_goal(goals)
+        message["wrong"] = {
+            "goal": wrong,
+            "until": protocol.wrong.until,
+            "bias": protocol.wrong.bias,
+        }
+    return message, target, wrong
+
+
+def trial_row(
+    participant: str,
+    place: int,
+    trial: Trial,
+    session: str,
+    target: int,
+    wrong: int | None,
+    demo: dict | None,
+    scene: Scene,
+) -> dict:
+    """The records' row of a trial (study/records.py) from its demo (None: it was closed
+    before any input, and no demo came)."""
+    base = {
+        "participant": participant,
+        "phase": trial.phase,
+        "block": trial.block,
+        "place": place,
+        "practice": trial.practice,
+        "seed": trial.seed,
+        "conditions": trial.conditions,
+        "target": target,
+        "wrong_goal": wrong,
+        "session": session,
+        "tc": None,
+    }
+    if demo is None:
+        return {
+            **base,
+            "demo_id": None,
+            "outcome": "no_input",
+            "at_goal": None,
+            "success": False,
+            "time_s": 0.0,
+            "ticks": 0,
+            "p_target": [],
+            "predicted": [],
+            "input_integral": 0.0,
+        }
+    arrays = {k: np.asarray(demo[k], dtype=float) for k in EFFORT_COLUMNS if demo.get(k)}
+    posterior = np.asarray(demo["posterior"], dtype=float)
+    tick_dt = demo.get("tick_dt")  # measured on the real clock
+    return {
+        **base,
+        "demo_id": demo["demo_id"],
+        "outcome": demo["outcome"],
+        "at_goal": demo["at_goal"],
+        "success": demo["outcome"] == "closed" and demo["at_goal"] == target,
+        "time_s": float(np.sum(tick_dt)) if tick_dt else demo["ticks"] * demo["dt"],
+        "ticks": demo["ticks"],
+        "p_target": posterior[:, target].round(4).tolist(),
+        "predicted": posterior.argmax(axis=1).tolist(),
+        "input_integral": demo_effort({**demo, **arrays}, scene.goal_set())["input_integral"],
+    }
