@@ -18,6 +18,7 @@ from datetime import datetime
 from pathlib import Path
 
 from cli.args import integer
+from cli.ui import add_page_arguments
 
 NAME = "study"
 HELP = "run a user study from a protocol file"
@@ -57,6 +58,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "analysis.json, fig2.png (and with --simulated the records, study.db) into a folder "
         "of its own under --out.",
     )
+    run = actions.add_parser(
+        "run",
+        help="a participant's study in their browser, on the running services",
+        description="Serves the participant's page (as `assist ui` does) with the study for "
+        "them: the consent screen, each trial of their counterbalanced schedule (the target "
+        "told where the protocol says so, and sent to the services with the trial), the "
+        "questionnaires after each block; and prints the page's address. A new participant "
+        "is enrolled (a pseudonymous id is made) unless --participant names one, who goes "
+        "on where they were. The records go to --records (default: studies/NAME.db). Ctrl-C "
+        "stops it; a trial running then is run again next time.",
+    )
+    run.add_argument("--participant", metavar="ID", help="a participant enrolled before")
+    run.add_argument("--records", help="the study's records file (default studies/NAME.db)")
+    add_page_arguments(run)
     source = analyze.add_mutually_exclusive_group(required=True)
     source.add_argument(
         "--simulated", type=integer(1), metavar="N", help="run N simulated participants now"
@@ -67,8 +82,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--concurrency", type=integer(1), default=6, help="participants at once (6)"
     )
     analyze.add_argument("--no-progress", action="store_true", help="no progress on stderr")
-    for sub in (check, plan, analyze):
+    for sub in (check, plan, analyze, run):
         sub.add_argument("protocol", metavar="PROTOCOL", help="the protocol file (TOML)")
+    for sub in (check, plan, analyze):
         sub.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -81,6 +97,8 @@ def run(args: argparse.Namespace) -> int:
     except ProtocolFileError as exc:
         print(f"assist study: {exc}", file=sys.stderr)
         return 2
+    if args.action == "run":
+        return _run_study(args, protocol)
     if args.action == "analyze":
         try:
             return _analyze(args, protocol)
@@ -225,3 +243,47 @@ def _rehearse(args: argparse.Namespace, protocol, records, out: Path) -> None:
         run_simulated(
             zsession, protocol, records, args.simulated, args.concurrency, lambda: bar.update(1)
         )
+
+
+def _run_study(args: argparse.Namespace, protocol) -> int:
+    from cli.ui import serve_pages
+    from study.records import StudyRecords
+    from ui.study_page import StudyHost
+
+    if any(phase.task == "guess" for phase in protocol.phases):
+        print(
+            f"assist study: {protocol.name}: a guess phase on the page is not built yet",
+            file=sys.stderr,
+        )
+        return 2
+    path = Path(args.records or Path("studies") / f"{protocol.name}.db")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with StudyRecords(path) as records:
+        if args.participant:
+            found = records.participant(args.participant)
+            if found is None or found["protocol"] != protocol.name:
+                print(
+                    f"assist study: no participant {args.participant!r} of {protocol.name} "
+                    f"in {path}",
+                    file=sys.stderr,
+                )
+                return 2
+            pid = args.participant
+        else:
+            pid = None
+
+        def study_of(zsession):
+            nonlocal pid
+            host = StudyHost(zsession, protocol, records)
+            if pid is None:
+                pid, number = host.enrol()
+                print(f"enrolled participant {pid} (number {number}) of {protocol.name}")
+            return host
+
+        def ready(url: str) -> None:
+            print(
+                f"{protocol.name}: participant {pid}: {url}?user={pid}   records: {path}",
+                flush=True,
+            )
+
+        return serve_pages(args, "assist study", ready, study_of=study_of)

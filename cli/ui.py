@@ -30,6 +30,16 @@ DESCRIPTION = (
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_page_arguments(parser)
+    parser.add_argument(
+        "--db",
+        help="the store the experimenter's scores (assist eval) read; default: $ASSIST_DB, "
+        "else ~/.local/share/assist/assist.db, where it exists (else no scores)",
+    )
+
+
+def add_page_arguments(parser: argparse.ArgumentParser) -> None:
+    """Where the pages listen, and the services they reach (`assist study run` too)."""
     parser.add_argument(
         "--port",
         type=integer(0, 65535),
@@ -45,11 +55,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=number(0.0, strict=True),
         default=10.0,
         help="seconds to wait for the services (10)",
-    )
-    parser.add_argument(
-        "--db",
-        help="the store the experimenter's scores (assist eval) read; default: $ASSIST_DB, "
-        "else ~/.local/share/assist/assist.db, where it exists (else no scores)",
     )
     add_zenoh_flags(parser)
 
@@ -67,6 +72,23 @@ def _store(given: str | None):
 
 
 def run(args: argparse.Namespace) -> int:
+    from services.store import StoreError
+
+    try:
+        store = _store(args.db)
+    except StoreError as error:
+        print(f"assist ui: {error}", file=sys.stderr)
+        return 1
+
+    def ready(url: str) -> None:
+        print(f"participants: {url}?user=NAME   experimenter: {url}experimenter", flush=True)
+
+    return serve_pages(args, "assist ui", ready, store)
+
+
+def serve_pages(args: argparse.Namespace, prog: str, ready, store=None, study_of=None) -> int:
+    """The pages on the running services until Ctrl-C; `ready(url)` once listening;
+    `study_of(zsession)`, a study for its participants' pages (`assist study run`)."""
     import asyncio
 
     import zenoh
@@ -79,26 +101,19 @@ def run(args: argparse.Namespace) -> int:
     try:
         check_bind(args.bind, args.public)
     except ValueError as error:
-        print(f"assist ui: {error}", file=sys.stderr)
+        print(f"{prog}: {error}", file=sys.stderr)
         return 2
-    from services.store import StoreError
-
-    try:
-        store = _store(args.db)
-    except StoreError as error:
-        print(f"assist ui: {error}", file=sys.stderr)
-        return 1
     missing = vendor_missing()
     if missing:
         print(
-            f"assist ui: the pages' scripts are not installed ({', '.join(missing)}); "
+            f"{prog}: the pages' scripts are not installed ({', '.join(missing)}); "
             "run bash scripts/setup.sh",
             file=sys.stderr,
         )
         return 1
     if args.public:
         print(
-            f"assist ui: WARNING: listening on {args.bind}, beyond this machine; anyone who "
+            f"{prog}: WARNING: listening on {args.bind}, beyond this machine; anyone who "
             "reaches the port can drive the robot and read every participant's history",
             file=sys.stderr,
         )
@@ -106,17 +121,14 @@ def run(args: argparse.Namespace) -> int:
         try:
             wait_for_services(zsession, timeout=args.timeout)
         except ProtocolError as error:
-            print(f"assist ui: {error.message} (start them with `assist up`)", file=sys.stderr)
+            print(f"{prog}: {error.message} (start them with `assist up`)", file=sys.stderr)
             return 2
-
-        def ready(url: str) -> None:
-            print(f"participants: {url}?user=NAME   experimenter: {url}experimenter", flush=True)
-
+        study = study_of(zsession) if study_of is not None else None
         try:
-            asyncio.run(serve(zsession, args.bind, args.port, ready, store))
+            asyncio.run(serve(zsession, args.bind, args.port, ready, store, study))
         except OSError as error:
-            print(f"assist ui: cannot listen on {args.bind}:{args.port}: {error}", file=sys.stderr)
+            print(f"{prog}: cannot listen on {args.bind}:{args.port}: {error}", file=sys.stderr)
             return 1
         except KeyboardInterrupt:
-            print("assist ui: stopped", file=sys.stderr)
+            print(f"{prog}: stopped", file=sys.stderr)
     return 0

@@ -71,6 +71,17 @@ EVENT = Schema(
     },
 )
 
+# --- a study's participant (their page's requests in a study, docs/study.md) ----------------
+
+STUDY_CONSENT = Schema("ui.study.consent", 1, {})  # they agree to the consent screen's text
+STUDY_NEXT = Schema("ui.study.next", 1, {})  # start the next trial of their schedule
+STUDY_ANSWER = Schema(  # one questionnaire's answers after a block
+    "ui.study.answer",
+    1,
+    {"instrument": Field("str"), "answer": Field("object", item=Schema("answer", 0, strict=False))},
+)
+STUDY_MESSAGES = {schema.id: schema for schema in (STUDY_CONSENT, STUDY_NEXT, STUDY_ANSWER)}
+
 # --- the experimenter's requests (their `body`) ---------------------------------------------
 
 ASSIGN = Schema(  # set up a participant's next session; their page starts it

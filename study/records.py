@@ -106,8 +106,11 @@ class StudyRecords:
         ).fetchone()
         return int(row[0])
 
-    def enrol(self, protocol: str, kind: str, group: dict) -> tuple[str, int]:
-        """A new participant: a pseudonymous id, and their number (the next in this study)."""
+    def enrol(
+        self, protocol: str, kind: str, group: dict, consented: bool = True
+    ) -> tuple[str, int]:
+        """A new participant: a pseudonymous id, and their number (the next in this study);
+        a person consents on their page (`consent`), a simulated one at once."""
         with self.lock, self.db.conn:
             number = self.next_number(protocol)
             pid = "p" + secrets.token_hex(4)
@@ -118,7 +121,7 @@ class StudyRecords:
                     "number": number,
                     "kind": kind,
                     "group_levels": json.dumps(group),
-                    "consented_at": timestamp(),
+                    "consented_at": timestamp() if consented else None,
                 }
             )
         return pid, number
@@ -143,6 +146,14 @@ class StudyRecords:
         }
         with self.lock, self.db.conn:
             self.db["answers"].insert(row)
+
+    def consent(self, participant: str) -> None:
+        with self.lock, self.db.conn:
+            self.db["participants"].update(participant, {"consented_at": timestamp()})
+
+    def participant(self, participant: str) -> dict | None:
+        rows = list(self.db["participants"].rows_where("id = ?", [participant]))
+        return {**rows[0], "group_levels": json.loads(rows[0]["group_levels"])} if rows else None
 
     def participants(self, protocol: str) -> list[dict]:
         rows = self.db["participants"].rows_where("protocol = ?", [protocol], order_by="number")

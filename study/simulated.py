@@ -205,7 +205,8 @@ def _trial(zsession, protocol: Protocol, pid: str, place: int, trial: Trial, per
     if played.inputs and not played.closed:
         demo = episode.wait_demo()
     session = runner.client.session
-    row = trial_row(pid, place, trial, session, target, wrong, demo, episode.scene)
+    scene = runner.client.started["scene"]
+    row = trial_row(pid, place, trial, session, target, wrong, demo, scene)
     row["tc"] = None if report is None else report["reference"]["settled_at"]
     return row, episode.scene, report
 

@@ -46,10 +46,10 @@ def trial_row(
     target: int,
     wrong: int | None,
     demo: dict | None,
-    scene: Scene,
+    scene: dict,
 ) -> dict:
     """The records' row of a trial (study/records.py) from its demo (None: it was closed
-    before any input, and no demo came)."""
+    before any input, and no demo came) in its `scene` (the wire's)."""
     base = {
         "participant": participant,
         "phase": trial.phase,
@@ -89,5 +89,7 @@ def trial_row(
         "ticks": demo["ticks"],
         "p_target": posterior[:, target].round(4).tolist(),
         "predicted": posterior.argmax(axis=1).tolist(),
-        "input_integral": demo_effort({**demo, **arrays}, scene.goal_set())["input_integral"],
+        "input_integral": demo_effort({**demo, **arrays}, Scene.from_dict(scene).goal_set())[
+            "input_integral"
+        ],
     }

@@ -32,7 +32,15 @@ from protocols.messages import (
     SessionOptions,
 )
 from protocols.schema import ProtocolError, loads
-from protocols.ui import DEFAULT_CAMERA, HELLO, PAGE_MESSAGES, checked
+from protocols.ui import (
+    DEFAULT_CAMERA,
+    HELLO,
+    PAGE_MESSAGES,
+    STUDY_ANSWER,
+    STUDY_CONSENT,
+    STUDY_MESSAGES,
+    checked,
+)
 from services.bus import query
 
 log = logging.getLogger("assist.ui")
@@ -57,10 +65,14 @@ def demo_summary(payload: bytes) -> str:
 class Page:
     """The page's side of the server: hello, then requests, each answered or refused."""
 
-    def __init__(self, zsession: zenoh.Session, emit: Emit, assignments: dict[str, dict]):
+    def __init__(
+        self, zsession: zenoh.Session, emit: Emit, assignments: dict[str, dict], study=None
+    ):
         self.zenoh = zsession
         self.emit = emit
         self.assignments = assignments  # user -> what the experimenter set up for them
+        self.study_host = study  # the study the server runs (ui/study_page.py), if any
+        self.study = None  # this page's participant's run of it
         self.role: str | None = None
         self.user: str | None = None
         self.drive: SessionClient | None = None
@@ -83,7 +95,12 @@ class Page:
         assignment = self.assignments.get(self.user) if self.user else None
         if assignment and "camera" in assignment:
             self.camera = assignment["camera"]
-        return {"role": self.role, "user": self.user, "assignment": assignment}
+        welcome = {"role": self.role, "user": self.user, "assignment": assignment}
+        if self.study_host is not None and self.user:
+            self.study = self.study_host.run_of(self.user, self.emit)
+            if self.study is not None:
+                welcome["study"] = self.study.status()
+        return welcome
 
     # --- requests ------------------------------------------------------------------------
 
@@ -92,6 +109,8 @@ class Page:
         ProtocolError for what is refused."""
         if self.role != "participant":
             raise ProtocolError("wrong_schema", "send hello as a participant first")
+        if self.study is not None:
+            return self._study_request(body)
         schema, message = checked(body, PAGE_MESSAGES, "a page")
         if schema is INPUT:
             return self._input(message)
@@ -107,6 +126,25 @@ class Page:
             if schema is GUESSING_START:
                 return self._start_guessing(message)
             return self._guess(message)
+
+    def _study_request(self, body) -> dict | None:
+        """A study participant's page: their inputs, and the study's own requests; it starts
+        no session of its own (each trial's is the study's)."""
+        schema, message = checked(body, {**STUDY_MESSAGES, INPUT.id: INPUT}, "a study's page")
+        if schema is INPUT:
+            client = self.study.client
+            if client is None:
+                raise ProtocolError("unknown_session", "no trial is running on this page")
+            client.send_message({k: v for k, v in _fields(message).items() if k != "seq"})
+            return None
+        with self._lock:
+            if schema is STUDY_CONSENT:
+                return self.study.consent()
+            if schema is STUDY_ANSWER:
+                return self.study.answer(message["instrument"], message["answer"])
+            relays = {topic: self._relay(topic) for topic in RELAYED}
+            relays["demo"] = lambda payload: self.emit("demo", demo_summary(payload))
+            return self.study.start_trial(self.camera, relays)
 
     def _running(self) -> SessionClient:
         if self.drive is None:
@@ -172,6 +210,8 @@ class Page:
     def close(self) -> None:
         with self._lock:
             self._close_drive()
+            if self.study is not None:
+                self.study.close()
 
 
 def _fields(message: dict) -> dict:

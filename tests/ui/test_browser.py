@@ -54,14 +54,6 @@ def url(zsession_module):
     thread.join(10)
 
 
-@pytest.fixture(scope="module")
-def browser():
-    with playwright_api.sync_playwright() as driver:
-        chromium = driver.chromium.launch(executable_path=CHROMIUM, args=["--no-sandbox"])
-        yield chromium
-        chromium.close()
-
-
 @pytest.fixture
 def open_page(browser, url):
     """Pages of one test, at paths of the server; closed when the test ends, so that their

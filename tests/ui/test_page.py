@@ -34,9 +34,9 @@ def _event(topic: str):
     return lambda m: m["schema"] == "ui.event/1" and m["topic"] == topic
 
 
-def _run(zsession, script) -> None:
+def _run(zsession, script, study=None) -> None:
     async def main():
-        server = UiServer(zsession)
+        server = UiServer(zsession, study=study)
         async with TestServer(server.app) as http, TestClient(http) as client:
             await script(client, server)
 
@@ -209,3 +209,46 @@ def test_assist_ui_refuses_a_public_bind_without_public_and_says_why():
         timeout=60,
     )
     assert run.returncode == 2 and "--public" in run.stderr
+
+
+def test_a_study_page_runs_only_its_trials_and_refuses_what_is_not_asked(zsession, tmp_path):
+    """A participant's study page: consent before anything; no session of its own; no
+    answer where none is asked; a bad answer refused with what is wrong; another user's
+    page is not in the study."""
+    from study.protocol import parse
+    from study.records import StudyRecords
+    from tests.ui.test_study_page import PROTOCOL
+    from ui.study_page import StudyHost
+
+    records = StudyRecords(tmp_path / "study.db")
+    host = StudyHost(zsession, parse(PROTOCOL), records)
+    pid, _ = host.enrol()
+
+    async def script(client, server):
+        ws = await client.ws_connect("/ws")
+        hello = {"schema": "ui.hello/1", "role": "participant", "user": pid}
+        await ws.send_str(json.dumps(hello))
+        welcome = await _next(ws, _event("welcome"))
+        assert welcome["body"]["study"]["step"] == "consent"
+        early = await _request(ws, 1, {"schema": "ui.study.next/1"})
+        assert early["body"]["code"] == "out_of_range" and "consent" in early["body"]["message"]
+        start = {"schema": "assist.session.start/1", "seed": 1}
+        own = await _request(ws, 2, start)
+        assert own["body"]["code"] == "wrong_schema"  # a study page starts no session
+        answer = {"schema": "ui.study.answer/1", "instrument": "tlx", "answer": {}}
+        assert (await _request(ws, 3, answer))["body"]["code"] == "out_of_range"
+        consented = await _request(ws, 4, {"schema": "ui.study.consent/1"})
+        assert consented["ok"] and consented["body"]["step"] == "trial"
+        started = await _request(ws, 5, {"schema": "ui.study.next/1"})
+        assert started["ok"], started
+        assert started["body"]["trial"]["target"] is not None  # told
+        again = await _request(ws, 6, {"schema": "ui.study.next/1"})
+        assert again["body"]["code"] == "out_of_range"  # one trial at a time
+        other = await _participant(client, "ui-not-in-it")  # a page of no study
+        plain = await _request(other, 1, start)
+        assert plain["ok"]
+        await _request(other, 2, {"schema": "assist.session.end/1"})
+
+    _run(zsession, script, study=host)
+    assert records.participant(pid)["consented_at"] is not None
+    records.close()

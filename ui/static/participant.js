@@ -17,7 +17,7 @@ const $ = (id) => document.getElementById(id);
 const user = new URLSearchParams(location.search).get("user");
 // what tests and `assist bench ui` read: nothing here is needed by the page itself
 const page = { states: 0, state: null, belief: null, errors: [], feedback: 0, demos: 0,
-  session: null, scene: null, guesses: 0, inputs: 0, presses: [] };
+  session: null, scene: null, guesses: 0, inputs: 0, presses: [], study: null };
 window.assistPage = page;
 
 const view = new View3D($("view"));
@@ -100,7 +100,7 @@ function grasp(stampNs = epochNs()) {
 }
 
 async function nextEpisode() {
-  if (!page.session) return;
+  if (!page.session || page.study) return; // a study's trials start from its own panel
   if (episodesDone >= task.episodes) return finishDrive();
   try {
     const reply = await link.request({ schema: "assist.episode.start/1" });
@@ -205,6 +205,139 @@ async function startDrive() {
   $("episode").textContent = `episode 1 of ${task.episodes}`;
 }
 
+// --- a study (docs/study.md): consent, trials, questionnaires, each step the server's --------
+
+function studyStep(status) {
+  page.study = status;
+  $("task").classList.add("hidden");
+  $("study").classList.remove("hidden");
+  $("study-title").textContent = status.title;
+  const go = $("study-go");
+  const form = $("study-questions");
+  form.replaceChildren();
+  go.classList.add("hidden");
+  const step = $("study-step");
+  if (status.step === "consent") {
+    step.innerHTML = "";
+    const text = document.createElement("p");
+    text.className = "consent";
+    text.textContent = status.consent;
+    step.appendChild(text);
+    go.textContent = "I agree";
+    go.onclick = () => studyRequest({ schema: "ui.study.consent/1" });
+    go.classList.remove("hidden");
+  } else if (status.step === "trial") {
+    step.textContent = `Trial ${status.place + 1} of ${status.total}` +
+      (status.practice ? " (practice)" : "") + ".";
+    go.textContent = "Start the trial";
+    go.onclick = startTrial;
+    go.classList.remove("hidden");
+  } else if (status.step === "running") {
+    step.textContent = `Trial ${status.place + 1} of ${status.total} is running.`;
+  } else if (status.step === "questionnaire") {
+    step.textContent = "A few questions about the block you have just done" +
+      (status.break_s ? `, then a break of ${Math.round(status.break_s)} s.` : ".");
+    for (const question of status.questions) form.appendChild(questionForm(question));
+  } else {
+    step.textContent = "The study is over: thank you.";
+    $("drive").classList.add("hidden");
+  }
+}
+
+function questionForm(question) {
+  const box = document.createElement("fieldset");
+  box.dataset.instrument = question.instrument;
+  const title = document.createElement("legend");
+  title.textContent = { preference: "Your preference", tlx: "Workload", trust: "Trust",
+    free_text: "Comments" }[question.instrument] || question.instrument;
+  box.appendChild(title);
+  const read = {};
+  for (const item of question.items) {
+    const label = document.createElement("label");
+    label.className = "item";
+    label.textContent = item.label + " ";
+    let input;
+    if (item.kind === "choice") {
+      input = document.createElement("select");
+      for (const option of item.options) input.add(new Option(option, option));
+      read[item.name] = () => input.value;
+    } else if (item.kind === "scale") {
+      input = document.createElement("input");
+      Object.assign(input, { type: "range", min: item.low, max: item.high, step: item.step,
+        value: item.low + Math.round((item.high - item.low) / item.step / 2) * item.step });
+      const shown = document.createElement("output");
+      shown.textContent = input.value;
+      input.oninput = () => { shown.textContent = input.value; };
+      label.append(input, shown);
+      read[item.name] = () => Number(input.value);
+      input.name = item.name;
+      box.appendChild(label);
+      continue;
+    } else {
+      input = document.createElement("textarea");
+      input.maxLength = item.max;
+      read[item.name] = () => input.value;
+    }
+    input.name = item.name;
+    label.appendChild(input);
+    box.appendChild(label);
+  }
+  const send = document.createElement("button");
+  send.type = "button";
+  send.className = "primary";
+  send.textContent = "Send";
+  send.onclick = () => {
+    const answer = Object.fromEntries(Object.entries(read).map(([name, get]) => [name, get()]));
+    studyRequest({ schema: "ui.study.answer/1", instrument: question.instrument, answer });
+  };
+  box.appendChild(send);
+  return box;
+}
+
+async function studyRequest(body) {
+  try {
+    studyStep(await link.request(body));
+  } catch (error) {
+    showError(error);
+  }
+}
+
+async function startTrial() {
+  $("study-go").classList.add("hidden");
+  let started;
+  try {
+    started = await link.request({ schema: "ui.study.next/1" });
+  } catch (error) {
+    showError(error);
+    $("study-go").classList.remove("hidden");
+    return;
+  }
+  const trial = started.trial;
+  page.session = started.session;
+  page.scene = started.scene;
+  goals = started.scene.objects;
+  $("bars").replaceChildren();
+  $("next").classList.add("hidden");
+  $("belief-mode").value = trial.belief;
+  $("belief-mode").disabled = true;
+  $("feedback").classList.add("hidden");
+  view.setCamera(started.camera);
+  view.setScene(started.scene);
+  view.setJoints(started.state.joints, started.state.aperture);
+  $("drive").classList.remove("hidden");
+  $("episode").textContent = `trial ${trial.place + 1} of ${trial.total}`;
+  const target = $("target");
+  if (trial.target === null) {
+    target.textContent = "Reach for the object you choose, and close the gripper on it.";
+  } else {
+    target.textContent = `Reach for object ${objectLabel(trial.target)} and close the gripper on it.`;
+    target.style.color = cssColor(goals[trial.target].box.color);
+  }
+  page.trial = trial;
+  $("study-step").textContent = `Trial ${trial.place + 1} of ${trial.total} is running.`;
+  setDriving(true);
+}
+
 // --- guess ---------------------------------------------------------------------------------
 
 let snippet = null;
@@ -298,7 +431,14 @@ function connect() {
   link = new Link({ role: "participant", user });
   link.on("welcome", (welcome) => {
     $("connection").textContent = "connected";
-    setTask(welcome.assignment);
+    if (welcome.study) studyStep(welcome.study);
+    else setTask(welcome.assignment);
+  });
+  link.on("study", (status) => {
+    page.session = null;
+    setDriving(false);
+    $("target").textContent = "";
+    studyStep(status);
   });
   link.on("assignment", setTask);
   link.on("state", (state) => {
@@ -314,7 +454,9 @@ function connect() {
     setDriving(false);
     episodesDone += 1;
     const reached = demo.at_goal === null ? "no object" : `object ${objectLabel(demo.at_goal)}`;
-    $("episode").textContent = `episode over (${reached}): press n for the next`;
+    $("episode").textContent = page.study
+      ? `trial over (${reached})`
+      : `episode over (${reached}): press n for the next`;
   });
   link.on("sent", (press) => {
     if (press) page.presses.push(page.inputs); // the input a key's press or release made

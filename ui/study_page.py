@@ -1,0 +1,270 @@
+"""A participant's study on their page (`assist study run`, docs/study.md): the consent screen,
+each trial of their schedule as a session of its own (its target told on the page where the
+protocol says so, and sent to the services as the episode's `trial`), the questionnaires
+after each block, and the records of it all. The page is a thin view of `status()`; every
+step is decided here, from the records, so a page reopened (or the runner restarted) goes
+on where the participant was.
+
+A trial ends when the participant closes the gripper, or at its time-out, when the session
+is ended for them; its demo is the trial's record (study/trials.py).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+from collections.abc import Callable
+
+import zenoh
+
+from clients.session import SessionClient
+from protocols.messages import DEMO, SessionOptions
+from protocols.schema import ProtocolError
+from study.design import Block, group_of, schedule
+from study.protocol import Protocol
+from study.questionnaires import checked_answer, items
+from study.records import StudyRecords
+from study.trials import trial_message, trial_row
+
+log = logging.getLogger("assist.ui")
+NO_DEMO_WAIT_S = 10.0  # after a time-out's end, a trial with no demo had no input
+BELIEF_SHOWN = {"sparse": "sparse", "full": "bars", "hidden": "none"}  # the page's names
+
+
+class StudyHost:
+    """The study the server runs: its protocol and records; a participant's run by id."""
+
+    def __init__(self, zsession: zenoh.Session, protocol: Protocol, records: StudyRecords):
+        self.zenoh, self.protocol, self.records = zsession, protocol, records
+        self._lock = threading.Lock()
+
+    def enrol(self) -> tuple[str, int]:
+        """A new participant (a person) of the study: their pseudonymous id and number."""
+        with self._lock:
+            number = self.records.next_number(self.protocol.name)
+            return self.records.enrol(
+                self.protocol.name, "person", group_of(self.protocol, number), consented=False
+            )
+
+    def run_of(self, participant: str, emit: Callable[[str, str], None]) -> ParticipantRun | None:
+        found = self.records.participant(participant)
+        if found is None or found["protocol"] != self.protocol.name:
+            return None
+        return ParticipantRun(self, found, emit)
+
+
+class ParticipantRun:
+    """Where a participant is in their schedule, and the trial running on their page."""
+
+    def __init__(self, host: StudyHost, participant: dict, emit: Callable[[str, str], None]):
+        self.host, self.emit = host, emit
+        self.pid, self.number = participant["id"], participant["number"]
+        self.consented = participant["consented_at"] is not None
+        self.blocks = schedule(host.protocol, self.number)
+        self.trials = [(b, t) for b in self.blocks for t in b.trials]
+        self.client: SessionClient | None = None
+        self.running: dict | None = None  # the trial on the page: place, target, scene, ...
+        self._timer: threading.Timer | None = None
+        self._lock = threading.Lock()
+
+    # --- where they are ------------------------------------------------------------------
+
+    def _place(self) -> int:
+        return len(self.host.records.trials(self.pid))
+
+    def _pending_block(self) -> Block | None:
+        """The block just finished whose questionnaire is not answered yet."""
+        place = self._place()
+        if place == 0:
+            return None
+        block, _ = self.trials[place - 1]
+        finished = place == len(self.trials) or self.trials[place][0] is not block
+        if not finished or not block.questionnaire:
+            return None
+        answered = {
+            a["instrument"]
+            for a in self.host.records.answers(self.pid)
+            if (a["phase"], a["block"]) == (block.phase, block.index)
+        }
+        return block if set(block.questionnaire) - answered else None
+
+    def status(self) -> dict:
+        """What the page shows now (the `study` event's body)."""
+        protocol = self.host.protocol
+        out = {"participant": self.pid, "title": protocol.title, "total": len(self.trials)}
+        place = self._place()
+        if not self.consented:
+            return {**out, "step": "consent", "consent": protocol.consent.strip()}
+        block = self._pending_block()
+        if block is not None:
+            answered = {
+                a["instrument"]
+                for a in self.host.records.answers(self.pid)
+                if (a["phase"], a["block"]) == (block.phase, block.index)
+            }
+            modes = self._modes(block)
+            asked = [
+                {"instrument": i, "items": items(i, modes)}
+                for i in block.questionnaire
+                if i not in answered
+            ]
+            return {**out, "step": "questionnaire", "questions": asked, "break_s": block.break_s}
+        if self.running is not None:
+            return {**out, "step": "running", "place": self.running["place"]}
+        if place == len(self.trials):
+            return {**out, "step": "done"}
+        _, trial = self.trials[place]
+        return {
+            **out,
+            "step": "trial",
+            "place": place,
+            "practice": trial.practice,
+            "phase": trial.phase,
+            "target_told": trial.target_told,
+        }
+
+    def _modes(self, block: Block) -> list[str]:
+        """The block's modes in the order the participant met them."""
+        seen: list[str] = []
+        for trial in block.trials:
+            if not trial.practice and trial.conditions["mode"] not in seen:
+                seen.append(trial.conditions["mode"])
+        return seen
+
+    # --- the page's requests -------------------------------------------------------------
+
+    def consent(self) -> dict:
+        if not self.consented:
+            self.host.records.consent(self.pid)
+            self.consented = True
+            log.info("study participant=%s consented", self.pid)
+        return self.status()
+
+    def start_trial(self, camera: dict, relays: dict) -> dict:
+        """The next trial's session on the page: its start reply, the trial, the target."""
+        with self._lock:
+            step = self.status()
+            if step["step"] != "trial":
+                raise ProtocolError("out_of_range", f"the study is at its {step['step']} step")
+            place = step["place"]
+            trial = self.trials[place][1]
+            c = trial.conditions
+            options = SessionOptions(
+                session=f"{self.pid}-t{place}",
+                seed=trial.seed,
+                difficulty=c["difficulty"],
+                arbitration=c["mode"],
+                policy=c["policy"],
+                camera=camera,
+            )
+            topics = {k: v for k, v in relays.items() if k != "feedback" or c["feedback"] == "on"}
+            shown = relays["demo"]
+            topics["demo"] = lambda payload: (shown(payload), self._on_demo(payload))
+            client = SessionClient.start(self.host.zenoh, self.pid, options, topics)
+            scene = client.started["scene"]
+            message, target, wrong = trial_message(self.host.protocol, trial, len(scene["objects"]))
+            try:
+                episode = client.next_episode(trial=message)
+            except BaseException:
+                client.close()
+                raise
+            self.client = client
+            self.running = {
+                "place": place,
+                "trial": trial,
+                "target": target,
+                "wrong": wrong,
+                "scene": scene,
+                "episode": episode["episode"],
+            }
+            self._timer = threading.Timer(trial.timeout_s, self._time_out, args=(place,))
+            self._timer.daemon = True
+            self._timer.start()
+            log.info("study participant=%s trial=%d started", self.pid, place)
+            return {
+                **client.started,
+                "state": episode["state"],
+                "episode": episode["episode"],
+                "camera": camera,
+                "trial": {
+                    "place": place,
+                    "total": len(self.trials),
+                    "practice": trial.practice,
+                    "target": target if trial.target_told else None,
+                    "belief": BELIEF_SHOWN[c["belief"]],
+                    "feedback": c["feedback"] == "on",
+                    "timeout_s": trial.timeout_s,
+                },
+            }
+
+    def answer(self, instrument: str, answer) -> dict:
+        with self._lock:
+            block = self._pending_block()
+            if block is None or instrument not in block.questionnaire:
+                raise ProtocolError("out_of_range", f"no {instrument!r} question is asked now")
+            try:
+                kept = checked_answer(instrument, answer, self._modes(block))
+            except ValueError as exc:
+                raise ProtocolError("out_of_range", f"{instrument}: {exc}") from None
+            self.host.records.add_answer(self.pid, block, instrument, kept)
+            return self.status()
+
+    # --- the trial's end -----------------------------------------------------------------
+
+    def _on_demo(self, payload: bytes) -> None:  # a Zenoh thread
+        demo = DEMO.parse(payload)
+        running = self.running
+        if running is None or demo["episode"] != running["episode"]:
+            return
+        threading.Thread(target=self._finish, args=(running, demo), daemon=True).start()
+
+    def _time_out(self, place: int) -> None:
+        """The trial's time is up: its session is ended, so its demo comes and finishes it;
+        one with no input has no demo, and is recorded as such."""
+        running, client = self.running, self.client
+        if running is None or running["place"] != place or client is None:
+            return
+        log.info("study participant=%s trial=%d timed out", self.pid, place)
+        try:
+            client.end()
+        except ProtocolError as error:
+            log.warning("study participant=%s trial end: %s", self.pid, error.message)
+        timer = threading.Timer(NO_DEMO_WAIT_S, self._finish, args=(running, None))
+        timer.daemon = True
+        timer.start()
+
+    def _finish(self, running: dict, demo: dict | None) -> None:
+        with self._lock:
+            if self.running is not running:
+                return
+            row = trial_row(
+                self.pid,
+                running["place"],
+                running["trial"],
+                self.client.session,
+                running["target"],
+                running["wrong"],
+                demo,
+                running["scene"],
+            )
+            self.host.records.add_trial(row)
+            self.running = None
+            if self._timer is not None:
+                self._timer.cancel()
+            self._close_client()
+            log.info("study participant=%s trial=%d recorded", self.pid, running["place"])
+        self.emit("study", json.dumps(self.status()))
+
+    def _close_client(self) -> None:
+        if self.client is not None:
+            self.client.close()
+            self.client = None
+
+    def close(self) -> None:
+        """The page went: a running trial is left unrecorded, to be run again."""
+        with self._lock:
+            if self._timer is not None:
+                self._timer.cancel()
+            self.running = None
+            self._close_client()
