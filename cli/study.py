@@ -82,9 +82,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--concurrency", type=integer(1), default=6, help="participants at once (6)"
     )
     analyze.add_argument("--no-progress", action="store_true", help="no progress on stderr")
-    for sub in (check, plan, analyze, run):
+    status = actions.add_parser(
+        "status",
+        help="each participant of a study run and where they are",
+        description="One line per participant: their id, number, kind, between-subject "
+        "levels, consent, trials done of their schedule, answers given, and their step.",
+    )
+    export = actions.add_parser(
+        "export",
+        help="a study run's records as CSV (and its demos as a LeRobot dataset)",
+        description="participants.csv, trials.csv and answers.csv under --out, stripped of "
+        "anything identifying (pseudonymous ids, no times of day, no free text unless "
+        "--free-text); with --db (the services' store, where the demos are), the study's "
+        "demos as a LeRobot v3 dataset under OUT/lerobot.",
+    )
+    export.add_argument("--out", type=Path, required=True, help="the folder to write into")
+    export.add_argument("--db", help="the store holding the study's demos (for LeRobot)")
+    export.add_argument("--free-text", action="store_true", help="include free-text answers")
+    for sub in (status, export):
+        sub.add_argument("--records", help="the study's records (default studies/NAME.db)")
+    for sub in (check, plan, analyze, run, status, export):
         sub.add_argument("protocol", metavar="PROTOCOL", help="the protocol file (TOML)")
-    for sub in (check, plan, analyze):
+    for sub in (check, plan, analyze, status):
         sub.add_argument("--json", action="store_true", help="print one JSON object")
 
 
@@ -99,6 +118,16 @@ def run(args: argparse.Namespace) -> int:
         return 2
     if args.action == "run":
         return _run_study(args, protocol)
+    if args.action in ("status", "export"):
+        path = Path(args.records or Path("studies") / f"{protocol.name}.db")
+        if not path.is_file():
+            print(f"assist study: no records at {path}", file=sys.stderr)
+            return 2
+        return (
+            _status(args, protocol, path)
+            if args.action == "status"
+            else _export(args, protocol, path)
+        )
     if args.action == "analyze":
         try:
             return _analyze(args, protocol)
@@ -287,3 +316,78 @@ def _run_study(args: argparse.Namespace, protocol) -> int:
             )
 
         return serve_pages(args, "assist study", ready, study_of=study_of)
+
+
+def _status(args: argparse.Namespace, protocol, path: Path) -> int:
+    from study.design import schedule
+    from study.records import StudyRecords
+
+    rows = []
+    with StudyRecords(path) as records:
+        for p in records.participants(protocol.name):
+            trials = records.trials(p["id"])
+            total = sum(len(b.trials) for b in schedule(protocol, p["number"]))
+            step = (
+                "consent"
+                if p["consented_at"] is None
+                else ("done" if len(trials) == total else "trials")
+            )
+            rows.append(
+                {
+                    "participant": p["id"],
+                    "number": p["number"],
+                    "kind": p["kind"],
+                    "group": p["group_levels"],
+                    "consented": p["consented_at"] is not None,
+                    "trials": len(trials),
+                    "of": total,
+                    "answers": len(records.answers(p["id"])),
+                    "step": step,
+                }
+            )
+    if args.json:
+        print(json.dumps({"protocol": protocol.name, "records": str(path), "participants": rows}))
+        return 0
+    if not rows:
+        print(f"{protocol.name}: no participants yet in {path}")
+        return 0
+    print(f"{'participant':<12} {'number':>6} {'kind':<16} {'trials':>9} {'answers':>7}  step")
+    for r in rows:
+        group = " ".join(f"{k}={v}" for k, v in r["group"].items())
+        print(
+            f"{r['participant']:<12} {r['number']:>6} {r['kind']:<16} "
+            f"{r['trials']:>4}/{r['of']:<4} {r['answers']:>7}  {r['step']} {group}".rstrip()
+        )
+    return 0
+
+
+def _export(args: argparse.Namespace, protocol, path: Path) -> int:
+    from study.export import export_csv, study_demo_ids
+    from study.records import StudyRecords
+
+    if args.out.exists() and any(args.out.iterdir()):
+        print(f"assist study: {args.out} is not empty", file=sys.stderr)
+        return 2
+    with StudyRecords(path) as records:
+        counts = export_csv(records, protocol, args.out, args.free_text)
+        demo_ids = study_demo_ids(records, protocol)
+    print(
+        f"wrote {args.out}: {counts['participants']} participants, {counts['trials']} trials, "
+        f"{counts['answers']} answers"
+    )
+    if args.db:
+        from services.export import export_lerobot
+        from services.store import Store, StoreError, existing_path
+
+        try:
+            store_path = existing_path(args.db)
+        except StoreError as exc:
+            print(f"assist study: {exc}", file=sys.stderr)
+            return 1
+        with Store(store_path) as store:
+            done = export_lerobot(store, args.out / "lerobot", demo_ids=demo_ids)
+        print(
+            f"wrote {args.out / 'lerobot'}: {done.episodes} of the study's {len(demo_ids)} "
+            "demos (a LeRobot v3 dataset)"
+        )
+    return 0

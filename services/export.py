@@ -103,19 +103,24 @@ def frames_of(demo: dict) -> dict[str, np.ndarray]:
     }
 
 
-def _demos(store: Store, user: str | None) -> tuple[list[dict], int]:
+def _demos(store: Store, user: str | None, demo_ids=None) -> tuple[list[dict], int]:
     users = [user] if user is not None else store.users()
     demos = [d for u in users for d in store.demos(u)]
+    if demo_ids is not None:
+        demos = [d for d in demos if d.get("demo_id") in demo_ids]
     kept = [d for d in demos if d.get("joints") is not None]
     return kept, len(demos) - len(kept)
 
 
-def export_lerobot(store: Store, out: Path, user: str | None = None) -> Exported:
-    """Write the LeRobot v3 dataset of `user`'s episodes (every user's: None) under `out`."""
+def export_lerobot(
+    store: Store, out: Path, user: str | None = None, demo_ids: set[str] | None = None
+) -> Exported:
+    """Write the LeRobot v3 dataset of `user`'s episodes (every user's: None; only those of
+    `demo_ids` where given: a study's) under `out`."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    demos, left_out = _demos(store, user)
+    demos, left_out = _demos(store, user, demo_ids)
     tasks = sorted({task_of(d) for d in demos})
     task_index = {t: k for k, t in enumerate(tasks)}
     columns: dict[str, list] = {name: [] for name in (*VECTORS, "timestamp", *INDICES)}

@@ -1,13 +1,19 @@
 """The study runner's short form in CI: simulated participants through the services, their
 records, and the analysis of them."""
 
+import csv
 import json
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
 
+from services.export import export_lerobot
+from services.store import Store
+from study.export import export_csv, study_demo_ids
 from study.protocol import parse
 from study.records import StudyRecords
 from study.report import analysis
@@ -165,6 +171,23 @@ def test_a_training_study_gets_t_c_on_every_trial_from_the_reports(zsession, tmp
             closed_at_goal = [t for t in trials if t["at_goal"] is not None]
             assert closed_at_goal and all(0 <= t["tc"] <= 1 for t in closed_at_goal)
         summary = analysis(records, protocol)
+        counts = export_csv(records, protocol, tmp_path / "export")
+        demo_ids = study_demo_ids(records, protocol)
+    assert counts == {"participants": 2, "trials": 8, "answers": 0}
+    with open(tmp_path / "export" / "trials.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert {r["feedback"] for r in rows} == {"on", "off"} and all(r["target"] for r in rows)
+    assert "consented_at" not in rows[0] and "recorded_at" not in rows[0]  # no times of day
+    for _ in range(100):  # the goal-learner stores each demo as it comes
+        with Store(os.environ["ASSIST_DB"]) as store:
+            done = export_lerobot(store, tmp_path / "lerobot", demo_ids=demo_ids)
+        if done.episodes == len(demo_ids):
+            break
+        time.sleep(0.1)
+    assert done.episodes == len(demo_ids) == 8
+    status = assist("status", "examples/training.toml", "--records", str(tmp_path / "study.db"))
+    assert status.returncode == 0  # of another protocol's name: no participants of it
+    assert "no participants yet" in status.stdout
     assert summary["participants_per_arm"] == {"with": 1, "without": 1}
     assert set(summary["probe_tc"]["pre"]) == {"with", "without"}
     assert summary["reduction_diff_ci_low"] is None  # under 3 participants an arm
