@@ -193,17 +193,25 @@ def _factors(table: _Table) -> dict[str, Factor]:
 
 
 def _defaults(table: _Table, factors: dict[str, Factor]) -> dict[str, str]:
-    out = dict(DEFAULTS)
+    return {
+        **DEFAULTS,
+        **_levels(table, "defaults", factors, "a factor of the study has no default"),
+    }
+
+
+def _levels(table: _Table, where: str, refused, why: str) -> dict[str, str]:
+    """A table of factor -> level (`defaults`, a phase's `set`), each checked; a factor in
+    `refused` is refused, saying `why`."""
+    out = {}
     for name in table.names():
         if name not in FACTOR_LEVELS:
             raise ProtocolFileError(
-                f"defaults.{name}: unknown factor; choose from {', '.join(FACTOR_LEVELS)}"
+                f"{where}.{name}: unknown factor; choose from {', '.join(FACTOR_LEVELS)}"
             )
-        if name in factors:
-            raise ProtocolFileError(f"defaults.{name}: a factor of the study has no default")
-        level = table.string(name)
-        _check_level(name, level, f"defaults.{name}")
-        out[name] = level
+        if name in refused:
+            raise ProtocolFileError(f"{where}.{name}: {why}")
+        out[name] = table.string(name)
+        _check_level(name, out[name], f"{where}.{name}")
     table.done()
     return out
 
@@ -263,18 +271,7 @@ def _phase(table: _Table, factors: dict[str, Factor]) -> Phase:
         if "preference" in questionnaire and "mode" not in varying:
             raise ProtocolFileError("questionnaire: a preference needs modes to choose between")
         target = table.choice("target", TARGETS, default="told")
-        held = table.table("set", default={})
-        levels = {}
-        for factor in held.names():
-            if factor not in FACTOR_LEVELS:
-                raise ProtocolFileError(
-                    f"set.{factor}: unknown factor; choose from {', '.join(FACTOR_LEVELS)}"
-                )
-            if factor in varying:
-                raise ProtocolFileError(f"set.{factor}: it varies in this phase")
-            levels[factor] = held.string(factor)
-            _check_level(factor, levels[factor], f"set.{factor}")
-        held.done()
+        levels = _levels(table.table("set", default={}), "set", varying, "it varies in this phase")
         table.done()
     except ProtocolFileError as exc:
         raise ProtocolFileError(f"{where}: {exc}") from None

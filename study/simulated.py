@@ -32,7 +32,7 @@ from sim.users import STRATEGIES, SimulatedUser, sample_user
 from study.design import Block, Trial, group_of, schedule
 from study.protocol import Protocol
 from study.records import StudyRecords
-from study.trials import trial_message, trial_row
+from study.trials import session_options, trial_message, trial_row
 
 log = logging.getLogger("assist.study")
 DEMO_WAIT_S = 10.0
@@ -179,15 +179,7 @@ def _trial(zsession, protocol: Protocol, pid: str, place: int, trial: Trial, per
     """One trial through the services: its record, its scene, and its feedback report (None
     where no goal-learner reports: outside a training study)."""
     c = trial.conditions
-    options = SessionOptions(
-        session=f"t{place}",
-        seed=trial.seed,
-        difficulty=c["difficulty"],
-        arbitration=c["mode"],
-        clock="sim",
-        policy=c["policy"],
-    )
-    episode = _Episode(zsession, pid, options)
+    episode = _Episode(zsession, pid, session_options(trial, f"t{place}", clock="sim"))
     runner = episode.runner
     try:
         message, target, wrong = trial_message(protocol, trial, len(episode.scene.objects))

@@ -8,6 +8,7 @@ import numpy as np
 
 from learners.assist.effort import demo_effort
 from learners.base.scene import Scene
+from protocols.messages import SessionOptions
 from study.design import Trial
 from study.protocol import Protocol
 
@@ -20,6 +21,19 @@ EFFORT_COLUMNS = (  # the demo's columns effort reads, as arrays
     "orientation",
     "tick_dt",
 )
+
+
+def session_options(trial: Trial, session: str, **more) -> SessionOptions:
+    """The session a trial runs in: its scene, mode and P (`more`: the clock, the camera)."""
+    c = trial.conditions
+    return SessionOptions(
+        session=session,
+        seed=trial.seed,
+        difficulty=c["difficulty"],
+        arbitration=c["mode"],
+        policy=c["policy"],
+        **more,
+    )
 
 
 def trial_message(protocol: Protocol, trial: Trial, goals: int) -> tuple[dict, int, int | None]:

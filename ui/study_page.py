@@ -19,13 +19,13 @@ from collections.abc import Callable
 import zenoh
 
 from clients.session import SessionClient
-from protocols.messages import DEMO, SessionOptions
+from protocols.messages import DEMO
 from protocols.schema import ProtocolError
 from study.design import Block, group_of, schedule
 from study.protocol import Protocol
 from study.questionnaires import checked_answer, items
 from study.records import StudyRecords
-from study.trials import trial_message, trial_row
+from study.trials import session_options, trial_message, trial_row
 
 log = logging.getLogger("assist.ui")
 NO_DEMO_WAIT_S = 10.0  # after a time-out's end, a trial with no demo had no input
@@ -150,14 +150,7 @@ class ParticipantRun:
             place = step["place"]
             trial = self.trials[place][1]
             c = trial.conditions
-            options = SessionOptions(
-                session=f"{self.pid}-t{place}",
-                seed=trial.seed,
-                difficulty=c["difficulty"],
-                arbitration=c["mode"],
-                policy=c["policy"],
-                camera=camera,
-            )
+            options = session_options(trial, f"{self.pid}-t{place}", camera=camera)
             topics = {k: v for k, v in relays.items() if k != "feedback" or c["feedback"] == "on"}
             shown = relays["demo"]
             topics["demo"] = lambda payload: (shown(payload), self._on_demo(payload))
