@@ -18,7 +18,7 @@ from datetime import datetime
 from pathlib import Path
 
 from cli.args import integer
-from cli.ui import add_page_arguments
+from cli.ui import add_page_arguments, study_records_path
 
 NAME = "study"
 HELP = "run a user study from a protocol file"
@@ -285,8 +285,7 @@ def _run_study(args: argparse.Namespace, protocol) -> int:
             file=sys.stderr,
         )
         return 2
-    path = Path(args.records or Path("studies") / f"{protocol.name}.db")
-    path.parent.mkdir(parents=True, exist_ok=True)
+    path = study_records_path(protocol, args.records)
     with StudyRecords(path) as records:
         if args.participant:
             found = records.participant(args.participant)
@@ -311,7 +310,8 @@ def _run_study(args: argparse.Namespace, protocol) -> int:
 
         def ready(url: str) -> None:
             print(
-                f"{protocol.name}: participant {pid}: {url}?user={pid}   records: {path}",
+                f"{protocol.name}: participant {pid}: {url}?user={pid}   "
+                f"experimenter: {url}experimenter   records: {path}",
                 flush=True,
             )
 
@@ -319,32 +319,10 @@ def _run_study(args: argparse.Namespace, protocol) -> int:
 
 
 def _status(args: argparse.Namespace, protocol, path: Path) -> int:
-    from study.design import schedule
-    from study.records import StudyRecords
+    from study.records import StudyRecords, participant_rows
 
-    rows = []
     with StudyRecords(path) as records:
-        for p in records.participants(protocol.name):
-            trials = records.trials(p["id"])
-            total = sum(len(b.trials) for b in schedule(protocol, p["number"]))
-            step = (
-                "consent"
-                if p["consented_at"] is None
-                else ("done" if len(trials) == total else "trials")
-            )
-            rows.append(
-                {
-                    "participant": p["id"],
-                    "number": p["number"],
-                    "kind": p["kind"],
-                    "group": p["group_levels"],
-                    "consented": p["consented_at"] is not None,
-                    "trials": len(trials),
-                    "of": total,
-                    "answers": len(records.answers(p["id"])),
-                    "step": step,
-                }
-            )
+        rows = participant_rows(records, protocol)
     if args.json:
         print(json.dumps({"protocol": protocol.name, "records": str(path), "participants": rows}))
         return 0

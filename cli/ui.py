@@ -36,6 +36,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="the store the experimenter's scores (assist eval) read; default: $ASSIST_DB, "
         "else ~/.local/share/assist/assist.db, where it exists (else no scores)",
     )
+    parser.add_argument(
+        "--study",
+        metavar="PROTOCOL",
+        help="a study's protocol file: the experimenter's page enrols its participants, "
+        "whose pages then run it (docs/study.md)",
+    )
+    parser.add_argument("--study-records", help="the study's records (default studies/NAME.db)")
 
 
 def add_page_arguments(parser: argparse.ArgumentParser) -> None:
@@ -83,7 +90,34 @@ def run(args: argparse.Namespace) -> int:
     def ready(url: str) -> None:
         print(f"participants: {url}?user=NAME   experimenter: {url}experimenter", flush=True)
 
-    return serve_pages(args, "assist ui", ready, store)
+    if args.study is None:
+        return serve_pages(args, "assist ui", ready, store)
+    from study.protocol import ProtocolFileError, load
+    from study.records import StudyRecords
+    from ui.study_page import StudyHost
+
+    try:
+        protocol = load(args.study)
+    except ProtocolFileError as error:
+        print(f"assist ui: {error}", file=sys.stderr)
+        return 2
+    with StudyRecords(study_records_path(protocol, args.study_records)) as records:
+        return serve_pages(
+            args,
+            "assist ui",
+            ready,
+            store,
+            study_of=lambda zsession: StudyHost(zsession, protocol, records),
+        )
+
+
+def study_records_path(protocol, given: str | None):
+    """A study's records file: the one given, else studies/NAME.db (its folder made)."""
+    from pathlib import Path
+
+    path = Path(given) if given else Path("studies") / f"{protocol.name}.db"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return path
 
 
 def serve_pages(args: argparse.Namespace, prog: str, ready, store=None, study_of=None) -> int:

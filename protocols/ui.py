@@ -110,7 +110,12 @@ SCORES = Schema(  # what `assist eval` scores for one user, read from the store
         "kind": Field("str", required=False, default="goal", choices=("goal", "observer")),
     },
 )
-EXPERIMENTER_MESSAGES = {schema.id: schema for schema in (ASSIGN, STATUS, HISTORY, SCORES)}
+STUDY_ENROL = Schema("ui.study.enrol", 1, {})  # a new participant of the server's study
+STUDY_PARTICIPANTS = Schema("ui.study.participants", 1, {})  # each, and where they are
+EXPERIMENTER_MESSAGES = {
+    schema.id: schema
+    for schema in (ASSIGN, STATUS, HISTORY, SCORES, STUDY_ENROL, STUDY_PARTICIPANTS)
+}
 
 
 def checked(body, allowed: dict[str, Schema], who: str) -> tuple[Schema, dict]:

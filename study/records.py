@@ -181,3 +181,29 @@ class StudyRecords:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def participant_rows(records: StudyRecords, protocol) -> list[dict]:
+    """Each participant of `protocol` and where they are: trials done of their schedule,
+    answers given, their step (consent, trials or done)."""
+    from study.design import schedule
+
+    rows = []
+    for p in records.participants(protocol.name):
+        done = len(records.trials(p["id"]))
+        total = sum(len(b.trials) for b in schedule(protocol, p["number"]))
+        step = "consent" if p["consented_at"] is None else ("done" if done == total else "trials")
+        rows.append(
+            {
+                "participant": p["id"],
+                "number": p["number"],
+                "kind": p["kind"],
+                "group": p["group_levels"],
+                "consented": p["consented_at"] is not None,
+                "trials": done,
+                "of": total,
+                "answers": len(records.answers(p["id"])),
+                "step": step,
+            }
+        )
+    return rows

@@ -16,7 +16,15 @@ from pathlib import Path
 from protocols import keys
 from protocols.messages import FEEDBACK_HISTORY, MODEL_HISTORY, STATS
 from protocols.schema import ProtocolError
-from protocols.ui import ASSIGN, EXPERIMENTER_MESSAGES, HISTORY, SCORES, checked
+from protocols.ui import (
+    ASSIGN,
+    EXPERIMENTER_MESSAGES,
+    HISTORY,
+    SCORES,
+    STUDY_ENROL,
+    STUDY_PARTICIPANTS,
+    checked,
+)
 from services.bus import alive_services, query
 
 STATS_TIMEOUT_S = 2.0
@@ -32,7 +40,28 @@ def handle(server, body) -> dict:
         return history(server.zenoh, keys.check_name("user", message["user"]))
     if schema is SCORES:
         return scores(server.store, keys.check_name("user", message["user"]), message["kind"])
+    if schema in (STUDY_ENROL, STUDY_PARTICIPANTS):
+        return study(server, enrol=schema is STUDY_ENROL)
     return status(server)
+
+
+def study(server, enrol: bool) -> dict:
+    """The server's study: with `enrol` a new participant first (their id and their page's
+    path); its title and every participant with where they are."""
+    from study.records import participant_rows
+
+    host = server.study
+    if host is None:
+        raise ProtocolError(
+            "unavailable",
+            "no study is loaded: start assist ui --study PROTOCOL, or assist study run",
+        )
+    out: dict = {"protocol": host.protocol.name, "title": host.protocol.title}
+    if enrol:
+        pid, number = host.enrol()
+        out["enrolled"] = {"participant": pid, "number": number, "path": f"/?user={pid}"}
+    out["participants"] = participant_rows(host.records, host.protocol)
+    return out
 
 
 def assign(server, message: dict) -> dict:

@@ -248,7 +248,28 @@ def test_a_study_page_runs_only_its_trials_and_refuses_what_is_not_asked(zsessio
         plain = await _request(other, 1, start)
         assert plain["ok"]
         await _request(other, 2, {"schema": "assist.session.end/1"})
+        # the experimenter enrols the next participant and sees where each one is
+        lab = await client.ws_connect("/ws")
+        await lab.send_str(json.dumps({"schema": "ui.hello/1", "role": "experimenter"}))
+        await _next(lab, _event("welcome"))
+        enrolled = await _request(lab, 1, {"schema": "ui.study.enrol/1"})
+        new = enrolled["body"]["enrolled"]
+        assert new["number"] == 1 and new["path"] == f"/?user={new['participant']}"
+        listed = await _request(lab, 2, {"schema": "ui.study.participants/1"})
+        steps = {p["participant"]: p["step"] for p in listed["body"]["participants"]}
+        assert steps == {pid: "trials", new["participant"]: "consent"}
 
     _run(zsession, script, study=host)
     assert records.participant(pid)["consented_at"] is not None
     records.close()
+
+
+def test_without_a_study_the_experimenter_is_told_how_to_load_one(zsession):
+    async def script(client, server):
+        lab = await client.ws_connect("/ws")
+        await lab.send_str(json.dumps({"schema": "ui.hello/1", "role": "experimenter"}))
+        await _next(lab, _event("welcome"))
+        refused = await _request(lab, 1, {"schema": "ui.study.enrol/1"})
+        assert refused["body"]["code"] == "unavailable" and "--study" in refused["body"]["message"]
+
+    _run(zsession, script)

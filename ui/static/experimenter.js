@@ -4,7 +4,8 @@ import { drawCurves, drawTrend } from "/static/charts.js";
 import { Link } from "/static/link.js";
 
 const $ = (id) => document.getElementById(id);
-const page = { status: null, history: null, scores: null, assigned: null, errors: [] };
+const page = { status: null, history: null, scores: null, assigned: null, errors: [],
+  study: null, enrolled: null };
 window.assistPage = page;
 
 function showError(body) {
@@ -32,7 +33,44 @@ link.on("welcome", () => {
 link.on("error", showError);
 link.on("closed", () => ($("connection").textContent = "disconnected"));
 
+function showStudy(study) {
+  page.study = study;
+  $("study").classList.remove("hidden");
+  $("study-title").textContent = study.title;
+  const rows = $("study-participants").querySelector("tbody");
+  rows.innerHTML = "";
+  for (const p of study.participants) {
+    cells(rows, [p.participant, p.number, p.kind, `${p.trials} of ${p.of}`, p.answers, p.step]);
+  }
+}
+
+async function refreshStudy() {
+  try {
+    showStudy(await link.request({ schema: "ui.study.participants/1" }));
+  } catch (error) {
+    if (error.code !== "unavailable") showError(error); // no study loaded: no panel
+  }
+}
+
+$("enrol").onclick = async () => {
+  try {
+    const study = await link.request({ schema: "ui.study.enrol/1" });
+    const { participant, path } = study.enrolled;
+    const url = `${location.origin}${path}`;
+    $("enrolled").innerHTML = "";
+    const a = document.createElement("a");
+    a.href = url;
+    a.textContent = `${participant}: ${url}`;
+    $("enrolled").appendChild(a);
+    page.enrolled = study.enrolled;
+    showStudy(study);
+  } catch (error) {
+    showError(error);
+  }
+};
+
 async function refresh() {
+  refreshStudy();
   try {
     const status = await link.request({ schema: "ui.status/1" });
     page.status = status;
