@@ -132,10 +132,7 @@ class Page:
         no session of its own (each trial's is the study's)."""
         schema, message = checked(body, {**STUDY_MESSAGES, INPUT.id: INPUT}, "a study's page")
         if schema is INPUT:
-            client = self.study.client
-            if client is None:
-                raise ProtocolError("unknown_session", "no trial is running on this page")
-            client.send_message({k: v for k, v in _fields(message).items() if k != "seq"})
+            self.study.send({k: v for k, v in _fields(message).items() if k != "seq"})
             return None
         with self._lock:
             if schema is STUDY_CONSENT:

@@ -170,6 +170,7 @@ class ParticipantRun:
                 "wrong": wrong,
                 "scene": scene,
                 "episode": episode["episode"],
+                "inputs": 0,
             }
             self._timer = threading.Timer(trial.timeout_s, self._time_out, args=(place,))
             self._timer.daemon = True
@@ -190,6 +191,17 @@ class ParticipantRun:
                     "timeout_s": trial.timeout_s,
                 },
             }
+
+    def send(self, fields: dict) -> None:
+        """One input of the page's running trial. A close before any input gets no demo
+        from the services: the trial is recorded as having had none, at once."""
+        client, running = self.client, self.running
+        if client is None or running is None:
+            raise ProtocolError("unknown_session", "no trial is running on this page")
+        client.send_message(fields)
+        if fields.get("close") and not running["inputs"]:
+            threading.Thread(target=self._finish, args=(running, None), daemon=True).start()
+        running["inputs"] += not fields.get("close")
 
     def answer(self, instrument: str, answer) -> dict:
         with self._lock:

@@ -244,6 +244,9 @@ def test_a_study_page_runs_only_its_trials_and_refuses_what_is_not_asked(zsessio
         assert started["body"]["trial"]["target"] is not None  # told
         again = await _request(ws, 6, {"schema": "ui.study.next/1"})
         assert again["body"]["code"] == "out_of_range"  # one trial at a time
+        await _put(ws, {"schema": "assist.input/1", "linear": [0, 0, 0], "close": True})
+        after = await _next(ws, _event("study"))  # closed before any input: recorded at once
+        assert after["body"]["step"] == "trial" and after["body"]["place"] == 1
         other = await _participant(client, "ui-not-in-it")  # a page of no study
         plain = await _request(other, 1, start)
         assert plain["ok"]
@@ -261,6 +264,8 @@ def test_a_study_page_runs_only_its_trials_and_refuses_what_is_not_asked(zsessio
 
     _run(zsession, script, study=host)
     assert records.participant(pid)["consented_at"] is not None
+    (trial,) = records.trials(pid)
+    assert trial["outcome"] == "no_input" and trial["demo_id"] is None
     records.close()
 
 
