@@ -29,7 +29,7 @@ from protocols.messages import DEMO, FEEDBACK, SessionOptions
 from protocols.schema import ProtocolError
 from sim.learning_users import STARTS, LearningUser, sample_learning_user
 from sim.users import STRATEGIES, SimulatedUser, sample_user
-from study.design import Block, Trial, group_of, schedule
+from study.design import Block, Trial, between_groups, group_of, schedule
 from study.protocol import Protocol
 from study.records import StudyRecords
 from study.trials import session_options, trial_message, trial_row
@@ -109,9 +109,13 @@ class _Person:
 
     @staticmethod
     def kind(protocol: Protocol, number: int) -> str:
+        """Participant `number`'s kind, in turn within their between-subject group (the
+        groups alternate by number too: by the number alone, every participant of one
+        group would be of one kind)."""
+        turn = number // len(between_groups(protocol))
         if learns(protocol):
-            return f"learning-{STARTS[number % len(STARTS)]}"
-        return STRATEGIES[number % len(STRATEGIES)]
+            return f"learning-{STARTS[turn % len(STARTS)]}"
+        return STRATEGIES[turn % len(STRATEGIES)]
 
     def user(self, scene: Scene, target: int, noise_seed: int, dt: float):
         if self.learning is not None:

@@ -13,6 +13,7 @@ import pytest
 
 from services.export import export_lerobot
 from services.store import Store
+from study.design import group_of
 from study.export import export_csv, study_demo_ids
 from study.protocol import parse
 from study.records import StudyRecords
@@ -162,7 +163,7 @@ def test_a_training_study_gets_t_c_on_every_trial_from_the_reports(zsession, tmp
     with StudyRecords(tmp_path / "study.db") as records:
         ids = run_simulated(zsession, protocol, records, 2, concurrency=2)
         kinds = [p["kind"] for p in records.participants("tiny-training")]
-        assert kinds == ["learning-axis", "learning-detour"]
+        assert kinds == ["learning-axis", "learning-axis"]  # the next two: detour, one each
         groups = [p["group_levels"] for p in records.participants("tiny-training")]
         assert groups == [{"feedback": "on"}, {"feedback": "off"}]
         for pid in ids:
@@ -215,3 +216,17 @@ def test_the_training_figures_pair_each_participants_pre_and_post_test():
     assert figures["reduction_diff"] == pytest.approx(0.4)
     assert figures["reduction_diff_ci_low"] == pytest.approx(0.4)  # no spread to resample
     assert training_figures(trials, participants, parse(SMALL)) is None  # not a training study
+
+
+def test_each_between_subject_group_gets_every_kind_of_simulated_participant():
+    from study.simulated import _Person
+
+    protocol = parse(TRAINING)
+    kinds = [_Person.kind(protocol, k) for k in range(4)]
+    groups = [group_of(protocol, k)["feedback"] for k in range(4)]
+    assert sorted(zip(groups, kinds, strict=True)) == [
+        ("off", "learning-axis"),
+        ("off", "learning-detour"),
+        ("on", "learning-axis"),
+        ("on", "learning-detour"),
+    ]
