@@ -66,6 +66,7 @@ class ParticipantRun:
         self.client: SessionClient | None = None
         self.running: dict | None = None  # the trial on the page: place, target, scene, ...
         self._timer: threading.Timer | None = None
+        self._closed = False  # the page went: a late timer or demo changes nothing
         self._lock = threading.Lock()
 
     # --- where they are ------------------------------------------------------------------
@@ -228,20 +229,20 @@ class ParticipantRun:
         """The trial's time is up: its session is ended, so its demo comes and finishes it;
         one with no input has no demo, and is recorded as such."""
         running, client = self.running, self.client
-        if running is None or running["place"] != place or client is None:
+        if self._closed or running is None or running["place"] != place or client is None:
             return
         log.info("study participant=%s trial=%d timed out", self.pid, place)
         try:
             client.end()
-        except ProtocolError as error:
-            log.warning("study participant=%s trial end: %s", self.pid, error.message)
+        except Exception as error:  # refused, or the session went meanwhile: said, not raised
+            log.warning("study participant=%s trial end: %s", self.pid, error)
         timer = threading.Timer(NO_DEMO_WAIT_S, self._finish, args=(running, None))
         timer.daemon = True
         timer.start()
 
     def _finish(self, running: dict, demo: dict | None) -> None:
         with self._lock:
-            if self.running is not running:
+            if self._closed or self.running is not running:
                 return
             row = trial_row(
                 self.pid,
@@ -269,6 +270,7 @@ class ParticipantRun:
     def close(self) -> None:
         """The page went: a running trial is left unrecorded, to be run again."""
         with self._lock:
+            self._closed = True
             if self._timer is not None:
                 self._timer.cancel()
             self.running = None
