@@ -230,3 +230,37 @@ def test_each_between_subject_group_gets_every_kind_of_simulated_participant():
         ("on", "learning-axis"),
         ("on", "learning-detour"),
     ]
+
+
+def test_assist_study_run_enrols_serves_the_page_and_stops_on_ctrl_c(services, tmp_path):
+    """The documented command against running services: a participant enrolled, their page
+    served, the records where it says; Ctrl-C ends it cleanly; status lists them."""
+    import signal
+    import urllib.request
+
+    flags = [arg for endpoint in services.client_endpoints() for arg in ("-e", endpoint)]
+    records = tmp_path / "fig2.db"
+    command = ["study", "run", "examples/fig2.toml", "--records", str(records), "--port", "0"]
+    run = subprocess.Popen(
+        [sys.executable, "-m", "cli", *command, *flags],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        cwd=ROOT,
+    )
+    try:
+        enrolled = run.stdout.readline()
+        assert enrolled.startswith("enrolled participant p"), enrolled + run.stderr.read()
+        pid = enrolled.split()[2]
+        served = run.stdout.readline()
+        assert f"participant {pid}: http://127.0.0.1:" in served and str(records) in served
+        url = served.split()[3]
+        with urllib.request.urlopen(url, timeout=10) as page:
+            assert page.status == 200 and b"participant.js" in page.read()
+    finally:
+        run.send_signal(signal.SIGINT)
+        _, stderr = run.communicate(timeout=30)
+    assert run.returncode == 0 and "Traceback" not in stderr
+    status = assist("status", "examples/fig2.toml", "--records", str(records), "--json")
+    (row,) = json.loads(status.stdout)["participants"]
+    assert row["participant"] == pid and row["step"] == "consent" and row["of"] == 26
