@@ -1,8 +1,9 @@
 """Simulated participants through a study, over the services, so a lab can rehearse the whole
 study before anyone comes in (`assist study analyze PROTOCOL --simulated N`).
 
-Participant number k is a simulated user (sim/users.py) of strategy STRATEGIES[k mod 4],
-their parameters drawn from (the protocol's seed, k). Each trial of their schedule
+Participant number k is a simulated user (sim/users.py) of the strategies in turn within
+their between-subject group, their parameters drawn from (the protocol's seed, k); in a
+training study a learning user (sim/learning_users.py, `_Person`). Each trial of their schedule
 (study/design.py) is a session of its own on its scene: the runner starts it, reads the
 scene, starts the trial's episode with its `trial` (the target, and the robot made wrong
 where the cell says so, docs/protocol.md), and the user plays it on the simulated clock until
@@ -15,7 +16,6 @@ would be more than made up).
 
 from __future__ import annotations
 
-import logging
 import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -34,7 +34,6 @@ from study.protocol import Protocol
 from study.records import StudyRecords
 from study.trials import session_options, trial_message, trial_row
 
-log = logging.getLogger("assist.study")
 DEMO_WAIT_S = 10.0
 FEEDBACK_WAIT_S = 20.0  # the goal-learner's report follows the demo's storing
 PREFERENCE_UNIT_S = 1.0  # the time difference that moves a preference one step on the scale
