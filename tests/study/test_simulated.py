@@ -247,6 +247,8 @@ def test_assist_study_run_enrols_serves_the_page_and_stops_on_ctrl_c(services, t
         stderr=subprocess.PIPE,
         text=True,
         cwd=ROOT,
+        # as from a terminal: a suite started in the background inherits SIGINT ignored
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     try:
         enrolled = run.stdout.readline()
