@@ -199,7 +199,7 @@ def _plan_text(blocks: list, factors: tuple[str, ...]) -> list[str]:
 
 def _analyze(args: argparse.Namespace, protocol) -> int:
     from study.records import StudyRecords
-    from study.report import analysis, format_table, plot_fig2
+    from study.report import analysis, format_table, plot_fig2, plot_fig3
 
     missing = _not_yet(protocol)
     if missing:
@@ -224,14 +224,17 @@ def _analyze(args: argparse.Namespace, protocol) -> int:
         return 1
     summary["simulated"] = args.simulated
     summary["records"] = str(path)
-    summary["plots"] = {"fig2": str(plot_fig2(summary, out / "fig2.png"))}
+    summary["plots"] = {
+        "fig2": str(plot_fig2(summary, out / "fig2.png")),
+        "fig3": str(plot_fig3(summary, out / "fig3.png")),
+    }
     summary["elapsed_s"] = time.monotonic() - started
     (out / "analysis.json").write_text(json.dumps(summary, indent=2))
     if args.json:
         print(json.dumps(summary))
     else:
         print(format_table(summary))
-        print(f"\nwrote {out / 'analysis.json'} and {out / 'fig2.png'}")
+        print(f"\nwrote {out / 'analysis.json'}, {out / 'fig2.png'} and {out / 'fig3.png'}")
     return 0
 
 

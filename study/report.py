@@ -132,3 +132,29 @@ def plot_fig2(summary: dict, path: Path) -> Path:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     return path
+
+
+def plot_fig3(summary: dict, path: Path) -> Path:
+    """P(target) as the robot acted on it along the trials (0-100% of each one's motion),
+    averaged per correctness and mode: where the robot was made wrong, how long its belief
+    stayed off the participant's goal, under each mode."""
+    curves = summary["fig3"]
+    at = np.array(curves["fraction"]) * 100
+    conditions = [c for c in curves if c != "fraction"]
+    fig, axes = plt.subplots(
+        1, len(conditions), figsize=(5.5 * len(conditions), 4.2), squeeze=False, sharey=True
+    )
+    for ax, condition in zip(axes[0], conditions, strict=True):
+        for mode, curve in curves[condition].items():
+            ax.plot(at, curve["p_target"], label=f"{mode} (n={curve['n']})")
+        ax.set_title(f"prediction {condition}")
+        ax.set_xlabel("% of the trial's motion")
+        ax.set_ylim(0, 1)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    axes[0][0].set_ylabel("P(target), mean over trials")
+    fig.suptitle(f"study {summary['protocol']}: the abstract's fig. 3, aggregated")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

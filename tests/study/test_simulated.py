@@ -114,7 +114,8 @@ def test_assist_study_analyze_simulated_prints_the_cells_and_writes_the_figure(t
     cell = summary["cells"]["easy"]["right"]["timid"]
     assert set(cell) >= {"time_s", "success_rate", "preference_share", "n"}
     assert summary["simulated"] == 2 and summary["elapsed_s"] > 0
-    assert Path(summary["plots"]["fig2"]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for plot in ("fig2", "fig3"):
+        assert Path(summary["plots"][plot]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "terms" in summary["tests"]["mixed_model"]
 
 
