@@ -208,7 +208,7 @@ class Page:
         with self._lock:
             self._close_drive()
             if self.study is not None:
-                self.study.close()
+                self.study.close(self.emit)
 
 
 def _fields(message: dict) -> dict:

@@ -38,6 +38,9 @@ class StudyHost:
     def __init__(self, zsession: zenoh.Session, protocol: Protocol, records: StudyRecords):
         self.zenoh, self.protocol, self.records = zsession, protocol, records
         self._lock = threading.Lock()
+        # one run per participant, whichever of their pages has it: two tabs of one
+        # participant share their place in the schedule, never run two trials at once
+        self._runs: dict[str, ParticipantRun] = {}
 
     def enrol(self) -> tuple[str, int]:
         """A new participant (a person) of the study: their pseudonymous id and number."""
@@ -48,17 +51,25 @@ class StudyHost:
             )
 
     def run_of(self, participant: str, emit: Callable[[str, str], None]) -> ParticipantRun | None:
-        found = self.records.participant(participant)
-        if found is None or found["protocol"] != self.protocol.name:
-            return None
-        return ParticipantRun(self, found, emit)
+        """The participant's run, now shown on the page of `emit` too (None: not in this
+        study)."""
+        with self._lock:
+            run = self._runs.get(participant)
+            if run is None:
+                found = self.records.participant(participant)
+                if found is None or found["protocol"] != self.protocol.name:
+                    return None
+                run = self._runs[participant] = ParticipantRun(self, found)
+            run.pages.append(emit)
+            return run
 
 
 class ParticipantRun:
     """Where a participant is in their schedule, and the trial running on their page."""
 
-    def __init__(self, host: StudyHost, participant: dict, emit: Callable[[str, str], None]):
-        self.host, self.emit = host, emit
+    def __init__(self, host: StudyHost, participant: dict):
+        self.host = host
+        self.pages: list[Callable[[str, str], None]] = []  # the emits of their open pages
         self.pid, self.number = participant["id"], participant["number"]
         self.consented = participant["consented_at"] is not None
         self.blocks = schedule(host.protocol, self.number)
@@ -66,7 +77,6 @@ class ParticipantRun:
         self.client: SessionClient | None = None
         self.running: dict | None = None  # the trial on the page: place, target, scene, ...
         self._timer: threading.Timer | None = None
-        self._closed = False  # the page went: a late timer or demo changes nothing
         self._lock = threading.Lock()
 
     # --- where they are ------------------------------------------------------------------
@@ -229,7 +239,7 @@ class ParticipantRun:
         """The trial's time is up: its session is ended, so its demo comes and finishes it;
         one with no input has no demo, and is recorded as such."""
         running, client = self.running, self.client
-        if self._closed or running is None or running["place"] != place or client is None:
+        if running is None or running["place"] != place or client is None:
             return
         log.info("study participant=%s trial=%d timed out", self.pid, place)
         try:
@@ -242,7 +252,7 @@ class ParticipantRun:
 
     def _finish(self, running: dict, demo: dict | None) -> None:
         with self._lock:
-            if self._closed or self.running is not running:
+            if self.running is not running:  # the page went, or it was recorded already
                 return
             row = trial_row(
                 self.pid,
@@ -260,17 +270,23 @@ class ParticipantRun:
                 self._timer.cancel()
             self._close_client()
             log.info("study participant=%s trial=%d recorded", self.pid, running["place"])
-        self.emit("study", json.dumps(self.status()))
+        status = json.dumps(self.status())
+        for emit in list(self.pages):
+            emit("study", status)
 
     def _close_client(self) -> None:
         if self.client is not None:
             self.client.close()
             self.client = None
 
-    def close(self) -> None:
-        """The page went: a running trial is left unrecorded, to be run again."""
+    def close(self, emit: Callable[[str, str], None]) -> None:
+        """The page of `emit` went: once the participant has no page open, a running trial
+        is left unrecorded, to be run again (a late timer or demo of it changes nothing)."""
         with self._lock:
-            self._closed = True
+            if emit in self.pages:
+                self.pages.remove(emit)
+            if self.pages:
+                return  # another page of the participant still shows it
             if self._timer is not None:
                 self._timer.cancel()
             self.running = None

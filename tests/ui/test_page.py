@@ -244,6 +244,16 @@ def test_a_study_page_runs_only_its_trials_and_refuses_what_is_not_asked(zsessio
         assert started["body"]["trial"]["target"] is not None  # told
         again = await _request(ws, 6, {"schema": "ui.study.next/1"})
         assert again["body"]["code"] == "out_of_range"  # one trial at a time
+        # a second tab of the participant shares their place: no second trial at once
+        tab = await client.ws_connect("/ws")
+        await tab.send_str(json.dumps(hello))
+        shared = await _next(tab, _event("welcome"))
+        assert shared["body"]["study"]["step"] == "running"
+        assert (await _request(tab, 1, {"schema": "ui.study.next/1"}))["body"]["code"] == (
+            "out_of_range"
+        )
+        await tab.close()
+        await asyncio.sleep(0.5)  # its page closed; the trial it did not run goes on
         await _put(ws, {"schema": "assist.input/1", "linear": [0, 0, 0], "close": True})
         after = await _next(ws, _event("study"))  # closed before any input: recorded at once
         assert after["body"]["step"] == "trial" and after["body"]["place"] == 1
