@@ -25,6 +25,7 @@ from protocols import keys
 from protocols.messages import GUESS, GUESS_REPLY, GUESSING_START, GUESSING_STARTED
 from services.bus import query
 from sim.observers import SimulatedObserver
+from sim.outside_observers import OutsideObserver
 
 START_TIMEOUT_S = 180.0  # a new scene's query pool takes ~20 s to build on 2 quiet cores,
 # several times that on a busy host: the first guess of a scene waits for it
@@ -46,11 +47,14 @@ class GuessingClient:
         sure: float = 0.0,
         press: bool = False,
         play: bool = True,
+        probe: dict | None = None,
     ):
         """The scene, the model version resumed from, and the first snippet; `play`: the
-        robot plays each snippet in a world of this session (its `state`), for a viewer."""
+        robot plays each snippet in a world of this session (its `state`), for a viewer;
+        `probe` ({motion, goal}): one held-out motion instead of queries."""
+        more = {} if probe is None else {"probe": probe}
         body = GUESSING_START.dump(
-            seed=seed, queries=queries, mode=mode, sure=sure, press=press, play=play
+            seed=seed, queries=queries, mode=mode, sure=sure, press=press, play=play, **more
         )
         wait_for_services(self.zenoh, START_TIMEOUT_S, names=("legibility",))
         return query(
@@ -93,19 +97,22 @@ def snippet_of(message: dict) -> Snippet:
 
 
 def simulated_answer(
-    observer: SimulatedObserver, layout: Layout, snippet: dict, rng: np.random.Generator
+    observer: SimulatedObserver | OutsideObserver,
+    layout: Layout,
+    snippet: dict,
+    rng: np.random.Generator,
 ) -> tuple[int | None, bool, float | None]:
     """What a simulated observer answers to a snippet: (goal, not sure, pressed at). Seen
     up to its stop; or, press when sure, watched to each checkpoint in turn (as the model
     reads a press, learners/legibility/queries.py) and stopped at the first one it is sure at."""
     seen = snippet_of(snippet)
-    features = observer.features(layout, seen)
+    answers = observer.distributions(layout, seen)  # (K, G + 1) had it stopped at each
     goals = len(layout.goals)
     if not snippet.get("press"):
-        answer = observer.answer(features[-1], rng)
+        answer = int(rng.choice(goals + 1, p=answers[-1]))
         return (None, True, None) if answer == goals else (answer, False, None)
     for k in checkpoints(len(seen.times)):
-        answer = observer.answer(features[k], rng)
+        answer = int(rng.choice(goals + 1, p=answers[k]))
         if answer != goals:
             return answer, False, float(seen.times[k])
     return None, True, float(seen.times[-1])

@@ -420,6 +420,18 @@ MODEL_HISTORY = Schema(
 # --- the legibility service: guessing sessions -------------------------------------------
 GUESS_MODES = ("active", "random")  # how the next snippet is chosen
 MAX_GUESS_QUERIES = 200
+PROBE_MOTIONS = ("predictable", "legible")  # a probe's motion: the straight line, or legible
+
+# a held-out probe instead of queries: one motion to `goal`, made as `motion` says (legible:
+# for the user's observer model now), shown whole and answered when sure; not learned from
+PROBE = Schema(
+    "probe",
+    0,
+    {
+        "motion": Field("str", choices=PROBE_MOTIONS),
+        "goal": Field("int", low=0),  # an index into the scene's objects
+    },
+)
 
 GUESSING_START = Schema(
     "assist.guessing.start",
@@ -436,6 +448,7 @@ GUESSING_START = Schema(
         "press": Field("bool", required=False, default=False),
         # the robot service plays each snippet in a world of this session, for a viewer
         "play": Field("bool", required=False, default=True),
+        "probe": Field("object", item=PROBE, required=False),
     },
 )
 SNIPPET = Schema(
@@ -480,7 +493,9 @@ GUESS_REPLY = Schema(
     "assist.guess.reply",
     2,  # 2: the weights are the cue bank's eight (1: the three cues)
     {
-        "model_version": Field("int", low=1),
+        # the version this guess made; a probe's: the one its motion was made for (absent
+        # for a user with none: made for the prior)
+        "model_version": Field("int", required=False, low=1),
         "answered": Field("int", low=1),
         "weights": Field("vector", length=8),  # the belief's mean cue weights now, BANK's order
         "done": Field("bool"),

@@ -93,15 +93,13 @@ class ScenePool:
 
 
 @functools.cache
-def scene_pool(seed: int) -> ScenePool:
-    """A legibility scene, its query pool played by the arm, and the arm's start joints,
-    made once per process (~10 s: the pool's paths, then each of its motions tracked)."""
-    from learners.legibility.legible import pool_paths  # torch: loaded with the first session
+def scene_setup(seed: int) -> tuple[Scene, Layout, list, np.ndarray]:
+    """A legibility scene, its layout, its fields (one per goal, the goal left out) and the
+    arm's start joints, made once per process."""
     from sim.panda import REST_POSTURE
     from sim.scenes import make_scene
 
     scene = make_scene(seed, "legibility")
-    layout = layout_of(scene)
     fields = [geometry_field(scene, leave_out=g) for g in range(len(scene.objects))]
     start = reach(
         _robot(),
@@ -110,6 +108,16 @@ def scene_pool(seed: int) -> ScenePool:
         quat_to_matrix(scene.start_orientation),
         iterations=300,
     )
+    return scene, layout_of(scene), fields, start
+
+
+@functools.cache
+def scene_pool(seed: int) -> ScenePool:
+    """A legibility scene, its query pool played by the arm, and the arm's start joints,
+    made once per process (~10 s: the pool's paths, then each of its motions tracked)."""
+    from learners.legibility.legible import pool_paths  # torch: loaded with the first session
+
+    scene, layout, fields, start = scene_setup(seed)
     made: dict[int, JointMotion] = {}  # by id of the motion as made (stops share it)
     pool, played = [], {}
     for query in build_pool(layout, pool_paths(layout, fields)):
@@ -143,6 +151,20 @@ class Guessing:
     prior_version: int | None = None  # the population prior the user's lineage began from
     player: SnippetPlayer | None = None  # the robot playing the snippets, if asked
     shown: int | None = None
+    active_at: float = field(default_factory=time.monotonic)
+
+
+@dataclass
+class Probing:
+    """A probe session: one held-out motion, answered once, not learned from."""
+
+    user: str
+    session: str
+    goals: int
+    snippet: dict
+    version: int | None  # the observer model version a legible motion was made for
+    weights: list[float]  # that belief's mean cue weights (the reply's, as a guess's)
+    player: SnippetPlayer | None = None
     active_at: float = field(default_factory=time.monotonic)
 
 
@@ -181,6 +203,8 @@ class LegibilityService(StoreWorker):
         request = GUESSING_START.parse(payload)
         if (user, session) in self.sessions:
             raise ProtocolError("wrong_schema", f"guessing session {session!r} is running")
+        if request["probe"] is not None:
+            return self._start_probe(store, user, session, request)
         pool = scene_pool(request["seed"])
         # the user's guesses of the current version and its ancestors replayed in order from
         # the prior they began from; a new user starts from the current population prior
@@ -223,7 +247,53 @@ class LegibilityService(StoreWorker):
             body["model_version"] = version
         return GUESSING_STARTED.dump(**body)
 
-    def _end(self, running: Guessing) -> None:
+    def _start_probe(self, store: Store, user: str, session: str, request: dict) -> bytes:
+        """A probe: the motion to its goal, predictable or legible for the user's observer
+        model now (its posterior sample, as legible P makes it), shown whole."""
+        from learners.legibility.probes import probe_motion  # torch, as the pool's
+
+        probe = request["probe"]
+        scene, layout, fields, start = scene_setup(request["seed"])
+        goal = probe["goal"]
+        if goal >= len(scene.objects):
+            raise ProtocolError(
+                "out_of_range", f"probe goal {goal} is not one of the scene's {len(scene.objects)}"
+            )
+        belief, version, _ = user_belief(store, user)
+        theta = belief.sample(POSTERIOR_SAMPLE) if probe["motion"] == "legible" else None
+        joints, shown = probe_motion(_robot(), scene, layout, fields[goal], start, goal, theta)
+        snippet = {
+            "query": 0,
+            "times": shown.times.tolist(),
+            "joints": joints.tolist(),
+            "positions": shown.positions.tolist(),
+            "approach": shown.approach.tolist(),
+            "aperture": shown.aperture.tolist(),
+            "stop_s": float(shown.times[-1]),
+            "press": True,
+        }
+        weights = belief.mean().weights.tolist()
+        running = Probing(user, session, len(scene.objects), snippet, version, weights)
+        if request["play"]:
+            running.player = SnippetPlayer(
+                self.zenoh, user, session, request["seed"], self.instance
+            )
+            running.player.play(snippet)
+        self.sessions[(user, session)] = running
+        log.info(
+            "user=%s session=%s probe started seed=%d motion=%s version=%s",
+            user,
+            session,
+            request["seed"],
+            probe["motion"],
+            version,
+        )
+        body = {"scene": scene.to_dict(), "queries": 1, "snippet": snippet}
+        if version is not None:
+            body["model_version"] = version
+        return GUESSING_STARTED.dump(**body)
+
+    def _end(self, running: Guessing | Probing) -> None:
         """A session over: forgotten, and its world on the robot closed (off this thread)."""
         self.sessions.pop((running.user, running.session), None)
         if running.player is not None:
@@ -261,6 +331,8 @@ class LegibilityService(StoreWorker):
         running = self.sessions.get((user, session))
         if running is None:
             raise ProtocolError("unknown_session", f"no guessing session {user}/{session}")
+        if isinstance(running, Probing):
+            return self._probe_answer(running, guess)
         if guess["query"] != running.shown:
             what = "answered already" if guess["query"] in running.queries.asked else "not shown"
             raise ProtocolError("unknown_query", f"query {guess['query']} was {what}")
@@ -325,6 +397,34 @@ class LegibilityService(StoreWorker):
             log.info("user=%s session=%s guessing done version=%d", user, session, version)
         else:
             body["snippet"] = self._next(running)
+        return GUESS_REPLY.dump(**body)
+
+    def _probe_answer(self, running: Probing, guess: dict) -> bytes:
+        """A probe's answer, checked; nothing learned or stored (the client that chose the
+        goal records it), the session over."""
+        if guess["query"] != 0:
+            raise ProtocolError("unknown_query", f"query {guess['query']} was not shown")
+        if guess["not_sure"] == (guess["goal"] is not None):
+            raise ProtocolError("wrong_schema", "a guess names a goal or is not_sure, one of them")
+        if not guess["not_sure"] and guess["goal"] >= running.goals:
+            raise ProtocolError(
+                "out_of_range", f"goal {guess['goal']} is not one of the scene's {running.goals}"
+            )
+        pressed_at = guess.get("pressed_at")
+        if pressed_at is None:
+            raise ProtocolError("wrong_schema", "a probe's answer needs pressed_at")
+        if pressed_at > running.snippet["stop_s"] + 1e-9:
+            raise ProtocolError(
+                "out_of_range",
+                f"pressed_at {pressed_at:.3f} s is past the motion's "
+                f"{running.snippet['stop_s']:.3f} s",
+            )
+        self._end(running)
+        self.count("probes")
+        log.info("user=%s session=%s probe answered", running.user, running.session)
+        body = {"answered": 1, "weights": running.weights, "done": True}
+        if running.version is not None:
+            body["model_version"] = running.version
         return GUESS_REPLY.dump(**body)
 
     @staticmethod

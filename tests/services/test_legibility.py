@@ -393,3 +393,53 @@ def test_a_new_user_starts_from_the_population_prior_fitted_on_the_store(tmp_pat
                 query(zs, forged, b"", MODEL, timeout=2.0)
     assert dee["version"] == 1 and dee["params"]["prior_version"] == 1
     assert ann["version"] == 5 and ann["params"]["prior_version"] is None
+
+
+def test_a_probe_plays_one_motion_to_its_goal_and_learns_nothing(zsession):
+    """A held-out probe: the motion to the goal asked for (legible for the user's observer
+    model, or predictable), whole, answered once with its time; no guess is stored and no
+    version made; its bad answers are refused as a press session's are."""
+    import os
+
+    observer = draw_observers(1, seed=5)[0]
+    run_simulated_guesser(
+        GuessingClient(zsession, "pat", "l1"), observer, 0, 3, np.random.default_rng(1)
+    )
+    shown = {}
+    for motion in ("predictable", "legible"):
+        client = GuessingClient(zsession, "pat", f"probe-{motion}")
+        started = client.start(seed=7, probe={"motion": motion, "goal": 1}, play=False)
+        snippet = started["snippet"]
+        assert started["queries"] == 1 and started["model_version"] == 3
+        assert snippet["press"] and snippet["query"] == 0
+        end = np.asarray(snippet["positions"][-1])
+        goals = [np.asarray(o["grasps"][0]["position"]) for o in started["scene"]["objects"]]
+        assert int(np.argmin([np.linalg.norm(end - g) for g in goals])) == 1  # to its goal
+        for kwargs, code in (
+            ({"goal": 0}, "wrong_schema"),  # no pressed_at
+            ({"goal": 0, "pressed_at": snippet["stop_s"] + 0.1}, "out_of_range"),
+            ({"goal": len(goals), "pressed_at": 0.1}, "out_of_range"),
+        ):
+            with pytest.raises(ProtocolError) as info:
+                client.guess(0, **kwargs)
+            assert info.value.code == code, kwargs
+        with pytest.raises(ProtocolError) as info:
+            client.guess(1, goal=0, pressed_at=0.1)
+        assert info.value.code == "unknown_query"
+        reply = client.guess(0, goal=1, pressed_at=snippet["stop_s"] / 2)
+        assert reply["done"] and reply["model_version"] == 3
+        with pytest.raises(ProtocolError) as info:  # answered once: the session is over
+            client.guess(0, goal=1, pressed_at=0.1)
+        assert info.value.code == "unknown_session"
+        shown[motion] = np.asarray(snippet["approach"])
+    # the predictable motion keeps the hand pointing down; the legible one shows a cue
+    assert np.allclose(shown["predictable"][:, 2], shown["predictable"][0, 2], atol=0.05)
+    assert not np.allclose(shown["legible"], shown["predictable"][:1], atol=0.05)
+    with Store(os.environ["ASSIST_DB"]) as store:
+        assert len(store.guesses("pat")) == 3  # the probes' answers were not learned from
+    with pytest.raises(ProtocolError) as info:
+        GuessingClient(zsession, "pat", "p9").start(seed=7, probe={"motion": "legible", "goal": 9})
+    assert info.value.code == "out_of_range"
+    with pytest.raises(ProtocolError) as info:
+        GuessingClient(zsession, "pat", "p9").start(seed=7, probe={"motion": "wavy", "goal": 0})
+    assert info.value.code == "out_of_range"
