@@ -199,12 +199,8 @@ def _plan_text(blocks: list, factors: tuple[str, ...]) -> list[str]:
 
 def _analyze(args: argparse.Namespace, protocol) -> int:
     from study.records import StudyRecords
-    from study.report import analysis, format_table, plot_fig2, plot_fig3
+    from study.report import analysis, format_table, plot_fig2, plot_fig3, plot_legibility
 
-    missing = _not_yet(protocol)
-    if missing:
-        print(f"assist study: {protocol.name}: {missing} is not built yet", file=sys.stderr)
-        return 2
     started = time.monotonic()
     out = Path(args.out) / f"{protocol.name}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
     out.mkdir(parents=True, exist_ok=True)
@@ -224,9 +220,11 @@ def _analyze(args: argparse.Namespace, protocol) -> int:
         return 1
     summary["simulated"] = args.simulated
     summary["records"] = str(path)
+    plots = {"fig2": plot_fig2, "fig3": plot_fig3} if "cells" in summary else {}
+    if "legibility" in summary:
+        plots["legibility"] = plot_legibility
     summary["plots"] = {
-        "fig2": str(plot_fig2(summary, out / "fig2.png")),
-        "fig3": str(plot_fig3(summary, out / "fig3.png")),
+        name: str(plot(summary, out / f"{name}.png")) for name, plot in plots.items()
     }
     summary["elapsed_s"] = time.monotonic() - started
     (out / "analysis.json").write_text(json.dumps(summary, indent=2))
@@ -234,15 +232,8 @@ def _analyze(args: argparse.Namespace, protocol) -> int:
         print(json.dumps(summary))
     else:
         print(format_table(summary))
-        print(f"\nwrote {out / 'analysis.json'}, {out / 'fig2.png'} and {out / 'fig3.png'}")
+        print(f"\nwrote {out / 'analysis.json'} and {', '.join(summary['plots'].values())}")
     return 0
-
-
-def _not_yet(protocol) -> str | None:
-    """What a protocol needs of `analyze` that is still to come (docs/study.md), if anything."""
-    if any(phase.task == "guess" for phase in protocol.phases):
-        return "a guess phase (simulated observers, P(correct) curves)"
-    return None
 
 
 def _rehearse(args: argparse.Namespace, protocol, records, out: Path) -> None:
@@ -255,13 +246,16 @@ def _rehearse(args: argparse.Namespace, protocol, records, out: Path) -> None:
     from services.registry import SESSION_SERVICES
     from services.supervisor import Supervisor
     from study.design import schedule
-    from study.simulated import learns, run_simulated
+    from study.simulated import learns, run_simulated, watches
 
     trials = sum(len(b.trials) for k in range(args.simulated) for b in schedule(protocol, k))
     services, extra = SESSION_SERVICES, {}
     if learns(protocol):  # the goal-learner's reports: the feedback, and t_c on every trial
-        services = (*SESSION_SERVICES, "goal-learner")
-        extra = {"goal-learner": ["--db", str(out / "assist.db")]}
+        services = (*services, "goal-learner")
+        extra["goal-learner"] = ["--db", str(out / "assist.db")]
+    if watches(protocol):  # the guesses and probes: the legibility service, on the same store
+        services = (*services, "legibility")
+        extra["legibility"] = ["--db", str(out / "assist.db")]
     supervisor = Supervisor.on_free_ports(services, extra=extra, log_path=out / "services.log")
     with contextlib.ExitStack() as stack:
         stack.enter_context(supervisor)

@@ -96,7 +96,6 @@ def mixed_model(trials: list[dict]) -> dict:
     """time ~ mode * difficulty * correctness + (1 | participant), over the factors that
     vary: each term's estimate (s), standard error, p and 95% interval, with the model."""
     import pandas as pd
-    import statsmodels.formula.api as smf
 
     frame = pd.DataFrame(
         {
@@ -109,7 +108,14 @@ def mixed_model(trials: list[dict]) -> dict:
         }
     )
     varying = [f for f in ("mode", "difficulty", "correctness") if frame[f].nunique() > 1]
-    formula = "time_s ~ " + (" * ".join(f"C({f})" for f in varying) or "1")
+    return _mixed(frame, "time_s", varying, "_s")
+
+
+def _mixed(frame, response: str, varying: list[str], unit: str) -> dict:
+    """response ~ the varying factors' full interaction + (1 | participant), by REML."""
+    import statsmodels.formula.api as smf
+
+    formula = f"{response} ~ " + (" * ".join(f"C({f})" for f in varying) or "1")
     out: dict = {
         "model": "MixedLM (statsmodels, REML): " + formula + " + (1 | participant)",
         "participants": int(frame["participant"].nunique()),
@@ -119,7 +125,10 @@ def mixed_model(trials: list[dict]) -> dict:
         return {**out, "terms": None, "why": "a mixed model needs two participants or more"}
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # convergence chatter; `converged` says it
-        fit = smf.mixedlm(formula, frame, groups=frame["participant"]).fit(reml=True)
+        try:
+            fit = smf.mixedlm(formula, frame, groups=frame["participant"]).fit(reml=True)
+        except np.linalg.LinAlgError as exc:  # e.g. a response every participant shares
+            return {**out, "terms": None, "why": f"the model cannot be fitted: {exc}"}
     interval = fit.conf_int()
     out["terms"] = {
         name: {
@@ -130,8 +139,8 @@ def mixed_model(trials: list[dict]) -> dict:
         }
         for name in fit.fe_params.index
     }
-    out["participant_sd_s"] = float(np.sqrt(max(0.0, float(fit.cov_re.iloc[0, 0]))))
-    out["residual_sd_s"] = float(np.sqrt(fit.scale))
+    out[f"participant_sd{unit}"] = float(np.sqrt(max(0.0, float(fit.cov_re.iloc[0, 0]))))
+    out[f"residual_sd{unit}"] = float(np.sqrt(fit.scale))
     out["converged"] = bool(fit.converged)
     return out
 
@@ -248,3 +257,91 @@ def _reduction(pairs: np.ndarray) -> float | None:
     if not len(pairs) or pairs[:, 0].mean() <= 0:
         return None
     return float(1.0 - pairs[:, 1].mean() / pairs[:, 0].mean())
+
+
+LEGIBILITY_POINTS = 21  # P(correct) at 0, 5, ..., 100% of each probe motion
+AT = 0.4  # of the motion: the figure `assist bench legibility` reports too
+
+
+def legibility_figures(trials: list[dict], seed: int = 0) -> dict | None:
+    """The legibility study's figures from its probe trials (None: it has none): per motion,
+    P(correct) by each fraction of the motion (the answer was the target and pressed by
+    then; "not sure" is never correct), with n and participants, at AT its 95% bootstrap
+    interval over participants' means; the paired test of legible minus predictable at AT
+    (per-participant means: t-test and Wilcoxon); and a mixed model of the same 0/1 outcome,
+    correct by AT ~ motion + (1 | participant): a linear probability model, chosen over a
+    logistic GLMM because its estimate reads directly as the difference in P(correct) and
+    statsmodels fits it by REML without sampling (with a pilot's dozen participants the two
+    agree in sign; its standard errors are the rougher)."""
+    import pandas as pd
+
+    probes = [t for t in trials if t.get("task") == "probe"]
+    if not probes:
+        return None
+    at = np.linspace(0.0, 1.0, LEGIBILITY_POINTS)
+
+    def correct_by(t: dict, fraction: float) -> bool:
+        return bool(t["success"]) and t["time_s"] <= fraction * t["duration_s"] + 1e-9
+
+    rng = np.random.default_rng(seed)
+    by_motion: dict = defaultdict(list)
+    for t in probes:
+        by_motion[t["conditions"]["motion"]].append(t)
+    curves: dict = {}
+    per_participant: dict = {}
+    for motion, rows in sorted(by_motion.items()):
+        people: dict = defaultdict(list)
+        for t in rows:
+            people[t["participant"]].append(correct_by(t, AT))
+        per_participant[motion] = {p: float(np.mean(v)) for p, v in people.items()}
+        curves[motion] = {
+            "curve": [float(np.mean([correct_by(t, f) for t in rows])) for f in at],
+            "at_0_4": float(np.mean([correct_by(t, AT) for t in rows])),
+            "at_0_4_ci95": _bootstrap(np.array(list(per_participant[motion].values())), rng),
+            "not_sure_share": float(np.mean([t["outcome"] == "not_sure" for t in rows])),
+            "n": len(rows),
+            "participants": len(people),
+        }
+    out: dict = {"fraction": at.round(3).tolist(), "p_correct": curves}
+    if {"legible", "predictable"} <= per_participant.keys():
+        a, b = per_participant["legible"], per_participant["predictable"]
+        people = sorted(a.keys() & b.keys())
+        diff = np.array([a[p] - b[p] for p in people])
+        paired = {"difference": "legible - predictable", "n": len(people), "mean": None}
+        if len(people) >= 2:
+            paired["mean"] = float(diff.mean())
+            paired["t_test_p"] = (
+                _finite(stats.ttest_rel(diff, np.zeros_like(diff)).pvalue)
+                if np.any(diff != diff[0])
+                else None
+            )
+            paired["wilcoxon_p"] = (
+                _finite(stats.wilcoxon(diff).pvalue) if np.any(diff != 0) else None
+            )
+        out["paired_at_0_4"] = paired
+    frame = pd.DataFrame(
+        {
+            "correct": [float(correct_by(t, AT)) for t in probes],
+            "motion": [t["conditions"]["motion"] for t in probes],
+            "participant": [t["participant"] for t in probes],
+        }
+    )
+    varying = ["motion"] if frame["motion"].nunique() > 1 else []
+    out["mixed_model"] = _mixed(frame, "correct", varying, "")
+    return out
+
+
+def guess_figures(trials: list[dict]) -> dict | None:
+    """What the guess phases gave the learner: its trials and the answers per participant
+    (None: the study has no guess phase)."""
+    guesses = [t for t in trials if t.get("task") == "guess"]
+    if not guesses:
+        return None
+    answers: dict = defaultdict(int)
+    for t in guesses:
+        answers[t["participant"]] += t["answers"] or 0
+    return {
+        "trials": len(guesses),
+        "answers_per_participant": float(np.mean(list(answers.values()))),
+        "participants": len(answers),
+    }

@@ -17,7 +17,9 @@ Assignment and order, for participant number k (0, 1, 2, ... in the order they e
 - a trial's target is `targets[i]` for its seed's place i, or drawn from (the protocol's
   seed, the scene seed), so every participant and every cell has the same target on the
   same task; the runner takes it modulo the scene's goals. A robot-wrong trial's wrong goal
-  is drawn alike from a second stream, and is never the target.
+  is drawn alike from a second stream, and is never the target. In a probe phase the k-th
+  cell (in the order the levels are listed) takes the draw plus k: the motions of one scene
+  go to different objects, so no probe is recognised from an earlier one to the same goal.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ class Trial:
     timeout_s: float
     task: str
     target_told: bool
+    queries: int = 0  # a guess trial's: the snippets the learner asks about
 
     def target(self, goals: int) -> int:
         return self.target_draw % goals
@@ -96,7 +99,8 @@ def _phase_blocks(protocol: Protocol, phase: Phase, fixed: dict, row: int) -> li
     block_factors = [f for f in phase.factors if f in phase.blocks_by]
     cell_factors = [f for f in phase.factors if f not in phase.blocks_by]
     blocks = ordered(_combinations(levels, block_factors), phase.order, row)
-    cells = ordered(_combinations(levels, cell_factors), phase.order, row)
+    listed = _combinations(levels, cell_factors)
+    cells = ordered(listed, phase.order, row)
     out = []
     for index, block_levels in enumerate(blocks):
         trials = []
@@ -108,8 +112,9 @@ def _phase_blocks(protocol: Protocol, phase: Phase, fixed: dict, row: int) -> li
             ]
         for cell in cells:
             conditions = {**fixed, **block_levels, **cell}
+            shift = listed.index(cell) if phase.task == "probe" else 0
             trials += [
-                _trial(protocol, phase, index, False, seed, place, conditions)
+                _trial(protocol, phase, index, False, seed, place, conditions, shift)
                 for place, seed in enumerate(phase.seeds)
             ]
         asked = phase.questionnaire
@@ -124,9 +129,12 @@ def _combinations(levels: dict[str, tuple[str, ...]], names: list[str]) -> list[
     ]
 
 
-def _trial(protocol, phase: Phase, block: int, practice: bool, seed: int, place, conditions):
+def _trial(
+    protocol, phase: Phase, block: int, practice: bool, seed: int, place, conditions, shift=0
+):
     draws = np.random.default_rng([protocol.seed, seed]).integers(0, 2**31, size=2)
     target = int(draws[0]) if phase.targets is None or place is None else phase.targets[place]
+    target += shift
     return Trial(
         phase.name,
         block,
@@ -138,6 +146,7 @@ def _trial(protocol, phase: Phase, block: int, practice: bool, seed: int, place,
         phase.timeout_s,
         phase.task,
         phase.target == "told",
+        phase.queries if phase.task == "guess" else 0,
     )
 
 

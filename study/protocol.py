@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from learners.assist.arbitration import check_spec
-from protocols.messages import POLICIES, SCENE_KINDS
+from protocols.messages import MAX_GUESS_QUERIES, POLICIES, PROBE_MOTIONS, SCENE_KINDS
 
 # every factor a protocol may name, with the levels it may take (mode: any arbitration spec)
 FACTOR_LEVELS: dict[str, tuple[str, ...] | None] = {
@@ -38,7 +38,8 @@ FACTOR_LEVELS: dict[str, tuple[str, ...] | None] = {
     "correctness": ("right", "wrong"),  # wrong: the robot made wrong (learners/intent/scripted.py)
     "feedback": ("on", "off"),  # the user-training feedback after each episode
     "belief": ("sparse", "full", "hidden"),  # what the page shows of the robot's belief
-    "motion": ("predictable", "legible"),  # a guess phase's snippets: which P made them
+    "motion": PROBE_MOTIONS,  # a probe phase's motions: predictable, or legible for the
+    # participant's observer model as learned in the study's guess phases
 }
 DEFAULTS = {
     "mode": "timid",
@@ -50,7 +51,9 @@ DEFAULTS = {
     "motion": "predictable",
 }
 ASSIGNMENTS = ("within", "between")
-TASKS = ("teleop", "guess")  # drive the arm to a target; watch the arm and guess its goal
+# drive the arm to a target; guess the goal of the legibility learner's snippets (it learns
+# from each answer); watch a held-out probe motion to the trial's target and say when sure
+TASKS = ("teleop", "guess", "probe")
 ORDERS = ("latin", "full", "fixed")
 INSTRUMENTS = ("preference", "tlx", "trust", "free_text")
 TARGETS = ("told", "withheld")
@@ -88,6 +91,7 @@ class Phase:
     target: str
     targets: tuple[int, ...] | None  # per seed, the target's index (mod the scene's goals)
     levels: dict[str, str]  # factors held at a level in this phase (over between and defaults)
+    queries: int = 10  # a guess trial's: how many snippets the learner asks about
 
 
 @dataclass(frozen=True)
@@ -270,8 +274,16 @@ def _phase(table: _Table, factors: dict[str, Factor]) -> Phase:
                 )
         if "preference" in questionnaire and "mode" not in varying:
             raise ProtocolFileError("questionnaire: a preference needs modes to choose between")
-        target = table.choice("target", TARGETS, default="told")
+        watched = task != "teleop"  # the goal is the answer asked for: never told
+        target = table.choice("target", TARGETS, default="withheld" if watched else "told")
+        if watched and target == "told":
+            raise ProtocolFileError("target: a guess or probe phase asks for the goal: withheld")
+        queries = table.integer("queries", default=10, low=1, high=MAX_GUESS_QUERIES)
+        if "queries" in table.raw and task != "guess":
+            raise ProtocolFileError("queries: only a guess phase asks the learner's queries")
         levels = _levels(table.table("set", default={}), "set", varying, "it varies in this phase")
+        if "motion" in varying and task != "probe":
+            raise ProtocolFileError("factors: motion varies only in a probe phase")
         table.done()
     except ProtocolFileError as exc:
         raise ProtocolFileError(f"{where}: {exc}") from None
@@ -297,6 +309,7 @@ def _phase(table: _Table, factors: dict[str, Factor]) -> Phase:
         target,
         None if targets is None else tuple(targets),
         levels,
+        queries,
     )
 
 

@@ -77,6 +77,11 @@ class StudyRecords:
                 "predicted": str,  # JSON: the predicted goal at each tick
                 "input_integral": float,
                 "tc": float,  # t_c under the default weights (the report's), training studies
+                "task": str,  # teleop, guess or probe (the phase's)
+                "answers": int,  # a guess trial's: the snippets answered
+                "duration_s": float,  # a probe's: the motion's length (time_s: the press)
+                "observer_version": int,  # the observer model a guess trial made, a probe's
+                # legible motion was made for (null: none yet, the prior)
                 "recorded_at": str,
             },
             pk="id",
@@ -132,7 +137,7 @@ class StudyRecords:
             fields[name] = json.dumps(fields[name])
         fields["practice"], fields["success"] = int(row["practice"]), int(row["success"])
         with self.lock, self.db.conn:
-            self.db["trials"].insert(fields)
+            self.db["trials"].insert(fields, alter=True)  # records from before `task` too
 
     def add_answer(self, participant: str, block, instrument: str, answer) -> None:
         row = {

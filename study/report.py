@@ -15,6 +15,8 @@ from study.analyze import (
     analysis_trials,
     fig2_cells,
     fig3,
+    guess_figures,
+    legibility_figures,
     mixed_model,
     paired_tests,
     training_figures,
@@ -24,23 +26,67 @@ from study.analyze import (
 def analysis(records, protocol) -> dict:
     """Every figure the records of `protocol` give (see docs/study.md for each key)."""
     trials, answers = analysis_trials(records, protocol)
-    teleop = [t for t in trials if t["ticks"] or t["outcome"] != "no_input"]
+    teleop = [
+        t
+        for t in trials
+        if (t.get("task") or "teleop") == "teleop" and (t["ticks"] or t["outcome"] != "no_input")
+    ]
     participants = records.participants(protocol.name)
     summary = {
         "protocol": protocol.name,
         "participants": len(participants),
-        "trials": len(teleop),
-        "cells": fig2_cells(teleop, answers),
-        "tests": {"mixed_model": mixed_model(teleop), "paired": paired_tests(teleop)},
-        "fig3": fig3(teleop),
+        "trials": len(teleop) + sum(t.get("task") in ("guess", "probe") for t in trials),
     }
+    if teleop:
+        summary["cells"] = fig2_cells(teleop, answers)
+        summary["tests"] = {"mixed_model": mixed_model(teleop), "paired": paired_tests(teleop)}
+        summary["fig3"] = fig3(teleop)
     training = training_figures(teleop, participants, protocol)
     if training is not None:
         summary.update(training)
+    for name, figures in (
+        ("guesses", guess_figures(trials)),
+        ("legibility", legibility_figures(trials)),
+    ):
+        if figures is not None:
+            summary[name] = figures
     return summary
 
 
 def format_table(summary: dict) -> str:
+    lines = _teleop_table(summary) if "cells" in summary else []
+    if "guesses" in summary:
+        g = summary["guesses"]
+        lines += [
+            "",
+            f"guess phases: {g['trials']} trials, {g['answers_per_participant']:.1f} answers "
+            f"per participant ({g['participants']})",
+        ]
+    if "legibility" in summary:
+        legibility = summary["legibility"]
+        lines += ["", f"{'probe motion':<14} {'n':>4} {'P(correct) at 40%':>18} {'ci95':>15}"]
+        for motion, c in legibility["p_correct"].items():
+            ci = c["at_0_4_ci95"]
+            shown = f"[{ci[0]:.2f}, {ci[1]:.2f}]" if ci else "n<3"
+            lines.append(f"{motion:<14} {c['n']:>4} {c['at_0_4']:>18.3f} {shown:>15}")
+        paired = legibility.get("paired_at_0_4")
+        if paired and paired["mean"] is not None:
+            lines.append(
+                f"paired at 40%: {paired['difference']} {paired['mean']:+.3f} over "
+                f"{paired['n']} participants, t-test p={_p(paired.get('t_test_p'))}, "
+                f"Wilcoxon p={_p(paired.get('wilcoxon_p'))}"
+            )
+        model = legibility["mixed_model"]
+        lines.append(model["model"])
+        for name, term in (model.get("terms") or {}).items():
+            lines.append(
+                f"  {name:<40} {term['estimate']:+7.3f}  [{term['ci95'][0]:+.3f}, "
+                f"{term['ci95'][1]:+.3f}]  p={term['p']:.3g}"
+            )
+    return "\n".join(lines).strip("\n")
+
+
+def _teleop_table(summary: dict) -> list[str]:
     header = (
         f"{'difficulty':<10} {'correctness':<11} {'mode':<12} {'n':>4} {'time_s':>7} "
         f"{'ci95':>15} {'success':>8} {'preferred':>9}"
@@ -72,7 +118,7 @@ def format_table(summary: dict) -> str:
                     f"{test['mean_s']:+.2f} s over {test['n']} participants, "
                     f"t-test p={_p(test.get('t_test_p'))}, Wilcoxon p={_p(test.get('wilcoxon_p'))}"
                 )
-    return "\n".join(lines)
+    return lines
 
 
 def _p(value) -> str:
@@ -154,6 +200,27 @@ def plot_fig3(summary: dict, path: Path) -> Path:
         ax.legend(fontsize=8)
     axes[0][0].set_ylabel("P(target), mean over trials")
     fig.suptitle(f"study {summary['protocol']}: the abstract's fig. 3, aggregated")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def plot_legibility(summary: dict, path: Path) -> Path:
+    """P(correct) along the probe motions, per motion: the share of probes answered with
+    the target and pressed by each point of the motion."""
+    figures = summary["legibility"]
+    at = np.array(figures["fraction"]) * 100
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for motion, c in figures["p_correct"].items():
+        ax.plot(at, c["curve"], label=f"{motion} (n={c['n']}, {c['participants']} participants)")
+    ax.axvline(40, color="0.6", lw=0.8, ls="--")
+    ax.set_xlabel("% of the probe motion")
+    ax.set_ylabel("P(correct answer pressed by then)")
+    ax.set_ylim(0, 1)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    ax.set_title(f"study {summary['protocol']}: reading the robot's motion")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -8,7 +8,12 @@ training study a learning user (sim/learning_users.py, `_Person`). Each trial of
 scene, starts the trial's episode with its `trial` (the target, and the robot made wrong
 where the cell says so, docs/protocol.md), and the user plays it on the simulated clock until
 they close the gripper or the trial's time-out; the demo that comes back is the trial's
-record. After a block, a simulated participant answers only the preference question, by the
+record. In a guess or probe phase the participant is a simulated observer (sim/observers.py,
+sim/outside_observers.py: the families outside the learner's model first, then its own, in
+turn), who answers each snippet from the messages alone (clients/guesser.py
+`simulated_answer`: a probe watched to each checkpoint in turn, pressed at the first one
+they are sure at). After a block, a simulated participant answers only the preference
+question, by the
 documented rule in `preference`: they prefer the mode in which the block's trials took them
 less time. They leave the workload, trust and free-text items unanswered (no rule for them
 would be more than made up).
@@ -23,20 +28,33 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import zenoh
 
+from clients.guesser import GuessingClient, run_simulated_guesser, simulated_answer
 from clients.runner import SessionRunner
 from learners.base.scene import Scene
+from learners.legibility.observer import layout_of
 from protocols.messages import DEMO, FEEDBACK, SessionOptions
 from protocols.schema import ProtocolError
 from sim.learning_users import STARTS, LearningUser, sample_learning_user
+from sim.observers import KINDS as MODEL_KINDS
+from sim.observers import draw_observers
+from sim.outside_observers import FAMILIES, draw_outside
 from sim.users import STRATEGIES, SimulatedUser, sample_user
 from study.design import Block, Trial, between_groups, group_of, schedule
 from study.protocol import Protocol
 from study.records import StudyRecords
-from study.trials import session_options, trial_message, trial_row
+from study.trials import (
+    guess_row,
+    probe_row,
+    probe_start,
+    session_options,
+    trial_message,
+    trial_row,
+)
 
 DEMO_WAIT_S = 10.0
 FEEDBACK_WAIT_S = 20.0  # the goal-learner's report follows the demo's storing
 PREFERENCE_UNIT_S = 1.0  # the time difference that moves a preference one step on the scale
+OBSERVER_KINDS = (*FAMILIES, *MODEL_KINDS)  # a watching participant's, in turn: outside first
 
 
 def preference(times: dict[str, list[float]]) -> dict:
@@ -85,6 +103,15 @@ class _Episode:
         return self.report
 
 
+def watches(protocol: Protocol) -> bool:
+    """A study with guess or probe phases: its simulated participants are observers too."""
+    return any(phase.task != "teleop" for phase in protocol.phases)
+
+
+def drives(protocol: Protocol) -> bool:
+    return any(phase.task == "teleop" for phase in protocol.phases)
+
+
 def learns(protocol: Protocol) -> bool:
     """A training study (feedback is one of its factors): its simulated participants are
     learning users (sim/learning_users.py), and a goal-learner reports on every trial."""
@@ -100,11 +127,18 @@ class _Person:
     def __init__(self, protocol: Protocol, number: int, kind: str):
         rng = np.random.default_rng([protocol.seed, number])
         self.learning: LearningUser | None = None
+        self.observer = None
+        user, _, observer = kind.partition("/") if drives(protocol) else ("", "", kind)
+        if observer:  # their own draw of their kind's parameters, by number
+            draw = draw_observers if observer in MODEL_KINDS else draw_outside
+            self.observer = draw(number + 1, protocol.seed, observer)[number]
+        if not user:
+            return
         if learns(protocol):
-            start = kind.removeprefix("learning-")
+            start = user.removeprefix("learning-")
             self.learning = sample_learning_user(start, float(rng.uniform(0.25, 1.0)), rng)
         else:
-            self.params = sample_user(kind, rng)
+            self.params = sample_user(user, rng)
 
     @staticmethod
     def kind(protocol: Protocol, number: int) -> str:
@@ -112,9 +146,15 @@ class _Person:
         groups alternate by number too: by the number alone, every participant of one
         group would be of one kind)."""
         turn = number // len(between_groups(protocol))
-        if learns(protocol):
-            return f"learning-{STARTS[turn % len(STARTS)]}"
-        return STRATEGIES[turn % len(STRATEGIES)]
+        kinds = []
+        if drives(protocol):
+            if learns(protocol):
+                kinds.append(f"learning-{STARTS[turn % len(STARTS)]}")
+            else:
+                kinds.append(STRATEGIES[turn % len(STRATEGIES)])
+        if watches(protocol):
+            kinds.append(OBSERVER_KINDS[turn % len(OBSERVER_KINDS)])
+        return "/".join(kinds)
 
     def user(self, scene: Scene, target: int, noise_seed: int, dt: float):
         if self.learning is not None:
@@ -156,10 +196,11 @@ def run_participant(
         times: dict[str, list[float]] = {}
         for trial in block.trials:
             if trial.task != "teleop":
-                raise ValueError(
-                    f"phase {trial.phase!r}: simulated participants run teleoperation trials "
-                    "only so far (guess phases need a simulated observer: not yet built)"
-                )
+                rng = np.random.default_rng([protocol.seed, number, place])
+                records.add_trial(_watched(zsession, pid, place, trial, person.observer, rng))
+                place += 1
+                on_trial()
+                continue
             row, scene, report = _trial(zsession, protocol, pid, place, trial, person, number)
             records.add_trial(row)
             if row["outcome"] != "no_input":
@@ -204,6 +245,21 @@ def _trial(zsession, protocol: Protocol, pid: str, place: int, trial: Trial, per
     row = trial_row(pid, place, trial, session, target, wrong, demo, scene)
     row["tc"] = None if report is None else report["reference"]["settled_at"]
     return row, episode.scene, report
+
+
+def _watched(zsession, pid: str, place: int, trial: Trial, observer, rng) -> dict:
+    """A guess or probe trial through the legibility service, answered by the observer."""
+    client = GuessingClient(zsession, pid, f"t{place}")
+    if trial.task == "probe":
+        fields, target = probe_start(trial)
+        started = client.start(**fields, play=False)
+        layout = layout_of(Scene.from_dict(started["scene"]))
+        goal, not_sure, pressed_at = simulated_answer(observer, layout, started["snippet"], rng)
+        client.guess(0, goal=goal, not_sure=not_sure, pressed_at=pressed_at)
+        answer = {"goal": goal, "not_sure": not_sure, "pressed_at": pressed_at}
+        return probe_row(pid, place, trial, client.session, target, answer, started)
+    run = run_simulated_guesser(client, observer, trial.seed, trial.queries, rng)
+    return guess_row(pid, place, trial, client.session, run["last"])
 
 
 def run_simulated(

@@ -76,6 +76,7 @@ def trial_row(
         "wrong_goal": wrong,
         "session": session,
         "tc": None,
+        "task": "teleop",
     }
     if demo is None:
         return {
@@ -106,4 +107,82 @@ def trial_row(
         "input_integral": demo_effort({**demo, **arrays}, Scene.from_dict(scene).goal_set())[
             "input_integral"
         ],
+    }
+
+
+def probe_start(trial: Trial) -> tuple[dict, int]:
+    """A probe trial's `assist.guessing.start` fields and its target. The target is chosen
+    before the session starts, from the legibility scene of the trial's seed (fixed
+    geometry, sim/scenes.py: the service draws the same scene from the seed)."""
+    from sim.scenes import make_scene
+
+    target = trial.target(len(make_scene(trial.seed, "legibility").objects))
+    probe = {"motion": trial.conditions["motion"], "goal": target}
+    return {"seed": trial.seed, "probe": probe}, target
+
+
+def guess_start(trial: Trial) -> dict:
+    """A guess trial's `assist.guessing.start` fields: the learner's active queries."""
+    return {"seed": trial.seed, "queries": trial.queries, "mode": "active"}
+
+
+def guess_row(participant: str, place: int, trial: Trial, session: str, reply: dict) -> dict:
+    """The records' row of a guess trial: how many snippets were answered, and the observer
+    model version the last answer made (each answer is in the service's store)."""
+    return {
+        **_watched(participant, place, trial, session),
+        "outcome": "answered",
+        "answers": reply["answered"],
+        "observer_version": reply.get("model_version"),
+    }
+
+
+def probe_row(
+    participant: str,
+    place: int,
+    trial: Trial,
+    session: str,
+    target: int,
+    answer: dict,
+    started: dict,
+) -> dict:
+    """The records' row of a probe trial: its target, the answer (`at_goal`, None for not
+    sure), when it was pressed (`time_s`) of the motion's `duration_s`, and the observer
+    model version its motion was made for."""
+    goal = None if answer.get("not_sure") else answer["goal"]
+    return {
+        **_watched(participant, place, trial, session),
+        "target": target,
+        "outcome": "not_sure" if goal is None else "answered",
+        "at_goal": goal,
+        "success": goal == target,
+        "time_s": float(answer["pressed_at"]),
+        "answers": 1,
+        "duration_s": float(started["snippet"]["stop_s"]),
+        "observer_version": started.get("model_version"),
+    }
+
+
+def _watched(participant: str, place: int, trial: Trial, session: str) -> dict:
+    return {
+        "participant": participant,
+        "phase": trial.phase,
+        "block": trial.block,
+        "place": place,
+        "practice": trial.practice,
+        "seed": trial.seed,
+        "conditions": trial.conditions,
+        "target": None,
+        "wrong_goal": None,
+        "session": session,
+        "tc": None,
+        "task": trial.task,
+        "demo_id": None,
+        "at_goal": None,
+        "success": False,
+        "time_s": 0.0,
+        "ticks": 0,
+        "p_target": [],
+        "predicted": [],
+        "input_integral": 0.0,
     }

@@ -91,3 +91,25 @@ def test_a_participant_number_is_not_negative():
     )
     with pytest.raises(ValueError, match="0 or more"):
         schedule(protocol, -1)
+
+
+def test_a_probe_phase_sends_each_motion_of_a_scene_to_another_object():
+    protocol = parse(
+        {
+            "name": "leg",
+            "title": "t",
+            "consent": "c",
+            "factors": {"motion": {"levels": ["predictable", "legible"]}},
+            "phase": [{"name": "test", "task": "probe", "seeds": [5, 6, 7]}],
+        }
+    )
+    for participant in range(4):
+        (block,) = schedule(protocol, participant)
+        by_seed: dict = {}
+        for trial in block.trials:
+            by_seed.setdefault(trial.seed, {})[trial.conditions["motion"]] = trial.target(3)
+        for targets in by_seed.values():
+            assert targets["predictable"] != targets["legible"]
+        if participant == 0:
+            first = by_seed
+        assert by_seed == first  # every participant gets the same probes

@@ -74,6 +74,19 @@ def test_a_minimal_protocol_takes_the_defaults():
         ),
         ({"phase": [{"name": "main", "seeds": list(range(MAX_TRIALS))}]}, "more than 500"),
         ({"wrong": {"until": 2.0}}, "wrong.until: 2.0 is out of range"),
+        (
+            {"phase": [{"name": "g", "task": "guess", "seeds": [1], "target": "told"}]},
+            "a guess or probe phase asks for the goal: withheld",
+        ),
+        ({"phase": [{"name": "main", "seeds": [1], "queries": 5}]}, "only a guess phase"),
+        (
+            {"factors": {"motion": {"levels": ["predictable", "legible"]}}},
+            "motion varies only in a probe phase",
+        ),
+        (
+            {"phase": [{"name": "g", "task": "guess", "seeds": [1], "queries": 0}]},
+            "queries: 0 is out of range",
+        ),
         ({"extra": 1}, "unknown key(s) 'extra'"),
     ],
 )
@@ -93,3 +106,16 @@ def test_a_file_that_is_no_toml_or_missing_names_the_file(tmp_path):
     bad.write_text('name = "x"\n')
     with pytest.raises(ProtocolFileError, match=r"bad.toml: title: missing"):
         load(bad)
+
+
+def test_guess_and_probe_phases_withhold_the_goal():
+    raw = minimal(
+        factors={"motion": {"levels": ["predictable", "legible"]}},
+        phase=[
+            {"name": "learn", "task": "guess", "factors": [], "seeds": [1], "queries": 4},
+            {"name": "test", "task": "probe", "seeds": [2, 3]},
+        ],
+    )
+    learn, test = parse(raw).phases
+    assert (learn.target, learn.queries) == ("withheld", 4)
+    assert test.target == "withheld" and test.factors == ("motion",)

@@ -2,6 +2,7 @@
 records, and the analysis of them."""
 
 import csv
+import itertools
 import json
 import os
 import subprocess
@@ -129,7 +130,7 @@ def assist(*args: str) -> subprocess.CompletedProcess:
     )
 
 
-def test_check_plan_and_what_analyze_cannot_do_yet(tmp_path):
+def test_check_and_plan_say_what_a_protocol_holds(tmp_path):
     checked = assist("check", "examples/fig2.toml", "--json")
     assert checked.returncode == 0, checked.stderr
     summary = json.loads(checked.stdout)
@@ -140,9 +141,50 @@ def test_check_plan_and_what_analyze_cannot_do_yet(tmp_path):
     bad.write_text('name = "x"\ntitle = "t"\nconsent = "c"\n[factors.speed]\nlevels = [1, 2]\n')
     refused = assist("check", str(bad))
     assert refused.returncode == 2 and "factors.speed: unknown factor" in refused.stderr
-    later = assist("analyze", "examples/legibility.toml", "--simulated", "1")
-    assert later.returncode == 2 and "a guess phase" in later.stderr
-    assert "not built yet" in later.stderr
+
+
+LEGIBILITY = {
+    "name": "tiny-legibility",
+    "title": "a dry run of a legibility study",
+    "consent": "You agree.",
+    "factors": {"motion": {"levels": ["predictable", "legible"]}},
+    "phase": [
+        {"name": "learn", "task": "guess", "factors": [], "seeds": [0], "queries": 3},
+        {"name": "test", "task": "probe", "seeds": [7]},
+    ],
+}
+
+
+def test_a_legibility_study_learns_from_the_guesses_and_probes_with_the_model(zsession, tmp_path):
+    """Guesses teach the learner; each probe is a motion to the trial's target, the legible
+    one made for the observer model the guesses made; the records hold the answer and its
+    time, and the analysis gives P(correct) along the motion per motion."""
+    protocol = parse(LEGIBILITY)
+    with StudyRecords(tmp_path / "study.db") as records:
+        ids = run_simulated(zsession, protocol, records, 2, concurrency=2)
+        kinds = [p["kind"] for p in records.participants("tiny-legibility")]
+        assert kinds == ["inverse_planning", "heading"]  # observers outside the model first
+        for pid in ids:
+            learn, *probes = records.trials(pid)
+            assert (learn["task"], learn["answers"], learn["observer_version"]) == ("guess", 3, 3)
+            assert [t["task"] for t in probes] == ["probe", "probe"]
+            assert {t["conditions"]["motion"] for t in probes} == {"predictable", "legible"}
+            assert probes[0]["target"] != probes[1]["target"]  # one scene, two objects
+            for t in probes:
+                assert t["observer_version"] == 3 and 0 <= t["time_s"] <= t["duration_s"]
+                assert t["success"] == (t["at_goal"] == t["target"])
+                assert t["outcome"] == ("not_sure" if t["at_goal"] is None else "answered")
+        summary = analysis(records, protocol)
+    assert "cells" not in summary and summary["trials"] == 6
+    assert summary["guesses"]["answers_per_participant"] == 3
+    figures = summary["legibility"]
+    assert figures["fraction"][0] == 0 and figures["fraction"][-1] == 1
+    for motion in ("predictable", "legible"):
+        curve = figures["p_correct"][motion]["curve"]
+        assert curve[0] == 0 and all(b >= a for a, b in itertools.pairwise(curve))
+        assert figures["p_correct"][motion]["n"] == 2
+    assert figures["paired_at_0_4"]["n"] == 2
+    assert "C(motion)" in figures["mixed_model"]["model"]
 
 
 TRAINING = {
