@@ -276,12 +276,6 @@ def _run_study(args: argparse.Namespace, protocol) -> int:
     from study.records import StudyRecords
     from ui.study_page import StudyHost
 
-    if any(phase.task == "guess" for phase in protocol.phases):
-        print(
-            f"assist study: {protocol.name}: a guess phase on the page is not built yet",
-            file=sys.stderr,
-        )
-        return 2
     path = study_records_path(protocol, args.records)
     with StudyRecords(path) as records:
         if args.participant:

@@ -64,33 +64,9 @@ def trial_row(
 ) -> dict:
     """The records' row of a trial (study/records.py) from its demo (None: it was closed
     before any input, and no demo came) in its `scene` (the wire's)."""
-    base = {
-        "participant": participant,
-        "phase": trial.phase,
-        "block": trial.block,
-        "place": place,
-        "practice": trial.practice,
-        "seed": trial.seed,
-        "conditions": trial.conditions,
-        "target": target,
-        "wrong_goal": wrong,
-        "session": session,
-        "tc": None,
-        "task": "teleop",
-    }
+    base = {**_row(participant, place, trial, session), "target": target, "wrong_goal": wrong}
     if demo is None:
-        return {
-            **base,
-            "demo_id": None,
-            "outcome": "no_input",
-            "at_goal": None,
-            "success": False,
-            "time_s": 0.0,
-            "ticks": 0,
-            "p_target": [],
-            "predicted": [],
-            "input_integral": 0.0,
-        }
+        return {**base, **NO_DEMO, "outcome": "no_input"}
     arrays = {k: np.asarray(demo[k], dtype=float) for k in EFFORT_COLUMNS if demo.get(k)}
     posterior = np.asarray(demo["posterior"], dtype=float)
     tick_dt = demo.get("tick_dt")  # measured on the real clock
@@ -165,6 +141,29 @@ def probe_row(
 
 def _watched(participant: str, place: int, trial: Trial, session: str) -> dict:
     return {
+        **_row(participant, place, trial, session),
+        **NO_DEMO,
+        "target": None,
+        "wrong_goal": None,
+    }
+
+
+# a row's columns that come from a demo, for a trial that has none
+NO_DEMO = {
+    "demo_id": None,
+    "at_goal": None,
+    "success": False,
+    "time_s": 0.0,
+    "ticks": 0,
+    "p_target": [],
+    "predicted": [],
+    "input_integral": 0.0,
+}
+
+
+def _row(participant: str, place: int, trial: Trial, session: str) -> dict:
+    """What every trial's row says of it: whose, where in the schedule, its conditions."""
+    return {
         "participant": participant,
         "phase": trial.phase,
         "block": trial.block,
@@ -172,17 +171,7 @@ def _watched(participant: str, place: int, trial: Trial, session: str) -> dict:
         "practice": trial.practice,
         "seed": trial.seed,
         "conditions": trial.conditions,
-        "target": None,
-        "wrong_goal": None,
         "session": session,
         "tc": None,
         "task": trial.task,
-        "demo_id": None,
-        "at_goal": None,
-        "success": False,
-        "time_s": 0.0,
-        "ticks": 0,
-        "p_target": [],
-        "predicted": [],
-        "input_integral": 0.0,
     }

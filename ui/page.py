@@ -130,10 +130,13 @@ class Page:
     def _study_request(self, body) -> dict | None:
         """A study participant's page: their inputs, and the study's own requests; it starts
         no session of its own (each trial's is the study's)."""
-        schema, message = checked(body, {**STUDY_MESSAGES, INPUT.id: INPUT}, "a study's page")
+        allowed = {**STUDY_MESSAGES, INPUT.id: INPUT, GUESS.id: GUESS}
+        schema, message = checked(body, allowed, "a study's page")
         if schema is INPUT:
             self.study.send({k: v for k, v in _fields(message).items() if k != "seq"})
             return None
+        if schema is GUESS:  # an answer in a guess or probe trial, from the page's view
+            return self.study.guess(_fields(message), self.camera)
         with self._lock:
             if schema is STUDY_CONSENT:
                 return self.study.consent()

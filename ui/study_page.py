@@ -5,30 +5,44 @@ after each block, and the records of it all. The page is a thin view of `status(
 step is decided here, from the records, so a page reopened (or the runner restarted) goes
 on where the participant was.
 
-A trial ends when the participant closes the gripper, or at its time-out, when the session
-is ended for them; its demo is the trial's record (study/trials.py).
+A teleoperation trial ends when the participant closes the gripper, or at its time-out, when
+the session is ended for them; its demo is the trial's record (study/trials.py). A guess or
+probe trial is a guessing session of the legibility service, its snippets played on the page;
+it ends with its last answer (it has no time-out: a person watching is not kept waiting on).
 """
 
 from __future__ import annotations
 
 import json
 import logging
+import secrets
 import threading
 from collections.abc import Callable
 
 import zenoh
 
 from clients.session import SessionClient
-from protocols.messages import DEMO
+from protocols import keys
+from protocols.messages import DEMO, GUESS, GUESS_REPLY, GUESSING_START, GUESSING_STARTED
 from protocols.schema import ProtocolError
+from services.bus import query
 from study.design import Block, group_of, schedule
 from study.protocol import Protocol
 from study.questionnaires import checked_answer, items
 from study.records import StudyRecords
-from study.trials import session_options, trial_message, trial_row
+from study.trials import (
+    guess_row,
+    guess_start,
+    probe_row,
+    probe_start,
+    session_options,
+    trial_message,
+    trial_row,
+)
 
 log = logging.getLogger("assist.ui")
 NO_DEMO_WAIT_S = 10.0  # after a time-out's end, a trial with no demo had no input
+GUESS_START_S = 60.0  # a new scene's snippet pool takes ~20 s to build
 BELIEF_SHOWN = {"sparse": "sparse", "full": "bars", "hidden": "none"}  # the page's names
 
 
@@ -132,6 +146,7 @@ class ParticipantRun:
             "place": place,
             "practice": trial.practice,
             "phase": trial.phase,
+            "task": trial.task,
             "target_told": trial.target_told,
         }
 
@@ -160,6 +175,8 @@ class ParticipantRun:
                 raise ProtocolError("out_of_range", f"the study is at its {step['step']} step")
             place = step["place"]
             trial = self.trials[place][1]
+            if trial.task != "teleop":
+                return self._start_watching(place, trial, camera)
             c = trial.conditions
             options = session_options(trial, f"{self.pid}-t{place}", camera=camera)
             topics = {k: v for k, v in relays.items() if k != "feedback" or c["feedback"] == "on"}
@@ -192,16 +209,76 @@ class ParticipantRun:
                 "state": episode["state"],
                 "episode": episode["episode"],
                 "camera": camera,
-                "trial": {
-                    "place": place,
-                    "total": len(self.trials),
-                    "practice": trial.practice,
-                    "target": target if trial.target_told else None,
-                    "belief": BELIEF_SHOWN[c["belief"]],
-                    "feedback": c["feedback"] == "on",
-                    "timeout_s": trial.timeout_s,
-                },
+                "trial": self._shown(
+                    place,
+                    trial,
+                    target=target if trial.target_told else None,
+                    belief=BELIEF_SHOWN[c["belief"]],
+                    feedback=c["feedback"] == "on",
+                    timeout_s=trial.timeout_s,
+                ),
             }
+
+    def _shown(self, place: int, trial, **more) -> dict:
+        """What the page is told of a trial it starts."""
+        return {
+            "place": place,
+            "total": len(self.trials),
+            "practice": trial.practice,
+            "task": trial.task,
+            **more,
+        }
+
+    def _start_watching(self, place: int, trial, camera: dict) -> dict:
+        """A guess or probe trial: its guessing session (named afresh, so a trial run again
+        after its page went is a session of its own), its first snippet for the page."""
+        if trial.task == "probe":
+            fields, target = probe_start(trial)
+        else:
+            fields, target = guess_start(trial), None
+        name = f"t{place}-{secrets.token_hex(3)}"
+        started = query(
+            self.host.zenoh,
+            keys.session_key(self.pid, name, "guessing"),
+            GUESSING_START.dump(**fields, play=False),  # the page plays the motions
+            GUESSING_STARTED,
+            timeout=GUESS_START_S,
+        )
+        self.running = {"place": place, "trial": trial, "target": target, "name": name}
+        self.running["started"] = started
+        log.info("study participant=%s trial=%d started (%s)", self.pid, place, trial.task)
+        return {
+            "scene": started["scene"],
+            "snippet": started["snippet"],
+            "queries": started["queries"],
+            "camera": camera,
+            "trial": self._shown(place, trial, target=None),  # the goal is the answer asked for
+        }
+
+    def guess(self, fields: dict, camera: dict) -> dict:
+        """An answer to the running guess or probe trial's snippet, passed to the legibility
+        service; the last one records the trial."""
+        with self._lock:
+            running = self.running
+            if running is None or "name" not in running:
+                raise ProtocolError("unknown_session", "no guess or probe trial is running")
+            key = keys.session_key(self.pid, running["name"], "guess")
+            reply = query(self.host.zenoh, key, GUESS.dump(**fields, camera=camera), GUESS_REPLY)
+            if not reply["done"]:
+                return reply
+            trial, place = running["trial"], running["place"]
+            if trial.task == "probe":
+                target, started = running["target"], running["started"]
+                row = probe_row(self.pid, place, trial, running["name"], target, fields, started)
+            else:
+                row = guess_row(self.pid, place, trial, running["name"], reply)
+            self.host.records.add_trial(row)
+            self.running = None
+            log.info("study participant=%s trial=%d recorded", self.pid, place)
+        status = json.dumps(self.status())
+        for emit in list(self.pages):
+            emit("study", status)
+        return reply
 
     def send(self, fields: dict) -> None:
         """One input of the page's running trial. A close before any input gets no demo

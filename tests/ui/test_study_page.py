@@ -32,11 +32,25 @@ PROTOCOL = {
 }
 
 
+WATCHING = {
+    "name": "watching",
+    "title": "Where is the robot reaching?",
+    "consent": "You will watch a robot arm move. You may stop at any time.",
+    "factors": {"motion": {"levels": ["legible", "predictable"], "assignment": "between"}},
+    "phase": [
+        {"name": "learn", "task": "guess", "factors": [], "seeds": [0], "queries": 2},
+        {"name": "test", "task": "probe", "factors": [], "seeds": [7]},
+    ],
+}
+
+
 @pytest.fixture
-def study(zsession_module, tmp_path):
-    """`assist ui` with the study, on port 0 in a thread; its host and address."""
+def study(zsession_module, tmp_path, request):
+    """`assist ui` with the study (PROTOCOL, or the test's parameter), on port 0 in a
+    thread; its host and address."""
     records = StudyRecords(tmp_path / "study.db")
-    host = StudyHost(zsession_module, parse(PROTOCOL), records)
+    protocol = parse(getattr(request, "param", PROTOCOL))
+    host = StudyHost(zsession_module, protocol, records)
     loop = asyncio.new_event_loop()
     ready = threading.Event()
     where: list[str] = []
@@ -111,3 +125,43 @@ def test_a_participant_consents_does_two_trials_and_answers_the_questions(browse
         "effort",
         "frustration",
     }
+
+
+@pytest.mark.parametrize("study", [WATCHING], indirect=True)
+def test_a_participant_guesses_then_stops_a_probe_when_sure(browser, study):
+    """A guess trial's snippets played on the page and answered, then a probe watched until
+    'Stop, I know': the records hold the guesses' count and the probe's target, answer and
+    press time; the page never shows the probe's goal before the answer."""
+    host, url = study
+    pid, _ = host.enrol()
+    page = Page(browser, f"{url}?user={pid}")
+    try:
+        _step(page, "consent")
+        page.page.click("#study-go")
+        _step(page, "trial", 0)
+        page.page.click("#study-go")
+        for answered in (0, 1):
+            page.wait(
+                f"window.assistPage.guesses === {answered} && "
+                "!document.getElementById('not-sure').disabled",
+                timeout_s=90,
+            )
+            page.page.click("#goal-buttons button >> nth=0")
+        _step(page, "trial", 1)
+        page.page.click("#study-go")
+        page.wait("!document.getElementById('stop-know').classList.contains('hidden')")
+        assert page.read("window.assistPage.trial.target") is None
+        page.page.wait_for_timeout(700)
+        page.page.click("#stop-know")
+        page.wait("!document.getElementById('not-sure').disabled")
+        page.page.click("#goal-buttons button >> nth=1")
+        _step(page, "done")
+        assert page.errors == []
+    finally:
+        page.page.close()
+    guess, probe = host.records.trials(pid)
+    assert (guess["task"], guess["answers"], guess["observer_version"]) == ("guess", 2, 2)
+    assert probe["task"] == "probe" and probe["conditions"]["motion"] == "legible"
+    assert probe["at_goal"] == 1 and probe["success"] == (probe["target"] == 1)
+    assert 0.3 < probe["time_s"] < probe["duration_s"]  # stopped before the motion's end
+    assert probe["observer_version"] == 2  # made for the model the guesses made

@@ -313,6 +313,8 @@ async function startTrial() {
     return;
   }
   const trial = started.trial;
+  page.trial = trial;
+  if (trial.task !== "teleop") return watchTrial(started);
   page.session = started.session;
   page.scene = started.scene;
   goals = started.scene.objects;
@@ -333,9 +335,24 @@ async function startTrial() {
     target.textContent = `Reach for object ${objectLabel(trial.target)} and close the gripper on it.`;
     target.style.color = cssColor(goals[trial.target].box.color);
   }
-  page.trial = trial;
   $("study-step").textContent = `Trial ${trial.place + 1} of ${trial.total} is running.`;
   setDriving(true);
+}
+
+function watchTrial(started) {
+  // a guess or probe trial: the motions play here; each answer goes to the study's server
+  const trial = started.trial;
+  page.scene = started.scene;
+  view.setCamera(started.camera);
+  view.setScene(started.scene);
+  $("drive").classList.add("hidden");
+  $("guess").classList.remove("hidden");
+  $("guess-status").textContent = trial.task === "probe"
+    ? "Press \"Stop, I know\" as soon as you know where the robot is reaching."
+    : `${started.queries} short motions: say where each one is heading.`;
+  $("study-step").textContent = `Trial ${trial.place + 1} of ${trial.total} is running.`;
+  goalButtons(started.scene);
+  play(started.snippet);
 }
 
 // --- guess ---------------------------------------------------------------------------------
@@ -401,7 +418,7 @@ async function answer(choice) {
     $("guess-status").textContent = `${reply.answered} answered`;
     if (reply.done) {
       $("guess-status").textContent = "done: thank you";
-      $("start").disabled = false;
+      if (!page.study) $("start").disabled = false; // a study's next step comes as its event
     } else {
       play(reply.snippet);
     }
@@ -436,6 +453,8 @@ function connect() {
   });
   link.on("study", (status) => {
     page.session = null;
+    playing = false;
+    $("guess").classList.add("hidden");
     setDriving(false);
     $("target").textContent = "";
     studyStep(status);
