@@ -45,6 +45,7 @@ import numpy as np
 import zenoh
 
 from learners.assist.adaptive import record_of
+from learners.assist.arbitration import check_spec
 from learners.base.scene import Scene
 from learners.costs.goal_learning import OnlineLearning, predictor_for
 from learners.costs.selection import Selection, served_weights
@@ -63,6 +64,7 @@ from protocols.messages import (
     timestamp,
 )
 from protocols.schema import ProtocolError
+from protocols.sense import check_demo, check_session_record
 from services.node import shown
 from services.store import Store, StoreError
 from services.store_worker import StoreWorker, serve_until_stopped
@@ -71,23 +73,26 @@ log = logging.getLogger("assist.goal_learner")
 KIND = GOAL_WEIGHTS
 
 
-def check_demo(demo: dict) -> None:
-    """What the schema cannot say: a trajectory to learn from, and a goal in its scene."""
-    if demo["ticks"] < 2:
-        raise ProtocolError("out_of_range", f"a demo of {demo['ticks']} ticks has no trajectory")
-    goals = len(demo["scene"]["objects"])
-    if demo["at_goal"] is not None and not 0 <= demo["at_goal"] < goals:
-        raise ProtocolError(
-            "out_of_range", f"at_goal {demo['at_goal']} is not one of the scene's {goals} goals"
-        )
-    if len(demo["goals"]) != goals:
-        raise ProtocolError("wrong_schema", "the demo's goals and its scene's objects differ")
-
-
 def _from_its_sender(message: dict, key: str) -> None:
     user, session, _ = keys.parse_session_key(key)
     if (message["user"], message["session"]) != (user, session):
         raise ProtocolError("wrong_schema", "the message's user/session differ from its key")
+
+
+def _their_version(store: Store, user: str, version: int) -> None:
+    try:
+        store.model(user, KIND, version)
+    except StoreError:
+        raise ProtocolError(
+            "out_of_range", f"model_version {version} is not one of this user's models"
+        ) from None
+
+
+def _known_arbitration(spec: str) -> None:
+    try:
+        check_spec(spec)
+    except ValueError as exc:
+        raise ProtocolError("out_of_range", f"arbitration: {exc}") from None
 
 
 @contextlib.contextmanager
@@ -128,6 +133,8 @@ class GoalLearnerService(StoreWorker):
         with _refusals():
             record = SESSION_RECORD.parse(sample.payload.to_bytes())
             _from_its_sender(record, str(sample.key_expr))
+            check_session_record(record)
+            _known_arbitration(record["arbitration"])
             store.record_session(record)
         self.count("records")
 
@@ -136,9 +143,12 @@ class GoalLearnerService(StoreWorker):
         with _refusals():
             user, session = keys.parse_learner_demo_key(key)
             demo = DEMO.parse(payload)
-            check_demo(demo)
             if (demo["user"], demo["session"]) != (user, session):
                 raise ProtocolError("wrong_schema", "the demo's user/session differ from its key")
+            check_demo(demo)
+            _known_arbitration(demo["arbitration"])
+            if demo["model_version"] is not None:  # the version the session ran under: theirs
+                _their_version(store, user, demo["model_version"])
             duplicate = store.has_demo(demo["demo_id"])
             version = None if duplicate else self._learn(store, demo)
         if duplicate:

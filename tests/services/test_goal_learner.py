@@ -175,6 +175,83 @@ def test_bad_demos_are_refused_and_change_no_model(zsession, change, code):
         query_model(zsession, "mike")
 
 
+BACKWARDS = [0.0, 0.01, 0.02, 0.015, 0.03]
+
+
+@pytest.mark.parametrize(
+    "change, says",
+    [  # the hostile demos issue 29 found acknowledged and learned from, and its IndexErrors
+        ({"alpha": [0, 0, 5, 0, 0]}, "alpha is outside [0, 1]"),
+        ({"posterior": [[2.0]] * 5}, "not a distribution"),
+        ({"time": BACKWARDS}, "time runs backwards"),
+        ({"position": [[10.0, 0, 0.4]] * 5}, "from the base"),
+        ({"dt": 2.0**64}, "outside the control period"),
+        ({"model_version": -1}, "versions start at 1"),
+        ({"model_version": 10**6}, "not one of this user's models"),
+        ({"arbitration": "ramp:9:9:9"}, "arbitration:"),
+        ({"demo_id": "x" * 1_000_000}, "more than 256"),
+        ({"demo_id": "mike\nforged line"}, "control character"),
+        ({"goals": ["a\u0000"]}, "control character"),
+        ({"position": []}, "position has 0 rows"),
+        ({"orientation": []}, "orientation has 0 rows"),
+        ({"orientation": [[2, 0, 0, 0]] * 5}, "unit quaternion"),
+        ({"tick_dt": [0.01, 0.01, 5.0, 0.01, 0.01]}, "tick_dt"),
+        ({"ticks": 10**7}, "more than 100000"),
+        ({"episode": 2**62}, "more than 1000000"),
+    ],
+)
+def test_demos_that_make_no_physical_sense_are_refused_before_anything_is_kept(
+    zsession, change, says
+):
+    demo = _demo(**{"user": "hostile", "demo_id": f"hostile-{len(says)}", **change})
+    with pytest.raises(ProtocolError) as info:
+        deliver(zsession, demo)
+    assert info.value.code == "out_of_range" and says in info.value.message, info.value
+    with pytest.raises(ProtocolError):
+        query_model(zsession, "hostile")  # nothing was learned
+
+
+def test_session_records_that_make_no_sense_are_not_kept(zsession):
+    from protocols.messages import SESSION_RECORD, timestamp
+
+    good = {
+        "user": "rex",
+        "session": "s1",
+        "seed": 0,
+        "difficulty": "easy",
+        "arbitration": "timid",
+        "policy": "straight",
+        "clock": "sim",
+        "scene": _demo()["scene"],
+        "started_at": "2026-12-24T10:00:00+00:00",
+        "ended_at": None,
+        "outcome": "running",
+        "episodes": 0,
+    }
+    hostile = [
+        {"arbitration": "x" * 1_000_000},
+        {"started_at": "not a date"},
+        {"started_at": "2026-12-24T10:00:00"},  # no zone
+        {"ended_at": "2026-12-24T09:00:00+00:00", "outcome": "ended"},  # before the start
+        {"episodes": 2**63 - 1},
+        {"arbitration": "timid\u0000"},
+        {"arbitration": "bold"},
+    ]
+    key = keys.session_key("rex", "s1", "record")
+    for change in hostile:
+        zsession.put(key, SESSION_RECORD.dump(**{**good, **change}))
+    zsession.put(key, SESSION_RECORD.dump(**{**good, "started_at": timestamp()}))
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline:
+        with Store(os.environ["ASSIST_DB"]) as store:
+            if "rex" in store.users() and store.sessions("rex"):
+                break
+        time.sleep(0.1)
+    with Store(os.environ["ASSIST_DB"]) as store:
+        (kept,) = store.sessions("rex")
+    assert kept["arbitration"] == "timid" and kept["episodes"] == 0  # only the sane one
+
+
 def test_a_demo_delivered_for_another_user_is_refused(zsession):
     with pytest.raises(ProtocolError) as info:
         deliver(zsession, _demo(), dumps(_demo(user="someone-else")))
