@@ -37,7 +37,7 @@ class GuessingClient:
     def __init__(self, zsession: zenoh.Session, user: str, name: str | None = None):
         self.zenoh = zsession
         self.user = keys.check_name("user", user)
-        self.session = keys.check_name("session", name or secrets.token_hex(4))
+        self.session = keys.check_name("session", secrets.token_hex(16) if name is None else name)
 
     def start(
         self,

@@ -57,7 +57,7 @@ class SessionClient:
     def __init__(self, zsession: zenoh.Session, user: str, name: str | None = None):
         self.zenoh = zsession
         self.user = keys.check_name("user", user)
-        self.session = keys.check_name("session", name or secrets.token_hex(4))
+        self.session = keys.check_name("session", secrets.token_hex(16) if name is None else name)
         self.keys = keys.session_keys(self.user, self.session)
         self.started: dict = {}
         self.episode = 0

@@ -141,7 +141,8 @@ class AssistService(ServiceNode):
         user = keys.parse_start_key(key)
         options = SessionOptions.parse(payload)
         checked_arbitration(options.arbitration)
-        name = keys.check_name("session", options.session or secrets.token_hex(4))
+        given = options.session
+        name = keys.check_name("session", secrets.token_hex(16) if given is None else given)
         if (user, name) in self.sessions:
             raise ProtocolError("out_of_range", f"session {user}/{name} is already running")
         # the state subscriber comes first, so the robot's first state cannot be missed

@@ -325,6 +325,19 @@ def test_sessions_refuse_the_reserved_name(zsession):
     assert info.value.code == "bad_key"
 
 
+def test_an_empty_session_name_is_refused_and_a_named_one_is_128_random_bits(zsession):
+    with pytest.raises(ProtocolError) as info:  # straight on the wire: no client to fill it in
+        query(
+            zsession,
+            keys.start_key("olga"),
+            b'{"schema": "assist.session.start/1", "session": "", "clock": "sim"}',
+            DEMO_ACK,
+        )
+    assert info.value.code == "bad_key"
+    client = SessionClient(zsession, "olga")
+    assert len(client.session) == 32 and int(client.session, 16) >= 0
+
+
 def test_a_restarted_learner_serves_what_the_evidence_had_chosen(tmp_path):
     from types import SimpleNamespace
 
