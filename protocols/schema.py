@@ -24,6 +24,7 @@ ERROR_CODES = (
     "episode_over",  # input after the episode ended; start another episode first
     "out_of_order",  # a simulated-clock command for a tick the robot is not at
     "unknown_query",  # a guess for a snippet not shown, or answered already
+    "over_quota",  # a documented limit (sessions per user or in all) is reached: end one first
     "internal",  # the service failed; the message was dropped and nothing stored changed
 )
 

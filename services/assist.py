@@ -69,6 +69,8 @@ log = logging.getLogger("assist.assist")
 DEMO_PUBLISH_S = 5.0  # `end` answers once the last demo is out, or after this long
 ORDER_WAIT_S = 2.0  # a query waits this long at most for the inputs sent before it
 IDLE_S = 60.0  # a session whose client holds no lease ends after this long without a word
+MAX_SESSIONS_PER_USER = 4  # live sessions one user may hold (a study's trial, a tab or two)
+MAX_SESSIONS = 64  # live sessions in all: each holds a robot world (~70 MB) and a tick
 LEARN_WAIT_S = 5.0  # the next episode waits this long at most for the last demo's model
 
 
@@ -88,6 +90,16 @@ def scripted(trial: dict | None, goals: GoalSet) -> WrongPrediction | None:
         return script_of(trial, goals)
     except ValueError as exc:
         raise ProtocolError("out_of_range", f"trial: {exc}") from None
+
+
+def check_quota(running: list[tuple[str, str]], user: str) -> None:
+    """Room for one more session of `user` among the `running` (user, session) pairs."""
+    if sum(u == user for u, _ in running) >= MAX_SESSIONS_PER_USER:
+        raise ProtocolError(
+            "over_quota", f"{MAX_SESSIONS_PER_USER} sessions of this user are running: end one"
+        )
+    if len(running) >= MAX_SESSIONS:
+        raise ProtocolError("over_quota", f"{MAX_SESSIONS} sessions are running, the most")
 
 
 class AssistService(ServiceNode):
@@ -145,6 +157,7 @@ class AssistService(ServiceNode):
         name = keys.check_name("session", secrets.token_hex(16) if given is None else given)
         if (user, name) in self.sessions:
             raise ProtocolError("out_of_range", f"session {user}/{name} is already running")
+        check_quota(list(self.sessions), user)
         # the state subscriber comes first, so the robot's first state cannot be missed
         state_sub = state_subscriber(
             self.zenoh, user, name, options.clock, self.guard(self._on_state)

@@ -73,6 +73,8 @@ from services.store_worker import StoreWorker, serve_until_stopped
 
 log = logging.getLogger("assist.legibility")
 IDLE_S = 600.0  # a guessing session no answer came for in this long is dropped
+MAX_GUESSING_PER_USER = 4  # guessing sessions one user may hold at once (an idle one goes
+# after IDLE_S)
 
 
 @dataclass(frozen=True)
@@ -203,6 +205,12 @@ class LegibilityService(StoreWorker):
         request = GUESSING_START.parse(payload)
         if (user, session) in self.sessions:
             raise ProtocolError("wrong_schema", f"guessing session {session!r} is running")
+        if sum(u == user for u, _ in self.sessions) >= MAX_GUESSING_PER_USER:
+            raise ProtocolError(
+                "over_quota",
+                f"{MAX_GUESSING_PER_USER} guessing sessions of this user are running: "
+                "answer or leave one",
+            )
         if request["probe"] is not None:
             return self._start_probe(store, user, session, request)
         pool = scene_pool(request["seed"])

@@ -288,3 +288,27 @@ def test_a_trial_the_scene_cannot_run_is_refused_out_of_range_and_the_session_go
     finally:
         client.end()
         client.close()
+
+
+def test_a_user_past_their_sessions_quota_is_refused_and_others_are_not(zsession):
+    from services.assist import MAX_SESSIONS, MAX_SESSIONS_PER_USER, check_quota
+
+    held = [
+        SessionClient.start(zsession, "quinn", SessionOptions(session=f"q{i}", clock="sim"))
+        for i in range(MAX_SESSIONS_PER_USER)
+    ]
+    try:
+        with pytest.raises(ProtocolError) as info:
+            SessionClient.start(zsession, "quinn", SessionOptions(session="one-more", clock="sim"))
+        assert info.value.code == "over_quota" and "end one" in info.value.message
+        other = SessionClient.start(zsession, "ruth", SessionOptions(clock="sim"))
+        other.end()
+        held.pop().end()  # one ended: room for another
+        held.append(SessionClient.start(zsession, "quinn", SessionOptions(clock="sim")))
+    finally:
+        for client in held:
+            client.end()
+    everyone = [(f"u{i}", "s") for i in range(MAX_SESSIONS)]
+    with pytest.raises(ProtocolError) as info:
+        check_quota(everyone, "new-user")
+    assert info.value.code == "over_quota"
