@@ -280,3 +280,48 @@ def parse_alive_key(key: str) -> tuple[str, str]:
 def bench_key(name: str) -> str:
     """A benchmark's own traffic (the bare round trip it compares the services with)."""
     return f"{PREFIX}/@bench/{name}"
+
+
+# --- access control (the secure profile, services/access.py) ----------------------------------
+# What a user's own client may do, by what it is: Zenoh's `**` never matches a chunk that
+# starts with `@`, so each such key is named in full.
+USER_PUTS = ("input",)  # per session: what the user's client sends
+USER_QUERIES = ("episode", "end", "scene", "guessing", "guess")  # per session, answered
+USER_READS = ("state", "belief", "demo", "error", "feedback")  # per session, delivered to it
+
+
+def user_access(user: str) -> dict[str, list[str]]:
+    """The key expressions of `user`'s own that their client may put on, query, read
+    (subscribe to and be delivered), hold a liveliness token on, and the services'
+    liveliness it may watch (so it can wait for them)."""
+    check_name("user", user)
+    return {
+        "put": [session_key(user, "*", topic) for topic in USER_PUTS],
+        "query": [
+            start_key(user),
+            *(session_key(user, "*", topic) for topic in USER_QUERIES),
+            *(model_key(user, what) for what in MODEL_QUERIES),
+            *(observer_model_key(user, what) for what in MODEL_QUERIES),
+            *(feedback_key(user, what) for what in FEEDBACK_QUERIES),
+        ],
+        "read": [
+            *(session_key(user, "*", topic) for topic in USER_READS),
+            model_key(user, "updated"),
+        ],
+        "lease": [lease_key(user, "*")],
+        "watch": [every_alive()],
+    }
+
+
+def service_access(services: list[str]) -> list[str]:
+    """Every key expression the services use among themselves and with every user."""
+    return [
+        f"{PREFIX}/**",
+        START_ALL,
+        every_robot_key(),
+        EVERY_LEARNER_DEMO,
+        EVERY_LEASE,
+        every_alive(),
+        *(stats_key(service) for service in services),
+        bench_key("**"),
+    ]

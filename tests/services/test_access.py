@@ -1,0 +1,167 @@
+"""The secure profile's access control: the ACL made from a users file, and a real Zenoh
+router enforcing it. A client authenticated as bob tries alice's keys (put, query,
+subscribe, liveliness) and gets nothing through; alice's own traffic flows; a wrong
+password and an unknown user are refused when the session opens."""
+
+from __future__ import annotations
+
+import json
+import stat
+import threading
+import time
+
+import pytest
+import zenoh
+
+from protocols import keys
+from services.access import (
+    SERVICES_USER,
+    UsersFileError,
+    access_control,
+    add_user,
+    authenticate,
+    read_users,
+    remove_user,
+    router_config,
+    services_password,
+    set_password,
+)
+from services.ports import loopback_endpoint
+from services.registry import SERVICE_NAMES
+
+
+def test_the_users_file_is_private_and_each_change_is_kept(tmp_path):
+    path = tmp_path / "conf" / "users"
+    alice = add_user(path, "alice")
+    assert len(alice) >= 24 and stat.S_IMODE(path.stat().st_mode) == 0o600
+    add_user(path, "bob", "a long password 1")
+    with pytest.raises(UsersFileError, match="a user already"):
+        add_user(path, "bob")
+    with pytest.raises(UsersFileError, match="12 characters"):
+        add_user(path, "carol", "short")
+    rotated = set_password(path, "alice")
+    assert rotated != alice and read_users(path)["alice"] == rotated
+    remove_user(path, "bob")
+    assert list(read_users(path)) == ["alice"]
+    with pytest.raises(UsersFileError, match="no user"):
+        remove_user(path, "bob")
+    services = services_password(path)
+    assert services_password(path) == services  # made once, then kept
+    with pytest.raises(UsersFileError, match="services' identity"):
+        remove_user(path, SERVICES_USER)
+    assert stat.S_IMODE(path.stat().st_mode) == 0o600
+
+
+def test_each_users_rules_name_only_their_own_keys():
+    acl = access_control(["alice", "bob", SERVICES_USER], list(SERVICE_NAMES))
+    assert acl["default_permission"] == "deny"
+    by_id = {rule["id"]: rule for rule in acl["rules"]}
+    alice = [r for rid, r in by_id.items() if rid.startswith("alice.")]
+    assert alice and all(
+        "/bob/" not in k and "/@robot/" not in k and "/@learner/" not in k
+        for rule in alice
+        for k in rule["key_exprs"]
+    )
+    own = {k for rule in alice for k in rule["key_exprs"]}
+    assert keys.start_key("alice") in own and keys.session_key("alice", "*", "input") in own
+    assert keys.session_key("alice", "*", "command") not in own  # the robot's, not hers
+    assert keys.session_key("alice", "*", "state") in by_id["alice.deliver"]["key_exprs"]
+    assert keys.session_key("alice", "*", "state") not in by_id["alice.put"]["key_exprs"]
+    assert keys.stats_key("assist") not in own
+    subjects = {s["id"]: s["usernames"] for s in acl["subjects"]}
+    assert subjects == {"alice": ["alice"], "bob": ["bob"], "services": [SERVICES_USER]}
+
+
+def _client(endpoint: str, name: str, password: str) -> zenoh.Session:
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("connect/timeout_ms", "2000")
+    authenticate(config, name, password)
+    return zenoh.open(config)
+
+
+@pytest.fixture
+def secured(tmp_path):
+    """A router enforcing the users file's ACL, a stand-in service authenticated as the
+    services (it answers starts, takes inputs, publishes states) and alice's and bob's
+    clients."""
+    path = tmp_path / "users"
+    passwords = {name: add_user(path, name) for name in ("alice", "bob")}
+    passwords[SERVICES_USER] = services_password(path)
+    with loopback_endpoint() as endpoint:
+        router = zenoh.open(router_config(path, [endpoint], list(SERVICE_NAMES)))
+        sessions = {n: _client(endpoint, n, p) for n, p in passwords.items()}
+        service = sessions[SERVICES_USER]
+        inputs: list[str] = []
+        lock = threading.Lock()
+
+        def take(sample) -> None:
+            with lock:
+                inputs.append(str(sample.key_expr))
+
+        held = [
+            service.declare_subscriber(keys.every_session("input"), take),
+            service.declare_queryable(keys.START_ALL, lambda q: q.reply(q.key_expr, b"{}")),
+            service.liveliness().declare_token(keys.alive_key("assist", "i1")),
+        ]
+        time.sleep(0.5)
+        yield {"endpoint": endpoint, "passwords": passwords, "inputs": inputs, **sessions}
+        del held
+        for session in sessions.values():
+            session.close()
+        router.close()
+
+
+def _replies(session: zenoh.Session, key: str) -> list[bytes]:
+    return [r.ok.payload.to_bytes() for r in session.get(key, timeout=1.5) if r.ok is not None]
+
+
+def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
+    alice, bob, service = secured["alice"], secured["bob"], secured[SERVICES_USER]
+    alice.put(keys.session_key("alice", "s1", "input"), b"{}")
+    bob.put(keys.session_key("alice", "s1", "input"), b"{}")  # forged: dropped at the router
+    bob.put(keys.session_key("alice", "s1", "command"), b"{}")  # not even his own to send
+    bob.put(keys.session_key("bob", "s1", "input"), b"{}")
+    assert _replies(alice, keys.start_key("alice")) == [b"{}"]
+    assert _replies(bob, keys.start_key("alice")) == []
+    assert _replies(bob, keys.start_key("bob")) == [b"{}"]
+    seen: dict[str, list[str]] = {"alice": [], "bob": []}
+    subscribers = [
+        alice.declare_subscriber(
+            keys.every_session("state", "alice"), lambda s: seen["alice"].append(1)
+        ),
+        bob.declare_subscriber(
+            keys.every_session("state", "alice"), lambda s: seen["bob"].append(1)
+        ),
+        bob.declare_subscriber(f"{keys.PREFIX}/**", lambda s: seen["bob"].append(str(s.key_expr))),
+    ]
+    time.sleep(0.3)
+    service.put(keys.session_key("alice", "s1", "state"), b"{}")
+    service.put(keys.session_key("alice", "s1", "belief"), b"{}")
+    time.sleep(0.5)
+    assert seen == {"alice": [1], "bob": []}
+    assert secured["inputs"] == [
+        keys.session_key("alice", "s1", "input"),
+        keys.session_key("bob", "s1", "input"),
+    ]
+    # liveliness: bob may not hold alice's lease, and sees the services' tokens, not hers
+    tokens = [
+        alice.liveliness().declare_token(keys.lease_key("alice", "s1")),
+        bob.liveliness().declare_token(keys.lease_key("alice", "s2")),
+    ]
+    time.sleep(0.3)
+    leases = [str(r.ok.key_expr) for r in service.liveliness().get(keys.EVERY_LEASE, timeout=1.0)]
+    assert leases == [keys.lease_key("alice", "s1")]
+    alive = [str(r.ok.key_expr) for r in bob.liveliness().get(keys.every_alive(), timeout=1.0)]
+    assert alive == [keys.alive_key("assist", "i1")]
+    his_view = [str(r.ok.key_expr) for r in bob.liveliness().get(keys.EVERY_LEASE, timeout=1.0)]
+    assert keys.lease_key("alice", "s1") not in his_view  # (his own token is his session's)
+    del subscribers, tokens
+
+
+@pytest.mark.parametrize("name, password", [("alice", "not her password"), ("eve", "x" * 20)])
+def test_a_wrong_password_or_an_unknown_user_is_refused_at_open(secured, name, password):
+    with pytest.raises(zenoh.ZError):
+        _client(secured["endpoint"], name, password)
