@@ -11,6 +11,7 @@ assist guess --user alice     # guess the robot's goal: it learns how you read m
 assist view --user alice --session S   # watch a running session in a window
 assist ui                     # the browser pages: participants drive and guess; experimenter
 assist router                 # a Zenoh router (for services and clients in client mode)
+assist users add alice        # the secure profile's users: each reaches only their own keys
 assist serve robot            # one service in the foreground (assist up runs them all)
 assist models list            # every user's current model in the store
 assist feedback --user alice  # a user's feedback after each episode: table and PNG
@@ -42,6 +43,7 @@ from cli import (
     study,
     ui,
     up,
+    users,
     view,
 )
 from cli.parser import Parser
@@ -57,6 +59,7 @@ COMMANDS = (
     ui,
     view,
     router,
+    users,
     models,
     feedback,
     eval,

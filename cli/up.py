@@ -2,6 +2,7 @@
 
 assist up
 assist up --db /tmp/assist.db -l tcp/127.0.0.1:8451
+assist up --secure       # a secure router; services and clients log in (docs/security.md)
 """
 
 from __future__ import annotations
@@ -24,7 +25,10 @@ DESCRIPTION = (
     "the next port. It refuses to start on ports already in use, saying what holds them. A service "
     "that dies is restarted; one that dies at start 3 times in a row is given up, and "
     "`assist up` exits 1 with the reason. A service's own flags go to that service. --ui also "
-    "serves the browser pages (assist ui) on loopback and prints their URL."
+    "serves the browser pages (assist ui) on loopback and prints their URL. --secure starts "
+    "a secure router instead (on -l's first endpoint, else tcp/127.0.0.1:7447), the services "
+    "as its clients logged in as the services; each user's client logs in with their own "
+    "password (assist users) and reaches only their own keys."
 )
 
 
@@ -42,9 +46,32 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--ui-port", type=integer(0, 65535), default=UI_PORT, help=f"their port ({UI_PORT})"
     )
+    parser.add_argument(
+        "--secure",
+        action="store_true",
+        help="a secure router: every client logs in, each user reaches only their own keys",
+    )
+    parser.add_argument(
+        "--users-file",
+        metavar="FILE",
+        help="--secure's users file (else $ASSIST_USERS, else ~/.config/assist/users)",
+    )
     for flag in all_flags():
         owners = ", ".join(s.name for s in SERVICES if flag in s.flags)
         parser.add_argument(flag.name, default=flag.default, help=f"{owners}: {flag.help}")
+
+
+def _service_flags(args: argparse.Namespace) -> dict[str, list[str]]:
+    """Each service's own flags, as given."""
+    return {
+        spec.name: [
+            part
+            for flag in spec.flags
+            if getattr(args, flag.dest) is not None
+            for part in (flag.name, getattr(args, flag.dest))
+        ]
+        for spec in SERVICES
+    }
 
 
 def _endpoints(listen: list[str]) -> dict[str, str]:
@@ -65,6 +92,8 @@ def run(args: argparse.Namespace) -> int:
     )
 
     install_stop_signals()
+    if args.secure:
+        return _secure(args)
     endpoints = _endpoints(args.listen)
     busy = [e for e in endpoints.values() if endpoint_in_use(e)] if args.mode != "client" else []
     if busy:
@@ -73,15 +102,7 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
-    extra = {
-        spec.name: [
-            part
-            for flag in spec.flags
-            if getattr(args, flag.dest) is not None
-            for part in (flag.name, getattr(args, flag.dest))
-        ]
-        for spec in SERVICES
-    }
+    extra = _service_flags(args)
     supervisor = Supervisor(
         endpoints=endpoints,
         flags=flags_from_args(args),
@@ -121,6 +142,75 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _secure(args: argparse.Namespace) -> int:
+    """The secure profile: a secure router as a child, the services its clients."""
+    import subprocess
+
+    from services.access import services_password, users_path
+    from services.bus import ROUTER_ENDPOINT, flags_from_args
+    from services.supervisor import Supervisor, endpoint_in_use, running_at
+
+    if args.ui:
+        print(
+            "assist up: --ui with --secure is not built yet: the browser pages would need a "
+            "login of their own (docs/security.md)",
+            file=sys.stderr,
+        )
+        return 2
+    endpoint = (args.listen or [ROUTER_ENDPOINT])[0]
+    if endpoint_in_use(endpoint):
+        print(
+            f"assist up: {running_at([endpoint])}; stop it, or give another with -l",
+            file=sys.stderr,
+        )
+        return 1
+    path = users_path(args.users_file)
+    services_password(path)  # the services' identity, made before the router reads the file
+    command = [sys.executable, "-m", "cli", "router", "--secure", "--users-file", str(path)]
+    router = subprocess.Popen([*command, "-l", endpoint], stdout=subprocess.PIPE, text=True)
+    supervisor = None
+    try:
+        line = router.stdout.readline() if router.stdout else ""
+        if not line:
+            print(f"assist up: the router did not start (exit {router.wait()})", file=sys.stderr)
+            return 1
+        print(line.rstrip(), flush=True)
+        supervisor = Supervisor(
+            endpoints={},
+            flags=flags_from_args(args),
+            mode="client",
+            connect=[endpoint],
+            restart=not args.no_restart,
+            verbose=args.verbose,
+            extra=_service_flags(args),
+            auth=str(path),
+        )
+        supervisor.start()
+        supervisor.wait_ready(timeout=args.timeout)
+        for name, proc in supervisor.procs.items():
+            print(f"{name:<12} pid {proc.pid:<8} client of {endpoint}", flush=True)
+        print(
+            f"ready (secure): clients log in with -m client -e {endpoint} --auth FILE  "
+            "(Ctrl-C stops all)",
+            flush=True,
+        )
+        while supervisor.failed is None and router.poll() is None:
+            time.sleep(0.5)
+        why = supervisor.failed or f"the router exited ({router.returncode})"
+        print(f"assist up: {why}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print("assist up: stopping", file=sys.stderr, flush=True)
+    except (TimeoutError, RuntimeError) as exc:
+        print(f"assist up: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if supervisor is not None:
+            supervisor.stop()
+        _stop_ui(router)
+    return 0
+
+
 def _start_ui(endpoints: list[str], port: int, store: str | None):
     """`assist ui` as a child on the services' endpoints, scoring from their store (the
     default's chosen alike: $ASSIST_DB is inherited); returns once it prints its URL."""
@@ -139,6 +229,7 @@ def _start_ui(endpoints: list[str], port: int, store: str | None):
 
 
 def _stop_ui(ui) -> None:
+    """A child (the UI's server, the secure router) stopped as Ctrl-C would."""
     import signal
     import subprocess
 

@@ -197,6 +197,19 @@ def router_config(path: Path, listen: list[str], services: list[str]):
     return config
 
 
+def login(config, path: Path, name: str | None = None) -> None:
+    """A client's config made to log in with a line of `path`: `name`'s; with no name, the
+    file's one line, or the services' in a users file."""
+    users = read_users(path)
+    if not users:
+        raise UsersFileError(f"{path}: no name:password line to log in with")
+    if name is None:
+        name = next(iter(users)) if len(users) == 1 else SERVICES_USER
+    if name not in users:
+        raise UsersFileError(f"{path}: no line for {name!r} to log in with")
+    authenticate(config, name, users[name])
+
+
 def authenticate(config, name: str, password: str) -> None:
     """A client's config made to open its session as `name`."""
     config.insert_json5("transport/auth/usrpwd", json.dumps({"user": name, "password": password}))

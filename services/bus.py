@@ -60,6 +60,18 @@ def add_zenoh_flags(parser: argparse.ArgumentParser) -> None:
         help="disable multicast scouting (already off unless a -c config turns it on)",
     )
     group.add_argument(
+        "--auth",
+        metavar="FILE",
+        help="log in to a secure router (docs/security.md) with a name:password from FILE: "
+        "the users file, or a file of one user's own line",
+    )
+    group.add_argument(
+        "--auth-as",
+        metavar="NAME",
+        help="the name in --auth to log in as (default: the file's one line, else --user, "
+        "else the services')",
+    )
+    group.add_argument(
         "--cfg",
         action="append",
         default=[],
@@ -73,9 +85,11 @@ def zenoh_config(
     listen: list[str] | tuple[str, ...] = (),
     connect: list[str] | tuple[str, ...] = (),
     mode: str = "peer",
+    auth: str | None = None,
 ):
     """A zenoh.Config from the flags; `listen`/`connect`/`mode` are the caller's defaults,
-    used where the flags say nothing. The connect retry schedule is CONNECT_RETRY unless
+    used where the flags say nothing, and `auth` a file to log in by (--auth's, as the
+    services where it names nobody else). The connect retry schedule is CONNECT_RETRY unless
     the config file sets `connect/retry` (or --cfg does)."""
     import zenoh
 
@@ -112,7 +126,24 @@ def zenoh_config(
                 config.insert_json5(key, value)
             except Exception as exc:
                 raise ValueError(f"--cfg {item!r}: {exc}") from None
+    auth = (getattr(args, "auth", None) if args is not None else None) or auth
+    if auth:
+        from services.access import login
+
+        name = getattr(args, "auth_as", None) or getattr(args, "user", None)
+        login(config, Path(auth), name if isinstance(name, str) else None)
     return config
+
+
+def plain_tcp_beyond_loopback(endpoints: list[str]) -> list[str]:
+    """The endpoints that would carry plain TCP beyond this host."""
+    out = []
+    for endpoint in endpoints:
+        scheme, _, address = endpoint.partition("/")
+        host = address.rsplit(":", 1)[0].strip("[]")
+        if scheme == "tcp" and host not in ("127.0.0.1", "localhost", "::1"):
+            out.append(endpoint)
+    return out
 
 
 def flags_from_args(args: argparse.Namespace) -> list[str]:
@@ -123,6 +154,8 @@ def flags_from_args(args: argparse.Namespace) -> list[str]:
         out += ["-c", args.config]
     if args.no_multicast_scouting:
         out.append("--no-multicast-scouting")
+    if args.auth:
+        out += ["--auth", args.auth]
     for item in args.cfg:
         out += ["--cfg", item]
     return out

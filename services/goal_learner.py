@@ -45,7 +45,7 @@ import numpy as np
 import zenoh
 
 from learners.assist.adaptive import record_of
-from learners.assist.arbitration import check_spec
+from learners.assist.arbitration import check_demo_arbitration, check_spec
 from learners.base.scene import Scene
 from learners.costs.goal_learning import OnlineLearning, predictor_for
 from learners.costs.selection import Selection, served_weights
@@ -88,9 +88,9 @@ def _their_version(store: Store, user: str, version: int) -> None:
         ) from None
 
 
-def _known_arbitration(spec: str) -> None:
+def _known_arbitration(spec: str, check) -> None:
     try:
-        check_spec(spec)
+        check(spec)
     except ValueError as exc:
         raise ProtocolError("out_of_range", f"arbitration: {exc}") from None
 
@@ -134,7 +134,7 @@ class GoalLearnerService(StoreWorker):
             record = SESSION_RECORD.parse(sample.payload.to_bytes())
             _from_its_sender(record, str(sample.key_expr))
             check_session_record(record)
-            _known_arbitration(record["arbitration"])
+            _known_arbitration(record["arbitration"], check_spec)
             store.record_session(record)
         self.count("records")
 
@@ -146,7 +146,7 @@ class GoalLearnerService(StoreWorker):
             if (demo["user"], demo["session"]) != (user, session):
                 raise ProtocolError("wrong_schema", "the demo's user/session differ from its key")
             check_demo(demo)
-            _known_arbitration(demo["arbitration"])
+            _known_arbitration(demo["arbitration"], check_demo_arbitration)
             if demo["model_version"] is not None:  # the version the session ran under: theirs
                 _their_version(store, user, demo["model_version"])
             duplicate = store.has_demo(demo["demo_id"])

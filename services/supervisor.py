@@ -72,6 +72,7 @@ class Supervisor:
     failed: str | None = None  # why a service was given up
     scratch: Path | None = None  # a folder of this run's own, removed at stop
     ports: PortLease | None = None  # the ports of a run of its own, held until stop
+    auth: str | None = None  # a users file: every child logs in as the services (secure)
 
     def __post_init__(self) -> None:
         given = self.extra.get("goal-learner", [])
@@ -115,6 +116,8 @@ class Supervisor:
         if self.verbose:
             cmd.append("-v")
         cmd += ["serve", name, "-m", self.mode, *self.flags, *self.extra.get(name, [])]
+        if self.auth:
+            cmd += ["--auth", self.auth]
         for endpoint in self.connect:
             cmd += ["-e", endpoint]
         if self.mode != "client":
@@ -168,7 +171,9 @@ class Supervisor:
         """Until every service's liveliness token is seen, or TimeoutError."""
         import zenoh
 
-        config = zenoh_config(connect=self.client_endpoints(), mode=self.client_mode())
+        config = zenoh_config(
+            connect=self.client_endpoints(), mode=self.client_mode(), auth=self.auth
+        )
         deadline = time.monotonic() + timeout
         with zenoh.open(config) as zsession:
             while True:

@@ -98,6 +98,17 @@ def check_spec(spec: str) -> None:
         arbitration_from_spec(spec)
 
 
+def check_demo_arbitration(name: str) -> None:
+    """ValueError unless `name` is what a demo may say assisted it: a member's spec, or the
+    member an adaptive session chose (`adaptive:LOW:HIGH:ALPHA_MAX`,
+    learners/assist/adaptive.py)."""
+    parts = name.split(":")
+    if parts[0] == ADAPTIVE and len(parts) == 4:
+        _member("ramp:" + ":".join(parts[1:]), name)
+    else:
+        arbitration_from_spec(name)
+
+
 def arbitration_from_spec(spec: str) -> Arbitration | Hindsight:
     """A named mode, or `ramp:LOW:HIGH:ALPHA_MAX[:top|margin]` for any other member; either
     with `:yield` for its yielding twin; or `hindsight[:GAIN]`, the tick's other way to

@@ -165,3 +165,95 @@ def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
 def test_a_wrong_password_or_an_unknown_user_is_refused_at_open(secured, name, password):
     with pytest.raises(zenoh.ZError):
         _client(secured["endpoint"], name, password)
+
+
+@pytest.mark.slow
+def test_assist_up_secure_serves_a_users_own_session_and_nothing_of_it_to_another(tmp_path):
+    """The whole profile: a secure router, the services its clients logged in as the
+    services; alice's session through it with her own login, bob refused on her keys."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from clients.session import SessionClient
+    from protocols.messages import SessionOptions
+    from protocols.schema import ProtocolError
+    from services.access import write_users
+    from services.bus import zenoh_config
+
+    users = tmp_path / "users"
+    logins = {}
+    for name in ("alice", "bob"):
+        password = add_user(users, name)
+        logins[name] = tmp_path / f"{name}.login"
+        write_users(logins[name], {name: password})
+    root = Path(__file__).resolve().parents[2]
+    with loopback_endpoint() as endpoint:
+        proc = subprocess.Popen(
+            [
+                *(sys.executable, "-m", "cli", "up", "--secure", "--users-file", str(users)),
+                *("-l", endpoint, "--db", str(tmp_path / "assist.db")),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.DEVNULL,
+            text=True,
+            cwd=root,
+            start_new_session=True,
+        )
+        try:
+            lines = []
+            for line in proc.stdout:
+                lines.append(line)
+                if line.startswith("ready"):
+                    break
+            else:
+                raise AssertionError(f"assist up --secure ended early: {lines}")
+            assert lines[0].startswith("router listening") and "secure" in lines[0]
+
+            def login(name: str):
+                config = zenoh_config(connect=[endpoint], mode="client", auth=str(logins[name]))
+                return zenoh.open(config)
+
+            with login("alice") as alice_z, login("bob") as bob_z:
+                options = SessionOptions(seed=2, clock="sim", session="s1")
+                alice = SessionClient.start(alice_z, "alice", options)
+                assert alice.started["scene"]["objects"]
+                alice.end()
+                with pytest.raises(ProtocolError) as info:  # no service answers him there
+                    SessionClient.start(bob_z, "alice", SessionOptions(clock="sim"))
+                assert info.value.code == "unavailable"
+                bob = SessionClient.start(bob_z, "bob", SessionOptions(clock="sim"))
+                bob.end()
+            os.killpg(proc.pid, signal.SIGINT)
+            assert proc.wait(timeout=10) == 0
+        finally:
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGKILL)
+
+
+def test_assist_users_manages_the_file_and_says_what_is_wrong(tmp_path):
+    import subprocess
+    import sys
+
+    path = tmp_path / "users"
+
+    def users(*args: str, stdin: str = "") -> subprocess.CompletedProcess:
+        command = [sys.executable, "-m", "cli", "users", "--file", str(path), *args]
+        return subprocess.run(command, capture_output=True, text=True, input=stdin, timeout=60)
+
+    added = users("add", "alice")
+    assert added.returncode == 0 and read_users(path)["alice"] in added.stdout
+    given = users("add", "bob", "--password-stdin", stdin="correct horse battery\n")
+    assert given.returncode == 0 and "correct horse" not in given.stdout
+    assert read_users(path)["bob"] == "correct horse battery"
+    assert users("list").stdout.split() == ["alice", "bob"]
+    again = users("add", "alice")
+    assert again.returncode == 2 and "a user already" in again.stderr
+    bad = users("add", "../x")
+    assert bad.returncode == 2 and "must be 1-64" in bad.stderr
+    before = read_users(path)["alice"]
+    assert users("passwd", "alice").returncode == 0 and read_users(path)["alice"] != before
+    assert users("remove", "bob").returncode == 0 and list(read_users(path)) == ["alice"]
+    assert users("remove", "bob").returncode == 2
