@@ -36,6 +36,7 @@ BENCHES = {
     "once, against the bare Python client",
     "faults": "joint limits, deadman, demos, order, leases and stopping under kills and "
     "extreme input",
+    "isolation": "under the secure profile, one user trying every key of another's session",
 }
 DESCRIPTION = (
     "Benchmarks print figures measured here and now; compare ratios, not absolute times, "

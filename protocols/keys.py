@@ -309,6 +309,9 @@ def user_access(user: str) -> dict[str, list[str]]:
             model_key(user, "updated"),
         ],
         "lease": [lease_key(user, "*")],
+        # the services' subscriptions to every user's puts, made known to the user's
+        # publishers (a client's publisher sends only where a subscriber is declared)
+        "heard": [every_session(topic) for topic in USER_PUTS],
         "watch": [every_alive()],
     }
 

@@ -139,6 +139,9 @@ def access_control(users: list[str], services: list[str]) -> dict:
         own = keys.user_access(user)
         grants = [
             ("put", ["put"], "ingress", own["put"]),
+            # the services' subscriptions made known to her publishers (a client publisher
+            # sends only where a subscriber is declared)
+            ("heard", ["declare_subscriber"], "egress", own["heard"]),
             ("query", ["query"], "ingress", own["query"]),
             ("reply", ["reply"], "egress", own["query"]),
             ("subscribe", ["declare_subscriber"], "ingress", own["read"]),
@@ -179,9 +182,11 @@ def _rule(rule_id: str, messages: list[str], flows: list[str], key_exprs: list[s
     }
 
 
-def router_config(path: Path, listen: list[str], services: list[str]):
+def router_config(path: Path, listen: list[str], services: list[str], enforce: bool = True):
     """A router's zenoh.Config: listening on `listen`, authenticating by the users file,
-    its access control made from it (the services' identity added if missing)."""
+    its access control made from it (the services' identity added if missing); `enforce`
+    False leaves the access control out (every authenticated client reaches every key: what
+    `assist bench isolation --open` compares with)."""
     import zenoh
 
     services_password(path)
@@ -191,9 +196,9 @@ def router_config(path: Path, listen: list[str], services: list[str]):
     config.insert_json5("scouting/multicast/enabled", "false")
     auth = {"user": "router", "password": new_password(), "dictionary_file": str(path.resolve())}
     config.insert_json5("transport/auth/usrpwd", json.dumps(auth))
-    config.insert_json5(
-        "access_control", json.dumps(access_control(list(read_users(path)), services))
-    )
+    if enforce:
+        acl = access_control(list(read_users(path)), services)
+        config.insert_json5("access_control", json.dumps(acl))
     return config
 
 
