@@ -12,6 +12,7 @@ assist view --user alice --session S   # watch a running session in a window
 assist ui                     # the browser pages: participants drive and guess; experimenter
 assist router                 # a Zenoh router (for services and clients in client mode)
 assist users add alice        # the secure profile's users: each reaches only their own keys
+assist certs --host lab.local # the lab's TLS CA and a router's certificate
 assist serve robot            # one service in the foreground (assist up runs them all)
 assist models list            # every user's current model in the store
 assist feedback --user alice  # a user's feedback after each episode: table and PNG
@@ -29,6 +30,7 @@ import sys
 
 from cli import (
     bench,
+    certs,
     demo,
     drive,
     eval,
@@ -60,6 +62,7 @@ COMMANDS = (
     view,
     router,
     users,
+    certs,
     models,
     feedback,
     eval,

@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 from services.bus import add_zenoh_flags
 
@@ -53,10 +54,11 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.secure:
             path = users_path(args.users_file)
-            config = router_config(path, listen, list(SERVICE_NAMES))
+            tls = Path(args.tls) if args.tls else None
+            config = router_config(path, listen, list(SERVICE_NAMES), tls=tls)
         else:
             config = zenoh_config(args, listen=[ROUTER_ENDPOINT], mode="router")
-    except UsersFileError as exc:
+    except (UsersFileError, FileNotFoundError) as exc:
         print(f"assist router: {exc}", file=sys.stderr)
         return 2
     try:

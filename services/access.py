@@ -182,11 +182,18 @@ def _rule(rule_id: str, messages: list[str], flows: list[str], key_exprs: list[s
     }
 
 
-def router_config(path: Path, listen: list[str], services: list[str], enforce: bool = True):
+def router_config(
+    path: Path,
+    listen: list[str],
+    services: list[str],
+    enforce: bool = True,
+    tls: Path | None = None,
+):
     """A router's zenoh.Config: listening on `listen`, authenticating by the users file,
     its access control made from it (the services' identity added if missing); `enforce`
     False leaves the access control out (every authenticated client reaches every key: what
-    `assist bench isolation --open` compares with)."""
+    `assist bench isolation --open` compares with); `tls`, assist certs' folder, for
+    `tls/` endpoints."""
     import zenoh
 
     services_password(path)
@@ -196,6 +203,10 @@ def router_config(path: Path, listen: list[str], services: list[str], enforce: b
     config.insert_json5("scouting/multicast/enabled", "false")
     auth = {"user": "router", "password": new_password(), "dictionary_file": str(path.resolve())}
     config.insert_json5("transport/auth/usrpwd", json.dumps(auth))
+    if tls is not None:
+        from services.certs import tls_link
+
+        config.insert_json5("transport/link/tls", json.dumps(tls_link(tls, router=True)))
     if enforce:
         acl = access_control(list(read_users(path)), services)
         config.insert_json5("access_control", json.dumps(acl))

@@ -66,6 +66,12 @@ def add_zenoh_flags(parser: argparse.ArgumentParser) -> None:
         "the users file, or a file of one user's own line",
     )
     group.add_argument(
+        "--tls",
+        metavar="DIR",
+        help="TLS from assist certs' folder: a router's certificate, or the lab's CA that a "
+        "client checks the router by (for tls/ endpoints)",
+    )
+    group.add_argument(
         "--auth-as",
         metavar="NAME",
         help="the name in --auth to log in as (default: the file's one line, else --user, "
@@ -126,6 +132,12 @@ def zenoh_config(
                 config.insert_json5(key, value)
             except Exception as exc:
                 raise ValueError(f"--cfg {item!r}: {exc}") from None
+    tls = getattr(args, "tls", None) if args is not None else None
+    if tls:
+        from services.certs import tls_link
+
+        link = tls_link(Path(tls), router=mode == "router")
+        config.insert_json5("transport/link/tls", json.dumps(link))
     auth = (getattr(args, "auth", None) if args is not None else None) or auth
     if auth:
         from services.access import login
@@ -156,6 +168,8 @@ def flags_from_args(args: argparse.Namespace) -> list[str]:
         out.append("--no-multicast-scouting")
     if args.auth:
         out += ["--auth", args.auth]
+    if getattr(args, "tls", None):
+        out += ["--tls", args.tls]
     for item in args.cfg:
         out += ["--cfg", item]
     return out

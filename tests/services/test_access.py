@@ -257,3 +257,68 @@ def test_assist_users_manages_the_file_and_says_what_is_wrong(tmp_path):
     assert users("passwd", "alice").returncode == 0 and read_users(path)["alice"] != before
     assert users("remove", "bob").returncode == 0 and list(read_users(path)) == ["alice"]
     assert users("remove", "bob").returncode == 2
+
+
+def test_tls_between_a_secure_router_and_clients_with_the_certificates_assist_certs_makes(
+    tmp_path,
+):
+    """`assist certs` makes the lab's CA and the router's certificate; the secure router
+    listens on tls/, a client that trusts the lab's CA logs in and talks, one that does not
+    is refused; the private keys are the owner's only."""
+    import subprocess
+    import sys
+
+    from services.bus import zenoh_config
+    from services.certs import tls_link
+
+    tls = tmp_path / "tls"
+    made = subprocess.run(
+        [
+            *(sys.executable, "-m", "cli", "certs", "--dir", str(tls)),
+            *("--host", "localhost", "--host", "127.0.0.1"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert made.returncode == 0, made.stderr
+    assert "made the lab's CA" in made.stdout
+    for key in ("ca.key", "router.key"):
+        assert stat.S_IMODE((tls / key).stat().st_mode) == 0o600
+    users = tmp_path / "users"
+    passwords = {"alice": add_user(users, "alice"), SERVICES_USER: services_password(users)}
+    with loopback_endpoint() as endpoint:
+        secure = endpoint.replace("tcp/127.0.0.1", "tls/localhost")
+        router = zenoh.open(router_config(users, [secure], list(SERVICE_NAMES), tls=tls))
+        try:
+
+            def client(trusting: bool, name: str = "alice") -> zenoh.Session:
+                config = zenoh_config(connect=[secure], mode="client")
+                if trusting:
+                    link = tls_link(tls, router=False)
+                    config.insert_json5("transport/link/tls", json.dumps(link))
+                config.insert_json5("connect/timeout_ms", "2000")
+                authenticate(config, name, passwords[name])
+                return zenoh.open(config)
+
+            with client(True, SERVICES_USER) as service_side, client(True) as alice:
+                # a stand-in for the services answering alice's starts, over TLS
+                answers = service_side.declare_queryable(
+                    keys.start_key("alice"), lambda q: q.reply(q.key_expr, b"{}")
+                )
+                time.sleep(0.3)
+                assert _replies(alice, keys.start_key("alice")) == [b"{}"]
+                del answers
+            with pytest.raises(zenoh.ZError):
+                client(False)  # the lab's CA unknown to it: the router is not trusted
+        finally:
+            router.close()
+
+
+def test_the_deploy_files_for_tls_are_zenoh_configs():
+    from pathlib import Path
+
+    deploy = Path(__file__).resolve().parents[2] / "deploy"
+    config = zenoh.Config.from_file(str(deploy / "service-client-tls.json5"))
+    assert json.loads(config.get_json("connect/endpoints"))[0].startswith("tls/")
+    assert "ca.pem" in config.get_json("transport/link/tls/root_ca_certificate")
