@@ -37,6 +37,7 @@ BENCHES = {
     "faults": "joint limits, deadman, demos, order, leases and stopping under kills and "
     "extreme input",
     "isolation": "under the secure profile, one user trying every key of another's session",
+    "fuzz": "hostile messages on every input key while another user's clean session goes on",
 }
 DESCRIPTION = (
     "Benchmarks print figures measured here and now; compare ratios, not absolute times, "

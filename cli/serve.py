@@ -45,6 +45,7 @@ def run(args: argparse.Namespace) -> int:
 
     stop = threading.Event()
     install_stop_signals(stop)
+    return_freed_memory()
     spec = spec_of(args.service)
     config = zenoh_config(args, listen=[spec.endpoint()])
     flags = {flag.dest: getattr(args, flag.dest) for flag in spec.flags}
@@ -61,6 +62,22 @@ def run(args: argparse.Namespace) -> int:
     finally:
         exit_now(code)
     return code
+
+
+def return_freed_memory() -> None:
+    """glibc keeps the memory of large freed buffers (a hostile megabyte, a demo) in the heap,
+    raising its mmap threshold with each one, so a service's resident memory only grows: fix
+    the threshold, so buffers over 128 KiB are mapped and given back when freed, and trim
+    the heap's top above 1 MiB. Elsewhere than glibc, nothing is changed."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    m_trim_threshold, m_mmap_threshold = -1, -3  # glibc's mallopt parameters
+    libc.mallopt(m_mmap_threshold, 128 * 1024)
+    libc.mallopt(m_trim_threshold, 1024 * 1024)
 
 
 def exit_now(code: int) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from datetime import UTC, datetime
 
-from protocols.schema import Field, Schema
+from protocols.schema import MAX_BYTES, Field, Schema
 
 MAX_LINEAR = 1.0  # m/s per component: beyond this a twist is refused, not clamped
 MAX_ANGULAR = 3.0  # rad/s per component
@@ -584,3 +584,22 @@ RECORD = Schema(
         "trust": _fraction,
     },
 )
+
+
+# what the services take from clients, at most this many bytes each (a 1 MB string is
+# refused unread; a demo of 100,000 ticks is about 30 MB)
+for _schema, _limit in (
+    (INPUT, 4_096),
+    (COMMAND, 4_096),
+    (STATE, 65_536),
+    (SESSION_START, 16_384),
+    (EPISODE_START, 4_096),
+    (SESSION_END, 1_024),
+    (SESSION_RECORD, 65_536),
+    (ROBOT_OPEN, 65_536),
+    (ROBOT_RESET, 1_024),
+    (GUESSING_START, 4_096),
+    (GUESS, 4_096),
+    (DEMO, 64_000_000),
+):
+    MAX_BYTES[_schema.id] = _limit

@@ -63,6 +63,11 @@ class Field:
     nullable: bool = False
 
 
+# a schema id -> the most bytes a message of it may have (protocols/messages.py sets them for
+# what clients send the services: a 1 MB string is refused unread, not parsed)
+MAX_BYTES: dict[str, int] = {}
+
+
 @dataclass(frozen=True)
 class Schema:
     """`strict`: unknown fields are refused (a sender's typo should not pass silently);
@@ -78,7 +83,13 @@ class Schema:
         return f"{self.name}/{self.version}" if self.version else self.name
 
     def parse(self, payload: bytes | str) -> dict:
-        """Decode and validate; raises ProtocolError. Vectors come back as lists of floats."""
+        """Decode and validate; raises ProtocolError. Vectors come back as lists of floats.
+        A payload past the schema's size limit (MAX_BYTES) is refused before it is decoded."""
+        limit = MAX_BYTES.get(self.id)
+        if limit is not None and len(payload) > limit:
+            raise ProtocolError(
+                "out_of_range", f"{self.id}: {len(payload)} bytes, more than its {limit}"
+            )
         return self.validate(loads(payload))
 
     def validate(self, message: Any) -> dict:

@@ -22,6 +22,11 @@ from protocols.schema import ProtocolError, dumps
 log = logging.getLogger("assist.node")
 LOG_EVERY_S = 1.0  # at most one log line per second per (session, code): a flood stays readable
 MAX_LOG_TAGS = 10_000  # the rate limiter forgets its oldest senders beyond this many
+# error messages per (session, code): a burst of ERROR_BURST, then ERROR_RATE a second (a
+# token bucket): a flood's sender learns each kind of refusal, with its running `count`,
+# without the service spending itself on telling it
+ERROR_BURST = 50
+ERROR_RATE = 20.0
 CLOSE_WAIT_S = 1.0  # a closing service waits this long for work in flight, then closes anyway
 
 
@@ -50,6 +55,7 @@ class ServiceNode:
         self.zenoh = zenoh.open(config)
         self.counters: Counter[str] = Counter()
         self._logged: dict[tuple[str, str], float] = {}
+        self._told: dict[tuple[str, str], tuple[float, float]] = {}  # (tokens, when)
         self._lock = threading.Lock()
         self.started = time.time()
         self._stats = self.zenoh.declare_queryable(
@@ -80,20 +86,35 @@ class ServiceNode:
         }
 
     def _should_log(self, tag: tuple[str, str]) -> bool:
+        return self._due(self._logged, tag, LOG_EVERY_S)
+
+    def _may_tell(self, tag: tuple[str, str]) -> bool:
+        """Whether the error of `tag` may be published now (the token bucket above)."""
         now = time.monotonic()
         with self._lock:
-            if now - self._logged.get(tag, -1e9) < LOG_EVERY_S:
+            tokens, when = self._told.get(tag, (float(ERROR_BURST), now))
+            tokens = min(float(ERROR_BURST), tokens + (now - when) * ERROR_RATE)
+            if len(self._told) >= MAX_LOG_TAGS:
+                self._told.clear()
+            self._told[tag] = (tokens - 1.0 if tokens >= 1.0 else tokens, now)
+            return tokens >= 1.0
+
+    def _due(self, last: dict[tuple[str, str], float], tag: tuple[str, str], every: float):
+        """Whether `every` s have passed since `tag` was last let through (and now it is)."""
+        now = time.monotonic()
+        with self._lock:
+            if now - last.get(tag, -1e9) < every:
                 return False
-            if len(self._logged) >= MAX_LOG_TAGS:
-                self._logged.clear()
-            self._logged[tag] = now
+            if len(last) >= MAX_LOG_TAGS:
+                last.clear()
+            last[tag] = now
             return True
 
     def refuse(self, error: ProtocolError, key: str, user: str | None, session: str | None):
         """Drop a message: publish the error where its sender listens, count it, log it."""
         self.count(f"refused.{error.code}")
         total = self.counters[f"refused.{error.code}"]
-        if user and session:
+        if user and session and self._may_tell((f"{user}/{session}", error.code)):
             try:
                 self.zenoh.put(  # BLOCK: the default DROP loses some under load (platform.md)
                     keys.session_key(user, session, "error"),

@@ -1,0 +1,413 @@
+"""assist bench fuzz: hostile messages on every key that takes input, while another user's
+clean session goes on.
+
+The four services run as processes on free loopback ports with a store of their own. A clean
+user ("clean") drives a session on the simulated clock in lockstep: each input answered with
+the next tick's state, its round trip timed `before` the storm, `during` it and `after` it.
+Meanwhile the fuzzer, a client of its own, sends `--messages` hostile messages over every
+input key of the key space (protocols/keys.py): session starts, inputs, commands, states,
+records, episodes, ends, scenes, guessing starts and guesses, models and feedback, the robot's
+and the learner's own keys, the services' stats, leases. Each is one of the classes in
+`CLASSES`: invalid JSON, wrong types, NaN/Inf/1e999, 1 MB strings, deep nesting, empty and
+binary payloads, other users' and unknown sessions, path-like and unicode names (`../x`,
+`*`, `@x`, right-to-left marks: in a body, as names a key cannot hold, or as the key's own
+chunks where Zenoh takes them), and a burst of `--burst-rate` messages a second for
+`--burst-s` on one user's keys. Queries are answered or not: every query to a key a
+service answers must get an answer, an error one counted in `reply_err`; none in
+QUERY_TIMEOUT_S is a hang.
+
+Figures: `messages` (by class in `by_class`), `crashes` (service processes that exited),
+`hangs`, `store_changes` (rows of the store that are not the clean user's own session's),
+`rss_growth_mb` (the services' resident memory after the storm minus before), `refused` (the
+services' refusal counters, summed), `reply_err`, and the clean session's round trip
+`before.p99_ms`, `during.p99_ms`, `after.p99_ms` with `during_ratio` and `after_ratio`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import itertools
+import multiprocessing
+import os
+import sqlite3
+import tempfile
+import threading
+import time
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import zenoh
+
+from bench.common import percentiles, service_stats
+from cli.args import integer, number
+from clients.session import SessionClient
+from protocols import keys
+from protocols.messages import STATE, SessionOptions
+from protocols.schema import ERROR_CODES, loads
+from protocols.teleop import UserInput
+from services.bus import zenoh_config
+from services.registry import SERVICE_NAMES
+from services.supervisor import Supervisor
+
+QUERY_TIMEOUT_S = 5.0  # a service answers every query it takes, refusals too
+CLEAN, CLEAN_SESSION = "clean", "c1"
+TICKS = 150  # the clean session's round trips in each of before, during and after
+MEGABYTE = "x" * 1_000_000
+NAMES = ("../x", "a/b", "*", "**", "@x", "\u202ealice", "a b", "", "é", "x" * 100)
+CLASSES = (
+    "invalid_json",
+    "wrong_types",
+    "not_finite",
+    "huge_strings",
+    "deep_nesting",
+    "empty",
+    "binary",
+    "other_users",
+    "unknown_sessions",
+    "names",
+)
+SCHEMAS = (
+    "assist.session.start/1",
+    "assist.input/1",
+    "assist.command/1",
+    "assist.state/1",
+    "assist.session.record/1",
+    "assist.episode.start/1",
+    "assist.session.end/1",
+    "assist.guessing.start/1",
+    "assist.guess/1",
+    "assist.demo/1",
+    "assist.robot.open/1",
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--messages", type=integer(100), default=100_000, help="hostile messages (100000)"
+    )
+    parser.add_argument(
+        "--burst-rate", type=integer(1), default=2000, help="the burst's messages a second"
+    )
+    parser.add_argument("--burst-s", type=number(0.0), default=10.0, help="the burst's length (s)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--keep", metavar="DIR", help="keep the store and services.log here")
+
+
+def _payload(kind: str, rng: np.random.Generator) -> bytes:
+    """A hostile body of one class."""
+    schema = SCHEMAS[int(rng.integers(len(SCHEMAS)))]
+    if kind == "invalid_json":
+        return [b"{", b'{"schema": ', b"[]", b"null", b'"text"', b"{'a': 1}", b"{}}"][
+            int(rng.integers(7))
+        ]
+    if kind == "wrong_types":
+        wrong = [{"linear": "fast"}, {"tick": [1]}, {"seed": "0"}, {"query": None}, {"goal": {}}]
+        return _json({"schema": schema, **wrong[int(rng.integers(len(wrong)))]})
+    if kind == "not_finite":
+        value = [b"NaN", b"Infinity", b"-Infinity", b"1e999"][int(rng.integers(4))]
+        return b'{"schema": "%s", "linear": [%s, 0, 0], "seed": %s, "dt": %s}' % (
+            schema.encode(),
+            value,
+            value,
+            value,
+        )
+    if kind == "huge_strings":
+        return _json({"schema": schema, "session": MEGABYTE, "arbitration": MEGABYTE})
+    if kind == "deep_nesting":
+        return b"[" * 20_000 + b"]" * 20_000
+    if kind == "empty":
+        return b""
+    if kind == "binary":
+        return rng.bytes(int(rng.integers(1, 256)))
+    name = NAMES[int(rng.integers(len(NAMES)))]
+    return _json({"schema": schema, "session": name, "user": name, "goal": 0, "query": 0})
+
+
+def _json(body: dict) -> bytes:
+    import json
+
+    return json.dumps(body).encode()
+
+
+def _targets(rng: np.random.Generator, kind: str) -> tuple[str, bool]:
+    """A key that takes input (and whether it is a query), for a message of `kind`: the
+    fuzzer's own users mostly; the clean user's keys for `other_users`, with unknown
+    sessions; odd chunks for `names` where Zenoh takes them."""
+    user = CLEAN if kind == "other_users" else f"fuzz{int(rng.integers(4))}"
+    session = "nosuch" if kind == "unknown_sessions" else f"s{int(rng.integers(3))}"
+    if kind == "names":
+        user = ["x..", "%2e%2e", "\u202eu", "é", "a-b.c"][int(rng.integers(5))]
+    pick = int(rng.integers(14))
+    if pick == 0:
+        return keys.START_ALL.replace("*", user), True
+    if pick <= 4:
+        topic = ("input", "command", "state", "record")[pick - 1]
+        return f"{keys.PREFIX}/{user}/{session}/{topic}", False
+    if pick <= 9:
+        topic = ("episode", "end", "scene", "guessing", "guess")[pick - 5]
+        return f"{keys.PREFIX}/{user}/{session}/{topic}", True
+    if pick == 10:
+        what = ("model/current", "model/history", "model/observer/current", "feedback/history")
+        return f"{keys.PREFIX}/{user}/{what[int(rng.integers(4))]}", True
+    if pick == 11:
+        verb = keys.ROBOT_VERBS[int(rng.integers(len(keys.ROBOT_VERBS)))]
+        return f"{keys.PREFIX}/@robot/{user}/{session}/{verb}", True
+    if pick == 12:
+        return f"{keys.PREFIX}/@learner/{user}/{session}/demo", True
+    return keys.stats_key(SERVICE_NAMES[int(rng.integers(len(SERVICE_NAMES)))]), True
+
+
+class _Fuzzer:
+    """The hostile client: its messages, what the services answered and what went unanswered."""
+
+    def __init__(self, zsession: zenoh.Session, seed: int):
+        self.zenoh = zsession
+        self.rng = np.random.default_rng(seed)
+        self.sent: Counter = Counter()
+        self.reply_err = 0
+        self.reply_ok = 0
+        self.hangs: list[str] = []
+        self.rejected_locally = 0  # keys Zenoh itself refuses (not a valid key expression)
+        self._lock = threading.Lock()
+
+    def one(self, kind: str) -> None:
+        key, is_query = _targets(self.rng, kind)
+        body = _payload(kind, self.rng)
+        self.sent[kind] += 1
+        try:
+            if not is_query:
+                self.zenoh.put(key, body)
+                return
+            answered = False
+            for reply in self.zenoh.get(key, payload=body, timeout=QUERY_TIMEOUT_S):
+                answered = True
+                with self._lock:
+                    if reply.ok is not None:
+                        self.reply_ok += 1
+                    else:
+                        self.reply_err += 1
+                        _check_error(reply.err.payload.to_bytes())
+            if not answered:  # every key queried here has a service that answers it
+                with self._lock:
+                    self.hangs.append(key)
+        except zenoh.ZError:
+            with self._lock:
+                self.rejected_locally += 1
+
+    def storm(self, count: int, workers: int = 8) -> None:
+        kinds = list(itertools.islice(itertools.cycle(CLASSES), count))
+        with ThreadPoolExecutor(workers) as pool:
+            list(pool.map(self.one, kinds))
+
+    def burst(self, rate: int, seconds: float) -> int:
+        """`rate` inputs a second on one user's input key, hostile and valid-looking alike."""
+        key = keys.session_key("fuzz0", "s0", "input")
+        sent, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            due = int((time.perf_counter() - start) * rate)
+            while sent < due:
+                self.zenoh.put(key, _payload(CLASSES[sent % len(CLASSES)], self.rng))
+                sent += 1
+            time.sleep(0.001)
+        self.sent["burst"] += sent
+        return sent
+
+
+def _check_error(payload: bytes) -> None:
+    with contextlib.suppress(Exception):
+        body = loads(payload)
+        if isinstance(body, dict) and body.get("code") not in ERROR_CODES:
+            raise AssertionError(f"an error reply with an unknown code: {body.get('code')!r}")
+
+
+class _Clean:
+    """The clean user's session in lockstep: the round trip from an input to the next state."""
+
+    def __init__(self, zsession: zenoh.Session):
+        self.states: list[dict] = []
+        self._new = threading.Condition()
+        self.client = SessionClient.start(
+            zsession,
+            CLEAN,
+            SessionOptions(session=CLEAN_SESSION, seed=2, arbitration="timid", clock="sim"),
+            {"state": self._on_state},
+        )
+        self.states.append(self.client.next_episode()["state"])  # the episode's first
+
+    def _on_state(self, payload: bytes) -> None:
+        state = STATE.parse(payload)
+        with self._new:
+            self.states.append(state)
+            self._new.notify_all()
+
+    def round_trips(self, ticks: int) -> list[float]:
+        out = []
+        for _ in range(ticks):
+            with self._new:
+                self._new.wait_for(lambda: self.states, 10.0)
+                tick = self.states[-1]["tick"]
+            started = time.perf_counter()
+            self.client.send(UserInput(np.array([0.0, 0.0, 0.0]), np.zeros(3)), tick=tick)
+            with self._new:
+                if not self._new.wait_for(lambda t=tick: self.states[-1]["tick"] > t, 10.0):
+                    raise RuntimeError(f"the clean session stalled at tick {tick}")
+            out.append((time.perf_counter() - started) * 1e3)
+        return out
+
+
+def _attack(endpoints, messages: int, rate: int, burst_s: float, seed: int, results) -> None:
+    """The fuzzer's process: the burst, then the rest of the storm; its counts sent back."""
+    with zenoh.open(zenoh_config(connect=endpoints)) as zsession:
+        fuzzer = _Fuzzer(zsession, seed)
+        fuzzer.burst(rate, burst_s)
+        fuzzer.storm(max(0, messages - fuzzer.sent["burst"]))
+    results.send(
+        {
+            "sent": dict(fuzzer.sent),
+            "reply_err": fuzzer.reply_err,
+            "reply_ok": fuzzer.reply_ok,
+            "hangs": fuzzer.hangs,
+            "rejected_locally": fuzzer.rejected_locally,
+            "cpu_s": _cpu_s(os.getpid()),
+        }
+    )
+
+
+def _rss_mb(pids: list[int]) -> float:
+    total = 0.0
+    for pid in pids:
+        with contextlib.suppress(OSError):
+            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+                if line.startswith("VmRSS:"):
+                    total += int(line.split()[1]) / 1024
+    return total
+
+
+def _cpu_s(pid: int) -> float:
+    """A process's CPU time so far (user + system), s."""
+    with contextlib.suppress(OSError):
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    return 0.0
+
+
+def _store_rows(path: Path) -> dict[str, int]:
+    """Rows per table that are not the clean user's (each table with a user column)."""
+    db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
+    try:
+        out = {}
+        tables = [r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")]
+        for table in tables:
+            columns = [r[1] for r in db.execute(f"PRAGMA table_info({table})")]
+            if "user" in columns:
+                query = f"SELECT COUNT(*) FROM {table} WHERE user != ?"  # a table of the store
+                out[table] = db.execute(query, [CLEAN]).fetchone()[0]
+        return out
+    finally:
+        db.close()
+
+
+def main(options: argparse.Namespace) -> dict:
+    started = time.monotonic()
+    with contextlib.ExitStack() as stack:
+        folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="fuzz-")))
+        store = folder / "assist.db"
+        supervisor = Supervisor.on_free_ports(
+            extra={"goal-learner": ["--db", str(store)]}, log_path=folder / "services.log"
+        )
+        stack.enter_context(supervisor)
+        supervisor.wait_ready()
+        config = zenoh_config(connect=supervisor.client_endpoints())
+        clean_z = stack.enter_context(zenoh.open(config))
+        pids = {name: proc.pid for name, proc in supervisor.procs.items()}
+        clean = _Clean(clean_z)
+        before = clean.round_trips(TICKS)
+        rows_before = _store_rows(store)
+        rss_before = {name: _rss_mb([pid]) for name, pid in pids.items()}
+        during: list[float] = []
+        # the fuzzer in a process of its own: in this one it would take the clean session's
+        # interpreter lock, and the clean session's times would be the fuzzer's
+        context = multiprocessing.get_context("spawn")
+        receiving, sending = context.Pipe(duplex=False)
+        args = (supervisor.client_endpoints(), options.messages, options.burst_rate)
+        attacker = context.Process(
+            target=_attack, args=(*args, options.burst_s, options.seed, sending), daemon=True
+        )
+        cpu_before = {name: _cpu_s(pid) for name, pid in pids.items()}
+        cpu_before["clean"] = _cpu_s(os.getpid())
+        storm_started = time.monotonic()
+        attacker.start()
+        while attacker.is_alive() and not receiving.poll():
+            during += clean.round_trips(10)
+        fuzzer = receiving.recv()
+        attacker.join(30)
+        storm_s = time.monotonic() - storm_started
+        cpu = {name: _cpu_s(pid) - cpu_before[name] for name, pid in pids.items()}
+        cpu["clean"] = _cpu_s(os.getpid()) - cpu_before["clean"]
+        cpu["fuzzer"] = fuzzer["cpu_s"]
+        time.sleep(2.0)  # the services' queues drain
+        after = clean.round_trips(TICKS)
+        clean.client.end()
+        clean.client.close()
+        crashes = supervisor.restarts + sum(
+            proc.pid != pids[name] or proc.poll() is not None
+            for name, proc in supervisor.procs.items()
+        )
+        rss_after = {name: _rss_mb([proc.pid]) for name, proc in supervisor.procs.items()}
+        refused = 0
+        for name in SERVICE_NAMES:
+            with contextlib.suppress(Exception):
+                counters = service_stats(clean_z, name).get("counters", {})
+                refused += sum(v for k, v in counters.items() if k.startswith("refused."))
+        rows_after = _store_rows(store)
+        p99 = {
+            name: percentiles(samples, 99)[0]
+            for name, samples in (("before", before), ("during", during), ("after", after))
+        }
+        figures = {
+            "messages": sum(fuzzer["sent"].values()),
+            "by_class": fuzzer["sent"],
+            "crashes": crashes,
+            "hangs": len(fuzzer["hangs"]),
+            "store_changes": sum(
+                abs(rows_after.get(t, 0) - rows_before.get(t, 0))
+                for t in rows_after.keys() | rows_before.keys()
+            ),
+            "rss_growth_mb": sum(rss_after.values()) - sum(rss_before.values()),
+            "rss_growth_mb_by_service": {
+                name: rss_after[name] - rss_before[name] for name in rss_after
+            },
+            "refused": refused,
+            "reply_err": fuzzer["reply_err"],
+            "reply_ok": fuzzer["reply_ok"],
+            "rejected_by_zenoh": fuzzer["rejected_locally"],
+            "before": {"p99_ms": p99["before"], "n": len(before)},
+            "during": {"p99_ms": p99["during"], "n": len(during)},
+            "after": {"p99_ms": p99["after"], "n": len(after)},
+            "during_ratio": p99["during"] / p99["before"],
+            "after_ratio": p99["after"] / p99["before"],
+            "hung_keys": sorted(set(fuzzer["hangs"]))[:10],
+            "storm_s": storm_s,
+            "cores_during": {name: round(t / storm_s, 3) for name, t in cpu.items()},
+            "elapsed_s": time.monotonic() - started,
+        }
+        if options.keep:  # the store and the services' log, to look into
+            import shutil
+
+            shutil.copytree(folder, options.keep, dirs_exist_ok=True)
+    return figures
+
+
+def report(figures: dict) -> list[str]:
+    return [
+        f"{figures['messages']} hostile messages: {figures['crashes']} crashes, "
+        f"{figures['hangs']} hangs, {figures['store_changes']} store changes, RSS "
+        f"{figures['rss_growth_mb']:+.1f} MB, {figures['refused']} refused, "
+        f"{figures['reply_err']} error replies",
+        f"the clean session's p99: before {figures['before']['p99_ms']:.2f} ms, during "
+        f"{figures['during']['p99_ms']:.2f} ms (x{figures['during_ratio']:.2f}), after "
+        f"{figures['after']['p99_ms']:.2f} ms (x{figures['after_ratio']:.2f})",
+    ]
