@@ -589,17 +589,17 @@ RECORD = Schema(
 # what the services take from clients, at most this many bytes each (a 1 MB string is
 # refused unread; a demo of 100,000 ticks is about 30 MB)
 for _schema, _limit in (
-    (INPUT, 4_096),
-    (COMMAND, 4_096),
+    (INPUT, 8_192),
+    (COMMAND, 8_192),
     (STATE, 65_536),
     (SESSION_START, 16_384),
-    (EPISODE_START, 4_096),
-    (SESSION_END, 1_024),
+    (EPISODE_START, 8_192),
+    (SESSION_END, 8_192),
     (SESSION_RECORD, 65_536),
     (ROBOT_OPEN, 65_536),
-    (ROBOT_RESET, 1_024),
-    (GUESSING_START, 4_096),
-    (GUESS, 4_096),
+    (ROBOT_RESET, 8_192),
+    (GUESSING_START, 8_192),
+    (GUESS, 8_192),
     (DEMO, 64_000_000),
 ):
     MAX_BYTES[_schema.id] = _limit

@@ -20,7 +20,7 @@ from services.bus import query
 from services.store import Store
 from tests.services.conftest import Inbox
 
-DEEP = b"[" * 50_000 + b"]" * 50_000
+DEEP = b"[" * 3_000 + b"]" * 3_000  # past the parser's depth, within every size limit
 HUGE = b'{"schema": "assist.input/1", "linear": [0, 0, 0], "tick": ' + b"7" * 5000 + b"}"
 TWICE = b'{"schema": "assist.input/1", "linear": [0, 0, 0], "linear": [0.9, 0, 0]}'
 FLOAT_TICK = b'{"schema": "assist.input/1", "linear": [0, 0, 0], "tick": 2.0}'
@@ -312,3 +312,22 @@ def test_a_user_past_their_sessions_quota_is_refused_and_others_are_not(zsession
     with pytest.raises(ProtocolError) as info:
         check_quota(everyone, "new-user")
     assert info.value.code == "over_quota"
+
+
+def test_a_payload_past_its_messages_size_limit_is_refused_unread(zsession):
+    from protocols.schema import MAX_BYTES
+
+    client = SessionClient.start(zsession, "vera", SessionOptions(seed=1))
+    errors = Inbox(zsession, client.keys["error"])
+    try:
+        big = b'{"schema": "assist.input/1", "x": "' + b"a" * 1_000_000 + b'"}'
+        zsession.put(client.keys["input"], big)
+        assert codes_from(errors, "assist", 1) == ["out_of_range"]
+        with pytest.raises(ProtocolError) as info:
+            query(zsession, keys.start_key("vera"), big, SESSION_STARTED, timeout=10)
+        assert info.value.code == "out_of_range" and "more than its" in info.value.message
+        assert MAX_BYTES["assist.demo/1"] >= 30_000_000  # a long demo still goes through
+    finally:
+        errors.close()
+        client.end()
+        client.close()
