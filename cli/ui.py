@@ -151,6 +151,14 @@ def serve_pages(args: argparse.Namespace, prog: str, ready, store=None, study_of
             "reaches the port can drive the robot and read every participant's history",
             file=sys.stderr,
         )
+    logins = None
+    if getattr(args, "auth", None):  # the secure profile: the pages' server logs in as itself
+        from pathlib import Path
+
+        from services.access import PAGES_USER
+
+        args.auth_as = args.auth_as or PAGES_USER
+        logins = Path(args.auth)  # and each page logs in by the same users file
     with zenoh.open(zenoh_config(args, connect=DEFAULT_CONNECT)) as zsession:
         try:
             wait_for_services(zsession, timeout=args.timeout)
@@ -159,7 +167,7 @@ def serve_pages(args: argparse.Namespace, prog: str, ready, store=None, study_of
             return 2
         study = study_of(zsession) if study_of is not None else None
         try:
-            asyncio.run(serve(zsession, args.bind, args.port, ready, store, study))
+            asyncio.run(serve(zsession, args.bind, args.port, ready, store, study, logins))
         except OSError as error:
             print(f"{prog}: cannot listen on {args.bind}:{args.port}: {error}", file=sys.stderr)
             return 1

@@ -146,17 +146,10 @@ def _secure(args: argparse.Namespace) -> int:
     """The secure profile: a secure router as a child, the services its clients."""
     import subprocess
 
-    from services.access import services_password, users_path
+    from services.access import PAGES_USER, services_password, users_path
     from services.bus import ROUTER_ENDPOINT, flags_from_args
     from services.supervisor import Supervisor, endpoint_in_use, running_at
 
-    if args.ui:
-        print(
-            "assist up: --ui with --secure is not built yet: the browser pages would need a "
-            "login of their own (docs/security.md)",
-            file=sys.stderr,
-        )
-        return 2
     endpoint = (args.listen or [ROUTER_ENDPOINT])[0]
     if endpoint_in_use(endpoint):
         print(
@@ -166,9 +159,10 @@ def _secure(args: argparse.Namespace) -> int:
         return 1
     path = users_path(args.users_file)
     services_password(path)  # the services' identity, made before the router reads the file
+    services_password(path, PAGES_USER)  # and the pages' server's
     command = [sys.executable, "-m", "cli", "router", "--secure", "--users-file", str(path)]
     router = subprocess.Popen([*command, "-l", endpoint], stdout=subprocess.PIPE, text=True)
-    supervisor = None
+    supervisor = ui = None
     try:
         line = router.stdout.readline() if router.stdout else ""
         if not line:
@@ -194,6 +188,8 @@ def _secure(args: argparse.Namespace) -> int:
             "(Ctrl-C stops all)",
             flush=True,
         )
+        if args.ui:  # its pages log in by the users file, the server as itself
+            ui = _start_ui([endpoint], args.ui_port, args.db, ["-m", "client", "--auth", str(path)])
         while supervisor.failed is None and router.poll() is None:
             time.sleep(0.5)
         why = supervisor.failed or f"the router exited ({router.returncode})"
@@ -205,19 +201,22 @@ def _secure(args: argparse.Namespace) -> int:
         print(f"assist up: {exc}", file=sys.stderr)
         return 1
     finally:
+        if ui is not None:
+            _stop_ui(ui)
         if supervisor is not None:
             supervisor.stop()
         _stop_ui(router)
     return 0
 
 
-def _start_ui(endpoints: list[str], port: int, store: str | None):
+def _start_ui(endpoints: list[str], port: int, store: str | None, more: list[str] = ()):
     """`assist ui` as a child on the services' endpoints, scoring from their store (the
     default's chosen alike: $ASSIST_DB is inherited); returns once it prints its URL."""
     import subprocess
 
     command = [sys.executable, "-m", "cli", "ui", "--port", str(port)]
     command += [] if store is None else ["--db", store]
+    command += list(more)
     for endpoint in endpoints:
         command += ["-e", endpoint]
     ui = subprocess.Popen(command, stdout=subprocess.PIPE, text=True)

@@ -44,6 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from protocols.schema import ProtocolError
     from services.access import (
+        RESERVED,
         SERVICES_USER,
         UsersFileError,
         add_user,
@@ -63,8 +64,8 @@ def run(args: argparse.Namespace) -> int:
             remove_user(path, args.name)
             print(f"removed {args.name} from {path} (counts from the router's next start)")
             return 0
-        if args.name == SERVICES_USER and args.action == "add":
-            raise UsersFileError(f"{SERVICES_USER} is the services' identity, made by the router")
+        if args.name in RESERVED and args.action == "add":
+            raise UsersFileError(f"{args.name} is an identity of the system's own, made for it")
         given = sys.stdin.readline().rstrip("\n") if args.password_stdin else None
         change = add_user if args.action == "add" else set_password
         password = change(path, args.name, given)

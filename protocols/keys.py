@@ -294,7 +294,19 @@ def user_access(user: str) -> dict[str, list[str]]:
     """The key expressions of `user`'s own that their client may put on, query, read
     (subscribe to and be delivered), hold a liveliness token on, and the services'
     liveliness it may watch (so it can wait for them)."""
-    check_name("user", user)
+    return _access(check_name("user", user))
+
+
+def pages_access(services: list[str]) -> dict[str, list[str]]:
+    """What the browser pages' server may do: every user's own keys, as each user may (it
+    acts for the participant logged in on each page), and read the `services`' stats (the
+    experimenter's page shows them)."""
+    access = _access("*")
+    access["query"] = [*access["query"], *(stats_key(s) for s in services)]
+    return access
+
+
+def _access(user: str) -> dict[str, list[str]]:
     return {
         "put": [session_key(user, "*", topic) for topic in USER_PUTS],
         "query": [

@@ -41,6 +41,9 @@ HELLO = Schema(
     {
         "role": Field("str", choices=ROLES),
         "user": Field("str", required=False),  # a participant's: every key the page reaches
+        # under the secure profile: the user's password (the experimenter's page: the
+        # `experimenter` user's), checked against the users file; never stored or logged
+        "password": Field("str", required=False),
     },
 )
 REQUEST = Schema(

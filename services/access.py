@@ -28,6 +28,9 @@ from pathlib import Path
 from protocols import keys
 
 SERVICES_USER = "assist-services"  # the services' one identity (a reserved user name)
+PAGES_USER = "assist-ui"  # the browser pages' server: acts for the participant on each page
+EXPERIMENTER_USER = "experimenter"  # the login of the experimenter's page (a users-file line)
+RESERVED = (SERVICES_USER, PAGES_USER)
 USERS_ENV = "ASSIST_USERS"
 PASSWORD_BYTES = 18  # a generated password: 24 URL-safe characters, 144 bits
 MESSAGES_ALL = [
@@ -116,16 +119,29 @@ def remove_user(path: Path, name: str) -> None:
     users = read_users(path)
     if name not in users:
         raise UsersFileError(f"no user {name!r} in {path}")
-    if name == SERVICES_USER:
-        raise UsersFileError(f"{SERVICES_USER} is the services' identity: it stays")
+    if name in RESERVED:
+        raise UsersFileError(f"{name} is an identity of the system's own: it stays")
     del users[name]
     write_users(path, users)
 
 
-def services_password(path: Path) -> str:
-    """The services' password, made (and kept in the file) the first time it is asked for."""
+def services_password(path: Path, name: str = SERVICES_USER) -> str:
+    """The services' (or the pages' server's) password, made and kept in the file the first
+    time it is asked for."""
     users = read_users(path)
-    return users[SERVICES_USER] if SERVICES_USER in users else add_user(path, SERVICES_USER)
+    return users[name] if name in users else add_user(path, name)
+
+
+def check_login(path: Path, name: str, password: str) -> bool:
+    """Whether `password` is `name`'s in the users file (a participant logging in on a
+    page); the system's own identities never log in there."""
+    import hmac
+
+    users = read_users(path)
+    if name in RESERVED or name not in users:
+        hmac.compare_digest(password, password)  # the same work either way
+        return False
+    return hmac.compare_digest(users[name].encode(), password.encode())
 
 
 def access_control(users: list[str], services: list[str]) -> dict:
@@ -136,7 +152,7 @@ def access_control(users: list[str], services: list[str]) -> dict:
     for user in users:
         if user == SERVICES_USER:
             continue
-        own = keys.user_access(user)
+        own = keys.pages_access(services) if user == PAGES_USER else keys.user_access(user)
         grants = [
             ("put", ["put"], "ingress", own["put"]),
             # the services' subscriptions made known to her publishers (a client publisher

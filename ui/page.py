@@ -14,6 +14,7 @@ import logging
 import secrets
 import threading
 from collections.abc import Callable
+from pathlib import Path
 
 import zenoh
 
@@ -66,12 +67,18 @@ class Page:
     """The page's side of the server: hello, then requests, each answered or refused."""
 
     def __init__(
-        self, zsession: zenoh.Session, emit: Emit, assignments: dict[str, dict], study=None
+        self,
+        zsession: zenoh.Session,
+        emit: Emit,
+        assignments: dict[str, dict],
+        study=None,
+        logins: Path | None = None,
     ):
         self.zenoh = zsession
         self.emit = emit
         self.assignments = assignments  # user -> what the experimenter set up for them
         self.study_host = study  # the study the server runs (ui/study_page.py), if any
+        self.logins = logins  # the secure profile's users file: a page logs in by it
         self.study = None  # this page's participant's run of it
         self.role: str | None = None
         self.user: str | None = None
@@ -88,9 +95,11 @@ class Page:
             raise ProtocolError("wrong_schema", "hello was sent already; a page's user is fixed")
         hello = HELLO.validate(message)
         if hello["role"] == "participant":
-            if "user" not in hello:
+            if not hello.get("user"):
                 raise ProtocolError("wrong_schema", "a participant's hello names its user")
             self.user = keys.check_name("user", hello["user"])
+        if self.logins is not None:
+            self._log_in(hello)
         self.role = hello["role"]
         assignment = self.assignments.get(self.user) if self.user else None
         if assignment and "camera" in assignment:
@@ -101,6 +110,16 @@ class Page:
             if self.study is not None:
                 welcome["study"] = self.study.status()
         return welcome
+
+    def _log_in(self, hello: dict) -> None:
+        """Under the secure profile a page is its user's only with their password (the
+        experimenter's page, the experimenter's); refused alike for a wrong name or password."""
+        from services.access import EXPERIMENTER_USER, check_login
+
+        name = self.user if hello["role"] == "participant" else EXPERIMENTER_USER
+        if not check_login(self.logins, name, hello.get("password") or ""):
+            self.user = None
+            raise ProtocolError("unknown_user", "log in: a wrong name or password")
 
     # --- requests ------------------------------------------------------------------------
 

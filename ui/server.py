@@ -95,9 +95,16 @@ class UiServer:
     """The app, its Zenoh session, the store `assist eval` scores (None: no scores) and the
     experimenter's assignments (user -> session settings, kept while the server runs)."""
 
-    def __init__(self, zsession: zenoh.Session, store: Path | None = None, study=None):
+    def __init__(
+        self,
+        zsession: zenoh.Session,
+        store: Path | None = None,
+        study=None,
+        logins: Path | None = None,
+    ):
         self.zenoh = zsession
         self.store = store
+        self.logins = logins  # the secure profile's users file: every page logs in
         self.study = study  # a study's host (ui/study_page.py): its participants' pages
         self.assignments: dict[str, dict] = {}
         self.pages: set[Page] = set()
@@ -135,7 +142,7 @@ class UiServer:
         def emit(topic: str, body_json: str) -> None:  # from Zenoh's threads
             loop.call_soon_threadsafe(relay.offer, topic, body_json)
 
-        page = Page(self.zenoh, emit, self.assignments, self.study)
+        page = Page(self.zenoh, emit, self.assignments, self.study, self.logins)
         self.pages.add(page)
         writer = asyncio.create_task(_write(ws, queue))
         try:
@@ -257,10 +264,11 @@ async def serve(
     ready=None,
     store: Path | None = None,
     study=None,
+    logins: Path | None = None,
 ) -> None:
     """Serve until cancelled; `ready(url)` once listening (port 0: the port bound); with
     `study` (ui/study_page.py StudyHost), its participants' pages run its trials."""
-    server = UiServer(zsession, store, study)
+    server = UiServer(zsession, store, study, logins)
     runner = web.AppRunner(server.app, access_log=None)
     await runner.setup()
     site = web.TCPSite(runner, host, port, reuse_address=False)

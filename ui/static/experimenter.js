@@ -24,14 +24,32 @@ function cells(row, values) {
   row.appendChild(tr);
 }
 
-const link = new Link({ role: "experimenter" });
-link.on("welcome", () => {
-  $("connection").textContent = "connected";
-  refresh();
-  setInterval(refresh, 3000);
-});
-link.on("error", showError);
-link.on("closed", () => ($("connection").textContent = "disconnected"));
+let link = null;
+
+function connect(password) {
+  // under the secure profile the server asks for the experimenter's password first
+  let welcomed = false;
+  link = new Link({ role: "experimenter", ...(password ? { password } : {}) });
+  link.on("welcome", () => {
+    welcomed = true;
+    $("login").classList.add("hidden");
+    $("connection").textContent = "connected";
+    refresh();
+    setInterval(refresh, 3000);
+  });
+  link.on("error", (body) => {
+    if (!welcomed && body && body.code === "unknown_user") {
+      $("login").classList.remove("hidden");
+      $("connection").textContent = password ? "wrong password" : "log in";
+      link.end();
+    } else {
+      showError(body);
+    }
+  });
+  link.on("closed", () => ($("connection").textContent = "disconnected"));
+}
+connect();
+$("log-in").onclick = () => connect($("password").value);
 
 function showStudy(study) {
   page.study = study;

@@ -67,6 +67,11 @@ export class Link {
   close(stampNs) {
     this.worker.postMessage({ op: "close", stampNs });
   }
+
+  // the link gone: its worker and socket (a login refused, tried again on a new link)
+  end() {
+    this.worker.terminate();
+  }
 }
 
 // an event's time (performance.now()'s clock, ms) in ns since the Unix epoch, as digits (past

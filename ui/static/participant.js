@@ -443,10 +443,14 @@ async function startGuessing() {
 
 // --- the page ------------------------------------------------------------------------------
 
-function connect() {
+function connect(password) {
+  // under the secure profile the server asks for the user's password first (docs/security.md)
   $("who").textContent = user;
-  link = new Link({ role: "participant", user });
+  let welcomed = false;
+  link = new Link({ role: "participant", user, ...(password ? { password } : {}) });
   link.on("welcome", (welcome) => {
+    welcomed = true;
+    $("login").classList.add("hidden");
     $("connection").textContent = "connected";
     if (welcome.study) studyStep(welcome.study);
     else setTask(welcome.assignment);
@@ -466,7 +470,15 @@ function connect() {
     if (!playing) view.setJoints(state.joints, state.aperture);
   });
   link.on("belief", showBelief);
-  link.on("error", showError);
+  link.on("error", (body) => {
+    if (!welcomed && body && body.code === "unknown_user") {
+      $("login").classList.remove("hidden");
+      $("connection").textContent = password ? "wrong password" : "log in";
+      link.end();
+    } else {
+      showError(body);
+    }
+  });
   link.on("feedback", showFeedback);
   link.on("demo", (demo) => {
     page.demos += 1;
@@ -497,6 +509,7 @@ $("start").onclick = async () => {
     $("start").disabled = false;
   }
 };
+$("log-in").onclick = () => connect($("password").value);
 $("next").onclick = nextEpisode;
 $("grasp").onclick = () => grasp();
 $("stop-know").onclick = () => stopPlaying((performance.now() - playBegin) / 1000);
