@@ -55,7 +55,7 @@ from protocols.messages import (
     timestamp,
 )
 from protocols.schema import ProtocolError
-from services.assist_session import CONTROL_HZ, AssistSession, state_subscriber
+from services.assist_session import CONTROL_HZ, INPUT_RATE_HZ, AssistSession, state_subscriber
 from services.demo_courier import DemoCourier
 from services.node import CLOSE_WAIT_S, ServiceNode, drain, shown
 from services.outbox import Outbox
@@ -354,6 +354,8 @@ class AssistService(ServiceNode):
     def _on_input(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         live = self._live(key)
+        if not live.inputs.take():
+            raise ProtocolError("over_quota", f"more than {INPUT_RATE_HZ:.0f} inputs a second")
         message = INPUT.parse(sample.payload.to_bytes())
         seq = message["seq"]
         with live.lock:

@@ -23,8 +23,13 @@ from learners.costs.goal_learning import predictor_for
 from protocols import keys
 from protocols.messages import BELIEF, COMMAND, SESSION_RECORD, STATE, SessionOptions
 from protocols.schema import ProtocolError
+from services.node import TokenBucket
 
 CONTROL_HZ = 100.0
+# a session's inputs: a burst of INPUT_BURST, then INPUT_RATE_HZ a second (4x the rate the
+# control runs at); past it an input is refused with over_quota before it is read
+INPUT_BURST = 200
+INPUT_RATE_HZ = 4 * CONTROL_HZ
 MAX_REAL_DT = 0.05
 MAX_TICKS_AHEAD = 1  # simulated clock: an input may name the tick after the robot's newest
 
@@ -77,6 +82,7 @@ class AssistSession:
     last_seq: int = -1  # the newest input seq handled
     barrier: int = -1  # inputs up to this seq were sent before the episode began: stale
     leased: bool = False  # its client holds a lease (liveliness token)
+    inputs: TokenBucket = field(default_factory=lambda: TokenBucket(INPUT_BURST, INPUT_RATE_HZ))
     last_demo_acked: threading.Event | None = None  # set once the learner acknowledges it
     last_activity: float = field(default_factory=time.monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)

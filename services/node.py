@@ -41,6 +41,26 @@ def shown(text: object, limit: int = 200) -> str:
     return escaped if len(escaped) <= limit else escaped[:limit] + "..."
 
 
+class TokenBucket:
+    """`burst` at once, then `rate` a second: what a flood of one sender gets."""
+
+    def __init__(self, burst: float, rate: float):
+        self.burst, self.rate = float(burst), float(rate)
+        self.tokens, self.when = float(burst), time.monotonic()
+        self._lock = threading.Lock()
+
+    def take(self) -> bool:
+        """One token, if there is one now."""
+        now = time.monotonic()
+        with self._lock:
+            self.tokens = min(self.burst, self.tokens + (now - self.when) * self.rate)
+            self.when = now
+            if self.tokens < 1.0:
+                return False
+            self.tokens -= 1.0
+            return True
+
+
 class ServiceNode:
     """A named service on a Zenoh session (`self.zenoh`). Close it (or use `with`) so no
     callback thread outlives the interpreter. Once `closing` is set (the first thing a
@@ -55,7 +75,7 @@ class ServiceNode:
         self.zenoh = zenoh.open(config)
         self.counters: Counter[str] = Counter()
         self._logged: dict[tuple[str, str], float] = {}
-        self._told: dict[tuple[str, str], tuple[float, float]] = {}  # (tokens, when)
+        self._told: dict[tuple[str, str], TokenBucket] = {}
         self._lock = threading.Lock()
         self.started = time.time()
         self._stats = self.zenoh.declare_queryable(
@@ -89,15 +109,14 @@ class ServiceNode:
         return self._due(self._logged, tag, LOG_EVERY_S)
 
     def _may_tell(self, tag: tuple[str, str]) -> bool:
-        """Whether the error of `tag` may be published now (the token bucket above)."""
-        now = time.monotonic()
+        """Whether the error of `tag` may be published now (ERROR_BURST, ERROR_RATE)."""
         with self._lock:
-            tokens, when = self._told.get(tag, (float(ERROR_BURST), now))
-            tokens = min(float(ERROR_BURST), tokens + (now - when) * ERROR_RATE)
-            if len(self._told) >= MAX_LOG_TAGS:
-                self._told.clear()
-            self._told[tag] = (tokens - 1.0 if tokens >= 1.0 else tokens, now)
-            return tokens >= 1.0
+            bucket = self._told.get(tag)
+            if bucket is None:
+                if len(self._told) >= MAX_LOG_TAGS:
+                    self._told.clear()
+                bucket = self._told[tag] = TokenBucket(ERROR_BURST, ERROR_RATE)
+        return bucket.take()
 
     def _due(self, last: dict[tuple[str, str], float], tag: tuple[str, str], every: float):
         """Whether `every` s have passed since `tag` was last let through (and now it is)."""

@@ -322,3 +322,22 @@ def test_the_deploy_files_for_tls_are_zenoh_configs():
     config = zenoh.Config.from_file(str(deploy / "service-client-tls.json5"))
     assert json.loads(config.get_json("connect/endpoints"))[0].startswith("tls/")
     assert "ca.pem" in config.get_json("transport/link/tls/root_ca_certificate")
+
+
+def test_a_rotated_password_counts_from_the_routers_next_start(tmp_path):
+    users = tmp_path / "users"
+    old = add_user(users, "alice")
+    services_password(users)
+    with loopback_endpoint() as endpoint:
+        router = zenoh.open(router_config(users, [endpoint], list(SERVICE_NAMES)))
+        _client(endpoint, "alice", old).close()
+        new = set_password(users, "alice")
+        _client(endpoint, "alice", old).close()  # the running router read the file at start
+        router.close()
+        router = zenoh.open(router_config(users, [endpoint], list(SERVICE_NAMES)))
+        try:
+            with pytest.raises(zenoh.ZError):
+                _client(endpoint, "alice", old)
+            _client(endpoint, "alice", new).close()
+        finally:
+            router.close()

@@ -331,3 +331,29 @@ def test_a_payload_past_its_messages_size_limit_is_refused_unread(zsession):
         errors.close()
         client.end()
         client.close()
+
+
+def test_a_flood_of_inputs_past_the_rate_quota_is_refused_and_the_session_goes_on(zsession):
+    from services.assist_session import INPUT_BURST
+
+    client = SessionClient.start(zsession, "wade", SessionOptions(seed=1, clock="sim"))
+    errors = Inbox(zsession, client.keys["error"])
+    try:
+        body = dumps({"schema": "assist.input/1", "linear": [0, 0, 0], "tick": 10**6})
+        for _ in range(INPUT_BURST * 3):  # at once: far past the burst
+            zsession.put(client.keys["input"], body)
+        codes = codes_from(errors, "assist", INPUT_BURST + 1)
+        assert "over_quota" in codes
+        stats = query(zsession, keys.stats_key("assist"), b"", STATS)
+        assert stats["counters"].get("refused.over_quota", 0) > 0
+        time.sleep(0.6)  # the bucket fills again: the session goes on
+        states = Inbox(zsession, client.keys["state"])
+        first = client.next_episode()["state"]
+        client.send(forward(), tick=first["tick"])
+        moved = states.wait(lambda p: STATE.parse(p)["tick"] > first["tick"])
+        assert moved
+        states.close()
+    finally:
+        errors.close()
+        client.end()
+        client.close()
