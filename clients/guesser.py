@@ -22,7 +22,14 @@ from learners.base.scene import Scene
 from learners.legibility.observer import Layout, Snippet, layout_of
 from learners.legibility.queries import checkpoints
 from protocols import keys
-from protocols.messages import GUESS, GUESS_REPLY, GUESSING_START, GUESSING_STARTED
+from protocols.messages import (
+    GUESS,
+    GUESS_REPLY,
+    GUESSING_START,
+    GUESSING_STARTED,
+    GUESSING_STOP,
+    GUESSING_STOPPED,
+)
 from services.bus import query
 from sim.observers import SimulatedObserver
 from sim.outside_observers import OutsideObserver
@@ -63,6 +70,15 @@ class GuessingClient:
             body,
             GUESSING_STARTED,
             timeout=START_TIMEOUT_S,
+        )
+
+    def stop(self) -> dict:
+        """End the session early: what was answered is kept, the robot's world closed."""
+        return query(
+            self.zenoh,
+            keys.session_key(self.user, self.session, "stop"),
+            GUESSING_STOP.dump(),
+            GUESSING_STOPPED,
         )
 
     def guess(

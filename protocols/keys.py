@@ -14,6 +14,7 @@ the project uses is built and parsed here, and nowhere else.
     <user>/<session>/scene           queryable  goals, grasps, obstacles (robot)
     <user>/<session>/guessing        queryable  start a guessing session (legibility)
     <user>/<session>/guess           queryable  answer a snippet, get the next (legibility)
+    <user>/<session>/stop            queryable  end a guessing session early (legibility)
     <user>/<session>/feedback        put        an episode's feedback    (goal-learner -> user)
     <user>/feedback/history          queryable  a user's feedback so far (goal-learner)
     <user>/feedback/record           queryable  the predictor's record with the user (goal-learner)
@@ -52,6 +53,7 @@ SESSION_TOPICS = (
     "scene",
     "guessing",
     "guess",
+    "stop",
     "feedback",
 )
 ROBOT_VERBS = ("open", "reset", "close", "stats")
@@ -286,7 +288,7 @@ def bench_key(name: str) -> str:
 # What a user's own client may do, by what it is: Zenoh's `**` never matches a chunk that
 # starts with `@`, so each such key is named in full.
 USER_PUTS = ("input",)  # per session: what the user's client sends
-USER_QUERIES = ("episode", "end", "scene", "guessing", "guess")  # per session, answered
+USER_QUERIES = ("episode", "end", "scene", "guessing", "guess", "stop")  # per session
 USER_READS = ("state", "belief", "demo", "error", "feedback")  # per session, delivered to it
 
 

@@ -489,6 +489,9 @@ GUESS = Schema(
         "camera": Field("object", item=CAMERA, required=False),  # the view it was seen from
     },
 )
+# a guessing session ended early by its client: what was answered is kept, its world closed
+GUESSING_STOP = Schema("assist.guessing.stop", 1, {})
+GUESSING_STOPPED = Schema("assist.guessing.stopped", 1, {"answered": Field("int", low=0)})
 GUESS_REPLY = Schema(
     "assist.guess.reply",
     2,  # 2: the weights are the cue bank's eight (1: the three cues)
@@ -600,6 +603,7 @@ for _schema, _limit in (
     (ROBOT_RESET, 8_192),
     (GUESSING_START, 8_192),
     (GUESS, 8_192),
+    (GUESSING_STOP, 8_192),
     (DEMO, 64_000_000),
 ):
     MAX_BYTES[_schema.id] = _limit

@@ -63,6 +63,8 @@ from protocols.messages import (
     GUESS_REPLY,
     GUESSING_START,
     GUESSING_STARTED,
+    GUESSING_STOP,
+    GUESSING_STOPPED,
     OBSERVER,
 )
 from protocols.schema import ProtocolError
@@ -182,6 +184,7 @@ class LegibilityService(StoreWorker):
         super().__init__("legibility", config, db)
         self._inbox_queries(keys.every_session("guessing"))
         self._inbox_queries(keys.every_session("guess"))
+        self._inbox_queries(keys.every_session("stop"))
         self._quick_queries(keys.EVERY_OBSERVER_MODEL_QUERY, self._model_reply)
         self.announce()
 
@@ -197,7 +200,21 @@ class LegibilityService(StoreWorker):
             self.sessions[(user, session)].active_at = now
         if topic == "guessing":
             return self._start(store, user, session, payload)
+        if topic == "stop":
+            return self._stop(user, session, payload)
         return self._guess(store, user, session, payload)
+
+    def _stop(self, user: str, session: str, payload: bytes) -> bytes:
+        """A guessing session ended by its client: forgotten, its world closed; what was
+        answered is kept (each answer was stored as it came)."""
+        GUESSING_STOP.parse(payload)
+        running = self.sessions.get((user, session))
+        if running is None:
+            raise ProtocolError("unknown_session", f"no guessing session {user}/{session}")
+        self._end(running)
+        answered = len(running.queries.asked) if isinstance(running, Guessing) else 0
+        log.info("user=%s session=%s guessing stopped answered=%d", user, session, answered)
+        return GUESSING_STOPPED.dump(answered=answered)
 
     # --- sessions --------------------------------------------------------------------------
 

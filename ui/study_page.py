@@ -23,7 +23,15 @@ import zenoh
 
 from clients.session import SessionClient
 from protocols import keys
-from protocols.messages import DEMO, GUESS, GUESS_REPLY, GUESSING_START, GUESSING_STARTED
+from protocols.messages import (
+    DEMO,
+    GUESS,
+    GUESS_REPLY,
+    GUESSING_START,
+    GUESSING_STARTED,
+    GUESSING_STOP,
+    GUESSING_STOPPED,
+)
 from protocols.schema import ProtocolError
 from services.bus import query
 from study.design import Block, group_of, schedule
@@ -351,6 +359,19 @@ class ParticipantRun:
         for emit in list(self.pages):
             emit("study", status)
 
+    def _stop_guessing(self, name: str) -> None:
+        """A watching trial left: its guessing session ended (off this thread), not left to
+        idle out and count against the participant's quota."""
+        key = keys.session_key(self.pid, name, "stop")
+
+        def stop() -> None:
+            try:
+                query(self.host.zenoh, key, GUESSING_STOP.dump(), GUESSING_STOPPED)
+            except ProtocolError as error:  # answered already, or the service went
+                log.info("study participant=%s stop %s: %s", self.pid, name, error.code)
+
+        threading.Thread(target=stop, name="stop-guessing", daemon=True).start()
+
     def _close_client(self) -> None:
         if self.client is not None:
             self.client.close()
@@ -366,5 +387,7 @@ class ParticipantRun:
                 return  # another page of the participant still shows it
             if self._timer is not None:
                 self._timer.cancel()
+            if self.running is not None and "name" in self.running:  # a watching trial's
+                self._stop_guessing(self.running["name"])
             self.running = None
             self._close_client()

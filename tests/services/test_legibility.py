@@ -443,3 +443,18 @@ def test_a_probe_plays_one_motion_to_its_goal_and_learns_nothing(zsession):
     with pytest.raises(ProtocolError) as info:
         GuessingClient(zsession, "pat", "p9").start(seed=7, probe={"motion": "wavy", "goal": 0})
     assert info.value.code == "out_of_range"
+
+
+def test_a_guessing_session_stopped_early_keeps_its_answers_and_ends(zsession):
+    import os
+
+    client = GuessingClient(zsession, "sid", "g1")
+    started = client.start(seed=0, queries=5, play=False)
+    client.guess(started["snippet"]["query"], goal=0)
+    assert client.stop() == {"answered": 1}
+    with pytest.raises(ProtocolError) as info:  # over: no more answers, no second stop
+        client.stop()
+    assert info.value.code == "unknown_session"
+    with Store(os.environ["ASSIST_DB"]) as store:
+        assert len(store.guesses("sid")) == 1
+    GuessingClient(zsession, "sid", "g1").start(seed=0, queries=1, play=False)  # free again
