@@ -2,7 +2,7 @@
 
 A secure router (services/access.py) in this process and the services as its clients, on
 free loopback ports, logged in as the services; alice logged in as herself, with a session
-on the simulated clock and a guessing session; bob logged in as himself, trying every key
+on the simulated clock and a guessing session (a probe); bob logged in as himself, trying every key
 and message kind on alice's: a put on each of her keys (her inputs, the services' commands,
 states, beliefs, demos, records, errors, feedback, model updates), a query on each (her
 starts, episodes, ends, scenes, guesses, models, feedback, the robot's and the learner's
@@ -175,7 +175,10 @@ def main(options: argparse.Namespace) -> dict:
             keys.session_key("alice", SESSION, "error"), lambda s: errors.append("error")
         )
         guessing = GuessingClient(alice_z, "alice", GUESSING)
-        first = guessing.start(seed=0, queries=4, play=False)
+        # a guessing session of hers for bob to answer into: a probe (one motion, no pool to
+        # build: seconds sooner than queries, the same keys)
+        probe = {"motion": "predictable", "goal": 0}
+        first = guessing.start(seed=0, probe=probe, play=False)
         reached: list[str] = []
         witness = witness_z.declare_subscriber(
             f"{keys.PREFIX}/alice/**", lambda s: reached.append(str(s.key_expr))
@@ -210,7 +213,7 @@ def main(options: argparse.Namespace) -> dict:
             (result,) = session.run([EpisodeSpec(params, 0, "timid", 11)])
             snippet, answered, done = first["snippet"], 0, False
             while not done:
-                reply = guessing.guess(snippet["query"], goal=0)
+                reply = guessing.guess(snippet["query"], goal=0, pressed_at=snippet["stop_s"])
                 answered, done = reply["answered"], reply["done"]
                 snippet = reply.get("snippet")
         finally:

@@ -51,7 +51,9 @@ def test_booleans_are_not_numbers_and_integers_are_json_integers_of_64_bits():
 def test_payloads_no_parser_reads_the_same_way_are_malformed():
     good = '{"schema": "assist.input/1", "linear": [0, 0, 0]'
     assert refused(INPUT, (good + ', "linear": [0.5, 0, 0]}').encode()) == "malformed_json"
-    assert refused(INPUT, b"[" * 100_000 + b"]" * 100_000) == "malformed_json"
+    assert refused(INPUT, b"[" * 3_000 + b"]" * 3_000) == "malformed_json"  # within 8 KiB
+    # past the input's size limit, refused unread whatever it holds
+    assert refused(INPUT, b"[" * 100_000 + b"]" * 100_000) == "out_of_range"
     assert refused(INPUT, b'{"schema": "assist.input/1", "tick": ' + b"9" * 5000 + b"}") == (
         "malformed_json"
     )
