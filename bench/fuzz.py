@@ -12,7 +12,12 @@ and the learner's own keys, the services' stats, leases. Each is one of the clas
 binary payloads, other users' and unknown sessions, path-like and unicode names (`../x`,
 `*`, `@x`, right-to-left marks: in a body, as names a key cannot hold, or as the key's own
 chunks where Zenoh takes them), and a burst of `--burst-rate` messages a second for
-`--burst-s` on one user's keys. Queries are answered or not: every query to a key a
+`--burst-s` on one user's keys. A tenth of the rest goes to the pages' server (`assist ui`,
+a child of its own) as websocket frames over 8 pages at once: hellos of odd roles and
+names, requests before a hello, hostile wire bodies, experimenters' requests from
+participants' pages, binary frames (the server closes the page; it opens again), unclosed
+braces and frames past the 64 KiB limit; `pages` counts them, what was answered, and
+whether the server still answers after. Queries are answered or not: every query to a key a
 service answers must get an answer, an error one counted in `reply_err`; none in
 QUERY_TIMEOUT_S is a hang.
 
@@ -258,14 +263,92 @@ class _Clean:
         return out
 
 
-def _attack(endpoints, messages: int, rate: int, burst_s: float, seed: int, results) -> None:
-    """The fuzzer's process: the burst, then the rest of the storm; its counts sent back."""
+def _frames(rng: np.random.Generator, count: int) -> list[str | bytes]:
+    """Hostile websocket frames for the pages' server: hellos of every odd kind, requests
+    before a hello and after, bodies of every class, binary and oversized frames."""
+    import json
+
+    out: list[str | bytes] = []
+    for i in range(count):
+        kind = i % 8
+        name = NAMES[int(rng.integers(len(NAMES)))]
+        if kind == 0:
+            out.append(json.dumps({"schema": "ui.hello/1", "role": "participant", "user": name}))
+        elif kind == 1:
+            out.append(json.dumps({"schema": "ui.hello/1", "role": ["root", None, 7][i % 3]}))
+        elif kind == 2:  # a request carrying a hostile wire body
+            body = _payload(CLASSES[i % len(CLASSES)], rng).decode("latin-1")
+            out.append(json.dumps({"schema": "ui.request/1", "id": i, "body": body}))
+        elif kind == 3:  # an experimenter's request from whoever this page is
+            wanted = {"schema": "ui.history/1", "user": name}
+            out.append(json.dumps({"schema": "ui.request/1", "id": i, "body": wanted}))
+        elif kind == 4:
+            out.append(rng.bytes(64))  # a binary frame
+        elif kind == 5:
+            out.append("{" * 5000)
+        elif kind == 6:
+            out.append("x" * (70 * 1024))  # past the 64 KiB frame limit
+        else:
+            start = {"schema": "assist.session.start/1", "clock": "sim", "seed": -1}
+            out.append(json.dumps({"schema": "ui.request/1", "id": i, "body": start}))
+    return out
+
+
+async def _storm_pages(url: str, frames: list, pages: int) -> dict:
+    """The frames over `pages` websockets at once; what came back, and how many had none."""
+    import asyncio
+
+    import aiohttp
+
+    counts: Counter = Counter()
+
+    async def one_page(share: list) -> None:
+        """A page's frames in turn; a page the server closes (a binary frame) opens again."""
+        async with aiohttp.ClientSession() as client:
+            left = list(share)
+            while left:
+                async with client.ws_connect(url) as ws:
+                    while left:
+                        frame = left.pop(0)
+                        if isinstance(frame, bytes):
+                            await ws.send_bytes(frame)
+                        else:
+                            await ws.send_str(frame)
+                        counts["frames"] += 1
+                        try:
+                            reply = await asyncio.wait_for(ws.receive(), QUERY_TIMEOUT_S)
+                        except TimeoutError:
+                            counts["silent"] += 1  # a frame answered by no event: counted
+                            continue
+                        if reply.type in (aiohttp.WSMsgType.CLOSE, aiohttp.WSMsgType.CLOSED):
+                            counts["closed"] += 1
+                            break
+                        counts["answered"] += 1
+
+    shares = [frames[i::pages] for i in range(pages)]
+    await asyncio.gather(*(one_page(share) for share in shares))
+    return dict(counts)
+
+
+def _attack(endpoints, messages: int, rate: int, burst_s: float, seed: int, results, ui=None):
+    """The fuzzer's process: the burst, then the rest of the storm (a share of it as
+    websocket frames to the pages' server at `ui`); its counts sent back."""
+    import asyncio
+
+    pages: dict = {}
     with zenoh.open(zenoh_config(connect=endpoints)) as zsession:
         fuzzer = _Fuzzer(zsession, seed)
         fuzzer.burst(rate, burst_s)
-        fuzzer.storm(max(0, messages - fuzzer.sent["burst"]))
+        rest = max(0, messages - fuzzer.sent["burst"])
+        frames = rest // 10 if ui else 0
+        if frames:
+            url = ui.replace("http://", "ws://").rstrip("/") + "/ws"
+            pages = asyncio.run(_storm_pages(url, _frames(fuzzer.rng, frames), pages=8))
+            fuzzer.sent["ui_frames"] += pages.get("frames", 0)
+        fuzzer.storm(rest - frames)
     results.send(
         {
+            "pages": pages,
             "sent": dict(fuzzer.sent),
             "reply_err": fuzzer.reply_err,
             "reply_ok": fuzzer.reply_ok,
@@ -274,6 +357,43 @@ def _attack(endpoints, messages: int, rate: int, burst_s: float, seed: int, resu
             "cpu_s": _cpu_s(os.getpid()),
         }
     )
+
+
+def _start_pages(endpoints: list[str], folder: Path):
+    """`assist ui` as a child on a port the kernel chooses; (process, its URL)."""
+    import subprocess
+    import sys
+
+    command = [sys.executable, "-m", "cli", "ui", "--port", "0", "--db", str(folder / "assist.db")]
+    for endpoint in endpoints:
+        command += ["-e", endpoint]
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    line = proc.stdout.readline() if proc.stdout else ""
+    if not line.startswith("participants: "):
+        raise RuntimeError(f"assist ui did not start (exit {proc.wait()})")
+    return proc, line.split()[1].split("?")[0]
+
+
+def _pages_answer(url: str) -> bool:
+    """Whether the pages' server still answers (its /health)."""
+    import urllib.request
+
+    try:
+        with urllib.request.urlopen(url + "health", timeout=5) as reply:
+            return reply.status == 200
+    except OSError:
+        return False
+
+
+def _stop_pages(proc) -> None:
+    import signal
+
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(5)
+        except Exception:
+            proc.kill()
 
 
 def _rss_mb(pids: list[int]) -> float:
@@ -314,6 +434,8 @@ def main(options: argparse.Namespace) -> dict:
     started = time.monotonic()
     with contextlib.ExitStack() as stack:
         folder = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="fuzz-")))
+        if options.keep:  # the store and the services' log, to look into (a failed run's too)
+            stack.callback(_keep, folder, options.keep)
         store = folder / "assist.db"
         supervisor = Supervisor.on_free_ports(
             extra={"goal-learner": ["--db", str(store)]}, log_path=folder / "services.log"
@@ -332,9 +454,13 @@ def main(options: argparse.Namespace) -> dict:
         # interpreter lock, and the clean session's times would be the fuzzer's
         context = multiprocessing.get_context("spawn")
         receiving, sending = context.Pipe(duplex=False)
+        ui, url = _start_pages(supervisor.client_endpoints(), folder)
+        stack.callback(_stop_pages, ui)
         args = (supervisor.client_endpoints(), options.messages, options.burst_rate)
         attacker = context.Process(
-            target=_attack, args=(*args, options.burst_s, options.seed, sending), daemon=True
+            target=_attack,
+            args=(*args, options.burst_s, options.seed, sending, url),
+            daemon=True,
         )
         cpu_before = {name: _cpu_s(pid) for name, pid in pids.items()}
         cpu_before["clean"] = _cpu_s(os.getpid())
@@ -356,6 +482,8 @@ def main(options: argparse.Namespace) -> dict:
             proc.pid != pids[name] or proc.poll() is not None
             for name, proc in supervisor.procs.items()
         )
+        crashes += ui.poll() is not None  # the pages' server too
+        pages_alive = _pages_answer(url)
         rss_after = {name: _rss_mb([proc.pid]) for name, proc in supervisor.procs.items()}
         refused = 0
         for name in SERVICE_NAMES:
@@ -390,15 +518,18 @@ def main(options: argparse.Namespace) -> dict:
             "during_ratio": p99["during"] / p99["before"],
             "after_ratio": p99["after"] / p99["before"],
             "hung_keys": sorted(set(fuzzer["hangs"]))[:10],
+            "pages": {**fuzzer["pages"], "alive_after": pages_alive},
             "storm_s": storm_s,
             "cores_during": {name: round(t / storm_s, 3) for name, t in cpu.items()},
             "elapsed_s": time.monotonic() - started,
         }
-        if options.keep:  # the store and the services' log, to look into
-            import shutil
-
-            shutil.copytree(folder, options.keep, dirs_exist_ok=True)
     return figures
+
+
+def _keep(folder: Path, where: str) -> None:
+    import shutil
+
+    shutil.copytree(folder, where, dirs_exist_ok=True)
 
 
 def report(figures: dict) -> list[str]:

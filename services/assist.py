@@ -354,7 +354,8 @@ class AssistService(ServiceNode):
     def _on_input(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
         live = self._live(key)
-        if not live.inputs.take():
+        if live.clock == "real" and not live.inputs.take():  # the simulated clock is lockstep:
+            # one input a tick, as fast as the robot steps (others are out_of_order)
             raise ProtocolError("over_quota", f"more than {INPUT_RATE_HZ:.0f} inputs a second")
         message = INPUT.parse(sample.payload.to_bytes())
         seq = message["seq"]

@@ -26,8 +26,8 @@ from protocols.schema import ProtocolError
 from services.node import TokenBucket
 
 CONTROL_HZ = 100.0
-# a session's inputs: a burst of INPUT_BURST, then INPUT_RATE_HZ a second (4x the rate the
-# control runs at); past it an input is refused with over_quota before it is read
+# a real-clock session's inputs: a burst of INPUT_BURST, then INPUT_RATE_HZ a second (4x the
+# rate the control runs at); past it an input is refused with over_quota before it is read
 INPUT_BURST = 200
 INPUT_RATE_HZ = 4 * CONTROL_HZ
 MAX_REAL_DT = 0.05

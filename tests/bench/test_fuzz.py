@@ -1,5 +1,6 @@
-"""`assist bench fuzz` in a short form: hostile messages of every class on every input key,
-no crash, no hang, nothing stored, and the clean user's session goes on."""
+"""`assist bench fuzz` in a short form: hostile messages of every class on every input key
+and the pages' websocket, no crash, no hang, nothing stored, and the clean user's session
+goes on."""
 
 import argparse
 
@@ -30,5 +31,7 @@ def test_a_short_storm_crashes_nothing_hangs_nothing_and_stores_nothing():
     assert figures["messages"] >= 1500 and set(fuzz.CLASSES) <= figures["by_class"].keys()
     assert (figures["crashes"], figures["hangs"], figures["store_changes"]) == (0, 0, 0)
     assert figures["refused"] > 0 and figures["reply_err"] > 0
+    pages = figures["pages"]  # the pages' server took its share, and still answers
+    assert pages["frames"] > 0 and pages["answered"] > 0 and pages["alive_after"]
     for phase in ("before", "during", "after"):
         assert figures[phase]["n"] > 0 and figures[phase]["p99_ms"] > 0

@@ -336,10 +336,10 @@ def test_a_payload_past_its_messages_size_limit_is_refused_unread(zsession):
 def test_a_flood_of_inputs_past_the_rate_quota_is_refused_and_the_session_goes_on(zsession):
     from services.assist_session import INPUT_BURST
 
-    client = SessionClient.start(zsession, "wade", SessionOptions(seed=1, clock="sim"))
+    client = SessionClient.start(zsession, "wade", SessionOptions(seed=1, clock="real"))
     errors = Inbox(zsession, client.keys["error"])
     try:
-        body = dumps({"schema": "assist.input/1", "linear": [0, 0, 0], "tick": 10**6})
+        body = dumps({"schema": "assist.input/1", "linear": [0, 0, 0]})
         for _ in range(INPUT_BURST * 3):  # at once: far past the burst
             zsession.put(client.keys["input"], body)
         codes = codes_from(errors, "assist", INPUT_BURST + 1)
@@ -347,12 +347,10 @@ def test_a_flood_of_inputs_past_the_rate_quota_is_refused_and_the_session_goes_o
         stats = query(zsession, keys.stats_key("assist"), b"", STATS)
         assert stats["counters"].get("refused.over_quota", 0) > 0
         time.sleep(0.6)  # the bucket fills again: the session goes on
-        states = Inbox(zsession, client.keys["state"])
-        first = client.next_episode()["state"]
-        client.send(forward(), tick=first["tick"])
-        moved = states.wait(lambda p: STATE.parse(p)["tick"] > first["tick"])
-        assert moved
-        states.close()
+        beliefs = Inbox(zsession, client.keys["belief"])
+        client.send(forward())  # taken again
+        assert beliefs.wait(lambda p: True)
+        beliefs.close()
     finally:
         errors.close()
         client.end()
