@@ -367,10 +367,11 @@ def _start_pages(endpoints: list[str], folder: Path):
     command = [sys.executable, "-m", "cli", "ui", "--port", "0", "--db", str(folder / "assist.db")]
     for endpoint in endpoints:
         command += ["-e", endpoint]
-    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     line = proc.stdout.readline() if proc.stdout else ""
     if not line.startswith("participants: "):
-        raise RuntimeError(f"assist ui did not start (exit {proc.wait()})")
+        said = proc.stderr.read().strip() if proc.stderr else ""
+        raise RuntimeError(f"assist ui did not start (exit {proc.wait()}): {said}")
     return proc, line.split()[1].split("?")[0]
 
 
