@@ -47,7 +47,7 @@ def test_the_users_file_is_private_and_each_change_is_kept(tmp_path):
         remove_user(path, "bob")
     services = services_password(path)
     assert services_password(path) == services  # made once, then kept
-    with pytest.raises(UsersFileError, match="services' identity"):
+    with pytest.raises(UsersFileError, match="an identity of the system's own"):
         remove_user(path, SERVICES_USER)
     assert stat.S_IMODE(path.stat().st_mode) == 0o600
 
