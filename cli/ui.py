@@ -130,7 +130,12 @@ def serve_pages(args: argparse.Namespace, prog: str, ready, store=None, study_of
     from clients.session import wait_for_services
     from protocols.schema import ProtocolError
     from services.bus import DEFAULT_CONNECT, zenoh_config
+    from services.supervisor import install_stop_signals
     from ui.server import check_bind, serve, vendor_missing
+
+    # Ctrl-C as every command takes it: a repeat within a second (the terminal signals the
+    # whole group, `assist up` its child again) does not cut the stop short
+    install_stop_signals()
 
     try:
         check_bind(args.bind, args.public)
