@@ -34,6 +34,21 @@ def instance_name() -> str:
     return f"{socket.gethostname()}-{os.getpid()}"
 
 
+def resident_mb(pid: int | None = None) -> float:
+    """A process's resident memory (this one's by default), MB; 0 where it cannot be read."""
+    import os
+    from pathlib import Path
+
+    try:
+        status = Path(f"/proc/{pid or os.getpid()}/status").read_text()
+    except OSError:
+        return 0.0
+    for line in status.splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024
+    return 0.0
+
+
 def shown(text: object, limit: int = 200) -> str:
     """Untrusted text (a key, a name) as it may go into a log line: control characters and
     non-ASCII escaped, so it cannot forge lines or send escape codes, and cut at `limit`."""

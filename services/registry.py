@@ -52,6 +52,12 @@ SERVICES: tuple[ServiceSpec, ...] = (
                 "names start with a), so several robot services can share the users",
                 default="*",
             ),
+            Flag(
+                "--max-memory-mb",
+                "the resident memory past which the robot opens no new world (8000; a world "
+                "is 70-90 MB): a new session is refused with over_quota",
+                default="8000",
+            ),
         ),
     ),
     ServiceSpec(

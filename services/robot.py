@@ -43,7 +43,7 @@ from protocols.messages import (
 )
 from protocols.pacing import CycleTimer
 from protocols.schema import ProtocolError, dumps
-from services.node import ServiceNode, shown
+from services.node import ServiceNode, resident_mb, shown
 from sim.scenes import OBJECT_COUNTS
 from sim.world import MAX_HAND_SPEED, World, open_world
 
@@ -54,6 +54,7 @@ STATE_EVERY = 4  # physics steps between state messages on the real clock (60 Hz
 MAX_LINEAR_SPEED = MAX_HAND_SPEED  # m/s: twists are scaled down to this, not refused
 MAX_ANGULAR_SPEED = 2.0  # rad/s
 LATENCY_SAMPLES = 100_000
+MAX_MEMORY_MB = 8000.0  # the robot's resident memory past which it opens no new world
 
 
 @dataclass
@@ -117,9 +118,17 @@ class RobotService(ServiceNode):
     service's `@robot/<user>/<session>/open|reset|close|stats` and anyone's
     `<user>/<session>/scene`. Publishes each session's `state` and `error`."""
 
-    def __init__(self, config: zenoh.Config, users: str = "*", physics_hz: float = PHYSICS_HZ):
+    def __init__(
+        self,
+        config: zenoh.Config,
+        users: str = "*",
+        physics_hz: float = PHYSICS_HZ,
+        max_memory_mb: float = MAX_MEMORY_MB,
+    ):
         """`users`: a Zenoh key-expression chunk choosing whose sessions this robot serves
-        (`*` all; `a$*` names starting with a), so several robot services can share users."""
+        (`*` all; `a$*` names starting with a), so several robot services can share users;
+        `max_memory_mb`: past this much resident memory, no new world is opened."""
+        self.max_memory_mb = max_memory_mb
         super().__init__("robot", config)
         self.timer = CycleTimer(1.0 / physics_hz)
         self.sessions: dict[tuple[str, str], RobotSession] = {}
@@ -257,7 +266,16 @@ class RobotService(ServiceNode):
     # --- work done off the callbacks -------------------------------------------------------
 
     def _open(self, query: zenoh.Query, user: str, session: str, request: dict) -> None:
-        """Build the world on the opener thread, then hand it to the physics thread."""
+        """Build the world on the opener thread, then hand it to the physics thread; none
+        past the memory quota (a world is 70-90 MB)."""
+        held = resident_mb()
+        if held > self.max_memory_mb:
+            log.warning("user=%s session=%s open refused: %.0f MB held", user, session, held)
+            error = ProtocolError(
+                "over_quota", f"the robot holds {held:.0f} MB, past its {self.max_memory_mb:.0f}"
+            )
+            self.answer(query, _raise(error))
+            return
         try:
             world = open_world(
                 request["seed"], request["difficulty"], request["min_goals"], cache=self.scene_cache
@@ -469,9 +487,14 @@ def _raise(error: Exception):
     return handler
 
 
-def serve(config: zenoh.Config, stop: threading.Event | None = None, users: str = "*") -> None:
+def serve(
+    config: zenoh.Config,
+    stop: threading.Event | None = None,
+    users: str = "*",
+    max_memory_mb: str | float = MAX_MEMORY_MB,
+) -> None:
     stop = stop or threading.Event()
     sys.setswitchinterval(0.0002)  # a physics loop must not delay command callbacks by 5 ms
-    with RobotService(config, users) as robot:
+    with RobotService(config, users, max_memory_mb=float(max_memory_mb)) as robot:
         log.info("service=robot instance=%s up", robot.instance)
         robot.run(stop)

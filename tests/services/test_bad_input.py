@@ -355,3 +355,21 @@ def test_a_flood_of_inputs_past_the_rate_quota_is_refused_and_the_session_goes_o
         errors.close()
         client.end()
         client.close()
+
+
+def test_a_robot_past_its_memory_quota_opens_no_world_and_the_start_says_so(tmp_path):
+    import zenoh
+
+    from services.bus import zenoh_config
+    from services.supervisor import Supervisor
+
+    supervisor = Supervisor.on_free_ports(
+        extra={"robot": ["--max-memory-mb", "1"], "goal-learner": ["--db", str(tmp_path / "a.db")]},
+        log_path=tmp_path / "services.log",
+    )
+    with supervisor:
+        supervisor.wait_ready()
+        with zenoh.open(zenoh_config(connect=supervisor.client_endpoints())) as zs:
+            with pytest.raises(ProtocolError) as info:
+                SessionClient.start(zs, "xena", SessionOptions(clock="sim"))
+            assert info.value.code == "over_quota" and "MB" in info.value.message
