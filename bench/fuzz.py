@@ -59,7 +59,7 @@ from services.supervisor import Supervisor
 
 QUERY_TIMEOUT_S = 5.0  # a service answers every query it takes, refusals too
 CLEAN, CLEAN_SESSION = "clean", "c1"
-TICKS = 150  # the clean session's round trips in each of before, during and after
+TICKS = 500  # the clean session's round trips before and after (a p99 of 150 read one hiccup)
 MEGABYTE = "x" * 1_000_000
 NAMES = ("../x", "a/b", "*", "**", "@x", "\u202ealice", "a b", "", "é", "x" * 100)
 CLASSES = (
