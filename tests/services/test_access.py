@@ -140,9 +140,12 @@ def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
     time.sleep(0.3)
     service.put(keys.session_key("alice", "s1", "state"), b"{}")
     service.put(keys.session_key("alice", "s1", "belief"), b"{}")
-    time.sleep(0.5)
+    deadline = time.monotonic() + 10
+    while not seen["alice"] and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.3)  # bob's, were they let through, as long again
     assert seen == {"alice": [1], "bob": []}
-    assert secured["inputs"] == [
+    assert sorted(secured["inputs"]) == [  # two senders: in either order
         keys.session_key("alice", "s1", "input"),
         keys.session_key("bob", "s1", "input"),
     ]
@@ -151,7 +154,14 @@ def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
         alice.liveliness().declare_token(keys.lease_key("alice", "s1")),
         bob.liveliness().declare_token(keys.lease_key("alice", "s2")),
     ]
-    time.sleep(0.3)
+    deadline = time.monotonic() + 10  # a token reaches the router when it does
+    while time.monotonic() < deadline:
+        replies = service.liveliness().get(keys.EVERY_LEASE, timeout=1.0)
+        leases = [str(r.ok.key_expr) for r in replies if r.ok is not None]
+        if leases:
+            break
+        time.sleep(0.1)
+    time.sleep(0.3)  # bob's, were it let through, as long again
     leases = [str(r.ok.key_expr) for r in service.liveliness().get(keys.EVERY_LEASE, timeout=1.0)]
     assert leases == [keys.lease_key("alice", "s1")]
     alive = [str(r.ok.key_expr) for r in bob.liveliness().get(keys.every_alive(), timeout=1.0)]
