@@ -22,7 +22,9 @@ service answers must get an answer, an error one counted in `reply_err`; none in
 QUERY_TIMEOUT_S is a hang.
 
 Figures: `messages` (by class in `by_class`), `crashes` (service processes that exited),
-`hangs`, `store_changes` (rows of the store that are not the clean user's own session's),
+`hangs`, `store_changes` (rows added, removed or changed in the store, but the clean user's
+own: its session's, and the model versions its demos make), `unknown_error_codes` (codes
+of error replies that docs/protocol.md does not list),
 `rss_growth_mb` (the services' resident memory after the storm minus before), `refused` (the
 services' refusal counters, summed), `reply_err`, and the clean session's round trip
 `before.p99_ms`, `during.p99_ms`, `after.p99_ms` with `during_ratio` and `after_ratio`.
@@ -54,6 +56,7 @@ from protocols.messages import STATE, SessionOptions
 from protocols.schema import ERROR_CODES, loads
 from protocols.teleop import UserInput
 from services.bus import zenoh_config
+from services.node import resident_mb
 from services.registry import SERVICE_NAMES
 from services.supervisor import Supervisor
 
@@ -97,7 +100,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--burst-rate", type=integer(1), default=2000, help="the burst's messages a second"
     )
     parser.add_argument("--burst-s", type=number(0.0), default=10.0, help="the burst's length (s)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="the messages' draws (0)")
     parser.add_argument("--keep", metavar="DIR", help="keep the store and services.log here")
 
 
@@ -145,7 +148,9 @@ def _targets(rng: np.random.Generator, kind: str) -> tuple[str, bool]:
     session = "nosuch" if kind == "unknown_sessions" else f"s{int(rng.integers(3))}"
     if kind == "names":
         user = ["x..", "%2e%2e", "\u202eu", "é", "a-b.c"][int(rng.integers(5))]
-    pick = int(rng.integers(14))
+    pick = int(rng.integers(15))
+    if pick == 14:  # a liveliness token (the assist service watches leases)
+        return keys.lease_key(user, session), False
     if pick == 0:
         return keys.START_ALL.replace("*", user), True
     if pick <= 4:
@@ -170,19 +175,27 @@ class _Fuzzer:
 
     def __init__(self, zsession: zenoh.Session, seed: int):
         self.zenoh = zsession
-        self.rng = np.random.default_rng(seed)
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)  # the burst's and the frames' (one thread)
         self.sent: Counter = Counter()
         self.reply_err = 0
         self.reply_ok = 0
+        self.unknown_codes: list[str] = []  # error replies whose code the protocol lacks
         self.hangs: list[str] = []
         self.rejected_locally = 0  # keys Zenoh itself refuses (not a valid key expression)
         self._lock = threading.Lock()
 
-    def one(self, kind: str) -> None:
-        key, is_query = _targets(self.rng, kind)
-        body = _payload(kind, self.rng)
-        self.sent[kind] += 1
+    def one(self, job: tuple[int, str]) -> None:
+        number, kind = job
+        rng = np.random.default_rng([self.seed, number])  # its own: the workers share no state
+        key, is_query = _targets(rng, kind)
+        body = _payload(kind, rng)
+        with self._lock:
+            self.sent[kind] += 1
         try:
+            if "/@lease/" in key:
+                self.zenoh.liveliness().declare_token(key).undeclare()
+                return
             if not is_query:
                 self.zenoh.put(key, body)
                 return
@@ -194,7 +207,9 @@ class _Fuzzer:
                         self.reply_ok += 1
                     else:
                         self.reply_err += 1
-                        _check_error(reply.err.payload.to_bytes())
+                        code = _error_code(reply.err.payload.to_bytes())
+                        if code is not None and code not in ERROR_CODES:
+                            self.unknown_codes.append(code)
             if not answered:  # every key queried here has a service that answers it
                 with self._lock:
                     self.hangs.append(key)
@@ -203,9 +218,9 @@ class _Fuzzer:
                 self.rejected_locally += 1
 
     def storm(self, count: int, workers: int = 8) -> None:
-        kinds = list(itertools.islice(itertools.cycle(CLASSES), count))
+        kinds = itertools.islice(itertools.cycle(CLASSES), count)
         with ThreadPoolExecutor(workers) as pool:
-            list(pool.map(self.one, kinds))
+            list(pool.map(self.one, enumerate(kinds)))
 
     def burst(self, rate: int, seconds: float) -> int:
         """`rate` inputs a second on one user's input key, hostile and valid-looking alike."""
@@ -221,11 +236,13 @@ class _Fuzzer:
         return sent
 
 
-def _check_error(payload: bytes) -> None:
-    with contextlib.suppress(Exception):
+def _error_code(payload: bytes) -> str | None:
+    """A service's error reply's code (None: not a service's: Zenoh's own, or no JSON)."""
+    try:
         body = loads(payload)
-        if isinstance(body, dict) and body.get("code") not in ERROR_CODES:
-            raise AssertionError(f"an error reply with an unknown code: {body.get('code')!r}")
+    except Exception:
+        return None
+    return str(body.get("code")) if isinstance(body, dict) else None
 
 
 class _Clean:
@@ -353,6 +370,7 @@ def _attack(endpoints, messages: int, rate: int, burst_s: float, seed: int, resu
             "reply_err": fuzzer.reply_err,
             "reply_ok": fuzzer.reply_ok,
             "hangs": fuzzer.hangs,
+            "unknown_codes": fuzzer.unknown_codes,
             "rejected_locally": fuzzer.rejected_locally,
             "cpu_s": _cpu_s(os.getpid()),
         }
@@ -397,16 +415,6 @@ def _stop_pages(proc) -> None:
             proc.kill()
 
 
-def _rss_mb(pids: list[int]) -> float:
-    total = 0.0
-    for pid in pids:
-        with contextlib.suppress(OSError):
-            for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-                if line.startswith("VmRSS:"):
-                    total += int(line.split()[1]) / 1024
-    return total
-
-
 def _cpu_s(pid: int) -> float:
     """A process's CPU time so far (user + system), s."""
     with contextlib.suppress(OSError):
@@ -415,17 +423,23 @@ def _cpu_s(pid: int) -> float:
     return 0.0
 
 
-def _store_rows(path: Path) -> dict[str, int]:
-    """Rows per table that are not the clean user's (each table with a user column)."""
+def _store_rows(path: Path) -> set[tuple]:
+    """Every row of the store, by table, but the clean user's (its session's demos, the
+    model versions and feedback they make): what no hostile message may change. The clean
+    user's other sessions (the fuzzer's `other_users` name them) are in."""
     db = sqlite3.connect(f"file:{path}?mode=ro", uri=True)
     try:
-        out = {}
+        out: set[tuple] = set()
         tables = [r[0] for r in db.execute("SELECT name FROM sqlite_master WHERE type='table'")]
         for table in tables:
             columns = [r[1] for r in db.execute(f"PRAGMA table_info({table})")]
-            if "user" in columns:
-                query = f"SELECT COUNT(*) FROM {table} WHERE user != ?"  # a table of the store
-                out[table] = db.execute(query, [CLEAN]).fetchone()[0]
+            if "user" not in columns:
+                continue
+            where, args = ("user != ?", [CLEAN])
+            if "session" in columns:
+                where, args = ("(user != ? OR session != ?)", [CLEAN, CLEAN_SESSION])
+            query = f"SELECT * FROM {table} WHERE {where}"  # a table of the store's own
+            out |= {(table, *map(str, row)) for row in db.execute(query, args)}
         return out
     finally:
         db.close()
@@ -449,7 +463,7 @@ def main(options: argparse.Namespace) -> dict:
         clean = _Clean(clean_z)
         before = clean.round_trips(TICKS)
         rows_before = _store_rows(store)
-        rss_before = {name: _rss_mb([pid]) for name, pid in pids.items()}
+        rss_before = {name: resident_mb(pid) for name, pid in pids.items()}
         during: list[float] = []
         # the fuzzer in a process of its own: in this one it would take the clean session's
         # interpreter lock, and the clean session's times would be the fuzzer's
@@ -485,7 +499,7 @@ def main(options: argparse.Namespace) -> dict:
         )
         crashes += ui.poll() is not None  # the pages' server too
         pages_alive = _pages_answer(url)
-        rss_after = {name: _rss_mb([proc.pid]) for name, proc in supervisor.procs.items()}
+        rss_after = {name: resident_mb(proc.pid) for name, proc in supervisor.procs.items()}
         refused = 0
         for name in SERVICE_NAMES:
             with contextlib.suppress(Exception):
@@ -501,10 +515,7 @@ def main(options: argparse.Namespace) -> dict:
             "by_class": fuzzer["sent"],
             "crashes": crashes,
             "hangs": len(fuzzer["hangs"]),
-            "store_changes": sum(
-                abs(rows_after.get(t, 0) - rows_before.get(t, 0))
-                for t in rows_after.keys() | rows_before.keys()
-            ),
+            "store_changes": len(rows_before ^ rows_after),  # rows added, gone or changed
             "rss_growth_mb": sum(rss_after.values()) - sum(rss_before.values()),
             "rss_growth_mb_by_service": {
                 name: rss_after[name] - rss_before[name] for name in rss_after
@@ -512,6 +523,7 @@ def main(options: argparse.Namespace) -> dict:
             "refused": refused,
             "reply_err": fuzzer["reply_err"],
             "reply_ok": fuzzer["reply_ok"],
+            "unknown_error_codes": sorted(set(fuzzer["unknown_codes"])),
             "rejected_by_zenoh": fuzzer["rejected_locally"],
             "before": {"p99_ms": p99["before"], "n": len(before)},
             "during": {"p99_ms": p99["during"], "n": len(during)},

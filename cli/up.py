@@ -102,7 +102,6 @@ def run(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 1
-    extra = _service_flags(args)
     supervisor = Supervisor(
         endpoints=endpoints,
         flags=flags_from_args(args),
@@ -110,25 +109,37 @@ def run(args: argparse.Namespace) -> int:
         connect=list(args.connect),
         restart=not args.no_restart,
         verbose=args.verbose,
-        extra=extra,
+        extra=_service_flags(args),
     )
+    connect = " ".join(f"-e {e}" for e in supervisor.client_endpoints())
+    return _run(
+        args,
+        supervisor,
+        lambda name: supervisor.endpoints.get(name) if supervisor.mode != "client" else "client",
+        f"ready: connect clients with {connect}  (Ctrl-C stops all)",
+        [],
+    )
+
+
+def _run(args, supervisor, where, ready: str, ui_flags: list[str], router=None) -> int:
+    """The services until Ctrl-C (0), or until one is given up or the `router` exits (1):
+    each service's line (`where(name)`), then `ready`, then the pages with --ui."""
     ui = None
     try:  # Ctrl-C from here on stops what has started (a repeat is ignored while it does)
         supervisor.start()
         supervisor.wait_ready(timeout=args.timeout)
         for name, proc in supervisor.procs.items():
-            where = supervisor.endpoints.get(name) if supervisor.mode != "client" else "client"
-            print(f"{name:<12} pid {proc.pid:<8} {where}", flush=True)
-        connect = " ".join(f"-e {e}" for e in supervisor.client_endpoints())
-        print(f"ready: connect clients with {connect}  (Ctrl-C stops all)", flush=True)
+            print(f"{name:<12} pid {proc.pid:<8} {where(name)}", flush=True)
+        print(ready, flush=True)
         if args.ui:
-            ui = _start_ui(supervisor.client_endpoints(), args.ui_port, args.db)
-        while supervisor.failed is None:
+            ui = _start_ui(supervisor.client_endpoints(), args.ui_port, args.db, ui_flags)
+        while supervisor.failed is None and (router is None or router.poll() is None):
             if ui is not None and ui.poll() is not None:
                 print(f"assist up: assist ui stopped (exit {ui.returncode})", file=sys.stderr)
                 ui = None
             time.sleep(0.5)
-        print(f"assist up: {supervisor.failed}", file=sys.stderr)
+        why = supervisor.failed or f"the router exited ({router.returncode})"
+        print(f"assist up: {why}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("assist up: stopping", file=sys.stderr, flush=True)
@@ -143,7 +154,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _secure(args: argparse.Namespace) -> int:
-    """The secure profile: a secure router as a child, the services its clients."""
+    """The secure profile: a secure router as a child, the services its clients (logged in
+    as the services), the pages' server, with --ui, as itself."""
     import subprocess
 
     from services.access import PAGES_USER, services_password, users_path
@@ -162,7 +174,6 @@ def _secure(args: argparse.Namespace) -> int:
     services_password(path, PAGES_USER)  # and the pages' server's
     command = [sys.executable, "-m", "cli", "router", "--secure", "--users-file", str(path)]
     router = subprocess.Popen([*command, "-l", endpoint], stdout=subprocess.PIPE, text=True)
-    supervisor = ui = None
     try:
         line = router.stdout.readline() if router.stdout else ""
         if not line:
@@ -179,34 +190,16 @@ def _secure(args: argparse.Namespace) -> int:
             extra=_service_flags(args),
             auth=str(path),
         )
-        supervisor.start()
-        supervisor.wait_ready(timeout=args.timeout)
-        for name, proc in supervisor.procs.items():
-            print(f"{name:<12} pid {proc.pid:<8} client of {endpoint}", flush=True)
-        print(
+        ready = (
             f"ready (secure): clients log in with -m client -e {endpoint} --auth FILE  "
-            "(Ctrl-C stops all)",
-            flush=True,
+            "(Ctrl-C stops all)"
         )
-        if args.ui:  # its pages log in by the users file, the server as itself
-            ui = _start_ui([endpoint], args.ui_port, args.db, ["-m", "client", "--auth", str(path)])
-        while supervisor.failed is None and router.poll() is None:
-            time.sleep(0.5)
-        why = supervisor.failed or f"the router exited ({router.returncode})"
-        print(f"assist up: {why}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("assist up: stopping", file=sys.stderr, flush=True)
-    except (TimeoutError, RuntimeError) as exc:
-        print(f"assist up: {exc}", file=sys.stderr)
-        return 1
+        pages = ["-m", "client", "--auth", str(path)]  # they log in by the users file
+        return _run(args, supervisor, lambda _: f"client of {endpoint}", ready, pages, router)
+    except KeyboardInterrupt:  # before the services started
+        return 0
     finally:
-        if ui is not None:
-            _stop_ui(ui)
-        if supervisor is not None:
-            supervisor.stop()
         _stop_ui(router)
-    return 0
 
 
 def _start_ui(endpoints: list[str], port: int, store: str | None, more: list[str] = ()):

@@ -138,10 +138,11 @@ def check_login(path: Path, name: str, password: str) -> bool:
     import hmac
 
     users = read_users(path)
+    given = password.encode("utf-8", "replace")  # any text: compared as bytes
     if name in RESERVED or name not in users:
-        hmac.compare_digest(password, password)  # the same work either way
+        hmac.compare_digest(given, given)  # the same work either way
         return False
-    return hmac.compare_digest(users[name].encode(), password.encode())
+    return hmac.compare_digest(users[name].encode(), given)
 
 
 def access_control(users: list[str], services: list[str]) -> dict:

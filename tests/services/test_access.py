@@ -106,7 +106,6 @@ def secured(tmp_path):
             service.declare_queryable(keys.START_ALL, lambda q: q.reply(q.key_expr, b"{}")),
             service.liveliness().declare_token(keys.alive_key("assist", "i1")),
         ]
-        time.sleep(0.5)
         yield {"endpoint": endpoint, "passwords": passwords, "inputs": inputs, **sessions}
         del held
         for session in sessions.values():
@@ -118,15 +117,36 @@ def _replies(session: zenoh.Session, key: str) -> list[bytes]:
     return [r.ok.payload.to_bytes() for r in session.get(key, timeout=1.5) if r.ok is not None]
 
 
+def _until(check, timeout: float = 10.0) -> bool:
+    """Whether `check()` came true within `timeout` (a declaration reaches the router when
+    it does: a test waits for what it needs, never a fixed time)."""
+    deadline = time.monotonic() + timeout
+    while not check():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.05)
+    return True
+
+
+GRACE_S = 0.3  # after what alice got, as long again for bob's copy, were it let through
+
+
 def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
     alice, bob, service = secured["alice"], secured["bob"], secured[SERVICES_USER]
-    alice.put(keys.session_key("alice", "s1", "input"), b"{}")
-    bob.put(keys.session_key("alice", "s1", "input"), b"{}")  # forged: dropped at the router
-    bob.put(keys.session_key("alice", "s1", "command"), b"{}")  # not even his own to send
-    bob.put(keys.session_key("bob", "s1", "input"), b"{}")
-    assert _replies(alice, keys.start_key("alice")) == [b"{}"]
+    assert _until(lambda: _replies(alice, keys.start_key("alice")) == [b"{}"])
     assert _replies(bob, keys.start_key("alice")) == []
     assert _replies(bob, keys.start_key("bob")) == [b"{}"]
+    own = [keys.session_key(u, "s1", "input") for u in ("alice", "bob")]
+
+    def send() -> bool:
+        alice.put(own[0], b"{}")
+        bob.put(keys.session_key("alice", "s1", "input"), b"{}")  # forged: dropped at the router
+        bob.put(keys.session_key("alice", "s1", "command"), b"{}")  # not even his own to send
+        bob.put(own[1], b"{}")
+        return set(own) <= set(secured["inputs"])
+
+    assert _until(send)
+    assert set(secured["inputs"]) == set(own)  # only the two users' own inputs came through
     seen: dict[str, list[str]] = {"alice": [], "bob": []}
     subscribers = [
         alice.declare_subscriber(
@@ -137,35 +157,34 @@ def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
         ),
         bob.declare_subscriber(f"{keys.PREFIX}/**", lambda s: seen["bob"].append(str(s.key_expr))),
     ]
-    time.sleep(0.3)
-    service.put(keys.session_key("alice", "s1", "state"), b"{}")
-    service.put(keys.session_key("alice", "s1", "belief"), b"{}")
-    deadline = time.monotonic() + 10
-    while not seen["alice"] and time.monotonic() < deadline:
-        time.sleep(0.05)
-    time.sleep(0.3)  # bob's, were they let through, as long again
-    assert seen == {"alice": [1], "bob": []}
-    assert sorted(secured["inputs"]) == [  # two senders: in either order
-        keys.session_key("alice", "s1", "input"),
-        keys.session_key("bob", "s1", "input"),
-    ]
+
+    def publish() -> bool:
+        service.put(keys.session_key("alice", "s1", "state"), b"{}")
+        service.put(keys.session_key("alice", "s1", "belief"), b"{}")
+        return bool(seen["alice"])
+
+    assert _until(publish)
+    time.sleep(GRACE_S)
+    assert seen["alice"] and seen["bob"] == []
     # liveliness: bob may not hold alice's lease, and sees the services' tokens, not hers
     tokens = [
         alice.liveliness().declare_token(keys.lease_key("alice", "s1")),
         bob.liveliness().declare_token(keys.lease_key("alice", "s2")),
     ]
-    deadline = time.monotonic() + 10  # a token reaches the router when it does
-    while time.monotonic() < deadline:
+
+    def leases() -> list[str]:
         replies = service.liveliness().get(keys.EVERY_LEASE, timeout=1.0)
-        leases = [str(r.ok.key_expr) for r in replies if r.ok is not None]
-        if leases:
-            break
-        time.sleep(0.1)
-    time.sleep(0.3)  # bob's, were it let through, as long again
-    leases = [str(r.ok.key_expr) for r in service.liveliness().get(keys.EVERY_LEASE, timeout=1.0)]
-    assert leases == [keys.lease_key("alice", "s1")]
-    alive = [str(r.ok.key_expr) for r in bob.liveliness().get(keys.every_alive(), timeout=1.0)]
-    assert alive == [keys.alive_key("assist", "i1")]
+        return [str(r.ok.key_expr) for r in replies if r.ok is not None]
+
+    assert _until(lambda: bool(leases()))
+    time.sleep(GRACE_S)
+    assert leases() == [keys.lease_key("alice", "s1")]
+
+    def alive() -> list[str]:
+        replies = bob.liveliness().get(keys.every_alive(), timeout=1.0)
+        return [str(r.ok.key_expr) for r in replies if r.ok is not None]
+
+    assert _until(lambda: alive() == [keys.alive_key("assist", "i1")])
     his_view = [str(r.ok.key_expr) for r in bob.liveliness().get(keys.EVERY_LEASE, timeout=1.0)]
     assert keys.lease_key("alice", "s1") not in his_view  # (his own token is his session's)
     del subscribers, tokens
@@ -316,8 +335,7 @@ def test_tls_between_a_secure_router_and_clients_with_the_certificates_assist_ce
                 answers = service_side.declare_queryable(
                     keys.start_key("alice"), lambda q: q.reply(q.key_expr, b"{}")
                 )
-                time.sleep(0.3)
-                assert _replies(alice, keys.start_key("alice")) == [b"{}"]
+                assert _until(lambda: _replies(alice, keys.start_key("alice")) == [b"{}"])
                 del answers
             with pytest.raises(zenoh.ZError):
                 client(False)  # the lab's CA unknown to it: the router is not trusted
@@ -351,3 +369,15 @@ def test_a_rotated_password_counts_from_the_routers_next_start(tmp_path):
             _client(endpoint, "alice", new).close()
         finally:
             router.close()
+
+
+def test_a_page_login_is_checked_by_the_users_file_whatever_is_typed(tmp_path):
+    from services.access import PAGES_USER, check_login
+
+    users = tmp_path / "users"
+    password = add_user(users, "alice")
+    pages = services_password(users, PAGES_USER)
+    assert check_login(users, "alice", password)
+    for name, typed in (("alice", "wrong"), ("alice", "é\u202e" * 3), ("alice", ""), ("eve", "é")):
+        assert not check_login(users, name, typed)
+    assert not check_login(users, PAGES_USER, pages)  # the system's own never log in on a page

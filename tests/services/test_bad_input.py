@@ -342,8 +342,7 @@ def test_a_flood_of_inputs_past_the_rate_quota_is_refused_and_the_session_goes_o
         body = dumps({"schema": "assist.input/1", "linear": [0, 0, 0]})
         for _ in range(INPUT_BURST * 3):  # at once: far past the burst
             zsession.put(client.keys["input"], body)
-        codes = codes_from(errors, "assist", INPUT_BURST + 1)
-        assert "over_quota" in codes
+        assert errors.wait(lambda p: ERROR.parse(p)["code"] == "over_quota")
         stats = query(zsession, keys.stats_key("assist"), b"", STATS)
         assert stats["counters"].get("refused.over_quota", 0) > 0
         time.sleep(0.6)  # the bucket fills again: the session goes on

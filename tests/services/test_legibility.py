@@ -458,3 +458,55 @@ def test_a_guessing_session_stopped_early_keeps_its_answers_and_ends(zsession):
     with Store(os.environ["ASSIST_DB"]) as store:
         assert len(store.guesses("sid")) == 1
     GuessingClient(zsession, "sid", "g1").start(seed=0, queries=1, play=False)  # free again
+
+
+def test_a_client_from_the_docs_alone_probes_and_stops_and_each_bad_message_is_refused(zsession):
+    """The probe and the stop as docs/protocol.md gives them, in raw JSON: their bounds and
+    another user's key refused with the documented codes, and nothing stored."""
+    import json
+    import os
+
+    def ask(key: str, body: str, schema=GUESSING_STARTED):
+        return query(zsession, key, body.encode(), schema, timeout=60)
+
+    base = keys.session_key("olive", "p1", "guessing")
+    start = '{"schema": "assist.guessing.start/1", "seed": 3, "play": false, "probe": %s}'
+    for probe, code in (
+        ('{"motion": "legible", "goal": 99}', "out_of_range"),
+        ('{"motion": "legible", "goal": -1}', "out_of_range"),
+        ('{"motion": "sideways", "goal": 0}', "out_of_range"),
+        ('{"motion": "legible"}', "wrong_schema"),
+        ('{"motion": "legible", "goal": 0, "x": 1}', "wrong_schema"),
+        ('"legible"', "wrong_schema"),
+        ('{"motion": "legible", "goal": NaN}', "not_finite"),
+    ):
+        with pytest.raises(ProtocolError) as info:
+            ask(base, start % probe)
+        assert info.value.code in (code, "malformed_json"), probe
+    started = ask(base, start % '{"motion": "predictable", "goal": 0}')
+    end = started["snippet"]["stop_s"]
+    guess = keys.session_key("olive", "p1", "guess")
+    with pytest.raises(ProtocolError) as info:  # another user's key: not theirs
+        query(
+            zsession,
+            keys.session_key("mallory", "p1", "guess"),
+            json.dumps(
+                {"schema": "assist.guess/1", "query": 0, "goal": 0, "pressed_at": 0.1}
+            ).encode(),
+            GUESS_REPLY,
+        )
+    assert info.value.code == "unknown_session"
+    for stop_body, code in (
+        ("{", "malformed_json"),
+        ('{"schema": "assist.guessing.stop/1", "x": 1}', "wrong_schema"),
+    ):
+        with pytest.raises(ProtocolError) as info:
+            query(
+                zsession, keys.session_key("olive", "p1", "stop"), stop_body.encode(), GUESS_REPLY
+            )
+        assert info.value.code == code
+    answer = {"schema": "assist.guess/1", "query": 0, "goal": 0, "pressed_at": end}
+    reply = query(zsession, guess, json.dumps(answer).encode(), GUESS_REPLY)
+    assert reply["done"] and reply.get("model_version") is None  # made for the prior
+    with Store(os.environ["ASSIST_DB"]) as store:
+        assert "olive" not in store.users()  # a probe stores nothing

@@ -1,7 +1,7 @@
 // The experimenter's page: set up a participant's session, watch the services, read a
 // participant's stored models, feedback and scores (through `assist ui`, docs/ui.md).
 import { drawCurves, drawTrend } from "/static/charts.js";
-import { Link } from "/static/link.js";
+import { Link, refusedLogin } from "/static/link.js";
 
 const $ = (id) => document.getElementById(id);
 const page = { status: null, history: null, scores: null, assigned: null, errors: [],
@@ -38,13 +38,7 @@ function connect(password) {
     setInterval(refresh, 3000);
   });
   link.on("error", (body) => {
-    if (!welcomed && body && body.code === "unknown_user") {
-      $("login").classList.remove("hidden");
-      $("connection").textContent = password ? "wrong password" : "log in";
-      link.end();
-    } else {
-      showError(body);
-    }
+    if (welcomed || !refusedLogin(link, body, password)) showError(body);
   });
   link.on("closed", () => ($("connection").textContent = "disconnected"));
 }

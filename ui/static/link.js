@@ -74,6 +74,17 @@ export class Link {
   }
 }
 
+// under the secure profile (docs/security.md): a hello refused for its login shows the page's
+// login form (#login) and ends the link, to be opened again with the password typed; true if
+// that was the refusal
+export function refusedLogin(link, body, password) {
+  if (!body || body.code !== "unknown_user") return false;
+  document.getElementById("login").classList.remove("hidden");
+  document.getElementById("connection").textContent = password ? "wrong password" : "log in";
+  link.end();
+  return true;
+}
+
 // an event's time (performance.now()'s clock, ms) in ns since the Unix epoch, as digits (past
 // 2^53: no JavaScript number holds it)
 export function epochNs(ms = performance.now()) {

@@ -1,7 +1,7 @@
 // The participant's page: drive the arm, guess where it reaches, read the feedback.
 // Every message is the wire's own (docs/protocol.md), sent through `assist ui` (docs/ui.md).
 import { drawStrip, drawTrend } from "/static/charts.js";
-import { epochNs, Link } from "/static/link.js";
+import { epochNs, Link, refusedLogin } from "/static/link.js";
 import { cssColor, objectLabel, View3D } from "/static/view3d.js";
 
 const LINEAR_SPEED = 0.1; // m/s on an axis, as `assist drive`
@@ -471,13 +471,7 @@ function connect(password) {
   });
   link.on("belief", showBelief);
   link.on("error", (body) => {
-    if (!welcomed && body && body.code === "unknown_user") {
-      $("login").classList.remove("hidden");
-      $("connection").textContent = password ? "wrong password" : "log in";
-      link.end();
-    } else {
-      showError(body);
-    }
+    if (welcomed || !refusedLogin(link, body, password)) showError(body);
   });
   link.on("feedback", showFeedback);
   link.on("demo", (demo) => {
