@@ -25,7 +25,8 @@ Figures: `messages` (by class in `by_class`), `crashes` (service processes that 
 `hangs`, `store_changes` (rows added, removed or changed in the store, but the clean user's
 own: its session's, and the model versions its demos make), `unknown_error_codes` (codes
 of error replies that docs/protocol.md does not list),
-`rss_growth_mb` (the services' resident memory after the storm minus before), `refused` (the
+`rss_growth_mb` (the services' resident memory after the storm minus before, the clean
+session live at both: its episode's recording grows ~0.3 KB a tick meanwhile), `refused` (the
 services' refusal counters, summed), `reply_err`, and the clean session's round trip
 `before.p99_ms`, `during.p99_ms`, `after.p99_ms` with `during_ratio` and `after_ratio`.
 """
@@ -34,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import itertools
 import multiprocessing
 import os
@@ -123,7 +125,7 @@ def _payload(kind: str, rng: np.random.Generator) -> bytes:
             value,
         )
     if kind == "huge_strings":
-        return _json({"schema": schema, "session": MEGABYTE, "arbitration": MEGABYTE})
+        return _huge(schema)
     if kind == "deep_nesting":
         return b"[" * 20_000 + b"]" * 20_000
     if kind == "empty":
@@ -132,6 +134,13 @@ def _payload(kind: str, rng: np.random.Generator) -> bytes:
         return rng.bytes(int(rng.integers(1, 256)))
     name = NAMES[int(rng.integers(len(NAMES)))]
     return _json({"schema": schema, "session": name, "user": name, "goal": 0, "query": 0})
+
+
+@functools.cache
+def _huge(schema: str) -> bytes:
+    """A body of two 1 MB strings: encoded once a schema (encoding 2 MB took 8 ms, and the
+    fuzzer's CPU is the host's, which the clean session shares)."""
+    return _json({"schema": schema, "session": MEGABYTE, "arbitration": MEGABYTE})
 
 
 def _json(body: dict) -> bytes:
@@ -491,6 +500,9 @@ def main(options: argparse.Namespace) -> dict:
         cpu["fuzzer"] = fuzzer["cpu_s"]
         time.sleep(2.0)  # the services' queues drain
         after = clean.round_trips(TICKS)
+        # with the clean session as it was before: ending it frees its world (the robot's
+        # -60 MB) and hands its long demo to the goal-learner (+120 MB), neither the storm's
+        rss_after = {name: resident_mb(proc.pid) for name, proc in supervisor.procs.items()}
         clean.client.end()
         clean.client.close()
         crashes = supervisor.restarts + sum(
@@ -499,7 +511,6 @@ def main(options: argparse.Namespace) -> dict:
         )
         crashes += ui.poll() is not None  # the pages' server too
         pages_alive = _pages_answer(url)
-        rss_after = {name: resident_mb(proc.pid) for name, proc in supervisor.procs.items()}
         refused = 0
         for name in SERVICE_NAMES:
             with contextlib.suppress(Exception):

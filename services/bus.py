@@ -27,6 +27,13 @@ QUERY_TIMEOUT_S = 30.0
 # service, and so its state stream, 1.2-2 s behind its session's resumption.
 CONNECT_RETRY = "{period_init_ms: 100, period_max_ms: 250, period_increase_factor: 1.5}"
 
+# Every session's own settings where no config file is given. Multicast scouting would join
+# other people's sessions on a shared network. Shared memory: Zenoh would map a local
+# sender's 16 MiB pool into the receiver once a message passes 3 KiB (measured: +22 MiB
+# resident in each service after one burst, bench fuzz's whole rss_growth_mb), and the
+# sender keeps writing to a buffer the service is reading; messages here are small.
+OWN_SETTINGS = {"scouting/multicast/enabled": "false", "transport/shared_memory/enabled": "false"}
+
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_ENDPOINTS = {spec.name: spec.endpoint() for spec in SERVICES}
 DEFAULT_CONNECT = tuple(DEFAULT_ENDPOINTS.values())
@@ -106,7 +113,8 @@ def zenoh_config(
         config = zenoh.Config.from_file(str(path))
     else:
         config = zenoh.Config()
-        config.insert_json5("scouting/multicast/enabled", "false")
+        for key, value in OWN_SETTINGS.items():
+            config.insert_json5(key, value)
     if config.get_json("connect/retry") == "null":
         config.insert_json5("connect/retry", CONNECT_RETRY)
     mode = (args.mode if args is not None and args.mode else None) or mode

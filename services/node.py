@@ -202,16 +202,27 @@ class ServiceNode:
         """Reply to a query with `handler(key, payload)`, or with an error reply whose code
         says what was wrong (`internal` for a failure of the service's own)."""
         key = str(query.key_expr)
-        user, session = keys.sender_of(key)
-        if user is None:
-            user, session = keys.control_sender(key)
         with query:
             try:
                 if self.closing:
                     raise ProtocolError("unavailable", f"the {self.service} service is stopping")
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 query.reply(query.key_expr, handler(key, payload))
-            except ProtocolError as error:
+            except Exception as error:
+                self.refuse_query(query, error)
+
+    def refuse_query(self, query: zenoh.Query, error: Exception) -> None:
+        """Answer a query with the error reply for `error`: its code for a ProtocolError,
+        `internal` (logged with the traceback being handled) for a failure of the service's
+        own. Called from an except block, with the exception itself: a handler that raised a
+        caught exception again would tie it, its traceback and the frames holding the
+        query's payload into a cycle (the robot kept 15 MB per 1,000 megabyte queries)."""
+        key = str(query.key_expr)
+        user, session = keys.sender_of(key)
+        if user is None:
+            user, session = keys.control_sender(key)
+        with query:
+            if isinstance(error, ProtocolError):
                 self.count(f"refused.{error.code}")
                 if self._should_log((f"{user}/{session}", error.code)):
                     # a new user's first query for what is stored of them is no fault
@@ -226,12 +237,18 @@ class ServiceNode:
                         shown(error.message, 500),
                     )
                 reply_error(query, error, self.service)
-            except Exception:
-                self.count("refused.internal")
-                if self._should_log((f"{user}/{session}", "traceback")):
-                    log.exception("service=%s query %s failed", self.service, shown(key))
-                error = ProtocolError("internal", "the service failed on this query")
-                reply_error(query, error, self.service)
+                return
+            self.count("refused.internal")
+            if self._should_log((f"{user}/{session}", "traceback")):
+                log.error(
+                    "service=%s query %s failed",
+                    self.service,
+                    shown(key),
+                    exc_info=(type(error), error, error.__traceback__),
+                )
+            reply_error(
+                query, ProtocolError("internal", "the service failed on this query"), self.service
+            )
 
     def query_guard(self, handler: Callable[[str, bytes], bytes]) -> Callable[[zenoh.Query], None]:
         """A queryable callback answering at once, on Zenoh's thread (for quick answers)."""

@@ -207,11 +207,8 @@ class RobotService(ServiceNode):
             if verb == "stats":
                 self.answer(query, lambda key, payload: dumps(self.session_stats(robot)))
                 return
-        except ProtocolError as error:
-            self.answer(query, _raise(error))
-            return
-        except Exception:
-            self.answer(query, _raise(RuntimeError("the control query failed")))
+        except Exception as error:  # a ProtocolError is refused by its code; others `internal`
+            self.refuse_query(query, error)
             return
         work = lambda key, payload: self._reset_or_close(user, session, verb, request)  # noqa: E731
         self._queue(lambda: self.answer(query, work))
@@ -274,7 +271,7 @@ class RobotService(ServiceNode):
             error = ProtocolError(
                 "over_quota", f"the robot holds {held:.0f} MB, past its {self.max_memory_mb:.0f}"
             )
-            self.answer(query, _raise(error))
+            self.refuse_query(query, error)
             return
         try:
             world = open_world(
@@ -282,11 +279,10 @@ class RobotService(ServiceNode):
             )
         except (ValueError, RuntimeError) as exc:  # no such scene: the request fails, not us
             log.warning("user=%s session=%s open refused: %s", user, session, exc)
-            self.answer(query, _raise(ProtocolError("out_of_range", str(exc))))
+            self.refuse_query(query, ProtocolError("out_of_range", str(exc)))
             return
-        except Exception:
-            log.exception("user=%s session=%s open failed", user, session)
-            self.answer(query, _raise(RuntimeError("the world could not be built")))
+        except Exception as exc:  # logged with its traceback, answered `internal`
+            self.refuse_query(query, exc)
             return
         # BLOCK, not DROP: on the simulated clock a dropped state would stall the lockstep
         publisher = self.zenoh.declare_publisher(
@@ -312,7 +308,7 @@ class RobotService(ServiceNode):
                 error = ProtocolError(
                     "out_of_range", f"session {user}/{session} is open for another service"
                 )
-                self.answer(query, _raise(error))
+                self.refuse_query(query, error)
                 return
             if old is not None:
                 del self.sessions[(user, session)]
@@ -476,15 +472,6 @@ def check_min_goals(difficulty: str, min_goals: int) -> None:
         raise ProtocolError(
             "out_of_range", f"min_goals {min_goals}: a {difficulty} scene holds at most {most}"
         )
-
-
-def _raise(error: Exception):
-    """A query handler that fails with `error` (so `answer` replies as for any failure)."""
-
-    def handler(key: str, payload: bytes) -> bytes:
-        raise error
-
-    return handler
 
 
 def serve(
