@@ -28,7 +28,9 @@ of error replies that docs/protocol.md does not list),
 `rss_growth_mb` (the services' resident memory after the storm minus before, the clean
 session live at both: its episode's recording grows ~0.3 KB a tick meanwhile), `refused` (the
 services' refusal counters, summed), `reply_err`, and the clean session's round trip
-`before.p99_ms`, `during.p99_ms`, `after.p99_ms` with `during_ratio` and `after_ratio`.
+`before.p99_ms`, `during.p99_ms` (during the burst, as the issue has it), `after.p99_ms`
+with `during_ratio` and `after_ratio`, and `storm.p99_ms` with `storm_ratio` over the whole
+storm (the burst and everything after it), `burst_rate` the burst's measured rate.
 """
 
 from __future__ import annotations
@@ -192,6 +194,7 @@ class _Fuzzer:
         self.unknown_codes: list[str] = []  # error replies whose code the protocol lacks
         self.hangs: list[str] = []
         self.rejected_locally = 0  # keys Zenoh itself refuses (not a valid key expression)
+        self.burst_window = [0.0, 0.0]  # the burst's first and last moment (time.monotonic())
         self._lock = threading.Lock()
 
     def one(self, job: tuple[int, str]) -> None:
@@ -232,8 +235,10 @@ class _Fuzzer:
             list(pool.map(self.one, enumerate(kinds)))
 
     def burst(self, rate: int, seconds: float) -> int:
-        """`rate` inputs a second on one user's input key, hostile and valid-looking alike."""
+        """`rate` inputs a second on one user's input key, hostile and valid-looking alike;
+        its window (time.monotonic()) in `burst_window`."""
         key = keys.session_key("fuzz0", "s0", "input")
+        self.burst_window[0] = time.monotonic()
         sent, start = 0, time.perf_counter()
         while time.perf_counter() - start < seconds:
             due = int((time.perf_counter() - start) * rate)
@@ -241,6 +246,7 @@ class _Fuzzer:
                 self.zenoh.put(key, _payload(CLASSES[sent % len(CLASSES)], self.rng))
                 sent += 1
             time.sleep(0.001)
+        self.burst_window[1] = time.monotonic()
         self.sent["burst"] += sent
         return sent
 
@@ -274,13 +280,17 @@ class _Clean:
             self.states.append(state)
             self._new.notify_all()
 
-    def round_trips(self, ticks: int) -> list[float]:
+    def round_trips(self, ticks: int, stamps: list[float] | None = None) -> list[float]:
+        """`ticks` round trips, ms; each one's start (time.monotonic(), the host's one clock
+        across processes) appended to `stamps` if given."""
         out = []
         for _ in range(ticks):
             with self._new:
                 self._new.wait_for(lambda: self.states, 10.0)
                 tick = self.states[-1]["tick"]
             started = time.perf_counter()
+            if stamps is not None:
+                stamps.append(time.monotonic())
             self.client.send(UserInput(np.array([0.0, 0.0, 0.0]), np.zeros(3)), tick=tick)
             with self._new:
                 if not self._new.wait_for(lambda t=tick: self.states[-1]["tick"] > t, 10.0):
@@ -382,6 +392,7 @@ def _attack(endpoints, messages: int, rate: int, burst_s: float, seed: int, resu
             "unknown_codes": fuzzer.unknown_codes,
             "rejected_locally": fuzzer.rejected_locally,
             "cpu_s": _cpu_s(os.getpid()),
+            "burst_window": fuzzer.burst_window,
         }
     )
 
@@ -473,7 +484,8 @@ def main(options: argparse.Namespace) -> dict:
         before = clean.round_trips(TICKS)
         rows_before = _store_rows(store)
         rss_before = {name: resident_mb(pid) for name, pid in pids.items()}
-        during: list[float] = []
+        storm: list[float] = []  # every round trip while the fuzzer runs
+        stamps: list[float] = []  # when each began
         # the fuzzer in a process of its own: in this one it would take the clean session's
         # interpreter lock, and the clean session's times would be the fuzzer's
         context = multiprocessing.get_context("spawn")
@@ -491,7 +503,7 @@ def main(options: argparse.Namespace) -> dict:
         storm_started = time.monotonic()
         attacker.start()
         while attacker.is_alive() and not receiving.poll():
-            during += clean.round_trips(10)
+            storm += clean.round_trips(10, stamps)
         fuzzer = receiving.recv()
         attacker.join(30)
         storm_s = time.monotonic() - storm_started
@@ -517,9 +529,16 @@ def main(options: argparse.Namespace) -> dict:
                 counters = service_stats(clean_z, name).get("counters", {})
                 refused += sum(v for k, v in counters.items() if k.startswith("refused."))
         rows_after = _store_rows(store)
+        first, last = fuzzer["burst_window"]
+        during = [ms for ms, at in zip(storm, stamps, strict=True) if first <= at <= last]
         p99 = {
-            name: percentiles(samples, 99)[0]
-            for name, samples in (("before", before), ("during", during), ("after", after))
+            name: percentiles(samples, 99)[0] if samples else float("nan")
+            for name, samples in (
+                ("before", before),
+                ("during", during),
+                ("storm", storm),
+                ("after", after),
+            )
         }
         figures = {
             "messages": sum(fuzzer["sent"].values()),
@@ -541,6 +560,9 @@ def main(options: argparse.Namespace) -> dict:
             "after": {"p99_ms": p99["after"], "n": len(after)},
             "during_ratio": p99["during"] / p99["before"],
             "after_ratio": p99["after"] / p99["before"],
+            "storm": {"p99_ms": p99["storm"], "n": len(storm)},
+            "storm_ratio": p99["storm"] / p99["before"],
+            "burst_rate": fuzzer["sent"].get("burst", 0) / max(last - first, 1e-9),
             "hung_keys": sorted(set(fuzzer["hangs"]))[:10],
             "pages": {**fuzzer["pages"], "alive_after": pages_alive},
             "storm_s": storm_s,
@@ -564,5 +586,6 @@ def report(figures: dict) -> list[str]:
         f"{figures['reply_err']} error replies",
         f"the clean session's p99: before {figures['before']['p99_ms']:.2f} ms, during "
         f"{figures['during']['p99_ms']:.2f} ms (x{figures['during_ratio']:.2f}), after "
-        f"{figures['after']['p99_ms']:.2f} ms (x{figures['after_ratio']:.2f})",
+        f"{figures['after']['p99_ms']:.2f} ms (x{figures['after_ratio']:.2f}); over the "
+        f"whole storm {figures['storm']['p99_ms']:.2f} ms (x{figures['storm_ratio']:.2f})",
     ]

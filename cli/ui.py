@@ -4,6 +4,8 @@ assist ui                        # http://127.0.0.1:8470/ and /experimenter
 assist ui --port 9000
 assist ui --db /tmp/assist.db    # the experimenter's scores (assist eval) from this store
 assist ui --bind 0.0.0.0 --public   # other machines may connect: anyone can drive
+assist ui --bind 0.0.0.0 --public --https ~/.config/assist/tls --auth users
+                                 # pages over HTTPS, each logging in (docs/security.md)
 """
 
 from __future__ import annotations
@@ -24,8 +26,10 @@ DESCRIPTION = (
     "see the services and a participant's history and scores). It is one more client of the "
     "running services (`assist up`), adds no learning, and serves everything the pages load "
     "from this machine. --db names the store the scores (assist eval) are read from. It "
-    "listens on loopback unless --bind names another address, which needs --public as well: "
-    "nothing authenticates a page yet. Ctrl-C stops it."
+    "listens on loopback unless --bind names another address, which needs --public as well; "
+    "beyond loopback, --auth (each page logs in by the users file) and --https (the pages "
+    "over TLS, with `assist certs --pages`' certificate) keep participants apart "
+    "(docs/security.md). Ctrl-C stops it."
 )
 
 
@@ -56,6 +60,12 @@ def add_page_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--bind", default="127.0.0.1", help="address to listen on (127.0.0.1)")
     parser.add_argument(
         "--public", action="store_true", help="allow --bind beyond loopback (prints a warning)"
+    )
+    parser.add_argument(
+        "--https",
+        metavar="DIR",
+        help="serve the pages over HTTPS with DIR's pages.pem and pages.key "
+        "(assist certs --dir DIR --pages HOST)",
     )
     parser.add_argument(
         "--timeout",
@@ -150,10 +160,28 @@ def serve_pages(args: argparse.Namespace, prog: str, ready, store=None, study_of
             file=sys.stderr,
         )
         return 1
-    if args.public:
+    tls = None
+    if args.https:
+        from pathlib import Path
+
+        from services.certs import pages_tls
+
+        try:
+            tls = pages_tls(Path(args.https))
+        except (OSError, ValueError) as error:  # ssl.SSLError is an OSError
+            print(f"{prog}: --https: {error}", file=sys.stderr)
+            return 2
+    if args.public and not getattr(args, "auth", None):
         print(
             f"{prog}: WARNING: listening on {args.bind}, beyond this machine; anyone who "
-            "reaches the port can drive the robot and read every participant's history",
+            "reaches the port can drive the robot and read every participant's history "
+            "(--auth: each page logs in)",
+            file=sys.stderr,
+        )
+    if args.public and tls is None:
+        print(
+            f"{prog}: WARNING: plain HTTP on {args.bind}: what the pages send and show, "
+            "passwords included, crosses the network readable (--https DIR)",
             file=sys.stderr,
         )
     logins = None
@@ -172,7 +200,7 @@ def serve_pages(args: argparse.Namespace, prog: str, ready, store=None, study_of
             return 2
         study = study_of(zsession) if study_of is not None else None
         try:
-            asyncio.run(serve(zsession, args.bind, args.port, ready, store, study, logins))
+            asyncio.run(serve(zsession, args.bind, args.port, ready, store, study, logins, tls))
         except OSError as error:
             print(f"{prog}: cannot listen on {args.bind}:{args.port}: {error}", file=sys.stderr)
             return 1

@@ -21,6 +21,7 @@ LIFETIME_DAYS = 825  # what browsers and most TLS stacks accept for a leaf at mo
 CA_NAME = "assist lab CA"
 CA_CERT, CA_KEY = "ca.pem", "ca.key"
 ROUTER = "router"
+PAGES = "pages"  # the browser pages' server (assist ui --https)
 
 
 def _name(common: str) -> x509.Name:
@@ -135,3 +136,17 @@ def tls_link(folder: Path, router: bool) -> dict:
     if not ca.exists():
         raise FileNotFoundError(f"{folder}: no {CA_CERT} (assist certs makes the lab's CA)")
     return {"root_ca_certificate": str(ca.resolve())}
+
+
+def pages_tls(folder: Path):
+    """An ssl.SSLContext for the pages' server (HTTPS, and WSS for their websocket) from
+    `assist certs --pages`' certificate in `folder`."""
+    import ssl
+
+    cert, key = folder / f"{PAGES}.pem", folder / f"{PAGES}.key"
+    if not (cert.exists() and key.exists()):
+        raise FileNotFoundError(f"{folder}: no pages certificate (assist certs --pages HOST)")
+    context = ssl.create_default_context(ssl.Purpose.CLIENT_AUTH)
+    context.minimum_version = ssl.TLSVersion.TLSv1_2
+    context.load_cert_chain(cert, key)
+    return context

@@ -249,7 +249,7 @@ async def _write(ws: web.WebSocketResponse, queue: asyncio.Queue) -> None:
 
 
 def check_bind(host: str, public: bool) -> None:
-    """Loopback unless asked: a page drives a robot, and nothing here authenticates yet."""
+    """Loopback unless asked: a page drives a robot (and logs in only under --auth)."""
     if host not in LOOPBACK and not public:
         raise ValueError(
             f"--bind {host} listens beyond this machine; add --public to mean it "
@@ -265,17 +265,20 @@ async def serve(
     store: Path | None = None,
     study=None,
     logins: Path | None = None,
+    tls=None,
 ) -> None:
     """Serve until cancelled; `ready(url)` once listening (port 0: the port bound); with
-    `study` (ui/study_page.py StudyHost), its participants' pages run its trials."""
+    `study` (ui/study_page.py StudyHost), its participants' pages run its trials; with `tls`
+    (an ssl.SSLContext: services/certs.py pages_tls), over HTTPS and WSS."""
     server = UiServer(zsession, store, study, logins)
     runner = web.AppRunner(server.app, access_log=None)
     await runner.setup()
-    site = web.TCPSite(runner, host, port, reuse_address=False)
+    site = web.TCPSite(runner, host, port, reuse_address=False, ssl_context=tls)
     await site.start()
     bound = runner.addresses[0][1]  # the port bound (port 0: the one the kernel chose)
+    scheme = "https" if tls is not None else "http"
     if ready is not None:
-        ready(f"http://{'[' + host + ']' if ':' in host else host}:{bound}/")
+        ready(f"{scheme}://{'[' + host + ']' if ':' in host else host}:{bound}/")
     try:
         await asyncio.Event().wait()
     except asyncio.CancelledError:

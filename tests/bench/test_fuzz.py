@@ -34,7 +34,8 @@ def test_a_short_storm_crashes_nothing_hangs_nothing_and_stores_nothing():
     assert figures["unknown_error_codes"] == []  # every refusal with a documented code
     pages = figures["pages"]  # the pages' server took its share, and still answers
     assert pages["frames"] > 0 and pages["answered"] > 0 and pages["alive_after"]
-    for phase in ("before", "during", "after"):
+    assert figures["storm"]["n"] >= figures["during"]["n"]  # the burst is a part of the storm
+    for phase in ("before", "during", "storm", "after"):
         assert figures[phase]["n"] > 0 and figures[phase]["p99_ms"] > 0
 
 

@@ -304,7 +304,7 @@ def test_tls_between_a_secure_router_and_clients_with_the_certificates_assist_ce
     made = subprocess.run(
         [
             *(sys.executable, "-m", "cli", "certs", "--dir", str(tls)),
-            *("--host", "localhost", "--host", "127.0.0.1"),
+            *("--host", "localhost", "--host", "127.0.0.1", "--pages", "127.0.0.1"),
         ],
         capture_output=True,
         text=True,
@@ -312,8 +312,9 @@ def test_tls_between_a_secure_router_and_clients_with_the_certificates_assist_ce
     )
     assert made.returncode == 0, made.stderr
     assert "made the lab's CA" in made.stdout
-    for key in ("ca.key", "router.key"):
+    for key in ("ca.key", "router.key", "pages.key"):
         assert stat.S_IMODE((tls / key).stat().st_mode) == 0o600
+    assert "pages certificate for 127.0.0.1" in made.stdout
     users = tmp_path / "users"
     passwords = {"alice": add_user(users, "alice"), SERVICES_USER: services_password(users)}
     with loopback_endpoint() as endpoint:

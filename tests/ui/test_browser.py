@@ -72,8 +72,12 @@ def open_page(browser, url):
 class Page:
     """A browser page with every console error and uncaught exception it had."""
 
-    def __init__(self, browser, address: str):
-        self.page = browser.new_page(viewport={"width": 1200, "height": 760})
+    def __init__(self, browser, address: str, accept_certificates: bool = False):
+        """`accept_certificates`: a certificate this browser cannot check (the lab CA's,
+        not installed in it) is taken."""
+        self.page = browser.new_page(
+            viewport={"width": 1200, "height": 760}, ignore_https_errors=accept_certificates
+        )
         self.errors: list[str] = []
         self.page.on("console", lambda m: m.type == "error" and self.errors.append(m.text))
         self.page.on("pageerror", lambda e: self.errors.append(str(e)))

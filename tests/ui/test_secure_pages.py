@@ -1,7 +1,8 @@
 """The browser pages under the secure profile (docs/security.md): a router enforcing the users
-file's access control, the services logged in as theirs, the pages' server as its own; a
-participant's page logs in with her password (a wrong one is refused and she may try
-again), then drives a session through the router; the experimenter's page logs in too."""
+file's access control, the services logged in as theirs, the pages' server as its own, over
+HTTPS with `assist certs --pages`' certificate; a participant's page logs in with her
+password (a wrong one is refused and she may try again), then drives a session through the
+router; the experimenter's page logs in too."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from services.access import (
     services_password,
 )
 from services.bus import zenoh_config
+from services.certs import CA_CERT, PAGES, issue, pages_tls
 from services.ports import reserve_ports
 from services.registry import SERVICE_NAMES
 from services.supervisor import Supervisor
@@ -34,6 +36,7 @@ def secure_url(tmp_path_factory):
     passwords = {name: add_user(users, name) for name in ("alice", EXPERIMENTER_USER)}
     services_password(users)
     pages = services_password(users, PAGES_USER)
+    issue(folder / "tls", PAGES, ["127.0.0.1"])
     with reserve_ports(1) as ports:
         endpoint = ports.endpoints()[0]
         router = zenoh.open(router_config(users, [endpoint], list(SERVICE_NAMES)))
@@ -59,13 +62,22 @@ def secure_url(tmp_path_factory):
                     ready.set()
 
                 task = loop.create_task(
-                    serve(zsession, "127.0.0.1", 0, announce, None, None, users)
+                    serve(
+                        zsession,
+                        "127.0.0.1",
+                        0,
+                        announce,
+                        None,
+                        None,
+                        users,
+                        pages_tls(folder / "tls"),
+                    )
                 )
                 thread = threading.Thread(target=loop.run_until_complete, args=(task,))
                 thread.daemon = True
                 thread.start()
                 assert ready.wait(20), "assist ui did not start"
-                yield where[0], passwords
+                yield where[0], passwords, folder / "tls" / CA_CERT
                 loop.call_soon_threadsafe(task.cancel)
                 thread.join(10)
         router.close()
@@ -74,8 +86,8 @@ def secure_url(tmp_path_factory):
 def test_a_participant_logs_in_on_her_page_and_drives_through_the_secure_router(
     browser, secure_url
 ):
-    url, passwords = secure_url
-    page = Page(browser, f"{url}?user=alice")
+    url, passwords, _ = secure_url
+    page = Page(browser, f"{url}?user=alice", accept_certificates=True)
     try:
         page.wait("!document.getElementById('login').classList.contains('hidden')")
         page.page.fill("#password", "not her password")
@@ -97,8 +109,8 @@ def test_a_participant_logs_in_on_her_page_and_drives_through_the_secure_router(
 
 
 def test_the_experimenters_page_logs_in_and_reads_the_status(browser, secure_url):
-    url, passwords = secure_url
-    page = Page(browser, f"{url}experimenter")
+    url, passwords, _ = secure_url
+    page = Page(browser, f"{url}experimenter", accept_certificates=True)
     try:
         page.wait("!document.getElementById('login').classList.contains('hidden')")
         page.page.fill("#password", passwords[EXPERIMENTER_USER])
@@ -107,3 +119,20 @@ def test_the_experimenters_page_logs_in_and_reads_the_status(browser, secure_url
         assert "robot" in page.read("JSON.stringify(window.assistPage.status)")
     finally:
         page.page.close()
+
+
+def test_the_pages_are_https_checked_by_the_lab_ca_and_refused_without_it(secure_url):
+    import ssl
+    import urllib.error
+    import urllib.request
+
+    url, _, ca = secure_url
+    assert url.startswith("https://")
+    trusted = ssl.create_default_context(cafile=str(ca))
+    with urllib.request.urlopen(url + "health", timeout=10, context=trusted) as reply:
+        assert reply.status == 200
+    with pytest.raises(urllib.error.URLError) as info:
+        urllib.request.urlopen(url + "health", timeout=10, context=ssl.create_default_context())
+    assert isinstance(info.value.reason, ssl.SSLCertVerificationError)
+    with pytest.raises((urllib.error.URLError, ConnectionError)):  # plain HTTP: no page
+        urllib.request.urlopen(url.replace("https://", "http://") + "health", timeout=10)
