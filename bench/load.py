@@ -15,6 +15,7 @@ import argparse
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import numpy as np
 import zenoh
@@ -144,6 +145,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--step", type=integer(1), default=4, help="sessions added per point (4)")
     parser.add_argument("--max-sessions", type=integer(1), default=40, help="the most tried (40)")
+    parser.add_argument(
+        "--profile",
+        metavar="DIR",
+        type=Path,
+        help="each service's CPU profile from when they are ready (services/profiling.py)",
+    )
 
 
 def main(options: argparse.Namespace) -> dict:
@@ -158,7 +165,12 @@ def main(options: argparse.Namespace) -> dict:
             )
 
     return run(
-        options.seconds, options.step, options.max_sessions, verbose=options.verbose, on_point=show
+        options.seconds,
+        options.step,
+        options.max_sessions,
+        verbose=options.verbose,
+        on_point=show,
+        profile=options.profile,
     )
 
 
@@ -169,9 +181,10 @@ def run(
     seed: int = 0,
     verbose: bool = False,
     on_point=None,
+    profile: Path | None = None,
 ) -> dict:
     curve, held, failures = [], 0, 0
-    with Supervisor.on_free_ports(SESSION_SERVICES, verbose=verbose) as services:
+    with Supervisor.on_free_ports(SESSION_SERVICES, verbose=verbose, profile=profile) as services:
         services.wait_ready()
         with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
             wait_for_services(zsession)

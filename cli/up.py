@@ -3,6 +3,7 @@
 assist up
 assist up --db /tmp/assist.db -l tcp/127.0.0.1:8451
 assist up --secure       # a secure router; services and clients log in (docs/security.md)
+assist up --profile prof # each service's CPU profile, written when they stop
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from pathlib import Path
 
 from cli.args import integer, number
 from cli.ui import DEFAULT_PORT as UI_PORT
@@ -52,6 +54,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="a secure router: every client logs in, each user reaches only their own keys",
     )
     parser.add_argument(
+        "--profile",
+        metavar="DIR",
+        type=Path,
+        help="sample each service's CPU (py-spy, every thread) and write the profiles and "
+        "DIR/summary.txt when they stop (docs/performance.md)",
+    )
+    parser.add_argument(
         "--users-file",
         metavar="FILE",
         help="--secure's users file (else $ASSIST_USERS, else ~/.config/assist/users)",
@@ -92,6 +101,14 @@ def run(args: argparse.Namespace) -> int:
     )
 
     install_stop_signals()
+    if args.profile is not None:
+        from services.profiling import py_spy
+
+        try:
+            py_spy()
+        except FileNotFoundError as error:
+            print(f"assist up: --profile: {error}", file=sys.stderr)
+            return 2
     if args.secure:
         return _secure(args)
     endpoints = _endpoints(args.listen)
@@ -110,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
         restart=not args.no_restart,
         verbose=args.verbose,
         extra=_service_flags(args),
+        profile=args.profile,
     )
     connect = " ".join(f"-e {e}" for e in supervisor.client_endpoints())
     return _run(
@@ -189,6 +207,7 @@ def _secure(args: argparse.Namespace) -> int:
             verbose=args.verbose,
             extra=_service_flags(args),
             auth=str(path),
+            profile=args.profile,
         )
         ready = (
             f"ready (secure): clients log in with -m client -e {endpoint} --auth FILE  "

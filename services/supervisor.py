@@ -73,6 +73,7 @@ class Supervisor:
     scratch: Path | None = None  # a folder of this run's own, removed at stop
     ports: PortLease | None = None  # the ports of a run of its own, held until stop
     auth: str | None = None  # a users file: every child logs in as the services (secure)
+    profile: Path | None = None  # a folder: each service's CPU profile (services/profiling.py)
 
     def __post_init__(self) -> None:
         given = self.extra.get("goal-learner", [])
@@ -90,6 +91,12 @@ class Supervisor:
         self._start_failures: dict[str, int] = {}
         self._given_up: str | None = None
         self.last_words: dict[str, str] = {}
+        self._recorders: list[subprocess.Popen] = []
+        self._profiling = False  # from when every service is ready: their running cost
+        if self.profile is not None:
+            from services.profiling import py_spy
+
+            py_spy()  # missing, said before anything starts
 
     @classmethod
     def on_free_ports(cls, services: tuple[str, ...] = SERVICE_NAMES, **options) -> Supervisor:
@@ -139,8 +146,15 @@ class Supervisor:
         )
         self.procs[name], self._spawned[name] = proc, time.monotonic()
         threading.Thread(target=self._relay, args=(name, proc), daemon=True).start()
+        if self._profiling:  # a restart, once the others are being profiled
+            self._record(name, proc)
         log.info("service=%s pid=%d started", name, proc.pid)
         return proc
+
+    def _record(self, name: str, proc: subprocess.Popen) -> None:
+        from services.profiling import record
+
+        self._recorders.append(record(proc.pid, name, self.profile))
 
     def _relay(self, name: str, proc: subprocess.Popen) -> None:
         """The child's stderr, line by line, to the log (or ours); its last line kept."""
@@ -179,6 +193,10 @@ class Supervisor:
             while True:
                 alive = alive_services(zsession, timeout=0.5)
                 if all(name in alive for name in self.services):
+                    if self.profile is not None and not self._profiling:
+                        self._profiling = True
+                        for name, proc in self.procs.items():
+                            self._record(name, proc)
                     return
                 if self.failed:
                     raise RuntimeError(self.failed)
@@ -243,6 +261,10 @@ class Supervisor:
                 self.sigkills += 1
                 proc.kill()
                 proc.wait()
+        if self._recorders:
+            from services.profiling import finish
+
+            log.info("profiles in %s", finish(self._recorders, self.profile))
         if self._log is not None:
             self._log.close()
         if self.scratch is not None:
