@@ -43,6 +43,7 @@ import functools
 import logging
 import threading
 import time
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,6 +76,7 @@ from services.store_worker import StoreWorker, serve_until_stopped
 
 log = logging.getLogger("assist.legibility")
 IDLE_S = 600.0  # a guessing session no answer came for in this long is dropped
+MAX_BUILDS = 2  # new scenes' pools being built or waiting at once (each 10-20 s of a core)
 MAX_GUESSING_PER_USER = 4  # guessing sessions one user may hold at once (an idle one goes
 # after IDLE_S)
 
@@ -181,12 +183,52 @@ class LegibilityService(StoreWorker):
     def __init__(self, config: zenoh.Config, db: str | None = None):
         self.sessions: dict[tuple[str, str], Guessing] = {}
         self.select_ms: list[float] = []
+        # a new scene's pool (10-20 s) is built here, off the worker: its start waits for
+        # it, while everyone else's guesses go on
+        self._builder = ThreadPoolExecutor(1, thread_name_prefix="pool-build")
+        self._pools: dict[int, Future] = {}  # by seed (the worker's own)
         super().__init__("legibility", config, db)
         self._inbox_queries(keys.every_session("guessing"))
         self._inbox_queries(keys.every_session("guess"))
         self._inbox_queries(keys.every_session("stop"))
         self._quick_queries(keys.EVERY_OBSERVER_MODEL_QUERY, self._model_reply)
         self.announce()
+
+    def not_ready(self, query: zenoh.Query) -> Future | None:
+        """A guessing start on a scene whose pool is not built yet waits for its build (begun
+        now if it has not been); anything else, and a start that will be refused, not."""
+        try:
+            _, _, topic = keys.parse_session_key(str(query.key_expr))
+            if topic != "guessing" or query.payload is None:
+                return None
+            request = GUESSING_START.parse(query.payload.to_bytes())
+        except ProtocolError:
+            return None  # refused in order, by take_query
+        if request["probe"] is not None:
+            return None  # a probe needs no pool
+        built = self._pools.get(request["seed"])
+        if built is None:
+            if self._building() >= MAX_BUILDS:
+                return None  # refused over_quota, in order
+            built = self._pools[request["seed"]] = self._builder.submit(scene_pool, request["seed"])
+        return None if built.done() else built
+
+    def _building(self) -> int:
+        return sum(not built.done() for built in self._pools.values())
+
+    def _pool(self, seed: int) -> ScenePool:
+        """A scene's pool, as its build made it (a failed build raises here, on the start
+        that asked for it)."""
+        built = self._pools.get(seed)
+        if built is None:
+            raise ProtocolError(
+                "over_quota", f"{MAX_BUILDS} new scenes are being built: start again soon"
+            )
+        try:
+            return built.result()
+        except Exception:
+            del self._pools[seed]  # the next start tries again
+            raise
 
     def take_query(self, store: Store, key: str, payload: bytes) -> bytes:
         """A session's start or a guess: the first snippet, or the next one."""
@@ -230,7 +272,7 @@ class LegibilityService(StoreWorker):
             )
         if request["probe"] is not None:
             return self._start_probe(store, user, session, request)
-        pool = scene_pool(request["seed"])
+        pool = self._pool(request["seed"])
         # the user's guesses of the current version and its ancestors replayed in order from
         # the prior they began from; a new user starts from the current population prior
         belief, version, prior_version = user_belief(store, user)
@@ -483,7 +525,8 @@ class LegibilityService(StoreWorker):
 
     def _worker_stopped(self) -> None:
         """The snippets still playing stop (the robot frees their worlds once this service's
-        liveliness goes)."""
+        liveliness goes); no build waiting starts."""
+        self._builder.shutdown(wait=False, cancel_futures=True)
         for running in list(self.sessions.values()):
             if running.player is not None:
                 running.player.stop()

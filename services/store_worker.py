@@ -19,6 +19,7 @@ import queue
 import sqlite3
 import threading
 from collections.abc import Callable
+from concurrent.futures import Future
 
 import zenoh
 
@@ -120,12 +121,21 @@ class StoreWorker(ServiceNode):
         """A query (answered) or a sample, refused the way every service refuses; the store
         failing goes through, as StoreFailed."""
         if isinstance(item, zenoh.Query):
+            wanted = self.not_ready(item)
+            if wanted is not None:  # back in the inbox when ready; the others go on meanwhile
+                wanted.add_done_callback(lambda _: self._inbox.put(item))
+                return
             self.answer(
                 item,
                 lambda key, payload: _store_failing_as_fatal(self.take_query, store, key, payload),
             )
             return
         self.guard(lambda sample: _store_failing_as_fatal(self.take_sample, store, sample))(item)
+
+    def not_ready(self, query: zenoh.Query) -> Future | None:
+        """What a query of the inbox must wait for (work made elsewhere, a future), before
+        `take_query` takes it; None: take it now."""
+        return None
 
     def take_query(self, store: Store, key: str, payload: bytes) -> bytes:
         """The reply to a query of the inbox (a ProtocolError refuses it)."""

@@ -510,3 +510,38 @@ def test_a_client_from_the_docs_alone_probes_and_stops_and_each_bad_message_is_r
     assert reply["done"] and reply.get("model_version") is None  # made for the prior
     with Store(os.environ["ASSIST_DB"]) as store:
         assert "olive" not in store.users()  # a probe stores nothing
+
+
+@pytest.mark.slow
+def test_a_new_scenes_pool_is_built_while_another_users_guesses_go_on(zsession):
+    """A guessing start on a scene never seen (its pool: 10-20 s to build) waits for the
+    build off the worker; another user's guess, asked meanwhile, is answered first."""
+    ready = GuessingClient(zsession, "gail", "g1").start(seed=0, queries=4, play=False)
+    answered: dict[str, float] = {}
+
+    def start_on_a_new_scene() -> None:
+        GuessingClient(zsession, "hugh", "h1").start(seed=41, queries=2, play=False)
+        answered["new scene"] = time.monotonic()
+
+    builder = threading.Thread(target=start_on_a_new_scene)
+    builder.start()
+    time.sleep(1.0)  # the new scene's start is in; its build under way
+    reply = GuessingClient(zsession, "gail", "g1").guess(ready["snippet"]["query"], goal=0)
+    answered["guess"] = time.monotonic()
+    assert not reply["done"]
+    builder.join(180)
+    assert answered.keys() == {"guess", "new scene"}  # the new scene's start answered too
+    assert answered["guess"] < answered["new scene"]
+
+
+def test_a_start_past_the_scenes_being_built_is_refused_over_quota(tmp_path, monkeypatch):
+    """New scenes' pools are built one after another, at most MAX_BUILDS waiting: a start
+    past them is told to try again (over_quota), not queued behind them."""
+    monkeypatch.setattr(legibility, "MAX_BUILDS", 0)
+    db = str(tmp_path / "q.db")
+    with (
+        served_in_a_thread(legibility.serve, "legibility", db) as (zs, _, _),
+        pytest.raises(ProtocolError) as refused,
+    ):
+        GuessingClient(zs, "ivy", "i1").start(seed=43, queries=1, play=False)
+    assert refused.value.code == "over_quota"
