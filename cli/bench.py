@@ -38,6 +38,8 @@ BENCHES = {
     "extreme input",
     "isolation": "under the secure profile, one user trying every key of another's session",
     "fuzz": "hostile messages on every input key while another user's clean session goes on",
+    "guessing": "simulated people guessing at once on one legibility service, and while a "
+    "new scene's pool is built",
 }
 DESCRIPTION = (
     "Benchmarks print figures measured here and now; compare ratios, not absolute times, "
