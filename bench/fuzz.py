@@ -372,7 +372,11 @@ def _attack(endpoints, messages: int, rate: int, burst_s: float, seed: int, resu
     import asyncio
 
     pages: dict = {}
-    with zenoh.open(zenoh_config(connect=endpoints)) as zsession:
+    config = zenoh_config(connect=endpoints)
+    # a participant's client on another host, as a lab's are, which shared memory cannot
+    # reach (a local one can: the secure profile turns it off, docs/security.md)
+    config.insert_json5("transport/shared_memory/enabled", "false")
+    with zenoh.open(config) as zsession:
         fuzzer = _Fuzzer(zsession, seed)
         fuzzer.burst(rate, burst_s)
         rest = max(0, messages - fuzzer.sent["burst"])

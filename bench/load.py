@@ -7,11 +7,18 @@ robot reports every command's latency from the input's stamp to acceptance. A K 
 when the p99 of those latencies is <= 5 ms and no command is lost (every input sent became
 a command the robot received). `sessions_held` is the largest K held before two Ks in a
 row fail.
+
+Beside it, where the CPU goes: each service process's CPU time over the window at K=8
+divided by the inputs sent (`cpu_ms_per_input.<process>`, /proc), and the same kind of
+session run in one process with no messages (`cpu_ms_per_input_in_process`: the world's
+physics and the assistance tick a tick, the simulated user's acting left out), with their
+ratio (`cpu_ratio_to_in_process`). `--profile DIR` says which functions took it.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -98,7 +105,12 @@ def _drive(users: list[_User], seconds: float, pool: ThreadPoolExecutor) -> floa
     return late / max(1, ticks * len(users))
 
 
-def measure(zsession: zenoh.Session, k: int, seconds: float, seed: int) -> dict:
+def measure(
+    zsession: zenoh.Session, k: int, seconds: float, seed: int, pids: dict[str, int] | None = None
+) -> dict:
+    """K sessions for `seconds`; with `pids` (service -> pid), each service's CPU per input
+    over the window, ms."""
+    pids = pids or {}
     with ThreadPoolExecutor(4) as pool:
         users = list(pool.map(lambda i: _User(zsession, i, seed), range(k)))
         try:
@@ -108,7 +120,9 @@ def measure(zsession: zenoh.Session, k: int, seconds: float, seed: int) -> dict:
                 for u in users
             }
             sent_before = {u.client.session: u.sent for u in users}
+            cpu_before = {name: cpu_seconds(pid) for name, pid in pids.items()}
             late = _drive(users, seconds, pool)
+            cpu = {name: cpu_seconds(pid) - cpu_before[name] for name, pid in pids.items()}
             time.sleep(0.2)
             accepted, lost, sent = [], 0, 0
             for u in users:
@@ -136,7 +150,66 @@ def measure(zsession: zenoh.Session, k: int, seconds: float, seed: int) -> dict:
         "lost": lost,
         "client_late": late,
         "held": bool(p99 <= P99_LIMIT_MS and lost == 0),
+        "cpu_ms_per_input": {name: t * 1e3 / max(1, sent) for name, t in cpu.items()},
     }
+
+
+def cpu_seconds(pid: int) -> float:
+    """A process's CPU time so far (user + system, all its threads), s."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def in_process_ms(seed: int, ticks: int = 1500) -> float:
+    """CPU ms per tick of the same kind of session in one process, no messages: the world's
+    physics for the control period and the assistance tick (sim/episode.py run_episode,
+    as `assist demo --in-process` runs it). The simulated user's own acting is left out:
+    in the services' figures it is this bench's, not theirs."""
+    from learners.assist.arbitration import arbitration_from_spec
+    from learners.assist.assistance import Assistant
+    from learners.intent.prediction import GoalPredictor
+    from sim.episode import run_episode
+    from sim.policies import p_policy
+    from sim.world import open_world
+
+    options = SessionOptions(seed=seed * 100, arbitration="timid", clock="real")
+    world = open_world(options.seed, options.difficulty)
+    try:
+        scene = world.scene
+        assistant = Assistant(
+            GoalPredictor(scene.goal_set()),
+            arbitration_from_spec(options.arbitration),
+            p_policy(options.policy, scene),
+        )
+        rng = np.random.default_rng([seed, 0])
+        spent, done, acting = 0.0, 0, _Acting()
+        while done < ticks:
+            goal = int(rng.integers(len(scene.objects)))
+            params = sample_user(STRATEGIES[done % len(STRATEGIES)], rng)
+            acting.user = SimulatedUser(params, scene, goal, rng, world.control_dt)
+            began = time.process_time()
+            demo = run_episode(world, assistant, acting, max_time=10.0)
+            spent += time.process_time() - began
+            done += demo["ticks"]
+        assistant.close()
+        return (spent - acting.seconds) * 1e3 / done
+    finally:
+        world.close()
+
+
+class _Acting:
+    """A simulated user whose acting's CPU time is counted apart."""
+
+    def __init__(self):
+        self.user: SimulatedUser | None = None
+        self.seconds = 0.0
+
+    def act(self, seen: Observation):
+        began = time.process_time()
+        try:
+            return self.user.act(seen)
+        finally:
+            self.seconds += time.process_time() - began
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -189,7 +262,8 @@ def run(
         with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
             wait_for_services(zsession)
             for k in range(step, max_sessions + 1, step):
-                point = measure(zsession, k, seconds, seed)
+                pids = {name: proc.pid for name, proc in services.procs.items()}
+                point = measure(zsession, k, seconds, seed, pids)
                 curve.append(point)
                 if on_point is not None:
                     on_point(point)
@@ -199,9 +273,15 @@ def run(
                     failures += 1
                     if failures == 2:
                         break
+    at_8 = next((point for point in curve if point["sessions"] == 8), None)
+    per_input = at_8["cpu_ms_per_input"] if at_8 is not None else {}
+    in_process = in_process_ms(seed)
     return {
         "sessions_held": held,
         "p99_limit_ms": P99_LIMIT_MS,
         "seconds_per_point": seconds,
         "curve": curve,
+        "cpu_ms_per_input": per_input,  # at K=8, by service process
+        "cpu_ms_per_input_in_process": in_process,
+        "cpu_ratio_to_in_process": sum(per_input.values()) / in_process if per_input else None,
     }

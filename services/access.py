@@ -213,13 +213,13 @@ def router_config(
     `tls/` endpoints."""
     import zenoh
 
-    from services.bus import OWN_SETTINGS
+    from services.bus import LOGGED_IN_SETTINGS, OWN_SETTINGS
 
     services_password(path)
     config = zenoh.Config()
     config.insert_json5("mode", '"router"')
     config.insert_json5("listen/endpoints", json.dumps(listen))
-    for key, value in OWN_SETTINGS.items():
+    for key, value in {**OWN_SETTINGS, **LOGGED_IN_SETTINGS}.items():
         config.insert_json5(key, value)
     auth = {"user": "router", "password": new_password(), "dictionary_file": str(path.resolve())}
     config.insert_json5("transport/auth/usrpwd", json.dumps(auth))

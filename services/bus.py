@@ -27,12 +27,15 @@ QUERY_TIMEOUT_S = 30.0
 # service, and so its state stream, 1.2-2 s behind its session's resumption.
 CONNECT_RETRY = "{period_init_ms: 100, period_max_ms: 250, period_increase_factor: 1.5}"
 
-# Every session's own settings where no config file is given. Multicast scouting would join
-# other people's sessions on a shared network. Shared memory: Zenoh would map a local
-# sender's 16 MiB pool into the receiver once a message passes 3 KiB (measured: +22 MiB
-# resident in each service after one burst, bench fuzz's whole rss_growth_mb), and the
-# sender keeps writing to a buffer the service is reading; messages here are small.
-OWN_SETTINGS = {"scouting/multicast/enabled": "false", "transport/shared_memory/enabled": "false"}
+# Every session's own settings where no config file is given: multicast scouting would join
+# other people's sessions on a shared network.
+OWN_SETTINGS = {"scouting/multicast/enabled": "false"}
+# And where clients log in (the secure profile, its router, deploy/): no shared memory. With
+# it, a sender on this host puts any message past 3 KiB in a 16 MiB pool of its own that the
+# receiving service maps (+22 MB resident in each, measured), and can go on writing a buffer
+# the service is reading. On one trusted machine it stays on: states pass 3 KiB, and over
+# shared memory the command p99 at 4 sessions was 2.0-2.2 ms against 3.5-4.2 without.
+LOGGED_IN_SETTINGS = {"transport/shared_memory/enabled": "false"}
 
 ROUTER_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_ENDPOINTS = {spec.name: spec.endpoint() for spec in SERVICES}
@@ -152,6 +155,8 @@ def zenoh_config(
 
         name = getattr(args, "auth_as", None) or getattr(args, "user", None)
         login(config, Path(auth), name if isinstance(name, str) else None)
+        for key, value in LOGGED_IN_SETTINGS.items():
+            config.insert_json5(key, value)
     return config
 
 

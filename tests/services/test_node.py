@@ -1,5 +1,5 @@
 """What every service shares: a refused query is answered without keeping its payload, and
-no session maps another process's shared memory."""
+no session where clients log in maps another process's shared memory."""
 
 from __future__ import annotations
 
@@ -48,12 +48,18 @@ def test_a_refused_robot_query_leaves_no_cycle_holding_its_megabyte():
             gc.enable()
 
 
-def test_no_session_made_here_uses_shared_memory():
-    """A local sender's shared-memory pool would be mapped into the receiving service
-    (+22 MB each), and the sender could go on writing what the service reads."""
-    assert zenoh_config().get_json("transport/shared_memory/enabled") == "false"
-    config = zenoh.Config.from_json5(json.dumps({}))
-    assert config.get_json("transport/shared_memory/enabled") == "true"  # Zenoh's default
+def test_a_logged_in_session_uses_no_shared_memory_and_a_local_default_one_does(tmp_path):
+    """Where clients log in, a local sender's shared-memory pool would be mapped into the
+    receiving service (+22 MB each), and the sender could go on writing what the service
+    reads; on one trusted machine it stays on (Zenoh's default: states pass 3 KiB)."""
+    from services.access import add_user, services_password
+
+    assert zenoh_config().get_json("transport/shared_memory/enabled") == "true"
+    users = tmp_path / "users"
+    add_user(users, "alice")
+    services_password(users)
+    secure = zenoh_config(mode="client", auth=str(users))
+    assert secure.get_json("transport/shared_memory/enabled") == "false"
 
 
 def test_the_deploy_files_and_the_secure_router_turn_shared_memory_off(tmp_path):

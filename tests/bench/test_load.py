@@ -1,0 +1,19 @@
+"""`assist bench load` in a short form: one point of 8 sessions, each service's CPU per
+input beside the in-process cost of the same tick."""
+
+import pytest
+
+from bench import load
+
+
+@pytest.mark.slow
+def test_eight_sessions_give_each_services_cpu_per_input_and_the_in_process_cost():
+    figures = load.run(seconds=1.0, step=8, max_sessions=8)
+    (point,) = figures["curve"]
+    assert point["sessions"] == 8 and point["inputs"] > 0 and point["lost"] == 0
+    per_input = figures["cpu_ms_per_input"]
+    assert per_input.keys() == {"robot", "assist"} and all(v > 0 for v in per_input.values())
+    assert figures["cpu_ms_per_input_in_process"] > 0
+    assert figures["cpu_ratio_to_in_process"] == pytest.approx(
+        sum(per_input.values()) / figures["cpu_ms_per_input_in_process"]
+    )
