@@ -12,18 +12,30 @@ PROC = Path("/proc")
 TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 
+def cpu_seconds(pid: int, gone: float | None = None) -> float:
+    """A process's CPU time so far (user + system, all its threads), s; for a process
+    gone, `gone` if given (a crashed service, counted elsewhere), else OSError."""
+    try:
+        stat = (PROC / str(pid) / "stat").read_text()
+    except OSError:
+        if gone is None:
+            raise
+        return gone
+    fields = stat.rsplit(")", 1)[1].split()  # after the name, which may hold spaces
+    return (int(fields[11]) + int(fields[12])) / TICKS
+
+
 def _times() -> dict[int, tuple[float, str]]:
     """pid -> (its CPU seconds so far, its command line), for every process readable now."""
     out = {}
     for entry in PROC.glob("[0-9]*"):
         try:
-            stat = (entry / "stat").read_text()
+            spent = cpu_seconds(int(entry.name))
             command = (entry / "cmdline").read_bytes().replace(b"\0", b" ")
             command = command.decode("utf-8", "replace")
         except OSError:  # gone meanwhile, or not ours to read
             continue
-        fields = stat.rsplit(")", 1)[1].split()  # after the name, which may hold spaces
-        out[int(entry.name)] = ((int(fields[11]) + int(fields[12])) / TICKS, command.strip())
+        out[int(entry.name)] = (spent, command.strip())
     return out
 
 

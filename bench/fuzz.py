@@ -53,6 +53,7 @@ import numpy as np
 import zenoh
 
 from bench.common import percentiles, service_stats
+from bench.cpu import cpu_seconds
 from cli.args import integer, number
 from clients.session import SessionClient
 from protocols import keys
@@ -395,7 +396,7 @@ def _attack(endpoints, messages: int, rate: int, burst_s: float, seed: int, resu
             "hangs": fuzzer.hangs,
             "unknown_codes": fuzzer.unknown_codes,
             "rejected_locally": fuzzer.rejected_locally,
-            "cpu_s": _cpu_s(os.getpid()),
+            "cpu_s": cpu_seconds(os.getpid()),
             "burst_window": fuzzer.burst_window,
         }
     )
@@ -437,14 +438,6 @@ def _stop_pages(proc) -> None:
             proc.wait(5)
         except Exception:
             proc.kill()
-
-
-def _cpu_s(pid: int) -> float:
-    """A process's CPU time so far (user + system), s."""
-    with contextlib.suppress(OSError):
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-    return 0.0
 
 
 def _store_rows(path: Path) -> set[tuple]:
@@ -502,8 +495,8 @@ def main(options: argparse.Namespace) -> dict:
             args=(*args, options.burst_s, options.seed, sending, url),
             daemon=True,
         )
-        cpu_before = {name: _cpu_s(pid) for name, pid in pids.items()}
-        cpu_before["clean"] = _cpu_s(os.getpid())
+        cpu_before = {name: cpu_seconds(pid, gone=0.0) for name, pid in pids.items()}
+        cpu_before["clean"] = cpu_seconds(os.getpid())
         storm_started = time.monotonic()
         attacker.start()
         while attacker.is_alive() and not receiving.poll():
@@ -511,8 +504,8 @@ def main(options: argparse.Namespace) -> dict:
         fuzzer = receiving.recv()
         attacker.join(30)
         storm_s = time.monotonic() - storm_started
-        cpu = {name: _cpu_s(pid) - cpu_before[name] for name, pid in pids.items()}
-        cpu["clean"] = _cpu_s(os.getpid()) - cpu_before["clean"]
+        cpu = {name: cpu_seconds(pid, gone=0.0) - cpu_before[name] for name, pid in pids.items()}
+        cpu["clean"] = cpu_seconds(os.getpid()) - cpu_before["clean"]
         cpu["fuzzer"] = fuzzer["cpu_s"]
         time.sleep(2.0)  # the services' queues drain
         after = clean.round_trips(TICKS)

@@ -18,7 +18,6 @@ ratio (`cpu_ratio_to_in_process`). `--profile DIR` says which functions took it.
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -28,6 +27,7 @@ import numpy as np
 import zenoh
 
 from bench.common import percentiles, robot_stats
+from bench.cpu import cpu_seconds
 from cli.args import integer, number
 from clients.session import SessionClient, wait_for_services
 from learners.base.scene import Scene
@@ -152,12 +152,6 @@ def measure(
         "held": bool(p99 <= P99_LIMIT_MS and lost == 0),
         "cpu_ms_per_input": {name: t * 1e3 / max(1, sent) for name, t in cpu.items()},
     }
-
-
-def cpu_seconds(pid: int) -> float:
-    """A process's CPU time so far (user + system, all its threads), s."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def in_process_ms(seed: int, ticks: int = 1500) -> float:

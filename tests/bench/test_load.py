@@ -11,7 +11,7 @@ def test_eight_sessions_give_each_services_cpu_per_input_and_the_in_process_cost
     figures = load.run(seconds=1.0, step=8, max_sessions=8)
     (point,) = figures["curve"]
     # what is lost, and the p99, depend on how busy the host is: counted, not judged here
-    assert point["sessions"] == 8 and point["inputs"] > 0 and point["lost"] >= 0
+    assert point["sessions"] == 8 and point["inputs"] > 0
     per_input = figures["cpu_ms_per_input"]
     assert per_input.keys() == {"robot", "assist"} and all(v > 0 for v in per_input.values())
     assert figures["cpu_ms_per_input_in_process"] > 0

@@ -382,3 +382,17 @@ def test_a_page_login_is_checked_by_the_users_file_whatever_is_typed(tmp_path):
     for name, typed in (("alice", "wrong"), ("alice", "é\u202e" * 3), ("alice", ""), ("eve", "é")):
         assert not check_login(users, name, typed)
     assert not check_login(users, PAGES_USER, pages)  # the system's own never log in on a page
+
+
+def test_pages_over_https_without_their_certificate_are_refused_before_anything_starts(tmp_path):
+    import subprocess
+    import sys
+
+    refused = subprocess.run(
+        [sys.executable, "-m", "cli", "ui", "--port", "0", "--https", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert refused.returncode == 2
+    assert "no pages certificate (assist certs --pages HOST)" in refused.stderr
