@@ -2,7 +2,7 @@
 
 The legibility service runs as a process on a free loopback port, with a store of its own,
 and the scene's query pool is built once before anything is timed. For N = 4, 8, 16, ...
-(`--step` doubles N), N simulated guessers (sim/observers.py, each its own user and
+(doubling from `--first`), N simulated guessers (sim/observers.py, each its own user and
 client) each run one guessing session at once: active choice, `--queries` guesses each,
 answered as soon as the snippet arrives. The next-snippet round trip (guess sent to the
 next snippet received) is timed for every guess. An N is held when its p99 is at most
