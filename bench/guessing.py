@@ -3,9 +3,13 @@
 The legibility service runs as a process on a free loopback port, with a store of its own,
 and the scene's query pool is built once before anything is timed. For N = 4, 8, 16, ...
 (doubling from `--first`), N simulated guessers (sim/observers.py, each its own user and
-client) each run one guessing session at once: active choice, `--queries` guesses each,
-answered as soon as the snippet arrives. The next-snippet round trip (guess sent to the
-next snippet received) is timed for every guess. An N is held when its p99 is at most
+client) each run one guessing session at once: active choice, `--queries` guesses each.
+Each guesser watches its snippet at real speed, as on a participant's page (0.5-2 s), and
+answers the moment it has played: no time to think, so the load is a person's at its
+fastest. `--instant` answers as soon as the snippet arrives instead, which measures how
+many choices a second the service makes, not how many people it serves. The
+next-snippet round trip (guess sent to the next snippet received) is timed for every
+guess. An N is held when its p99 is at most
 P99_LIMIT_MS (250) and every session finishes. `sessions_held` is the largest N held
 before a failure. `select_ms_p50` is the service's own median time to choose one snippet
 (its stats), beside it.
@@ -49,10 +53,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--first", type=integer(1), default=4, help="the first N (4)")
     parser.add_argument("--max-sessions", type=integer(1), default=64, help="the most N (64)")
     parser.add_argument("--seed", type=int, default=0, help="the observers' draws (0)")
+    parser.add_argument(
+        "--instant",
+        action="store_true",
+        help="answer as soon as each snippet arrives, not once it has played (a stress)",
+    )
 
 
 def main(options: argparse.Namespace) -> dict:
     started = time.monotonic()
+    watch = not options.instant
     with tempfile.TemporaryDirectory(prefix="guessing-") as folder:
         store = str(Path(folder) / "assist.db")
         services = Supervisor.on_free_ports(
@@ -67,7 +77,7 @@ def main(options: argparse.Namespace) -> dict:
                 curve, held = [], 0
                 n, user = options.first, 0
                 while n <= options.max_sessions:
-                    point = _point(zsession, n, options.queries, options.seed + user, user)
+                    point = _point(zsession, n, options.queries, options.seed + user, user, watch)
                     user += n
                     curve.append(point)
                     if not point["held"]:
@@ -75,7 +85,7 @@ def main(options: argparse.Namespace) -> dict:
                     held = n
                     n *= 2
                 select = service_stats(zsession, "legibility").get("select_ms_p50")
-                build = _during_a_build(zsession, options.queries, options.seed)
+                build = _during_a_build(zsession, options.queries, options.seed, watch)
     return {
         "sessions_held": held,
         "p99_limit_ms": P99_LIMIT_MS,
@@ -84,19 +94,22 @@ def main(options: argparse.Namespace) -> dict:
         "pool_wait_guesses": build["guesses"],
         "pool_build_s": build["build_s"],
         "queries_per_session": options.queries,
+        "watching": watch,  # each snippet played at real speed before its answer
         "curve": curve,
         "elapsed_s": time.monotonic() - started,
     }
 
 
-def _point(zsession: zenoh.Session, n: int, queries: int, seed: int, first_user: int) -> dict:
+def _point(
+    zsession: zenoh.Session, n: int, queries: int, seed: int, first_user: int, watch: bool
+) -> dict:
     """N guessers at once, each a session of `queries` guesses; their round trips."""
     observers = draw_observers(n, seed=seed)
 
     def one(i: int) -> dict:
         client = GuessingClient(zsession, f"guesser{first_user + i}", "g1")
         rng = np.random.default_rng([seed, i])
-        return run_simulated_guesser(client, observers[i], SEED, queries, rng)
+        return run_simulated_guesser(client, observers[i], SEED, queries, rng, watch=watch)
 
     began = time.monotonic()
     with ThreadPoolExecutor(n) as pool:
@@ -115,7 +128,7 @@ def _point(zsession: zenoh.Session, n: int, queries: int, seed: int, first_user:
     }
 
 
-def _during_a_build(zsession: zenoh.Session, queries: int, seed: int) -> dict:
+def _during_a_build(zsession: zenoh.Session, queries: int, seed: int, watch: bool) -> dict:
     """One guesser answering on the built scene while another user's start on a new scene
     waits for its pool; the first's round trips meanwhile, and the start's time."""
     built: dict[str, float] = {}
@@ -136,15 +149,17 @@ def _during_a_build(zsession: zenoh.Session, queries: int, seed: int) -> dict:
         client = GuessingClient(zsession, "regular", f"r{session}")
         started = client.start(seed=SEED, queries=queries, play=False)
         layout = layout_of(Scene.from_dict(started["scene"]))
-        snippet = started["snippet"]
+        snippet, shown = started["snippet"], time.perf_counter()
         while newcomer.is_alive():
             goal, not_sure, _ = simulated_answer(observer, layout, snippet, rng)
+            if watch:
+                time.sleep(max(0.0, shown + snippet["stop_s"] - time.perf_counter()))
             sent = time.perf_counter()
             reply = client.guess(snippet["query"], goal=goal, not_sure=not_sure)
             trips.append((time.perf_counter() - sent) * 1e3)
             if reply["done"]:
                 break
-            snippet = reply["snippet"]
+            snippet, shown = reply["snippet"], time.perf_counter()
     newcomer.join()
     return {"p99_ms": percentiles(trips, 99)[0], "guesses": len(trips), "build_s": built.get("s")}
 
@@ -157,7 +172,8 @@ def report(figures: dict) -> list[str]:
         for point in figures["curve"]
     ]
     lines.append(
-        f"sessions held {figures['sessions_held']} (p99 <= {P99_LIMIT_MS:.0f} ms); one choice "
+        f"sessions held {figures['sessions_held']} (p99 <= {P99_LIMIT_MS:.0f} ms, "
+        f"{'watching each snippet' if figures['watching'] else 'answering at once'}); one choice "
         f"takes {figures['select_ms_p50']} ms (p50)"
     )
     lines.append(

@@ -142,18 +142,26 @@ def run_simulated_guesser(
     rng: np.random.Generator,
     press: bool = False,
     play: bool = False,
+    watch: bool = False,
 ) -> dict:
     """A whole guessing session answered by a simulated observer (from the snippet
     messages: the robot plays them only with `play`, for someone watching); the round trip
-    from each guess to the next snippet (ms), and the last reply."""
+    from each guess to the next snippet (ms), and the last reply. With `watch`, each answer
+    waits until the snippet has played at its real speed (its `stop_s`, or for a press the
+    time pressed), as on a participant's page, and is sent the moment it has."""
     started = client.start(seed=seed, queries=queries, press=press, play=play)
     layout = layout_of(Scene.from_dict(started["scene"]))
     snippet, reply, roundtrips = started["snippet"], None, []
+    shown = time.perf_counter()
     while True:
         goal, not_sure, pressed_at = simulated_answer(observer, layout, snippet, rng)
+        if watch:
+            played = snippet["stop_s"] if pressed_at is None else pressed_at
+            time.sleep(max(0.0, shown + played - time.perf_counter()))
         sent = time.perf_counter()
         reply = client.guess(snippet["query"], goal=goal, not_sure=not_sure, pressed_at=pressed_at)
         roundtrips.append((time.perf_counter() - sent) * 1e3)
         if reply["done"]:
             return {"started": started, "last": reply, "roundtrip_ms": roundtrips}
         snippet = reply["snippet"]
+        shown = time.perf_counter()

@@ -43,6 +43,8 @@ import functools
 import logging
 import threading
 import time
+from collections import deque
+from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 
@@ -69,6 +71,7 @@ from protocols.messages import (
     OBSERVER,
 )
 from protocols.schema import ProtocolError
+from services.native import numpy_for_threads
 from services.population import user_belief
 from services.snippet_player import SnippetPlayer
 from services.store import Store
@@ -77,6 +80,8 @@ from services.store_worker import StoreWorker, serve_until_stopped
 log = logging.getLogger("assist.legibility")
 IDLE_S = 600.0  # a guessing session no answer came for in this long is dropped
 MAX_BUILDS = 2  # new scenes' pools being built or waiting at once (each 10-20 s of a core)
+CHOOSERS = 2  # next snippets chosen at once (docs/performance.md)
+SELECTIONS_KEPT = 1000  # the latest choices' times, for the stats' select_ms_p50
 MAX_GUESSING_PER_USER = 4  # guessing sessions one user may hold at once (an idle one goes
 # after IDLE_S)
 
@@ -182,7 +187,11 @@ class LegibilityService(StoreWorker):
 
     def __init__(self, config: zenoh.Config, db: str | None = None):
         self.sessions: dict[tuple[str, str], Guessing] = {}
-        self.select_ms: list[float] = []
+        self.select_ms: deque[float] = deque(maxlen=SELECTIONS_KEPT)
+        # the next snippets are chosen here, off the worker, so that the worker goes on to
+        # the next message and CHOOSERS choices run at once (numpy frees the interpreter
+        # lock for most of a choice's 20-40 ms)
+        self._chooser = ThreadPoolExecutor(CHOOSERS, thread_name_prefix="choose")
         # a new scene's pool (10-20 s) is built here, off the worker: its start waits for
         # it, while everyone else's guesses go on
         self._builder = ThreadPoolExecutor(1, thread_name_prefix="pool-build")
@@ -230,8 +239,9 @@ class LegibilityService(StoreWorker):
             del self._pools[seed]  # the next start tries again
             raise
 
-    def take_query(self, store: Store, key: str, payload: bytes) -> bytes:
-        """A session's start or a guess: the first snippet, or the next one."""
+    def take_query(self, store: Store, key: str, payload: bytes) -> bytes | Future[bytes]:
+        """A session's start or a guess: the first snippet, or the next one (chosen off the
+        worker: the reply's future)."""
         user, session, topic = keys.parse_session_key(key)
         now = time.monotonic()
         for name, idle in list(self.sessions.items()):
@@ -260,7 +270,9 @@ class LegibilityService(StoreWorker):
 
     # --- sessions --------------------------------------------------------------------------
 
-    def _start(self, store: Store, user: str, session: str, payload: bytes) -> bytes:
+    def _start(
+        self, store: Store, user: str, session: str, payload: bytes
+    ) -> bytes | Future[bytes]:
         request = GUESSING_START.parse(payload)
         if (user, session) in self.sessions:
             raise ProtocolError("wrong_schema", f"guessing session {session!r} is running")
@@ -299,7 +311,6 @@ class LegibilityService(StoreWorker):
                 self.zenoh, user, session, request["seed"], self.instance
             )
         self.sessions[(user, session)] = running
-        snippet = self._next(running)
         log.info(
             "user=%s session=%s guessing started seed=%d queries=%d press=%s version=%s",
             user,
@@ -309,10 +320,12 @@ class LegibilityService(StoreWorker):
             running.press,
             version,
         )
-        body = {"scene": pool.scene.to_dict(), "queries": running.limit, "snippet": snippet}
+        body = {"scene": pool.scene.to_dict(), "queries": running.limit}
         if version is not None:
             body["model_version"] = version
-        return GUESSING_STARTED.dump(**body)
+        return self._then_next(
+            running, lambda snippet: GUESSING_STARTED.dump(**body, snippet=snippet)
+        )
 
     def _start_probe(self, store: Store, user: str, session: str, request: dict) -> bytes:
         """A probe: the motion to its goal, predictable or legible for the user's observer
@@ -366,13 +379,20 @@ class LegibilityService(StoreWorker):
         if running.player is not None:
             threading.Thread(target=running.player.close, name="close-world", daemon=True).start()
 
+    def _then_next(self, running: Guessing, reply: Callable[[dict], bytes]) -> Future[bytes]:
+        """The reply `reply(snippet)` with the session's next snippet, chosen on a chooser;
+        until it is chosen, no guess of the session is taken (none is shown)."""
+        running.shown = None
+        return self._chooser.submit(lambda: reply(self._next(running)))
+
     def _next(self, running: Guessing) -> dict:
         started = time.perf_counter()
         index = running.queries.next_query()
         self.select_ms.append((time.perf_counter() - started) * 1e3)
         running.shown = index
         snippet = self._snippet(running, index)
-        if running.player is not None:
+        live = self.sessions.get((running.user, running.session)) is running
+        if running.player is not None and live:  # a session stopped meanwhile plays nothing
             running.player.play(snippet)
         return snippet
 
@@ -393,7 +413,9 @@ class LegibilityService(StoreWorker):
             "press": running.press,
         }
 
-    def _guess(self, store: Store, user: str, session: str, payload: bytes) -> bytes:
+    def _guess(
+        self, store: Store, user: str, session: str, payload: bytes
+    ) -> bytes | Future[bytes]:
         guess = GUESS.parse(payload)
         running = self.sessions.get((user, session))
         if running is None:
@@ -462,9 +484,8 @@ class LegibilityService(StoreWorker):
         if done:
             self._end(running)
             log.info("user=%s session=%s guessing done version=%d", user, session, version)
-        else:
-            body["snippet"] = self._next(running)
-        return GUESS_REPLY.dump(**body)
+            return GUESS_REPLY.dump(**body)
+        return self._then_next(running, lambda snippet: GUESS_REPLY.dump(**body, snippet=snippet))
 
     def _probe_answer(self, running: Probing, guess: dict) -> bytes:
         """A probe's answer, checked; nothing learned or stored (the client that chose the
@@ -527,6 +548,7 @@ class LegibilityService(StoreWorker):
         """The snippets still playing stop (the robot frees their worlds once this service's
         liveliness goes); no build waiting starts."""
         self._builder.shutdown(wait=False, cancel_futures=True)
+        self._chooser.shutdown(wait=False, cancel_futures=True)
         for running in list(self.sessions.values()):
             if running.player is not None:
                 running.player.stop()
@@ -542,4 +564,5 @@ def _robot():
 def serve(config: zenoh.Config, stop: threading.Event | None = None, db: str | None = None) -> None:
     """Until `stop` (or Ctrl-C); SystemExit(1) when the store cannot be had (the reason is
     the last line logged) or the worker died, so a supervisor starts it again."""
-    serve_until_stopped("legibility", lambda: LegibilityService(config, db), stop, db)
+    with numpy_for_threads():  # CHOOSERS choices side by side (services/native.py)
+        serve_until_stopped("legibility", lambda: LegibilityService(config, db), stop, db)

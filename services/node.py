@@ -11,7 +11,7 @@ import threading
 import time
 from collections import Counter
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import zenoh
 
@@ -198,18 +198,40 @@ class ServiceNode:
 
         return guarded
 
-    def answer(self, query: zenoh.Query, handler: Callable[[str, bytes], bytes]) -> None:
+    def answer(
+        self, query: zenoh.Query, handler: Callable[[str, bytes], bytes | Future[bytes]]
+    ) -> None:
         """Reply to a query with `handler(key, payload)`, or with an error reply whose code
-        says what was wrong (`internal` for a failure of the service's own)."""
+        says what was wrong (`internal` for a failure of the service's own). A handler that
+        hands the work on returns a future of the reply: the query is answered when it is
+        done, from the thread that did it."""
         key = str(query.key_expr)
+        try:
+            if self.closing:
+                raise ProtocolError("unavailable", f"the {self.service} service is stopping")
+            payload = query.payload.to_bytes() if query.payload is not None else b""
+            reply = handler(key, payload)
+        except Exception as error:
+            self.refuse_query(query, error)
+            return
+        if isinstance(reply, Future):
+            reply.add_done_callback(lambda done: self._answer_when_done(query, done))
+            return
         with query:
-            try:
-                if self.closing:
-                    raise ProtocolError("unavailable", f"the {self.service} service is stopping")
-                payload = query.payload.to_bytes() if query.payload is not None else b""
-                query.reply(query.key_expr, handler(key, payload))
-            except Exception as error:
-                self.refuse_query(query, error)
+            query.reply(query.key_expr, reply)
+
+    def _answer_when_done(self, query: zenoh.Query, done: Future[bytes]) -> None:
+        if done.cancelled():  # the service stopped before the work began
+            stopping = ProtocolError("unavailable", f"the {self.service} service is stopping")
+            self.refuse_query(query, stopping)
+            return
+        try:
+            reply = done.result()
+        except Exception as error:
+            self.refuse_query(query, error)
+            return
+        with query:
+            query.reply(query.key_expr, reply)
 
     def refuse_query(self, query: zenoh.Query, error: Exception) -> None:
         """Answer a query with the error reply for `error`: its code for a ProtocolError,

@@ -22,7 +22,7 @@ from collections.abc import Collection, Iterable, Mapping, Sequence
 import numpy as np
 
 from learners.legibility.cue_bank import BANK
-from learners.legibility.observer import CUES, Theta, answer_probabilities
+from learners.legibility.observer import CUES, Theta, answer_table
 from learners.legibility.observer_belief import (
     PARTICLES,
     Observation,
@@ -116,14 +116,11 @@ class Committee:
     def table(
         self, features: np.ndarray, count: int | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The cloud's weights (M,) and answer probabilities (M, ..., G + 1) for the
-        features (`_cloud`)."""
+        """The cloud's weights (M,) and answer probabilities (G + 1, N, M) for stops'
+        features (N, G, C) (`_cloud`, `answer_table`)."""
         weights, members = self._cloud(count)
-        probabilities = [
-            answer_probabilities(self._read(name, features), theta)
-            for name, theta in members.items()
-        ]
-        return weights, np.concatenate(probabilities)
+        tables = [answer_table(self._read(name, features), t) for name, t in members.items()]
+        return weights, np.concatenate(tables, axis=2)
 
     def sample(self, count: int) -> Theta:
         """`count` particles of the cloud drawn by weight, each member's weights widened to

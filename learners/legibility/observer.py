@@ -165,6 +165,39 @@ def answer_probabilities(features: np.ndarray, theta: Theta) -> np.ndarray:
     return (1.0 - LAPSE) * p + LAPSE / p.shape[-1]
 
 
+def answer_table(features: np.ndarray, theta: Theta) -> np.ndarray:
+    """`answer_probabilities` for a query rule: stops (N, G, C) give (G + 1, N, M) in
+    float32, answers first and particles last, so that each step is one contiguous (N, M)
+    array per answer, and the predictive information's product over the particles needs
+    no copy. A choice weighs 500 stops x 512 particles: this is about five times as fast
+    as reducing over a last axis of G + 1."""
+    f32 = np.float32
+    theta = theta.batch()
+    weights = theta.weights.astype(f32)
+    beta, tau = theta.beta.astype(f32), theta.threshold.astype(f32)
+    stops = np.asarray(features, dtype=f32)
+    goals = stops.shape[1]
+    table = np.empty((goals + 1, len(stops), len(weights)), f32)
+    belief = table[:goals]
+    for g in range(goals):
+        np.matmul(stops[:, g, :], weights.T, out=belief[g])
+    belief *= beta
+    belief -= belief.max(axis=0)
+    np.exp(belief, out=belief)
+    belief /= belief.sum(axis=0)
+    unsure = belief - tau  # then u_g = sigmoid(SHARPNESS (tau - pi_g)), times pi_g
+    unsure *= SHARPNESS
+    np.exp(unsure, out=unsure)
+    unsure += 1.0
+    np.reciprocal(unsure, out=unsure)
+    unsure *= belief
+    belief -= unsure
+    unsure.sum(axis=0, out=table[goals])
+    table *= 1.0 - LAPSE
+    table += LAPSE / (goals + 1)
+    return table
+
+
 def legibility(times: np.ndarray, p_true: np.ndarray) -> float:
     """Eq. 9 of HRI 2013: the mean of P(true goal) over the motion weighted by f(t) = T - t
     (early moments count most), by the trapezoid rule."""

@@ -21,7 +21,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-from learners.legibility.observer import CUES, Theta, answer_probabilities
+from learners.legibility.observer import CUES, Theta, answer_probabilities, answer_table
 
 PARTICLES = 2000
 BETA_RANGE = (1.0, 60.0)  # the prior's rationality, log-uniform
@@ -147,15 +147,16 @@ class ObserverBelief:
     def table(
         self, features: np.ndarray, count: int | None = None
     ) -> tuple[np.ndarray, np.ndarray]:
-        """The particles' weights (M,) and answer probabilities (M, ..., G + 1) for the
-        features: what a query rule weighs (learners/legibility/queries.py). Given `count`,
-        that many particles drawn by weight (`systematic`), each weighing the same."""
+        """The particles' weights (M,) and answer probabilities (G + 1, N, M) for stops'
+        features (N, G, C): what a query rule weighs (learners/legibility/queries.py,
+        `answer_table`). Given `count`, that many particles drawn by weight (`systematic`),
+        each weighing the same."""
         if count is None:
-            return self.weights, answer_probabilities(np.asarray(features), self.particles)
+            return self.weights, answer_table(features, self.particles)
         pick = systematic(self.weights, count)
         theta = self.particles
         drawn = Theta(theta.weights[pick], theta.beta[pick], theta.threshold[pick])
-        return np.full(count, 1.0 / count), answer_probabilities(np.asarray(features), drawn)
+        return np.full(count, 1.0 / count), answer_table(features, drawn)
 
     def mean(self) -> Theta:
         """The posterior mean of the cue weights and the threshold, beta's geometric mean."""

@@ -232,11 +232,16 @@ def mutual_information(belief: ObserverBelief, features: np.ndarray) -> np.ndarr
 
 
 def information(weights: np.ndarray, probabilities: np.ndarray) -> np.ndarray:
-    """I(answer; theta) for a cloud's weights (M,) and answer probabilities (M, N, A), in
+    """I(answer; theta) for a cloud's weights (M,) and answer probabilities (A, N, M), in
     nats: `mutual_information` for any belief with a `table` (a committee's cloud)."""
-    marginal = np.tensordot(weights, probabilities, axes=1)
-    own = np.tensordot(weights, np.sum(probabilities * np.log(probabilities), axis=-1), axes=1)
-    return own - np.sum(marginal * np.log(marginal), axis=-1)
+    p = probabilities.astype(float)
+    marginal = p @ weights  # (A, N)
+    own = np.sum(p * np.log(p), axis=0) @ weights
+    return own - np.sum(marginal * np.log(marginal), axis=0)
+
+
+def _entropy(p: np.ndarray) -> np.ndarray:
+    return -np.sum(p * np.log(p), axis=0, dtype=float)
 
 
 def predictive_information(
@@ -245,22 +250,30 @@ def predictive_information(
     """The expected predictive information gain (EPIG, Bickford Smith et al., AISTATS
     2023) of each candidate: the mean over the target stops x of I(a_q; a_x), the
     information the answer to q gives about the answers at x, for a cloud's weights (M,)
-    and answer probabilities at the candidates (M, N, A) and at the targets (M, T, B).
+    and answer probabilities at the candidates (A, N, M) and at the targets (B, T, M).
     It rewards what the model's predictions over the pool need, not the parameters as
-    such: a parameter the pool's answers do not depend on is worth nothing to learn."""
-    count, n, a = candidates.shape
-    t, b = targets.shape[1:]
-    f32 = np.float32  # the joint is a (N A) x (T B) product over the cloud: this bounds it
-    weighted = (candidates * weights[:, None, None]).astype(f32).reshape(count, n * a)
-    joint = (weighted.T @ targets.astype(f32).reshape(count, t * b)).reshape(n, a, t, b)
-    p_q = np.tensordot(weights, candidates, axes=1).astype(f32)  # (N, A)
-    p_x = np.tensordot(weights, targets, axes=1).astype(f32)  # (T, B)
+    such: a parameter the pool's answers do not depend on is worth nothing to learn.
+
+    I(a_q; a_x) = sum J log J + H(a_q) + H(a_x), J the joint of the two answers over the
+    cloud. J's last row and column follow from its margins, so the product over the cloud
+    is made for the others alone, (A - 1) N x (B - 1) T, in float32: it bounds the choice."""
+    f32 = np.float32
+    a, n, count = candidates.shape
+    b, t, _ = targets.shape
+    w = weights.astype(f32)
+    left = (candidates[:-1] * w).reshape((a - 1) * n, count)
+    right = targets[:-1].astype(f32).reshape((b - 1) * t, count)
+    p_q = (candidates @ w).astype(f32)  # (A, N)
+    p_x = (targets @ w).astype(f32)  # (B, T)
+    joint = np.empty((a, n, b, t), f32)
+    joint[:-1, :, :-1] = (left @ right.T).reshape(a - 1, n, b - 1, t)
+    joint[:-1, :, -1] = p_q[:-1, :, None] - joint[:-1, :, :-1].sum(axis=2)
+    joint[-1] = p_x[None] - joint[:-1].sum(axis=0)
     np.maximum(joint, f32(1e-30), out=joint)
-    ratio = np.log(joint)
-    ratio -= np.log(p_q)[:, :, None, None]
-    ratio -= np.log(p_x)[None, None]
-    ratio *= joint
-    return ratio.sum(axis=(1, 3), dtype=float).mean(axis=1)
+    own = np.log(joint)
+    own *= joint
+    together = own.sum(axis=(0, 2), dtype=float).mean(axis=1)
+    return together + _entropy(p_q) + _entropy(p_x).mean()
 
 
 def choose_query(

@@ -10,7 +10,9 @@ from bench import guessing
 
 @pytest.mark.slow
 def test_a_short_run_prints_the_issues_keys_and_guesses_do_not_wait_for_a_build():
-    options = argparse.Namespace(queries=2, first=2, max_sessions=2, seed=0, verbose=False)
+    options = argparse.Namespace(
+        queries=2, first=2, max_sessions=2, seed=0, instant=False, verbose=False
+    )
     figures = guessing.main(options)
     assert figures.keys() >= {"sessions_held", "select_ms_p50", "pool_wait_ms_p99"}
     (point,) = figures["curve"]

@@ -545,3 +545,39 @@ def test_a_start_past_the_scenes_being_built_is_refused_over_quota(tmp_path, mon
     ):
         GuessingClient(zs, "ivy", "i1").start(seed=43, queries=1, play=False)
     assert refused.value.code == "over_quota"
+
+
+def test_one_users_slow_choice_holds_nobody_elses_guess_and_its_own_session_waits(
+    tmp_path, monkeypatch
+):
+    """The next snippet is chosen off the worker: while one user's choice is held, another
+    user's guess is answered, and a guess in the held session (nothing shown yet) is refused
+    as unknown_query; once released, the held start is answered with its snippet."""
+    entered, release = threading.Event(), threading.Event()
+    choose = legibility.LegibilityService._next
+
+    def held(service, running):
+        if running.user == "sam":
+            entered.set()
+            release.wait(20)
+        return choose(service, running)
+
+    monkeypatch.setattr(legibility.LegibilityService, "_next", held)
+    db = str(tmp_path / "choose.db")
+    with served_in_a_thread(legibility.serve, "legibility", db) as (zs, _, _):
+        quinn = GuessingClient(zs, "quinn", "q1")
+        first = quinn.start(seed=0, queries=3, play=False)
+        sam, started = GuessingClient(zs, "sam", "s1"), {}
+        starting = threading.Thread(
+            target=lambda: started.update(sam.start(seed=0, queries=3, play=False))
+        )
+        starting.start()
+        assert entered.wait(30)
+        reply = quinn.guess(first["snippet"]["query"], goal=0)
+        assert not reply["done"] and "snippet" in reply and not started
+        with pytest.raises(ProtocolError) as refused:
+            sam.guess(0, goal=0)
+        assert refused.value.code == "unknown_query"
+        release.set()
+        starting.join(30)
+        assert started["snippet"]["query"] >= 0

@@ -64,12 +64,12 @@ def test_the_committee_predicts_the_evidence_weighted_mixture_of_its_cloud():
     stops = _stops(6, 9)
     weights, p = committee.table(stops)
     assert weights.sum() == pytest.approx(1.0)
-    assert np.allclose(np.tensordot(weights, p, axes=1), committee.predictive(stops))
+    mixture = (p @ weights).T
+    assert np.allclose(mixture, committee.predictive(stops), atol=1e-5)  # float32
     drawn_weights, drawn = committee.table(stops, 400)
-    assert drawn.shape == (400, 6, GOALS + 1) and np.allclose(drawn_weights, 1 / 400)
-    assert np.allclose(
-        np.tensordot(drawn_weights, drawn, axes=1), committee.predictive(stops), atol=0.05
-    )
+    assert drawn.shape == (GOALS + 1, 6, 400) and np.allclose(drawn_weights, 1 / 400)
+    drawn_mixture = (drawn @ drawn_weights).T
+    assert np.allclose(drawn_mixture, committee.predictive(stops), atol=0.05)
 
 
 def test_a_stop_with_fewer_cues_than_a_member_reads_is_refused():
@@ -78,7 +78,9 @@ def test_a_stop_with_fewer_cues_than_a_member_reads_is_refused():
 
 
 def _enumerated_epig(weights, candidates, targets):
-    """I(a_q; a_x) by summing over every (particle, answer, answer), then the mean over x."""
+    """I(a_q; a_x) by summing over every (particle, answer, answer), then the mean over x;
+    the probabilities answers first and particles last, (A, N, M), as a table gives them."""
+    candidates, targets = candidates.transpose(2, 1, 0), targets.transpose(2, 1, 0)
     out = np.zeros(candidates.shape[1])
     for n in range(candidates.shape[1]):
         for t in range(targets.shape[1]):
@@ -93,13 +95,15 @@ def _enumerated_epig(weights, candidates, targets):
 def test_the_predictive_information_matches_an_enumeration_on_a_tiny_pool():
     rng = np.random.default_rng(5)
     weights = rng.dirichlet(np.ones(4))
-    candidates = rng.dirichlet(np.ones(3), size=(4, 5))  # 4 particles, 5 candidates, 3 answers
-    targets = rng.dirichlet(np.ones(4), size=(4, 6))
+    # 3 answers at 5 candidates, 4 answers at 6 targets, under 4 particles
+    candidates = rng.dirichlet(np.ones(3), size=(5, 4)).transpose(2, 0, 1)
+    targets = rng.dirichlet(np.ones(4), size=(6, 4)).transpose(2, 0, 1)
     gain = predictive_information(weights, candidates, targets)
     assert np.allclose(gain, _enumerated_epig(weights, candidates, targets), rtol=1e-4, atol=1e-6)
     assert np.all(gain >= -1e-6)
     one = np.array([1.0])
-    assert np.allclose(predictive_information(one, candidates[:1], targets[:1]), 0.0, atol=1e-6)
+    alone = predictive_information(one, candidates[..., :1], targets[..., :1])
+    assert np.allclose(alone, 0.0, atol=1e-6)
 
 
 def test_the_committee_rule_picks_the_enumerated_best_of_a_tiny_pool():

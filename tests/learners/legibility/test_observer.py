@@ -13,6 +13,7 @@ from learners.legibility.observer import (
     Snippet,
     Theta,
     answer_probabilities,
+    answer_table,
     cue_features,
     legibility,
     time_to_correct,
@@ -75,6 +76,17 @@ def test_answer_probabilities_match_a_brute_force_computation():
     for m in range(4):
         np.testing.assert_allclose(p[m], _brute_force(features, weights[m], beta[m], tau[m]))
     assert np.allclose(p.sum(axis=1), 1.0)
+
+
+def test_the_answers_first_table_is_the_answer_probabilities_in_float32():
+    rng = np.random.default_rng(1)
+    stops = rng.normal(size=(6, 4, 3))  # 6 stops, 4 goals
+    theta = Theta(rng.dirichlet(np.ones(3), size=5), rng.uniform(1, 50, 5), rng.uniform(0, 1, 5))
+    table = answer_table(stops, theta)
+    assert table.dtype == np.float32 and table.shape == (5, 6, 5)  # answers, stops, particles
+    np.testing.assert_allclose(
+        table.transpose(2, 1, 0), answer_probabilities(stops, theta), atol=2e-6
+    )
 
 
 def test_legibility_weights_early_moments_most_and_time_to_correct():
