@@ -1,7 +1,8 @@
 """assist bench guessing: how many people guessing at once one legibility service serves.
 
-The legibility service runs as a process on a free loopback port, with a store of its own,
-and the scene's query pool is built once before anything is timed. For N = 4, 8, 16, ...
+The legibility service runs as a process on a free loopback port, with a store of its own
+and a folder of scene pools of its own (so that no pool was built before), and the scene's
+query pool is built once before anything is timed. For N = 4, 8, 16, ...
 (doubling from `--first`), N simulated guessers (sim/observers.py, each its own user and
 client) each run one guessing session at once: active choice, `--queries` guesses each.
 Each guesser watches its snippet at real speed, as on a participant's page (0.5-2 s), and
@@ -66,7 +67,9 @@ def main(options: argparse.Namespace) -> dict:
     with tempfile.TemporaryDirectory(prefix="guessing-") as folder:
         store = str(Path(folder) / "assist.db")
         services = Supervisor.on_free_ports(
-            ("legibility",), extra={"legibility": ["--db", store]}, verbose=options.verbose
+            ("legibility",),
+            extra={"legibility": ["--db", store, "--pools", str(Path(folder) / "pools")]},
+            verbose=options.verbose,
         )
         with services:
             services.wait_ready()

@@ -21,10 +21,12 @@ observer` takes effect at the next session), and the session goes on from there.
 `<user>/model/observer/current|history` answer from the store.
 
 The scene is drawn from its seed (sim/scenes.py, pure geometry: legibility scenes keep every
-object reachable); each scene's query pool is built once per process (learners/legibility/legible.py
-`pool_paths`, then every motion played by the arm's model, learners/legibility/playback.py: ~7 s),
-and a query's cues are read from the motion as the arm plays it (where the arm cannot turn
-the hand as far as the motion asks, that is what the user sees). Unless a session says
+object reachable); each scene's query pool is built once, by a process of its own, and kept
+in a file of the user's cache (services/scene_pools.py: learners/legibility/legible.py
+`pool_paths`, then every motion played by the arm's model, learners/legibility/playback.py:
+10-20 s; a start on that scene waits for it, nobody else does), and a query's cues are
+read from the motion as the arm plays it (where the arm cannot turn the hand as far as the
+motion asks, that is what the user sees). Unless a session says
 `play: false`, the robot service plays each snippet too (services/snippet_player.py).
 
 The service is a store worker (services/store_worker.py): it holds the store's writer lock of
@@ -38,8 +40,6 @@ each user's belief from what was stored.
 
 from __future__ import annotations
 
-import dataclasses
-import functools
 import logging
 import threading
 import time
@@ -47,19 +47,15 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 import zenoh
 
-from learners.base.geometry import quat_to_matrix
-from learners.base.scene import Scene
 from learners.legibility.committee import POSTERIOR_SAMPLE
-from learners.legibility.cue_bank import BANK, bank_features
-from learners.legibility.observer import Layout, layout_of
+from learners.legibility.cue_bank import BANK
 from learners.legibility.observer_belief import PARTICLES, user_seed
-from learners.legibility.playback import JointMotion, end_rotation, hand_rotations, reach, track
-from learners.legibility.queries import Query, QuerySession, build_pool, press_features
-from learners.motion.sdf import geometry_field
+from learners.legibility.queries import Query, QuerySession, press_features
 from protocols import keys
 from protocols.messages import (
     GUESS,
@@ -73,6 +69,7 @@ from protocols.messages import (
 from protocols.schema import ProtocolError
 from services.native import numpy_for_threads
 from services.population import user_belief
+from services.scene_pools import ScenePool, built_in_a_process, cache_folder, robot, scene_setup
 from services.snippet_player import SnippetPlayer
 from services.store import Store
 from services.store_worker import StoreWorker, serve_until_stopped
@@ -84,67 +81,6 @@ CHOOSERS = 2  # next snippets chosen at once (docs/performance.md)
 SELECTIONS_KEPT = 1000  # the latest choices' times, for the stats' select_ms_p50
 MAX_GUESSING_PER_USER = 4  # guessing sessions one user may hold at once (an idle one goes
 # after IDLE_S)
-
-
-@dataclass(frozen=True)
-class ScenePool:
-    """A legibility scene and its query pool as the arm plays it: each query's snippet is
-    the hand motion the arm's joints give (learners/legibility/playback.py), and its cues are read
-    from that, so the belief learns from what the user was shown."""
-
-    scene: Scene
-    layout: Layout
-    pool: list[Query]
-    start_joints: np.ndarray
-    played: dict  # each motion's JointMotion, by id(query.snippet)
-
-    def play(self, query: Query):
-        """The query's motion as the arm plays it."""
-        return self.played[id(query.snippet)]
-
-
-@functools.cache
-def scene_setup(seed: int) -> tuple[Scene, Layout, list, np.ndarray]:
-    """A legibility scene, its layout, its fields (one per goal, the goal left out) and the
-    arm's start joints, made once per process."""
-    from sim.panda import REST_POSTURE
-    from sim.scenes import make_scene
-
-    scene = make_scene(seed, "legibility")
-    fields = [geometry_field(scene, leave_out=g) for g in range(len(scene.objects))]
-    start = reach(
-        _robot(),
-        REST_POSTURE,
-        scene.start_position,
-        quat_to_matrix(scene.start_orientation),
-        iterations=300,
-    )
-    return scene, layout_of(scene), fields, start
-
-
-@functools.cache
-def scene_pool(seed: int) -> ScenePool:
-    """A legibility scene, its query pool played by the arm, and the arm's start joints,
-    made once per process (~10 s: the pool's paths, then each of its motions tracked)."""
-    from learners.legibility.legible import pool_paths  # torch: loaded with the first session
-
-    scene, layout, fields, start = scene_setup(seed)
-    made: dict[int, JointMotion] = {}  # by id of the motion as made (stops share it)
-    pool, played = [], {}
-    for query in build_pool(layout, pool_paths(layout, fields)):
-        key = id(query.snippet)
-        if key not in made:
-            rotations = hand_rotations(
-                query.snippet,
-                quat_to_matrix(scene.start_orientation),
-                end_rotation(scene, query.goal),
-            )
-            made[key] = track(_robot(), start, query.snippet, rotations, fields[query.goal])
-            played[id(made[key].snippet)] = made[key]
-        shown = made[key].snippet
-        features = bank_features(layout, shown)[query.stop_index]
-        pool.append(dataclasses.replace(query, snippet=shown, features=features))
-    return ScenePool(scene, layout, pool, start, played)
 
 
 @dataclass
@@ -185,7 +121,7 @@ class LegibilityService(StoreWorker):
     observer model queries. Publishes the snippets' commands to the robot when asked to
     play them (services/snippet_player.py)."""
 
-    def __init__(self, config: zenoh.Config, db: str | None = None):
+    def __init__(self, config: zenoh.Config, db: str | None = None, pools: Path | None = None):
         self.sessions: dict[tuple[str, str], Guessing] = {}
         self.select_ms: deque[float] = deque(maxlen=SELECTIONS_KEPT)
         # the next snippets are chosen here, off the worker, so that the worker goes on to
@@ -196,6 +132,7 @@ class LegibilityService(StoreWorker):
         # it, while everyone else's guesses go on
         self._builder = ThreadPoolExecutor(1, thread_name_prefix="pool-build")
         self._pools: dict[int, Future] = {}  # by seed (the worker's own)
+        self._pools_folder = pools or cache_folder()  # their files
         super().__init__("legibility", config, db)
         self._inbox_queries(keys.every_session("guessing"))
         self._inbox_queries(keys.every_session("guess"))
@@ -219,7 +156,9 @@ class LegibilityService(StoreWorker):
         if built is None:
             if self._building() >= MAX_BUILDS:
                 return None  # refused over_quota, in order
-            built = self._pools[request["seed"]] = self._builder.submit(scene_pool, request["seed"])
+            seed = request["seed"]
+            built = self._builder.submit(built_in_a_process, seed, self._pools_folder)
+            self._pools[seed] = built
         return None if built.done() else built
 
     def _building(self) -> int:
@@ -341,7 +280,7 @@ class LegibilityService(StoreWorker):
             )
         belief, version, _ = user_belief(store, user)
         theta = belief.sample(POSTERIOR_SAMPLE) if probe["motion"] == "legible" else None
-        joints, shown = probe_motion(_robot(), scene, layout, fields[goal], start, goal, theta)
+        joints, shown = probe_motion(robot(), scene, layout, fields[goal], start, goal, theta)
         snippet = {
             "query": 0,
             "times": shown.times.tolist(),
@@ -554,15 +493,14 @@ class LegibilityService(StoreWorker):
                 running.player.stop()
 
 
-@functools.cache
-def _robot():
-    from sim.panda import panda_model
-
-    return panda_model()
-
-
-def serve(config: zenoh.Config, stop: threading.Event | None = None, db: str | None = None) -> None:
+def serve(
+    config: zenoh.Config,
+    stop: threading.Event | None = None,
+    db: str | None = None,
+    pools: str | None = None,
+) -> None:
     """Until `stop` (or Ctrl-C); SystemExit(1) when the store cannot be had (the reason is
     the last line logged) or the worker died, so a supervisor starts it again."""
+    folder = Path(pools) if pools else cache_folder()
     with numpy_for_threads():  # CHOOSERS choices side by side (services/native.py)
-        serve_until_stopped("legibility", lambda: LegibilityService(config, db), stop, db)
+        serve_until_stopped("legibility", lambda: LegibilityService(config, db, folder), stop, db)

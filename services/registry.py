@@ -86,7 +86,14 @@ SERVICES: tuple[ServiceSpec, ...] = (
         "services.legibility",
         7454,
         "guessing sessions: how each user reads the robot's motion, and their observer models",
-        flags=(DB_FLAG,),
+        flags=(
+            DB_FLAG,
+            Flag(
+                "--pools",
+                "the folder each scene's query pool is kept in once built (else $ASSIST_POOLS, "
+                "else ~/.cache/assist/pools)",
+            ),
+        ),
         for_sessions=False,
     ),
 )

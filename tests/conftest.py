@@ -14,10 +14,13 @@ _STORE_DIR: str | None = None
 
 def pytest_configure(config):
     """Every service a test starts writes its store under a temporary folder, never into
-    the user's own ~/.local/share/assist; the folder goes when the run ends."""
+    the user's own ~/.local/share/assist, and builds its scenes' pools there, never reading
+    the user's ~/.cache/assist (a test of a build must see one); the folder goes when the
+    run ends."""
     global _STORE_DIR
     _STORE_DIR = tempfile.mkdtemp(prefix="assist-test-")
     os.environ["ASSIST_DB"] = os.path.join(_STORE_DIR, "assist.db")
+    os.environ["ASSIST_POOLS"] = os.path.join(_STORE_DIR, "pools")
 
 
 def pytest_unconfigure(config):

@@ -327,7 +327,7 @@ def test_a_legibility_service_whose_worker_dies_withdraws_its_token_and_exits_1(
     def broken(*args, **kwargs):
         raise sqlite3.OperationalError("disk I/O error")
 
-    monkeypatch.setattr(legibility, "scene_pool", lambda seed: None)  # the store fails first
+    monkeypatch.setattr(legibility, "built_in_a_process", lambda *_: None)  # the store fails first
     monkeypatch.setattr(Store, "users", broken)
     db = str(tmp_path / "l.db")
     with served_in_a_thread(legibility.serve, "legibility", db) as (zs, server, exits):

@@ -22,9 +22,10 @@ def test_leases_lie_outside_the_ephemeral_range_and_never_overlap():
 def test_a_held_block_is_skipped_and_free_again_once_released(monkeypatch):
     first = reserve_ports(2)
     base = first.base
-    monkeypatch.setattr(ports, "candidate_bases", lambda: [base, base + ports.BLOCK])
+    others = ports.candidate_bases  # any block next: the one after may be another run's
+    monkeypatch.setattr(ports, "candidate_bases", lambda: [base, *others()])
     second = reserve_ports(2)
-    assert second.base == base + ports.BLOCK  # the lock on the first block held
+    assert second.base != base  # the lock on the first block held
     first.release()
     second.release()
     with reserve_ports(2) as third:
