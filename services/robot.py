@@ -50,6 +50,7 @@ from sim.world import MAX_HAND_SPEED, World, open_world
 log = logging.getLogger("assist.robot")
 PHYSICS_HZ = 240.0
 DEADMAN_S = 0.040  # no command for this long: hold (4 inputs missed; still well within 100 ms)
+REAL_CLOCK_SWITCH_S = 0.0002  # the interpreter's switch interval while real-clock worlds step
 STATE_EVERY = 4  # physics steps between state messages on the real clock (60 Hz)
 MAX_LINEAR_SPEED = MAX_HAND_SPEED  # m/s: twists are scaled down to this, not refused
 MAX_ANGULAR_SPEED = 2.0  # rad/s
@@ -417,8 +418,15 @@ class RobotService(ServiceNode):
         """The physics loop, until `stop` is set: tasks as they come, and every real-clock
         world stepped once a physics period (a late loop skips ahead rather than spiral)."""
         timer = self.timer
+        shared, stepping = sys.getswitchinterval(), False
         while not stop.is_set():
             real = [r for r in self.sessions.values() if r.clock == "real"]
+            if stepping != bool(real):
+                # while real-clock worlds step, this loop must not hold a command's callback
+                # up for Python's 5 ms; without them the callbacks step their own worlds,
+                # and a short interval only costs them (docs/performance.md)
+                stepping = bool(real)
+                sys.setswitchinterval(REAL_CLOCK_SWITCH_S if stepping else shared)
             with self.cond:
                 if not self.tasks:
                     wait = timer.remaining() if real else 0.05
@@ -481,7 +489,6 @@ def serve(
     max_memory_mb: str | float = MAX_MEMORY_MB,
 ) -> None:
     stop = stop or threading.Event()
-    sys.setswitchinterval(0.0002)  # a physics loop must not delay command callbacks by 5 ms
     with RobotService(config, users, max_memory_mb=float(max_memory_mb)) as robot:
         log.info("service=robot instance=%s up", robot.instance)
         robot.run(stop)
