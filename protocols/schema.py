@@ -187,6 +187,33 @@ def _bounded(spec: Field, value: float, path: str, index: int | None = None) -> 
         raise ProtocolError("out_of_range", f"{path} = {value!r} is outside [{low}, {high}]")
 
 
+def _plain_floats(spec: Field, values: list) -> list[float] | None:
+    """A vector's components as they are, when all are finite floats within their bounds
+    (what every well-formed vector decodes to); None where any needs a closer look. The
+    per-component checks below say which one is wrong, and name it with its path: making
+    those names was most of a state's validation, so a vector that passes skips them."""
+    if not all(type(v) is float for v in values):
+        return None
+    if not math.isfinite(sum(values)):  # a NaN or an infinity, or only an overflow
+        return None
+    low, high = spec.low, spec.high
+    if isinstance(low, tuple) or isinstance(high, tuple):
+        lows = low if isinstance(low, tuple) else (low,) * len(values)
+        highs = high if isinstance(high, tuple) else (high,) * len(values)
+        if len(lows) < len(values) or len(highs) < len(values):
+            return None
+        inside = all(
+            (lo is None or v >= lo) and (hi is None or v <= hi)
+            for v, lo, hi in zip(values, lows, highs, strict=False)
+        )
+        return list(values) if inside else None
+    if values and low is not None and min(values) < low:
+        return None
+    if values and high is not None and max(values) > high:
+        return None
+    return list(values)
+
+
 def _check(spec: Field, value: Any, path: str) -> Any:
     if value is None and spec.nullable:
         return None
@@ -209,9 +236,11 @@ def _check(spec: Field, value: Any, path: str) -> Any:
         if not isinstance(value, list) or (spec.length is not None and len(value) != spec.length):
             size = f"{spec.length} numbers" if spec.length is not None else "numbers"
             raise ProtocolError("wrong_schema", f"{path} must be a list of {size}, got {value!r}")
-        numbers = [float(_number(v, f"{path}[{i}]")) for i, v in enumerate(value)]
-        for i, v in enumerate(numbers):
-            _bounded(spec, v, f"{path}[{i}]", i)
+        numbers = _plain_floats(spec, value)
+        if numbers is None:  # something to refuse, or ints: each component, by its path
+            numbers = [float(_number(v, f"{path}[{i}]")) for i, v in enumerate(value)]
+            for i, v in enumerate(numbers):
+                _bounded(spec, v, f"{path}[{i}]", i)
         if spec.norm is not None and math.sqrt(sum(v * v for v in numbers)) > spec.norm:
             raise ProtocolError("out_of_range", f"{path} has norm above {spec.norm}: {numbers}")
         return numbers

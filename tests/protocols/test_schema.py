@@ -1,8 +1,10 @@
+import re
+
 import pytest
 
 from protocols import keys
 from protocols.messages import COMMAND, INPUT, SCENE, SESSION_START, STATE, SessionOptions
-from protocols.schema import ERROR_CODES, ProtocolError, dumps
+from protocols.schema import ERROR_CODES, Field, ProtocolError, Schema, dumps
 
 
 def refused(schema, payload) -> str:
@@ -162,3 +164,30 @@ def test_every_message_and_key_is_documented():
         assert f"`{code}`" in doc, code
     for topic in keys.SESSION_TOPICS:
         assert f"/{topic}" in doc, topic
+
+
+@pytest.mark.parametrize(
+    ("vector", "said"),
+    [
+        ([0.5, 2.0, 0.0], "out_of_range: v[1] = 2.0 is outside [-1.0, 1.0]"),
+        ([0.5, float("nan"), 0.0], "not_finite: v[1] must be finite"),
+        ([1e308, 1e308, 0.0], "out_of_range: v[0] = 1e+308 is outside"),
+        ([0.5, True, 0.0], "wrong_schema: v[1] must be a number"),
+        ([0.5, "0", 0.0], "wrong_schema: v[1] must be a number"),
+    ],
+)
+def test_a_vector_is_refused_naming_its_component(vector, said):
+    """A vector of plain floats within bounds is taken as it is; anything else is checked
+    component by component, and the error names the one that is wrong."""
+    schema = Schema("t", 0, {"v": Field("vector", length=3, low=-1.0, high=1.0)})
+    with pytest.raises(ProtocolError, match=re.escape(said)):
+        schema.validate({"v": vector})
+
+
+def test_vectors_of_floats_and_of_integers_come_back_the_same():
+    bounded = Schema("t", 0, {"v": Field("vector", low=(-1.0, 0.0), high=(1.0, 2.0))})
+    assert bounded.validate({"v": [0.5, 2.0]}) == bounded.validate({"v": [0.5, 2]})
+    assert bounded.validate({"v": [1, 0]})["v"] == [1.0, 0.0]
+    assert all(type(v) is float for v in bounded.validate({"v": [1, 0]})["v"])
+    with pytest.raises(ProtocolError, match=re.escape("v[1] = 2.5 is outside [0.0, 2.0]")):
+        bounded.validate({"v": [0.5, 2.5]})
