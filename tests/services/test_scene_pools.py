@@ -58,7 +58,7 @@ def test_an_unreadable_file_is_built_again_and_a_failed_build_says_why(
         return subprocess.CompletedProcess(command, 1, "", "Traceback ...\nValueError: boom\n")
 
     monkeypatch.setattr(subprocess, "run", failing)
-    with pytest.raises(RuntimeError, match="exit 1.*boom"):
+    with pytest.raises(RuntimeError, match=r"exit 1.*boom"):
         built_in_a_process(5, tmp_path)
 
 
