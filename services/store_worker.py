@@ -137,8 +137,9 @@ class StoreWorker(ServiceNode):
         `take_query` takes it; None: take it now."""
         return None
 
-    def take_query(self, store: Store, key: str, payload: bytes) -> bytes:
-        """The reply to a query of the inbox (a ProtocolError refuses it)."""
+    def take_query(self, store: Store, key: str, payload: bytes) -> bytes | Future[bytes]:
+        """The reply to a query of the inbox (a ProtocolError refuses it), or a future of it
+        for work handed on: the query is answered when it is done (ServiceNode.answer)."""
         raise NotImplementedError(f"the {self.service} service takes no queries in order")
 
     def take_sample(self, store: Store, sample: zenoh.Sample) -> None:
