@@ -36,11 +36,6 @@ MEMBERS = {"cues": len(CUES), "bank": len(BANK)}  # a member's name: the bank's 
 POSTERIOR_SAMPLE = 32  # particles legible motion is made for (`sample`), averaged over
 
 
-def _logsumexp(values: np.ndarray) -> float:
-    top = float(np.max(values))
-    return top + float(np.log(np.sum(np.exp(values - top))))
-
-
 class Committee:
     """Beliefs of several widths over the bank's cues, with their log evidence."""
 
@@ -80,13 +75,12 @@ class Committee:
         return features[..., :width]
 
     def update(self, observations: Sequence[Observation]) -> None:
-        """Each member's evidence grows by its predictive probability of the answer; then
-        each member's belief takes the answer in."""
+        """Each member's belief takes the answer in, and its evidence grows by the
+        probability it gave the answer before (one likelihood per member: `update`'s)."""
         for k, (name, belief) in enumerate(self.beliefs.items()):
-            seen = [(self._read(name, f), a) for f, a in observations]
-            log_w = np.log(np.maximum(belief.weights, 1e-300))
-            self.log_evidence[k] += _logsumexp(log_w + belief.likelihood(seen))
-            belief.update(seen)
+            self.log_evidence[k] += belief.update(
+                [(self._read(name, f), a) for f, a in observations]
+            )
 
     def predictive(self, features: np.ndarray) -> np.ndarray:
         """P(answer) for stops' features (..., G, C): the members' mixture, (..., G + 1)."""

@@ -113,17 +113,23 @@ class ObserverBelief:
             log_p += np.log(p[:, answer])
         return log_p
 
-    def update(self, observations: Sequence[Observation]) -> None:
+    def update(self, observations: Sequence[Observation]) -> float:
         """Bayes' rule with one answer (its observations), then a move where too few
-        particles carry the weight."""
+        particles carry the weight. Returns the log probability the belief gave the answer
+        before it (its evidence: learners/legibility/committee.py)."""
         for features, answer in observations:
             goals = np.asarray(features).shape[0]
             if not 0 <= answer <= goals:
                 raise ValueError(f"answer {answer} is not one of {goals} goals or not sure")
-        self.log_weights = self.log_weights + self.likelihood(observations)
-        self.log_weights -= self.log_weights.max()
+        before = self.log_weights - self.log_weights.max()
+        posterior = before + self.likelihood(observations)
+        top = float(posterior.max())
+        evidence = top + float(np.log(np.sum(np.exp(posterior - top))))
+        evidence -= float(np.log(np.sum(np.exp(before))))  # the weights, normalised
+        self.log_weights = posterior - top
         if self.effective_size < RESAMPLE_BELOW * len(self.log_weights):
             self._resample_move()
+        return evidence
 
     def _resample_move(self) -> None:
         count = len(self.log_weights)
