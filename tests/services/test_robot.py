@@ -1,0 +1,55 @@
+"""The robot service's physics loop and the interpreter: Python's switch interval is short
+only while real-clock worlds step (services/robot.py REAL_CLOCK_SWITCH_S)."""
+
+import sys
+import threading
+import time
+
+import zenoh
+
+from protocols import keys
+from protocols.messages import ROBOT_OPEN, ROBOT_OPENED, STATS
+from services import robot as robot_service
+from services.bus import query, zenoh_config
+from services.ports import reserve_ports
+from services.robot import RobotService
+
+
+def _until(condition, timeout: float = 10.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def _switching_every(seconds: float) -> bool:
+    return abs(sys.getswitchinterval() - seconds) < 1e-6  # kept in microseconds
+
+
+def _open(zsession: zenoh.Session, session: str, clock: str) -> None:
+    body = ROBOT_OPEN.dump(seed=0, difficulty="easy", clock=clock, min_goals=2, owner="tester")
+    query(zsession, keys.robot_key("u", session, "open"), body, ROBOT_OPENED, 10.0)
+
+
+def test_the_switch_interval_is_short_only_while_a_real_clock_world_steps():
+    shared = sys.getswitchinterval()
+    short = robot_service.REAL_CLOCK_SWITCH_S
+    with reserve_ports(1) as lease, RobotService(zenoh_config(listen=lease.endpoints())) as robot:
+        stop = threading.Event()
+        loop = threading.Thread(target=robot.run, args=(stop,))
+        loop.start()
+        try:
+            with zenoh.open(zenoh_config(connect=lease.endpoints())) as zsession:
+                _open(zsession, "on-the-sim-clock", "sim")
+                time.sleep(0.3)  # the loop has gone round with it
+                assert _switching_every(shared)
+                _open(zsession, "on-the-real-clock", "real")
+                assert _until(lambda: _switching_every(short))
+                query(zsession, keys.robot_key("u", "on-the-real-clock", "close"), b"", STATS)
+                assert _until(lambda: _switching_every(shared))
+        finally:
+            stop.set()
+            loop.join(10)
+    sys.setswitchinterval(shared)
