@@ -128,11 +128,11 @@ class LegibilityService(StoreWorker):
         # the next message and CHOOSERS choices run at once (numpy frees the interpreter
         # lock for most of a choice's 20-40 ms)
         self._chooser = ThreadPoolExecutor(CHOOSERS, thread_name_prefix="choose")
-        # a new scene's pool (10-20 s) is built here, off the worker: its start waits for
-        # it, while everyone else's guesses go on
+        # a new scene's pool (10-20 s) is built by a child process and waited for here, off
+        # the worker: its start waits for it, while everyone else's guesses go on
         self._builder = ThreadPoolExecutor(1, thread_name_prefix="pool-build")
         self._pools: dict[int, Future] = {}  # by seed (the worker's own)
-        self._pools_folder = pools or cache_folder()  # their files
+        self._pools_folder = pools or cache_folder()  # their files (services/scene_pools.py)
         super().__init__("legibility", config, db)
         self._inbox_queries(keys.every_session("guessing"))
         self._inbox_queries(keys.every_session("guess"))
@@ -501,6 +501,10 @@ def serve(
 ) -> None:
     """Until `stop` (or Ctrl-C); SystemExit(1) when the store cannot be had (the reason is
     the last line logged) or the worker died, so a supervisor starts it again."""
-    folder = Path(pools) if pools else cache_folder()
     with numpy_for_threads():  # CHOOSERS choices side by side (services/native.py)
-        serve_until_stopped("legibility", lambda: LegibilityService(config, db, folder), stop, db)
+        serve_until_stopped(
+            "legibility",
+            lambda: LegibilityService(config, db, Path(pools) if pools else None),
+            stop,
+            db,
+        )

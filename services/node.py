@@ -217,8 +217,7 @@ class ServiceNode:
         if isinstance(reply, Future):
             reply.add_done_callback(lambda done: self._answer_when_done(query, done))
             return
-        with query:
-            query.reply(query.key_expr, reply)
+        self._reply(query, reply)
 
     def _answer_when_done(self, query: zenoh.Query, done: Future[bytes]) -> None:
         if done.cancelled():  # the service stopped before the work began
@@ -230,8 +229,14 @@ class ServiceNode:
         except Exception as error:
             self.refuse_query(query, error)
             return
+        self._reply(query, reply)
+
+    def _reply(self, query: zenoh.Query, reply: bytes) -> None:
         with query:
-            query.reply(query.key_expr, reply)
+            try:
+                query.reply(query.key_expr, reply)
+            except Exception as error:
+                self.refuse_query(query, error)
 
     def refuse_query(self, query: zenoh.Query, error: Exception) -> None:
         """Answer a query with the error reply for `error`: its code for a ProtocolError,

@@ -117,6 +117,8 @@ def build(seed: int) -> ScenePool:
 # --- on disk -----------------------------------------------------------------------------
 
 _QUERY_FIELDS = ("goal", "distractor", "path", "orientation", "aperture", "stop", "stop_index")
+_SNIPPET_PARTS = ("times", "positions", "approach", "aperture")  # Snippet's, in its order
+UNREADABLE = (OSError, ValueError, KeyError, TypeError)  # what reading a file not a pool raises
 
 
 @functools.cache
@@ -160,27 +162,26 @@ def save(pool: ScenePool, path: Path) -> None:
     arrays["features"] = np.array([q.features for q in pool.pool])
     for k, m in enumerate(motions):
         arrays[f"joints{k}"] = m.joints
-        for part in ("times", "positions", "approach", "aperture"):
+        for part in _SNIPPET_PARTS:
             arrays[f"{part}{k}"] = getattr(m.snippet, part)
     path.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile(dir=path.parent, suffix=".npz", delete=False) as out:
-        np.savez(out, **arrays)
+        try:
+            np.savez(out, **arrays)
+        except BaseException:
+            os.unlink(out.name)
+            raise
     os.replace(out.name, path)
 
 
 def load(path: Path) -> ScenePool:
-    """The pool `save` wrote; OSError, ValueError or KeyError where the file is not one."""
+    """The pool `save` wrote; one of UNREADABLE where the file is not one."""
     with np.load(path, allow_pickle=False) as stored:
         header = json.loads(stored["header"].tobytes())
         motions = [
             JointMotion(
                 stored[f"joints{k}"],
-                Snippet(
-                    *(
-                        stored[f"{part}{k}"]
-                        for part in ("times", "positions", "approach", "aperture")
-                    )
-                ),
+                Snippet(*(stored[f"{part}{k}"] for part in _SNIPPET_PARTS)),
                 float(m["tracking_error"]),
                 float(m["clearance"]),
             )
@@ -209,12 +210,17 @@ def built_in_a_process(seed: int, folder: Path) -> ScenePool:
         return load(path)
     except FileNotFoundError:
         pass
-    except (OSError, ValueError, KeyError) as exc:
+    except UNREADABLE as exc:
         log.warning("scene seed=%d pool file unreadable, built again: %s", seed, exc)
     command = [sys.executable, "-m", "services.scene_pools", str(seed), str(path)]
-    done = subprocess.run(
-        command, cwd=ROOT, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S
-    )
+    try:
+        done = subprocess.run(
+            command, cwd=ROOT, capture_output=True, text=True, timeout=BUILD_TIMEOUT_S
+        )
+    except subprocess.TimeoutExpired:
+        raise RuntimeError(
+            f"building scene {seed}'s pool took over {BUILD_TIMEOUT_S:.0f} s"
+        ) from None
     if done.returncode != 0:
         last = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
         raise RuntimeError(f"building scene {seed}'s pool failed (exit {done.returncode}): {last}")

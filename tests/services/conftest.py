@@ -45,6 +45,17 @@ class Inbox:
         self.subscriber.undeclare()
 
 
+def until(check, timeout: float = 10.0) -> bool:
+    """Whether `check()` came true within `timeout`: a test waits for what it needs (a
+    declaration reaching a router, a loop going round), never a fixed time."""
+    deadline = time.monotonic() + timeout
+    while not check():
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.02)
+    return True
+
+
 @contextlib.contextmanager
 def served_in_a_thread(serve, service: str, db: str):
     """`serve(config, stop, db=db)` of a service module, on a free loopback port in a thread

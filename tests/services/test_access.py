@@ -28,6 +28,7 @@ from services.access import (
 )
 from services.ports import loopback_endpoint
 from services.registry import SERVICE_NAMES
+from tests.services.conftest import until
 
 
 def test_the_users_file_is_private_and_each_change_is_kept(tmp_path):
@@ -117,23 +118,12 @@ def _replies(session: zenoh.Session, key: str) -> list[bytes]:
     return [r.ok.payload.to_bytes() for r in session.get(key, timeout=1.5) if r.ok is not None]
 
 
-def _until(check, timeout: float = 10.0) -> bool:
-    """Whether `check()` came true within `timeout` (a declaration reaches the router when
-    it does: a test waits for what it needs, never a fixed time)."""
-    deadline = time.monotonic() + timeout
-    while not check():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.05)
-    return True
-
-
 GRACE_S = 0.3  # after what alice got, as long again for bob's copy, were it let through
 
 
 def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
     alice, bob, service = secured["alice"], secured["bob"], secured[SERVICES_USER]
-    assert _until(lambda: _replies(alice, keys.start_key("alice")) == [b"{}"])
+    assert until(lambda: _replies(alice, keys.start_key("alice")) == [b"{}"])
     assert _replies(bob, keys.start_key("alice")) == []
     assert _replies(bob, keys.start_key("bob")) == [b"{}"]
     own = [keys.session_key(u, "s1", "input") for u in ("alice", "bob")]
@@ -145,7 +135,7 @@ def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
         bob.put(own[1], b"{}")
         return set(own) <= set(secured["inputs"])
 
-    assert _until(send)
+    assert until(send)
     assert set(secured["inputs"]) == set(own)  # only the two users' own inputs came through
     seen: dict[str, list[str]] = {"alice": [], "bob": []}
     subscribers = [
@@ -163,7 +153,7 @@ def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
         service.put(keys.session_key("alice", "s1", "belief"), b"{}")
         return bool(seen["alice"])
 
-    assert _until(publish)
+    assert until(publish)
     time.sleep(GRACE_S)
     assert seen["alice"] and seen["bob"] == []
     # liveliness: bob may not hold alice's lease, and sees the services' tokens, not hers
@@ -176,7 +166,7 @@ def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
         replies = service.liveliness().get(keys.EVERY_LEASE, timeout=1.0)
         return [str(r.ok.key_expr) for r in replies if r.ok is not None]
 
-    assert _until(lambda: bool(leases()))
+    assert until(lambda: bool(leases()))
     time.sleep(GRACE_S)
     assert leases() == [keys.lease_key("alice", "s1")]
 
@@ -184,7 +174,7 @@ def test_bob_reaches_nothing_of_alices_and_alice_reaches_her_own(secured):
         replies = bob.liveliness().get(keys.every_alive(), timeout=1.0)
         return [str(r.ok.key_expr) for r in replies if r.ok is not None]
 
-    assert _until(lambda: alive() == [keys.alive_key("assist", "i1")])
+    assert until(lambda: alive() == [keys.alive_key("assist", "i1")])
     his_view = [str(r.ok.key_expr) for r in bob.liveliness().get(keys.EVERY_LEASE, timeout=1.0)]
     assert keys.lease_key("alice", "s1") not in his_view  # (his own token is his session's)
     del subscribers, tokens
@@ -336,7 +326,7 @@ def test_tls_between_a_secure_router_and_clients_with_the_certificates_assist_ce
                 answers = service_side.declare_queryable(
                     keys.start_key("alice"), lambda q: q.reply(q.key_expr, b"{}")
                 )
-                assert _until(lambda: _replies(alice, keys.start_key("alice")) == [b"{}"])
+                assert until(lambda: _replies(alice, keys.start_key("alice")) == [b"{}"])
                 del answers
             with pytest.raises(zenoh.ZError):
                 client(False)  # the lab's CA unknown to it: the router is not trusted

@@ -3,7 +3,6 @@ only while real-clock worlds step (services/robot.py REAL_CLOCK_SWITCH_S)."""
 
 import sys
 import threading
-import time
 
 import zenoh
 
@@ -13,15 +12,15 @@ from services import robot as robot_service
 from services.bus import query, zenoh_config
 from services.ports import reserve_ports
 from services.robot import RobotService
+from tests.services.conftest import until
 
 
-def _until(condition, timeout: float = 10.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.02)
-    return True
+def _gone_round(robot: RobotService) -> bool:
+    """Whether the physics loop has taken a task queued now: it has set the interval for
+    the sessions open before it."""
+    taken = threading.Event()
+    robot._queue(taken.set)
+    return taken.wait(10)
 
 
 def _switching_every(seconds: float) -> bool:
@@ -43,12 +42,12 @@ def test_the_switch_interval_is_short_only_while_a_real_clock_world_steps():
         try:
             with zenoh.open(zenoh_config(connect=lease.endpoints())) as zsession:
                 _open(zsession, "on-the-sim-clock", "sim")
-                time.sleep(0.3)  # the loop has gone round with it
+                assert _gone_round(robot) and _gone_round(robot)
                 assert _switching_every(shared)
                 _open(zsession, "on-the-real-clock", "real")
-                assert _until(lambda: _switching_every(short))
+                assert until(lambda: _switching_every(short))
                 query(zsession, keys.robot_key("u", "on-the-real-clock", "close"), b"", STATS)
-                assert _until(lambda: _switching_every(shared))
+                assert until(lambda: _switching_every(shared))
         finally:
             stop.set()
             loop.join(10)
