@@ -12,6 +12,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
+from protocols.decoding import decoder_for
+
 ERROR_CODES = (
     "malformed_json",  # the payload is not UTF-8 JSON, or not an object
     "wrong_schema",  # the schema id, a missing or unknown field, or a field's type is wrong
@@ -63,6 +65,8 @@ class Field:
     nullable: bool = False
 
 
+_UNMADE = object()  # a schema whose fast decoder is not made yet
+
 # a schema id -> the most bytes a message of it may have (protocols/messages.py sets them for
 # what clients send the services: a 1 MB string is refused unread, not parsed)
 MAX_BYTES: dict[str, int] = {}
@@ -84,12 +88,22 @@ class Schema:
 
     def parse(self, payload: bytes | str) -> dict:
         """Decode and validate; raises ProtocolError. Vectors come back as lists of floats.
-        A payload past the schema's size limit (MAX_BYTES) is refused before it is decoded."""
+        A payload past the schema's size limit (MAX_BYTES) is refused before it is decoded.
+        A well-formed one is taken by the schema's fast decoder (protocols/decoding.py);
+        anything else is judged by `validate`, which says what is wrong."""
         limit = MAX_BYTES.get(self.id)
         if limit is not None and len(payload) > limit:
             raise ProtocolError(
                 "out_of_range", f"{self.id}: {len(payload)} bytes, more than its {limit}"
             )
+        fast = self.__dict__.get("_fast", _UNMADE)
+        if fast is _UNMADE:  # made at first use (a frozen dataclass: set past its guard)
+            fast = decoder_for(self)
+            object.__setattr__(self, "_fast", fast)
+        if fast is not None:
+            message = fast(payload)
+            if message is not None:
+                return message
         return self.validate(loads(payload))
 
     def validate(self, message: Any) -> dict:
