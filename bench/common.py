@@ -61,6 +61,22 @@ def service_stats(zsession, service: str) -> dict:
     return query(zsession, keys.stats_key(service), b"", STATS, timeout=5.0)
 
 
+def every_instance_stats(zsession, service: str) -> list[dict]:
+    """The stats reply of each instance of a service (several assist services)."""
+    import zenoh
+
+    return [
+        STATS.parse(reply.ok.payload.to_bytes())
+        for reply in zsession.get(
+            keys.stats_key(service),
+            timeout=5.0,
+            target=zenoh.QueryTarget.ALL,
+            consolidation=zenoh.ConsolidationMode.NONE,  # all on one key: keep each
+        )
+        if reply.ok is not None
+    ]
+
+
 def wait_restarted(zsession, supervisor, name: str, old_pid: int, timeout: float = 60.0):
     """Until a killed service runs again in a new process and its liveliness token is back."""
     deadline = time.monotonic() + timeout

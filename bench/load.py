@@ -18,7 +18,11 @@ ratio (`cpu_ratio_to_in_process`). `--profile DIR` says which functions took it.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
+import signal
 import sys
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -26,13 +30,14 @@ from pathlib import Path
 import numpy as np
 import zenoh
 
-from bench.common import percentiles, robot_stats
+from bench.common import every_instance_stats, percentiles, robot_stats
 from bench.cpu import cpu_seconds
 from cli.args import integer, number
 from clients.session import SessionClient, wait_for_services
 from learners.base.scene import Scene
 from protocols.messages import STATE, SessionOptions
 from protocols.pacing import CycleTimer
+from protocols.schema import ProtocolError
 from protocols.teleop import Observation
 from services.bus import zenoh_config
 from services.registry import SESSION_SERVICES
@@ -41,6 +46,9 @@ from sim.users import STRATEGIES, SimulatedUser, sample_user
 
 P99_LIMIT_MS = 5.0
 RATE_HZ = 100.0
+RESTART_TRIES = 25  # a user's next episode, asked again every 0.2 s while it is refused
+HANDOVER_SESSIONS = 8  # sessions running while an instance is killed
+HANDOVER_WAIT_S = 10.0  # the longest a handover is waited for
 
 
 class _User:
@@ -86,7 +94,12 @@ class _User:
         self.sent += 1
 
     def _restart(self) -> None:
-        self.client.next_episode()
+        for _ in range(RESTART_TRIES):  # an owner may be handing the session over
+            try:
+                self.client.next_episode()
+                break
+            except ProtocolError:
+                time.sleep(0.2)
         self._new_user()
         self.restarting = False
 
@@ -213,6 +226,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--step", type=integer(1), default=4, help="sessions added per point (4)")
     parser.add_argument("--max-sessions", type=integer(1), default=40, help="the most tried (40)")
     parser.add_argument(
+        "--instances",
+        type=integer(1, 8),
+        default=1,
+        help="assist services sharing the users (1); above 1, the sweep is run with one and "
+        "then with these, and one of them is killed to time its users' handover",
+    )
+    parser.add_argument(
         "--profile",
         metavar="DIR",
         type=Path,
@@ -224,7 +244,8 @@ def main(options: argparse.Namespace) -> dict:
     def show(point: dict) -> None:
         if not options.json:
             print(
-                f"{point['sessions']:>3} sessions  p50 {point['p50_ms']:.2f} ms  "
+                f"{point['instances']} assist  {point['sessions']:>3} sessions  "
+                f"p50 {point['p50_ms']:.2f} ms  "
                 f"p99 {point['p99_ms']:.2f} ms  lost {point['lost']}  "
                 f"{'held' if point['held'] else 'NOT held'}",
                 file=sys.stderr,
@@ -238,7 +259,142 @@ def main(options: argparse.Namespace) -> dict:
         verbose=options.verbose,
         on_point=show,
         profile=options.profile,
+        instances=options.instances,
     )
+
+
+@contextlib.contextmanager
+def _services(instances: int, verbose: bool, profile: Path | None):
+    """The session services with `instances` assist services (each its own process, outbox
+    and port), and a client session on all of them; yields (zsession, the supervisors)."""
+    with contextlib.ExitStack() as held:
+        first = held.enter_context(
+            Supervisor.on_free_ports(SESSION_SERVICES, verbose=verbose, profile=profile)
+        )
+        first.wait_ready()
+        more = [
+            held.enter_context(
+                Supervisor.on_free_ports(
+                    ("assist",), connect=first.client_endpoints(), verbose=verbose
+                )
+            )
+            for _ in range(instances - 1)
+        ]
+        endpoints = [e for s in (first, *more) for e in s.client_endpoints()]
+        zsession = held.enter_context(
+            zenoh.open(zenoh_config(connect=list(dict.fromkeys(endpoints))))
+        )
+        wait_for_services(zsession)
+        _wait_for_instances(zsession, instances)
+        yield zsession, [first, *more]
+
+
+def _wait_for_instances(zsession: zenoh.Session, instances: int, timeout: float = 60.0) -> None:
+    """Until `instances` assist instances are alive and each sees all the others."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        stats = every_instance_stats(zsession, "assist")
+        if len(stats) == instances and all(len(s["instances"]) == instances for s in stats):
+            return
+        time.sleep(0.1)
+    raise TimeoutError(f"{instances} assist instances did not all see each other")
+
+
+def _pids(supervisors: list[Supervisor]) -> dict[str, int]:
+    pids: dict[str, int] = {}
+    for index, supervisor in enumerate(supervisors):
+        for name, proc in supervisor.procs.items():
+            pids[name if index == 0 else f"{name}-{index + 1}"] = proc.pid
+    return pids
+
+
+def sweep(
+    instances: int,
+    seconds: float,
+    step: int,
+    max_sessions: int,
+    seed: int,
+    verbose: bool,
+    on_point=None,
+    profile: Path | None = None,
+) -> tuple[list[dict], int]:
+    """K = step, 2 step, ...: the curve, and the largest K held before two Ks in a row fail."""
+    curve, held, failures = [], 0, 0
+    with _services(instances, verbose, profile) as (zsession, supervisors):
+        for k in range(step, max_sessions + 1, step):
+            point = measure(zsession, k, seconds, seed, _pids(supervisors))
+            point["instances"] = instances
+            curve.append(point)
+            if on_point is not None:
+                on_point(point)
+            if point["held"]:
+                held, failures = k, 0
+            else:
+                failures += 1
+                if failures == 2:
+                    break
+    return curve, held
+
+
+def handover(instances: int, seed: int, verbose: bool) -> dict:
+    """HANDOVER_SESSIONS sessions on `instances` assist instances; the one owning the most
+    is killed (SIGKILL) while its users act: the seconds from the kill to the next command
+    the robot accepts for each of its sessions (from another instance), the largest."""
+    with (
+        _services(instances, verbose, None) as (zsession, _),
+        ThreadPoolExecutor(4) as pool,
+    ):
+        users = list(pool.map(lambda i: _User(zsession, i, seed), range(HANDOVER_SESSIONS)))
+        try:
+            _drive(users, 1.0, pool)
+            owner = {
+                session: s["instance"]
+                for s in every_instance_stats(zsession, "assist")
+                for session in s["sessions"]
+            }
+            victim = max(set(owner.values()), key=list(owner.values()).count)
+            pid = int(victim.rpartition("-")[2])
+            taken = [u for u in users if owner.get(f"{u.client.user}/{u.client.session}") == victim]
+            stop = threading.Event()
+            driving = threading.Thread(target=_drive_until, args=(users, stop, pool), daemon=True)
+            driving.start()
+            time.sleep(0.5)
+            os.kill(pid, signal.SIGKILL)
+            killed = time.monotonic()
+            time.sleep(0.05)  # commands the victim put just before it died have landed
+            before = {
+                u: robot_stats(zsession, u.client.user, u.client.session)["commands"] for u in taken
+            }
+            resumed: dict[_User, float] = {}
+            while len(resumed) < len(taken) and time.monotonic() - killed < HANDOVER_WAIT_S:
+                for u in taken:
+                    if u in resumed:
+                        continue
+                    commands = robot_stats(zsession, u.client.user, u.client.session)["commands"]
+                    if commands > before[u]:
+                        resumed[u] = time.monotonic() - killed
+                time.sleep(0.02)
+            stop.set()
+            driving.join()
+            # the killed one restarted (its outbox sends the cut episodes on), then all stop
+            with contextlib.suppress(TimeoutError):
+                _wait_for_instances(zsession, instances, timeout=30.0)
+        finally:
+            for u in users:
+                with contextlib.suppress(ProtocolError):
+                    u.states.undeclare()
+                    u.client.end()
+                u.client.close()
+    return {
+        "handover_s": max(resumed.values()) if len(resumed) == len(taken) else None,
+        "handover_sessions": len(taken),
+        "handover_resumed": len(resumed),
+    }
+
+
+def _drive_until(users: list[_User], stop: threading.Event, pool: ThreadPoolExecutor) -> None:
+    while not stop.is_set():
+        _drive(users, 0.1, pool)
 
 
 def run(
@@ -249,28 +405,13 @@ def run(
     verbose: bool = False,
     on_point=None,
     profile: Path | None = None,
+    instances: int = 1,
 ) -> dict:
-    curve, held, failures = [], 0, 0
-    with Supervisor.on_free_ports(SESSION_SERVICES, verbose=verbose, profile=profile) as services:
-        services.wait_ready()
-        with zenoh.open(zenoh_config(connect=services.client_endpoints())) as zsession:
-            wait_for_services(zsession)
-            for k in range(step, max_sessions + 1, step):
-                pids = {name: proc.pid for name, proc in services.procs.items()}
-                point = measure(zsession, k, seconds, seed, pids)
-                curve.append(point)
-                if on_point is not None:
-                    on_point(point)
-                if point["held"]:
-                    held, failures = k, 0
-                else:
-                    failures += 1
-                    if failures == 2:
-                        break
+    curve, held = sweep(1, seconds, step, max_sessions, seed, verbose, on_point, profile)
     at_8 = next((point for point in curve if point["sessions"] == 8), None)
     per_input = at_8["cpu_ms_per_input"] if at_8 is not None else {}
     in_process = in_process_ms(seed)
-    return {
+    figures = {
         "sessions_held": held,
         "p99_limit_ms": P99_LIMIT_MS,
         "seconds_per_point": seconds,
@@ -278,4 +419,16 @@ def run(
         "cpu_ms_per_input": per_input,  # at K=8, by service process
         "cpu_ms_per_input_in_process": in_process,
         "cpu_ratio_to_in_process": sum(per_input.values()) / in_process if per_input else None,
+        "instances": instances,
     }
+    if instances > 1:
+        more, held_more = sweep(instances, seconds, step, max_sessions, seed, verbose, on_point)
+        figures.update(
+            sessions_held=held_more,
+            sessions_held_one_instance=held,
+            instances_ratio=held_more / held if held else None,
+            curve_one_instance=curve,
+            curve=more,
+            **handover(instances, seed, verbose),
+        )
+    return figures

@@ -21,7 +21,9 @@ the project uses is built and parsed here, and nowhere else.
     <user>/model/current|history     queryable  the user's learned model (goal-learner)
     <user>/model/updated             put        a new model version      (goal-learner)
     <user>/model/observer/current|history  queryable  how the user reads motion (legibility)
-    @robot/<user>/<session>/<verb>   queryable  open|reset|close|stats  (robot, for assist)
+    @robot/<user>/<session>/<verb>   queryable  open|adopt|reset|close|stats  (robot, for assist)
+    @owner/<user>/<instance>         liveliness the assist instance that owns a user's sessions
+    @handover/<user>/<session>       put        what another instance needs to take a session
     @learner/<user>/<session>/demo   queryable  deliver a demo; ack once stored (goal-learner)
     @lease/<user>/<session>          liveliness a session's client is alive  (client)
     @<service>/stats                 queryable  a service's counters
@@ -56,7 +58,7 @@ SESSION_TOPICS = (
     "stop",
     "feedback",
 )
-ROBOT_VERBS = ("open", "reset", "close", "stats")
+ROBOT_VERBS = ("open", "adopt", "reset", "close", "stats")
 MODEL_QUERIES = ("current", "history")
 RESERVED_SESSIONS = ("model", "feedback")  # <user>/model/**, <user>/feedback/**: the learner's
 NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
@@ -97,6 +99,13 @@ def every_session(topic: str, users: str = "*") -> str:
     if topic not in SESSION_TOPICS:
         raise ValueError(f"unknown session topic {topic!r}")
     return f"{PREFIX}/{users}/*/{topic}"
+
+
+def user_chunk(key: str) -> str:
+    """The user's chunk of a session or start key, unchecked (which instance answers for
+    it is decided on it, services/owners.py; the owner checks it)."""
+    parts = _chunks(key)
+    return parts[2] if len(parts) > 2 else ""
 
 
 def parse_session_key(key: str) -> tuple[str, str, str]:
@@ -255,6 +264,40 @@ def parse_lease_key(key: str) -> tuple[str, str]:
     return check_name("user", parts[3]), check_name("session", parts[4])
 
 
+# --- which assist instance owns a user (services/owners.py) ------------------------------------
+
+
+def owner_key(user: str, instance: str) -> str:
+    """The liveliness token of the assist instance that owns `user`'s sessions."""
+    return f"{PREFIX}/@owner/{user}/{instance}"
+
+
+EVERY_OWNER = f"{PREFIX}/@owner/*/*"
+
+
+def parse_owner_key(key: str) -> tuple[str, str]:
+    """(user, instance) of an owner token's key."""
+    parts = _chunks(key)
+    if len(parts) != 5 or "/".join(parts[:3]) != f"{PREFIX}/@owner":
+        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/@owner/<user>/<instance>")
+    return check_name("user", parts[3]), parts[4]
+
+
+def handover_key(user: str, session: str) -> str:
+    """A session's handover: what another assist instance needs to take it over."""
+    return f"{PREFIX}/@handover/{user}/{session}"
+
+
+EVERY_HANDOVER = f"{PREFIX}/@handover/*/*"
+
+
+def parse_handover_key(key: str) -> tuple[str, str]:
+    parts = _chunks(key)
+    if len(parts) != 5 or "/".join(parts[:3]) != f"{PREFIX}/@handover":
+        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/@handover/<user>/<session>")
+    return check_name("user", parts[3]), check_name("session", parts[4])
+
+
 # --- services ---------------------------------------------------------------------------------
 
 
@@ -338,6 +381,8 @@ def service_access(services: list[str]) -> list[str]:
         every_robot_key(),
         EVERY_LEARNER_DEMO,
         EVERY_LEASE,
+        EVERY_OWNER,
+        EVERY_HANDOVER,
         every_alive(),
         *(stats_key(service) for service in services),
         bench_key("**"),

@@ -269,6 +269,20 @@ SESSION_STARTED = Schema(
     },
 )
 
+# a session as its owner publishes it for the other assist instances (services/owners.py):
+# what one of them needs to take the session over if its owner goes
+HANDOVER = Schema(
+    "assist.handover",
+    1,
+    {
+        "owner": Field("str"),  # the owning instance
+        "start": Field("object", item=Schema("session_options", 0, dict(SESSION_START.fields))),
+        "episode": Field("int", low=0),
+        "arbitration": Field("str"),  # the running episode's, as asked for
+        "started_at": Field("str"),
+    },
+)
+
 _after = Field("int", required=False, low=0)  # the seq of the client's last input before it
 EPISODE_START = Schema(
     "assist.episode.start",
@@ -385,6 +399,8 @@ ROBOT_OPEN = Schema(
         "owner": Field("str", required=False, nullable=True),
     },
 )
+# another assist instance takes a session over: the world as it is, now the asker's
+ROBOT_ADOPT = Schema("assist.robot.adopt", 1, {"owner": Field("str")})
 ROBOT_OPENED = Schema(
     "assist.robot.opened",
     1,

@@ -31,6 +31,7 @@ import sys
 import threading
 import time
 from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import asdict, replace
 
 import numpy as np
 import zenoh
@@ -46,6 +47,7 @@ from protocols import keys
 from protocols.messages import (
     EPISODE_START,
     EPISODE_STARTED,
+    HANDOVER,
     INPUT,
     SESSION_END,
     SESSION_ENDED,
@@ -60,6 +62,7 @@ from services.demo_courier import DemoCourier
 from services.node import CLOSE_WAIT_S, ServiceNode, drain, shown
 from services.outbox import Outbox
 from services.outbox import default_path as default_outbox
+from services.owners import Owners
 from services.peer_models import PeerModels
 from services.planner import BackgroundPlans, PlannerProcess
 from services.robot_worlds import RobotWorlds
@@ -124,9 +127,13 @@ class AssistService(ServiceNode):
         self.robot = RobotWorlds(self.zenoh, self.instance)
         self.courier = DemoCourier(self, self.outbox, 1.0 / CONTROL_HZ)  # sends what it finds
         self.peer_models = PeerModels(self.zenoh, lambda: self.courier.learner_alive)
+        self.handovers: dict[tuple[str, str], dict] = {}  # other instances' sessions
+        self.adopting: set[tuple[str, str]] = set()  # theirs, being taken over by this one
+        self.owners = Owners(self.zenoh, "assist", self.instance, self._on_instance_gone)
         liveliness = self.zenoh.liveliness()
         self._subs = [
             self.zenoh.declare_subscriber(keys.every_session("input"), self.guard(self._on_input)),
+            self.zenoh.declare_subscriber(keys.EVERY_HANDOVER, self.guard(self._on_handover)),
             liveliness.declare_subscriber(
                 keys.every_alive("robot"), self._on_robot_alive, history=True
             ),
@@ -147,7 +154,16 @@ class AssistService(ServiceNode):
     # --- queries, answered on worker threads (they wait on the robot) -----------------------
 
     def _deferred(self, handler):
-        return lambda query: self.workers.submit(self.answer, query, handler)
+        """A user's query, answered on a worker by its owner (services/owners.py); the
+        other instances drop it unanswered."""
+
+        def route(query: zenoh.Query) -> None:
+            if not self.owners.mine(keys.user_chunk(str(query.key_expr))):
+                with query:  # finalised: the asker waits for nobody
+                    return
+            self.workers.submit(self.answer, query, handler)
+
+        return route
 
     def _start(self, key: str, payload: bytes) -> bytes:
         user = keys.parse_start_key(key)
@@ -158,6 +174,7 @@ class AssistService(ServiceNode):
         if (user, name) in self.sessions:
             raise ProtocolError("out_of_range", f"session {user}/{name} is already running")
         check_quota(list(self.sessions), user)
+        self.owners.claim(user)
         # the state subscriber comes first, so the robot's first state cannot be missed
         state_sub = state_subscriber(
             self.zenoh, user, name, options.clock, self.guard(self._on_state)
@@ -171,12 +188,14 @@ class AssistService(ServiceNode):
                 raise
         except BaseException:
             state_sub.undeclare()
+            self._release_if_done(user)
             raise
         live.leased = (user, name) in self.leases
         self.sessions[(user, name)] = live
         self.courier.begin_episode(live)
         self.count("sessions")
         self._record(live)
+        self._publish_handover(live)
         log.info(
             "user=%s session=%s started seed=%s difficulty=%s arbitration=%s clock=%s P=%s",
             user,
@@ -251,6 +270,12 @@ class AssistService(ServiceNode):
         user, session, _ = keys.parse_session_key(key)
         live = self.sessions.get((user, session))
         if live is None:
+            if (user, session) in self.adopting:
+                raise ProtocolError(
+                    "unavailable",
+                    f"session {user}/{session} is being taken over from an assist service "
+                    "that went: what is sent meanwhile is dropped",
+                )
             raise ProtocolError("unknown_session", f"no session {user}/{session}")
         live.last_activity = time.monotonic()
         return live
@@ -288,6 +313,7 @@ class AssistService(ServiceNode):
             live.next_episode(reply["state"], spec, arbitration, weights, version, routes)
             live.trial, live.assistant.script = trial, script
             self.courier.begin_episode(live)
+        self._publish_handover(live)
         log.info(
             "user=%s session=%s episode=%d arbitration=%s",
             live.user,
@@ -328,6 +354,8 @@ class AssistService(ServiceNode):
         if self.sessions.pop((live.user, live.session), None) is not live:
             raise ProtocolError("unknown_session", f"session {live.user}/{live.session} ended")
         live.undeclare()
+        self.zenoh.delete(keys.handover_key(live.user, live.session))
+        self._release_if_done(live.user)
         for name, n in live.assistant.p_policy.counters().items():
             self.count(name, n)
         if published is not None:
@@ -349,10 +377,107 @@ class AssistService(ServiceNode):
             congestion_control=zenoh.CongestionControl.BLOCK,
         )
 
+    # --- more than one instance (services/owners.py) -----------------------------------------
+
+    def _release_if_done(self, user: str) -> None:
+        """The user's claim given up once none of their sessions is here."""
+        if not any(u == user for u, _ in list(self.sessions)):
+            self.owners.release(user)
+
+    def _publish_handover(self, live: AssistSession) -> None:
+        """What another instance needs to take the session over, for all of them."""
+        start = {k: v for k, v in asdict(live.options).items() if v is not None}
+        self.zenoh.put(
+            keys.handover_key(live.user, live.session),
+            HANDOVER.dump(
+                owner=self.instance,
+                start={**start, "session": live.session},
+                episode=live.episode,
+                arbitration=live.arbitration_spec,
+                started_at=live.started_at,
+            ),
+            congestion_control=zenoh.CongestionControl.BLOCK,
+        )
+
+    def _on_handover(self, sample: zenoh.Sample) -> None:
+        user_session = keys.parse_handover_key(str(sample.key_expr))
+        if sample.kind == zenoh.SampleKind.DELETE:
+            self.handovers.pop(user_session, None)
+            return
+        handover = HANDOVER.parse(sample.payload.to_bytes())
+        if handover["owner"] != self.instance:
+            self.handovers[user_session] = handover
+
+    def _on_instance_gone(self, instance: str) -> None:
+        for user_session, handover in list(self.handovers.items()):
+            if handover["owner"] == instance and self.owners.mine(user_session[0]):
+                self.adopting.add(user_session)
+        self.workers.submit(self._adopt_all, instance)
+
+    def _adopt_all(self, instance: str) -> None:
+        """Take over the sessions of a gone instance whose users are now this one's."""
+        for user_session, handover in list(self.handovers.items()):
+            if handover["owner"] != instance:
+                continue
+            self.handovers.pop(user_session, None)
+            if not self.owners.mine(user_session[0]) or self.closing:
+                self.adopting.discard(user_session)
+                continue
+            try:
+                self._adopt(*user_session, handover)
+            except Exception as error:  # the session is lost; the others go on
+                log.warning(
+                    "user=%s session=%s could not be taken over from %s: %s",
+                    *user_session,
+                    shown(instance),
+                    error,
+                )
+            finally:
+                self.adopting.discard(user_session)
+
+    def _adopt(self, user: str, session: str, handover: dict) -> None:
+        """A session of a gone instance, taken over where its world is now: the robot's
+        state, the running episode and its arbitration; the goal posterior starts afresh,
+        and the episode's ticks before the handover are in the gone instance's outbox."""
+        options = SessionOptions(**handover["start"])
+        episode = handover["episode"]
+        options = replace(
+            options,
+            arbitration=handover["arbitration"],
+            trial=options.trial if episode == 0 else None,  # a later episode's is not known
+        )
+        self.owners.claim(user)
+        state_sub = state_subscriber(
+            self.zenoh, user, session, options.clock, self.guard(self._on_state)
+        )
+        try:
+            opened = self.robot.adopt(user, session)
+            live = self._new_session(user, session, options, opened, state_sub)
+        except BaseException:
+            state_sub.undeclare()
+            self._release_if_done(user)
+            raise
+        live.episode = opened["state"]["episode"]
+        live.started_at = handover["started_at"]
+        live.leased = (user, session) in self.leases
+        self.sessions[(user, session)] = live
+        self.courier.begin_episode(live)
+        self.count("adopted")
+        self._publish_handover(live)
+        log.info(
+            "user=%s session=%s taken over at episode %d tick %d",
+            user,
+            session,
+            live.episode,
+            live.state["tick"],
+        )
+
     # --- the per-input path -----------------------------------------------------------------
 
     def _on_input(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
+        if not self.owners.mine(keys.user_chunk(key)):
+            return  # another instance's user (services/owners.py)
         live = self._live(key)
         if live.clock == "real" and not live.inputs.take():  # the simulated clock is lockstep:
             # one input a tick, as fast as the robot steps (others are out_of_order)
@@ -503,6 +628,8 @@ class AssistService(ServiceNode):
         out = super().stats()
         out["sessions"] = [f"{u}/{s}" for u, s in list(self.sessions)]
         out["robots"] = sorted(self.robot.alive)
+        out["instances"] = sorted(self.owners.instances)
+        out["owned_users"] = self.owners.owned()
         out["outbox"] = self.outbox.counts()
         return out
 
@@ -518,6 +645,7 @@ class AssistService(ServiceNode):
                 with live.lock:
                     self.courier.journal_the_rest(live)
             self.courier.stop(deadline)
+            self.owners.close()
         finally:
             try:
                 super().close()

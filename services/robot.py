@@ -34,6 +34,7 @@ from protocols import keys
 from protocols.messages import (
     COMMAND,
     EMPTY,
+    ROBOT_ADOPT,
     ROBOT_OPEN,
     ROBOT_OPENED,
     ROBOT_RESET,
@@ -55,6 +56,9 @@ STATE_EVERY = 4  # physics steps between state messages on the real clock (60 Hz
 MAX_LINEAR_SPEED = MAX_HAND_SPEED  # m/s: twists are scaled down to this, not refused
 MAX_ANGULAR_SPEED = 2.0  # rad/s
 LATENCY_SAMPLES = 100_000
+# a service instance gone: its worlds are kept this long for another instance to adopt
+# (`@robot/.../adopt`, services/owners.py), then freed
+ADOPT_S = 3.0
 MAX_MEMORY_MB = 8000.0  # the robot's resident memory past which it opens no new world
 
 
@@ -144,6 +148,7 @@ class RobotService(ServiceNode):
         self._scene = self.zenoh.declare_queryable(
             keys.every_session("scene", users), self.query_guard(self._scene_of)
         )
+        self.gone: set[str] = set()  # service instances whose liveliness went
         self._owners = self.zenoh.liveliness().declare_subscriber(
             keys.every_alive(), self._on_owner_alive, history=True
         )
@@ -200,6 +205,12 @@ class RobotService(ServiceNode):
                 check_min_goals(request["difficulty"], request["min_goals"])
                 self.opener.submit(self._open, query, user, session, request)
                 return
+            if verb == "adopt":
+                request = ROBOT_ADOPT.parse(payload)
+                self._robot_session(user, session)  # unknown_session at once
+                adopt = lambda key, payload: self._adopt(user, session, request["owner"])  # noqa: E731
+                self._queue(lambda: self.answer(query, adopt))
+                return
             if verb == "reset":
                 request = ROBOT_RESET.parse(payload)
             else:  # close and stats take assist.empty/1 or no payload
@@ -226,15 +237,35 @@ class RobotService(ServiceNode):
         return SCENE_REPLY.dump(scene=self._robot_session(user, session).scene)
 
     def _on_owner_alive(self, sample: zenoh.Sample) -> None:
-        """A service gone (the assist service, the legibility service): free the worlds of
-        its sessions (nobody will close them)."""
-        if sample.kind != zenoh.SampleKind.DELETE:
-            return
+        """A service gone (the assist service, the legibility service): after ADOPT_S,
+        free the worlds of its sessions that no other instance adopted meanwhile (nobody
+        will close them)."""
         try:
             _, instance = keys.parse_alive_key(str(sample.key_expr))
         except ProtocolError:
             return
-        self._queue(lambda: self._free_worlds_of(instance))
+        if sample.kind != zenoh.SampleKind.DELETE:
+            self.gone.discard(instance)
+            return
+        self.gone.add(instance)
+        later = threading.Timer(
+            ADOPT_S, self._queue, args=(lambda: self._free_worlds_of(instance),)
+        )
+        later.daemon = True
+        later.start()
+
+    def _adopt(self, user: str, session: str, owner: str) -> bytes:
+        """Another instance takes a session over (on the physics thread): the world as it
+        is, now `owner`'s; refused while the owner it has is alive."""
+        robot = self._robot_session(user, session)
+        if robot.owner != owner and robot.owner not in self.gone:
+            raise ProtocolError(
+                "out_of_range", f"session {user}/{session} is open for another service"
+            )
+        robot.owner = owner
+        self.count("adopted")
+        log.info("user=%s session=%s adopted by %s", user, session, shown(owner))
+        return ROBOT_OPENED.dump(scene=robot.scene, state=robot.state())
 
     def _free_worlds_of(self, owner: str) -> None:
         """Close every world a service instance opened (on the physics thread)."""

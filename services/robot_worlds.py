@@ -9,6 +9,7 @@ import zenoh
 
 from protocols import keys
 from protocols.messages import (
+    ROBOT_ADOPT,
     ROBOT_OPEN,
     ROBOT_OPENED,
     ROBOT_RESET,
@@ -52,6 +53,10 @@ class RobotWorlds:
             **resume,
         )
         return self._ask(user, session, "open", body, ROBOT_OPENED)
+
+    def adopt(self, user: str, session: str) -> dict:
+        """Take over the world of a session whose owner went, as it is now."""
+        return self._ask(user, session, "adopt", ROBOT_ADOPT.dump(owner=self.owner), ROBOT_OPENED)
 
     def reset(self, user: str, session: str, episode: int) -> dict:
         """The world back at its start for `episode`: the robot's first state."""
