@@ -3,8 +3,9 @@
 Clients: `clients` times, a client process starts a real-clock session, drives it for a
 moment and is killed (SIGKILL). Assist services: `assist_kills` times, a client process
 starts a session and the assist service is killed under it (the supervisor restarts it).
-After GRACE_S, a session still listed by the assist service or a world still open in the
-robot service counts as leaked.
+After GRACE_S (the robot keeps a gone assist service's worlds ADOPT_S for another to take
+over), a session still listed by the assist service or a world still open in the robot
+service counts as leaked.
 """
 
 from __future__ import annotations
@@ -19,9 +20,10 @@ import time
 import zenoh
 
 from bench.common import service_stats, wait_restarted
+from services.robot import ADOPT_S
 from services.supervisor import ROOT, Supervisor, die_with_parent
 
-GRACE_S = 3.0
+GRACE_S = ADOPT_S + 1.0
 CLIENT = """
 import sys, time
 import numpy as np, zenoh
