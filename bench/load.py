@@ -13,6 +13,12 @@ divided by the inputs sent (`cpu_ms_per_input.<process>`, /proc), and the same k
 session run in one process with no messages (`cpu_ms_per_input_in_process`: the world's
 physics and the assistance tick a tick, the simulated user's acting left out), with their
 ratio (`cpu_ratio_to_in_process`). `--profile DIR` says which functions took it.
+
+`--instances N` (N > 1): the sweep again with N assist services sharing the users
+(services/owners.py), beside the one with one; then, with HANDOVER_SESSIONS sessions
+running, the instance owning the most is killed, and `handover_s` is the time until the
+robot accepts a command again for each of its sessions (taken over by another instance),
+with peers and then through a router (`router.*`).
 """
 
 from __future__ import annotations
@@ -41,7 +47,7 @@ from protocols.schema import ProtocolError
 from protocols.teleop import Observation
 from services.bus import zenoh_config
 from services.registry import SESSION_SERVICES
-from services.supervisor import Supervisor
+from services.supervisor import Supervisor, local_router
 from sim.users import STRATEGIES, SimulatedUser, sample_user
 
 P99_LIMIT_MS = 5.0
@@ -264,26 +270,28 @@ def main(options: argparse.Namespace) -> dict:
 
 
 @contextlib.contextmanager
-def _services(instances: int, verbose: bool, profile: Path | None):
+def _services(instances: int, verbose: bool, profile: Path | None, routed: bool = False):
     """The session services with `instances` assist services (each its own process, outbox
-    and port), and a client session on all of them; yields (zsession, the supervisors)."""
+    and port), and a client session on all of them; yields (zsession, the supervisors).
+    `routed`: every process a client of a Zenoh router (a lab's network) instead of peers."""
     with contextlib.ExitStack() as held:
+        router = [held.enter_context(local_router())] if routed else []
+        mode = {"mode": "client", "connect": router} if routed else {}
         first = held.enter_context(
-            Supervisor.on_free_ports(SESSION_SERVICES, verbose=verbose, profile=profile)
+            Supervisor.on_free_ports(SESSION_SERVICES, verbose=verbose, profile=profile, **mode)
         )
         first.wait_ready()
         more = [
             held.enter_context(
                 Supervisor.on_free_ports(
-                    ("assist",), connect=first.client_endpoints(), verbose=verbose
+                    ("assist",), verbose=verbose, **(mode or {"connect": first.client_endpoints()})
                 )
             )
             for _ in range(instances - 1)
         ]
         endpoints = [e for s in (first, *more) for e in s.client_endpoints()]
-        zsession = held.enter_context(
-            zenoh.open(zenoh_config(connect=list(dict.fromkeys(endpoints))))
-        )
+        config = zenoh_config(connect=list(dict.fromkeys(endpoints)), mode=first.client_mode())
+        zsession = held.enter_context(zenoh.open(config))
         wait_for_services(zsession)
         _wait_for_instances(zsession, instances)
         yield zsession, [first, *more]
@@ -336,12 +344,13 @@ def sweep(
     return curve, held
 
 
-def handover(instances: int, seed: int, verbose: bool) -> dict:
+def handover(instances: int, seed: int, verbose: bool, routed: bool = False) -> dict:
     """HANDOVER_SESSIONS sessions on `instances` assist instances; the one owning the most
     is killed (SIGKILL) while its users act: the seconds from the kill to the next command
-    the robot accepts for each of its sessions (from another instance), the largest."""
+    the robot accepts for each of its sessions (from another instance), the largest.
+    `routed`: all through a router."""
     with (
-        _services(instances, verbose, None) as (zsession, _),
+        _services(instances, verbose, None, routed) as (zsession, _),
         ThreadPoolExecutor(4) as pool,
     ):
         users = list(pool.map(lambda i: _User(zsession, i, seed), range(HANDOVER_SESSIONS)))
@@ -430,5 +439,6 @@ def run(
             curve_one_instance=curve,
             curve=more,
             **handover(instances, seed, verbose),
+            **{f"router.{k}": v for k, v in handover(instances, seed, verbose, True).items()},
         )
     return figures

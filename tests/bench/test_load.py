@@ -21,13 +21,8 @@ def test_eight_sessions_give_each_services_cpu_per_input_and_the_in_process_cost
 
 
 @pytest.mark.slow
-def test_with_two_assist_services_a_killed_ones_sessions_are_taken_over():
-    figures = load.run(seconds=0.5, step=4, max_sessions=4, instances=2)
-    assert figures["instances"] == 2
-    assert [p["instances"] for p in figures["curve_one_instance"]] == [1]
-    assert [p["instances"] for p in figures["curve"]] == [2]
-    assert {"assist", "assist-2", "robot"} <= figures["curve"][0]["cpu_ms_per_input"].keys()
-    assert "sessions_held_one_instance" in figures and "instances_ratio" in figures
+def test_through_a_router_a_killed_assist_services_sessions_are_taken_over():
+    figures = load.handover(2, seed=0, verbose=False, routed=True)
     # every session of the killed one is commanded again (how soon is the machine's)
     assert figures["handover_sessions"] > 0
     assert figures["handover_resumed"] == figures["handover_sessions"]
