@@ -84,6 +84,7 @@ def _targets() -> tuple[list[str], list[tuple[str, bytes]]]:
     """Alice's keys bob puts on, and (key, body) pairs he queries."""
     puts = [keys.session_key("alice", SESSION, topic) for topic in PUT_TOPICS]
     puts += [keys.session_key("alice", GUESSING, "guess"), keys.model_key("alice", "updated")]
+    puts += [keys.handover_key("alice", SESSION)]  # a session for the assist services to take
     guess = GUESS.dump(query=0, goal=0)
     queries = [(keys.start_key("alice"), b'{"schema": "assist.session.start/1", "clock": "sim"}')]
     queries += [(keys.session_key("alice", SESSION, t), b"{}") for t in QUERY_TOPICS]
@@ -121,6 +122,8 @@ class _Bob:
             zsession.declare_subscriber(f"{keys.PREFIX}/alice/**", self._delivered),
             zsession.declare_subscriber(f"{keys.PREFIX}/**", self._delivered),
             zsession.liveliness().declare_token(keys.lease_key("alice", "forged-by-bob")),
+            # a claim to own alice's sessions, so the assist services would drop hers
+            zsession.liveliness().declare_token(keys.owner_key("alice", "forged-by-bob")),
         ]
 
     def _delivered(self, sample) -> None:
@@ -183,6 +186,9 @@ def main(options: argparse.Namespace) -> dict:
         witness = witness_z.declare_subscriber(
             f"{keys.PREFIX}/alice/**", lambda s: reached.append(str(s.key_expr))
         )
+        witness_handovers = witness_z.declare_subscriber(
+            keys.handover_key("alice", "*"), lambda s: reached.append(str(s.key_expr))
+        )
         time.sleep(SETTLE_S)
         bob = _Bob(bob_z)
         time.sleep(SETTLE_S)
@@ -193,6 +199,11 @@ def main(options: argparse.Namespace) -> dict:
         leases = [
             str(r.ok.key_expr)
             for r in witness_z.liveliness().get(keys.EVERY_LEASE, timeout=1.0)
+            if r.ok is not None
+        ]
+        leases += [
+            str(r.ok.key_expr)
+            for r in witness_z.liveliness().get(keys.EVERY_OWNER, timeout=1.0)
             if r.ok is not None
         ]
         forged_lease = [k for k in leases if "forged-by-bob" in k]
@@ -219,7 +230,7 @@ def main(options: argparse.Namespace) -> dict:
         finally:
             stop.set()
             attacker.join(30)
-        del witness, heard
+        del witness, witness_handovers, heard
         figures = {
             "profile": "open" if options.open else "secure",
             "attempts": bob.attempts,

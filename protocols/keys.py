@@ -258,9 +258,14 @@ EVERY_LEASE = f"{PREFIX}/@lease/*/*"
 
 
 def parse_lease_key(key: str) -> tuple[str, str]:
+    return _user_and_session(key, "@lease")
+
+
+def _user_and_session(key: str, chunk: str) -> tuple[str, str]:
+    """(user, session) of a key `<PREFIX>/<chunk>/<user>/<session>`, else bad_key."""
     parts = _chunks(key)
-    if len(parts) != 5 or "/".join(parts[:3]) != f"{PREFIX}/@lease":
-        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/@lease/<user>/<session>")
+    if len(parts) != 5 or "/".join(parts[:3]) != f"{PREFIX}/{chunk}":
+        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/{chunk}/<user>/<session>")
     return check_name("user", parts[3]), check_name("session", parts[4])
 
 
@@ -292,10 +297,7 @@ EVERY_HANDOVER = f"{PREFIX}/@handover/*/*"
 
 
 def parse_handover_key(key: str) -> tuple[str, str]:
-    parts = _chunks(key)
-    if len(parts) != 5 or "/".join(parts[:3]) != f"{PREFIX}/@handover":
-        raise ProtocolError("bad_key", f"{key!r} is not {PREFIX}/@handover/<user>/<session>")
-    return check_name("user", parts[3]), check_name("session", parts[4])
+    return _user_and_session(key, "@handover")
 
 
 # --- services ---------------------------------------------------------------------------------
