@@ -20,6 +20,10 @@ A session's inputs and its `episode` and `end` queries are handled in the order 
 sent them: inputs carry `seq`, a query names the last one sent in `after`, and waits for it.
 A session lives while its client's lease (liveliness token) does, or, for a client that holds
 none, until IDLE_S passes without an input or a query.
+
+Several assist services may share the users: each user's sessions have one owner, which
+alone acts on them, and a gone owner's sessions are taken over by the next one
+(services/owners.py; `_adopt`).
 """
 
 from __future__ import annotations
