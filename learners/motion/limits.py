@@ -1,0 +1,290 @@
+"""Motion a real arm accepts: within its joints' position, velocity, acceleration and jerk
+limits, both for motion made on line (a rate limiter each control step) and for motion made
+before it is played (a time parameterisation, and a check that says loudly where it fails).
+
+The rate limiter (`RateLimiter`) follows a desired joint velocity, one step at a time:
+
+    v_wanted = clip(v_desired, -v_stop(room below), v_stop(room above))     per joint
+    v       += s (v_wanted - v)
+    q       += v dt
+
+where v_stop(d) is the speed from which the joint still stops within d at BRAKE_SHARE of its
+deceleration (exactly, for these Euler steps), and s in [0, 1] is the largest share of the
+change that keeps every joint's acceleration s (v_wanted - v) / dt within its limit and its
+change from the last step's acceleration within the jerk limit (times dt), and, given the
+hand's Jacobian, the hand's translational and rotational acceleration J a within theirs (the
+J' v term left out: at these speeds it is small). One s for all joints: the velocity moves
+along a straight line toward what is asked, so joints that cancel each other at the hand
+(the posture's pull) stay in step, and the hand's speed stays between the old one's and the
+asked one's. Where no s holds the jerk limit on every joint (a step longer than the limits
+can swing the acceleration across), each joint is clipped alone. The brake comes before the
+shared step: a joint that the share would leave faster than its stopping bound (the share
+held back by another joint or by the hand) takes, alone, the acceleration that gets it back
+within the bound. The limiter plans to SHARE of the limits (VELOCITY_SHARE of the
+velocities), so that the physics following it has room. Its positions, differenced at its
+own step, give exactly its v, a and jerk; differenced over longer windows, averages of
+those. It never stalls: it moves toward what is asked as fast as the limits allow.
+
+Time parameterisation (`time_parameterise`): a path of joint waypoints is played on a smooth
+time law s(t) (the quintic 10t^3 - 15t^4 + 6t^5: at rest at both ends, with no acceleration
+there), stretched uniformly until velocity, acceleration and jerk, by finite differences on
+the played samples, are all within the limits (scaling time by k divides them by k, k^2 and
+k^3). `check_motion` is the judge: it raises `LimitError` naming the joint, the sample and
+the ratio where any limit is passed.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+BRAKE_SHARE = 0.8  # of each joint's deceleration: what the brake toward a position limit plans
+SHARE = 0.9  # of the acceleration and jerk limits: what the limiter plans to
+VELOCITY_SHARE = 0.99  # of the velocity limits (the physics' rounding)
+LIMIT_TOLERANCE = 1e-6  # rounding: a ratio this far over 1 is not a violation
+
+
+class LimitError(ValueError):
+    """A motion that the arm's limits do not admit."""
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """One arm's limits per joint: positions (rad), velocity, acceleration, jerk."""
+
+    lower: np.ndarray
+    upper: np.ndarray
+    velocity: np.ndarray
+    acceleration: np.ndarray
+    jerk: np.ndarray
+
+
+def stopping_speed(room: np.ndarray, deceleration: np.ndarray, dt: float) -> np.ndarray:
+    """The largest speed from which Euler steps of `dt` at `deceleration` stop within `room`:
+    v with v dt (1 + 2 + ... + n) <= room, n = v / (a dt), i.e. v (v / a + dt) / 2 <= room."""
+    half = 0.5 * dt
+    return deceleration * (np.sqrt(half * half + 2.0 * np.maximum(room, 0.0) / deceleration) - half)
+
+
+class RateLimiter:
+    """The joints' commanded position, velocity and acceleration, stepped toward a desired
+    velocity within the limits (the module's docstring gives the filter)."""
+
+    def __init__(
+        self,
+        limits: JointLimits,
+        margin: float = 0.0,
+        hand_acceleration: tuple[float, float] = (np.inf, np.inf),
+    ):
+        """`margin`: the brake stops this far inside each position limit;
+        `hand_acceleration`: the hand's translational (m/s^2) and rotational (rad/s^2) limits,
+        held where `step` is given the hand's Jacobian."""
+        self.limits = limits
+        self.hand_acceleration = tuple(SHARE * a for a in hand_acceleration)
+        self.low = limits.lower + margin
+        self.high = limits.upper - margin
+        self.brake = limits.acceleration * BRAKE_SHARE
+        self.acceleration = limits.acceleration * SHARE
+        self.jerk = limits.jerk * SHARE
+        self.velocity = limits.velocity * VELOCITY_SHARE
+        self.reset(np.clip((limits.lower + limits.upper) / 2, self.low, self.high))
+
+    def reset(self, positions: np.ndarray) -> None:
+        """At `positions`, at rest."""
+        self.q = np.array(positions, dtype=float)
+        self.v = np.zeros_like(self.q)
+        self.a = np.zeros_like(self.q)
+
+    def restore(self, q: np.ndarray, v: np.ndarray, a: np.ndarray) -> None:
+        self.q, self.v, self.a = q.copy(), v.copy(), a.copy()
+
+    def stopping_bounds(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """The fastest each joint may go down and up now and still stop before its limits."""
+        down = stopping_speed(self.q - self.low, self.brake, dt)
+        up = stopping_speed(self.high - self.q, self.brake, dt)
+        return np.minimum(down, self.velocity), np.minimum(up, self.velocity)
+
+    def step(self, desired: np.ndarray, dt: float, jacobian: np.ndarray | None = None) -> bool:
+        """One step of `dt` toward the desired velocities (the hand's acceleration held too
+        where its 6 x n `jacobian` is given, linear rows first); False where a joint had to
+        be stopped at its position limit (it came too fast to brake: the arm was pushed)."""
+        limits = self.limits
+        down, up = self.stopping_bounds(dt)
+        wanted = np.clip(desired, -down, up)
+        full = (wanted - self.v) / dt  # the acceleration that would get there in one step
+        swing = self.jerk * dt
+        moving = full != 0.0
+        if np.any(moving):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                # s full within [-a_max, a_max] and within [a_prev - swing, a_prev + swing]
+                high = np.minimum(self.acceleration, self.a + swing)
+                low = np.maximum(-self.acceleration, self.a - swing)
+                ends = np.stack([high / full, low / full])
+            top = np.where(moving, ends.max(axis=0), np.inf).min()
+            bottom = np.where(moving, ends.min(axis=0), -np.inf).max()
+            if jacobian is not None:
+                linear = float(np.linalg.norm(jacobian[:3] @ full))
+                angular = float(np.linalg.norm(jacobian[3:] @ full))
+                top = min(
+                    top,
+                    self.hand_acceleration[0] / max(linear, 1e-12),
+                    self.hand_acceleration[1] / max(angular, 1e-12),
+                )
+            share = min(1.0, top)
+            # where no one share holds every joint's jerk: each joint alone
+            alone = max(0.0, bottom) > share
+            acceleration = np.clip(full, low, high) if alone else share * full
+        else:
+            acceleration = np.zeros_like(full)
+        # a joint that needs no change keeps its velocity: its acceleration goes to 0, which
+        # the jerk limit allows only where the last one was small (else alone, as above)
+        still = ~moving & (np.abs(self.a) > swing)
+        if np.any(still):
+            acceleration[still] = np.clip(0.0, self.a[still] - swing, self.a[still] + swing)
+        # the brake comes first: a joint that the shared step would carry past its stopping
+        # bound takes, alone, the acceleration that gets it back within it
+        v = self.v + acceleration * dt
+        late = (v < -down) | (v > up)
+        if np.any(late):
+            acceleration[late] = np.clip(
+                full[late],
+                np.maximum(-self.acceleration, self.a - swing)[late],
+                np.minimum(self.acceleration, self.a + swing)[late],
+            )
+            v = self.v + acceleration * dt
+        q = self.q + v * dt
+        held = bool(np.all(q >= limits.lower) and np.all(q <= limits.upper))
+        if not held:
+            q = np.clip(q, limits.lower, limits.upper)
+            v = (q - self.q) / dt
+            acceleration = (v - self.v) / dt
+        self.q, self.v, self.a = q, v, acceleration
+        return held
+
+
+DERIVATIVES = ("velocity", "acceleration", "jerk")
+
+
+def _derivatives(times: np.ndarray, joints: np.ndarray):
+    """(name, values) of the samples' finite-difference velocity, acceleration and jerk;
+    each from the one before at the midpoints of its samples' times."""
+    values, stamps = joints, times
+    for name in DERIVATIVES:
+        if len(values) < 2:
+            return
+        values = np.diff(values, axis=0) / np.diff(stamps)[:, None]
+        stamps = 0.5 * (stamps[1:] + stamps[:-1])
+        yield name, values
+
+
+def motion_ratios(times: np.ndarray, joints: np.ndarray, limits: JointLimits) -> dict:
+    """Finite-difference velocity, acceleration and jerk of sampled joints, each as its
+    largest ratio to the limit over joints and samples, with where it is (sample, joint),
+    and the largest distance past a position limit (rad, 0 if none)."""
+    times = np.asarray(times, dtype=float)
+    joints = np.asarray(joints, dtype=float)
+    out = {"position_excess_rad": _excess(joints, limits)}
+    out.update({name: (0.0, -1, -1) for name in DERIVATIVES})
+    for name, values in _derivatives(times, joints):
+        ratio = np.abs(values) / getattr(limits, name)
+        sample, joint = np.unravel_index(int(np.argmax(ratio)), ratio.shape)
+        out[name] = (float(ratio[sample, joint]), int(sample), int(joint))
+    return out
+
+
+def _excess(joints: np.ndarray, limits: JointLimits) -> float:
+    if not joints.size:
+        return 0.0
+    return float(max(0.0, np.max(limits.lower - joints), np.max(joints - limits.upper)))
+
+
+def window_figures(times: np.ndarray, joints: np.ndarray, limits: JointLimits) -> dict:
+    """A run's joint samples judged against the limits, window by window (a window: two
+    consecutive samples for the velocity, three for the acceleration, four for the jerk):
+    how many samples lie past a position limit and the worst excess; per derivative, how
+    many windows pass its limit on some joint and the largest ratio to the limit."""
+    times = np.asarray(times, dtype=float)
+    joints = np.asarray(joints, dtype=float).reshape(len(times), -1)
+    outside = (joints < limits.lower - LIMIT_TOLERANCE) | (joints > limits.upper + LIMIT_TOLERANCE)
+    out = {
+        "samples": len(times),
+        "position_violations": int(np.sum(np.any(outside, axis=1))) if joints.size else 0,
+        "max_position_excess_rad": _excess(joints, limits),
+    }
+    for name in DERIVATIVES:
+        out[f"{name}_violations"], out[f"max_{name}_ratio"] = 0, 0.0
+    for name, values in _derivatives(times, joints):
+        worst = (np.abs(values) / getattr(limits, name)).max(axis=1)
+        out[f"{name}_violations"] = int(np.sum(worst > 1.0 + LIMIT_TOLERANCE))
+        out[f"max_{name}_ratio"] = float(worst.max()) if worst.size else 0.0
+    return out
+
+
+def merged_window_figures(runs: list[dict]) -> dict:
+    """`window_figures` of several runs as one: counts summed, worst values the worst."""
+    out = {}
+    for figures in runs:
+        for key, value in figures.items():
+            if key.startswith("max_"):
+                out[key] = max(out.get(key, 0.0), value)
+            else:
+                out[key] = out.get(key, 0) + value
+    return out
+
+
+def check_motion(times: np.ndarray, joints: np.ndarray, limits: JointLimits, what: str) -> None:
+    """Raise LimitError, saying where, if the samples pass any of the arm's limits."""
+    ratios = motion_ratios(times, joints, limits)
+    if ratios["position_excess_rad"] > LIMIT_TOLERANCE:
+        raise LimitError(f"{what}: {ratios['position_excess_rad']:.4g} rad past a joint limit")
+    for name in ("velocity", "acceleration", "jerk"):
+        ratio, sample, joint = ratios[name]
+        if ratio > 1.0 + LIMIT_TOLERANCE:
+            raise LimitError(
+                f"{what}: joint {joint + 1}'s {name} at sample {sample} is {ratio:.3g} times "
+                "its limit"
+            )
+
+
+def _time_law(s: np.ndarray) -> np.ndarray:
+    """The quintic from 0 to 1 at rest at both ends, with no acceleration there."""
+    return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
+
+
+def time_parameterise(
+    path: np.ndarray, limits: JointLimits, rate_hz: float, at_least_s: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
+    """(times, joints) sampled at `rate_hz` along a path of joint waypoints (linear between
+    them), starting and ending at rest, as fast as the limits allow but no faster than
+    `at_least_s`. Raises LimitError where no duration can make it (a waypoint outside the
+    position limits)."""
+    path = np.asarray(path, dtype=float)
+    if np.any(path < limits.lower - LIMIT_TOLERANCE) or np.any(
+        path > limits.upper + LIMIT_TOLERANCE
+    ):
+        raise LimitError("the path leaves the joints' position limits")
+    length = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(path, axis=0), axis=1))])
+    if length[-1] == 0.0:
+        return np.array([0.0]), path[:1].copy()
+
+    def sampled(duration: float) -> tuple[np.ndarray, np.ndarray]:
+        count = max(2, int(np.ceil(duration * rate_hz)) + 1)
+        times = np.linspace(0.0, duration, count)
+        along = _time_law(times / duration) * length[-1]
+        joints = np.stack([np.interp(along, length, path[:, k]) for k in range(path.shape[1])])
+        return times, joints.T
+
+    duration = max(at_least_s, 1.0 / rate_hz)
+    for _ in range(60):
+        times, joints = sampled(duration)
+        ratios = motion_ratios(times, joints, limits)
+        stretch = max(
+            ratios["velocity"][0],
+            np.sqrt(ratios["acceleration"][0]),
+            np.cbrt(ratios["jerk"][0]),
+        )
+        if stretch <= 1.0:
+            return times, joints
+        duration *= max(stretch, 1.0 + 1e-3) * 1.001
+    raise LimitError("no duration holds the path within the limits")
