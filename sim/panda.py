@@ -21,6 +21,7 @@ import pybullet_data
 
 from learners.motion.chomp import RobotModel
 from learners.motion.kinematics import Chain, Joint
+from learners.motion.limits import JointLimits
 
 URDF = "franka_panda/panda.urdf"
 ARM_LINKS = tuple(f"panda_link{k}" for k in range(1, 8))
@@ -29,13 +30,21 @@ GRASP_LINK_NAME = "panda_grasptarget"  # the point between the fingertips
 SPHERE_SPACING = 0.06
 REST_POSTURE = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])  # a comfortable posture
 NEIGHBOURS = 3  # spheres on links this close in the chain may touch
-# The arm's limits from Franka's datasheet ("Robot and interface specifications", Franka
-# Control Interface documentation): the joints' positions (rad) are tighter than the URDF's
-# on every joint, their velocities (rad/s) the same; the hand's speed is capped lower still,
-# by the robot service (sim/world.py MAX_HAND_SPEED).
+# The arm's limits, in one table, from Franka's datasheet: "Robot and interface
+# specifications", Franka Control Interface documentation (Franka Emika Panda; libfranka's
+# rate_limiting.h holds the same numbers). The joints' positions (rad) are tighter than the
+# URDF's on every joint, their velocities (rad/s) the same; the URDF has no acceleration or
+# jerk. The hand's speed is capped lower than the datasheet's 1.7 m/s, by the robot service
+# (sim/world.py MAX_HAND_SPEED). Franka's controller refuses motion past any of these.
 DATASHEET_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 DATASHEET_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
 DATASHEET_VELOCITY = np.array([2.1750, 2.1750, 2.1750, 2.1750, 2.6100, 2.6100, 2.6100])
+DATASHEET_ACCELERATION = np.array([15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0])  # rad/s^2
+DATASHEET_JERK = np.array([7500.0, 3750.0, 5000.0, 6250.0, 7500.0, 10000.0, 10000.0])  # rad/s^3
+# the end effector: translation (m/s, m/s^2, m/s^3) and rotation (rad/s, rad/s^2, rad/s^3)
+DATASHEET_HAND_VELOCITY = (1.7, 2.5)
+DATASHEET_HAND_ACCELERATION = (13.0, 25.0)
+DATASHEET_HAND_JERK = (6500.0, 12500.0)
 
 
 def _transform(xyz: str, rpy: str) -> np.ndarray:
@@ -96,6 +105,22 @@ def panda_chain() -> Chain:
         else:
             chain.append(Joint(element.get("name"), child, transform))
     return Chain(chain)
+
+
+@functools.cache
+def panda_limits() -> JointLimits:
+    """The arm's seven joints' limits: the URDF's narrowed to the datasheet's, with the
+    datasheet's acceleration and jerk (what the world's rate limiter holds, and what motion
+    made before it is played is checked against)."""
+    revolute = [j for j in _urdf().findall("joint") if j.get("type") == "revolute"]
+    limits = [j.find("limit") for j in revolute[: len(DATASHEET_LOWER)]]
+    return JointLimits(
+        lower=np.maximum([float(x.get("lower")) for x in limits], DATASHEET_LOWER),
+        upper=np.minimum([float(x.get("upper")) for x in limits], DATASHEET_UPPER),
+        velocity=np.minimum([float(x.get("velocity")) for x in limits], DATASHEET_VELOCITY),
+        acceleration=DATASHEET_ACCELERATION.copy(),
+        jerk=DATASHEET_JERK.copy(),
+    )
 
 
 def _mesh_vertices(link: str) -> np.ndarray:

@@ -2,8 +2,11 @@
 
 One physics client per World (DIRECT unless `gui=True`). A twist is turned into joint
 velocities by damped least squares on the grasp point's Jacobian, with a null-space pull
-toward a comfortable posture; our code then enforces the joint velocity and position limits,
-which PyBullet itself does not. Physics runs at 240 Hz under a 100 Hz control tick.
+toward a comfortable posture; a joint target into velocities toward it. Those are what the
+arm is asked for: at every physics step a rate limiter (learners/motion/limits.py) moves the
+motors' targets toward them within the datasheet's joint position, velocity, acceleration
+and jerk limits (sim/panda.py), which PyBullet itself does not know, and the joint guard
+holds what the physics does past them. Physics runs at 240 Hz under a 100 Hz control tick.
 Objects are static: a bump does not move a goal.
 """
 
@@ -18,7 +21,8 @@ import numpy as np
 from learners.base.geometry import rotation_error
 from learners.base.goals import Grasp, grasped_goal
 from learners.base.scene import TABLE, Box, Scene, SceneObject
-from sim.panda import DATASHEET_LOWER, DATASHEET_UPPER, DATASHEET_VELOCITY, REST_POSTURE
+from learners.motion.limits import RateLimiter, stopping_speed
+from sim.panda import DATASHEET_HAND_ACCELERATION, REST_POSTURE, panda_limits
 from sim.quiet import quiet_c_output
 from sim.scenes import OBJECT_COUNTS, make_scene
 
@@ -49,20 +53,31 @@ DAMPED_EYE = DAMPING**2 * np.eye(6)
 JOINT_EYE = np.eye(7)
 LIMIT_MARGIN = 0.02
 MAX_HAND_SPEED = 0.5  # m/s: the grasp point never moves faster, whatever the command
-# Rates are planned to this share of the hand's cap: the motors may run 5% over their
-# rates, and joints that lag behind their targets fall out of step (measured: up to 9% over
-# the planned speed under sign-flipping extreme twists; bench faults checks it at the hand)
+# Rates are planned to this share of the hand's cap: the rate limiter's acceleration limits
+# bend the joints' path for a few steps where the command turns (the hand's speed stays
+# between the old and the new one's, to first order in the Jacobian's change)
 HAND_SPEED_MARGIN = 0.85
-VELOCITY_MARGIN = 0.99  # of each joint's limit, for the solver's rounding
-# What the caps cannot hold, the joint guard does (`World.step_physics`): commands that
+# What the limiter cannot hold, the joint guard does (`World.step_physics`): commands that
 # drive the arm into the table, whose contact flings a joint past its limit for a few
 # physics steps (measured before the guard: 0-19 windows in 3,600 of extreme input, up to
-# 2.1x), and joints that lag their targets at abrupt reversals and carry the hand past its
-# cap (up to 1.4x). The guard holds the hand a little under the cap: scaling a step's joint
+# 2.1x), and joints that lag their targets (the physics solver's residue) and carry the hand
+# past its cap. The guard holds the hand a little under the cap: scaling a step's joint
 # motion scales the hand's only to first order.
 GUARD_MARGIN = 0.99
-MOTOR_OVERRUN, MOTOR_SLACK = 1.05, 0.002  # a motor's cap: its rate x 1.05 + 0.002 rad/s
 LEASH = 0.05
+# The arm keeps clear of the table, the obstacles and the objects: no point of it (its base
+# and first link excepted, which stand on the table) approaches one faster than the rate
+# limiter could stop it CLEARANCE away (`World._keep_clear`), so a command into contact
+# slows the arm to rest beside what it would hit, with no impact (the datasheet's
+# accelerations hold) and free to slide along it. CLEARANCE is under COLLISION_MARGIN, so
+# every grasp kept as feasible can be reached.
+CLEARANCE = 0.002  # m
+NEAR = 0.3  # m: the bodies this near at a command are watched at every physics step
+WATCH = 0.25  # m: the points of the arm this near a watched body are kept from it
+# the approach allowed: room / (CLEAR_HORIZON t_stop + dt), where t_stop is the time the
+# limiter's brake needs from the velocity now (a brake along a line takes the approach down
+# at speed / t_stop: 1 would just keep up; 1.5 leaves room for the limiter's lag)
+CLEAR_HORIZON = 1.5
 COLLISION_MARGIN = 0.003
 
 
@@ -83,6 +98,9 @@ class WorldState:
     bullet_state: int
     commanded: np.ndarray
     motor_velocities: np.ndarray
+    motor_accelerations: np.ndarray
+    desired: np.ndarray
+    joint_target: np.ndarray | None
     finger_target: float
     time: float
     physics_time: float
@@ -113,21 +131,28 @@ class World:
         self.bullet.setGravity(0, 0, -9.81)
         self.bullet.setTimeStep(self.physics_dt)
         self.table = self._add_box(TABLE, TABLE.color)
-        infos = [self.bullet.getJointInfo(self.robot, j) for j in ARM_JOINTS]
         # the tighter of the URDF's limits and the datasheet's (sim/panda.py)
-        self.lower = np.maximum([i[8] for i in infos], DATASHEET_LOWER)
-        self.upper = np.minimum([i[9] for i in infos], DATASHEET_UPPER)
-        self.max_velocity = np.minimum([i[11] for i in infos], DATASHEET_VELOCITY)
+        self.limits = panda_limits()
+        self.lower, self.upper = self.limits.lower, self.limits.upper
+        self.max_velocity = self.limits.velocity
+        self.limiter = RateLimiter(self.limits, LIMIT_MARGIN, DATASHEET_HAND_ACCELERATION)
+        self.desired = np.zeros(len(ARM_JOINTS))  # the joint velocities asked for
+        self.joint_target: np.ndarray | None = None  # or the joints asked for
+        self.limit_stops = 0  # steps at which the limiter stopped a joint at its limit
         # the joint guard's limits, as reciprocals (it runs every physics step)
         self._per_velocity_cap = (1.0 / self.max_velocity).tolist()
         self._per_step_cap = (1.0 / (self.max_velocity * self.physics_dt)).tolist()
         self._per_hand_cap = 1.0 / (MAX_HAND_SPEED * GUARD_MARGIN * self.physics_dt)
+        self._lower, self._upper = self.lower.tolist(), self.upper.tolist()
+        # the hand's Jacobian where the last command was worked out (for the limiter)
+        self._hand_jacobian = np.zeros((6, len(ARM_JOINTS)))
         self.finger_speed = self.bullet.getJointInfo(self.robot, FINGER_JOINTS[0])[11]
         self.obstacle_ids = [self._add_box(b, b.color) for b in scene.obstacles]
         self.object_ids = [self._add_box(o.box, o.box.color) for o in scene.objects]
         self.unreachable_ids = [self._add_box(b, b.color) for b in scene.unreachable]
         self.finger_target = FINGER_OPEN
         self.guarded_steps = 0  # physics steps the joint guard scaled back (for stats)
+        self._near: list[int] = []  # the bodies `_keep_clear` minds now
         self.start_joints: np.ndarray | None = None
         self.start_joints = self._solve_ik(scene.start_position, scene.start_orientation)
         self.scene = scene if filtered else scene.with_objects(self._reachable_objects(scene))
@@ -140,6 +165,7 @@ class World:
             self.close()
             raise RuntimeError(f"scene {scene.seed}/{scene.difficulty}: no reachable grasp")
         self.goal_set = self.scene.goal_set()
+        self._solid = [self.table, *self.obstacle_ids, *self.object_ids, *self.unreachable_ids]
         self._ignore_self_contacts()
         self.reset()
 
@@ -270,30 +296,34 @@ class World:
         self.finger_target = FINGER_OPEN
         self.time = 0.0
         self._physics_time = 0.0
-        self._set_motors(self.start_joints.copy(), np.zeros(len(ARM_JOINTS)))
+        self.limiter.reset(self.start_joints)
+        self._ask(np.zeros(len(ARM_JOINTS)))
+        self._set_motors()
         self._set_fingers()
 
-    def _set_motors(self, targets: np.ndarray, velocities: np.ndarray) -> None:
-        """The arm's joint targets for the next physics steps."""
-        self.commanded, self.motor_velocities = targets, velocities
-        # PyBullet enforces no URDF velocity; each motor's cap is set with its target, no
-        # faster than its own rate (a position motor left at its joint's limit
-        # runs at that limit to the next target and waits there: the hand then outruns its
-        # cap); a little over, so the joints keep up, and never over the joint's limit
-        caps = np.minimum(
-            self.max_velocity * VELOCITY_MARGIN, np.abs(velocities) * MOTOR_OVERRUN + MOTOR_SLACK
+    @property
+    def commanded(self) -> np.ndarray:
+        """The motors' joint targets: where the rate limiter has the arm now."""
+        return self.limiter.q
+
+    @property
+    def motor_velocities(self) -> np.ndarray:
+        return self.limiter.v
+
+    def _ask(self, velocities: np.ndarray, target: np.ndarray | None = None) -> None:
+        """What the rate limiter follows from the next physics step: joint velocities, or
+        (`target`) the velocities toward those joints, worked out at every step."""
+        self.desired, self.joint_target = velocities, target
+
+    def _set_motors(self) -> None:
+        """The motors to land the joints on the rate limiter's positions at the next step."""
+        speeds = (self.limiter.q - np.array(self._positions)) / self.physics_dt
+        self.bullet.setJointMotorControlArray(
+            self.robot,
+            list(ARM_JOINTS),
+            pybullet.VELOCITY_CONTROL,
+            targetVelocities=speeds.tolist(),
         )
-        for joint, target, velocity, cap in zip(
-            ARM_JOINTS, targets.tolist(), velocities.tolist(), caps.tolist(), strict=True
-        ):
-            self.bullet.setJointMotorControl2(
-                self.robot,
-                joint,
-                pybullet.POSITION_CONTROL,
-                targetPosition=target,
-                targetVelocity=velocity,
-                maxVelocity=cap,
-            )
 
     def _set_fingers(self) -> None:
         self.bullet.setJointMotorControlArray(
@@ -307,8 +337,11 @@ class World:
         """The whole simulation now, to come back to with `restore_state`."""
         return WorldState(
             self.bullet.saveState(),
-            self.commanded.copy(),
-            self.motor_velocities.copy(),
+            self.limiter.q.copy(),
+            self.limiter.v.copy(),
+            self.limiter.a.copy(),
+            self.desired.copy(),
+            None if self.joint_target is None else self.joint_target.copy(),
             self.finger_target,
             self.time,
             self._physics_time,
@@ -320,7 +353,10 @@ class World:
         self._sync_guard()
         self.finger_target = state.finger_target
         self.time, self._physics_time = state.time, state.physics_time
-        self._set_motors(state.commanded.copy(), state.motor_velocities.copy())
+        self.limiter.restore(state.commanded, state.motor_velocities, state.motor_accelerations)
+        target = None if state.joint_target is None else state.joint_target.copy()
+        self._ask(state.desired.copy(), target)
+        self._set_motors()
         self._set_fingers()
 
     def forget_state(self, state: WorldState) -> None:
@@ -387,17 +423,21 @@ class World:
     def control(
         self, twist: np.ndarray, close_gripper: bool, dt: float | None = None
     ) -> np.ndarray:
-        """Set the motor targets from a grasp-point twist for the next `dt` seconds (the
-        control period by default; the time since the last command, where commands come in
-        bursts, so that a burst moves the arm no faster), within the joint velocity and
-        position limits and the hand's speed cap; returns the joint rates to be applied."""
+        """Ask for a grasp-point twist from the next physics step on, within the joint
+        velocity limits and the hand's speed cap (the rate limiter then holds the rest);
+        `dt`: how long the fingers move (the control period by default; the time since the
+        last command, where commands come in bursts, so that a burst moves them no faster).
+        Returns the joint velocities asked for."""
         twist = np.asarray(twist, dtype=float)
         if twist.shape != (6,) or not np.all(np.isfinite(twist)):
             raise ValueError(f"twist must be 6 finite numbers, got {twist.tolist()}")
-        dt = self.control_dt if dt is None else dt
         self._release_leash()
-        rates = self.joint_velocities_for(twist, self.commanded)
-        return self._drive(self.commanded + rates * dt, close_gripper, dt)
+        self._watch()
+        self._hand_jacobian = self._jacobian(self.commanded)
+        rates = self._within_caps(self.joint_velocities_for(twist, self.commanded))
+        self._ask(rates)
+        self._move_fingers(close_gripper, None, self.control_dt if dt is None else dt)
+        return rates
 
     def control_joints(
         self,
@@ -406,28 +446,59 @@ class World:
         dt: float | None = None,
         aperture: float | None = None,
     ) -> np.ndarray:
-        """Move toward joint positions (which must lie within the limits) for the next `dt`
-        seconds (as `control`), at no more than the joints' maximum velocities and the
-        hand's cap, the fingers toward `aperture` (m between them) if given, else open or
-        closed; returns the joint rates that will be applied."""
+        """Move toward joint positions (which must lie within the limits) from the next
+        physics step on, at no more than the joints' limits and the hand's cap, slowing to
+        stop there; the fingers toward `aperture` (m between them) if given, else open or
+        closed, for `dt` (as `control`). Returns the joint velocities asked for now."""
         target = np.asarray(target, dtype=float)
         if target.shape != (7,) or not np.all(np.isfinite(target)):
             raise ValueError(f"joint target must be 7 finite numbers, got {target.tolist()}")
         if np.any(target < self.lower) or np.any(target > self.upper):
             raise ValueError(f"joint target outside the limits {self.lower} .. {self.upper}")
         self._release_leash()
+        self._watch()
+        self._hand_jacobian = self._jacobian(self.commanded)
+        self._ask(np.zeros(len(ARM_JOINTS)), target)
         fingers = None if aperture is None else float(np.clip(aperture / 2, 0.0, FINGER_OPEN))
-        return self._drive(target, close_gripper, self.control_dt if dt is None else dt, fingers)
+        self._move_fingers(close_gripper, fingers, self.control_dt if dt is None else dt)
+        return self._toward(target)
 
     def hold(self) -> None:
-        """Stop where the arm is (the deadman): targets at the measured joints, at rest."""
-        self._set_motors(self.joint_positions(), np.zeros(len(ARM_JOINTS)))
+        """Stop (the deadman): no motion asked for, so the rate limiter brakes the arm to
+        rest within its deceleration and jerk limits."""
+        self._ask(np.zeros(len(ARM_JOINTS)))
+
+    def _within_caps(self, rates: np.ndarray) -> np.ndarray:
+        """Joint velocities scaled down, all together, to the joints' limits and the hand's
+        planned share of its cap."""
+        over = max(
+            float(np.max(np.abs(rates) / self.max_velocity)),
+            float(np.linalg.norm(self._hand_jacobian[:3] @ rates))
+            / (MAX_HAND_SPEED * HAND_SPEED_MARGIN),
+        )
+        return rates / over if over > 1.0 else rates
+
+    def _toward(self, target: np.ndarray) -> np.ndarray:
+        """The joint velocities toward `target` now: each joint there within a control
+        period if it can be, no faster than it can stop at the target."""
+        error = target - self.limiter.q
+        size = np.abs(error)
+        speed = np.minimum(
+            size / self.control_dt, stopping_speed(size, self.limiter.brake, self.physics_dt)
+        )
+        return self._within_caps(np.sign(error) * speed)
 
     def step_physics(self) -> None:
-        """One physics step, then the joint guard: where a contact (or a joint lagging its
-        target) moved the arm faster than a joint's limit or the hand's cap in this step,
-        the step's joint motion is scaled back onto the limits, positions and velocities,
-        before anything reads them."""
+        """The rate limiter's step, one physics step, then the joint guard: where a contact
+        (or a joint lagging its target) moved the arm faster than a joint's limit or the
+        hand's cap in this step, the step's joint motion is scaled back onto the limits, and
+        a joint pushed past a position limit is put back at it, before anything reads them."""
+        if self.joint_target is not None:
+            self.desired = self._toward(self.joint_target)
+        desired = self._keep_clear(self.desired) if self._near else self.desired
+        if not self.limiter.step(desired, self.physics_dt, self._hand_jacobian):
+            self.limit_stops += 1
+        self._set_motors()
         self.bullet.stepSimulation()
         self._physics_time += self.physics_dt
         states = self.bullet.getJointStates(self.robot, ARM_JOINTS)
@@ -440,11 +511,24 @@ class World:
             math.dist(hand, self._hand) * self._per_hand_cap,
         )
         positions = [s[0] for s in states]
+        velocities = [s[1] for s in states]
         if over > 1.0:
             positions = [p + m / over for p, m in zip(self._positions, moved, strict=True)]
-            for joint, position, state in zip(ARM_JOINTS, positions, states, strict=True):
-                self.bullet.resetJointState(self.robot, joint, position, state[1] / over)
+            velocities = [v / over for v in velocities]
             self.guarded_steps += 1
+        outside = [
+            not lo <= p <= hi for p, lo, hi in zip(positions, self._lower, self._upper, strict=True)
+        ]
+        if any(outside):
+            positions = [
+                min(max(p, lo), hi)
+                for p, lo, hi in zip(positions, self._lower, self._upper, strict=True)
+            ]
+            velocities = [0.0 if o else v for v, o in zip(velocities, outside, strict=True)]
+            self.limit_stops += 1
+        if over > 1.0 or any(outside):
+            for joint, position, velocity in zip(ARM_JOINTS, positions, velocities, strict=True):
+                self.bullet.resetJointState(self.robot, joint, position, velocity)
             hand = self._grasp_point()
         self._positions, self._hand = positions, hand
 
@@ -456,40 +540,81 @@ class World:
         """Put the arm at joint positions, at rest (to resume a session on a new process)."""
         joints = np.clip(np.asarray(joints, dtype=float), self.lower, self.upper)
         self._set_joints(joints)
-        self.commanded = joints.copy()
+        self.limiter.reset(joints)
         self.time = self._physics_time = float(time)
         self.hold()
+        self._set_motors()
 
     def _release_leash(self) -> None:
+        """Where the arm is held back (a contact), its targets no further than LEASH ahead."""
         measured = self.joint_positions()
-        drift = self.commanded - measured
+        drift = self.limiter.q - measured
         if np.max(np.abs(drift)) > LEASH:
-            self.commanded = measured + np.clip(drift, -LEASH, LEASH)
+            self.limiter.q = measured + np.clip(drift, -LEASH, LEASH)
 
-    def _drive(
-        self, target: np.ndarray, close_gripper: bool, dt: float, fingers: float | None = None
-    ) -> np.ndarray:
-        """Move the joint targets toward `target` over `dt`: no joint faster than its limit,
-        the hand no faster than MAX_HAND_SPEED, every joint inside its position limits; the
-        fingers toward `fingers` (each one's opening), else open or closed."""
-        rates = (target - self.commanded) / dt
-        over = np.max(np.abs(rates) / self.max_velocity)
-        hand = float(np.linalg.norm(self._jacobian(self.commanded)[:3] @ rates))
-        over = max(over, hand / (MAX_HAND_SPEED * HAND_SPEED_MARGIN))
-        if over > 1.0:
-            rates = rates / over
-        target = np.clip(
-            self.commanded + rates * dt,
-            self.lower + LIMIT_MARGIN,
-            self.upper - LIMIT_MARGIN,
+    def _watch(self) -> None:
+        """The bodies the arm is near: the ones `_keep_clear` minds until the next command
+        (NEAR is more than the arm can travel and brake from within the deadman's wait)."""
+        self._near = [
+            body
+            for body in self._solid
+            if any(c[3] > 0 for c in self.bullet.getClosestPoints(self.robot, body, NEAR))
+        ]
+
+    def _keep_clear(self, desired: np.ndarray) -> np.ndarray:
+        """The desired joint velocities with, for each point of the arm near a watched body,
+        the approach toward it cut (projected out, so the arm slides along) to the speed from
+        which the limiter still stops CLEARANCE away (CLEAR_HORIZON). The approaches of
+        points near one another are cut in turn, and the joints' stopping bounds
+        (learners/motion/limits.py) between, three times over (each cut may undo a little of
+        another's); what is left over, the whole scaled down."""
+        limiter = self.limiter
+        stop_s = max(
+            float(np.max(np.abs(limiter.v) / limiter.acceleration)),
+            float(np.linalg.norm(self._hand_jacobian[:3] @ limiter.v))
+            / limiter.hand_acceleration[0],
         )
-        rates = (target - self.commanded) / dt
+        horizon = CLEAR_HORIZON * stop_s + self.physics_dt
+        positions = [*self._positions, self.finger_target, self.finger_target]
+        zeros = [0.0] * len(positions)
+        cuts = []  # (the point's approach per joint velocity, the approach allowed)
+        for body in self._near:
+            for contact in self.bullet.getClosestPoints(self.robot, body, WATCH):
+                link = contact[3]
+                if link <= 0:
+                    continue
+                # calculateJacobian takes the point in the link's URDF frame (measured:
+                # not the centre of mass frame its documentation names)
+                origin, turn = self.bullet.getLinkState(self.robot, link)[4:6]
+                inverse = self.bullet.invertTransform(origin, turn)
+                local, _ = self.bullet.multiplyTransforms(*inverse, contact[5], (0, 0, 0, 1))
+                linear, _ = self.bullet.calculateJacobian(
+                    self.robot, link, local, positions, zeros, zeros
+                )
+                # the point's speed toward the body: minus its velocity along the normal
+                toward = -np.asarray(contact[7]) @ np.array(linear)[:, : len(ARM_JOINTS)]
+                cuts.append((toward, max(contact[8] - CLEARANCE, 0.0) / horizon))
+        if not cuts:
+            return desired
+        down, up = limiter.stopping_bounds(self.physics_dt)
+        out = np.clip(desired, -down, up)  # what the limiter would make of it
+        for _ in range(3):
+            for toward, allowed in cuts:
+                excess = float(toward @ out) - allowed
+                if excess > 0.0:
+                    out = out - excess / float(toward @ toward) * toward
+            out = np.clip(out, -down, up)
+        # what the cuts and the joints' bounds leave over: all of it scaled down (at rest,
+        # nothing approaches)
+        scale = min([1.0] + [allowed / a for t, allowed in cuts if (a := float(t @ out)) > allowed])
+        return self._within_caps(out * scale)
+
+    def _move_fingers(self, close_gripper: bool, fingers: float | None, dt: float) -> None:
+        """The fingers toward `fingers` (each one's opening), else open or closed, for `dt`."""
         goal = fingers if fingers is not None else 0.0 if close_gripper else FINGER_OPEN
         step = self.finger_speed * dt
         self.finger_target += float(np.clip(goal - self.finger_target, -step, step))
-        self._set_motors(target, rates)
         self._set_fingers()
-        return rates
 
     def at_grasp(self, goal: int) -> bool:
         """Within 2 cm and 15 degrees of one of the goal's grasps."""

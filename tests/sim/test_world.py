@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from learners.base.goals import SUCCESS_DISTANCE
+from learners.motion.limits import window_figures
 from sim.world import MAX_HAND_SPEED, World, open_world
 
 
@@ -46,17 +47,15 @@ def test_joint_velocity_and_position_limits_are_enforced(world):
     assert np.all(np.abs(velocities) <= world.max_velocity * 1.5)
 
 
-def test_the_physics_holds_the_joint_and_hand_limits_under_any_input(world):
-    """Measured on the physics state, as the robot service publishes it (every 4 steps):
-    twists past the caps whose signs flip every 0.1 s, each command for one physics step or
-    for a whole control period, and direct joint targets across the range, which drive the
-    hand into the table and the objects too. The joint guard holds what the motors' caps
-    cannot: contacts, and joints lagging their targets after reversals."""
+def _published_run(world, turns: int, seed: int) -> tuple[np.ndarray, np.ndarray, list]:
+    """Times, joints and hand positions as the robot service publishes them (every 4
+    physics steps) under twists past the caps whose signs flip every 0.1 s, each command for
+    one physics step or for a whole control period, and direct joint targets across the
+    range, which drive the hand into the table and the objects too."""
     world.reset()
-    rng = np.random.default_rng(3)
-    q, hand = world.joint_positions(), world.hand().position
-    ratios, speeds = [], []
-    for turn in range(60):
+    rng = np.random.default_rng(seed)
+    times, joints, hands = [], [], []
+    for turn in range(turns):
         twist = rng.choice([-1.0, 1.0], size=6) * np.array([0.3, 0.3, 0.3, 2.0, 2.0, 2.0])
         target = rng.uniform(world.lower + 0.05, world.upper - 0.05)
         for step in range(24):
@@ -67,15 +66,58 @@ def test_the_physics_holds_the_joint_and_hand_limits_under_any_input(world):
                 world.control(twist, False, dt)
             world.step_physics()
             if step % 4 == 3:
-                new_q, new_hand = world.joint_positions(), world.hand().position
-                window = 4 * world.physics_dt
-                ratios.append(np.max(np.abs(new_q - q) / window / world.max_velocity))
-                speeds.append(np.linalg.norm(new_hand - hand) / window)
-                q, hand = new_q, new_hand
-    assert max(ratios) <= 1.0
-    assert max(speeds) <= MAX_HAND_SPEED
-    assert world.guarded_steps > 0  # the input did reach what only the guard holds
-    assert np.all(q >= world.lower) and np.all(q <= world.upper)
+                times.append(world.physics_time)
+                joints.append(world.joint_positions())
+                hands.append(world.hand().position)
+    return np.array(times), np.array(joints), hands
+
+
+def test_the_physics_holds_the_datasheet_limits_under_any_input(world):
+    """Position, velocity, acceleration and jerk, judged on the published samples against
+    the datasheet's limits; the hand's speed against its cap."""
+    times, joints, hands = _published_run(world, 60, 3)
+    figures = window_figures(times, joints, world.limits)
+    assert figures["position_violations"] == 0
+    assert figures["velocity_violations"] == 0
+    assert figures["acceleration_violations"] == 0
+    assert figures["jerk_violations"] == 0
+    speeds = np.linalg.norm(np.diff(hands, axis=0), axis=1) / np.diff(times)
+    assert speeds.max() <= MAX_HAND_SPEED
+    assert world.limit_stops == 0  # the limiter braked in time; nothing hit a limit
+
+
+def test_without_the_limiter_the_same_input_passes_the_datasheet(world, monkeypatch):
+    """The check above can fail: with the limiter passing every desired rate straight
+    through, the same input breaks the acceleration limit."""
+
+    def unlimited(desired, dt, jacobian=None):
+        limiter = world.limiter
+        v = np.clip(desired, -world.limits.velocity, world.limits.velocity)
+        limiter.a, limiter.v = (v - limiter.v) / dt, v
+        limiter.q = np.clip(limiter.q + v * dt, world.limits.lower, world.limits.upper)
+        return True
+
+    monkeypatch.setattr(world.limiter, "step", unlimited)
+    times, joints, _ = _published_run(world, 12, 3)
+    assert window_figures(times, joints, world.limits)["acceleration_violations"] > 0
+
+
+def test_the_arm_keeps_clear_of_the_table_when_driven_into_it(world):
+    """A twist straight down and one twisting down across the objects into the table: the
+    arm stops short of them, with no contact and within the limits."""
+    for twist in ([0.0, 0.0, -0.3, 0, 0, 0], [0.2, 0.1, -0.3, 1.5, 0.0, 0.0]):
+        world.reset()
+        times, joints = [], []
+        for _ in range(600):
+            world.control(np.array(twist), False, world.control_dt)
+            world.step_physics()
+            times.append(world.physics_time)
+            joints.append(world.joint_positions())
+            assert not [c for c in world.bullet.getContactPoints(world.robot) if c[2] != c[1]]
+        figures = window_figures(np.array(times), np.array(joints), world.limits)
+        assert figures["position_violations"] == 0
+        assert figures["acceleration_violations"] == 0
+        assert figures["jerk_violations"] == 0
 
 
 def test_bad_twist_raises_and_moves_nothing(world):
