@@ -24,11 +24,20 @@ from cli.progress import progress_bar
 PARTS = ("limits", "deadman", "demos", "order", "leases", "stop")
 TARGETS = {  # part -> (key, bound, kind): what docs/services.md promises
     "limits": [
+        ("position_violations", 0, "=="),
         ("velocity_violations", 0, "=="),
         ("max_velocity_ratio", 1.0, "<="),
+        ("acceleration_violations", 0, "=="),
+        ("max_acceleration_ratio", 1.0, "<="),
+        ("jerk_violations", 0, "=="),
+        ("max_jerk_ratio", 1.0, "<="),
         ("max_hand_speed_mps", "hand_speed_cap_mps", "<="),  # a bound named: that figure
+        ("max_hand_acceleration_ratio", 1.0, "<="),
+        ("max_hand_rotational_acceleration_ratio", 1.0, "<="),
     ],
-    "deadman": [("still_ms_p99", 100.0, "<=")],
+    # the arm cannot stop faster than its deceleration limits allow (`braking_ms`): the
+    # deadman's promise is what it takes beyond that
+    "deadman": [("still_after_braking_ms_p99", 100.0, "<=")],
     "demos": [("lost", 0, "=="), ("duplicated", 0, "==")],
     "order": [("violations", 0, "==")],
     "leases": [("leaked_sessions", 0, "=="), ("leaked_worlds", 0, "==")],

@@ -6,14 +6,20 @@ its only client, as the assist service does: it opens a real-clock world and com
 Limits: for `seconds`, three kinds of input take turns every 0.25 s: extreme twists (each
 component at the schema's bound, signs drawn anew each turn, so the robot scales them down),
 bursts (25 twists at once, then 100 ms of silence: the deadman may catch the silence) and
-direct joint targets drawn across the whole range. From every pair of consecutive states
-(1/60 s of physics apart) come each joint's speed against its limit (the tighter of the
-URDF's and Franka's datasheet's, sim/panda.py) and the grasp point's speed against the cap;
-positions are checked against the limits too.
+direct joint targets drawn across the whole range (which ask the arm into the table and
+the objects too). From every window of consecutive states (1/60 s of physics apart: two for
+a velocity, three for an acceleration, four for a jerk) come each joint's velocity,
+acceleration and jerk against its limit (the tighter of the URDF's and Franka's
+datasheet's, sim/panda.py), counted as violations past 1 (learners/motion/limits.py
+`window_figures`), and the grasp point's speed against the cap and its translational and
+rotational acceleration against the datasheet's; positions are checked against the limits.
 
 Deadman: `trials` times, the arm moves at full speed for 0.4 s; then the inputs stop. From
 the last command sent (wall clock) to the first state saying `holding`, and to the first
-state whose joints moved slower than STILL_RAD_S since the one before.
+state whose joints moved slower than STILL_RAD_S since the one before. The arm cannot stop
+faster than its deceleration limits let it: `braking_ms` is that least time from the
+state at the last command (the slowest joint's speed over its limit, at the share the rate
+limiter plans to), and `still_after_braking_ms` what the deadman took beyond it.
 """
 
 from __future__ import annotations
@@ -26,6 +32,8 @@ import numpy as np
 import zenoh
 
 from bench.common import percentiles
+from learners.base.geometry import rotation_error
+from learners.motion.limits import SHARE, JointLimits, window_figures
 from protocols import keys
 from protocols.messages import (
     COMMAND,
@@ -38,6 +46,7 @@ from protocols.messages import (
 )
 from services.bus import query, zenoh_config
 from services.supervisor import Supervisor
+from sim.panda import DATASHEET_HAND_ACCELERATION
 from sim.world import MAX_HAND_SPEED
 
 RATE_HZ = 100.0
@@ -45,7 +54,6 @@ TURN_S = 0.25
 BURST = 25
 STILL_RAD_S = 0.01
 MOVE_S = 0.4
-TOLERANCE = 1e-6  # rounding of the published joints
 
 
 class _Arm:
@@ -100,30 +108,39 @@ class _Arm:
         query(self.zenoh, keys.robot_key(self.user, self.session, "close"), b"", STATS)
 
 
-def _limits() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _limits() -> JointLimits:
     from sim.world import open_world
 
     world = open_world(0, "easy", 3)
     try:
-        return world.lower.copy(), world.upper.copy(), world.max_velocity.copy()
+        return world.limits
     finally:
         world.close()
 
 
-def _windows(states: list[dict], max_velocity: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per pair of consecutive states: the largest joint speed / its limit, the hand speed."""
+def hand_figures(states: list[dict]) -> dict:
+    """The grasp point's largest speed, and its translational and rotational accelerations'
+    largest ratios to the datasheet's, over windows of consecutive states."""
     times = np.array([s["time"] for s in states])
-    joints = np.array([s["joints"] for s in states])
     hand = np.array([s["position"] for s in states])
+    quats = np.array([s["orientation"] for s in states])
     dt = np.diff(times)
-    keep = dt > 0
-    ratio = (np.abs(np.diff(joints, axis=0)) / dt[:, None] / max_velocity).max(axis=1)
-    speed = np.linalg.norm(np.diff(hand, axis=0), axis=1) / dt
-    return ratio[keep], speed[keep]
+    linear = np.diff(hand, axis=0) / dt[:, None]
+    angular = np.array([rotation_error(a, b) for a, b in itertools.pairwise(quats)])
+    angular = angular.reshape(-1, 3) / dt[:, None]
+    middle = 0.5 * (times[1:] + times[:-1])
+    out = {"max_hand_speed_mps": float(np.linalg.norm(linear, axis=1).max(initial=0.0))}
+    for key, velocity, limit in (
+        ("max_hand_acceleration_ratio", linear, DATASHEET_HAND_ACCELERATION[0]),
+        ("max_hand_rotational_acceleration_ratio", angular, DATASHEET_HAND_ACCELERATION[1]),
+    ):
+        change = np.diff(velocity, axis=0) / np.diff(middle)[:, None]
+        out[key] = float(np.linalg.norm(change, axis=1).max(initial=0.0)) / limit
+    return out
 
 
 def measure_limits(arm: _Arm, seconds: float, rng: np.random.Generator, limits) -> dict:
-    lower, upper, max_velocity = limits
+    lower, upper = limits.lower, limits.upper
     bound = np.array([MAX_LINEAR] * 3 + [MAX_ANGULAR] * 3)
     arm.take()
     period = 1.0 / RATE_HZ
@@ -148,21 +165,34 @@ def measure_limits(arm: _Arm, seconds: float, rng: np.random.Generator, limits) 
             time.sleep(period)
     time.sleep(0.1)
     states = [s for _, s in arm.take()]
-    ratio, speed = _windows(states, max_velocity)
+    states = states[:1] + [b for a, b in itertools.pairwise(states) if b["time"] > a["time"]]
+    times = np.array([s["time"] for s in states])
     joints = np.array([s["joints"] for s in states])
-    outside = int(np.sum((joints < lower - TOLERANCE) | (joints > upper + TOLERANCE)))
+    figures = window_figures(times, joints, limits)
+    hand = hand_figures(states)
     return {
-        "windows": int(ratio.size),
-        "velocity_violations": int(np.sum(ratio > 1.0 + TOLERANCE)),
-        "max_velocity_ratio": float(ratio.max()) if ratio.size else 0.0,
-        "max_hand_speed_mps": float(speed.max()) if speed.size else 0.0,
+        "windows": max(0, figures.pop("samples") - 1),
+        **figures,
+        "max_hand_speed_mps": hand["max_hand_speed_mps"],
         "hand_speed_cap_mps": MAX_HAND_SPEED,
-        "position_violations": outside,
+        "max_hand_acceleration_ratio": hand["max_hand_acceleration_ratio"],
+        "max_hand_rotational_acceleration_ratio": hand["max_hand_rotational_acceleration_ratio"],
     }
 
 
-def measure_deadman(arm: _Arm, trials: int, rng: np.random.Generator, progress=None) -> dict:
-    holding_ms, still_ms, coast_cm = [], [], []
+def braking_ms(state: dict, previous: dict, limits: JointLimits) -> float:
+    """The least time the arm needs to stop from the joint velocities between two states,
+    at the rate limiter's share of the deceleration limits."""
+    speed = np.abs(np.subtract(state["joints"], previous["joints"])) / (
+        state["time"] - previous["time"]
+    )
+    return float(np.max(speed / (limits.acceleration * SHARE))) * 1e3
+
+
+def measure_deadman(
+    arm: _Arm, trials: int, rng: np.random.Generator, limits: JointLimits, progress=None
+) -> dict:
+    holding_ms, still_ms, coast_cm, least_ms, beyond_ms = [], [], [], [], []
     for trial in range(trials):
         direction = rng.normal(size=3)
         direction /= np.linalg.norm(direction)
@@ -173,8 +203,14 @@ def measure_deadman(arm: _Arm, trials: int, rng: np.random.Generator, progress=N
         while (now := time.monotonic()) < end:
             last = arm.command(twist=[*(direction * MAX_LINEAR), 0.0, 0.0, 0.0])
             time.sleep(max(0.0, 1.0 / RATE_HZ - (time.monotonic() - now)))
-        time.sleep(0.3)
-        seen = [(t, s) for t, s in arm.take() if t > last]
+        time.sleep(0.5)
+        received = arm.take()
+        moving = [s for t, s in received if t <= last][-2:]
+        least = None
+        if len(moving) == 2 and moving[1]["time"] > moving[0]["time"]:
+            least = braking_ms(moving[1], moving[0], limits)
+            least_ms.append(least)
+        seen = [(t, s) for t, s in received if t > last]
         before = [s for t, s in seen]
         held = next((t for t, s in seen if s["holding"]), None)
         still, at = None, None
@@ -190,6 +226,8 @@ def measure_deadman(arm: _Arm, trials: int, rng: np.random.Generator, progress=N
             holding_ms.append((held - last) * 1e3)
         if still is not None:
             still_ms.append((still - last) * 1e3)
+            if least is not None:
+                beyond_ms.append(still_ms[-1] - least)
             coast_cm.append(
                 float(np.linalg.norm(np.subtract(at["position"], before[0]["position"]))) * 100
             )
@@ -206,6 +244,7 @@ def measure_deadman(arm: _Arm, trials: int, rng: np.random.Generator, progress=N
         percentiles(holding_ms, 50, 99),
         percentiles(still_ms, 50, 99),
     )
+
     return {
         "trials": trials,
         "holding_ms_p50": held_p50,
@@ -213,6 +252,8 @@ def measure_deadman(arm: _Arm, trials: int, rng: np.random.Generator, progress=N
         "still_ms_p50": still_p50,
         "still_ms_p99": still_p99,
         "still_ms_max": float(max(still_ms)) if still_ms else float("nan"),
+        "braking_ms_p50": percentiles(least_ms, 50)[0],
+        "still_after_braking_ms_p99": percentiles(beyond_ms, 99)[0],
         "coast_cm_max": float(max(coast_cm)) if coast_cm else float("nan"),
     }
 
@@ -228,7 +269,7 @@ def limits_and_deadman(seconds: float, trials: int, seed: int, progress=None) ->
             arm = _Arm(zsession, "faults", f"limits{seed}")
             try:
                 figures = {"limits": measure_limits(arm, seconds, rng, limits)}
-                figures["deadman"] = measure_deadman(arm, trials, rng, progress)
+                figures["deadman"] = measure_deadman(arm, trials, rng, limits, progress)
             finally:
                 arm.close()
     return figures

@@ -26,17 +26,27 @@ def faults(*flags: str) -> dict:
 
 
 def test_the_limits_and_deadman_parts_measure_what_they_name():
-    """The limits themselves are tested in process, deterministically (tests/sim/test_world.py):
-    here the arm may touch the table, where a contact can fling a joint (docs/services.md)."""
+    """A short run of the bench's input (extreme twists, bursts, joint targets into the
+    table and the objects) passes no limit: positions, velocities, accelerations and jerks
+    all held. The same kind of input without the rate limiter breaks the acceleration limit
+    (tests/sim/test_world.py, in process)."""
     figures = faults("--only", "limits,deadman", "--seconds", "4", "--trials", "3")
     limits = figures["limits"]
     assert limits["windows"] > 100
-    assert 0 <= limits["velocity_violations"] <= limits["windows"]
-    assert 0 < limits["max_velocity_ratio"] < 10 and 0 < limits["max_hand_speed_mps"] < 10
+    for name in ("position", "velocity", "acceleration", "jerk"):
+        assert limits[f"{name}_violations"] == 0, name
+    assert limits["max_position_excess_rad"] == 0.0
+    assert 0.5 < limits["max_velocity_ratio"] <= 1.0  # it moved, and fast
+    assert 0 < limits["max_acceleration_ratio"] <= 1.0
+    assert 0 < limits["max_hand_speed_mps"] <= limits["hand_speed_cap_mps"]
     deadman = figures["deadman"]
     assert deadman["trials"] == 3
     assert deadman["still_ms_p99"] < float("inf")  # it did stop, every time
-    assert set(figures["targets"]) >= {"limits.velocity_violations", "deadman.still_ms_p99"}
+    assert deadman["braking_ms_p50"] > 0
+    assert set(figures["targets"]) >= {
+        "limits.acceleration_violations",
+        "deadman.still_after_braking_ms_p99",
+    }
 
 
 @pytest.mark.slow
