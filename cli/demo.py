@@ -327,11 +327,13 @@ def _report(
     timings: dict[str, float],
 ) -> None:
     from sim.report import format_check, format_p_comparison, format_table, plots
-    from sim.study import summarize, summarize_policies
+    from sim.study import limit_figures, summarize, summarize_policies, targets
 
     summary = summarize(result)
     if p_scenes:
         summary["p_comparison"] = summarize_policies(p_records, p_scenes)
+        summary["limits"] = limit_figures([*result.records, *p_records])
+        summary["targets"] = targets(summary)
     if check is not None:
         summary["services_check"] = check
     if learning is not None:

@@ -22,8 +22,10 @@ from learners.assist.assistance import Assistant, Recording
 from learners.assist.effort import demo_effort
 from learners.base.scene import Scene
 from learners.intent.evaluation import settled_fraction
+from learners.motion.limits import window_figures
 from protocols.pacing import CycleTimer
 from protocols.teleop import Observation, Teleoperator, UserInput
+from sim.panda import panda_limits
 from sim.users import SimulatedUser, UserParams
 
 if TYPE_CHECKING:  # the world only to run an episode; results need no simulator
@@ -86,6 +88,9 @@ class EpisodeResult:
     idle_s: float = 0.0  # s without input while at no goal
     disagreement_rad: float = 0.0  # the mean angle between u and the command
     robot_share: float = 0.0  # of the command's motion, the robot's
+    # the arm's joints judged against its limits (learners/motion/limits.py window_figures;
+    # empty for a demo that has no joints)
+    limits: dict | None = None
 
 
 def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:
@@ -103,6 +108,14 @@ def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:
         positions = np.asarray(demo["position"], dtype=float).reshape(ticks, 3)
         times = np.asarray(demo["time"], dtype=float)
         trace = Trace(times, positions, posterior[:, goal], correct, scene, goal)
+    joints = demo.get("joints")
+    limits = None
+    if joints is not None and ticks:
+        limits = window_figures(
+            np.asarray(demo["time"], dtype=float),
+            np.asarray(joints, dtype=float).reshape(ticks, -1),
+            panda_limits(),
+        )
     return EpisodeResult(
         success=demo["outcome"] == "closed" and demo["at_goal"] == goal,
         time_s=ticks * demo["dt"],
@@ -112,6 +125,7 @@ def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:
         closed=demo["outcome"] == "closed",
         trace=trace,
         **demo_effort(demo, scene.goal_set()),
+        limits=limits,
     )
 
 

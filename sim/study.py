@@ -29,6 +29,7 @@ from learners.assist.effort import EFFORT_FIGURES
 from learners.intent.evaluation import paired_bootstrap
 from learners.intent.prediction import GoalPredictor
 from learners.intent.scripted import script_of
+from learners.motion.limits import merged_window_figures
 from sim.episode import EpisodeResult, EpisodeSpec, Trace, result_of, run_episode
 from sim.policies import p_policy
 from sim.scenes import STUDY_DIFFICULTIES
@@ -342,8 +343,19 @@ def summarize(result: StudyResult) -> dict:
     }
     if paired:
         summary["paired"] = paired
+    summary["limits"] = limit_figures(recs)
     summary["targets"] = targets(summary)
     return summary
+
+
+def limit_figures(records: list[EpisodeRecord]) -> dict:
+    """The arm's motion in every episode that recorded its joints, against its limits: the
+    episodes' window counts summed and their worst values (learners/motion/limits.py)."""
+    runs = [r.result.limits for r in records if r.result.limits is not None]
+    return {"episodes": len(runs), **merged_window_figures(runs)}
+
+
+LIMIT_COUNTS = ("position", "velocity", "acceleration", "jerk")
 
 
 PAIRED_FIGURES = ("time_s", "input_integral", "idle_s", "robot_share")
@@ -438,6 +450,10 @@ def targets(summary: dict) -> dict:
         out["hindsight_success>=aggressive_every_cell"] = _target(
             min(shortfalls), min(shortfalls) >= 0.0
         )
+    for name in LIMIT_COUNTS:
+        if f"{name}_violations" in summary.get("limits", {}):
+            count = summary["limits"][f"{name}_violations"]
+            out[f"limits.{name}_violations==0"] = _target(count, count == 0)
     return out
 
 
