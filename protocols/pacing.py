@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import time
 
+PHYSICS_HZ = 240.0  # the robot's physics: a state's joints lie on this grid of physics time
+
 
 class CycleTimer:
     def __init__(self, period_s: float, max_lag_s: float | None = 0.05):

@@ -42,14 +42,13 @@ from protocols.messages import (
     SCENE_REPLY,
     STATE,
 )
-from protocols.pacing import CycleTimer
+from protocols.pacing import PHYSICS_HZ, CycleTimer
 from protocols.schema import ProtocolError, dumps
 from services.node import ServiceNode, resident_mb, shown
 from sim.scenes import OBJECT_COUNTS
 from sim.world import MAX_HAND_SPEED, World, open_world
 
 log = logging.getLogger("assist.robot")
-PHYSICS_HZ = 240.0
 DEADMAN_S = 0.040  # no command for this long: hold (4 inputs missed; still well within 100 ms)
 REAL_CLOCK_SWITCH_S = 0.0002  # the interpreter's switch interval while real-clock worlds step
 STATE_EVERY = 4  # physics steps between state messages on the real clock (60 Hz)

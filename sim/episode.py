@@ -23,7 +23,7 @@ from learners.assist.effort import demo_effort
 from learners.base.scene import Scene
 from learners.intent.evaluation import settled_fraction
 from learners.motion.limits import window_figures
-from protocols.pacing import CycleTimer
+from protocols.pacing import PHYSICS_HZ, CycleTimer
 from protocols.teleop import Observation, Teleoperator, UserInput
 from sim.panda import panda_limits
 from sim.users import SimulatedUser, UserParams
@@ -111,8 +111,11 @@ def result_of(demo: dict, goal: int, keep_trace: bool = False) -> EpisodeResult:
     joints = demo.get("joints")
     limits = None
     if joints is not None and ticks:
+        # a sample's joints are the physics state at the first physics step at or after its
+        # time (a 100 Hz tick over 240 Hz physics: 2 or 3 steps apart)
+        physics_time = np.ceil(np.asarray(demo["time"], dtype=float) * PHYSICS_HZ - 1e-6)
         limits = window_figures(
-            np.asarray(demo["time"], dtype=float),
+            physics_time / PHYSICS_HZ,
             np.asarray(joints, dtype=float).reshape(ticks, -1),
             panda_limits(),
         )

@@ -22,6 +22,7 @@ from learners.base.geometry import rotation_error
 from learners.base.goals import Grasp, grasped_goal
 from learners.base.scene import TABLE, Box, Scene, SceneObject
 from learners.motion.limits import RateLimiter, stopping_speed
+from protocols.pacing import PHYSICS_HZ
 from sim.panda import DATASHEET_HAND_ACCELERATION, REST_POSTURE, panda_limits
 from sim.quiet import quiet_c_output
 from sim.scenes import OBJECT_COUNTS, make_scene
@@ -72,11 +73,15 @@ LEASH = 0.05
 # accelerations hold) and free to slide along it. CLEARANCE is under COLLISION_MARGIN, so
 # every grasp kept as feasible can be reached.
 CLEARANCE = 0.002  # m
-NEAR = 0.3  # m: the bodies this near at a command are watched at every physics step
 WATCH = 0.25  # m: the points of the arm this near a watched body are kept from it
-# the approach allowed: room / (CLEAR_HORIZON t_stop + dt), where t_stop is the time the
-# limiter's brake needs from the velocity now (a brake along a line takes the approach down
-# at speed / t_stop: 1 would just keep up; 1.5 leaves room for the limiter's lag)
+# The bodies within NEAR are looked for every WATCH_EVERY_S: NEAR - WATCH is more than a
+# point of the arm travels in that time (the elbow at full speed: ~1.5 m/s)
+NEAR = 0.4  # m
+WATCH_EVERY_S = 0.1
+# the approach allowed: room / (CLEAR_HORIZON t_stop + the cuts' age + dt), where t_stop is
+# the time the limiter's brake needs from the velocity now (a brake along a line takes the
+# approach down at speed / t_stop: 1 would just keep up; 1.5 leaves room for the limiter's
+# lag); the cuts are worked out again once a control period has passed
 CLEAR_HORIZON = 1.5
 COLLISION_MARGIN = 0.003
 
@@ -113,7 +118,7 @@ class World:
         self,
         scene: Scene,
         gui: bool = False,
-        physics_hz: float = 240.0,
+        physics_hz: float = PHYSICS_HZ,
         control_hz: float = 100.0,
         filtered: bool = False,
     ):
@@ -152,7 +157,13 @@ class World:
         self.unreachable_ids = [self._add_box(b, b.color) for b in scene.unreachable]
         self.finger_target = FINGER_OPEN
         self.guarded_steps = 0  # physics steps the joint guard scaled back (for stats)
-        self._near: list[int] = []  # the bodies `_keep_clear` minds now
+        # the bodies `_keep_clear` minds, looked for at physics time `_watched_at`; the
+        # approaches it cuts: (the point's approach per joint velocity, the approach
+        # allowed), found at `_cuts_at`
+        self._near: list[int] = []
+        self._cuts: list[tuple[np.ndarray, float]] = []
+        self._cleared: np.ndarray | None = None
+        self._look_again()
         self.start_joints: np.ndarray | None = None
         self.start_joints = self._solve_ik(scene.start_position, scene.start_orientation)
         self.scene = scene if filtered else scene.with_objects(self._reachable_objects(scene))
@@ -296,6 +307,7 @@ class World:
         self.finger_target = FINGER_OPEN
         self.time = 0.0
         self._physics_time = 0.0
+        self._look_again()
         self.limiter.reset(self.start_joints)
         self._ask(np.zeros(len(ARM_JOINTS)))
         self._set_motors()
@@ -314,6 +326,7 @@ class World:
         """What the rate limiter follows from the next physics step: joint velocities, or
         (`target`) the velocities toward those joints, worked out at every step."""
         self.desired, self.joint_target = velocities, target
+        self._cleared = None  # `_keep_clear`'s answer to the ask, once it is worked out
 
     def _set_motors(self) -> None:
         """The motors to land the joints on the rate limiter's positions at the next step."""
@@ -353,6 +366,7 @@ class World:
         self._sync_guard()
         self.finger_target = state.finger_target
         self.time, self._physics_time = state.time, state.physics_time
+        self._look_again()
         self.limiter.restore(state.commanded, state.motor_velocities, state.motor_accelerations)
         target = None if state.joint_target is None else state.joint_target.copy()
         self._ask(state.desired.copy(), target)
@@ -432,7 +446,6 @@ class World:
         if twist.shape != (6,) or not np.all(np.isfinite(twist)):
             raise ValueError(f"twist must be 6 finite numbers, got {twist.tolist()}")
         self._release_leash()
-        self._watch()
         self._hand_jacobian = self._jacobian(self.commanded)
         rates = self._within_caps(self.joint_velocities_for(twist, self.commanded))
         self._ask(rates)
@@ -456,7 +469,6 @@ class World:
         if np.any(target < self.lower) or np.any(target > self.upper):
             raise ValueError(f"joint target outside the limits {self.lower} .. {self.upper}")
         self._release_leash()
-        self._watch()
         self._hand_jacobian = self._jacobian(self.commanded)
         self._ask(np.zeros(len(ARM_JOINTS)), target)
         fingers = None if aperture is None else float(np.clip(aperture / 2, 0.0, FINGER_OPEN))
@@ -495,7 +507,16 @@ class World:
         a joint pushed past a position limit is put back at it, before anything reads them."""
         if self.joint_target is not None:
             self.desired = self._toward(self.joint_target)
-        desired = self._keep_clear(self.desired) if self._near else self.desired
+        if self._physics_time - self._watched_at >= WATCH_EVERY_S - 1e-9:
+            self._watch()
+        if self._near and self._physics_time - self._cuts_at >= self.control_dt - 1e-9:
+            self._find_cuts()
+        if not self._cuts:
+            desired = self.desired
+        elif self._cleared is not None and self.joint_target is None:
+            desired = self._cleared  # the same ask under the same cuts
+        else:
+            desired = self._cleared = self._keep_clear(self.desired)
         if not self.limiter.step(desired, self.physics_dt, self._hand_jacobian):
             self.limit_stops += 1
         self._set_motors()
@@ -542,6 +563,7 @@ class World:
         self._set_joints(joints)
         self.limiter.reset(joints)
         self.time = self._physics_time = float(time)
+        self._look_again()
         self.hold()
         self._set_motors()
 
@@ -552,50 +574,74 @@ class World:
         if np.max(np.abs(drift)) > LEASH:
             self.limiter.q = measured + np.clip(drift, -LEASH, LEASH)
 
+    def _look_again(self) -> None:
+        """Forget what is near (the arm was moved): the next physics step looks afresh."""
+        self._near, self._cuts, self._cleared = [], [], None
+        self._watched_at = self._cuts_at = -math.inf
+
     def _watch(self) -> None:
-        """The bodies the arm is near: the ones `_keep_clear` minds until the next command
-        (NEAR is more than the arm can travel and brake from within the deadman's wait)."""
+        """The bodies the arm is near: the ones `_keep_clear` minds until the next look."""
+        self._watched_at = self._physics_time
         self._near = [
             body
             for body in self._solid
             if any(c[3] > 0 for c in self.bullet.getClosestPoints(self.robot, body, NEAR))
         ]
+        if not self._near:
+            self._cuts = []
 
-    def _keep_clear(self, desired: np.ndarray) -> np.ndarray:
-        """The desired joint velocities with, for each point of the arm near a watched body,
-        the approach toward it cut (projected out, so the arm slides along) to the speed from
-        which the limiter still stops CLEARANCE away (CLEAR_HORIZON). The approaches of
-        points near one another are cut in turn, and the joints' stopping bounds
-        (learners/motion/limits.py) between, three times over (each cut may undo a little of
-        another's); what is left over, the whole scaled down."""
+    def _find_cuts(self) -> None:
+        """For each point of the arm within WATCH of a watched body, its approach toward the
+        body per joint velocity and the approach allowed: the speed from which the limiter
+        still stops CLEARANCE away (CLEAR_HORIZON), with room for the cuts' age."""
         limiter = self.limiter
         stop_s = max(
             float(np.max(np.abs(limiter.v) / limiter.acceleration)),
             float(np.linalg.norm(self._hand_jacobian[:3] @ limiter.v))
             / limiter.hand_acceleration[0],
         )
-        horizon = CLEAR_HORIZON * stop_s + self.physics_dt
+        horizon = CLEAR_HORIZON * stop_s + self.control_dt + self.physics_dt
+        points = [
+            contact
+            for body in self._near
+            for contact in self.bullet.getClosestPoints(self.robot, body, WATCH)
+            if contact[3] > 0
+        ]
+        links = sorted({contact[3] for contact in points})
         positions = [*self._positions, self.finger_target, self.finger_target]
         zeros = [0.0] * len(positions)
-        cuts = []  # (the point's approach per joint velocity, the approach allowed)
-        for body in self._near:
-            for contact in self.bullet.getClosestPoints(self.robot, body, WATCH):
-                link = contact[3]
-                if link <= 0:
-                    continue
-                # calculateJacobian takes the point in the link's URDF frame (measured:
-                # not the centre of mass frame its documentation names)
-                origin, turn = self.bullet.getLinkState(self.robot, link)[4:6]
-                inverse = self.bullet.invertTransform(origin, turn)
-                local, _ = self.bullet.multiplyTransforms(*inverse, contact[5], (0, 0, 0, 1))
-                linear, _ = self.bullet.calculateJacobian(
-                    self.robot, link, local, positions, zeros, zeros
-                )
-                # the point's speed toward the body: minus its velocity along the normal
-                toward = -np.asarray(contact[7]) @ np.array(linear)[:, : len(ARM_JOINTS)]
-                cuts.append((toward, max(contact[8] - CLEARANCE, 0.0) / horizon))
-        if not cuts:
-            return desired
+        frames = {}  # link -> its frame's origin, linear and angular Jacobians
+        for link, state in zip(links, self.bullet.getLinkStates(self.robot, links), strict=True):
+            # at the link's URDF frame: calculateJacobian's point is in that frame
+            # (measured: not the centre of mass frame its documentation names)
+            linear, angular = self.bullet.calculateJacobian(
+                self.robot, link, [0.0, 0.0, 0.0], positions, zeros, zeros
+            )
+            frames[link] = (
+                state[4],
+                np.array(linear)[:, : len(ARM_JOINTS)],
+                np.array(angular)[:, : len(ARM_JOINTS)],
+            )
+        cuts = []
+        for contact in points:
+            origin, linear, angular = frames[contact[3]]
+            # the point's speed toward the body, per joint velocity: minus its velocity
+            # (the frame's, plus w x r, r from the frame's origin) along the normal n;
+            # n . (w x r) = w . (r x n)
+            n = contact[7]
+            rx, ry, rz = (p - o for p, o in zip(contact[5], origin, strict=True))
+            r_x_n = (ry * n[2] - rz * n[1], rz * n[0] - rx * n[2], rx * n[1] - ry * n[0])
+            toward = -(np.asarray(n) @ linear + np.asarray(r_x_n) @ angular)
+            cuts.append((toward, max(contact[8] - CLEARANCE, 0.0) / horizon))
+        self._cuts, self._cuts_at = cuts, self._physics_time
+
+    def _keep_clear(self, desired: np.ndarray) -> np.ndarray:
+        """The desired joint velocities with each approach `_find_cuts` found cut to the
+        speed allowed (projected out, so the arm slides along). The approaches of points near
+        one another are cut in turn, and the joints' stopping bounds
+        (learners/motion/limits.py) between, three times over (each cut may undo a little of
+        another's); what is left over, the whole scaled down."""
+        limiter, cuts = self.limiter, self._cuts
         down, up = limiter.stopping_bounds(self.physics_dt)
         out = np.clip(desired, -down, up)  # what the limiter would make of it
         for _ in range(3):

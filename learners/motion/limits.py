@@ -35,6 +35,7 @@ the ratio where any limit is passed.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,6 +43,9 @@ import numpy as np
 BRAKE_SHARE = 0.8  # of each joint's deceleration: what the brake toward a position limit plans
 SHARE = 0.9  # of the acceleration and jerk limits: what the limiter plans to
 VELOCITY_SHARE = 0.99  # of the velocity limits (the physics' rounding)
+# of the hand's acceleration limits: lower, since J a leaves out J' v (under the faults
+# bench's extreme twists, planned at SHARE, the hand's rotation reached 1.01 of its limit)
+HAND_SHARE = 0.8
 LIMIT_TOLERANCE = 1e-6  # rounding: a ratio this far over 1 is not a violation
 
 
@@ -81,7 +85,7 @@ class RateLimiter:
         `hand_acceleration`: the hand's translational (m/s^2) and rotational (rad/s^2) limits,
         held where `step` is given the hand's Jacobian."""
         self.limits = limits
-        self.hand_acceleration = tuple(SHARE * a for a in hand_acceleration)
+        self.hand_acceleration = tuple(HAND_SHARE * a for a in hand_acceleration)
         self.low = limits.lower + margin
         self.high = limits.upper - margin
         self.brake = limits.acceleration * BRAKE_SHARE
@@ -108,55 +112,53 @@ class RateLimiter:
     def step(self, desired: np.ndarray, dt: float, jacobian: np.ndarray | None = None) -> bool:
         """One step of `dt` toward the desired velocities (the hand's acceleration held too
         where its 6 x n `jacobian` is given, linear rows first); False where a joint had to
-        be stopped at its position limit (it came too fast to brake: the arm was pushed)."""
+        be stopped at its position limit (it came too fast to brake: the arm was pushed).
+        Written with few numpy calls: it runs every physics step of every world."""
         limits = self.limits
         down, up = self.stopping_bounds(dt)
-        wanted = np.clip(desired, -down, up)
+        wanted = np.minimum(np.maximum(desired, -down), up)
         full = (wanted - self.v) / dt  # the acceleration that would get there in one step
         swing = self.jerk * dt
+        # each joint's acceleration within [-a_max, a_max] and [a_prev - swing, a_prev + swing]
+        high = np.minimum(self.acceleration, self.a + swing)
+        low = np.maximum(-self.acceleration, self.a - swing)
         moving = full != 0.0
-        if np.any(moving):
+        if moving.any():
             with np.errstate(divide="ignore", invalid="ignore"):
-                # s full within [-a_max, a_max] and within [a_prev - swing, a_prev + swing]
-                high = np.minimum(self.acceleration, self.a + swing)
-                low = np.maximum(-self.acceleration, self.a - swing)
-                ends = np.stack([high / full, low / full])
-            top = np.where(moving, ends.max(axis=0), np.inf).min()
-            bottom = np.where(moving, ends.min(axis=0), -np.inf).max()
+                to_high, to_low = high / full, low / full
+            top = float(np.where(moving, np.maximum(to_high, to_low), np.inf).min())
+            bottom = float(np.where(moving, np.minimum(to_high, to_low), -np.inf).max())
             if jacobian is not None:
-                linear = float(np.linalg.norm(jacobian[:3] @ full))
-                angular = float(np.linalg.norm(jacobian[3:] @ full))
+                linear, angular = jacobian[:3] @ full, jacobian[3:] @ full
                 top = min(
                     top,
-                    self.hand_acceleration[0] / max(linear, 1e-12),
-                    self.hand_acceleration[1] / max(angular, 1e-12),
+                    self.hand_acceleration[0] / max(math.sqrt(linear @ linear), 1e-12),
+                    self.hand_acceleration[1] / max(math.sqrt(angular @ angular), 1e-12),
                 )
             share = min(1.0, top)
             # where no one share holds every joint's jerk: each joint alone
-            alone = max(0.0, bottom) > share
-            acceleration = np.clip(full, low, high) if alone else share * full
+            if max(0.0, bottom) > share:
+                acceleration = np.minimum(np.maximum(full, low), high)
+            else:
+                acceleration = share * full
         else:
             acceleration = np.zeros_like(full)
         # a joint that needs no change keeps its velocity: its acceleration goes to 0, which
         # the jerk limit allows only where the last one was small (else alone, as above)
         still = ~moving & (np.abs(self.a) > swing)
-        if np.any(still):
-            acceleration[still] = np.clip(0.0, self.a[still] - swing, self.a[still] + swing)
+        if still.any():
+            acceleration[still] = np.minimum(np.maximum(0.0, low), high)[still]
         # the brake comes first: a joint that the shared step would carry past its stopping
         # bound takes, alone, the acceleration that gets it back within it
         v = self.v + acceleration * dt
         late = (v < -down) | (v > up)
-        if np.any(late):
-            acceleration[late] = np.clip(
-                full[late],
-                np.maximum(-self.acceleration, self.a - swing)[late],
-                np.minimum(self.acceleration, self.a + swing)[late],
-            )
+        if late.any():
+            acceleration[late] = np.minimum(np.maximum(full, low), high)[late]
             v = self.v + acceleration * dt
         q = self.q + v * dt
-        held = bool(np.all(q >= limits.lower) and np.all(q <= limits.upper))
+        held = bool((q >= limits.lower).all() and (q <= limits.upper).all())
         if not held:
-            q = np.clip(q, limits.lower, limits.upper)
+            q = np.minimum(np.maximum(q, limits.lower), limits.upper)
             v = (q - self.q) / dt
             acceleration = (v - self.v) / dt
         self.q, self.v, self.a = q, v, acceleration

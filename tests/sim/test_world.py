@@ -104,15 +104,17 @@ def test_without_the_limiter_the_same_input_passes_the_datasheet(world, monkeypa
 
 def test_the_arm_keeps_clear_of_the_table_when_driven_into_it(world):
     """A twist straight down and one twisting down across the objects into the table: the
-    arm stops short of them, with no contact and within the limits."""
+    arm stops short of them, with no contact and within the limits (judged on the states
+    as the robot service publishes them, every 4 physics steps)."""
     for twist in ([0.0, 0.0, -0.3, 0, 0, 0], [0.2, 0.1, -0.3, 1.5, 0.0, 0.0]):
         world.reset()
         times, joints = [], []
-        for _ in range(600):
+        for step in range(600):
             world.control(np.array(twist), False, world.control_dt)
             world.step_physics()
-            times.append(world.physics_time)
-            joints.append(world.joint_positions())
+            if step % 4 == 3:
+                times.append(world.physics_time)
+                joints.append(world.joint_positions())
             assert not [c for c in world.bullet.getContactPoints(world.robot) if c[2] != c[1]]
         figures = window_figures(np.array(times), np.array(joints), world.limits)
         assert figures["position_violations"] == 0
