@@ -56,6 +56,7 @@ from learners.legibility.committee import POSTERIOR_SAMPLE
 from learners.legibility.cue_bank import BANK
 from learners.legibility.observer_belief import PARTICLES, user_seed
 from learners.legibility.queries import Query, QuerySession, press_features
+from learners.motion.limits import LimitError, playable_times
 from protocols import keys
 from protocols.messages import (
     GUESS,
@@ -69,7 +70,14 @@ from protocols.messages import (
 from protocols.schema import ProtocolError
 from services.native import numpy_for_threads
 from services.population import user_belief
-from services.scene_pools import ScenePool, built_in_a_process, cache_folder, robot, scene_setup
+from services.scene_pools import (
+    PLAY_HZ,
+    ScenePool,
+    built_in_a_process,
+    cache_folder,
+    robot,
+    scene_setup,
+)
 from services.snippet_player import SnippetPlayer
 from services.store import Store
 from services.store_worker import StoreWorker, serve_until_stopped
@@ -81,6 +89,18 @@ CHOOSERS = 2  # next snippets chosen at once (docs/performance.md)
 SELECTIONS_KEPT = 1000  # the latest choices' times, for the stats' select_ms_p50
 MAX_GUESSING_PER_USER = 4  # guessing sessions one user may hold at once (an idle one goes
 # after IDLE_S)
+
+
+def _eased_to_stop(times: np.ndarray, joints: np.ndarray) -> np.ndarray:
+    """A snippet cut at its stop, timed so the arm comes to rest there within its limits
+    (its last intervals lengthened: learners/motion/limits.py `playable_times`); where even
+    that cannot be, its own times (the robot's rate limiter then brakes it)."""
+    from sim.panda import panda_limits
+
+    try:
+        return playable_times(times, joints, panda_limits(), PLAY_HZ)
+    except LimitError:
+        return times
 
 
 @dataclass
@@ -281,14 +301,22 @@ class LegibilityService(StoreWorker):
         belief, version, _ = user_belief(store, user)
         theta = belief.sample(POSTERIOR_SAMPLE) if probe["motion"] == "legible" else None
         joints, shown = probe_motion(robot(), scene, layout, fields[goal], start, goal, theta)
+        from sim.panda import panda_limits
+
+        try:  # timed as the arm can play it (learners/motion/limits.py)
+            times = playable_times(shown.times, joints, panda_limits(), PLAY_HZ)
+        except LimitError as error:
+            raise ProtocolError(
+                "out_of_range", f"the probe's motion passes the arm's limits: {error}"
+            ) from None
         snippet = {
             "query": 0,
-            "times": shown.times.tolist(),
+            "times": times.tolist(),
             "joints": joints.tolist(),
             "positions": shown.positions.tolist(),
             "approach": shown.approach.tolist(),
             "aperture": shown.aperture.tolist(),
-            "stop_s": float(shown.times[-1]),
+            "stop_s": float(times[-1]),
             "press": True,
         }
         weights = belief.mean().weights.tolist()
@@ -341,14 +369,17 @@ class LegibilityService(StoreWorker):
         played = running.pool.play(query)
         stop = len(played.snippet.times) - 1 if running.press else query.stop_index
         shown = slice(0, stop + 1)
+        times = played.snippet.times[shown]
+        if stop < len(played.snippet.times) - 1:
+            times = _eased_to_stop(times, played.joints[shown])
         return {
             "query": index,
-            "times": played.snippet.times[shown].tolist(),
+            "times": times.tolist(),
             "joints": played.joints[shown].tolist(),
             "positions": played.snippet.positions[shown].tolist(),
             "approach": played.snippet.approach[shown].tolist(),
             "aperture": played.snippet.aperture[shown].tolist(),
-            "stop_s": float(played.snippet.times[stop]),
+            "stop_s": float(times[-1]),
             "press": running.press,
         }
 

@@ -38,11 +38,14 @@ from learners.legibility.cue_bank import bank_features
 from learners.legibility.observer import Layout, Snippet, layout_of
 from learners.legibility.playback import JointMotion, end_rotation, hand_rotations, reach, track
 from learners.legibility.queries import Query, build_pool
+from learners.motion.limits import JointLimits, LimitError, playable_times
 from learners.motion.sdf import geometry_field
+from services.snippet_player import CONTROL_HZ as PLAY_HZ
 
 log = logging.getLogger("assist.scene_pools")
 ROOT = Path(__file__).resolve().parent.parent
-POOL_CODE = ("learners", "sim")  # the packages a pool is made by: their code names the file
+# the code a pool is made by (packages, and this file): it names the pool's file
+POOL_CODE = ("learners", "sim", "services/scene_pools.py")
 BUILD_TIMEOUT_S = 600.0
 POOLS_ENV = "ASSIST_POOLS"  # where the pools' files are kept (`cache_folder`)
 
@@ -94,24 +97,50 @@ def build(seed: int) -> ScenePool:
     """A legibility scene, its query pool played by the arm, and the arm's start joints
     (~10 s: the pool's paths, then each of its motions tracked)."""
     from learners.legibility.legible import pool_paths  # torch: loaded with the first pool
+    from sim.panda import panda_limits
 
     scene, layout, fields, start = scene_setup(seed)
-    made: dict[int, JointMotion] = {}  # by id of the motion as made (stops share it)
+    limits = panda_limits()
+    made: dict[int, JointMotion | None] = {}  # by id of the motion as made (stops share it)
     pool, played = [], {}
     for query in build_pool(layout, pool_paths(layout, fields)):
         key = id(query.snippet)
         if key not in made:
-            rotations = hand_rotations(
-                query.snippet,
-                quat_to_matrix(scene.start_orientation),
-                end_rotation(scene, query.goal),
-            )
-            made[key] = track(robot(), start, query.snippet, rotations, fields[query.goal])
-            played[id(made[key].snippet)] = made[key]
+            made[key] = _playable(scene, start, query, fields[query.goal], limits)
+            if made[key] is not None:
+                played[id(made[key].snippet)] = made[key]
+        if made[key] is None:
+            continue
         shown = made[key].snippet
         features = bank_features(layout, shown)[query.stop_index]
         pool.append(dataclasses.replace(query, snippet=shown, features=features))
+    refused = sum(motion is None for motion in made.values())
+    if refused:
+        log.warning(
+            "scene %d: %d of %d motions cannot be played within the arm's limits; their "
+            "queries are left out of the pool",
+            seed,
+            refused,
+            len(made),
+        )
     return ScenePool(scene, layout, pool, start, played)
+
+
+def _playable(
+    scene: Scene, start: np.ndarray, query: Query, field, limits: JointLimits
+) -> JointMotion | None:
+    """The query's motion tracked by the arm's joints (within the velocity limits between
+    samples) and timed as the snippet player plays it, within the velocity, acceleration and
+    jerk limits (learners/motion/limits.py `playable_times`); None where it cannot be."""
+    rotations = hand_rotations(
+        query.snippet, quat_to_matrix(scene.start_orientation), end_rotation(scene, query.goal)
+    )
+    motion = track(robot(), start, query.snippet, rotations, field, velocity=limits.velocity)
+    try:
+        times = playable_times(motion.snippet.times, motion.joints, limits, PLAY_HZ)
+    except LimitError:
+        return None
+    return dataclasses.replace(motion, snippet=dataclasses.replace(motion.snippet, times=times))
 
 
 # --- on disk -----------------------------------------------------------------------------
@@ -125,8 +154,9 @@ UNREADABLE = (OSError, ValueError, KeyError, TypeError)  # what reading a file n
 def code_digest() -> str:
     """A digest of the code that makes pools: a pool file names the code that made it."""
     digest = hashlib.sha256()
-    for package in POOL_CODE:
-        for source in sorted((ROOT / package).rglob("*.py")):
+    for part in POOL_CODE:
+        sources = [ROOT / part] if part.endswith(".py") else sorted((ROOT / part).rglob("*.py"))
+        for source in sources:
             digest.update(str(source.relative_to(ROOT)).encode())
             digest.update(source.read_bytes())
     return digest.hexdigest()[:16]

@@ -20,11 +20,13 @@ import time
 import numpy as np
 import zenoh
 
+from learners.motion.limits import Played
 from protocols import keys
 from protocols.messages import COMMAND, ROBOT_OPEN, ROBOT_OPENED, ROBOT_RESET, ROBOT_STATE, STATS
 from protocols.pacing import CycleTimer
 from protocols.schema import ProtocolError
 from services.bus import query
+from sim.panda import panda_limits
 
 log = logging.getLogger("assist.legibility")
 CONTROL_HZ = 100.0
@@ -127,14 +129,14 @@ class SnippetPlayer:
         reset = ROBOT_RESET.dump(episode=episode)
         query(self.zenoh, self._key("reset"), reset, ROBOT_STATE, RESET_TIMEOUT_S)
         times = np.asarray(snippet["times"], dtype=float)
-        joints = np.asarray(snippet["joints"], dtype=float)
+        joints = Played(times, np.asarray(snippet["joints"], dtype=float), panda_limits())
         aperture = np.asarray(snippet["aperture"], dtype=float)
         timer, started, tick = CycleTimer(1.0 / CONTROL_HZ), time.monotonic(), 0
         while (now := time.monotonic() - started) <= times[-1]:
             with self._cond:
                 if self._closed or self._wanted is not None:
                     return
-            target = np.array([np.interp(now, times, joints[:, j]) for j in range(7)])
+            target = joints(now)
             self._publisher.put(
                 COMMAND.dump(
                     episode=episode,

@@ -77,11 +77,17 @@ def reach(
     position: np.ndarray,
     rotation: np.ndarray,
     iterations: int = 20,
+    max_step: np.ndarray | None = None,
 ) -> np.ndarray:
     """Joints near `joints` that put the grasp point at `position` with the hand at
-    `rotation` (damped least squares within the joint limits)."""
+    `rotation` (damped least squares within the joint limits, and each joint at most
+    `max_step` from `joints` where given: near the wrist's singularity the least squares
+    would spin joints 5 and 7 against each other, which moves the hand not at all)."""
     chain = model.chain
     q = np.asarray(joints, dtype=float).copy()
+    lower, upper = chain.lower, chain.upper
+    if max_step is not None:
+        lower, upper = np.maximum(lower, q - max_step), np.minimum(upper, q + max_step)
     for _ in range(iterations):
         frames, axes, origins = chain.frames(q[None])
         tool = frames[0, model.tool_link]
@@ -93,7 +99,7 @@ def reach(
         if np.linalg.norm(error[:3]) < 1e-5 and np.linalg.norm(error[3:]) < 1e-4:
             break
         step = jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(6), error)
-        q = np.clip(q + step, chain.lower, chain.upper)
+        q = np.clip(q + step, lower, upper)
     return q
 
 
@@ -104,13 +110,19 @@ def track(
     rotations: np.ndarray,
     field: BoxField,
     iterations: int = 20,
+    velocity: np.ndarray | None = None,
 ) -> JointMotion:
     """The joints that put the grasp point and the hand's rotation where the snippet says,
-    sample by sample from the start (damped least squares within the joint limits)."""
+    sample by sample from the start (damped least squares within the joint limits, and
+    within the joints' `velocity` limits between samples where given)."""
     chain = model.chain
     joints = [np.asarray(start_joints, dtype=float).copy()]
-    for position, rotation in zip(snippet.positions[1:], rotations[1:], strict=True):
-        joints.append(reach(model, joints[-1], position, rotation, iterations))
+    steps = np.diff(snippet.times)
+    for k, (position, rotation) in enumerate(
+        zip(snippet.positions[1:], rotations[1:], strict=True)
+    ):
+        max_step = None if velocity is None else velocity * steps[k]
+        joints.append(reach(model, joints[-1], position, rotation, iterations, max_step))
     joints = np.array(joints)
     frames, _, _ = chain.frames(joints)
     tool = frames[:, model.tool_link]

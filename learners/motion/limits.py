@@ -39,6 +39,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 BRAKE_SHARE = 0.8  # of each joint's deceleration: what the brake toward a position limit plans
 SHARE = 0.9  # of the acceleration and jerk limits: what the limiter plans to
@@ -247,6 +248,79 @@ def check_motion(times: np.ndarray, joints: np.ndarray, limits: JointLimits, wha
                 f"{what}: joint {joint + 1}'s {name} at sample {sample} is {ratio:.3g} times "
                 "its limit"
             )
+
+
+MAX_STRETCH = 2.0  # a motion that needs to be played this much slower than made is refused
+EASE_STEP_S = 0.02  # how much a motion's first and last intervals grow at a time
+
+
+class Played:
+    """A sampled joint motion as a player commands it: the cubic spline through the samples,
+    at rest at both ends, held within the position limits (where the spline would swing past
+    a limit the joint waits at it), evaluated at the player's own clock."""
+
+    def __init__(self, times: np.ndarray, joints: np.ndarray, limits: JointLimits):
+        self.times = np.asarray(times, dtype=float)
+        self._spline = CubicSpline(self.times, joints, axis=0, bc_type="clamped")
+        self._lower, self._upper = limits.lower, limits.upper
+
+    def __call__(self, t: float | np.ndarray) -> np.ndarray:
+        at = np.clip(t, self.times[0], self.times[-1])
+        return np.minimum(np.maximum(self._spline(at), self._lower), self._upper)
+
+
+def played_samples(
+    times: np.ndarray, joints: np.ndarray, limits: JointLimits, rate_hz: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(times, joints) commanded at `rate_hz` when `Played`, with the arm at rest one period
+    before and after (so starting and stopping are judged too)."""
+    times = np.asarray(times, dtype=float)
+    period = 1.0 / rate_hz
+    inner = np.arange(times[0], times[-1], period)
+    stamps = np.concatenate([[times[0] - period], inner, [times[-1], times[-1] + period]])
+    if len(inner) and times[-1] - inner[-1] < 1e-9:
+        stamps = np.delete(stamps, -3)
+    return stamps, Played(times, joints, limits)(stamps)
+
+
+def playable_times(
+    times: np.ndarray, joints: np.ndarray, limits: JointLimits, rate_hz: float
+) -> np.ndarray:
+    """Sample times for a joint motion, `Played` at `rate_hz`, within velocity,
+    acceleration and jerk: its first and last intervals lengthened where starting or stopping
+    passes a limit, then the whole stretched uniformly where the rest does. Raises LimitError
+    where that would take more than MAX_STRETCH of its duration (a joint that jumps)."""
+    times = np.asarray(times, dtype=float) - float(times[0])
+    joints = np.asarray(joints, dtype=float)
+    if np.any(joints < limits.lower - LIMIT_TOLERANCE) or np.any(
+        joints > limits.upper + LIMIT_TOLERANCE
+    ):
+        raise LimitError("the motion leaves the joints' position limits")
+    duration, ease = float(times[-1]), 0.0
+    while True:
+        eased = times.copy()
+        eased[1:] += ease
+        eased[-1] += ease
+        stamps, samples = played_samples(eased, joints, limits, rate_hz)
+        ratios = motion_ratios(stamps, samples, limits)
+        needs = {
+            "velocity": ratios["velocity"][0],
+            "acceleration": math.sqrt(ratios["acceleration"][0]),
+            "jerk": math.cbrt(ratios["jerk"][0]),
+        }
+        worst = max(needs, key=needs.get)
+        if needs[worst] <= 1.0:
+            return eased
+        if eased[-1] > MAX_STRETCH * duration:
+            raise LimitError(
+                f"joint {ratios[worst][2] + 1}'s {worst} stays {ratios[worst][0]:.3g} times "
+                f"its limit played {MAX_STRETCH:g} times slower than made"
+            )
+        at = stamps[min(ratios[worst][1] + 1, len(stamps) - 1)]
+        if at <= eased[1] or at >= eased[-2]:
+            ease += EASE_STEP_S
+        else:
+            times = times * min(needs[worst], 1.1) * 1.001
 
 
 def _time_law(s: np.ndarray) -> np.ndarray:

@@ -7,8 +7,10 @@ import numpy as np
 import pytest
 
 from learners.legibility.cue_bank import bank_features
+from learners.motion.limits import LimitError, check_motion, playable_times, played_samples
 from services import scene_pools
-from services.scene_pools import built_in_a_process, load, pool_file, save
+from services.scene_pools import PLAY_HZ, built_in_a_process, load, pool_file, save
+from sim.panda import REST_POSTURE, panda_limits
 
 
 def _same(one, other) -> None:
@@ -75,3 +77,27 @@ def test_the_file_round_trips_with_no_pickles(built, tmp_path):
     _same(pool, load(path))
     with np.load(path, allow_pickle=False) as stored:
         assert all(stored[name].dtype != object for name in stored.files)
+
+
+def test_every_motion_of_the_pool_plays_within_the_arms_limits(built):
+    """As the snippet player commands it (its rate, from and to rest), every motion kept in
+    the pool passes the datasheet's limits; the ones that could not are left out, loudly."""
+    _, pool = built
+    limits = panda_limits()
+    for motion in pool.played.values():
+        times, joints = played_samples(motion.snippet.times, motion.joints, limits, PLAY_HZ)
+        check_motion(times, joints, limits, "a pool's motion")
+    assert len(pool.pool) > 100  # most of it is kept
+
+
+def test_a_motion_that_jumps_is_refused_and_one_that_starts_fast_is_eased():
+    limits = panda_limits()
+    times = np.linspace(0.0, 2.0, 21)
+    joints = np.tile(REST_POSTURE, (21, 1))
+    joints[:, 0] = np.linspace(0.0, 1.0, 21)  # 0.5 rad/s from the first sample on
+    eased = playable_times(times, joints, limits, PLAY_HZ)
+    check_motion(*played_samples(eased, joints, limits, PLAY_HZ), limits, "eased")
+    assert eased[-1] > times[-1] and np.allclose(np.diff(eased)[1:-1], 0.1)  # only its ends
+    joints[11:, 4] += 1.5  # joint 5 turns 1.5 rad in 0.1 s
+    with pytest.raises(LimitError, match="joint 5"):
+        playable_times(times, joints, limits, PLAY_HZ)

@@ -7,6 +7,7 @@ from learners.motion.limits import (
     RateLimiter,
     check_motion,
     merged_window_figures,
+    played_samples,
     time_parameterise,
     window_figures,
 )
@@ -114,3 +115,13 @@ def test_the_check_fails_loudly_and_says_where():
         check_motion(times, joints + np.array([1.2, 0.0]), LIMITS, "outside")
     with pytest.raises(LimitError, match="position limits"):
         time_parameterise(np.array([[0.0, 0.0], [1.5, 0.0]]), LIMITS, 240.0)
+
+
+def test_a_played_motion_waits_at_a_limit_rather_than_swing_past_it():
+    times = np.linspace(0.0, 1.0, 6)
+    joints = np.zeros((6, 2))
+    joints[:, 0] = [0.0, 0.6, 1.0, 1.0, 0.6, 0.0]  # at the upper limit for a while
+    stamps, samples = played_samples(times, joints, LIMITS, 100.0)
+    assert samples[:, 0].max() <= LIMITS.upper[0]
+    assert stamps[0] < 0.0 and stamps[-1] > 1.0  # at rest before and after
+    np.testing.assert_allclose(samples[:2], joints[[0, 0]])
