@@ -8,6 +8,10 @@ within 1 cm and 5 degrees of a grasp of the goal), plan and replan times, the co
 (smoothness + length in joint space, both paths as 51 states evenly spaced in time) of the
 optimiser over RRT's, and on one task run 20 times: the largest deviation between the
 optimiser's runs against the mean pairwise deviation of RRT's (the abstract's fig. 5).
+Each cold plan is then time-parameterised within the arm's velocity, acceleration and jerk
+limits (learners/motion/limits.py `time_parameterise`, sampled at TIMED_HZ) and checked
+(`check_motion`, which stops the bench naming the joint where a plan passes a limit):
+`timed_s_p50` is how long the arm takes to play one.
 """
 
 from __future__ import annotations
@@ -23,12 +27,14 @@ from cli.args import integer
 from cli.progress import progress_bar
 from learners.assist.optimised import grasp_set
 from learners.motion.chomp import Chomp
-from sim.panda import GRASP_LINK_NAME
+from learners.motion.limits import check_motion, time_parameterise
+from sim.panda import GRASP_LINK_NAME, panda_limits
 from sim.planning import planner
 from sim.rrt import rrt_connect
 from sim.world import open_world
 
 HAND_MOVE = 0.05
+TIMED_HZ = 100.0  # the control rate a played plan is sampled at
 
 
 def path_cost(path: np.ndarray) -> float:
@@ -90,8 +96,11 @@ def _task(seed: int, k: int) -> dict:
         rrt_ms = (time.perf_counter() - began) * 1e3
     finally:
         world.close()
+    times, joints = time_parameterise(plan.trajectory, panda_limits(), TIMED_HZ)
+    check_motion(times, joints, panda_limits(), f"task {k}'s plan, timed")
     return {
         "ok": plan.ok(chomp.settings),
+        "timed_s": float(times[-1]),
         "replan_ok": again.ok(chomp.settings),
         "plan_ms": plan_ms,
         "replan_ms": replan_ms,
@@ -146,6 +155,7 @@ def run(scenes: int = 50, repeats: int = 20, seed: int = 0, progress=None) -> tu
         "plan_ms_p50": percentiles([r["plan_ms"] for r in rows], 50)[0],
         "plan_ms_p99": percentiles([r["plan_ms"] for r in rows], 99)[0],
         "replan_ms_p50": percentiles([r["replan_ms"] for r in rows], 50)[0],
+        "timed_s_p50": percentiles([r["timed_s"] for r in rows], 50)[0],
         "rrt_success_rate": float(np.mean([r["rrt_ok"] for r in rows])),
         "rrt_ms_p50": percentiles([r["rrt_ms"] for r in rows], 50)[0],
         "cost_ratio_vs_rrt": float(np.median(ratios)) if ratios else None,

@@ -51,6 +51,7 @@ def test_a_small_run_reports_every_figure(tmp_path):
     ):
         assert key in figures
     assert figures["repeat_max_dev_rad"] == 0.0
+    assert 0.2 < figures["timed_s_p50"] < 10.0  # each plan timed within the limits, checked
     assert len(paths["chomp"]) == 3
     target = tmp_path / "paths.png"
     plot(paths, str(target))
