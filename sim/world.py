@@ -65,7 +65,7 @@ HAND_SPEED_MARGIN = 0.85
 # past its cap. The guard holds the hand a little under the cap: scaling a step's joint
 # motion scales the hand's only to first order.
 GUARD_MARGIN = 0.99
-SOLVER_ITERATIONS = 100
+SOLVER_ITERATIONS = 200
 LEASH = 0.05
 # The arm keeps clear of the table, the obstacles and the objects: no point of it (its base
 # and first link excepted, which stand on the table) approaches one faster than the rate
@@ -137,8 +137,9 @@ class World:
         self.bullet.setGravity(0, 0, -9.81)
         self.bullet.setTimeStep(self.physics_dt)
         # the solver's iterations: at PyBullet's 50, its residue made the joints' measured
-        # accelerations pass the limiter's by up to 1.3x in hard scenes (38 of 730,000
-        # windows of the demo's episodes); at SOLVER_ITERATIONS none did, at no cost measured
+        # accelerations pass the limiter's by up to 1.36x (38 of 730,000 windows of the
+        # demo's episodes), at 100 by up to 1.04x (2); at SOLVER_ITERATIONS none did, and
+        # the episodes took no longer measurably
         self.bullet.setPhysicsEngineParameter(numSolverIterations=SOLVER_ITERATIONS)
         self.table = self._add_box(TABLE, TABLE.color)
         # the tighter of the URDF's limits and the datasheet's (sim/panda.py)
