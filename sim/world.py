@@ -84,6 +84,7 @@ WATCH_EVERY_S = 0.1
 # approach down at speed / t_stop: 1 would just keep up; 1.5 leaves room for the limiter's
 # lag); the cuts are worked out again once a control period has passed
 CLEAR_HORIZON = 1.5
+APPROACH_ROUNDING = 1e-4  # m/s: an approach this far past the allowed is the projections' rounding
 COLLISION_MARGIN = 0.003
 
 
@@ -656,9 +657,17 @@ class World:
                 if excess > 0.0:
                     out = out - excess / float(toward @ toward) * toward
             out = np.clip(out, -down, up)
-        # what the cuts and the joints' bounds leave over: all of it scaled down (at rest,
-        # nothing approaches)
-        scale = min([1.0] + [allowed / a for t, allowed in cuts if (a := float(t @ out)) > allowed])
+        # what the cuts and the joints' bounds leave over (past rounding: at CLEARANCE the
+        # approach allowed is 0, and a rounding's excess would stop the arm sliding along):
+        # all of it scaled down (at rest, nothing approaches)
+        scale = min(
+            [1.0]
+            + [
+                allowed / a
+                for t, allowed in cuts
+                if (a := float(t @ out)) > allowed + APPROACH_ROUNDING
+            ]
+        )
         return self._within_caps(out * scale)
 
     def _move_fingers(self, close_gripper: bool, fingers: float | None, dt: float) -> None:

@@ -171,8 +171,10 @@ DERIVATIVES = ("velocity", "acceleration", "jerk")
 
 def _derivatives(times: np.ndarray, joints: np.ndarray):
     """(name, values) of the samples' finite-difference velocity, acceleration and jerk;
-    each from the one before at the midpoints of its samples' times."""
-    values, stamps = joints, times
+    each from the one before at the midpoints of its samples' times. A sample at the time
+    of the one before (a real-clock demo's inputs that saw the same state) is left out."""
+    later = np.concatenate([[True], np.diff(times) > 1e-9])
+    values, stamps = joints[later], times[later]
     for name in DERIVATIVES:
         if len(values) < 2:
             return

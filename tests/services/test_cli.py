@@ -210,6 +210,9 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
         str(tmp_path),
         "--name",
         "first",
+        # ~230 s on a quiet 2-vCPU host: a wall task's user held at the wall for the whole
+        # 40 s, the optimised P replanning all along (docs/services.md)
+        timeout=900,
     )
     assert first.returncode == 0, first.stderr
     assert "P on tasks with an obstacle" in first.stdout

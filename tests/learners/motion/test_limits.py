@@ -125,3 +125,13 @@ def test_a_played_motion_waits_at_a_limit_rather_than_swing_past_it():
     assert samples[:, 0].max() <= LIMITS.upper[0]
     assert stamps[0] < 0.0 and stamps[-1] > 1.0  # at rest before and after
     np.testing.assert_allclose(samples[:2], joints[[0, 0]])
+
+
+def test_samples_at_one_time_count_once():
+    times = np.array([0.0, 0.1, 0.1, 0.2, 0.3])
+    joints = np.zeros((5, 2))
+    joints[:, 0] = [0.0, 0.01, 0.01, 0.02, 0.03]
+    with np.errstate(all="raise"):
+        figures = window_figures(times, joints, LIMITS)
+    assert figures["velocity_violations"] == 0
+    assert figures["max_velocity_ratio"] == pytest.approx(0.05)
