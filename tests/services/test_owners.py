@@ -110,7 +110,9 @@ def _check_handover(zsession: zenoh.Session, clients: list[SessionClient]) -> No
             stats = {s["instance"]: s for s in every_instance_stats(zsession, "assist")}
             return survivor in stats and held[victim] <= set(stats[survivor]["sessions"])
 
-        assert until(taken_over, 10.0)
+        # past Zenoh's 10 s lease: where the killed process's socket is not seen closing (a
+        # busy host), its liveliness token goes only when the lease runs out
+        assert until(taken_over, 30.0)
         before = {c: robot_stats(zsession, c.user, c.session)["commands"] for c in taken}
         assert until(
             lambda: all(
