@@ -22,6 +22,7 @@ from learners.base.geometry import rotation_error
 from learners.base.goals import Grasp, grasped_goal
 from learners.base.scene import TABLE, Box, Scene, SceneObject
 from learners.motion.limits import RateLimiter, stopping_speed
+from learners.motion.projection import ProjectionError, project
 from protocols.pacing import PHYSICS_HZ
 from sim.panda import DATASHEET_HAND_ACCELERATION, REST_POSTURE, panda_limits
 from sim.quiet import quiet_c_output
@@ -643,29 +644,25 @@ class World:
         self._cuts, self._cuts_at = cuts, self._physics_time
 
     def _keep_clear(self, desired: np.ndarray) -> np.ndarray:
-        """The desired joint velocities with each approach `_find_cuts` found cut to the
-        speed allowed (projected out, so the arm slides along). The approaches of points near
-        one another are cut in turn, and the joints' stopping bounds
-        (learners/motion/limits.py) between, three times over (each cut may undo a little of
-        another's); what is left over, the whole scaled down."""
+        """The nearest joint velocities to the desired that keep each approach `_find_cuts`
+        found within its allowance and each joint within its stopping bounds
+        (learners/motion/limits.py): the exact projection (learners/motion/projection.py),
+        so that the arm slides along what it is against, two points on one face included.
+        Past rounding, what is left over scales the whole down (at rest, nothing approaches)."""
         limiter, cuts = self.limiter, self._cuts
         down, up = limiter.stopping_bounds(self.physics_dt)
-        out = np.clip(desired, -down, up)  # what the limiter would make of it
-        for _ in range(3):
-            for toward, allowed in cuts:
-                excess = float(toward @ out) - allowed
-                if excess > 0.0:
-                    out = out - excess / float(toward @ toward) * toward
-            out = np.clip(out, -down, up)
-        # what the cuts and the joints' bounds leave over (past rounding: at CLEARANCE the
-        # approach allowed is 0, and a rounding's excess would stop the arm sliding along):
-        # all of it scaled down (at rest, nothing approaches)
+        normals = np.array([toward for toward, _ in cuts])
+        allowed = np.array([allowance for _, allowance in cuts])
+        try:
+            out = project(desired, normals, allowed, -down, up)
+        except ProjectionError:
+            out = np.zeros_like(desired)
         scale = min(
             [1.0]
             + [
-                allowed / a
-                for t, allowed in cuts
-                if (a := float(t @ out)) > allowed + APPROACH_ROUNDING
+                allowance / a
+                for toward, allowance in cuts
+                if (a := float(toward @ out)) > allowance + APPROACH_ROUNDING
             ]
         )
         return self._within_caps(out * scale)

@@ -122,6 +122,30 @@ def test_the_arm_keeps_clear_of_the_table_when_driven_into_it(world):
         assert figures["jerk_violations"] == 0
 
 
+def test_the_hand_slides_along_a_wall_it_is_pushed_against():
+    """Pushed into a wall's face, the hand stops short of it with two of its points against
+    the face; asked to go along the face as well, it slides (once it stopped dead: the
+    projection left a residue between the two points' cuts), never touching the wall."""
+    wall_world = open_world(2, "wall")
+    try:
+        wall_world.reset()
+
+        def drive(twist: list[float], seconds: float) -> None:
+            for _ in range(round(seconds / wall_world.control_dt)):
+                wall_world.apply(np.array(twist), False)
+                contacts = wall_world.bullet.getContactPoints(wall_world.robot)
+                assert not [c for c in contacts if c[2] != c[1] and c[8] < 0]
+
+        drive([0.15, 0.0, -0.05, 0, 0, 0], 3.0)
+        pressed = wall_world.hand().position
+        drive([0.15, 0.1, 0.0, 0, 0, 0], 1.0)
+        slid = wall_world.hand().position - pressed
+        assert slid[1] > 0.08
+        assert abs(slid[0]) < 0.02
+    finally:
+        wall_world.close()
+
+
 def test_bad_twist_raises_and_moves_nothing(world):
     world.reset()
     before = world.joint_positions()
