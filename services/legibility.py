@@ -300,11 +300,21 @@ class LegibilityService(StoreWorker):
             )
         belief, version, _ = user_belief(store, user)
         theta = belief.sample(POSTERIOR_SAMPLE) if probe["motion"] == "legible" else None
-        joints, shown = probe_motion(robot(), scene, layout, fields[goal], start, goal, theta)
         from sim.panda import panda_limits
 
-        try:  # timed as the arm can play it (learners/motion/limits.py)
-            times = playable_times(shown.times, joints, panda_limits(), PLAY_HZ)
+        limits = panda_limits()
+        joints, shown = probe_motion(
+            robot(),
+            scene,
+            layout,
+            fields[goal],
+            start,
+            goal,
+            theta,
+            limits.velocity,
+        )
+        try:  # timed as the arm can play it, slowed only where it must be (one motion)
+            times = playable_times(shown.times, joints, limits, PLAY_HZ, where_needed=True)
         except LimitError as error:
             raise ProtocolError(
                 "out_of_range", f"the probe's motion passes the arm's limits: {error}"

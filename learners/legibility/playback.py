@@ -77,17 +77,17 @@ def reach(
     position: np.ndarray,
     rotation: np.ndarray,
     iterations: int = 20,
-    max_step: np.ndarray | None = None,
+    within: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> np.ndarray:
     """Joints near `joints` that put the grasp point at `position` with the hand at
-    `rotation` (damped least squares within the joint limits, and each joint at most
-    `max_step` from `joints` where given: near the wrist's singularity the least squares
-    would spin joints 5 and 7 against each other, which moves the hand not at all)."""
+    `rotation` (damped least squares within the joint limits, and within the bounds
+    `within` where given: near the wrist's singularity the least squares would spin joints
+    5 and 7 against each other, which moves the hand not at all)."""
     chain = model.chain
     q = np.asarray(joints, dtype=float).copy()
     lower, upper = chain.lower, chain.upper
-    if max_step is not None:
-        lower, upper = np.maximum(lower, q - max_step), np.minimum(upper, q + max_step)
+    if within is not None:
+        lower, upper = np.maximum(lower, within[0]), np.minimum(upper, within[1])
     for _ in range(iterations):
         frames, axes, origins = chain.frames(q[None])
         tool = frames[0, model.tool_link]
@@ -114,15 +114,19 @@ def track(
 ) -> JointMotion:
     """The joints that put the grasp point and the hand's rotation where the snippet says,
     sample by sample from the start (damped least squares within the joint limits, and
-    within the joints' `velocity` limits between samples where given)."""
+    within the joints' `velocity` limits between samples where given: the hand then lags
+    where the path asks more of a joint, and the motion is what the joints make)."""
     chain = model.chain
     joints = [np.asarray(start_joints, dtype=float).copy()]
     steps = np.diff(snippet.times)
     for k, (position, rotation) in enumerate(
         zip(snippet.positions[1:], rotations[1:], strict=True)
     ):
-        max_step = None if velocity is None else velocity * steps[k]
-        joints.append(reach(model, joints[-1], position, rotation, iterations, max_step))
+        here = joints[-1]
+        within = (
+            None if velocity is None else (here - velocity * steps[k], here + velocity * steps[k])
+        )
+        joints.append(reach(model, here, position, rotation, iterations, within))
     joints = np.array(joints)
     frames, _, _ = chain.frames(joints)
     tool = frames[:, model.tool_link]

@@ -29,15 +29,19 @@ def probe_motion(
     start_joints: np.ndarray,
     goal: int,
     theta: Theta | None,
+    velocity: np.ndarray | None = None,
 ) -> tuple[np.ndarray, Snippet]:
     """The joints the arm plays and the hand motion they give: legible for `theta`, or
-    predictable (theta None). `field` is the scene without the goal."""
+    predictable (theta None). `field` is the scene without the goal; `velocity`: the
+    joints' velocity limits, which the tracking holds between samples, as a pool's motions
+    are tracked (unheld, a tilted approach past joint 2 at 0 and joint 6 near pi swings
+    joints 1 and 3 half a turn, at 3x their limit and more)."""
     made = predictable(layout, goal) if theta is None else generate(layout, goal, theta, field)
     snippet = made if theta is None else made.snippet
     rotations = hand_rotations(
         snippet, quat_to_matrix(scene.start_orientation), end_rotation(scene, goal)
     )
-    tracked = track(robot, start_joints, snippet, rotations, field)
+    tracked = track(robot, start_joints, snippet, rotations, field, velocity=velocity)
     if theta is None:
         return tracked.joints, tracked.snippet
     legible = on_joints(robot, layout, goal, theta, field, tracked)

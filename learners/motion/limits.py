@@ -286,12 +286,19 @@ def played_samples(
 
 
 def playable_times(
-    times: np.ndarray, joints: np.ndarray, limits: JointLimits, rate_hz: float
+    times: np.ndarray,
+    joints: np.ndarray,
+    limits: JointLimits,
+    rate_hz: float,
+    where_needed: bool = False,
 ) -> np.ndarray:
     """Sample times for a joint motion, `Played` at `rate_hz`, within velocity,
     acceleration and jerk: its first and last intervals lengthened where starting or stopping
-    passes a limit, then the whole stretched uniformly where the rest does. Raises LimitError
-    where that would take more than MAX_STRETCH of its duration (a joint that jumps)."""
+    passes a limit, then the whole stretched uniformly where the rest does, or, with
+    `where_needed`, only the intervals about the worst point, again and again (a motion
+    that must be shown, one joint swinging fast for a moment: slowed there, the rest at its
+    speed). Raises LimitError where that would take more than MAX_STRETCH of its duration
+    (a joint that jumps)."""
     times = np.asarray(times, dtype=float) - float(times[0])
     joints = np.asarray(joints, dtype=float)
     if np.any(joints < limits.lower - LIMIT_TOLERANCE) or np.any(
@@ -319,10 +326,18 @@ def playable_times(
                 f"its limit played {MAX_STRETCH:g} times slower than made"
             )
         at = stamps[min(ratios[worst][1] + 1, len(stamps) - 1)]
+        grow = min(needs[worst], 1.1) * 1.001
         if at <= eased[1] or at >= eased[-2]:
             ease += EASE_STEP_S
+        elif where_needed:
+            steps = np.diff(times)
+            k = int(np.searchsorted(eased, at)) - 1
+            for j, share in ((k - 1, 0.5), (k, 1.0), (k + 1, 0.5)):
+                if 0 <= j < len(steps):
+                    steps[j] *= 1.0 + (grow - 1.0) * share
+            times = np.concatenate([[0.0], np.cumsum(steps)])
         else:
-            times = times * min(needs[worst], 1.1) * 1.001
+            times = times * grow
 
 
 def _time_law(s: np.ndarray) -> np.ndarray:

@@ -445,6 +445,29 @@ def test_a_probe_plays_one_motion_to_its_goal_and_learns_nothing(zsession):
     assert info.value.code == "out_of_range"
 
 
+def test_every_new_user_s_legible_probe_is_played_within_the_arm_s_limits(zsession):
+    """Seed 7's goal 2 from the start: a tilted approach past joint 2 at 0 and joint 6 near
+    pi, where tracking swings joints 1 and 3 half a turn. For these users' first posterior
+    samples it was refused (past the limits at twice as slow; a study's probe trial then
+    failed). Tracked within the velocity limits and slowed only where a joint must swing,
+    each is played within the limits, and it still reaches its goal."""
+    from learners.motion.limits import check_motion, played_samples
+    from services.legibility import PLAY_HZ
+    from sim.panda import panda_limits
+
+    limits = panda_limits()
+    for user in ("p00000000", "p00000001", "p00000003"):
+        client = GuessingClient(zsession, user, "probe")
+        started = client.start(seed=7, probe={"motion": "legible", "goal": 2}, play=False)
+        snippet = started["snippet"]
+        times, joints = np.asarray(snippet["times"]), np.asarray(snippet["joints"])
+        assert times[-1] < 2.0 * 2.6  # slowed, where at all, less than twice
+        check_motion(*played_samples(times, joints, limits, PLAY_HZ), limits, user)
+        end = np.asarray(snippet["positions"][-1])
+        goals = [np.asarray(o["grasps"][0]["position"]) for o in started["scene"]["objects"]]
+        assert int(np.argmin([np.linalg.norm(end - g) for g in goals])) == 2
+
+
 def test_a_guessing_session_stopped_early_keeps_its_answers_and_ends(zsession):
     import os
 

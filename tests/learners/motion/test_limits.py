@@ -7,6 +7,7 @@ from learners.motion.limits import (
     RateLimiter,
     check_motion,
     merged_window_figures,
+    playable_times,
     played_samples,
     time_parameterise,
     window_figures,
@@ -135,3 +136,21 @@ def test_samples_at_one_time_count_once():
         figures = window_figures(times, joints, LIMITS)
     assert figures["velocity_violations"] == 0
     assert figures["max_velocity_ratio"] == pytest.approx(0.05)
+
+
+def test_a_motion_that_must_be_shown_is_slowed_only_where_a_joint_swings():
+    """Joint 2 swings 1 rad in 0.15 s halfway through a slow 2 s motion (6.7 rad/s against
+    2, and kinks its 5 rad/s^2 cannot take): stretched uniformly it would take more than
+    twice its duration, and is refused;
+    slowed where needed it plays within every limit, its first part at the speed made."""
+    times = np.linspace(0.0, 2.0, 41)
+    joints = np.zeros((41, 2))
+    joints[:, 0] = 0.3 * np.sin(np.pi * times / 4.0)
+    joints[:, 1] = np.clip((times - 0.95) / 0.15, 0.0, 1.0)
+    with pytest.raises(LimitError, match="joint 2's"):
+        playable_times(times, joints, LIMITS, 100.0)
+    slowed = playable_times(times, joints, LIMITS, 100.0, where_needed=True)
+    stamps, samples = played_samples(slowed, joints, LIMITS, 100.0)
+    check_motion(stamps, samples, LIMITS, "the slowed motion")
+    assert slowed[-1] < 2.0 * times[-1]
+    np.testing.assert_allclose(np.diff(slowed)[3:12], np.diff(times)[3:12])
