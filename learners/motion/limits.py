@@ -93,6 +93,11 @@ class RateLimiter:
         self.acceleration = limits.acceleration * SHARE
         self.jerk = limits.jerk * SHARE
         self.velocity = limits.velocity * VELOCITY_SHARE
+        # the same, as floats, for `step`
+        self._low, self._high = self.low.tolist(), self.high.tolist()
+        self._lower, self._upper = limits.lower.tolist(), limits.upper.tolist()
+        self._brake, self._accel = self.brake.tolist(), self.acceleration.tolist()
+        self._jerk, self._velocity = self.jerk.tolist(), self.velocity.tolist()
         self.reset(np.clip((limits.lower + limits.upper) / 2, self.low, self.high))
 
     def reset(self, positions: np.ndarray) -> None:
@@ -114,23 +119,35 @@ class RateLimiter:
         """One step of `dt` toward the desired velocities (the hand's acceleration held too
         where its 6 x n `jacobian` is given, linear rows first); False where a joint had to
         be stopped at its position limit (it came too fast to brake: the arm was pushed).
-        Written with few numpy calls: it runs every physics step of every world."""
-        limits = self.limits
-        down, up = self.stopping_bounds(dt)
-        wanted = np.minimum(np.maximum(desired, -down), up)
-        full = (wanted - self.v) / dt  # the acceleration that would get there in one step
-        swing = self.jerk * dt
-        # each joint's acceleration within [-a_max, a_max] and [a_prev - swing, a_prev + swing]
-        high = np.minimum(self.acceleration, self.a + swing)
-        low = np.maximum(-self.acceleration, self.a - swing)
-        moving = full != 0.0
-        if moving.any():
-            with np.errstate(divide="ignore", invalid="ignore"):
-                to_high, to_low = high / full, low / full
-            top = float(np.where(moving, np.maximum(to_high, to_low), np.inf).min())
-            bottom = float(np.where(moving, np.minimum(to_high, to_low), -np.inf).max())
+        In plain floats: it runs every physics step of every world, and for seven joints a
+        numpy call costs more than the arithmetic (the same operations as the arrays'
+        `stopping_bounds`, in the same order, so the same numbers)."""
+        q0, v0, a0 = self.q.tolist(), self.v.tolist(), self.a.tolist()
+        wish = desired.tolist() if isinstance(desired, np.ndarray) else list(desired)
+        half = 0.5 * dt
+        down, up, full, low, high = [], [], [], [], []
+        for j, (q, v, a) in enumerate(zip(q0, v0, a0, strict=True)):
+            brake, cap, most = self._brake[j], self._velocity[j], self._accel[j]
+            d = brake * (math.sqrt(half * half + 2.0 * max(q - self._low[j], 0.0) / brake) - half)
+            u = brake * (math.sqrt(half * half + 2.0 * max(self._high[j] - q, 0.0) / brake) - half)
+            d, u = min(d, cap), min(u, cap)
+            down.append(d)
+            up.append(u)
+            full.append((min(max(wish[j], -d), u) - v) / dt)
+            swing = self._jerk[j] * dt
+            high.append(min(most, a + swing))
+            low.append(max(-most, a - swing))
+        moving = [f != 0.0 for f in full]
+        if any(moving):
+            top, bottom = math.inf, -math.inf
+            for f, lo, hi, m in zip(full, low, high, moving, strict=True):
+                if m:
+                    to_high, to_low = hi / f, lo / f
+                    top = min(top, max(to_high, to_low))
+                    bottom = max(bottom, min(to_high, to_low))
             if jacobian is not None:
-                linear, angular = jacobian[:3] @ full, jacobian[3:] @ full
+                rates = np.array(full)
+                linear, angular = jacobian[:3] @ rates, jacobian[3:] @ rates
                 top = min(
                     top,
                     self.hand_acceleration[0] / max(math.sqrt(linear @ linear), 1e-12),
@@ -139,30 +156,39 @@ class RateLimiter:
             share = min(1.0, top)
             # where no one share holds every joint's jerk: each joint alone
             if max(0.0, bottom) > share:
-                acceleration = np.minimum(np.maximum(full, low), high)
+                acceleration = [
+                    min(max(f, lo), hi) for f, lo, hi in zip(full, low, high, strict=True)
+                ]
             else:
-                acceleration = share * full
+                acceleration = [share * f for f in full]
         else:
-            acceleration = np.zeros_like(full)
-        # a joint that needs no change keeps its velocity: its acceleration goes to 0, which
-        # the jerk limit allows only where the last one was small (else alone, as above)
-        still = ~moving & (np.abs(self.a) > swing)
-        if still.any():
-            acceleration[still] = np.minimum(np.maximum(0.0, low), high)[still]
-        # the brake comes first: a joint that the shared step would carry past its stopping
-        # bound takes, alone, the acceleration that gets it back within it
-        v = self.v + acceleration * dt
-        late = (v < -down) | (v > up)
-        if late.any():
-            acceleration[late] = np.minimum(np.maximum(full, low), high)[late]
-            v = self.v + acceleration * dt
-        q = self.q + v * dt
-        held = bool((q >= limits.lower).all() and (q <= limits.upper).all())
+            acceleration = [0.0] * len(full)
+        moved_q, moved_v = [], []
+        held = True
+        for j, (q, v, a) in enumerate(zip(q0, v0, a0, strict=True)):
+            lo, hi = low[j], high[j]
+            # a joint that needs no change keeps its velocity: its acceleration goes to 0,
+            # which the jerk limit allows only where the last one was small (else alone)
+            if not moving[j] and abs(a) > self._jerk[j] * dt:
+                acceleration[j] = min(max(0.0, lo), hi)
+            # the brake comes first: a joint that the shared step would carry past its
+            # stopping bound takes, alone, the acceleration that gets it back within it
+            speed = v + acceleration[j] * dt
+            if speed < -down[j] or speed > up[j]:
+                acceleration[j] = min(max(full[j], lo), hi)
+                speed = v + acceleration[j] * dt
+            position = q + speed * dt
+            held = held and self._lower[j] <= position <= self._upper[j]
+            moved_q.append(position)
+            moved_v.append(speed)
         if not held:
-            q = np.minimum(np.maximum(q, limits.lower), limits.upper)
-            v = (q - self.q) / dt
-            acceleration = (v - self.v) / dt
-        self.q, self.v, self.a = q, v, acceleration
+            moved_q = [
+                min(max(p, lo), hi)
+                for p, lo, hi in zip(moved_q, self._lower, self._upper, strict=True)
+            ]
+            moved_v = [(p - q) / dt for p, q in zip(moved_q, q0, strict=True)]
+            acceleration = [(v - w) / dt for v, w in zip(moved_v, v0, strict=True)]
+        self.q, self.v, self.a = np.array(moved_q), np.array(moved_v), np.array(acceleration)
         return held
 
 
