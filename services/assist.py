@@ -79,6 +79,12 @@ IDLE_S = 60.0  # a session whose client holds no lease ends after this long with
 MAX_SESSIONS_PER_USER = 4  # live sessions one user may hold (a study's trial, a tab or two)
 MAX_SESSIONS = 64  # live sessions in all: each holds a robot world (~70 MB) and a tick
 LEARN_WAIT_S = 5.0  # the next episode waits this long at most for the last demo's model
+# A gone instance's session is taken over once the robot too has seen the instance go: it
+# refuses the adoption until then (`out_of_range`), and may see it later than this one did
+# (up to Zenoh's 10 s lease, where the gone process's socket is not seen closing); asked
+# again every ADOPT_RETRY_S for up to ADOPT_WAIT_S
+ADOPT_WAIT_S = 12.0
+ADOPT_RETRY_S = 0.05
 
 
 def checked_arbitration(spec: str) -> str:
@@ -455,7 +461,7 @@ class AssistService(ServiceNode):
             self.zenoh, user, session, options.clock, self.guard(self._on_state)
         )
         try:
-            opened = self.robot.adopt(user, session)
+            opened = self._adopted_world(user, session)
             live = self._new_session(user, session, options, opened, state_sub)
         except BaseException:
             state_sub.undeclare()
@@ -475,6 +481,18 @@ class AssistService(ServiceNode):
             live.episode,
             live.state["tick"],
         )
+
+    def _adopted_world(self, user: str, session: str) -> dict:
+        """The robot's world of a gone instance's session, once the robot lets it go
+        (ADOPT_WAIT_S)."""
+        deadline = time.monotonic() + ADOPT_WAIT_S
+        while True:
+            try:
+                return self.robot.adopt(user, session)
+            except ProtocolError as error:  # the robot has yet to see the owner go
+                if error.code != "out_of_range" or self.closing or time.monotonic() > deadline:
+                    raise
+            time.sleep(ADOPT_RETRY_S)
 
     # --- the per-input path -----------------------------------------------------------------
 

@@ -15,6 +15,7 @@ from bench.common import every_instance_stats, robot_stats
 from clients.session import SessionClient, wait_for_services
 from protocols import keys
 from protocols.messages import SessionOptions
+from protocols.schema import ProtocolError
 from protocols.teleop import UserInput
 from services.bus import zenoh_config
 from services.owners import Owners
@@ -127,3 +128,38 @@ def _check_handover(zsession: zenoh.Session, clients: list[SessionClient]) -> No
         beliefs.close()
     for client in clients:  # each session ends with its owner, the new one too
         client.end()
+
+
+class _RobotLate:
+    """A robot that has yet to see a gone instance go: it refuses the adoption `refusals`
+    times (as services/robot.py does while the old owner is alive to it), then opens it."""
+
+    def __init__(self, refusals: int, code: str = "out_of_range"):
+        self.refusals, self.code, self.asked = refusals, code, 0
+
+    def adopt(self, user: str, session: str) -> dict:
+        self.asked += 1
+        if self.asked <= self.refusals:
+            raise ProtocolError(self.code, f"robot: session {user}/{session} is open for another")
+        return {"state": {"episode": 0}}
+
+
+def test_a_takeover_waits_for_the_robot_to_see_the_old_owner_go(monkeypatch):
+    """The instance that takes a gone one's sessions over may see it go before the robot
+    does (CI saw it: the session was refused once and lost for good). It asks again until
+    the robot lets the world go; any other refusal, and one past the wait, still raises."""
+    from types import SimpleNamespace
+
+    from services import assist
+    from services.assist import AssistService
+
+    monkeypatch.setattr(assist, "ADOPT_WAIT_S", 0.5)
+    late = _RobotLate(refusals=3)
+    service = SimpleNamespace(robot=late, closing=False)
+    assert AssistService._adopted_world(service, "ann", "s1") == {"state": {"episode": 0}}
+    assert late.asked == 4
+    for robot in (_RobotLate(1, code="unknown_session"), _RobotLate(10**9)):
+        service = SimpleNamespace(robot=robot, closing=False)
+        with pytest.raises(ProtocolError):
+            AssistService._adopted_world(service, "ann", "s1")
+    assert robot.asked >= 0.5 / assist.ADOPT_RETRY_S / 2  # it kept asking for the wait
