@@ -210,8 +210,8 @@ def test_the_default_demo_checks_that_the_services_give_the_same_episodes(tmp_pa
         str(tmp_path),
         "--name",
         "first",
-        # ~230 s on a quiet 2-vCPU host: a wall task's user held at the wall for the whole
-        # 40 s, the optimised P replanning all along (docs/services.md)
+        # a guard against a hang, not a timing: 75-160 s in CI on this 2-vCPU host, the
+        # physics now holding the datasheet's limits every step (docs/services.md)
         timeout=900,
     )
     assert first.returncode == 0, first.stderr
